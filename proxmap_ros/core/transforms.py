@@ -1,0 +1,63 @@
+"""Rigid transforms in the REP-103 convention (x forward, y left, z up; yaw about +z).
+
+Small and explicit on purpose: there is no tf2 in a pip install, so the nodes relate frames with
+these functions and the latest ``nav_msgs/Odometry``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """3x3 rotation R = Rz(yaw) Ry(pitch) Rx(roll) (fixed-axis roll, then pitch, then yaw)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def pose_matrix(x=0.0, y=0.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray:
+    """4x4 homogeneous transform of a frame placed at (x, y, z) with the given roll/pitch/yaw."""
+    t = np.eye(4)
+    t[:3, :3] = rotation_rpy(roll, pitch, yaw)
+    t[:3, 3] = (x, y, z)
+    return t
+
+
+# camera_link (x forward, y left, z up) -> optical frame (z forward, x right, y down), REP-103
+OPTICAL_FROM_BODY = np.array([[0.0, -1.0, 0.0],
+                              [0.0, 0.0, -1.0],
+                              [1.0, 0.0, 0.0]])
+BODY_FROM_OPTICAL = OPTICAL_FROM_BODY.T
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation about +z."""
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def se2_inverse_apply(pose_xyyaw, points_xy) -> np.ndarray:
+    """Express world points (N, 2) in the frame of a planar pose (x, y, yaw) given in that world."""
+    px, py, yaw = pose_xyyaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = np.asarray(points_xy, dtype=np.float64) - (px, py)
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def se2_apply(pose_xyyaw, points_xy) -> np.ndarray:
+    """Map points (N, 2) given in the frame of a planar pose into the pose's parent frame."""
+    px, py, yaw = pose_xyyaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    p = np.asarray(points_xy, dtype=np.float64)
+    return np.stack([px + c * p[..., 0] - s * p[..., 1], py + s * p[..., 0] + c * p[..., 1]], axis=-1)

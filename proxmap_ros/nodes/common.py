@@ -1,0 +1,247 @@
+"""Plumbing shared by the three nodes: parameters, QoS, diagnostics, grid messages, main().
+
+Nodes stay thin: they turn messages and parameters into calls of the pure core and back. What
+every node needs in the same way lives here once.
+"""
+
+from __future__ import annotations
+
+import collections
+import sys
+import time
+from typing import Any, Callable, Iterable
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from ..core.errors import InputRejected
+from ..core.grid import GridGeometry
+from ..core.stats import LatencyStats, RateMeter
+
+
+class StartupError(Exception):
+    """A node cannot start (bad parameter combination, unreadable model...): one line, exit 2."""
+
+
+# --- parameters ------------------------------------------------------------------------------
+
+def declare(node: Node, name: str, default: Any, description: str, *, min_value=None, max_value=None,
+            choices: Iterable[str] | None = None, read_only: bool = False) -> Any:
+    """Declare a parameter with a descriptor (shown by ``ros2 param describe``) and return its value.
+
+    Numeric ranges go into the descriptor, so rclpy itself refuses out-of-range values at start-up
+    and at every later set. ``choices`` are checked here and named in the error.
+    """
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if choices is not None:
+        choices = list(choices)
+        desc.additional_constraints = "one of: " + ", ".join(choices)
+    if min_value is not None or max_value is not None:
+        if isinstance(default, bool):
+            raise TypeError("ranges make no sense for booleans")
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(min_value if min_value is not None else -2**31),
+                                               to_value=int(max_value if max_value is not None else 2**31 - 1),
+                                               step=0)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(min_value if min_value is not None else -1e300),
+                to_value=float(max_value if max_value is not None else 1e300), step=0.0)]
+    try:
+        value = node.declare_parameter(name, default, desc).value
+    except Exception as err:  # rclpy raises several types for out-of-range / wrong-type overrides
+        raise StartupError(f"parameter '{name}': {err}") from err
+    if choices is not None and value not in choices:
+        raise StartupError(f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}")
+    return value
+
+
+def refuse_runtime_changes(node: Node, names: Iterable[str]) -> None:
+    """Parameters that size buffers or pick topics are fixed once the node runs."""
+    fixed = set(names)
+
+    def check(params) -> SetParametersResult:
+        for p in params:
+            if p.name in fixed:
+                return SetParametersResult(successful=False,
+                                           reason=f"'{p.name}' can only be set at start-up")
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(check)
+
+
+# --- QoS -------------------------------------------------------------------------------------
+
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def declare_qos(node: Node, name: str, reliability: str, depth: int, durability: str = "volatile") -> QoSProfile:
+    """QoS of one endpoint from parameters ``qos.<name>.{reliability,depth,durability}``.
+
+    Defaults follow INTERFACES.md (sensors best effort depth 5; grids reliable depth 1); users who
+    hit a QoS mismatch with their driver or RViz change the parameter, not the code.
+    """
+    rel = declare(node, f"qos.{name}.reliability", reliability,
+                  f"QoS reliability of '{name}'", choices=_RELIABILITY)
+    dep = declare(node, f"qos.{name}.depth", depth, f"QoS history depth of '{name}'",
+                  min_value=1, max_value=1000)
+    dur = declare(node, f"qos.{name}.durability", durability,
+                  f"QoS durability of '{name}' (transient_local lets late subscribers get the last message)",
+                  choices=_DURABILITY)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=dep,
+                      reliability=_RELIABILITY[rel], durability=_DURABILITY[dur])
+
+
+# --- diagnostics -----------------------------------------------------------------------------
+
+class NodeDiagnostics:
+    """One DiagnosticStatus per node on ``/diagnostics`` at about 1 Hz, plus throttled warnings.
+
+    ``drop(reason, detail)`` is the single path for refused input: it counts the reason (a
+    diagnostics key ``dropped.<reason>``) and logs the sentence at most once per ``throttle_s``
+    per reason, so a sensor that sends garbage at 30 Hz does not flood the log.
+    """
+
+    def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0, throttle_s: float = 5.0):
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._hardware_id = hardware_id
+        self._throttle_s = throttle_s
+        self._last_log: dict[str, float] = {}
+        self.dropped: collections.Counter[str] = collections.Counter()
+        self.input_rate = RateMeter()
+        self.output_rate = RateMeter()
+        self.latency = LatencyStats()
+        self.values: dict[str, Callable[[], Any] | Any] = {}
+        self.level = DiagnosticStatus.OK
+        self.message = "starting"
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def drop(self, reason: str, detail: str) -> None:
+        self.dropped[reason] += 1
+        self.warn_throttled(reason, f"dropped a message: {detail}")
+
+    def reject(self, err: InputRejected) -> None:
+        self.drop(err.reason, err.detail)
+
+    def warn_throttled(self, key: str, text: str, error: bool = False) -> None:
+        now = time.monotonic()
+        if now - self._last_log.get(key, -1e9) >= self._throttle_s:
+            self._last_log[key] = now
+            logger = self._node.get_logger()
+            suppressed = f" (reason '{key}' seen {self.dropped[key]} times)" if self.dropped[key] > 1 else ""
+            (logger.error if error else logger.warning)(text + suppressed)
+
+    def set_status(self, level: int, message: str) -> None:
+        self.level, self.message = level, message
+
+    def status(self) -> DiagnosticStatus:
+        kv = {"input_rate_hz": f"{self.input_rate.rate():.2f}",
+              "output_rate_hz": f"{self.output_rate.rate():.2f}",
+              "messages_in": str(self.input_rate.total),
+              "messages_out": str(self.output_rate.total)}
+        if len(self.latency):
+            s = self.latency.summary_ms()
+            kv["processing_p50_ms"] = f"{s['p50_ms']:.2f}"
+            kv["processing_p95_ms"] = f"{s['p95_ms']:.2f}"
+        kv["dropped_total"] = str(sum(self.dropped.values()))
+        for reason, n in sorted(self.dropped.items()):
+            kv[f"dropped.{reason}"] = str(n)
+        for k, v in self.values.items():
+            kv[k] = str(v() if callable(v) else v)
+        level, message = self.level, self.message
+        return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
+                                hardware_id=self._hardware_id,
+                                values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+    def publish(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.status = [self.status()]
+        self._pub.publish(msg)
+
+
+# --- grid messages ---------------------------------------------------------------------------
+
+def grid_msg(wire: np.ndarray, geometry: GridGeometry, header) -> OccupancyGrid:
+    """An OccupancyGrid with ``wire`` values (int8, grid convention) and the given header."""
+    msg = OccupancyGrid()
+    msg.header = header
+    msg.info.map_load_time = header.stamp
+    msg.info.resolution = float(geometry.resolution)
+    msg.info.width = geometry.size
+    msg.info.height = geometry.size
+    msg.info.origin.position.x = float(geometry.origin_x)
+    msg.info.origin.position.y = float(geometry.origin_y)
+    msg.info.origin.orientation.w = 1.0
+    # array.array('b') from bytes is the fast path rclpy accepts without per-element checks
+    import array
+    msg.data = array.array("b", np.ascontiguousarray(wire, dtype=np.int8).tobytes())
+    return msg
+
+
+def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
+    """(wire values (H, W) int8, geometry) of a square, axis-aligned grid, else InputRejected."""
+    info = msg.info
+    if info.width != info.height or info.width == 0:
+        raise InputRejected("grid_shape", f"grid is {info.width}x{info.height}; a non-empty square grid is required")
+    if len(msg.data) != info.width * info.height:
+        raise InputRejected("grid_shape", f"grid data has {len(msg.data)} cells, header says "
+                            f"{info.width}x{info.height}")
+    q = info.origin.orientation
+    if abs(q.x) > 1e-6 or abs(q.y) > 1e-6 or abs(q.z) > 1e-6:
+        raise InputRejected("grid_rotated", "grid origin is rotated; only axis-aligned grids are supported")
+    if not (info.resolution > 0 and np.isfinite(info.resolution)):
+        raise InputRejected("grid_resolution", f"grid resolution {info.resolution} is not positive")
+    geometry = GridGeometry(size=int(info.width), resolution=float(info.resolution),
+                            origin_x=float(info.origin.position.x), origin_y=float(info.origin.position.y))
+    wire = np.frombuffer(np.asarray(msg.data, dtype=np.int8).tobytes(), dtype=np.int8)
+    return wire.reshape(geometry.shape), geometry
+
+
+def geometry_parameters(node: Node) -> GridGeometry:
+    """The grid geometry parameters every grid-producing node shares (defaults: the paper's grid)."""
+    from ..core.grid import PROXIMAL_GRID as d
+    size = declare(node, "grid.size", d.size, "cells per side of the square grid", min_value=8, max_value=4096,
+                   read_only=True)
+    extent = declare(node, "grid.extent", d.extent, "side length of the grid [m]", min_value=0.1, max_value=100.0,
+                     read_only=True)
+    origin_x = declare(node, "grid.origin_x", d.origin_x, "base_link x of the grid's near edge [m]",
+                       min_value=-100.0, max_value=100.0, read_only=True)
+    origin_y = declare(node, "grid.origin_y", d.origin_y, "base_link y of the grid's right edge [m]",
+                       min_value=-100.0, max_value=100.0, read_only=True)
+    return GridGeometry(size=size, resolution=extent / size, origin_x=origin_x, origin_y=origin_y)
+
+
+# --- main ------------------------------------------------------------------------------------
+
+def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) -> int:
+    """rclpy.init -> build -> spin -> clean shutdown; a StartupError is one line and exit 2."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        if executor_factory is not None:
+            executor = executor_factory()
+            executor.add_node(node)
+            executor.spin()
+        else:
+            rclpy.spin(node)
+    except StartupError as err:
+        name = getattr(node, "get_name", lambda: "proxmap")() if node else "proxmap"
+        print(f"[{name}] error: {err}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
