@@ -2,3 +2,5 @@
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 90) + 5 ))}
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
+# lets ament_index (get_package_share_directory) find the venv's packages, as on a ROS install
+export AMENT_PREFIX_PATH="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/.venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"

@@ -14,3 +14,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps -e . 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   echo "$want" > "$stamp"
 fi
+# An editable install gets no data_files: register the checkout itself as the package's share
+# directory (it has package.xml, models/, bags/, config/, launch/), as colcon would install it.
+mkdir -p .venv/share/ament_index/resource_index/packages
+touch .venv/share/ament_index/resource_index/packages/proxmap_ros
+[ -e .venv/share/proxmap_ros ] || ln -s "$PWD" .venv/share/proxmap_ros

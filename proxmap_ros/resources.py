@@ -1,0 +1,41 @@
+"""Where the package's installed files (models/, bags/, config/, launch/) are.
+
+Three installs must all work: a colcon install (ament index under the install prefix), a pip
+install into a venv (data_files under ``sys.prefix/share/proxmap_ros``) and an editable source
+checkout (the files are in the repository itself). The first that has ``package.xml`` wins.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+PACKAGE = "proxmap_ros"
+_SOURCE_ROOT = Path(__file__).resolve().parent.parent
+
+
+def share_dir() -> Path:
+    candidates = []
+    if os.environ.get("AMENT_PREFIX_PATH"):
+        try:
+            from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+            try:
+                candidates.append(Path(get_package_share_directory(PACKAGE)))
+            except PackageNotFoundError:
+                pass
+        except ImportError:
+            pass
+    candidates += [Path(sys.prefix) / "share" / PACKAGE, _SOURCE_ROOT]
+    for c in candidates:
+        if (c / "package.xml").is_file():
+            return c
+    return _SOURCE_ROOT
+
+
+def model_path(name: str = "proxmap.pt") -> Path:
+    return share_dir() / "models" / name
+
+
+def bag_path(name: str) -> Path:
+    return share_dir() / "bags" / name
