@@ -1,0 +1,355 @@
+"""predictor: online ProxMaP completion of the observed proximal grid.
+
+The paper predicted offline "due to the prediction latency". This node runs the model on every
+grid it can and never falls behind: the subscription only drops the newest grid into a one-slot
+mailbox and wakes the inference callback, which runs in its own mutually exclusive callback
+group. A grid that arrives while the model is still busy replaces the waiting one, and the
+replaced grid is counted as skipped, so a slow CPU costs rate, never latency or memory.
+
+What is published (both with the input's header, so stamps and frames pass through unchanged):
+
+``proxmap/predicted``
+    Sensed cells (input value != -1) keep their input value exactly: the paper gives sensed
+    cells preference. Unsensed cells take the model's class: -1 where the model says unknown,
+    otherwise ``round(100 * q)`` with ``q = P(occupied) / (P(occupied) + P(free))`` (the model's
+    belief normalised over the two known classes), clamped so the value classifies as the model's
+    class under core.grid's thresholds by either decoding (``decode_prob`` and ``decode_counts``):
+    predicted-free cells are at most ``encode_counts(-1)`` (48) and predicted-occupied cells at
+    least ``encode_counts(+1)`` (52).
+``proxmap/free_confidence``
+    P(free) per cell in 0..100. Sensed cells: ``100 - value`` = ``round(100 * (1 - p))`` with p the
+    sensed P(occupied) from the count, for free and occupied cells alike. Unsensed cells:
+    ``round(100 * P(free))`` from the model's three-class output (an unknown-leaning cell therefore
+    has a low confidence, which is what a speed governor wants). -1 only where the grid has no
+    model coverage (cells outside the model's grid on the resampling path).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import OccupancyGrid
+
+from ..core.errors import InputRejected
+from ..core.grid import (FREE, OCCUPIED, UNKNOWN, WIRE_UNKNOWN, GridGeometry, clip_counts,
+                         decode_counts, encode_counts)
+from ..core.stats import LatencyStats, RateMeter
+from .common import (NodeDiagnostics, StartupError, declare, declare_qos, geometry_parameters,
+                     grid_from_msg, grid_msg, refuse_runtime_changes, run_node)
+
+DEFAULT_MODEL_FILE = "proxmap.pt"
+
+# The wire values nearest to 50 that still classify free / occupied under both decodings
+# (decode_prob + thresholds, and decode_counts, whose nearest-count rounding sends 49..51 to 0).
+FREE_WIRE_MAX = int(encode_counts(np.array([-1]))[0])
+OCCUPIED_WIRE_MIN = int(encode_counts(np.array([1]))[0])
+
+
+def default_model_path() -> Path:
+    """The packaged default model (share directory of an install, else the checkout's models/)."""
+    from ..resources import model_path
+    return model_path(DEFAULT_MODEL_FILE)
+
+
+# --- pure completion logic (no rclpy; tested directly) ---------------------------------------
+
+def model_wire(classes: np.ndarray, p_free: np.ndarray, p_occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The model's own grid values: (predicted wire values, free confidence 0..100), both int8.
+
+    See the module docstring for the exact encoding; the clamp makes the published number agree
+    with the model's class even where the class came from a third (unknown) probability mass.
+    """
+    p_free = np.asarray(p_free, dtype=np.float32)
+    p_occupied = np.asarray(p_occupied, dtype=np.float32)
+    known_mass = p_free + p_occupied
+    q = np.divide(p_occupied, known_mass, out=np.full_like(p_occupied, 0.5), where=known_mass > 0)
+    wire = np.rint(100.0 * np.clip(q, 0.0, 1.0)).astype(np.int16)
+    wire = np.where(classes == FREE, np.minimum(wire, FREE_WIRE_MAX), wire)
+    wire = np.where(classes == OCCUPIED, np.maximum(wire, OCCUPIED_WIRE_MIN), wire)
+    wire = np.where(classes == UNKNOWN, WIRE_UNKNOWN, wire).astype(np.int8)
+    confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int8)
+    return wire, confidence
+
+
+def complete(observed: np.ndarray, predicted: np.ndarray, confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Overlay the sensed cells of ``observed`` on the model's grids (all int8 wire values).
+
+    ``predicted``/``confidence`` may hold -1 where the model has nothing (outside its grid);
+    sensed cells win regardless, and their confidence is ``100 - value``.
+    """
+    observed = np.asarray(observed, dtype=np.int8)
+    sensed = observed != WIRE_UNKNOWN
+    out = np.where(sensed, observed, predicted).astype(np.int8)
+    free = np.where(sensed, 100 - observed.astype(np.int16), confidence).astype(np.int8)
+    return out, free
+
+
+class GridResampler:
+    """Counts from a grid of one geometry onto the model's grid, and model values back.
+
+    Both directions work on cell centres in base_link, so size, resolution and origin may all
+    differ. Onto the model grid: a model cell that contains source cell centres gets their fused
+    evidence (max |count| with the sign of the sum, the paper's Eq. 1 rule for combining evidence
+    of one place); a model cell that contains none (source coarser) takes the source cell under its
+    centre. Back: each source cell takes the model cell under its centre, -1 outside the model grid.
+    """
+
+    def __init__(self, source: GridGeometry, target: GridGeometry):
+        self.source = source
+        self.target = target
+        sx, sy = source.cell_centers()
+        ti, tj, inside = target.world_to_cell(sx, sy)
+        self._src_inside = np.flatnonzero(inside.ravel())
+        self._tgt_of_src = (ti * target.size + tj).ravel()[self._src_inside]
+        n_target = target.size * target.size
+        self._covered = np.bincount(self._tgt_of_src, minlength=n_target) > 0
+        tx, ty = target.cell_centers()
+        si, sj, tin = source.world_to_cell(tx, ty)
+        self._tgt_nearest = np.flatnonzero(tin.ravel() & ~self._covered)
+        self._src_of_tgt = (si * source.size + sj).ravel()[self._tgt_nearest]
+
+    def to_model(self, counts: np.ndarray) -> np.ndarray:
+        flat = np.asarray(counts).ravel().astype(np.int32)
+        n_target = self.target.size * self.target.size
+        values = flat[self._src_inside]
+        total = np.bincount(self._tgt_of_src, weights=values, minlength=n_target)
+        strongest = np.zeros(n_target, dtype=np.int32)
+        np.maximum.at(strongest, self._tgt_of_src, np.abs(values))
+        out = (strongest * np.sign(total)).astype(np.int32)
+        out[self._tgt_nearest] = flat[self._src_of_tgt]
+        return clip_counts(out.reshape(self.target.shape))
+
+    def to_source(self, model_values: np.ndarray) -> np.ndarray:
+        out = np.full(self.source.size * self.source.size, WIRE_UNKNOWN, dtype=np.int8)
+        out[self._src_inside] = np.asarray(model_values, dtype=np.int8).ravel()[self._tgt_of_src]
+        return out.reshape(self.source.shape)
+
+
+def describe(geometry: GridGeometry) -> str:
+    return (f"{geometry.size}x{geometry.size} cells at {geometry.resolution:.6g} m, origin "
+            f"({geometry.origin_x:.6g}, {geometry.origin_y:.6g})")
+
+
+class LatestGrid:
+    """A mailbox of one: the newest grid waits, a grid it replaces unprocessed counts as skipped."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._item: tuple[OccupancyGrid, float] | None = None
+        self.skipped = 0
+
+    def put(self, msg: OccupancyGrid, received: float) -> bool:
+        """Store ``msg``; True if it replaced a grid that was never processed."""
+        with self._lock:
+            replaced = self._item is not None
+            if replaced:
+                self.skipped += 1
+            self._item = (msg, received)
+            return replaced
+
+    def take(self) -> tuple[OccupancyGrid, float] | None:
+        with self._lock:
+            item, self._item = self._item, None
+            return item
+
+
+# --- the node --------------------------------------------------------------------------------
+
+def _as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[Parameter]:
+    if values is None:
+        return []
+    if isinstance(values, dict):
+        return [Parameter(name, value=value) for name, value in values.items()]
+    return list(values)
+
+
+class PredictorNode(Node):
+    """Subscribes ``proxmap/observed``; publishes ``proxmap/predicted`` and ``proxmap/free_confidence``.
+
+    Constructible in-process for composition: ``PredictorNode(model='x.pt', device='cpu')`` or
+    ``PredictorNode(parameter_overrides={'qos.input.depth': 1})``. Spin it with a
+    ``MultiThreadedExecutor`` (at least two threads; ``make_executor()``) so grids keep arriving,
+    and older ones keep being skipped, while the model runs.
+    """
+
+    def __init__(self, node_name: str = "predictor", *, namespace: str | None = None, context=None,
+                 parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
+        super().__init__(node_name, namespace=namespace, context=context,
+                         parameter_overrides=_as_parameters(parameter_overrides) + _as_parameters(parameters))
+        default_model = default_model_path()
+        model = declare(self, "model", str(default_model),
+                        "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
+        device = declare(self, "device", "auto", "where the model runs (auto = cuda if available)",
+                         choices=("cpu", "cuda", "auto"), read_only=True)
+        threads = declare(self, "threads", 0, "torch intra-op threads (0 = torch's default)",
+                          min_value=0, max_value=256, read_only=True)
+        self.publish_confidence = declare(self, "publish_confidence", True,
+                                          "also publish proxmap/free_confidence", read_only=True)
+        self.resample_mismatched = declare(
+            self, "resample_mismatched", True,
+            "resample grids whose geometry differs from the model's onto the model grid and back "
+            "(false: reject them)")
+        self.base_frame = declare(self, "base_frame", "base_link",
+                                  "frame of the mapper's grids; grids in other frames must have the mapper's geometry")
+        self.mapper_geometry = geometry_parameters(self)
+        input_qos = declare_qos(self, "input", "reliable", 1)
+        predicted_qos = declare_qos(self, "predicted", "reliable", 1)
+        confidence_qos = declare_qos(self, "free_confidence", "reliable", 1)
+        refuse_runtime_changes(self, ["base_frame"])
+
+        self.model_path = Path(model).expanduser()
+        self.predictor = self._load_model(self.model_path, device, threads or None)
+        self.model_geometry: GridGeometry = self.predictor.geometry
+        if not self.resample_mismatched and not self.mapper_geometry.matches(self.model_geometry):
+            raise StartupError(f"the grid parameters describe {describe(self.mapper_geometry)} but model "
+                               f"'{self.model_path}' was trained on {describe(self.model_geometry)}; "
+                               "set resample_mismatched:=true or use a model trained on this grid")
+
+        self.diag = NodeDiagnostics(self, hardware_id=self.predictor.name)
+        self.inference = LatencyStats()
+        self.skip_rate = RateMeter()
+        self.mailbox = LatestGrid()
+        self.resampled = 0
+        self._resamplers: dict[GridGeometry, GridResampler] = {}
+        self.diag.values.update({
+            "model": self.predictor.name,
+            "model_path": str(self.model_path),
+            "device": self.device,
+            "skipped_grids": lambda: self.mailbox.skipped,
+            "resampled_grids": lambda: self.resampled,
+            "inference_p50_ms": lambda: f"{1e3 * self.inference.percentile(50):.2f}",
+            "inference_p95_ms": lambda: f"{1e3 * self.inference.percentile(95):.2f}",
+        })
+
+        self.pub_predicted = self.create_publisher(OccupancyGrid, "proxmap/predicted", predicted_qos)
+        self.pub_confidence = (self.create_publisher(OccupancyGrid, "proxmap/free_confidence", confidence_qos)
+                               if self.publish_confidence else None)
+        # Intake and inference must not share a mutually exclusive group: intake has to keep
+        # running (and replacing the waiting grid) while the model is busy.
+        self._inference_group = MutuallyExclusiveCallbackGroup()
+        self._wake = self.create_guard_condition(self._on_wake, self._inference_group)
+        self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos,
+                                            callback_group=MutuallyExclusiveCallbackGroup())
+        self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
+        self.get_logger().info(f"model '{self.model_path}' ({self.predictor.name}) on {self.device}, "
+                               f"{describe(self.model_geometry)}")
+
+    # -- start-up --
+
+    def _load_model(self, path: Path, device: str, threads: int | None):
+        try:
+            import torch
+
+            from ..learning.checkpoint import CheckpointError
+            from ..learning.inference import GridPredictor
+        except ImportError as err:
+            raise StartupError(f"cannot import the inference stack ({err}); install torch") from err
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        elif device == "cuda" and not torch.cuda.is_available():
+            raise StartupError("device 'cuda' requested but torch sees no CUDA device; use device:=cpu or auto")
+        self.device = device
+        if not path.is_file():
+            raise StartupError(f"model file '{path}' does not exist"
+                               + (" (the packaged default; train one with `proxmap train` or set the "
+                                  "'model' parameter)" if path == default_model_path() else ""))
+        try:
+            predictor = GridPredictor(str(path), device=device, threads=threads)
+        except CheckpointError as err:
+            raise StartupError(str(err)) from err
+        # The first forward pass allocates and picks kernels; pay for it now, not on the first grid.
+        empty = np.zeros(predictor.geometry.shape, dtype=np.int8)
+        for _ in range(2):
+            predictor.predict(empty)
+        return predictor
+
+    # -- callbacks --
+
+    def _on_grid(self, msg: OccupancyGrid) -> None:
+        self.diag.input_rate.tick()
+        if self.mailbox.put(msg, time.monotonic()):
+            self.skip_rate.tick()
+        self._wake.trigger()
+
+    def _on_wake(self) -> None:
+        item = self.mailbox.take()
+        if item is None:
+            return
+        msg, received = item
+        try:
+            predicted, confidence, geometry = self.process(msg)
+        except InputRejected as err:
+            self.diag.reject(err)
+            return
+        self.pub_predicted.publish(grid_msg(predicted, geometry, msg.header))
+        if self.pub_confidence is not None:
+            self.pub_confidence.publish(grid_msg(confidence, geometry, msg.header))
+        self.diag.output_rate.tick()
+        self.diag.latency.add(time.monotonic() - received)
+        if self.skip_rate.rate() > 0:
+            self.diag.set_status(DiagnosticStatus.WARN, "inference is slower than the input: skipping grids")
+        else:
+            self.diag.set_status(DiagnosticStatus.OK, f"predicting with {self.predictor.name} on {self.device}")
+
+    # -- the work --
+
+    def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
+        """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
+        observed, geometry = grid_from_msg(msg)
+        if msg.header.frame_id != self.base_frame and not geometry.matches(self.mapper_geometry):
+            raise InputRejected(
+                "frame_geometry",
+                f"grid in frame '{msg.header.frame_id}' (not '{self.base_frame}') has {describe(geometry)}; "
+                f"grids in other frames must have the mapper's geometry, {describe(self.mapper_geometry)}")
+        counts = decode_counts(observed)
+        resampler = None
+        if not geometry.matches(self.model_geometry):
+            if not self.resample_mismatched:
+                raise InputRejected(
+                    "geometry_mismatch",
+                    f"grid has {describe(geometry)} but the model was trained on {describe(self.model_geometry)} "
+                    "(set resample_mismatched:=true to resample)")
+            resampler = self._resampler(geometry)
+            counts = resampler.to_model(counts)
+            self.resampled += 1
+        started = time.perf_counter()
+        prediction = self.predictor.predict(counts)
+        self.inference.add(time.perf_counter() - started)
+        wire, confidence = model_wire(prediction.classes, prediction.p_free, prediction.p_occupied)
+        if resampler is not None:
+            wire, confidence = resampler.to_source(wire), resampler.to_source(confidence)
+        predicted, free_confidence = complete(observed, wire, confidence)
+        return predicted, free_confidence, geometry
+
+    def _resampler(self, geometry: GridGeometry) -> GridResampler:
+        resampler = self._resamplers.get(geometry)
+        if resampler is None:
+            self.get_logger().info(f"resampling grids of {describe(geometry)} to the model's "
+                                   f"{describe(self.model_geometry)} and back")
+            if len(self._resamplers) >= 8:  # a misbehaving publisher must not grow this forever
+                self._resamplers.clear()
+            resampler = self._resamplers[geometry] = GridResampler(geometry, self.model_geometry)
+        return resampler
+
+
+def make_executor(context=None, num_threads: int = 2) -> MultiThreadedExecutor:
+    """Two threads: one keeps taking grids while the other runs the model."""
+    return MultiThreadedExecutor(num_threads=num_threads, context=context)
+
+
+def main(args=None) -> int:
+    return run_node(PredictorNode, args, executor_factory=make_executor)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

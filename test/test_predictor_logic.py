@@ -1,0 +1,119 @@
+"""The predictor's pure logic: how model outputs become grid values, sensed-cell preference,
+and resampling between grid geometries. No rclpy, no model: fast and exact."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from proxmap_ros.core.grid import (FREE, OCCUPIED, PROXIMAL_GRID, UNKNOWN, WIRE_UNKNOWN, GridGeometry,
+                                   counts_to_class, decode_counts, decode_prob, encode_counts,
+                                   prob_to_class)
+from proxmap_ros.nodes.predictor import (FREE_WIRE_MAX, OCCUPIED_WIRE_MIN, GridResampler, LatestGrid,
+                                         complete, model_wire)
+
+
+def random_probabilities(shape, rng):
+    logits = rng.normal(scale=3.0, size=(3,) + shape).astype(np.float32)
+    p = np.exp(logits) / np.exp(logits).sum(axis=0)
+    return p[FREE], p[UNKNOWN], p[OCCUPIED]
+
+
+def test_model_values_classify_as_the_model_class_under_both_decodings():
+    rng = np.random.default_rng(0)
+    p_free, p_unknown, p_occ = random_probabilities((64, 64), rng)
+    classes = np.argmax(np.stack([p_free, p_unknown, p_occ]), axis=0)
+    wire, confidence = model_wire(classes, p_free, p_occ)
+
+    assert np.all(wire[classes == UNKNOWN] == WIRE_UNKNOWN)
+    known = classes != UNKNOWN
+    assert np.array_equal(prob_to_class(decode_prob(wire))[known], classes[known])
+    assert np.array_equal(counts_to_class(decode_counts(wire))[known], classes[known])
+    assert np.array_equal(confidence, np.rint(100 * p_free).astype(np.int8))
+
+
+def test_model_value_is_occupied_share_of_the_known_mass_with_a_class_clamp():
+    classes = np.array([[FREE, FREE, OCCUPIED, OCCUPIED]])
+    p_free = np.array([[0.9, 0.40, 0.05, 0.30]], dtype=np.float32)
+    p_occ = np.array([[0.1, 0.39, 0.90, 0.31]], dtype=np.float32)
+    wire, _ = model_wire(classes, p_free, p_occ)
+    # 0.1/1.0 -> 10; 0.39/0.79 = 0.494 -> 49 clamped to 48; 0.9/0.95 -> 95; 0.31/0.61 = 0.508 -> 51 -> 52
+    assert wire.tolist() == [[10, FREE_WIRE_MAX, 95, OCCUPIED_WIRE_MIN]]
+    assert (FREE_WIRE_MAX, OCCUPIED_WIRE_MIN) == (48, 52)
+
+
+def test_sensed_cells_win_and_their_confidence_is_one_minus_p():
+    counts = np.array([[-3, 0, 4, 0, -10, 10]])
+    observed = encode_counts(counts)
+    predicted = np.array([[80, 10, 5, WIRE_UNKNOWN, 90, 2]], dtype=np.int8)
+    confidence = np.array([[20, 90, 95, 30, 10, 98]], dtype=np.int8)
+    out, free = complete(observed, predicted, confidence)
+
+    sensed = counts != 0
+    assert np.array_equal(out[sensed], observed[sensed])
+    assert out[0, 1] == 10 and out[0, 3] == WIRE_UNKNOWN
+    p = 1 / (1 + np.exp(-0.1 * counts))
+    expected_sensed = np.rint(100 * (1 - p)).astype(np.int8)
+    assert np.array_equal(free[sensed], expected_sensed[sensed])
+    assert free[0, 1] == 90 and free[0, 3] == 30
+
+
+def test_resampling_the_model_grid_onto_itself_is_the_identity():
+    rng = np.random.default_rng(1)
+    geometry = GridGeometry.from_extent(32, 5.0)
+    counts = rng.integers(-10, 11, size=geometry.shape).astype(np.int8)
+    r = GridResampler(geometry, geometry)
+    assert np.array_equal(r.to_model(counts), counts)
+    assert np.array_equal(r.to_source(counts), counts)
+
+
+def test_a_finer_grid_fuses_its_evidence_per_model_cell():
+    model = GridGeometry.from_extent(4, 4.0)  # 1 m cells
+    fine = GridGeometry.from_extent(8, 4.0)   # 0.5 m cells: 2x2 per model cell
+    counts = np.zeros(fine.shape, dtype=np.int8)
+    counts[0:2, 0:2] = [[3, 0], [0, -1]]      # strongest 3, total +2 -> +3
+    counts[0:2, 2:4] = [[-5, 2], [0, 0]]      # strongest 5, total -3 -> -5
+    counts[2:4, 0:2] = [[2, -2], [0, 0]]      # a tie cancels -> unknown
+    out = GridResampler(fine, model).to_model(counts)
+    assert out[0, 0] == 3 and out[0, 1] == -5 and out[1, 0] == 0
+    assert np.count_nonzero(out) == 2
+
+
+def test_a_coarser_grid_is_read_under_each_model_cell_centre_and_mapped_back():
+    model = GridGeometry.from_extent(8, 4.0)
+    coarse = GridGeometry.from_extent(4, 4.0)
+    counts = np.arange(16, dtype=np.int8).reshape(4, 4) - 8
+    r = GridResampler(coarse, model)
+    up = r.to_model(counts)
+    assert np.array_equal(up, np.kron(counts, np.ones((2, 2), dtype=np.int8)))
+    assert np.array_equal(r.to_source(up), counts)
+
+
+def test_cells_outside_the_model_grid_come_back_unknown():
+    model = GridGeometry(size=4, resolution=1.0, origin_x=0.0, origin_y=-2.0)
+    wider = GridGeometry(size=8, resolution=1.0, origin_x=-2.0, origin_y=-4.0)
+    values = np.full(model.shape, 7, dtype=np.int8)
+    back = GridResampler(wider, model).to_source(values)
+    assert np.count_nonzero(back == 7) == 16
+    assert np.all(back[:2] == WIRE_UNKNOWN) and np.all(back[:, :2] == WIRE_UNKNOWN)
+    assert np.array_equal(back[2:6, 2:6], values)
+
+
+def test_the_paper_grid_resamples_to_half_resolution_and_back():
+    half = GridGeometry.from_extent(128, PROXIMAL_GRID.extent)
+    rng = np.random.default_rng(2)
+    counts = rng.integers(-10, 11, size=half.shape).astype(np.int8)
+    r = GridResampler(half, PROXIMAL_GRID)
+    assert r.to_model(counts).shape == PROXIMAL_GRID.shape
+    assert np.array_equal(r.to_source(r.to_model(counts)), counts)
+
+
+def test_the_mailbox_keeps_only_the_newest_grid_and_counts_the_rest():
+    box = LatestGrid()
+    assert box.take() is None
+    assert box.put("a", 0.0) is False
+    assert box.put("b", 1.0) is True
+    assert box.put("c", 2.0) is True
+    assert box.take() == ("c", 2.0)
+    assert box.take() is None
+    assert box.skipped == 2
