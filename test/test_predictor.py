@@ -1,0 +1,197 @@
+"""The predictor node in this process with a real (tiny, trained-here) model and real messages.
+
+The node runs in its own rclpy context on a MultiThreadedExecutor in a background thread, exactly
+as ``main()`` and the composition run it; the test talks to it over DDS from the ``ros_node``
+fixture. Grids here are published directly (the mapper + bag replay path is test_predictor_replay).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import OccupancyGrid
+from std_msgs.msg import Header
+
+from proxmap_ros.core.grid import (PROXIMAL_GRID, WIRE_UNKNOWN, GridGeometry, decode_prob, encode_counts,
+                                   prob_to_class)
+from proxmap_ros.nodes.common import StartupError, grid_from_msg, grid_msg
+from proxmap_ros.nodes.predictor import PredictorNode, make_executor
+from conftest import spin_until, wait_for_subscribers
+
+from test_predictor_models import corridor_counts, slow_model, tiny_trained_model
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory):
+    return tiny_trained_model(tmp_path_factory.mktemp("model") / "tiny.pt")
+
+
+@contextlib.contextmanager
+def running_predictor(**parameters):
+    """A PredictorNode spinning on its own MultiThreadedExecutor; torn down afterwards."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = executor = thread = None
+    try:
+        node = PredictorNode(context=context, **parameters)
+        executor = make_executor(context=context)
+        executor.add_node(node)
+        thread = threading.Thread(target=executor.spin, daemon=True)
+        thread.start()
+        yield node
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=5)
+        if thread is not None:
+            thread.join(5)
+        if node is not None:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+class Collector:
+    def __init__(self, ros_node, topic, msg_type=OccupancyGrid):
+        self.msgs = []
+        self.sub = ros_node.create_subscription(msg_type, topic, self.msgs.append, 10)
+
+
+def header(k: int, frame: str = "base_link") -> Header:
+    return Header(stamp=Time(sec=1000 + k // 10, nanosec=(k % 10) * 100_000_000), frame_id=frame)
+
+
+def spin_for(ros_node, until: float) -> None:
+    """Spin (serving callbacks) until a monotonic time: the pacing clock of an input rate."""
+    spin_until(ros_node, lambda: time.monotonic() >= until, timeout=max(0.0, until - time.monotonic()) + 1)
+
+
+def publish_until_received(ros_node, pub, msg, received, count_before, timeout=20.0):
+    pub.publish(msg)
+    return spin_until(ros_node, lambda: len(received.msgs) > count_before, timeout)
+
+
+@pytest.fixture
+def grids(ros_node):
+    """(publisher of proxmap/observed, collector of predicted, collector of free_confidence)."""
+    pub = ros_node.create_publisher(OccupancyGrid, "proxmap/observed", 10)
+    return pub, Collector(ros_node, "proxmap/predicted"), Collector(ros_node, "proxmap/free_confidence")
+
+
+def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, grids, model_path):
+    pub, predicted, confidence = grids
+    with running_predictor(model=str(model_path), device="cpu", threads=1) as node:
+        assert wait_for_subscribers(ros_node, pub)
+        assert spin_until(ros_node, lambda: ros_node.count_publishers("proxmap/predicted") >= 1)
+        sent = []
+        start = time.monotonic()
+        for k in range(10):
+            counts = corridor_counts(np.random.default_rng(k), PROXIMAL_GRID, visible_columns=100)
+            wire = encode_counts(counts)
+            msg = grid_msg(wire, PROXIMAL_GRID, header(k, frame="base_link" if k % 2 else "robot_1/base_link"))
+            sent.append((msg.header, wire))
+            pub.publish(msg)
+            spin_for(ros_node, start + 0.1 * (k + 1))  # the 10 Hz clock
+        assert spin_until(ros_node, lambda: len(predicted.msgs) >= 10 and len(confidence.msgs) >= 10)
+        assert node.mailbox.skipped == 0
+
+    assert len(predicted.msgs) == 10 and len(confidence.msgs) == 10
+    for (head, wire), out, free in zip(sent, predicted.msgs, confidence.msgs):
+        assert out.header == head and free.header == head
+        values, geometry = grid_from_msg(out)
+        assert geometry.matches(PROXIMAL_GRID)
+        sensed = wire != WIRE_UNKNOWN
+        assert np.array_equal(values[sensed], wire[sensed])
+        unknown_in = ~sensed
+        filled = values[unknown_in] != WIRE_UNKNOWN
+        assert filled.mean() > 0.5, "most unknown cells should be filled by the model"
+        conf, _ = grid_from_msg(free)
+        assert np.array_equal(conf[sensed], 100 - wire[sensed])
+        assert conf.min() >= 0 and conf.max() <= 100
+        # a cell the model fills free must be the more-likely-free one on the confidence grid too
+        free_cells = unknown_in & (prob_to_class(decode_prob(values)) == 0)
+        assert free_cells.any() and np.median(conf[free_cells]) > 50
+
+
+def test_a_slow_model_skips_intermediate_grids_and_always_serves_the_newest(ros_node, grids, tmp_path):
+    pub, predicted, _ = grids
+    with running_predictor(model=str(slow_model(tmp_path / "slow.pt")), device="cpu", threads=1,
+                           publish_confidence=False) as node:
+        assert wait_for_subscribers(ros_node, pub)
+        counts = corridor_counts(np.random.default_rng(0), PROXIMAL_GRID, visible_columns=80)
+        sent = 20
+        for k in range(sent):  # 50 Hz, far faster than the slow model
+            pub.publish(grid_msg(encode_counts(counts), PROXIMAL_GRID, header(k)))
+            spin_for(ros_node, time.monotonic() + 0.02)
+        last = header(sent - 1).stamp
+        assert spin_until(ros_node, lambda: predicted.msgs and predicted.msgs[-1].header.stamp == last, 30)
+        assert spin_until(ros_node, lambda: node.diag.input_rate.total == sent, 5)
+        skipped = node.mailbox.skipped
+        assert node.count_publishers("proxmap/free_confidence") == 0
+
+    assert skipped > 0
+    assert len(predicted.msgs) + skipped == sent, "every grid is either predicted or counted as skipped"
+    stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in predicted.msgs]
+    assert stamps == sorted(stamps), "no grid is served after a newer one"
+
+
+def test_grids_of_another_size_are_resampled_to_the_model_and_back(ros_node, grids, model_path):
+    pub, predicted, confidence = grids
+    half = GridGeometry.from_extent(128, PROXIMAL_GRID.extent)
+    with running_predictor(model=str(model_path), device="cpu", threads=1) as node:
+        assert wait_for_subscribers(ros_node, pub)
+        wire = encode_counts(corridor_counts(np.random.default_rng(3), half, visible_columns=50))
+        msg = grid_msg(wire, half, header(0))
+        assert publish_until_received(ros_node, pub, msg, confidence, 0)
+        assert spin_until(ros_node, lambda: len(predicted.msgs) >= 1)
+        assert node.resampled == 1
+
+    values, geometry = grid_from_msg(predicted.msgs[0])
+    assert geometry.matches(half)
+    sensed = wire != WIRE_UNKNOWN
+    assert np.array_equal(values[sensed], wire[sensed])
+    assert (values[~sensed] != WIRE_UNKNOWN).mean() > 0.5
+
+
+def test_rejected_grids_are_counted_on_diagnostics_and_the_node_goes_on(ros_node, grids, model_path):
+    pub, predicted, _ = grids
+    diagnostics = Collector(ros_node, "/diagnostics", DiagnosticArray)
+    half = GridGeometry.from_extent(128, PROXIMAL_GRID.extent)
+    shifted = GridGeometry(size=256, resolution=PROXIMAL_GRID.resolution, origin_x=-2.5, origin_y=-2.5)
+    with running_predictor(model=str(model_path), device="cpu", threads=1, resample_mismatched=False) as node:
+        assert wait_for_subscribers(ros_node, pub)
+        empty = np.zeros((128, 128), dtype=np.int8)
+        pub.publish(grid_msg(encode_counts(empty), half, header(0)))       # other size, no resampling
+        assert spin_until(ros_node, lambda: node.diag.dropped["geometry_mismatch"] == 1)
+        pub.publish(grid_msg(encode_counts(np.zeros((256, 256), np.int8)), shifted, header(1, "odom")))
+        assert spin_until(ros_node, lambda: node.diag.dropped["frame_geometry"] == 1)
+        good = grid_msg(encode_counts(np.zeros((256, 256), np.int8)), PROXIMAL_GRID, header(2, "camera"))
+        assert publish_until_received(ros_node, pub, good, predicted, 0)
+
+        def counted():
+            for array in diagnostics.msgs:
+                kv = {v.key: v.value for v in array.status[0].values} if array.status else {}
+                if (array.status and array.status[0].name == "predictor" and kv.get("dropped.geometry_mismatch") == "1"
+                        and kv.get("dropped.frame_geometry") == "1"):
+                    return kv
+            return None
+        assert spin_until(ros_node, lambda: counted() is not None, 10)
+        kv = counted()
+
+    assert predicted.msgs[0].header.frame_id == "camera"
+    assert len(predicted.msgs) == 1
+    assert kv["model"] == "tiny" and kv["skipped_grids"] == "0" and kv["messages_out"] == "1"
+    for key in ("inference_p50_ms", "inference_p95_ms", "processing_p50_ms", "input_rate_hz", "output_rate_hz"):
+        assert key in kv
+
+
+def test_a_grid_configuration_the_model_cannot_serve_is_refused_at_start(model_path):
+    with pytest.raises(StartupError, match=r"trained on 256x256"):
+        with running_predictor(model=str(model_path), device="cpu", resample_mismatched=False,
+                               parameter_overrides={"grid.size": 128}):
+            pass
