@@ -1,0 +1,193 @@
+"""The speed law on constructed grids and paths (base_link, the paper's grid unless noted)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from proxmap_ros.core import speed_law as law
+from proxmap_ros.core.grid import OCCUPIED_MIN_P, PROXIMAL_GRID, GridGeometry
+
+G = PROXIMAL_GRID
+P = law.SpeedLawParams()  # lookahead 2, width 0.6, min_scale 0.2, stop 0.3, slowdown 1.0
+
+
+def straight(length: float = 4.0, y: float = 0.0, n: int = 81) -> np.ndarray:
+    return np.stack([np.linspace(0.0, length, n), np.full(n, y)], axis=1)
+
+
+def grid(value: int) -> np.ndarray:
+    return np.full(G.shape, value, dtype=np.int8)
+
+
+def put(wire: np.ndarray, x: float, y: float, value: int) -> np.ndarray:
+    i, j, inside = G.world_to_cell(x, y)
+    assert inside
+    wire[i, j] = value
+    return wire
+
+
+def test_all_free_is_full_speed():
+    d = law.evaluate(grid(100), G, straight(), P)
+    assert d.target == 1.0 and d.reason == law.OK
+    assert d.path_length == pytest.approx(P.lookahead)
+
+
+def test_unknown_corridor_is_min_scale():
+    d = law.evaluate(grid(-1), G, straight(), P)
+    assert d.target == pytest.approx(P.min_scale)
+    assert d.reason == law.CONFIDENCE
+    assert math.isinf(d.obstacle_distance)  # unknown is doubtful, not an obstacle
+
+
+def test_occupied_at_stop_distance_stops():
+    wire = put(grid(100), P.stop_distance - G.resolution / 2, 0.0, 0)
+    d = law.evaluate(wire, G, straight(), P)
+    assert d.target == 0.0 and d.reason == law.OBSTACLE
+    assert d.obstacle_distance <= P.stop_distance
+
+
+def test_occupied_just_beyond_stop_distance_only_slows():
+    x = P.stop_distance + 0.1
+    wire = put(grid(100), x, 0.0, 0)
+    d = law.evaluate(wire, G, straight(), P)
+    expected = (d.obstacle_distance - P.stop_distance) / (P.slowdown_distance - P.stop_distance)
+    assert d.target == pytest.approx(expected)
+    assert 0.0 < d.target < P.min_scale  # below min_scale: the robot must be able to stop
+    assert d.reason == law.OBSTACLE
+    assert d.obstacle_distance == pytest.approx(x, abs=G.resolution)
+    # farther away the occupied cell is still no better than an unknown one: min_scale
+    far = law.evaluate(put(grid(100), 0.8, 0.0, 0), G, straight(), P)
+    assert far.target == pytest.approx(P.min_scale)
+
+
+def test_obstacle_slows_more_as_it_gets_closer():
+    targets = []
+    for x in (1.2, 0.9, 0.7, 0.5, 0.35, 0.25):
+        targets.append(law.evaluate(put(grid(100), x, 0.0, 0), G, straight(), P).target)
+    assert all(a >= b for a, b in zip(targets, targets[1:]))
+    assert targets[0] > targets[-2] > targets[-1] == 0.0
+
+
+def test_low_confidence_cell_slows_more_as_it_gets_closer():
+    targets = [law.evaluate(put(grid(100), x, 0.0, 70), G, straight(), P).target
+               for x in (1.95, 1.7, 1.4, 0.9, 0.6)]
+    assert all(a > b for a, b in zip(targets[:3], targets[1:4]))  # fading in between lookahead and slowdown
+    assert targets[3] == targets[4] == pytest.approx(0.70 / P.full_speed_confidence)  # full weight inside
+
+
+def test_monotone_in_confidence():
+    values = list(range(0, 101, 5))
+    targets = [law.evaluate(grid(v), G, straight(), P).target for v in values]
+    assert all(a <= b for a, b in zip(targets, targets[1:]))
+    assert targets[0] == 0.0 and targets[-1] == 1.0
+    # between the occupied threshold and full_speed_confidence the scale is proportional to P(free)
+    for v, t in zip(values, targets):
+        c = v / 100.0
+        if 1.0 - OCCUPIED_MIN_P < c < P.full_speed_confidence:
+            assert t == pytest.approx(max(P.min_scale, c / P.full_speed_confidence))
+
+
+def test_percentile_ignores_a_few_noisy_cells_min_does_not():
+    wire = grid(100)
+    put(wire, 0.8, 0.0, 60)  # one doubtful (not occupied) cell
+    by_min = law.evaluate(wire, G, straight(), P).target
+    by_pct = law.evaluate(wire, G, straight(), law.SpeedLawParams(aggregation="percentile", percentile=5.0)).target
+    assert by_min == pytest.approx(0.6 / P.full_speed_confidence)
+    assert by_pct == 1.0
+
+
+def test_obstacle_min_cells():
+    wire = put(grid(100), 0.2, 0.0, 0)
+    assert law.evaluate(wire, G, straight(), law.SpeedLawParams(obstacle_min_cells=1)).reason == law.OBSTACLE
+    relaxed = law.evaluate(wire, G, straight(), law.SpeedLawParams(obstacle_min_cells=2, min_scale=0.0))
+    assert relaxed.reason != law.OBSTACLE
+
+
+def test_outside_grid_is_unknown():
+    small = GridGeometry.from_extent(size=64, extent=1.0)  # 1 m ahead only; a 2 m lookahead leaves it
+    wire = np.full(small.shape, 100, dtype=np.int8)
+    d = law.evaluate(wire, small, straight(), P)
+    assert d.target == pytest.approx(max(P.min_scale, 0.0 + (1.0 - 0.0) * float(law.fade(1.0, P))))
+    inside_only = law.evaluate(wire, small, straight(), law.SpeedLawParams(lookahead=0.9, slowdown_distance=0.8))
+    assert inside_only.target == 1.0
+    # a path that turns backwards leaves the grid behind the robot: unknown, never free
+    behind = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.3], [-1.0, 0.3]])
+    assert law.evaluate(grid(100), G, behind, P).target == pytest.approx(P.min_scale)
+
+
+def test_corridor_width_matters():
+    wire = grid(100)
+    for x in np.arange(0.0, 3.0, G.resolution):  # a wall of occupied cells 0.4 m to the left
+        put(wire, x, 0.4, 0)
+    narrow = law.evaluate(wire, G, straight(), law.SpeedLawParams(robot_width=0.6))
+    wide = law.evaluate(wire, G, straight(), law.SpeedLawParams(robot_width=1.0))
+    assert narrow.target == 1.0
+    assert wide.target == 0.0 and wide.reason == law.OBSTACLE
+
+
+def test_corridor_follows_the_path_not_the_heading():
+    wire = grid(100)
+    put(wire, 1.5, 0.0, 0)  # straight ahead; the path swerves left around it
+    swerve = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 1.0], [2.5, 1.0]])
+    d = law.evaluate(wire, G, swerve, P)
+    assert d.reason != law.OBSTACLE and math.isinf(d.obstacle_distance)
+    assert law.evaluate(wire, G, straight(), P).obstacle_distance == pytest.approx(1.5, abs=G.resolution)
+
+
+def test_corridor_covers_the_outside_of_a_sharp_bend():
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, -1.0]])  # right turn by 90 degrees
+    c = law.corridor_cells(path, G, law.SpeedLawParams(lookahead=2.0, slowdown_distance=1.0))
+    x, y = G.cell_center(c.i, c.j)
+    # the outer corner region (x > 1, y > 0) within the half width of the bend point
+    outer = (x > 1.0) & (y > 0.0) & (np.hypot(x - 1.0, y) < 0.25)
+    ii, jj = np.meshgrid(np.arange(G.size), np.arange(G.size), indexing="ij")
+    gx, gy = G.cell_center(ii, jj)
+    want = (gx > 1.0) & (gy > 0.0) & (np.hypot(gx - 1.0, gy) < 0.25)
+    assert outer.sum() == want.sum()
+
+
+def test_path_pruned_from_the_nearest_point_and_cut_at_lookahead():
+    path = np.stack([np.linspace(-1.0, 5.0, 121), np.full(121, 0.1)], axis=1)
+    poly = law.prune_path(path, 2.0)
+    assert np.allclose(poly[0], (0.0, 0.0)) and np.allclose(poly[1], (0.0, 0.1))
+    length = np.hypot(*np.diff(poly, axis=0).T).sum()
+    assert length == pytest.approx(2.0)
+    assert law.prune_path(np.zeros((0, 2)), 2.0).shape == (0, 2)
+
+
+def test_empty_path_is_no_path():
+    d = law.evaluate(grid(100), G, np.zeros((0, 2)), P)
+    assert d.reason == law.NO_PATH
+
+
+def test_goal_at_the_robot_checks_the_robot_line_only():
+    d = law.evaluate(grid(100), G, np.array([[0.0, 0.0]]), P)
+    assert d.target == 1.0 and d.cells > 0
+
+
+def test_acceleration_limit():
+    lim = law.ScaleLimiter(law.RateLimits(increase_rate=0.5, decrease_rate=2.0), scale=0.0)
+    ups = [lim.step(1.0, 0.1) for _ in range(25)]
+    assert np.allclose(np.diff([0.0] + ups)[:19], 0.05)  # 0.5 /s at 10 Hz
+    assert ups[-1] == 1.0
+    assert lim.step(0.0, 0.1) == pytest.approx(0.8)  # 2 /s down
+    assert lim.step(0.0, 0.1, immediate=True) == 0.0  # a stop is never delayed
+    assert lim.step(1.0, 0.1, immediate=True) == pytest.approx(0.05)  # 'immediate' never speeds up
+
+
+@pytest.mark.parametrize("kwargs", [dict(stop_distance=1.5), dict(slowdown_distance=3.0),
+                                    dict(aggregation="mean"), dict(min_scale=1.5),
+                                    dict(occupied_confidence=0.95), dict(obstacle_min_cells=0)])
+def test_bad_parameter_combinations_are_refused(kwargs):
+    with pytest.raises(ValueError):
+        law.SpeedLawParams(**kwargs)
+
+
+def test_cells_under_the_robot_behind_the_grid_edge_are_not_unknown():
+    # heading 40 degrees left: the corridor's right edge starts behind x = 0, under the robot itself
+    a = math.radians(40.0)
+    path = np.stack([np.linspace(0.0, 3.0, 61) * math.cos(a), np.linspace(0.0, 3.0, 61) * math.sin(a)], axis=1)
+    assert law.evaluate(grid(100), G, path, P).target == 1.0
