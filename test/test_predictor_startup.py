@@ -1,0 +1,82 @@
+"""The predictor as a real process from its console script: bad model files stop it with one
+line naming the file and the problem (exit 2, no traceback); a good one starts and serves."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from nav_msgs.msg import OccupancyGrid
+
+from conftest import spin_until, wait_for_subscribers
+from proxmap_ros.core.grid import PROXIMAL_GRID, encode_counts
+from proxmap_ros.learning.checkpoint import save_checkpoint
+from proxmap_ros.learning.variants import build_model
+from proxmap_ros.nodes.common import grid_msg
+from std_msgs.msg import Header
+
+
+@pytest.fixture(scope="module")
+def good_model(tmp_path_factory):
+    path = tmp_path_factory.mktemp("models") / "good.pt"
+    return save_checkpoint(path, *build_model("proxmap", width=4, pool=2, name="good"))
+
+
+def assert_one_line_error(start_node, model, *fragments):
+    proc = start_node("predictor", params={"model": str(model), "device": "cpu"})
+    code, output = proc.wait(timeout=60)
+    lines = [line for line in output.splitlines() if line.strip()]
+    assert code == 2, output
+    assert "Traceback" not in output, output
+    errors = [line for line in lines if "error" in line.lower()]
+    assert len(errors) == 1, output
+    for fragment in fragments:
+        assert fragment in errors[0], errors[0]
+    return errors[0]
+
+
+def test_a_missing_model_file_is_one_line(start_node, tmp_path):
+    missing = tmp_path / "nowhere.pt"
+    assert_one_line_error(start_node, missing, str(missing), "does not exist")
+
+
+def test_a_truncated_model_file_is_one_line(start_node, tmp_path, good_model):
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good_model.read_bytes()[: good_model.stat().st_size // 2])
+    assert_one_line_error(start_node, truncated, str(truncated), "not a readable")
+
+
+def test_a_file_that_is_not_a_model_is_one_line(start_node, tmp_path):
+    text = tmp_path / "notes.pt"
+    text.write_text("these are not weights\n")
+    assert_one_line_error(start_node, text, str(text), "not a readable")
+
+
+def test_weights_that_do_not_fit_their_config_are_one_line(start_node, tmp_path, good_model):
+    payload = torch.load(good_model, weights_only=True)
+    config = json.loads(payload["config_json"])
+    config["network"]["width"] = 8  # the stored weights are width 4
+    payload["config_json"] = json.dumps(config)
+    wrong = tmp_path / "wrong_config.pt"
+    torch.save(payload, wrong)
+    assert_one_line_error(start_node, wrong, str(wrong), "do not fit")
+
+
+def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_model):
+    proc = start_node("predictor", params={"model": str(good_model), "device": "cpu", "threads": 1})
+    pub = ros_node.create_publisher(OccupancyGrid, "proxmap/observed", 10)
+    received = []
+    ros_node.create_subscription(OccupancyGrid, "proxmap/predicted", received.append, 10)
+    assert wait_for_subscribers(ros_node, pub, timeout=60), proc.stop()
+    counts = np.zeros(PROXIMAL_GRID.shape, dtype=np.int8)
+    counts[:, :40] = -3
+    msg = grid_msg(encode_counts(counts), PROXIMAL_GRID, Header(frame_id="base_link"))
+    msg.header.stamp.sec = 7
+    assert spin_until(ros_node, lambda: ros_node.count_publishers("proxmap/predicted") >= 1, 30)
+    pub.publish(msg)
+    assert spin_until(ros_node, lambda: len(received) == 1, 30), proc.stop()
+    assert received[0].header.stamp.sec == 7 and received[0].header.frame_id == "base_link"
+    output = proc.stop()
+    assert "Traceback" not in output
