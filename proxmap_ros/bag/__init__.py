@@ -1,1 +1,6 @@
+"""rosbag2 MCAP bags: raw reading/writing (``io``, no rclpy), message (de)serialisation through
+rclpy (``codec``), live replay with recording (``replay``, rclpy), the sample world (``samples``)."""
 
+from .io import BagError, BagMessage, BagReader, BagWriter, TopicInfo
+
+__all__ = ["BagError", "BagMessage", "BagReader", "BagWriter", "TopicInfo"]

@@ -1,0 +1,243 @@
+"""rosbag2 MCAP bags as streams of raw CDR messages.
+
+Messages stay serialised end to end: the reader yields the bytes rosbag2 stored, the replayer
+publishes those bytes unchanged and the recorder writes what it received. Nothing is decoded
+that does not have to be, so a bag replays bit-exactly and no typestore round trip can alter a
+message. Decoding, where a tool needs it, is the caller's choice (``rclpy.serialization`` for
+live types, see ``proxmap_ros.bag.codec``).
+
+This module imports no rclpy, so bags can be inspected and written on machines without ROS.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.typesys import Stores, get_typestore
+
+__all__ = ["BagError", "BagMessage", "TopicInfo", "BagReader", "BagWriter", "has_header",
+           "header_stamp_ns", "normalise_topic", "typestore"]
+
+ROSBAG2_VERSION = 9  # what rosbag2 on Jazzy writes
+
+
+class BagError(Exception):
+    """A bag cannot be read or written: missing, not rosbag2/MCAP, existing output, unknown type."""
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    msgtype: str  # 'sensor_msgs/msg/LaserScan'
+    timestamp_ns: int  # rosbag2 log time (receive time when recorded, header stamp for our samples)
+    data: bytes  # CDR exactly as stored
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+
+
+_TYPESTORE = None
+
+
+def typestore():
+    """The ROS 2 Jazzy typestore, built once (message definitions for MCAP schemas)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def normalise_topic(name: str) -> str:
+    """Bags store absolute names; users type ``scan`` or ``/scan`` interchangeably."""
+    name = name.strip()
+    return name if name.startswith("/") else "/" + name
+
+
+def has_header(msgtype: str) -> bool:
+    """True when the type's first field is a std_msgs/Header, so ``header_stamp_ns`` applies."""
+    fields = typestore().fielddefs.get(msgtype)
+    if not fields or not fields[1]:
+        return False
+    first = fields[1][0][1]
+    return first[1] == "std_msgs/msg/Header"
+
+
+_STAMP = struct.Struct("<iI")
+_STAMP_BE = struct.Struct(">iI")
+
+
+def header_stamp_ns(data: bytes | memoryview) -> int:
+    """Header stamp of a CDR message whose first field is a std_msgs/Header, in nanoseconds.
+
+    The stamp sits right after the 4-byte encapsulation header, so a grid's stamp can be read
+    without deserialising 65 k cells. Only valid for types where ``has_header`` is true.
+    """
+    if len(data) < 12:
+        raise BagError(f"message of {len(data)} bytes is too short to hold a header")
+    little = data[1] & 0x01
+    sec, nanosec = (_STAMP if little else _STAMP_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def _bag_dir(path: Path) -> Path:
+    """A rosbag2 directory; a path to its .mcap or metadata.yaml is accepted for convenience."""
+    if path.is_file() and (path.suffix == ".mcap" or path.name == "metadata.yaml"):
+        return path.parent
+    return path
+
+
+class BagReader:
+    """Context manager over a rosbag2 directory (MCAP or SQLite), yielding raw messages in log order."""
+
+    def __init__(self, path: str | Path):
+        self.path = _bag_dir(Path(path))
+        if not self.path.exists():
+            raise BagError(f"bag '{self.path}' does not exist")
+        if not (self.path / "metadata.yaml").is_file():
+            raise BagError(f"'{self.path}' is not a rosbag2 directory (no metadata.yaml)")
+        self._reader: Reader | None = None
+
+    def open(self) -> "BagReader":
+        try:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        except (ReaderError, OSError, KeyError, ValueError) as err:
+            self._reader = None
+            raise BagError(f"cannot read bag '{self.path}': {err}") from err
+        return self
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    def __enter__(self) -> "BagReader":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def _open(self) -> Reader:
+        if self._reader is None:
+            raise BagError(f"bag '{self.path}' is not open (use 'with BagReader(...)')")
+        return self._reader
+
+    @property
+    def topics(self) -> dict[str, TopicInfo]:
+        out: dict[str, TopicInfo] = {}
+        for name, info in self._open.topics.items():
+            out[name] = TopicInfo(name=name, msgtype=info.msgtype, count=info.msgcount)
+        return out
+
+    @property
+    def message_count(self) -> int:
+        return self._open.message_count
+
+    @property
+    def start_ns(self) -> int:
+        return self._open.start_time
+
+    @property
+    def end_ns(self) -> int:
+        """Log time of the last message (rosbags' ``end_time`` is one past it)."""
+        return self._open.end_time - 1 if self.message_count else self._open.end_time
+
+    @property
+    def duration_s(self) -> float:
+        return max(0, self.end_ns - self.start_ns) / 1e9 if self.message_count else 0.0
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """Messages of ``topics`` (all when None) in log-time order."""
+        reader = self._open
+        if topics is not None:
+            wanted = {normalise_topic(t) for t in topics}
+            missing = wanted - set(reader.topics)
+            if missing:
+                raise BagError(f"bag '{self.path}' has no topic {', '.join(sorted(missing))} "
+                               f"(it has {', '.join(sorted(reader.topics))})")
+            connections = [c for c in reader.connections if c.topic in wanted]
+        else:
+            connections = list(reader.connections)
+        try:
+            for conn, timestamp, data in reader.messages(connections=connections):
+                yield BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
+        except ReaderError as err:
+            raise BagError(f"bag '{self.path}' is damaged: {err}") from err
+
+
+class BagWriter:
+    """Context manager writing a new rosbag2 MCAP directory; never overwrites an existing path.
+
+    Topics are registered with ``add_topic`` (or implicitly by the first ``write``) and need a
+    type the Jazzy typestore knows, or an explicit ``msgdef``, because MCAP stores a schema per
+    topic so that other tools (``mcap``, Foxglove) can decode the messages.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"output '{self.path}' already exists; choose another path or delete it")
+        if not self.path.parent.exists():
+            raise BagError(f"cannot write bag '{self.path}': folder '{self.path.parent}' does not exist")
+        self._writer: Writer | None = None
+        self._connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+
+    def open(self) -> "BagWriter":
+        try:
+            self._writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
+            self._writer.open()
+        except (WriterError, OSError) as err:
+            self._writer = None
+            raise BagError(f"cannot write bag '{self.path}': {err}") from err
+        return self
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def __enter__(self) -> "BagWriter":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def add_topic(self, topic: str, msgtype: str, msgdef: str | None = None) -> None:
+        if self._writer is None:
+            raise BagError(f"bag '{self.path}' is not open (use 'with BagWriter(...)')")
+        topic = normalise_topic(topic)
+        if topic in self._connections:
+            return
+        try:
+            if msgdef is not None:
+                conn = self._writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01="")
+            else:
+                if msgtype not in typestore().fielddefs:
+                    raise BagError(f"type '{msgtype}' of topic '{topic}' is not in the ROS 2 Jazzy typestore; "
+                                   "pass its message definition")
+                conn = self._writer.add_connection(topic, msgtype, typestore=typestore())
+        except WriterError as err:
+            raise BagError(f"cannot add topic '{topic}' to '{self.path}': {err}") from err
+        self._connections[topic] = conn
+        self.counts[topic] = 0
+
+    def write(self, topic: str, msgtype: str, timestamp_ns: int, data: bytes | memoryview) -> None:
+        topic = normalise_topic(topic)
+        if topic not in self._connections:
+            self.add_topic(topic, msgtype)
+        assert self._writer is not None
+        self._writer.write(self._connections[topic], int(timestamp_ns), bytes(data))
+        self.counts[topic] += 1
+
+    def write_message(self, message: BagMessage) -> None:
+        self.write(message.topic, message.msgtype, message.timestamp_ns, message.data)

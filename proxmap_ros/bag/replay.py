@@ -1,0 +1,383 @@
+"""Replay a bag into the live ROS graph and record what the graph answers.
+
+The replayer publishes each stored message's CDR bytes unchanged (so header stamps and frames
+are exactly the bag's) and records the chosen output topics raw into a new MCAP bag, stamped
+with their receive time as ``ros2 bag record`` does.
+
+Timing
+    ``rate > 0`` keeps the bag's spacing scaled by ``rate`` (1.0 = original timing; a late
+    publish is not made up by skipping). ``rate == 0`` is lock-step: each *pace* input (the bag's
+    sensor topic) is published only once the chain answered the previous one on the *pace*
+    output, i.e. as fast as the subscribers keep up and with nothing lost to queue overflow. A
+    pace input that gets no answer within ``pace_timeout_s`` is counted and the replay goes on.
+
+Start and end
+    Publishing starts once the expected subscribers are matched and every recorded topic has a
+    matched publisher, with a deadline (a missing node is an error naming the topic, not a hang).
+    The replay ends when the input is exhausted and the outputs have settled: every expected
+    output arrived, or the outputs were quiet for ``settle_s``, at the latest ``settle_timeout_s``
+    after the last input.
+
+Clock
+    No ``/clock`` is published by default: the nodes of this package work on header stamps, which
+    replay unchanged, and need no simulated time. With ``clock=True`` the bag's log time is
+    published on ``/clock`` before each message, so nodes started with ``use_sim_time:=true`` see
+    bag time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, Mapping, Sequence
+
+from .codec import message_class
+from .io import BagError, BagMessage, BagReader, BagWriter, has_header, header_stamp_ns, normalise_topic
+
+__all__ = ["ReplayError", "ReplayOptions", "ReplayResult", "BagReplayer", "replay_bag", "spinning",
+           "parse_remaps", "SENSOR_TYPES"]
+
+#: Types that drive a perception chain; the first such topic of a bag paces a lock-step replay.
+SENSOR_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image", "sensor_msgs/msg/PointCloud2",
+                "sensor_msgs/msg/CompressedImage")
+
+
+class ReplayError(BagError):
+    """The live graph did not come up (no subscriber / publisher matched before the deadline)."""
+
+
+@dataclass
+class ReplayOptions:
+    rate: float = 1.0  # >0: time scale of the bag's spacing; 0: lock-step, as fast as the chain answers
+    play_topics: Sequence[str] | None = None  # bag topics to publish (None: all)
+    remap: Mapping[str, str] = field(default_factory=dict)  # bag topic -> live topic
+    record: Sequence[str] = ()  # live topics to record
+    pace_input: str | None = None  # bag topic that paces lock-step (None: first sensor topic)
+    pace_output: str | None = None  # live topic answering each pace input (None: first recorded)
+    pace_window: int = 1  # pace inputs allowed in flight in lock-step
+    pace_timeout_s: float = 2.0  # lock-step wait for an answer before moving on
+    wait_subscribers: Mapping[str, int] | None = None  # live topic -> matched subscribers needed
+    discovery_timeout_s: float = 20.0
+    settle_s: float = 1.0
+    settle_timeout_s: float = 10.0
+    clock: bool = False  # publish the bag's log time on /clock
+    publish_depth: int = 10
+
+
+@dataclass
+class ReplayResult:
+    published: dict[str, int]  # live topic -> messages published
+    recorded: dict[str, int]  # live topic -> messages recorded
+    pace_input: str | None  # live name
+    pace_output: str | None
+    pace_timeouts: int
+    latencies_s: dict[str, list[float]]  # recorded topic -> publish(pace input) -> receive, by stamp
+    wall_s: float
+    settled: str  # why the replay ended
+    out: Path | None
+
+    def expected_missing(self) -> int:
+        if not self.pace_input or not self.pace_output:
+            return 0
+        return max(0, self.published.get(self.pace_input, 0) - self.recorded.get(self.pace_output, 0))
+
+
+def parse_remaps(items: Sequence[str]) -> dict[str, str]:
+    """['a:=b', ...] -> {'/a': '/b'}; the ROS remap syntax users already know."""
+    out: dict[str, str] = {}
+    for item in items:
+        if ":=" not in item:
+            raise BagError(f"remap '{item}' is not of the form from:=to")
+        a, b = item.split(":=", 1)
+        if not a.strip() or not b.strip():
+            raise BagError(f"remap '{item}' has an empty side")
+        out[normalise_topic(a)] = normalise_topic(b)
+    return out
+
+
+@contextlib.contextmanager
+def spinning(executor) -> Iterator[None]:
+    """Spin ``executor`` in a background thread for the duration of the block."""
+    thread = threading.Thread(target=executor.spin, name="proxmap-spin", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        thread.join(timeout=5.0)
+
+
+class BagReplayer:
+    """Publishes a bag through ``node`` and records the answers; ``run()`` blocks until settled.
+
+    The node must be spun by an executor in another thread while ``run()`` runs (see
+    ``spinning`` and ``replay_bag``); callbacks only append to buffers under a lock.
+    """
+
+    def __init__(self, node, bag: str | Path, out: str | Path | None, options: ReplayOptions | None = None):
+        self.node = node
+        self.options = options or ReplayOptions()
+        if self.options.rate < 0:
+            raise BagError(f"rate must be >= 0 (0 = lock-step), got {self.options.rate}")
+        self.bag = Path(bag)
+        self.out = Path(out) if out is not None else None
+        if self.out is not None and self.out.exists():
+            raise BagError(f"output '{self.out}' already exists; choose another path or delete it")
+        self.remap = {normalise_topic(k): normalise_topic(v) for k, v in self.options.remap.items()}
+        with BagReader(self.bag) as reader:
+            self.bag_topics = reader.topics
+            self.total = reader.message_count
+        play = self.options.play_topics
+        if play is None:
+            self.play = sorted(self.bag_topics)
+        else:
+            self.play = [normalise_topic(t) for t in play]
+            missing = [t for t in self.play if t not in self.bag_topics]
+            if missing:
+                raise BagError(f"bag '{self.bag}' has no topic {', '.join(missing)} "
+                               f"(it has {', '.join(sorted(self.bag_topics))})")
+        self.total = sum(self.bag_topics[t].count for t in self.play)
+        self.record = [normalise_topic(t) for t in self.options.record]
+        self.pace_input = self._choose_pace_input()
+        self.pace_output = (normalise_topic(self.options.pace_output) if self.options.pace_output
+                            else next((t for t in self.record if t != "/diagnostics"), None))
+        if self.pace_output is not None and self.pace_output not in self.record:
+            self.record.append(self.pace_output)
+        self._lock = threading.Condition()
+        self._received: dict[str, int] = {t: 0 for t in self.record}
+        self._last_receive = time.monotonic()
+        self._receive_stamps: dict[str, list[tuple[int, float]]] = {t: [] for t in self.record}
+        self._publish_times: dict[int, float] = {}
+        self._writer: BagWriter | None = None
+        self._publishers: dict[str, object] = {}
+        self._subscriptions: dict[str, object] = {}
+        self._clock_pub = None
+
+    # --- set-up ----------------------------------------------------------------------------
+
+    def live(self, bag_topic: str) -> str:
+        return self.remap.get(bag_topic, bag_topic)
+
+    def _choose_pace_input(self) -> str | None:
+        if self.options.pace_input:
+            topic = normalise_topic(self.options.pace_input)
+            if topic not in self.play:
+                raise BagError(f"pace input '{topic}' is not among the replayed topics")
+            return topic
+        for msgtype in SENSOR_TYPES:
+            for t in self.play:
+                if self.bag_topics[t].msgtype == msgtype:
+                    return t
+        return None
+
+    def _create_publishers(self) -> None:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        # reliable + volatile matches every subscriber QoS (best-effort subscribers accept it too)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.options.publish_depth,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        for topic in self.play:
+            live = self.live(topic)
+            if live in self._publishers:
+                continue
+            self._publishers[live] = self.node.create_publisher(
+                message_class(self.bag_topics[topic].msgtype), live, qos)
+        if self.options.clock:
+            from rosgraph_msgs.msg import Clock
+            self._clock_pub = self.node.create_publisher(Clock, "/clock", 10)
+
+    def _discover_types(self, deadline: float) -> dict[str, str]:
+        """Types of the recorded topics, from the graph (their publishers must exist)."""
+        types: dict[str, str] = {}
+        while True:
+            graph = dict(self.node.get_topic_names_and_types())
+            for t in self.record:
+                if t not in types and graph.get(t):
+                    types[t] = graph[t][0]
+            if len(types) == len(self.record):
+                return types
+            if time.monotonic() > deadline:
+                missing = [t for t in self.record if t not in types]
+                raise ReplayError(f"no publisher of {', '.join(missing)} appeared within "
+                                  f"{self.options.discovery_timeout_s:g} s; is the node running and "
+                                  "are its topics remapped as expected?")
+            time.sleep(0.05)  # graph polling interval (the graph has no wait-for-topic call)
+
+    def _record_qos(self, topic: str):
+        """Reliable unless a publisher of the topic is best effort (then reliable would not match)."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        infos = self.node.get_publishers_info_by_topic(topic)
+        best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+
+    def _create_subscriptions(self, types: dict[str, str]) -> None:
+        for topic in self.record:
+            msgtype = types[topic]
+            stamped = has_header(msgtype)
+            self._subscriptions[topic] = self.node.create_subscription(
+                message_class(msgtype), topic, self._make_callback(topic, msgtype, stamped),
+                self._record_qos(topic), raw=True)
+
+    def _make_callback(self, topic: str, msgtype: str, stamped: bool) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            now_wall = time.monotonic()
+            receive_ns = time.time_ns()
+            with self._lock:
+                if self._writer is not None:
+                    self._writer.write(topic, msgtype, receive_ns, data)
+                self._received[topic] += 1
+                if topic != "/diagnostics":
+                    self._last_receive = now_wall
+                if stamped:
+                    self._receive_stamps[topic].append((header_stamp_ns(data), now_wall))
+                self._lock.notify_all()
+        return on_message
+
+    def _wait_matched(self, deadline: float) -> None:
+        wanted = dict(self.options.wait_subscribers or {})
+        if self.options.wait_subscribers is None and self.pace_input is not None:
+            wanted = {self.live(self.pace_input): 1}
+        wanted = {normalise_topic(k): v for k, v in wanted.items()}
+        unknown = [t for t in wanted if t not in self._publishers]
+        if unknown:
+            raise BagError(f"cannot wait for subscribers of {', '.join(unknown)}: not a replayed topic")
+        while True:
+            short = [f"{t} ({self._publishers[t].get_subscription_count()}/{n} subscribers)"
+                     for t, n in wanted.items() if self._publishers[t].get_subscription_count() < n]
+            short += [f"{t} (no publisher matched)" for t, s in self._subscriptions.items()
+                      if s.get_publisher_count() < 1]
+            if not short:
+                return
+            if time.monotonic() > deadline:
+                raise ReplayError(f"not matched within {self.options.discovery_timeout_s:g} s: {'; '.join(short)}"
+                                  " (is the node running? a QoS mismatch also prevents matching)")
+            time.sleep(0.02)  # matching happens in the middleware; rclpy offers no event to wait on
+
+    # --- running ---------------------------------------------------------------------------
+
+    def run(self, progress: Callable[[int], None] | None = None) -> ReplayResult:
+        """Publish everything, then wait for the outputs to settle; returns what happened."""
+        start = time.monotonic()
+        deadline = start + self.options.discovery_timeout_s
+        self._create_publishers()
+        types = self._discover_types(deadline) if self.record else {}
+        self._create_subscriptions(types)
+        self._wait_matched(deadline)
+        with contextlib.ExitStack() as stack:
+            if self.out is not None:
+                self._writer = stack.enter_context(BagWriter(self.out))
+                for topic in self.record:
+                    self._writer.add_topic(topic, types[topic])
+            published, timeouts = self._publish_all(progress)
+            settled = self._settle(published)
+            with self._lock:
+                writer, self._writer = self._writer, None  # late callbacks must not touch a closed bag
+        for sub in self._subscriptions.values():
+            self.node.destroy_subscription(sub)
+        self._subscriptions.clear()
+        with self._lock:
+            recorded = dict(self._received)
+            latencies = self._latencies()
+        return ReplayResult(published=published, recorded=recorded,
+                            pace_input=self.live(self.pace_input) if self.pace_input else None,
+                            pace_output=self.pace_output, pace_timeouts=timeouts, latencies_s=latencies,
+                            wall_s=time.monotonic() - start, settled=settled, out=self.out)
+
+    def _publish_all(self, progress) -> tuple[dict[str, int], int]:
+        opts = self.options
+        published = {self.live(t): 0 for t in self.play}
+        lock_step = opts.rate == 0 and self.pace_input is not None and self.pace_output is not None
+        pace_stamped = self.pace_input is not None and has_header(self.bag_topics[self.pace_input].msgtype)
+        timeouts = 0
+        lost = 0
+        first_ns = None
+        t0 = time.monotonic()
+        with BagReader(self.bag) as reader:
+            for msg in reader.messages(self.play):
+                if first_ns is None:
+                    first_ns = msg.timestamp_ns
+                is_pace = msg.topic == self.pace_input
+                if opts.rate > 0:
+                    target = t0 + (msg.timestamp_ns - first_ns) / 1e9 / opts.rate
+                    delay = target - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)  # the bag's own spacing, not a wait for the graph
+                elif lock_step and is_pace:
+                    sent = published[self.live(msg.topic)]
+                    if not self._wait_answers(sent - lost - opts.pace_window + 1, opts.pace_timeout_s):
+                        timeouts += 1
+                        lost += 1
+                self._publish(msg, is_pace and pace_stamped)
+                published[self.live(msg.topic)] += 1
+                if progress is not None:
+                    progress(1)
+        return published, timeouts
+
+    def _publish(self, msg: BagMessage, remember_stamp: bool) -> None:
+        if self._clock_pub is not None:
+            from rosgraph_msgs.msg import Clock
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = divmod(msg.timestamp_ns, 1_000_000_000)
+            self._clock_pub.publish(clock)
+        if remember_stamp:
+            with self._lock:
+                self._publish_times[header_stamp_ns(msg.data)] = time.monotonic()
+        self._publishers[self.live(msg.topic)].publish(msg.data)
+
+    def _wait_answers(self, needed: int, timeout: float) -> bool:
+        """Block until the pace output has ``needed`` messages (condition wait, with deadline)."""
+        if needed <= 0:
+            return True
+        with self._lock:
+            return self._lock.wait_for(lambda: self._received[self.pace_output] >= needed, timeout)
+
+    def _settle(self, published: dict[str, int]) -> str:
+        opts = self.options
+        deadline = time.monotonic() + opts.settle_timeout_s
+        expected = published.get(self.live(self.pace_input), 0) if self.pace_input else 0
+        with self._lock:
+            self._last_receive = max(self._last_receive, time.monotonic())
+            while True:
+                now = time.monotonic()
+                if self.pace_output is not None and self._received[self.pace_output] >= expected:
+                    return "every expected output arrived"
+                if now - self._last_receive >= opts.settle_s:
+                    return f"outputs quiet for {opts.settle_s:g} s"
+                if now >= deadline:
+                    return f"settle deadline of {opts.settle_timeout_s:g} s"
+                self._lock.wait(timeout=min(deadline, self._last_receive + opts.settle_s) - now)
+
+    def _latencies(self) -> dict[str, list[float]]:
+        out: dict[str, list[float]] = {}
+        for topic, stamps in self._receive_stamps.items():
+            lat = [received - self._publish_times[stamp] for stamp, received in stamps
+                   if stamp in self._publish_times]
+            if lat:
+                out[topic] = lat
+        return out
+
+
+def replay_bag(bag: str | Path, out: str | Path | None, options: ReplayOptions | None = None, *,
+               nodes: Sequence = (), context=None, progress=None) -> ReplayResult:
+    """Replay with a node of our own; ``nodes`` (e.g. a composed chain) share its executor.
+
+    ``rclpy`` must be initialised for ``context`` (the default context when None).
+    """
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+
+    node = Node("proxmap_replay", context=context)
+    try:
+        replayer = BagReplayer(node, bag, out, options)
+        executor = MultiThreadedExecutor(num_threads=max(2, len(nodes) + 1), context=context)
+        executor.add_node(node)
+        for n in nodes:
+            executor.add_node(n)
+        with spinning(executor):
+            return replayer.run(progress)
+    finally:
+        node.destroy_node()
