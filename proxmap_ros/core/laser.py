@@ -21,6 +21,11 @@ Two ways to turn free space into cells (``LaserModel.mode``):
   area per scan, however many beams or wedges cover it, so a scan's free evidence does not depend on
   the beam density; hits still add +1 per beam.
 
+In both modes a cell that any beam of the scan hits gets only its hits, no free evidence from
+the same scan: a cell on a wall also holds a sliver of space in front of the surface, and beams
+at a slant cross that sliver on their way to the next cell of the wall. Counting those passes
+would cancel the hits and leave unknown holes in walls.
+
 Polygon is the default because the network is trained on camera-like maps whose free space is a
 solid area (the paper's Fig. 1 visibility polygon); beam-mode moire at range would show it
 "unknown" holes that the model would then learn to inpaint for no reason, and a planner would see
@@ -189,7 +194,7 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
     hits = np.bincount(hi[inside] * geo.size + hj[inside], minlength=n_cells)
 
     if model.mode == "beams":
-        total = hits - np.bincount(free_cells, minlength=n_cells)
+        total = np.where(hits > 0, hits, -np.bincount(free_cells, minlength=n_cells))
     else:
         free = np.zeros(n_cells, dtype=bool)
         free[free_cells] = True
@@ -197,5 +202,5 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
         limit = np.where(close, np.minimum(length[:-1], length[1:]), np.float32(-np.inf)).astype(np.float32)
         wedge_free = tables.fan_far < limit[tables.fan_wedge]
         free[tables.fan_cells[wedge_free]] = True
-        total = hits - free
+        total = np.where(hits > 0, hits, -free.astype(np.int64))
     return clip_counts(total.reshape(geo.shape))

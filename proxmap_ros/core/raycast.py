@@ -80,6 +80,8 @@ def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
     _clip_to_box(v0, dv, size, t_lo, t_hi)
     # a zero-length segment inside the grid still occupies its cell
     enters = (t_lo < t_hi) | ((t_lo == t_hi) & (du == 0.0) & (dv == 0.0))
+    t_lo[~enters] = 0.0  # keeps the arithmetic below finite; these segments get no cells
+    t_hi[~enters] = 0.0
 
     last = size - 1
     cu = np.clip(np.floor(u0 + t_lo * du), 0, last).astype(np.int64)
