@@ -1,0 +1,245 @@
+"""speed_governor as a running process, fed real messages by the test node.
+
+The test publishes cmd_vel_in, the plan, free-confidence grids and odometry itself, at rates like a
+robot's, and checks the output stream against ``core.speed_law`` computed here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float32, Header
+
+from conftest import spin_until, wait_for_publishers, wait_for_subscribers
+from proxmap_ros.core import speed_law as law
+from proxmap_ros.core.grid import PROXIMAL_GRID as G
+from proxmap_ros.core.transforms import quaternion_from_yaw, se2_apply
+from proxmap_ros.nodes.common import grid_msg
+
+FAST = {"max_scale_increase_rate": 1000.0, "max_scale_decrease_rate": 1000.0,
+        "grid_timeout": 0.6, "odom_timeout": 0.6, "cmd_vel_timeout": 0.4}
+CMD = (0.5, 0.4)  # linear.x, angular.z fed in
+
+
+class Rig:
+    """The test's side of the node: publishers of its inputs, a record of its outputs."""
+
+    def __init__(self, node, stamped: bool = False):
+        self.node = node
+        self.stamped = stamped
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.cmd_type = TwistStamped if stamped else Twist
+        self.cmd_pub = node.create_publisher(self.cmd_type, "cmd_vel_in", reliable)
+        self.plan_pub = node.create_publisher(Path, "plan", reliable)
+        self.grid_pub = node.create_publisher(OccupancyGrid, "proxmap/free_confidence", reliable)
+        self.odom_pub = node.create_publisher(Odometry, "odom", reliable)
+        self.out: list = []
+        self.scales: list[float] = []
+        self.diagnostics: list[dict[str, str]] = []
+        node.create_subscription(self.cmd_type, "cmd_vel", self.out.append, reliable)
+        node.create_subscription(Float32, "proxmap/speed_scale", lambda m: self.scales.append(m.data), reliable)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.wire: np.ndarray | None = None
+        self.plan: tuple[str, np.ndarray] | None = None
+        self.odom_pose: tuple[float, float, float] | None = None
+        self.cmd: tuple[float, float] | None = CMD
+        self.frame = "base_link"
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for s in msg.status:
+            if s.name == "speed_governor":
+                self.diagnostics.append({kv.key: kv.value for kv in s.values})
+
+    def wait_ready(self) -> None:
+        assert wait_for_subscribers(self.node, self.cmd_pub, timeout=30.0), "speed_governor did not subscribe"
+        for pub in (self.plan_pub, self.grid_pub, self.odom_pub):
+            assert wait_for_subscribers(self.node, pub, timeout=10.0)
+        assert wait_for_publishers(self.node, "cmd_vel", timeout=10.0)
+
+    def header(self, frame: str) -> Header:
+        return Header(stamp=self.node.get_clock().now().to_msg(), frame_id=frame)
+
+    def feed(self) -> None:
+        """One round of inputs (the test calls it at about 20 Hz while spinning)."""
+        if self.odom_pose is not None:
+            odom = Odometry(header=self.header("odom"), child_frame_id="base_link")
+            x, y, yaw = self.odom_pose
+            odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
+            q = quaternion_from_yaw(yaw)
+            o = odom.pose.pose.orientation
+            o.x, o.y, o.z, o.w = q
+            self.odom_pub.publish(odom)
+        if self.wire is not None:
+            self.grid_pub.publish(grid_msg(self.wire, G, self.header("base_link")))
+        if self.plan is not None:
+            frame, xy = self.plan
+            path = Path(header=self.header(frame))
+            for x, y in xy:
+                p = PoseStamped(header=path.header)
+                p.pose.position.x, p.pose.position.y = float(x), float(y)
+                p.pose.orientation.w = 1.0
+                path.poses.append(p)
+            self.plan_pub.publish(path)
+        if self.cmd is not None:
+            self.publish_cmd(*self.cmd)
+
+    def publish_cmd(self, vx: float, wz: float) -> None:
+        msg = self.cmd_type()
+        t = msg
+        if self.stamped:
+            msg.header = self.header(self.frame)
+            t = msg.twist
+        t.linear.x, t.angular.z = vx, wz
+        self.cmd_pub.publish(msg)
+
+    def run_until(self, predicate, timeout: float = 10.0) -> bool:
+        """Feed at 20 Hz and spin until ``predicate()``; a deadline, never a blind sleep."""
+        state = {"n": 0}
+
+        def step():
+            state["n"] += 1
+            self.feed()
+            return predicate()
+        return spin_until(self.node, step, timeout=timeout, step=0.05)
+
+    def last(self) -> tuple[float, float]:
+        m = self.out[-1]
+        t = m.twist if self.stamped else m
+        return t.linear.x, t.angular.z
+
+
+def straight(length: float = 4.0) -> np.ndarray:
+    return np.stack([np.linspace(0.0, length, 81), np.zeros(81)], axis=1)
+
+
+def uniform(value: int) -> np.ndarray:
+    return np.full(G.shape, value, dtype=np.int8)
+
+
+def settled_at(rig: Rig, vx: float, wz: float, tol: float = 1e-4):
+    return lambda: len(rig.out) > 3 and abs(rig.last()[0] - vx) < tol and abs(rig.last()[1] - wz) < tol
+
+
+def test_twist_scaled_as_the_law_says(start_node, ros_node):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(70), ("base_link", straight())
+    expected = law.evaluate(rig.wire, G, straight(), law.SpeedLawParams()).target
+    assert 0.2 < expected < 1.0  # proportional range, not a clamp
+    assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1] * expected)), rig.out[-3:]
+    assert rig.run_until(lambda: abs(rig.scales[-1] - expected) < 1e-6)
+    # an obstacle appears inside the stop distance: stop at once
+    wire = uniform(100)
+    i, j, _ = G.world_to_cell(0.2, 0.0)
+    wire[i, j] = 0
+    rig.wire = wire
+    assert rig.run_until(settled_at(rig, 0.0, 0.0))
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.OBSTACLE)
+
+
+def test_twist_stamped_keeps_header_and_optionally_the_turn_rate(start_node, ros_node):
+    start_node("speed_governor", params={**FAST, "cmd_vel_type": "twist_stamped", "scale_angular": False})
+    rig = Rig(ros_node, stamped=True)
+    rig.frame = "base_footprint"
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(50), ("base_link", straight())
+    expected = law.evaluate(rig.wire, G, straight(), law.SpeedLawParams()).target
+    assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1])), rig.out[-3:]
+    assert rig.out[-1].header.frame_id == "base_footprint"
+    assert rig.out[-1].header.stamp.sec > 0
+
+
+def test_stale_grid_stops_until_fresh(start_node, ros_node):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    fresh = rig.wire
+    rig.wire = None  # the predictor dies; cmd_vel keeps coming
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+    assert rig.run_until(lambda: rig.scales[-1] == 0.0)
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.STALE)
+    rig.wire = fresh
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)
+
+
+def test_path_in_odom_frame_is_transformed_with_odometry(start_node, ros_node):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    # free only in a 1 m wide lane straight ahead of the robot; occupied everywhere else
+    wire = uniform(0)
+    x, y = G.cell_centers()
+    wire[np.abs(y) < 0.5] = 100
+    rig.wire = wire
+    pose = (2.0, 1.0, math.radians(90.0))  # the robot in odom, facing +y
+    rig.odom_pose = pose
+    ahead = se2_apply(pose, straight())  # the lane ahead, written in odom coordinates
+    rig.plan = ("odom", ahead)
+    assert law.evaluate(wire, G, ahead, law.SpeedLawParams()).target <= 0.2  # used raw: crawl at most
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1])), rig.out[-3:]
+    rig.odom_pose = None  # odometry stops: the plan cannot be related any more
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+
+
+def test_unrelatable_plan_frame_falls_back(start_node, ros_node):
+    proc = start_node("speed_governor", params={**FAST, "fallback_scale": 0.1})
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("map", straight())
+    rig.odom_pose = (0.0, 0.0, 0.0)
+    assert rig.run_until(settled_at(rig, 0.1 * CMD[0], 0.1 * CMD[1]))
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM)
+    out = proc.stop()
+    assert "cannot relate plan frame 'map'" in out
+    assert out.count("cannot relate plan frame") <= 2  # throttled
+
+
+def test_no_plan_passes_at_min_scale(start_node, ros_node):
+    start_node("speed_governor", params={**FAST, "min_scale": 0.3})
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire = uniform(100)
+    assert rig.run_until(settled_at(rig, 0.3 * CMD[0], 0.3 * CMD[1]))
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_PATH)
+
+
+def test_nonfinite_command_is_zeroed_and_counted(start_node, ros_node):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.cmd = (math.nan, 0.4)
+    assert rig.run_until(settled_at(rig, 0.0, 0.0))
+    rig.cmd = (0.5, math.inf)
+    n = len(rig.out)
+    assert rig.run_until(lambda: len(rig.out) > n + 3)
+    assert all((m.linear.x, m.angular.z) == (0.0, 0.0) for m in rig.out[n:])
+
+    def counted():
+        return rig.diagnostics and int(rig.diagnostics[-1].get("dropped.nonfinite_cmd_vel", "0")) >= 5
+    assert rig.run_until(counted)
+    assert {"scale", "reason", "age.free_confidence_s", "age.plan_s", "age.odom_s"} <= set(rig.diagnostics[-1])
+
+
+def test_input_stop_sends_one_zero_and_no_stale_command(start_node, ros_node):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.cmd = None  # the controller stops sending; grid and plan keep coming
+    assert rig.run_until(lambda: rig.last() == (0.0, 0.0), timeout=5.0)
+    n = len(rig.out)
+    assert (rig.out[-2].linear.x, rig.out[-2].angular.z) == CMD  # exactly one zero after the stream
+    rig.run_until(lambda: False, timeout=1.5)  # watch for more output, 3x the timeout
+    assert len(rig.out) == n
