@@ -1,0 +1,139 @@
+"""speed_governor fed by a replayed bag: cmd_vel + plan (in odom) + grids + odometry, 3 s.
+
+The bag is built here from real messages: the robot drives up a free lane in the odometry frame,
+the predictor's grids stop after 1.5 s. The recorded cmd_vel stream must be the input scaled as
+``core.speed_law`` says while the grid is fresh, and zero once it is stale.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry, Path
+from std_msgs.msg import Header
+
+from proxmap_ros.bag.codec import deserialize, serialize
+from proxmap_ros.bag.io import BagReader, BagWriter
+from proxmap_ros.bag.replay import ReplayOptions, replay_bag
+from proxmap_ros.core import speed_law as law
+from proxmap_ros.core.grid import PROXIMAL_GRID as G
+from proxmap_ros.core.transforms import quaternion_from_yaw, se2_apply, se2_inverse_apply
+from proxmap_ros.nodes.common import grid_msg
+
+PARAMS = {"max_scale_increase_rate": 1000.0, "max_scale_decrease_rate": 1000.0, "grid_timeout": 0.6,
+          "odom_timeout": 0.6, "cmd_vel_timeout": 0.4}
+CMD = (0.5, 0.2)
+GRID_UNTIL = 1.5  # s of bag time with grids
+CMD_FROM, END = 0.3, 3.0
+SPEED = 0.5  # m/s of the robot up the lane (odom +y)
+
+
+def robot_pose(t: float) -> tuple[float, float, float]:
+    return (2.0, 1.0 + SPEED * t, math.radians(90.0))
+
+
+def lane_wire() -> np.ndarray:
+    """P(free) 0.7 in a 1 m lane straight ahead (base_link), occupied elsewhere."""
+    wire = np.zeros(G.shape, dtype=np.int8)
+    _, y = G.cell_centers()
+    wire[np.abs(y) < 0.5] = 70
+    return wire
+
+
+def plan_xy() -> np.ndarray:
+    """The lane in odom coordinates, from the robot's start onwards."""
+    ahead = np.stack([np.linspace(0.0, 6.0, 121), np.zeros(121)], axis=1)
+    return se2_apply(robot_pose(0.0), ahead)
+
+
+def stamp(header: Header, t_ns: int) -> None:
+    header.stamp.sec, header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+
+
+def make_bag(path, stamped: bool) -> int:
+    base = time.time_ns()
+    cmd_type = "geometry_msgs/msg/TwistStamped" if stamped else "geometry_msgs/msg/Twist"
+    wire = lane_wire()
+    with BagWriter(path) as bag:
+        for k in range(int(END * 100)):  # a 100 Hz tick; each stream at its own rate
+            t = k / 100.0
+            t_ns = base + k * 10_000_000
+            if k % 5 == 0:  # odom 20 Hz
+                odom = Odometry(child_frame_id="base_link")
+                odom.header.frame_id = "odom"
+                stamp(odom.header, t_ns)
+                x, y, yaw = robot_pose(t)
+                odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
+                o = odom.pose.pose.orientation
+                o.x, o.y, o.z, o.w = quaternion_from_yaw(yaw)
+                bag.write("/odom", "nav_msgs/msg/Odometry", t_ns, serialize(odom))
+            if k % 100 == 0:  # plan 1 Hz
+                msg = Path()
+                msg.header.frame_id = "odom"
+                stamp(msg.header, t_ns)
+                for x, y in plan_xy():
+                    p = PoseStamped(header=msg.header)
+                    p.pose.position.x, p.pose.position.y, p.pose.orientation.w = float(x), float(y), 1.0
+                    msg.poses.append(p)
+                bag.write("/plan", "nav_msgs/msg/Path", t_ns, serialize(msg))
+            if k % 10 == 0 and t < GRID_UNTIL:  # grids 10 Hz, then the predictor stops
+                header = Header(frame_id="base_link")
+                stamp(header, t_ns)
+                bag.write("/proxmap/free_confidence", "nav_msgs/msg/OccupancyGrid", t_ns,
+                          serialize(grid_msg(wire, G, header)))
+            if k % 5 == 2 and t >= CMD_FROM:  # cmd_vel 20 Hz
+                msg = TwistStamped() if stamped else Twist()
+                tw = msg
+                if stamped:
+                    msg.header.frame_id = "base_link"
+                    stamp(msg.header, t_ns)
+                    tw = msg.twist
+                tw.linear.x, tw.angular.z = CMD
+                bag.write("/cmd_vel_in", cmd_type, t_ns, serialize(msg))
+    return base
+
+
+@pytest.mark.parametrize("stamped", [False, True], ids=["Twist", "TwistStamped"])
+def test_replayed_bag_is_scaled_then_stopped(start_node, ros_node, tmp_path, stamped):
+    make_bag(tmp_path / "in", stamped)
+    start_node("speed_governor", params={**PARAMS, "cmd_vel_type": "twist_stamped" if stamped else "twist"})
+    inputs = []
+    with BagReader(tmp_path / "in") as reader:
+        first = reader.start_ns
+        inputs = [(m.timestamp_ns - first) / 1e9 for m in reader.messages(["/cmd_vel_in"])]
+    options = ReplayOptions(rate=1.0, record=["/cmd_vel", "/proxmap/speed_scale"],
+                            pace_input="/cmd_vel_in", pace_output="/cmd_vel",  # settle on every answer
+                            wait_subscribers={t: 1 for t in ("/cmd_vel_in", "/plan", "/proxmap/free_confidence",
+                                                             "/odom")},
+                            discovery_timeout_s=30.0, settle_s=0.5)
+    result = replay_bag(tmp_path / "in", tmp_path / "out", options, context=ros_node.context)
+    assert result.published["/cmd_vel_in"] == len(inputs)
+
+    cmd_type = "geometry_msgs/msg/TwistStamped" if stamped else "geometry_msgs/msg/Twist"
+    with BagReader(tmp_path / "out") as reader:
+        outputs = [deserialize(m.data, cmd_type) for m in reader.messages(["/cmd_vel"])]
+    assert len(outputs) >= len(inputs)  # one per input (plus, perhaps, the final zero)
+    outputs = outputs[:len(inputs)]
+
+    # what the law says for the lane, the plan related by odometry at the grid's stamp
+    t_grid = 1.0  # any grid time: the robot moves along the plan, so the corridor is the same
+    expected = law.evaluate(lane_wire(), G, se2_inverse_apply(robot_pose(t_grid), plan_xy()),
+                            law.SpeedLawParams()).target
+    assert expected == pytest.approx(0.7 / 0.9)
+
+    def twist(m):
+        return m.twist if stamped else m
+
+    fresh = [twist(m) for t, m in zip(inputs, outputs) if CMD_FROM + 0.2 <= t <= GRID_UNTIL - 0.1]
+    stale = [twist(m) for t, m in zip(inputs, outputs) if t >= GRID_UNTIL + PARAMS["grid_timeout"] + 0.4]
+    assert len(fresh) >= 15 and len(stale) >= 5
+    assert all(m.linear.x == pytest.approx(CMD[0] * expected, abs=1e-6) for m in fresh)
+    assert all(m.angular.z == pytest.approx(CMD[1] * expected, abs=1e-6) for m in fresh)
+    assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in stale)
+    if stamped:  # headers pass through: each output carries its input's stamp
+        stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in outputs]
+        assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
