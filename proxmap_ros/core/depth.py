@@ -15,7 +15,12 @@ the optical frame (z forward, x right, y down) in which images are defined is ap
 level forward-looking camera has roll = pitch = yaw = 0.
 
 Per frame the cost is a handful of float32 array operations per pixel: the ray of every pixel,
-already rotated into ``base_link`` and scaled to grid cells, is cached per (K, image size, model).
+already rotated into ``base_link`` and scaled to grid cells, and the depth interval in which its
+point is kept (in range, under the height limit, inside the grid) or counts as floor, are cached
+per (K, image size, model); about 13 MB per cached 640x480 camera, up to 8 cameras. The binning is
+``core.grid.accumulate``'s rule (sum per cell, then clip) done with one unweighted ``bincount``
+over ``2 * cell + is_obstacle``, which is several times faster than a weighted bincount of 300k
+points; a test checks the two agree.
 """
 
 from __future__ import annotations
@@ -33,9 +38,6 @@ from .transforms import BODY_FROM_OPTICAL, pose_matrix
 ENCODINGS = ("16UC1", "32FC1")
 
 _MM_TO_M = np.float32(0.001)
-# 16UC1 millimetres -> metres, 0 (no reading) -> NaN, as one table lookup
-_MM_LUT = np.arange(65536, dtype=np.float32) * _MM_TO_M
-_MM_LUT[0] = np.nan
 
 
 def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
@@ -62,7 +64,10 @@ def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
     dtype = np.dtype(f"{order}u2" if bpp == 2 else f"{order}f4")
     pixels = np.ndarray((height, width), dtype=dtype, buffer=buf, offset=0, strides=(step, bpp))
     if bpp == 2:
-        return _MM_LUT[pixels]
+        depth = pixels.astype(np.float32)
+        depth *= _MM_TO_M
+        depth[pixels == 0] = np.nan
+        return depth
     depth = pixels.astype(np.float32)
     depth[~np.isfinite(depth)] = np.nan
     return depth
@@ -117,15 +122,43 @@ class DepthCameraModel:
 
 @dataclass(frozen=True)
 class _PixelRays:
-    """Per pixel, a base_link point moves by these per metre of depth (float32, flat)."""
+    """What a frame needs per pixel, precomputed for one (K, image size, model); flat float32.
 
-    ray_x: np.ndarray  # m per m of depth
+    A pixel's point moves along a fixed ray as its depth d grows, so every test on the point
+    (range, height limit, inside the grid, floor band) is a test of d against an interval that
+    is the same for every frame. Per frame only those comparisons and the cell index remain.
+    """
+
+    ray_x: np.ndarray  # base_link m per m of depth
     ray_y: np.ndarray
     ray_z: np.ndarray
     col_rate: np.ndarray  # grid columns per m of depth
     row_rate: np.ndarray  # grid rows per m of depth
     col0: float  # grid column of the camera centre
     row0: float
+    keep_lo: np.ndarray  # d in [keep_lo, keep_hi]: in range, not above the height limit, in the grid
+    keep_hi: np.ndarray
+    floor_lo: np.ndarray  # d in (floor_lo, floor_hi): |z| < floor_tolerance
+    floor_hi: np.ndarray
+
+
+def _depth_interval(offset: np.ndarray, rate: np.ndarray, lower: float, upper: float):
+    """Depths d with lower <= offset + rate * d <= upper (empty where rate = 0 and it fails)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = (lower - offset) / rate
+        b = (upper - offset) / rate
+    lo = np.where(rate > 0, a, b)
+    hi = np.where(rate > 0, b, a)
+    flat = rate == 0
+    inside = (offset >= lower) & (offset <= upper)
+    lo = np.where(flat, np.where(inside, -np.inf, np.inf), lo)
+    hi = np.where(flat, np.where(inside, np.inf, -np.inf), hi)
+    return lo, hi
+
+
+# a point this close (in cells) to the grid's far edges is dropped, so that float32 rounding can
+# never put a kept point into column/row ``size`` (which would wrap into the next row)
+_EDGE_MARGIN = 1e-3
 
 
 @functools.lru_cache(maxsize=8)
@@ -138,12 +171,26 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
     rot = model.base_from_optical()[:3, :3]
     rays = rot[:, 0:1] * a + rot[:, 1:2] * b + rot[:, 2:3]  # optical (a, b, 1) per unit depth
     geo = model.geometry
-    return _PixelRays(ray_x=rays[0].astype(np.float32), ray_y=rays[1].astype(np.float32),
-                      ray_z=rays[2].astype(np.float32),
-                      col_rate=(rays[0] / geo.resolution).astype(np.float32),
-                      row_rate=(rays[1] / geo.resolution).astype(np.float32),
-                      col0=(model.x - geo.origin_x) / geo.resolution,
-                      row0=(model.y - geo.origin_y) / geo.resolution)
+    col0 = (model.x - geo.origin_x) / geo.resolution
+    row0 = (model.y - geo.origin_y) / geo.resolution
+    col_rate = rays[0] / geo.resolution
+    row_rate = rays[1] / geo.resolution
+    n = rays.shape[1]
+    lo = np.full(n, model.min_range)
+    hi = np.full(n, model.max_range)
+    for offset, rate, lower, upper in ((model.z, rays[2], -np.inf, model.max_obstacle_height),
+                                       (col0, col_rate, 0.0, geo.size - _EDGE_MARGIN),
+                                       (row0, row_rate, 0.0, geo.size - _EDGE_MARGIN)):
+        l, h = _depth_interval(np.full(n, offset), rate, lower, upper)
+        np.maximum(lo, l, out=lo)
+        np.minimum(hi, h, out=hi)
+    floor_lo, floor_hi = _depth_interval(np.full(n, model.z), rays[2], -model.floor_tolerance,
+                                         model.floor_tolerance)
+    f32 = np.float32
+    return _PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32), ray_z=rays[2].astype(f32),
+                      col_rate=col_rate.astype(f32), row_rate=row_rate.astype(f32), col0=col0, row0=row0,
+                      keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
+                      floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32))
 
 
 def _checked_depth(depth_m, fx, fy, cx, cy, model: DepthCameraModel):
@@ -154,18 +201,18 @@ def _checked_depth(depth_m, fx, fy, cx, cy, model: DepthCameraModel):
             and math.isfinite(cx) and math.isfinite(cy)):
         raise InputRejected("camera_info", f"bad intrinsics fx={fx} fy={fy} cx={cx} cy={cy}")
     rays = _pixel_rays(float(fx), float(fy), float(cx), float(cy), depth.shape[0], depth.shape[1], model)
-    flat = depth.ravel()
-    in_range = (flat >= model.min_range) & (flat <= model.max_range)  # NaN is never in range
-    return flat, in_range, rays
+    return depth.ravel(), rays
 
 
 def depth_to_points(depth_m, fx: float, fy: float, cx: float, cy: float,
                     model: DepthCameraModel = DepthCameraModel()) -> np.ndarray:
     """(N, 3) float32 base_link points of the pixels with a depth inside the range limits.
 
-    Pixels are taken row by row; invalid and out-of-range pixels are left out.
+    Pixels are taken row by row; invalid and out-of-range pixels are left out (the height limit
+    and the grid are not applied: these are all the points the camera measured).
     """
-    flat, in_range, rays = _checked_depth(depth_m, fx, fy, cx, cy, model)
+    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model)
+    in_range = (flat >= model.min_range) & (flat <= model.max_range)  # NaN is never in range
     d = flat[in_range]
     return np.stack([np.float32(model.x) + d * rays.ray_x[in_range],
                      np.float32(model.y) + d * rays.ray_y[in_range],
@@ -179,20 +226,21 @@ def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
     Raises ``InputRejected('all_invalid')`` when no pixel has a finite depth at all (a blind or
     disconnected sensor); pixels that are merely out of range or outside the grid just add nothing.
     """
-    flat, in_range, rays = _checked_depth(depth_m, fx, fy, cx, cy, model)
-    # (the isfinite pass is only paid when no pixel is in range)
-    if not in_range.any() and not np.isfinite(flat).any():
+    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model)
+    keep = flat >= rays.keep_lo  # NaN compares false: invalid pixels drop out here
+    keep &= flat <= rays.keep_hi
+    if not keep.any() and not np.isfinite(flat).any():
         raise InputRejected("all_invalid", f"none of the {flat.size} depth pixels is valid")
-    geo = model.geometry
-    size = geo.size
-    z = np.float32(model.z) + flat * rays.ray_z
-    col = np.float32(rays.col0) + flat * rays.col_rate
-    row = np.float32(rays.row0) + flat * rays.row_rate
-    keep = in_range & (z <= model.max_obstacle_height)
-    keep &= (col >= 0) & (col < size) & (row >= 0) & (row < size)
-    col, row, z = col[keep], row[keep], z[keep]
-    # non-negative here, so truncation is floor; bin index 2 * cell + (1 if obstacle else 0)
-    cell = row.astype(np.int32) * size + col.astype(np.int32)
-    obstacle = np.abs(z) >= model.floor_tolerance
-    tally = np.bincount(2 * cell + obstacle, minlength=2 * size * size).reshape(-1, 2)
-    return clip_counts((tally[:, 1] - tally[:, 0]).reshape(geo.shape))
+    d = flat[keep]
+    size = model.geometry.size
+    # kept points lie inside the grid, so truncation is floor; bin = 2 * cell + (1 if obstacle)
+    col = d * rays.col_rate[keep]
+    col += np.float32(rays.col0)
+    row = d * rays.row_rate[keep]
+    row += np.float32(rays.row0)
+    index = row.astype(np.int32)
+    index *= 2 * size
+    index += 2 * col.astype(np.int32)
+    index += (d <= rays.floor_lo[keep]) | (d >= rays.floor_hi[keep])
+    tally = np.bincount(index, minlength=2 * size * size).reshape(-1, 2)
+    return clip_counts((tally[:, 1] - tally[:, 0]).reshape(model.geometry.shape))
