@@ -49,12 +49,12 @@ def test_decode_16uc1_millimetres(big_endian, pad):
 @pytest.mark.parametrize("big_endian", [False, True])
 @pytest.mark.parametrize("pad", [0, 4])
 def test_decode_32fc1_metres(big_endian, pad):
-    m = np.array([[2.25, np.nan, np.inf], [-np.inf, 0.5, 7.0]], dtype=np.float32)
+    m = np.array([[2.25, np.nan, np.inf, 0.0], [-np.inf, 0.5, 7.0, -1.0]], dtype=np.float32)
     depth = decode(image_msg(m, "32FC1", big_endian, pad))
     assert depth.dtype == np.float32
-    assert np.isnan(depth[0, 1:]).all() and np.isnan(depth[1, 0])
+    assert np.isnan(depth[0, 1:]).all() and np.isnan(depth[1, [0, 3]]).all()
     np.testing.assert_array_equal(depth[0, 0], 2.25)
-    np.testing.assert_array_equal(depth[1, 1:], [0.5, 7.0])
+    np.testing.assert_array_equal(depth[1, 1:3], [0.5, 7.0])
 
 
 def test_decode_accepts_the_buffer_types_rclpy_gives():

@@ -44,7 +44,8 @@ def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
                        is_bigendian: bool) -> np.ndarray:
     """A sensor_msgs/Image payload as (height, width) float32 metres, NaN where invalid.
 
-    16UC1 is millimetres with 0 = no reading; 32FC1 is metres with NaN/inf = no reading (REP-118).
+    16UC1 is millimetres with 0 = no reading; 32FC1 is metres with NaN/+-inf = no reading
+    (REP-118), and 0 or negative metres, which some drivers write for "no reading", too.
     ``step`` (bytes per row, may include padding) and the byte order are honoured.
     """
     if encoding not in ENCODINGS:
@@ -69,7 +70,8 @@ def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
         depth[pixels == 0] = np.nan
         return depth
     depth = pixels.astype(np.float32)
-    depth[~np.isfinite(depth)] = np.nan
+    # zero or negative depth is no measurement either (several drivers write 0 for "no reading")
+    depth[~(depth > 0.0) | (depth == np.inf)] = np.nan
     return depth
 
 
@@ -187,10 +189,18 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
     floor_lo, floor_hi = _depth_interval(np.full(n, model.z), rays[2], -model.floor_tolerance,
                                          model.floor_tolerance)
     f32 = np.float32
-    return _PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32), ray_z=rays[2].astype(f32),
+    return _frozen(_PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32), ray_z=rays[2].astype(f32),
                       col_rate=col_rate.astype(f32), row_rate=row_rate.astype(f32), col0=col0, row0=row0,
                       keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
-                      floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32))
+                      floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32)))
+
+
+def _frozen(tables):
+    """Make a cached table's arrays read-only: every caller shares them."""
+    for value in vars(tables).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return tables
 
 
 def _checked_depth(depth_m, fx, fy, cx, cy, model: DepthCameraModel):

@@ -19,7 +19,8 @@ Two ways to turn free space into cells (``LaserModel.mode``):
   clears its own beams' hit cells); where ranges jump (an object's edge, a doorway) the wedge stays
   unknown and only the beams themselves clear their cells. Each cell gets at most -1 from the free
   area per scan, however many beams or wedges cover it, so a scan's free evidence does not depend on
-  the beam density; hits still add +1 per beam.
+  the beam density; hits still add +1 per beam. (A full 360 deg scan's wedge from its last
+  beam back to its first is not filled; its two beams still clear their own cells.)
 
 In both modes a cell that any beam of the scan hits gets only its hits, no free evidence from
 the same scan: a cell on a wall also holds a sliver of space in front of the surface, and beams
@@ -132,9 +133,13 @@ def _beam_tables(angle_min: float, angle_increment: float, n_beams: int, model: 
     in_fan = wedge < n_beams - 1
     fan_cells = np.flatnonzero(in_fan).astype(np.int32)
     fan_far = (np.hypot(dx, dy) + res * math.sqrt(0.5))[in_fan].astype(np.float32)
-    return _BeamTables(cells=cells, t_exit=t_exit, col_min_exit=col_min_exit, reach=reach,
+    tables = _BeamTables(cells=cells, t_exit=t_exit, col_min_exit=col_min_exit, reach=reach,
                        dir_x=dir_x, dir_y=dir_y, in_fov=in_fov, fan_cells=fan_cells,
                        fan_wedge=wedge[in_fan].astype(np.int32), fan_far=fan_far)
+    for value in vars(tables).values():  # shared by every caller: read-only
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return tables
 
 
 def _check_scan(n: int, angle_min: float, angle_max: float, angle_increment: float,
