@@ -51,6 +51,17 @@ def room_scan(n=1081, fov_deg=270.0):
     return r, amin, amin + inc * (n - 1), inc
 
 
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def percentiles(fn, repeats: int):
     t0 = time.perf_counter()
     fn()
@@ -68,7 +79,7 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=300)
     args = parser.parse_args()
 
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs visible, "
+    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs visible, "
           f"numpy {np.__version__}, python {platform.python_version()}")
     data = room_depth_image()
     cam = DepthCameraModel()
