@@ -243,3 +243,34 @@ def test_input_stop_sends_one_zero_and_no_stale_command(start_node, ros_node):
     assert (rig.out[-2].linear.x, rig.out[-2].angular.z) == CMD  # exactly one zero after the stream
     rig.run_until(lambda: False, timeout=1.5)  # watch for more output, 3x the timeout
     assert len(rig.out) == n
+
+
+def test_parameters_change_at_run_time_and_bad_combinations_are_refused(start_node, ros_node):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(-1), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, 0.2 * CMD[0], 0.2 * CMD[1]))  # unknown corridor: min_scale
+    client = AsyncParameterClient(ros_node, "speed_governor")
+    assert client.wait_for_services(timeout_sec=10.0)
+
+    def set_parameters(**values):
+        future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        assert spin_until(ros_node, future.done, timeout=10.0)
+        return future.result().results
+
+    assert set_parameters(min_scale=0.5)[0].successful
+    assert rig.run_until(settled_at(rig, 0.5 * CMD[0], 0.5 * CMD[1]))
+    refused = set_parameters(stop_dist=1.5)[0]  # beyond slowdown_dist
+    assert not refused.successful and "stop_dist (1.5) < slowdown_dist (1.0)" in refused.reason
+    assert not set_parameters(**{"qos.cmd_vel.depth": 3})[0].successful
+    assert not set_parameters(cmd_vel_type="twist_stamped")[0].successful  # read-only
+
+
+def test_bad_parameter_combination_stops_start_up(start_node):
+    proc = start_node("speed_governor", params={"stop_dist": 1.5, "slowdown_dist": 1.0})
+    code, out = proc.wait(timeout=30.0)
+    assert code == 2
+    assert "stop_dist (1.5) < slowdown_dist (1.0) <= lookahead_dist (2.0)" in out

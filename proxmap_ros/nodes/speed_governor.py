@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import math
+import re
 import time
 
 import numpy as np
@@ -25,7 +26,8 @@ from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.grid import GridGeometry
 from ..core.transforms import se2_apply, se2_inverse_apply, yaw_from_quaternion
-from .common import NodeDiagnostics, StartupError, declare, declare_qos, grid_from_msg, run_node
+from .common import (NodeDiagnostics, StartupError, declare, declare_qos, grid_from_msg, refuse_runtime_changes,
+                     run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -34,6 +36,7 @@ except ImportError:  # pragma: no cover - depends on the installation
 
 CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
 NO_PLAN_BEHAVIOURS = ("min_scale", "stop", "unscaled")
+QOS_ENDPOINTS = ("cmd_vel_in", "plan", "free_confidence", "odom", "cmd_vel", "speed_scale")
 
 # ROS parameter -> SpeedLawParams field (metres, P(free) in [0, 1])
 _LAW_PARAMETERS = {
@@ -118,6 +121,8 @@ class SpeedGovernor(Node):
         qos_odom = declare_qos(self, "odom", "best_effort", 5)
         qos_cmd_out = declare_qos(self, "cmd_vel", "reliable", 1)
         qos_scale = declare_qos(self, "speed_scale", "reliable", 1)
+        refuse_runtime_changes(self, [f"qos.{endpoint}.{field}" for endpoint in QOS_ENDPOINTS
+                                      for field in ("reliability", "depth", "durability")])
         self.cmd_pub = self.create_publisher(self.msg_type, "cmd_vel", qos_cmd_out)
         self.scale_pub = self.create_publisher(Float32, "proxmap/speed_scale", qos_scale)
         self.create_subscription(self.msg_type, "cmd_vel_in", self.on_cmd_vel, qos_cmd_in)
@@ -223,9 +228,16 @@ class SpeedGovernor(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _apply(self, values: dict) -> None:
-        """Build the law's parameters from ROS values; ValueError on a bad combination."""
-        new_law = law.SpeedLawParams(**{field: values[p] for p, field in _LAW_PARAMETERS.items()})
-        new_rates = law.RateLimits(**{field: values[p] for p, field in _RATE_PARAMETERS.items()})
+        """Build the law's parameters from ROS values; ValueError (naming ROS parameters) if refused."""
+        try:
+            new_law = law.SpeedLawParams(**{field: values[p] for p, field in _LAW_PARAMETERS.items()})
+            new_rates = law.RateLimits(**{field: values[p] for p, field in _RATE_PARAMETERS.items()})
+        except ValueError as err:
+            text = str(err)
+            for ros_name, field in (("stop_dist", "stop_distance"), ("slowdown_dist", "slowdown_distance"),
+                                    ("lookahead_dist", "lookahead")):
+                text = re.sub(rf"\b{field}\b", ros_name, text)
+            raise ValueError(text) from err
         self.values = dict(values)
         self.law, self.rates = new_law, new_rates
         if hasattr(self, "limiter"):
