@@ -1,0 +1,81 @@
+"""``proxmap train``: train ProxMaP or one of the paper's variants on a dataset directory.
+
+Runs on CPU (``--threads``), on CUDA when present, and under ``torchrun --nproc_per_node N
+-m proxmap_ros.cli.main train ...`` as DistributedDataParallel (gloo on CPU, NCCL on GPUs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+from pathlib import Path
+
+from . import CliError
+
+HELP = "train a model variant (ProxMaP, Reg-UNet MSE/BCE, Class-GAN, Reg-GAN, Wei et al.)"
+
+VARIANT_NAMES = ("proxmap", "reg-mse", "reg-bce", "class-gan", "reg-gan", "wei")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--variant", choices=VARIANT_NAMES, default="proxmap",
+                        help="model variant (default: proxmap = 3-class UNet with cross-entropy)")
+    parser.add_argument("--data", required=True, type=Path, help="training dataset directory")
+    parser.add_argument("--val", required=True, type=Path, help="validation dataset directory")
+    parser.add_argument("--out", required=True, type=Path,
+                        help="run directory: last.pt (resume), best.pt (model file), log.csv, loss.png")
+    parser.add_argument("--epochs", type=int, default=300, help="maximum epochs (default: 300, the paper's)")
+    parser.add_argument("--batch", type=int, default=None,
+                        help="batch size (default: the paper's, 16; 4 for the GANs)")
+    parser.add_argument("--width", type=int, default=8, help="UNet base width (default: 8; the paper: 64)")
+    parser.add_argument("--pool", type=int, choices=(1, 2, 4), default=2,
+                        help="run the UNet on a pool x pool averaged grid (default: 2, i.e. 128 x 128)")
+    parser.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: 1e-3; 2e-4 GANs)")
+    parser.add_argument("--patience", type=int, default=8,
+                        help="early stopping: epochs without a better validation loss (default: 8)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ... (default: cuda if present)")
+    parser.add_argument("--max-pairs", type=int, default=None, help="use only the first N training pairs")
+    parser.add_argument("--val-pairs", type=int, default=None, help="use only the first N validation pairs")
+    parser.add_argument("--time-budget", type=float, default=None, metavar="MIN",
+                        help="stop after the epoch that passes MIN minutes of training (resumable)")
+    parser.add_argument("--no-augment", action="store_true", help="no left/right mirror augmentation")
+    parser.add_argument("--name", default=None, help="model name stored in the file (default: the variant)")
+    parser.add_argument("--export", type=Path, default=None,
+                        help="copy the best model file here when training ends (e.g. models/proxmap.pt)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    from ..learning.training import TrainSettings, train
+
+    for flag in ("epochs", "width"):
+        if getattr(args, flag) < 1:
+            raise CliError(f"--{flag} must be at least 1")
+    if args.batch is not None and args.batch < 1:
+        raise CliError("--batch must be at least 1")
+    if (args.out / "last.pt").exists() and not args.resume:
+        raise CliError(f"{args.out} already holds a training run: pass --resume to continue it "
+                       f"or choose another --out")
+    settings = TrainSettings(variant=args.variant, epochs=args.epochs, batch=args.batch, width=args.width,
+                             pool=args.pool, lr=args.lr, seed=args.seed, patience=args.patience,
+                             augment=not args.no_augment, max_pairs=args.max_pairs,
+                             val_pairs=args.val_pairs,
+                             time_budget_s=None if args.time_budget is None else 60.0 * args.time_budget,
+                             threads=args.threads, device=args.device, name=args.name,
+                             progress=not args.quiet)
+    result = train(settings, args.data, args.val, args.out, resume=args.resume)
+    if int(os.environ.get("RANK", "0")) != 0:
+        return 0  # under torchrun only rank 0 reports and exports
+    best = Path(result["best_path"])
+    print(f"stopped after epoch {len(result['history'])} ({result['stop_reason']}), "
+          f"{result['seconds'] / 60:.1f} min; best epoch {result['best_epoch']} "
+          f"(validation loss {result['best_val_loss']:.4f}) -> {best}")
+    if args.export is not None and best.exists():
+        args.export.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(best, args.export)
+        print(f"model file copied to {args.export}")
+    return 0

@@ -1,0 +1,165 @@
+"""The paper's evaluation, made exact: which cells count, confusion matrices, P / R / F1.
+
+The paper evaluates "cells whose ground truth occupancy is known" among those the network has to
+inpaint, yet also reports scores for the unknown class. To leave no doubt, three cell sets are
+defined here and every table says which one a number comes from (classes by ``core.grid``):
+
+- **evaluation cells** ``E``: unknown in the input (no evidence) and free or occupied in the
+  target. Free and occupied precision / recall / F1 and accuracy are computed on ``E``. A cell of
+  ``E`` that a method leaves unknown counts as a miss (it lowers recall and accuracy, never
+  precision).
+- **inpainting cells** ``I``: unknown in the input, whatever the target. The unknown class's
+  precision / recall / F1 are computed on ``I``: does a method leave unknown what the three views
+  did not see either?
+- **all cells**: the full 3 x 3 confusion matrix, so nothing is hidden (observed cells included;
+  a method that keeps the input where it has evidence scores perfectly there by construction).
+
+Confusion matrices are indexed ``[target class, predicted class]``. A ratio with a zero
+denominator (e.g. the precision of a class never predicted) is NaN, shown as "-".
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..core import grid as g
+
+CELL_SETS = ("evaluation", "inpainting", "all")
+
+
+def count_classes_np(counts) -> np.ndarray:
+    return g.counts_to_class(counts)
+
+
+def cell_masks(input_classes, target_classes) -> dict[str, Any]:
+    """Boolean masks of the three cell sets (numpy or torch, any leading shape)."""
+    unknown_in = input_classes == g.UNKNOWN
+    known_target = target_classes != g.UNKNOWN
+    return {"evaluation": unknown_in & known_target, "inpainting": unknown_in,
+            "all": torch.ones_like(unknown_in) if isinstance(unknown_in, torch.Tensor)
+            else np.ones_like(unknown_in)}
+
+
+def confusion(target_classes, predicted_classes, mask=None) -> np.ndarray:
+    """3 x 3 int64 counts ``[target, predicted]`` over the cells in ``mask`` (all if None)."""
+    t = torch.as_tensor(target_classes).reshape(-1).to(torch.int64)
+    p = torch.as_tensor(predicted_classes).reshape(-1).to(torch.int64)
+    if mask is not None:
+        m = torch.as_tensor(mask).reshape(-1).to(torch.bool)
+        t, p = t[m], p[m]
+    flat = torch.bincount(t * g.NUM_CLASSES + p, minlength=g.NUM_CLASSES ** 2)
+    return flat.reshape(g.NUM_CLASSES, g.NUM_CLASSES).cpu().numpy().astype(np.int64)
+
+
+def confusions(input_classes, target_classes, predicted_classes) -> dict[str, np.ndarray]:
+    """One confusion matrix per cell set."""
+    masks = cell_masks(torch.as_tensor(input_classes), torch.as_tensor(target_classes))
+    return {name: confusion(target_classes, predicted_classes, masks[name]) for name in CELL_SETS}
+
+
+def _ratio(num: float, den: float) -> float:
+    return float(num) / float(den) if den else float("nan")
+
+
+def class_scores(cm: np.ndarray, cls: int) -> dict[str, float]:
+    tp = cm[cls, cls]
+    precision = _ratio(tp, cm[:, cls].sum())
+    recall = _ratio(tp, cm[cls, :].sum())
+    # 2TP / (2TP + FP + FN): the harmonic mean of P and R, and 0 (not NaN) when a class that
+    # exists is never predicted
+    f1 = _ratio(2 * tp, cm[:, cls].sum() + cm[cls, :].sum())
+    return {"precision": precision, "recall": recall, "f1": f1, "support": int(cm[cls, :].sum())}
+
+
+def table_row(cms: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The figures of one table row from the per-set confusion matrices (see module doc)."""
+    e, i = cms["evaluation"], cms["inpainting"]
+    row: dict[str, Any] = {}
+    for name, cls in (("free", g.FREE), ("occupied", g.OCCUPIED)):
+        row[name] = class_scores(e, cls)
+    row["unknown"] = class_scores(i, g.UNKNOWN)
+    row["accuracy"] = _ratio(np.trace(e), e.sum())
+    row["left_unknown"] = _ratio(e[:, g.UNKNOWN].sum(), e.sum())  # share of E not filled
+    row["all_cells_accuracy"] = _ratio(np.trace(cms["all"]), cms["all"].sum())
+    row["cells"] = {k: int(v.sum()) for k, v in cms.items()}
+    return row
+
+
+# --- non-learned fills (the rows a learned model has to beat) --------------------------------
+
+def fill_unknown_free(input_classes: np.ndarray) -> np.ndarray:
+    """The optimistic planner: every unobserved cell is free."""
+    out = np.array(input_classes, copy=True)
+    out[out == g.UNKNOWN] = g.FREE
+    return out
+
+
+def nearest_known_fill(input_classes) -> np.ndarray:
+    """Every unknown cell takes the class of the nearest known cell (exact Euclidean distance).
+
+    Two passes, vectorised with torch: per column the nearest known row, then per row the best
+    column over all columns (O(H W^2), ~0.1 s for 256 x 256). A grid with no known cell stays
+    unknown. Ties go to the lower column, then the upper row.
+    """
+    classes = torch.as_tensor(np.asarray(input_classes), dtype=torch.int64)
+    if classes.ndim == 3:
+        return np.stack([nearest_known_fill(c) for c in classes.numpy()])
+    known = classes != g.UNKNOWN
+    if not known.any() or known.all():
+        return classes.numpy().copy()
+    h, w = classes.shape
+    rows = torch.arange(h).unsqueeze(1).expand(h, w)
+    big = 10 * (h + w)
+    # nearest known row at or above / at or below each cell, per column
+    above = torch.where(known, rows, torch.full_like(rows, -big)).cummax(dim=0).values
+    below_src = torch.where(known, rows, torch.full_like(rows, 2 * big)).flip(0)
+    below = below_src.cummin(dim=0).values.flip(0)
+    take_above = (rows - above) <= (below - rows)
+    nearest_row = torch.where(take_above, above, below)  # (h, w), may be out of range if none
+    dy = (rows - nearest_row).abs().to(torch.float32)
+    dy[(nearest_row < 0) | (nearest_row >= h)] = float("inf")
+    cols = torch.arange(w, dtype=torch.float32)
+    dx2 = (cols.unsqueeze(1) - cols.unsqueeze(0)) ** 2  # (j, j')
+    best = torch.empty((h, w), dtype=torch.int64)
+    chunk = 128
+    for r0 in range(0, h, chunk):
+        d = dx2.unsqueeze(0) + dy[r0:r0 + chunk].unsqueeze(1) ** 2  # (rows, j, j')
+        best[r0:r0 + chunk] = d.min(dim=2).indices
+    src_row = torch.gather(nearest_row.clamp(0, h - 1), 1, best)
+    filled = classes[src_row, best]
+    return torch.where(known, classes, filled).numpy()
+
+
+# --- formatting --------------------------------------------------------------------------------
+
+def pct(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.2f}%"
+
+
+TABLE_COLUMNS = ("F1 free", "F1 unknown", "F1 occupied", "P free", "P unknown", "P occupied",
+                 "R free", "R unknown", "R occupied", "Accuracy", "Left unknown")
+
+
+def markdown_table(rows: dict[str, dict[str, Any]]) -> str:
+    """The paper's column layout (F1, precision, recall per class, accuracy) plus the share of
+    evaluation cells a method leaves unknown."""
+    lines = ["| Method | " + " | ".join(TABLE_COLUMNS) + " |",
+             "| --- |" + " ---: |" * len(TABLE_COLUMNS)]
+    for name, row in rows.items():
+        vals = []
+        for metric in ("f1", "precision", "recall"):
+            vals += [pct(row[c][metric]) for c in ("free", "unknown", "occupied")]
+        vals += [pct(row["accuracy"]), pct(row["left_unknown"])]
+        lines.append(f"| {name} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)
+
+
+def markdown_confusion(cm: np.ndarray) -> str:
+    names = g.CLASS_NAMES
+    lines = ["| target \\ predicted | " + " | ".join(names) + " |", "| --- |" + " ---: |" * len(names)]
+    for t, name in enumerate(names):
+        lines.append(f"| {name} | " + " | ".join(str(int(v)) for v in cm[t]) + " |")
+    return "\n".join(lines)
