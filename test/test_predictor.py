@@ -25,7 +25,7 @@ from proxmap_ros.nodes.common import StartupError, grid_from_msg, grid_msg
 from proxmap_ros.nodes.predictor import PredictorNode, make_executor
 from conftest import spin_until, wait_for_subscribers
 
-from test_predictor_models import corridor_counts, slow_model, tiny_trained_model
+from test_predictor_models import corridor_counts, cpu_seconds, slow_model, tiny_trained_model
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +89,7 @@ def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, gri
         assert wait_for_subscribers(ros_node, pub)
         assert spin_until(ros_node, lambda: ros_node.count_publishers("proxmap/predicted") >= 1)
         sent = []
+        busy0, own0 = cpu_seconds()
         start = time.monotonic()
         for k in range(10):
             counts = corridor_counts(np.random.default_rng(k), PROXIMAL_GRID, visible_columns=100)
@@ -97,11 +98,18 @@ def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, gri
             sent.append((msg.header, wire))
             pub.publish(msg)
             spin_for(ros_node, start + 0.1 * (k + 1))  # the 10 Hz clock
-        assert spin_until(ros_node, lambda: len(predicted.msgs) >= 10 and len(confidence.msgs) >= 10)
-        assert node.mailbox.skipped == 0
+        assert spin_until(ros_node, lambda: len(predicted.msgs) + node.mailbox.skipped >= 10
+                          and len(confidence.msgs) == len(predicted.msgs))
+        skipped = node.mailbox.skipped
+        busy1, own1 = cpu_seconds()
+        others_cores = ((busy1 - busy0) - (own1 - own0)) / (time.monotonic() - start)
 
-    assert len(predicted.msgs) == 10 and len(confidence.msgs) == 10
-    for (head, wire), out, free in zip(sent, predicted.msgs, confidence.msgs):
+    # at 10 Hz nothing is skipped, unless other processes took the CPU (see test_predictor_replay)
+    assert len(predicted.msgs) + skipped == 10
+    assert skipped == 0 or others_cores > 0.33, (skipped, others_cores)
+    by_stamp = {(h.stamp.sec, h.stamp.nanosec): (h, w) for h, w in sent}
+    for out, free in zip(predicted.msgs, confidence.msgs):
+        head, wire = by_stamp[(out.header.stamp.sec, out.header.stamp.nanosec)]
         assert out.header == head and free.header == head
         values, geometry = grid_from_msg(out)
         assert geometry.matches(PROXIMAL_GRID)

@@ -8,6 +8,7 @@ job is to be slower than the input.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -44,8 +45,18 @@ def corridor_counts(rng, geometry=PROXIMAL_GRID, visible_columns=None) -> np.nda
     return corridor_scene(rng, geometry, visible_columns)[0]
 
 
+_TRAINED: dict[tuple[int, int], Path] = {}
+
+
 def tiny_trained_model(path: Path, steps: int = 25, seed: int = 0) -> Path:
-    """A width-4 ProxMaP UNet on the paper's grid, trained a few steps on corridors."""
+    """A width-4 ProxMaP UNet on the paper's grid, trained a few steps on corridors.
+
+    Trained once per test run (seconds on two cores); later calls copy the file.
+    """
+    done = _TRAINED.get((steps, seed))
+    if done is not None and done.is_file():
+        path.write_bytes(done.read_bytes())
+        return path
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model, config = build_model("proxmap", width=4, pool=2, geometry=PROXIMAL_GRID, name="tiny",
@@ -62,9 +73,23 @@ def tiny_trained_model(path: Path, steps: int = 25, seed: int = 0) -> Path:
         loss.backward()
         optimiser.step()
     model.eval()
-    return save_checkpoint(path, model, config)
+    _TRAINED[(steps, seed)] = save_checkpoint(path, model, config)
+    return path
 
 
 def slow_model(path: Path) -> Path:
     """A wide full-resolution UNet: hundreds of ms per grid on a small CPU, untrained."""
     return save_checkpoint(path, *build_model("proxmap", width=32, pool=1, name="slow"))
+
+
+def cpu_seconds() -> tuple[float, float]:
+    """(busy CPU seconds of the whole machine, CPU seconds of this process) so far.
+
+    Timing-sensitive asserts ("no grid skipped at 10 Hz") hold only when other processes leave
+    the machine alone; tests measure that instead of hoping for it.
+    """
+    with open("/proc/stat") as stat:
+        fields = [float(x) for x in stat.readline().split()[1:]]
+    busy = (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")  # all but idle, iowait
+    own = os.times()
+    return busy, own.user + own.system

@@ -198,14 +198,18 @@ class PredictorNode(Node):
         self.resample_mismatched = declare(
             self, "resample_mismatched", True,
             "resample grids whose geometry differs from the model's onto the model grid and back "
-            "(false: reject them)")
-        self.base_frame = declare(self, "base_frame", "base_link",
-                                  "frame of the mapper's grids; grids in other frames must have the mapper's geometry")
+            "(false: reject them)", read_only=True)
+        self.frame_id = declare(self, "frame_id", "base_link",
+                                "frame of the mapper's grids (its frame_id); grids in other frames are still "
+                                "predicted (the model is ego-centric) but must have the mapper's geometry",
+                                read_only=True)
         self.mapper_geometry = geometry_parameters(self)
-        input_qos = declare_qos(self, "input", "reliable", 1)
+        # Depth 5 is only a transport buffer for intake hiccups: the one-grid mailbox decides what
+        # is processed and counts every grid it drops (a DDS-side drop could not be counted).
+        input_qos = declare_qos(self, "input", "reliable", 5)
         predicted_qos = declare_qos(self, "predicted", "reliable", 1)
         confidence_qos = declare_qos(self, "free_confidence", "reliable", 1)
-        refuse_runtime_changes(self, ["base_frame"])
+        refuse_runtime_changes(self, ["frame_id"])
 
         self.model_path = Path(model).expanduser()
         self.predictor = self._load_model(self.model_path, device, threads or None)
@@ -306,10 +310,10 @@ class PredictorNode(Node):
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
         """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
         observed, geometry = grid_from_msg(msg)
-        if msg.header.frame_id != self.base_frame and not geometry.matches(self.mapper_geometry):
+        if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):
             raise InputRejected(
                 "frame_geometry",
-                f"grid in frame '{msg.header.frame_id}' (not '{self.base_frame}') has {describe(geometry)}; "
+                f"grid in frame '{msg.header.frame_id}' (not '{self.frame_id}') has {describe(geometry)}; "
                 f"grids in other frames must have the mapper's geometry, {describe(self.mapper_geometry)}")
         counts = decode_counts(observed)
         resampler = None

@@ -1,0 +1,93 @@
+"""The bundled scan bag replayed at its own 10 Hz through occupancy_mapper + predictor, composed in
+one MultiThreadedExecutor as the demo runs them, with a real (tiny, trained-here) model."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import rclpy
+
+from conftest import REPO
+from proxmap_ros.bag.codec import deserialize
+from proxmap_ros.bag.io import BagReader
+from proxmap_ros.bag.replay import ReplayOptions, replay_bag
+from proxmap_ros.core.grid import WIRE_UNKNOWN
+from proxmap_ros.nodes.common import grid_from_msg
+from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
+from proxmap_ros.nodes.predictor import PredictorNode
+from test_predictor_models import cpu_seconds, tiny_trained_model
+
+SCAN_BAG = REPO / "bags" / "sample_scan"
+GRID = "nav_msgs/msg/OccupancyGrid"
+
+
+def grids_by_stamp(bag, topic):
+    out = {}
+    with BagReader(bag) as reader:
+        for m in reader.messages([topic]):
+            msg = deserialize(m.data, GRID)
+            out[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg
+    return out
+
+
+@pytest.mark.skipif(not (SCAN_BAG / "metadata.yaml").is_file(), reason="bags/sample_scan not built")
+def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_path):
+    model = tiny_trained_model(tmp_path / "tiny.pt")
+    with BagReader(SCAN_BAG) as reader:
+        scans = reader.topics["/scan"].count
+        scan_stamps = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in
+                       (deserialize(m.data, "sensor_msgs/msg/LaserScan") for m in reader.messages(["/scan"]))}
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        mapper = OccupancyMapperNode(context=context)
+        predictor = PredictorNode(context=context, model=str(model), device="cpu", threads=1)
+        try:
+            busy0, own0, t0 = *cpu_seconds(), time.monotonic()
+            result = replay_bag(SCAN_BAG, tmp_path / "out", ReplayOptions(
+                rate=1.0, play_topics=["/scan"],
+                record=["/proxmap/predicted", "/proxmap/observed", "/proxmap/free_confidence"],
+                pace_output="/proxmap/predicted"), nodes=[mapper, predictor], context=context)
+            skipped = predictor.mailbox.skipped
+            intake = predictor.diag.input_rate.total
+            served = predictor.diag.output_rate.total
+            busy1, own1, t1 = *cpu_seconds(), time.monotonic()
+        finally:
+            predictor.destroy_node()
+            mapper.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+    # Other work on the machine (other test runs) can stall this process, so that scans are lost
+    # before the mapper or grids arrive bunched; the predictor must then skip and count, never
+    # queue. So: every observed grid is predicted or counted as skipped, and on a machine that
+    # other processes left idle (less than a third of a core busy on average), every scan gives
+    # exactly one observed and one predicted grid.
+    others_cores = ((busy1 - busy0) - (own1 - own0)) / (t1 - t0)
+    idle = others_cores < 0.33
+    assert result.published["/scan"] == scans == 50
+    observed = grids_by_stamp(tmp_path / "out", "/proxmap/observed")
+    predicted = grids_by_stamp(tmp_path / "out", "/proxmap/predicted")
+    confidence = grids_by_stamp(tmp_path / "out", "/proxmap/free_confidence")
+    assert observed.keys() <= scan_stamps
+    assert intake == len(observed), (intake, len(observed))
+    assert len(predicted) + skipped == intake, (intake, served, skipped, len(predicted), result.settled)
+    assert predicted.keys() <= observed.keys() and confidence.keys() == predicted.keys()
+    if idle:
+        assert len(observed) == scans and skipped == 0, (len(observed), skipped, others_cores)
+    assert len(predicted) >= scans // 2
+    filled_fractions = []
+    for stamp, out in predicted.items():
+        obs = observed[stamp]
+        assert out.header == obs.header
+        assert out.header.frame_id == "base_link"
+        obs_values, obs_geometry = grid_from_msg(obs)
+        out_values, out_geometry = grid_from_msg(out)
+        assert out_geometry == obs_geometry
+        sensed = obs_values != WIRE_UNKNOWN
+        assert sensed.any()
+        assert np.array_equal(out_values[sensed], obs_values[sensed])
+        filled_fractions.append(np.mean(out_values[~sensed] != WIRE_UNKNOWN))
+    assert np.median(filled_fractions) > 0.5, "unknown proximal cells are filled by the model"
