@@ -321,12 +321,13 @@ class SpeedGovernor(Node):
                     continue
                 tr, q = t.transform.translation, t.transform.rotation
                 return se2_apply((tr.x, tr.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)), self.plan_xy), law.OK
-        known = [self.base_frame] + ([self.odometry.frame_id] if len(self.odometry) else [])
+        odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
+                else "and no odometry has arrived to relate it")
+        via_tf = "tf has no transform" if self.tf_buffer is not None else "tf2_ros is not installed"
         self.diag.warn_throttled(
-            "no_transform", f"cannot relate plan frame '{frame}' to '{self.base_frame}': it is neither "
-            f"{' nor '.join(repr(k) for k in known)}"
-            + (", and tf has no transform" if self.tf_buffer is not None else " (tf2_ros not installed)")
-            + f"; using fallback_scale {self.values['fallback_scale']}", error=True)
+            "no_transform", f"cannot relate plan frame '{frame}' to '{self.base_frame}': it is not "
+            f"'{self.base_frame}' {odom}, and {via_tf}; using fallback_scale {self.values['fallback_scale']}",
+            error=True)
         return None, law.NO_TRANSFORM
 
     def decide(self) -> tuple[float, str, bool]:
