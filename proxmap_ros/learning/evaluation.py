@@ -1,0 +1,148 @@
+"""The paper's Tables I / II on a dataset: every model and the three non-learned fills.
+
+``evaluate(data_dir, model_paths, out_dir)`` writes ``results.md`` (the table, the cell-set
+definitions, the all-cells confusion matrix of every method), ``results.json`` (everything,
+machine-readable) and ``sheet.png`` (input / target / each method on a few grids, the paper's
+colours). Cell sets and scores are defined in ``metrics``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from ..core import grid as g
+from ..data.shards import load_dataset, read_manifest
+from . import metrics as M
+from .checkpoint import CheckpointError, load_checkpoint
+from .inference import geometry_from_config, predict_batch
+from .training import dataset_geometry
+from .unet import fuse_batchnorm
+
+NO_PREDICTION = "No prediction (input)"
+UNKNOWN_FREE = "Unknown -> free"
+NEAREST_KNOWN = "Nearest known cell"
+
+BASELINES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    NO_PREDICTION: lambda c: c,
+    UNKNOWN_FREE: M.fill_unknown_free,
+    NEAREST_KNOWN: M.nearest_known_fill,
+}
+
+
+def _model_label(config: dict[str, Any], path: Path, taken: set[str]) -> str:
+    label = config.get("title") or config.get("name") or path.stem
+    if label in taken:
+        label = f"{label} [{path.stem}]"
+    return label
+
+
+def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
+             threads: int | None = None, baselines: bool = True, progress: bool = True,
+             command: str | None = None) -> dict[str, Any]:
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    if threads:
+        torch.set_num_threads(threads)
+    data = load_dataset(data_dir)
+    manifest = read_manifest(data_dir)
+    inputs, targets = data["inputs"], data["targets"]
+    if limit is not None:
+        inputs, targets = inputs[:limit], targets[:limit]
+    geometry = dataset_geometry(manifest, inputs.shape[1])
+
+    models = {}
+    for path in map(Path, model_paths):
+        model, config = load_checkpoint(path)
+        if not geometry_from_config(config).matches(geometry):
+            raise CheckpointError(f"{path} was trained on a {config.get('geometry')} grid, the dataset "
+                                  f"{data_dir} has {geometry}")
+        label = _model_label(config, path, set(models))
+        models[label] = (fuse_batchnorm(model.eval()), config, path)
+
+    methods = (list(BASELINES) if baselines else []) + list(models)
+    cms = {m: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for m in methods}
+    seconds = {m: 0.0 for m in methods}
+    n = len(inputs)
+    picks = set(np.linspace(0, n - 1, min(examples, n)).round().astype(int).tolist()) if examples else set()
+    sheet: dict[int, dict[str, np.ndarray]] = {k: {} for k in picks}
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, desc=f"evaluate {data_dir.name}", unit="map", dynamic_ncols=True)
+    for start in range(0, n, batch):
+        idx = np.arange(start, min(start + batch, n))
+        in_counts, tg_counts = inputs[idx], targets[idx]
+        in_cls, tg_cls = g.counts_to_class(in_counts), g.counts_to_class(tg_counts)
+        preds: dict[str, np.ndarray] = {}
+        for name in methods:
+            t0 = time.perf_counter()
+            if name in BASELINES:
+                preds[name] = BASELINES[name](in_cls)
+            else:
+                model, config, _ = models[name]
+                preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"])[0].numpy()
+            seconds[name] += time.perf_counter() - t0
+            for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
+                cms[name][cell_set] += cm
+        for k in idx:
+            if k in sheet:
+                j = k - start
+                sheet[k] = {"input": in_cls[j], "target": tg_cls[j], **{m: p[j] for m, p in preds.items()}}
+        if bar is not None:
+            bar.update(len(idx))
+    if bar is not None:
+        bar.close()
+
+    rows = {m: M.table_row(cms[m]) for m in methods}
+    result = {
+        "dataset": {"path": str(data_dir), "pairs": int(n), "generator": manifest.get("generator"),
+                    "split": manifest.get("split"), "manifest_keys": sorted(manifest)},
+        "cell_sets": {"evaluation": "unknown in the input and free/occupied in the target "
+                                    "(free/occupied P/R/F1, accuracy, left unknown)",
+                      "inpainting": "unknown in the input (unknown-class P/R/F1)",
+                      "all": "every cell (confusion matrix only)"},
+        "methods": {m: {"row": rows[m], "confusion": {s: cms[m][s].tolist() for s in M.CELL_SETS},
+                        "ms_per_grid": 1e3 * seconds[m] / max(n, 1),
+                        **({"model": str(models[m][2]), "config": models[m][1]} if m in models else {})}
+                    for m in methods},
+        "command": command,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    (out_dir / "results.md").write_text(markdown_report(result, rows, cms) + "\n")
+    if sheet:
+        write_sheet(out_dir / "sheet.png", sheet, methods)
+    return result
+
+
+def markdown_report(result: dict[str, Any], rows, cms) -> str:
+    ds = result["dataset"]
+    parts = [f"# Evaluation on `{ds['path']}` ({ds['pairs']} pairs)", ""]
+    if result.get("command"):
+        parts += ["```", result["command"], "```", ""]
+    parts += [M.markdown_table(rows), "",
+              "Free / occupied figures and accuracy: evaluation cells (unknown in the input, known in "
+              "the target; a cell left unknown is a miss). Unknown figures: inpainting cells (unknown in "
+              "the input). Left unknown: share of evaluation cells a method did not fill.", ""]
+    first = next(iter(rows.values()))["cells"]
+    parts += [f"Cells: {first['evaluation']} evaluation, {first['inpainting']} inpainting, {first['all']} in all.",
+              "", "## All-cells confusion matrices", ""]
+    for name, cm in cms.items():
+        parts += [f"### {name}", "", M.markdown_confusion(cm["all"]), ""]
+    return "\n".join(parts)
+
+
+def write_sheet(path: Path, sheet: dict[int, dict[str, np.ndarray]], methods: list[str]) -> Path:
+    from ..viz import classes_rgb, save_sheet
+
+    columns = ["input", "target"] + [m for m in methods if m != NO_PREDICTION]
+    rows = [[classes_rgb(sheet[k][c]) for c in columns] for k in sorted(sheet)]
+    titles = [c if len(c) < 22 else c[:20] + ".." for c in columns]
+    return save_sheet(rows, path, titles=titles, row_labels=[f"pair {k}" for k in sorted(sheet)],
+                      footer="free blue, unknown green, occupied red; robot at the bottom, looking up")
