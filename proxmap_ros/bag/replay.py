@@ -248,6 +248,11 @@ class BagReplayer:
         while True:
             short = [f"{t} ({self._publishers[t].get_subscription_count()}/{n} subscribers)"
                      for t, n in wanted.items() if self._publishers[t].get_subscription_count() < n]
+            # side inputs (camera_info next to an image): every subscriber the graph knows must be
+            # matched too, or the first messages of that topic are published to nobody
+            short += [f"{t} ({pub.get_subscription_count()}/{self.node.count_subscribers(t)} subscribers)"
+                      for t, pub in self._publishers.items()
+                      if t not in wanted and pub.get_subscription_count() < self.node.count_subscribers(t)]
             short += [f"{t} (no publisher matched)" for t, s in self._subscriptions.items()
                       if s.get_publisher_count() < 1]
             if not short:
