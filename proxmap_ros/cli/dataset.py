@@ -1,0 +1,122 @@
+"""``proxmap dataset``: generate simulator datasets, look at them, look at their worlds.
+
+    proxmap dataset generate --domain living --split train --sensor depth --out data/living_depth_train
+    proxmap dataset generate --from-manifest data/living_depth_train --out /tmp/again
+    proxmap dataset preview data/living_depth_train --out preview.png
+    proxmap dataset world --domain living --room 3 --out world.png
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from . import CliError
+
+HELP = "generate / preview simulator datasets (ProxMaP three-view pairs)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+
+    gen = sub.add_parser("generate", help="render a dataset of input/target count pairs")
+    gen.add_argument("--domain", choices=("living", "apartment"), default="living")
+    gen.add_argument("--split", choices=("train", "val", "test"), default="train",
+                     help="living: train = rooms 0-17, val = rooms 18-19, test = rooms 20-29; "
+                          "apartment: test only")
+    gen.add_argument("--sensor", choices=("depth", "laser", "wei"), default="depth",
+                     help="depth: three 0.5 m cameras; laser: three 90 degree lasers; "
+                          "wei: Wei et al.'s lower/higher tilted cameras")
+    gen.add_argument("--scale", type=float, default=1.0,
+                     help="size relative to the default set, (0, 1] (the default sets keep every living "
+                          "train/val and apartment pose and 70%% of the living test poses: "
+                          "close to the paper's sizes)")
+    gen.add_argument("--out", required=True, help="dataset directory to write")
+    gen.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    gen.add_argument("--seed", type=int, default=0, help="world family / pose randomness")
+    gen.add_argument("--rooms", type=str, default=None, help="comma-separated room ids instead of the split's")
+    gen.add_argument("--side-yaw", type=float, default=30.0, help="Cam_Left/Right yaw, degrees (default 30)")
+    gen.add_argument("--side-inward", action="store_true", help="turn the side cameras inward, not outward")
+    gen.add_argument("--max-occupied", type=float, default=0.2,
+                     help="drop pairs whose target is more than this fraction occupied (default 0.2)")
+    gen.add_argument("--occupied-basis", choices=("known", "all"), default="known",
+                     help="--max-occupied is a fraction of the target's known cells (default) or of all cells")
+    gen.add_argument("--noise", choices=("auto", "on", "off"), default="auto",
+                     help="sensor noise: auto = apartment only")
+    gen.add_argument("--keep-views", action="store_true", help="also store the side views' counts")
+    gen.add_argument("--from-manifest", default=None, metavar="DIR",
+                     help="regenerate exactly the dataset described by DIR/manifest.json")
+    gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    gen.add_argument("--no-progress", action="store_true")
+
+    pre = sub.add_parser("preview", help="PNG sheet of input/target pairs in the paper's colours")
+    pre.add_argument("directory")
+    pre.add_argument("--out", required=True)
+    pre.add_argument("--pairs", type=int, default=6)
+    pre.add_argument("--seed", type=int, default=0, help="which pairs to pick")
+
+    wor = sub.add_parser("world", help="top-down picture of a world with its sampled poses")
+    wor.add_argument("--domain", choices=("living", "apartment"), default="living")
+    wor.add_argument("--room", type=int, default=0)
+    wor.add_argument("--seed", type=int, default=0)
+    wor.add_argument("--out", required=True)
+
+
+def main(args) -> int:
+    if args.action == "generate":
+        return _generate(args)
+    if args.action == "preview":
+        from ..sim.pictures import preview_pairs
+        path = preview_pairs(args.directory, args.out, pairs=args.pairs, seed=args.seed)
+        print(f"wrote {path}")
+        return 0
+    if args.action == "world":
+        from ..sim.pictures import world_picture
+        from ..sim.world import WorldError
+        try:
+            path = world_picture(args.domain, args.room, args.out, seed=args.seed)
+        except WorldError as err:
+            raise CliError(str(err)) from err
+        print(f"wrote {path}")
+        return 0
+    raise CliError(f"unknown action {args.action!r}")
+
+
+def _generate(args) -> int:
+    from ..sim.collect import CollectionParams, default_scale
+    from ..sim.dataset import generate, regenerate
+    from ..sim.world import WorldError, split_rooms
+
+    if args.workers < 1:
+        raise CliError("--workers must be at least 1")
+    if args.from_manifest:
+        manifest = regenerate(args.from_manifest, args.out, workers=args.workers,
+                              progress=not args.no_progress, overwrite=args.overwrite)
+    else:
+        try:
+            split_rooms(args.domain, args.split)
+            if not 0.0 < args.scale <= 1.0:
+                raise CliError(f"--scale must be in (0, 1], got {args.scale}")
+            scale = default_scale(args.domain, args.split) * args.scale
+            params = CollectionParams(sensor=args.sensor, seed=args.seed, scale=scale,
+                                      occupied_basis=args.occupied_basis,
+                                      side_yaw_deg=args.side_yaw, side_outward=not args.side_inward,
+                                      max_occupied_fraction=args.max_occupied, noise=args.noise,
+                                      keep_views=args.keep_views)
+        except (WorldError, ValueError) as err:
+            raise CliError(str(err)) from err
+        rooms = None
+        if args.rooms:
+            try:
+                rooms = [int(r) for r in args.rooms.split(",")]
+            except ValueError as err:
+                raise CliError(f"--rooms must be comma-separated integers, got {args.rooms!r}") from err
+        try:
+            manifest = generate(args.out, args.domain, args.split, params, workers=args.workers,
+                                progress=not args.no_progress, overwrite=args.overwrite, rooms=rooms)
+        except WorldError as err:
+            raise CliError(str(err)) from err
+    s = manifest["stats"]
+    print(f"{args.out}: {manifest['num_pairs']} pairs from {len(manifest['rooms'])} rooms in {s['seconds']} s "
+          f"({s['poses']} poses: {s['sides_blocked']} with a blocked side view, {s['too_occupied']} over the "
+          f"occupied limit, {s['rejected']} rejected)")
+    return 0

@@ -1,0 +1,297 @@
+"""The paper's self-supervised pairs: one view in, three views fused out.
+
+At every pose (a 0.5 m grid over the reachable floor, yaw in 45 degree steps) Cam_Center looks
+from the robot, Cam_Left and Cam_Right from 0.3 m to its left and right, turned 30 degrees
+outward. All three images are turned into counts in Cam_Center's ``base_link`` by the node's own
+``core.depth.depth_to_counts`` (each side camera simply is a camera mounted at (0, +-0.3) with a
+yaw of +-30 degrees), the target is ``core.grid.fuse_views`` of the three, and pairs whose target
+is more than 20% occupied are dropped (the robot is facing a wall; nothing to learn).
+
+The laser variant is the same with a 90 degree laser through ``core.laser.scan_to_counts`` (its
+default visibility-polygon mode, as the node runs it); the Wei et al. baseline pairs a lower and
+a higher downward-tilted camera at the same pose.
+
+Everything that decides a pair is in ``CollectionParams`` (stored in dataset manifests), and every
+random draw comes from a generator seeded by (seed, domain, room, pose), so a pair does not depend
+on which worker made it or in what order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..core.depth import DepthCameraModel, depth_to_counts
+from ..core.errors import InputRejected
+from ..core.grid import OCCUPIED, PROXIMAL_GRID, UNKNOWN, counts_to_class, fuse_views
+from ..core.laser import LaserModel, scan_to_counts
+from ..core.transforms import se2_apply
+from .freespace import FreeSpaceMap, free_space_map
+from .render import NO_NOISE, CameraSpec, LaserSpec, Renderer, SensorNoise
+from .world import World, make_world
+
+SENSORS = ("depth", "laser", "wei")
+
+#: the fraction of poses a split keeps unless told otherwise, so that the default sets come
+#: close to the paper's sizes (about 6000 living training pairs, 2000 living test pairs and
+#: 5000 HM3D test pairs): every training pose is used, the test rooms are subsampled
+DEFAULT_SCALE = {("living", "train"): 1.0, ("living", "val"): 1.0, ("living", "test"): 0.7,
+                 ("apartment", "test"): 1.0}
+
+
+def default_scale(domain: str, split: str) -> float:
+    return DEFAULT_SCALE.get((domain, split), 1.0)
+
+
+@dataclass(frozen=True)
+class CollectionParams:
+    """Every number that shapes a dataset (flat, so a manifest stores and restores it as is)."""
+
+    sensor: str = "depth"
+    seed: int = 0  # world family and pose randomness
+    scale: float = 1.0  # keep this fraction of the poses (seeded per pose): quick small sets
+    # poses (paper: 0.5 m grid, 45 degree steps)
+    grid_step: float = 0.5
+    yaw_step_deg: float = 45.0
+    robot_radius: float = 0.2
+    free_map_resolution: float = 0.05
+    sides_must_be_free: bool = True  # Cam_Left/Right positions must be reachable robot positions
+    # the three views (paper: 0.3 m to the sides, 30 degrees outward)
+    side_offset: float = 0.3
+    side_yaw_deg: float = 30.0
+    side_outward: bool = True
+    max_occupied_fraction: float = 0.2
+    # of what the fraction is taken: "known" cells of the target (the paper's reason for the
+    # filter, a robot facing a wall close up, shows as a small map that is mostly wall) or
+    # "all" 256 x 256 cells (a sensor 0.5 m up sees obstacle surfaces as thin lines, so that
+    # basis almost never reaches 20%)
+    occupied_basis: str = "known"
+    # depth camera (AI2THOR-like: 90 degree FoV, 0.5 m above the floor)
+    camera_width: int = 160
+    camera_height: int = 160
+    camera_hfov_deg: float = 90.0
+    camera_z: float = 0.5
+    floor_tolerance: float = 0.05
+    max_obstacle_height: float = 1.0
+    min_range: float = 0.1
+    max_range: float = 10.0
+    # laser (the paper's real robot: a 90 degree Hokuyo)
+    laser_fov_deg: float = 90.0
+    laser_beams: int = 361
+    laser_range_min: float = 0.05
+    laser_range_max: float = 10.0
+    laser_height: float = 0.3
+    laser_mode: str = "polygon"
+    laser_polygon_max_gap: float = 0.2
+    # Wei et al. (the authors' baseline code: 1.5 m / 30 degrees and 2.0 m / 38 degrees down)
+    wei_low_z: float = 1.5
+    wei_low_pitch_deg: float = 30.0
+    wei_high_z: float = 2.0
+    wei_high_pitch_deg: float = 38.0
+    # sensor noise: "auto" = only in noisy domains (apartment), "on", "off"
+    noise: str = "auto"
+    noise_depth_sigma0: float = SensorNoise.depth_sigma0
+    noise_depth_sigma2: float = SensorNoise.depth_sigma2
+    noise_depth_dropout: float = SensorNoise.depth_dropout
+    noise_depth_max_range: float = SensorNoise.depth_max_range
+    noise_laser_sigma: float = SensorNoise.laser_sigma
+    noise_laser_dropout: float = SensorNoise.laser_dropout
+    keep_views: bool = False  # also store the left/right (or higher camera) counts
+
+    def __post_init__(self) -> None:
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
+        if not 0.0 < self.scale <= 1.0:
+            raise ValueError(f"scale must be in (0, 1], got {self.scale}")
+        if self.grid_step <= 0 or self.yaw_step_deg <= 0:
+            raise ValueError("grid_step and yaw_step_deg must be positive")
+        if not 0.0 < self.max_occupied_fraction <= 1.0:
+            raise ValueError("max_occupied_fraction must be in (0, 1]")
+        if self.occupied_basis not in ("known", "all"):
+            raise ValueError(f"occupied_basis must be known or all, got {self.occupied_basis!r}")
+        if self.noise not in ("auto", "on", "off"):
+            raise ValueError(f"noise must be auto, on or off, got {self.noise!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CollectionParams":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown collection parameters {sorted(unknown)}")
+        return cls(**d)
+
+    # -- derived sensor objects -----------------------------------------------------------
+    def camera(self) -> CameraSpec:
+        return CameraSpec(self.camera_width, self.camera_height, self.camera_hfov_deg)
+
+    def laser(self) -> LaserSpec:
+        return LaserSpec(self.laser_fov_deg, self.laser_beams, self.laser_range_min, self.laser_range_max,
+                         self.laser_height)
+
+    def sensor_noise(self, world: World) -> SensorNoise:
+        if self.noise == "off" or (self.noise == "auto" and not world.noisy):
+            return NO_NOISE
+        return SensorNoise(self.noise_depth_sigma0, self.noise_depth_sigma2, self.noise_depth_dropout,
+                           self.noise_depth_max_range, self.noise_laser_sigma, self.noise_laser_dropout)
+
+    def side_poses(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(x, y, yaw) in Cam_Center's base_link of Cam_Left and Cam_Right."""
+        yaw = math.radians(self.side_yaw_deg) * (1.0 if self.side_outward else -1.0)
+        return (0.0, self.side_offset, yaw), (0.0, -self.side_offset, -yaw)
+
+    def depth_model(self, x=0.0, y=0.0, z=None, pitch=0.0, yaw=0.0) -> DepthCameraModel:
+        return DepthCameraModel(x=x, y=y, z=self.camera_z if z is None else z, pitch=pitch, yaw=yaw,
+                                floor_tolerance=self.floor_tolerance,
+                                max_obstacle_height=self.max_obstacle_height,
+                                min_range=self.min_range, max_range=self.max_range)
+
+    def laser_model(self, x=0.0, y=0.0, yaw=0.0) -> LaserModel:
+        return LaserModel(x=x, y=y, yaw=yaw, mode=self.laser_mode, polygon_max_gap=self.laser_polygon_max_gap)
+
+
+@dataclass
+class RoomContext:
+    """What every pose of one world needs, built once per worker and room."""
+
+    world: World
+    renderer: Renderer
+    free_map: FreeSpaceMap
+    positions: np.ndarray  # (P, 2) world xy of the reachable grid points
+    yaws: np.ndarray  # (Y,) rad
+
+
+_DOMAIN_CODE = {"living": 1, "apartment": 2}
+
+
+def room_context(domain: str, room_id: int, params: CollectionParams, world: World | None = None) -> RoomContext:
+    world = make_world(domain, room_id, params.seed) if world is None else world
+    free = free_space_map(world, params.robot_radius, params.free_map_resolution, params.max_obstacle_height,
+                          params.floor_tolerance)
+    bx0, by0, bx1, by1 = world.bounds
+    xs = np.arange(bx0 + params.grid_step / 2, bx1, params.grid_step)
+    ys = np.arange(by0 + params.grid_step / 2, by1, params.grid_step)
+    gx, gy = np.meshgrid(xs, ys)
+    ok = free.is_free(gx, gy)
+    positions = np.stack([gx[ok], gy[ok]], axis=1)
+    n_yaw = int(round(360.0 / params.yaw_step_deg))
+    yaws = np.radians(params.yaw_step_deg) * np.arange(n_yaw)
+    return RoomContext(world, Renderer(world), free, positions, yaws)
+
+
+@lru_cache(maxsize=4)
+def _cached_context(domain: str, room_id: int, params_items: tuple) -> RoomContext:
+    return room_context(domain, room_id, CollectionParams(**dict(params_items)))
+
+
+def pose_rng(params: CollectionParams, domain: str, room_id: int, pose_index: int) -> np.random.Generator:
+    return np.random.default_rng([params.seed, _DOMAIN_CODE.get(domain, 0), room_id, pose_index])
+
+
+def grid_corners_world(pose) -> np.ndarray:
+    """The proximal grid's four corners (CCW) in the world for a robot pose (x, y, yaw)."""
+    g = PROXIMAL_GRID
+    local = np.array([[g.origin_x, g.origin_y], [g.origin_x + g.extent, g.origin_y],
+                      [g.origin_x + g.extent, g.origin_y + g.extent], [g.origin_x, g.origin_y + g.extent]])
+    return se2_apply(pose, local)
+
+
+def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: SensorNoise,
+                rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(input counts, [counts of every view that the target fuses]) at one robot pose.
+
+    Sensor images go through the same core functions the occupancy_mapper node calls.
+    """
+    local = renderer.culled_to(grid_corners_world(pose))
+    if params.sensor == "depth":
+        spec = params.camera()
+        fx, fy, cx, cy = spec.intrinsics()
+        views = []
+        for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
+            depth = local.depth_image(pose, (x, y, params.camera_z, 0.0, 0.0, yaw), spec, noise, rng)
+            views.append(depth_to_counts(depth, fx, fy, cx, cy, params.depth_model(x=x, y=y, yaw=yaw)))
+        return views[0], views
+    if params.sensor == "laser":
+        spec = params.laser()
+        views = []
+        for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
+            ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
+            views.append(scan_to_counts(ranges, spec.angle_min, spec.angle_max, spec.angle_increment,
+                                        spec.range_min, spec.range_max, params.laser_model(x, y, yaw)))
+        return views[0], views
+    # Wei et al.: the same pose, a lower and a higher camera tilted down
+    spec = params.camera()
+    fx, fy, cx, cy = spec.intrinsics()
+    views = []
+    for z, pitch_deg in ((params.wei_low_z, params.wei_low_pitch_deg), (params.wei_high_z, params.wei_high_pitch_deg)):
+        pitch = math.radians(pitch_deg)
+        depth = local.depth_image(pose, (0.0, 0.0, z, 0.0, pitch, 0.0), spec, noise, rng)
+        views.append(depth_to_counts(depth, fx, fy, cx, cy, params.depth_model(z=z, pitch=pitch)))
+    return views[0], views
+
+
+def occupied_fraction(counts, basis: str = "known") -> float:
+    """Fraction of occupied cells, of the known (free or occupied) cells or of all cells."""
+    classes = counts_to_class(counts)
+    occupied = int((classes == OCCUPIED).sum())
+    if basis == "all":
+        return occupied / classes.size
+    known = int((classes != UNKNOWN).sum())
+    return occupied / known if known else 1.0
+
+
+def collect_room_yaw(domain: str, room_id: int, yaw_index: int, params: CollectionParams,
+                     context: RoomContext | None = None) -> dict:
+    """All pairs of one room at one of the yaw steps: a unit of work for one worker.
+
+    Returns ``{"arrays": {name: stacked array} or None, "stats": {...}}``.
+    """
+    ctx = context or _cached_context(domain, room_id, tuple(sorted(params.to_dict().items())))
+    noise = params.sensor_noise(ctx.world)
+    n_yaw = len(ctx.yaws)
+    yaw = float(ctx.yaws[yaw_index])
+    stats = {"poses": 0, "sides_blocked": 0, "too_occupied": 0, "rejected": 0, "kept": 0}
+    rows: dict[str, list] = {k: [] for k in ("inputs", "targets", "room_id", "pose", "pose_index",
+                                            "occupied_fraction")}
+    if params.keep_views:
+        rows["views"] = []
+    left, right = params.side_poses()
+    for p, (x, y) in enumerate(ctx.positions):
+        pose_index = p * n_yaw + yaw_index
+        rng = pose_rng(params, domain, room_id, pose_index)
+        if params.scale < 1.0 and rng.random() >= params.scale:
+            continue
+        stats["poses"] += 1
+        pose = (float(x), float(y), yaw)
+        if params.sides_must_be_free and params.sensor != "wei":
+            sides = se2_apply(pose, np.array([left[:2], right[:2]]))
+            if not ctx.free_map.is_free(sides[:, 0], sides[:, 1]).all():
+                stats["sides_blocked"] += 1
+                continue
+        try:
+            inp, views = view_counts(ctx.renderer, pose, params, noise, rng)
+        except InputRejected:
+            stats["rejected"] += 1
+            continue
+        target = fuse_views(*views)
+        frac = occupied_fraction(target, params.occupied_basis)
+        if frac > params.max_occupied_fraction:
+            stats["too_occupied"] += 1
+            continue
+        stats["kept"] += 1
+        rows["inputs"].append(inp)
+        rows["targets"].append(target)
+        rows["room_id"].append(np.int32(room_id))
+        rows["pose"].append(np.array(pose, dtype=np.float32))
+        rows["pose_index"].append(np.int32(pose_index))
+        rows["occupied_fraction"].append(np.float32(frac))
+        if params.keep_views:
+            rows["views"].append(np.stack(views[1:]))
+    arrays = {k: np.stack(v) for k, v in rows.items()} if stats["kept"] else None
+    return {"arrays": arrays, "stats": stats, "room_id": room_id, "yaw_index": yaw_index}
