@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from proxmap_ros.core import speed_law as law
-from proxmap_ros.core.grid import FREE, OCCUPIED, PROXIMAL_GRID as G, UNKNOWN
+from proxmap_ros.core.grid import COUNT_MIN, FREE, OCCUPIED, PROXIMAL_GRID as G, UNKNOWN, encode_counts
 from proxmap_ros.viz import CLASS_COLOURS
 
 REPO = Path(__file__).resolve().parent.parent
@@ -65,6 +65,9 @@ def main(argv=None) -> int:
     ax1.axvspan(0, p.occupied_confidence, color=colour(OCCUPIED), alpha=0.12,
                 label=f"occupied class (P(free) <= {p.occupied_confidence:.3f}): stop")
     ax1.axhline(p.min_scale, color=colour(UNKNOWN), lw=1, ls=":", label="unknown corridor -> min_scale")
+    sensed = (100 - encode_counts(np.arange(-1, COUNT_MIN - 1, -1))) / 100.0
+    ax1.plot(sensed, np.full(sensed.shape, 0.04), "|", color=colour(FREE), ms=8,
+             label="P(free) of sensed cells, counts -1 .. -10")
     ax1.set_xlabel("free confidence P(free) of every corridor cell")
     ax1.set_ylabel("speed scale")
     ax1.set_ylim(-0.03, 1.05)
@@ -74,7 +77,7 @@ def main(argv=None) -> int:
     distances = np.arange(0.0, 2.4, 0.02)
     for value, cls, label in ((0, OCCUPIED, "occupied band (P(free) 0)"),
                               (-1, UNKNOWN, "unknown band (-1)"),
-                              (70, FREE, "doubtful band (P(free) 0.7)")):
+                              (55, FREE, "doubtful band (P(free) 0.55)")):
         ax2.plot(distances, scale_vs_distance(p, value, distances), color=colour(cls), lw=2, label=label)
     for d, name in ((p.stop_distance, "stop_dist"), (p.slowdown_distance, "slowdown_dist"),
                     (p.lookahead, "lookahead_dist")):

@@ -37,10 +37,10 @@ def robot_pose(t: float) -> tuple[float, float, float]:
 
 
 def lane_wire() -> np.ndarray:
-    """P(free) 0.7 in a 1 m lane straight ahead (base_link), occupied elsewhere."""
+    """P(free) 0.6 in a 1 m lane straight ahead (base_link), occupied elsewhere."""
     wire = np.zeros(G.shape, dtype=np.int8)
     _, y = G.cell_centers()
-    wire[np.abs(y) < 0.5] = 70
+    wire[np.abs(y) < 0.5] = 60
     return wire
 
 
@@ -123,7 +123,7 @@ def test_replayed_bag_is_scaled_then_stopped(start_node, ros_node, tmp_path, sta
     t_grid = 1.0  # any grid time: the robot moves along the plan, so the corridor is the same
     expected = law.evaluate(lane_wire(), G, se2_inverse_apply(robot_pose(t_grid), plan_xy()),
                             law.SpeedLawParams()).target
-    assert expected == pytest.approx(0.7 / 0.9)
+    assert expected == pytest.approx(0.6 / law.SpeedLawParams().full_speed_confidence)
 
     def twist(m):
         return m.twist if stamped else m

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import OCCUPIED_MIN_P, GridGeometry
+from .grid import COUNT_MIN, OCCUPIED_MIN_P, GridGeometry, encode_counts
 
 # Reasons, as they appear on /diagnostics. The node adds the ones about its inputs.
 OK = "ok"
@@ -45,6 +45,11 @@ NO_TRANSFORM = "no_transform"
 #: P(free) at or below which a cell is occupied: the paper's occupied class (P(occ) >= 0.505).
 OCCUPIED_CONFIDENCE = 1.0 - OCCUPIED_MIN_P
 
+#: P(free) of the strongest free evidence (count COUNT_MIN) as it reaches the wire: 0.73. A sensed
+#: cell can never be more confident than this (log-odds 0.1 per point, clipped at 10 points), so
+#: full speed starts here by default; the model's P(free) for predicted cells may exceed it.
+SENSED_FREE_CONFIDENCE = (100 - int(encode_counts([COUNT_MIN])[0])) / 100.0
+
 AGGREGATIONS = ("min", "percentile")
 
 
@@ -55,7 +60,7 @@ class SpeedLawParams:
     lookahead: float = 2.0
     robot_width: float = 0.6
     min_scale: float = 0.2
-    full_speed_confidence: float = 0.9
+    full_speed_confidence: float = SENSED_FREE_CONFIDENCE
     unknown_confidence: float = 0.0
     aggregation: str = "min"
     percentile: float = 5.0
