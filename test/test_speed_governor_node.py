@@ -153,6 +153,8 @@ def test_twist_stamped_keeps_header_and_optionally_the_turn_rate(start_node, ros
     assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1])), rig.out[-3:]
     assert rig.out[-1].header.frame_id == "base_footprint"
     assert rig.out[-1].header.stamp.sec > 0
+    rig.wire = None  # a stale grid stops the turn as well: the robot is blind
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
 
 
 def test_stale_grid_stops_until_fresh(start_node, ros_node):

@@ -201,7 +201,8 @@ class SpeedGovernor(Node):
                                                "fastest fall of the scale [1/s]; stops are immediate",
                                                min_value=1e-3, max_value=1e3),
             "scale_angular": declare(self, "scale_angular", True,
-                                     "scale angular velocity too (false: keep the commanded turn rate)"),
+                                     "scale angular velocity too (false: keep the commanded turn rate, except when "
+                                     "inputs are stale or the plan frame is unknown)"),
             "fallback_scale": declare(self, "fallback_scale", 0.0,
                                       "scale while an input is stale or a frame cannot be related",
                                       min_value=0.0, max_value=1.0),
@@ -333,10 +334,10 @@ class SpeedGovernor(Node):
     def decide(self) -> tuple[float, str, bool]:
         """(target scale, reason, immediate) from the current inputs."""
         v = self.values
+        self.decision = None
         if self.grid is None or self._age("free_confidence") > v["grid_timeout"]:
             return v["fallback_scale"], law.STALE, True
         if self.plan_xy is None or len(self.plan_xy) == 0:
-            self.decision = None
             behaviour = v["no_plan_behavior"]
             if behaviour == "stop":
                 return 0.0, law.NO_PATH, True
@@ -372,7 +373,9 @@ class SpeedGovernor(Node):
             out.header = msg.header
         o = out.twist if isinstance(out, TwistStamped) else out
         o.linear.x, o.linear.y, o.linear.z = (scale * twist.linear.x, scale * twist.linear.y, scale * twist.linear.z)
-        k = scale if self.values["scale_angular"] else 1.0
+        # a blind robot (stale input, unknown frame) must not keep turning either
+        blind = self.reason in (law.STALE, law.NO_TRANSFORM)
+        k = scale if self.values["scale_angular"] or blind else 1.0
         o.angular.x, o.angular.y, o.angular.z = (k * twist.angular.x, k * twist.angular.y, k * twist.angular.z)
         self._publish(out, scale)
         self.diag.latency.add(time.perf_counter() - started)
