@@ -47,7 +47,7 @@ def preview_pairs(directory, out, pairs: int = 6, seed: int = 0, per_row: int = 
 
 
 def world_picture(domain: str, room_id: int, out, seed: int = 0, params: CollectionParams | None = None,
-                  dpi: int = 90) -> Path:
+                  dpi: int = 90, path_xy: np.ndarray | None = None) -> Path:
     """Top-down plan: obstacles (dark), things above the robot (light), the free-space map,
     and the data-collection positions."""
     import matplotlib
@@ -82,6 +82,9 @@ def world_picture(domain: str, room_id: int, out, seed: int = 0, params: Collect
         ax.add_patch(Circle((cx, cy), r, facecolor=colour, edgecolor="none", alpha=0.6))
     if len(ctx.positions):
         ax.plot(ctx.positions[:, 0], ctx.positions[:, 1], ".", color="k", markersize=3)
+    if path_xy is not None:
+        ax.plot(path_xy[:, 0], path_xy[:, 1], "-", color="orange", linewidth=2)
+        ax.plot(path_xy[0, 0], path_xy[0, 1], "o", color="orange")
     ax.set_xlim(bx0 - 0.3, bx1 + 0.3)
     ax.set_ylim(by0 - 0.3, by1 + 0.3)
     ax.set_aspect("equal")

@@ -1,0 +1,82 @@
+"""Simulator bags: real rosbag2 MCAP files whose messages decode to what the truth file says."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from proxmap_ros.bag.codec import deserialize
+from proxmap_ros.bag.io import BagError, BagReader
+from proxmap_ros.core.depth import check_camera_info, decode_depth_image, depth_to_counts
+from proxmap_ros.core.transforms import yaw_from_quaternion
+from proxmap_ros.sim.simbags import SimBagSettings, make_sim_bags
+
+SHORT = SimBagSettings(duration_s=1.0, name="t")
+
+
+@pytest.fixture(scope="module")
+def sim_bags(tmp_path_factory):
+    out = tmp_path_factory.mktemp("simbags")
+    return out, make_sim_bags(out, SHORT)
+
+
+def test_bags_hold_the_sensor_topics_at_their_rates(sim_bags):
+    _, paths = sim_bags
+    with BagReader(paths["depth"]) as bag:
+        topics = bag.topics
+        assert topics["/depth/image_raw"].msgtype == "sensor_msgs/msg/Image"
+        assert topics["/depth/image_raw"].count == 10 and topics["/depth/camera_info"].count == 10
+        assert topics["/odom"].count == 20 and "/plan" in topics and "/cmd_vel_nav" in topics
+    with BagReader(paths["scan"]) as bag:
+        scans = [deserialize(m.data, m.msgtype) for m in bag.messages(["/scan"])]
+    assert len(scans) == 10 and scans[0].header.frame_id == "laser"
+    assert len(scans[0].ranges) == SHORT.laser_beams
+    assert np.isfinite(np.asarray(scans[0].ranges)).mean() > 0.9  # a closed room: nearly every beam hits
+
+
+def test_depth_messages_decode_to_the_truth_inputs(sim_bags):
+    _, paths = sim_bags
+    truth = np.load(paths["truth"])
+    with BagReader(paths["depth"]) as bag:
+        msgs = {}
+        for m in bag.messages(["/depth/image_raw", "/depth/camera_info"]):
+            msgs.setdefault(m.topic, []).append(deserialize(m.data, m.msgtype))
+    image, info = msgs["/depth/image_raw"][3], msgs["/depth/camera_info"][3]
+    assert image.encoding == "16UC1" and image.header.frame_id == "camera_depth_optical_frame"
+    stamp = image.header.stamp.sec * 10**9 + image.header.stamp.nanosec
+    assert stamp == truth["stamp_ns"][3]
+    fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, image.width, image.height)
+    depth = decode_depth_image(bytes(image.data), image.encoding, image.height, image.width, image.step,
+                               bool(image.is_bigendian))
+    assert np.nanmin(depth) > 0.1 and np.isfinite(depth).mean() > 0.95
+    np.testing.assert_array_equal(depth_to_counts(depth, fx, fy, cx, cy), truth["depth_input"][3])
+    # the fused target knows more than the one view
+    assert (truth["depth_target"][3] != 0).sum() > (truth["depth_input"][3] != 0).sum()
+    assert truth["laser_target"].shape == (10, 256, 256)
+
+
+def test_odometry_follows_a_collision_free_path(sim_bags):
+    _, paths = sim_bags
+    truth = np.load(paths["truth"])
+    with BagReader(paths["depth"]) as bag:
+        odom = [deserialize(m.data, m.msgtype) for m in bag.messages(["/odom"])]
+    assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
+    p = odom[2].pose.pose  # odom at 20 Hz: message 2 is sensor frame 1
+    q = p.orientation
+    assert (p.position.x, p.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)) == pytest.approx(
+        tuple(truth["pose"][1]), abs=1e-9)
+    # every pose is a reachable position of the true free-space map
+    free, res, origin = truth["free_free"], float(truth["free_resolution"]), truth["free_origin"]
+    cols = np.floor((truth["pose"][:, 0] - origin[0]) / res).astype(int)
+    rows = np.floor((truth["pose"][:, 1] - origin[1]) / res).astype(int)
+    assert free[rows, cols].all()
+    world = json.loads(paths["world"].read_text())
+    assert world["world"]["room_id"] == SHORT.room and world["path"]["length_m"] > 3.0
+
+
+def test_existing_bags_are_refused_unless_forced(sim_bags):
+    out, _ = sim_bags
+    with pytest.raises(BagError, match="already exists"):
+        make_sim_bags(out, SHORT)
