@@ -52,4 +52,7 @@ def main(args: argparse.Namespace) -> int:
         size = sum(f.stat().st_size for f in path.iterdir())
         print(f"{name}: {path} ({size / 1e6:.1f} MB)")
     print(f"world: {directory / WORLD_FILE}")
+    from ..sim.simbags import make_sim_bags  # a scripted drive through a simulator test room
+    for name, path in make_sim_bags(directory, force=args.force).items():
+        print(f"simulator {name}: {path}")
     return 0
