@@ -152,6 +152,7 @@ class BagReplayer:
         self._receive_stamps: dict[str, list[tuple[int, float]]] = {t: [] for t in self.record}
         self._publish_times: dict[int, float] = {}
         self._writer: BagWriter | None = None
+        self._closed = False
         self._publishers: dict[str, object] = {}
         self._subscriptions: dict[str, object] = {}
         self._clock_pub = None
@@ -227,6 +228,8 @@ class BagReplayer:
             now_wall = time.monotonic()
             receive_ns = time.time_ns()
             with self._lock:
+                if self._closed:
+                    return  # after the end: neither recorded nor counted
                 if self._writer is not None:
                     self._writer.write(topic, msgtype, receive_ns, data)
                 self._received[topic] += 1
@@ -280,7 +283,8 @@ class BagReplayer:
             published, timeouts = self._publish_all(progress)
             settled = self._settle(published)
             with self._lock:
-                writer, self._writer = self._writer, None  # late callbacks must not touch a closed bag
+                self._closed = True  # late callbacks must not touch a closed bag
+                self._writer = None
         for sub in self._subscriptions.values():
             self.node.destroy_subscription(sub)
         self._subscriptions.clear()

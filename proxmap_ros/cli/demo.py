@@ -1,0 +1,257 @@
+"""``proxmap demo``: the main job. A bundled bag through the whole chain, in one process.
+
+replay -> occupancy_mapper -> predictor -> speed_governor (whichever of them this build has and
+can start), all composed into one executor (``nodes.composition``). The outputs are recorded into
+``OUT/grids`` (rosbag2 MCAP), a few frames are drawn into ``OUT/sheet.png`` in the paper's
+colours, and ``OUT/summary.txt`` (+ ``summary.json``) says what went in, what came out, how fast,
+and what was dropped or skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from . import CliError
+
+HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
+
+OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
+SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}
+SAMPLE_BAG = {"scan": "sample_scan", "depth": "sample_depth"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--input", choices=("depth", "scan"), default="depth",
+                        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)")
+    parser.add_argument("--bag", type=Path, help="another rosbag2 bag instead of the bundled sample")
+    parser.add_argument("--out", type=Path, help="output folder (default out/<bag name>; a previous demo's "
+                                                 "files there are replaced)")
+    parser.add_argument("--rate", type=float, default=1.0,
+                        help="bag time scale (default 1.0 = real time); 0 = lock-step, as fast as the chain answers")
+    parser.add_argument("--model", type=Path, help="predictor model (default: the packaged models/proxmap.pt)")
+    parser.add_argument("--skip", nargs="+", default=[], metavar="NODE",
+                        help="chain stages to leave out (predictor, speed_governor)")
+    parser.add_argument("--frames", type=int, default=4, help="frames drawn in sheet.png (default 4)")
+    parser.add_argument("--param", nargs="+", default=[], metavar="NODE:NAME:=VALUE",
+                        help="parameter overrides, e.g. occupancy_mapper:laser.fov:=1.5708")
+
+
+def _parse_value(text: str):
+    import yaml
+    return yaml.safe_load(text)
+
+
+def _parameters(args) -> dict[str, dict]:
+    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input}}
+    if args.model is not None:
+        if not args.model.is_file():
+            raise CliError(f"--model '{args.model}' does not exist")
+        params["predictor"] = {"model": str(args.model.resolve()), "device": "cpu"}
+    for item in args.param:
+        node, sep, rest = item.partition(":")
+        name, sep2, value = rest.partition(":=")
+        if not (sep and sep2 and node and name):
+            raise CliError(f"--param '{item}' is not of the form NODE:NAME:=VALUE")
+        params.setdefault(node, {})[name] = _parse_value(value)
+    return params
+
+
+def _prepare_out(out: Path) -> None:
+    """Replace a previous demo's files; refuse a folder that holds anything else."""
+    import shutil
+    if out.exists():
+        if not out.is_dir():
+            raise CliError(f"--out '{out}' exists and is not a folder")
+        foreign = [p.name for p in out.iterdir() if p.name not in OUTPUT_FILES]
+        if foreign or (any(out.iterdir()) and not (out / "summary.json").exists()):
+            raise CliError(f"'{out}' holds files that are not a previous demo's ({', '.join(sorted(foreign)[:3])}"
+                           f"{'...' if len(foreign) > 3 else ''}); choose another --out")
+        for name in OUTPUT_FILES:
+            path = out / name
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def _percentiles_ms(values) -> dict[str, float]:
+    import numpy as np
+    if not values:
+        return {}
+    p50, p95 = np.percentile(np.asarray(values) * 1e3, [50, 95])
+    return {"p50_ms": round(float(p50), 2), "p95_ms": round(float(p95), 2), "n": len(values)}
+
+
+def _node_figures(node) -> dict[str, str]:
+    diag = getattr(node, "diag", None)
+    if diag is None:
+        return {}
+    return {kv.key: kv.value for kv in diag.status().values}
+
+
+def _read_outputs(bag: Path):
+    """Recorded grids by topic and stamp, and the speed scales, from the output bag."""
+    from ..bag.codec import deserialize
+    from ..bag.io import BagReader
+    grids: dict[str, dict[int, object]] = {}
+    scales: list[float] = []
+    with BagReader(bag) as reader:
+        for m in reader.messages():
+            if m.msgtype == "nav_msgs/msg/OccupancyGrid":
+                msg = deserialize(m.data, m.msgtype)
+                stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                grids.setdefault(m.topic, {})[stamp] = msg
+            elif m.topic == "/proxmap/speed_scale":
+                scales.append(float(deserialize(m.data, m.msgtype).data))
+    return grids, scales
+
+
+def _sheet(grids, frames: int, path: Path, footer: str) -> Path | None:
+    from .. import viz
+    from ..nodes.common import grid_from_msg
+    observed = grids.get("/proxmap/observed", {})
+    if not observed:
+        return None
+    stamps = sorted(observed)
+    picks = [stamps[round(k * (len(stamps) - 1) / max(1, frames - 1))] for k in range(min(frames, len(stamps)))]
+    columns = [("/proxmap/observed", "observed", viz.wire_rgb), ("/proxmap/predicted", "predicted", viz.wire_rgb),
+               ("/proxmap/free_confidence", "free confidence", viz.confidence_rgb)]
+    columns = [c for c in columns if grids.get(c[0])]
+    # one row per output, one column per frame: wide sheets read like a film strip
+    rows = []
+    for topic, _, draw in columns:
+        row = []
+        for stamp in picks:
+            msg = grids[topic].get(stamp)
+            row.append(draw(grid_from_msg(msg)[0]) if msg is not None else None)
+        rows.append(row)
+    titles = [f"t = {(stamp - stamps[0]) / 1e9:.1f} s" for stamp in picks]
+    return viz.save_sheet(rows, path, titles=titles, row_labels=[c[1] for c in columns], footer=footer)
+
+
+def main(args: argparse.Namespace) -> int:
+    from ..resources import bag_path
+
+    if args.rate < 0:
+        raise CliError(f"--rate must be >= 0, got {args.rate}")
+    if args.frames < 1:
+        raise CliError(f"--frames must be at least 1, got {args.frames}")
+    optional = ("predictor", "speed_governor")
+    unknown = set(args.skip) - set(optional)
+    if unknown:
+        raise CliError(f"--skip: unknown stage {', '.join(sorted(unknown))} (choose from {', '.join(optional)})")
+    bag = args.bag or bag_path(SAMPLE_BAG[args.input])
+    if not bag.exists():
+        raise CliError(f"bag '{bag}' does not exist" + ("" if args.bag else "; make it with 'proxmap bags make'"))
+    out = args.out or Path("out") / bag.name
+    parameters = _parameters(args)
+    _prepare_out(out)
+
+    import rclpy
+    from tqdm import tqdm
+
+    from ..bag.replay import BagReplayer, ReplayOptions, spinning
+    from ..nodes.common import StartupError
+    from ..nodes.composition import CHAIN, build_chain, make_executor
+
+    stages = [s for s in CHAIN if s.name not in args.skip]
+    rclpy.init()
+    built = []
+    try:
+        try:
+            built, skipped = build_chain(stages, parameters)
+        except StartupError as err:
+            raise CliError(str(err)) from err
+        names = [stage.name for stage, _ in built]
+        print(f"chain: replay -> {' -> '.join(names)}")
+        for stage, reason in skipped:
+            print(f"  {stage.name} left out: {reason}")
+        grid_outputs = [s.grid_output for s, _ in built if s.grid_output]
+        record = [t for s, _ in built for t in s.outputs]
+        remap = {"/cmd_vel_nav": "/cmd_vel_in"} if "speed_governor" in names else {}
+        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=SENSOR_TOPIC[args.input],
+                                pace_output=grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0)
+        from rclpy.node import Node
+        replay_node = Node("proxmap_demo_replay")
+        built.append((None, replay_node))
+        replayer = BagReplayer(replay_node, bag, out / "grids", options)
+        executor = make_executor([n for _, n in built])
+        with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
+            result = replayer.run(bar.update)
+        figures = {stage.name: _node_figures(node) for stage, node in built if stage is not None}
+    finally:
+        for _, node in built:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+    grids, scales = _read_outputs(out / "grids")
+    frames_in = result.published.get(SENSOR_TOPIC[args.input], 0)
+    summary = {
+        "bag": str(bag), "input": args.input, "rate": args.rate, "out": str(out),
+        "chain": names, "left_out": {s.name: r for s, r in skipped},
+        "frames_in": frames_in, "sensor_topic": SENSOR_TOPIC[args.input],
+        "outputs": dict(sorted(result.recorded.items())),
+        "latency_from_sensor": {t: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},
+        "unanswered_frames": result.expected_missing(),
+        "dropped_by_mapper": {k: int(v) for k, v in figures.get("occupancy_mapper", {}).items()
+                              if k.startswith("dropped")},
+        "skipped_by_predictor": int(figures["predictor"]["skipped_grids"]) if "predictor" in figures else None,
+        "mapper_processing_ms": {k: float(v) for k, v in figures.get("occupancy_mapper", {}).items()
+                                 if k.startswith("processing_")},
+        "speed_scale": ({"min": min(scales), "mean": sum(scales) / len(scales), "max": max(scales),
+                         "n": len(scales)} if scales else None),
+        "ended": result.settled, "wall_s": round(result.wall_s, 2),
+    }
+    if "predictor" in figures:
+        summary["predictor_inference_ms"] = {k: figures["predictor"].get(k) for k in
+                                             ("inference_p50_ms", "inference_p95_ms")}
+        summary["model"] = figures["predictor"].get("model")
+    text = format_summary(summary)
+    sheet = _sheet(grids, args.frames, out / "sheet.png",
+                   footer=f"{bag.name}: {frames_in} frames in, " +
+                          ", ".join(f"{t.rsplit('/', 1)[-1]} {n}" for t, n in summary["outputs"].items()
+                                    if t in grids))
+    summary["sheet"] = str(sheet) if sheet else None
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (out / "summary.txt").write_text(text + "\n")
+    print(text)
+    if sheet:
+        print(f"sheet:   {sheet}")
+    if not grids.get(grid_outputs[-1]):
+        print(f"proxmap demo: error: no {grid_outputs[-1]} came out of the chain")
+        return 1
+    return 0
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"proxmap demo: {s['bag']} ({s['input']}, rate {s['rate']:g}) -> {s['out']}",
+             f"chain:   replay -> {' -> '.join(s['chain'])}"]
+    for name, reason in s["left_out"].items():
+        lines.append(f"         left out {name}: {reason}")
+    lines.append(f"in:      {s['frames_in']} frames on {s['sensor_topic']}")
+    lines.append("out:     " + ", ".join(f"{t} {n}" for t, n in s["outputs"].items()))
+    for topic, p in s["latency_from_sensor"].items():
+        if p:
+            lines.append(f"latency: sensor -> {topic}: p50 {p['p50_ms']:.1f} ms, p95 {p['p95_ms']:.1f} ms")
+    if s["mapper_processing_ms"]:
+        m = s["mapper_processing_ms"]
+        lines.append(f"mapper:  processing p50 {m.get('processing_p50_ms', float('nan')):.2f} ms, "
+                     f"p95 {m.get('processing_p95_ms', float('nan')):.2f} ms")
+    if s.get("predictor_inference_ms"):
+        p = s["predictor_inference_ms"]
+        lines.append(f"model:   {s.get('model')} inference p50 {p['inference_p50_ms']} ms, "
+                     f"p95 {p['inference_p95_ms']} ms")
+    dropped = s["dropped_by_mapper"]
+    reasons = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in dropped.items() if "." in k)
+    lines.append(f"dropped: {dropped.get('dropped_total', 0)} by occupancy_mapper" + (f" ({reasons})" if reasons else ""))
+    if s["skipped_by_predictor"] is not None:
+        lines.append(f"skipped: {s['skipped_by_predictor']} grids by predictor")
+    lines.append(f"unanswered: {s['unanswered_frames']} of {s['frames_in']} frames")
+    if s["speed_scale"]:
+        v = s["speed_scale"]
+        lines.append(f"speed:   scale min {v['min']:.2f}, mean {v['mean']:.2f}, max {v['max']:.2f} (n={v['n']})")
+    lines.append(f"ended:   {s['ended']} after {s['wall_s']:.1f} s")
+    return "\n".join(lines)

@@ -1,0 +1,164 @@
+"""The whole chain in one process: occupancy_mapper -> predictor -> speed_governor, one executor.
+
+rclpy's form of composition: several nodes added to one ``MultiThreadedExecutor``. It is how the
+pip install runs the chain without a launch system, and how ``proxmap demo`` replays a bag
+through it. ``CHAIN`` lists the stages in order; a stage whose module is not part of this build is
+left out, so the list can name nodes before they exist. Adding a node is one ``Stage`` line.
+
+Every node class is built as ``cls(node_name, context=..., parameter_overrides={...})``, the
+convention the package's nodes follow so they can be composed into any rclpy context.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+import sys
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from rclpy.node import Node
+
+from .common import StartupError
+
+__all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str  # node name and console script
+    module: str  # module holding the node class
+    outputs: tuple[str, ...]  # topics worth recording, in chain order
+    grid_output: str | None = None  # the grid this stage answers each sensor frame with
+
+
+CHAIN: tuple[Stage, ...] = (
+    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper", ("/proxmap/observed",), "/proxmap/observed"),
+    Stage("predictor", "proxmap_ros.nodes.predictor", ("/proxmap/predicted", "/proxmap/free_confidence"),
+          "/proxmap/predicted"),
+    Stage("speed_governor", "proxmap_ros.nodes.speed_governor", ("/proxmap/speed_scale", "/cmd_vel")),
+)
+
+
+class CompositionError(StartupError):
+    """A stage cannot be built in-process (missing class, constructor without context/overrides)."""
+
+
+def node_class(stage: Stage) -> type[Node] | None:
+    """The stage's Node subclass, or None when its module is not part of this build.
+
+    The class is the module's ``<CamelName>Node`` (``OccupancyMapperNode``) or, failing that, its
+    only Node subclass.
+    """
+    try:
+        module = importlib.import_module(stage.module)
+    except ModuleNotFoundError as err:
+        if err.name == stage.module:
+            return None
+        raise
+    camel = "".join(part.capitalize() for part in stage.name.split("_"))
+    for name in (camel + "Node", camel):
+        cls = getattr(module, name, None)
+        if inspect.isclass(cls) and issubclass(cls, Node):
+            return cls
+    own = [c for c in vars(module).values()
+           if inspect.isclass(c) and issubclass(c, Node) and c.__module__ == module.__name__]
+    if len(own) == 1:
+        return own[0]
+    raise CompositionError(f"module {stage.module} has no single node class for '{stage.name}'")
+
+
+def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None) -> Node:
+    """Build one node in ``context`` with parameter overrides, by the package's constructor convention."""
+    params = inspect.signature(cls.__init__).parameters
+    takes_kwargs = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    kwargs: dict[str, Any] = {}
+    if context is not None:
+        if "context" not in params and not takes_kwargs:
+            raise CompositionError(f"{cls.__name__}() takes no 'context'; it cannot join this composition")
+        kwargs["context"] = context
+    if parameters:
+        if "parameter_overrides" not in params and not takes_kwargs:
+            raise CompositionError(f"{cls.__name__}() takes no 'parameter_overrides'; cannot set "
+                                   f"{', '.join(sorted(parameters))}")
+        kwargs["parameter_overrides"] = dict(parameters)
+    if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
+        return cls(name, **kwargs)
+    return cls(**kwargs)
+
+
+def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str, Any]] | None = None,
+                context=None, required: Sequence[str] = ("occupancy_mapper",)
+                ) -> tuple[list[tuple[Stage, Node]], list[tuple[Stage, str]]]:
+    """Build every stage that exists and starts; (built, skipped-with-reason).
+
+    A stage named in ``required`` that is missing or fails to start raises ``StartupError``; any
+    other such stage is skipped with its reason (a predictor without a trained model, say), so the
+    chain runs as far as this build allows.
+    """
+    parameters = parameters or {}
+    built: list[tuple[Stage, Node]] = []
+    skipped: list[tuple[Stage, str]] = []
+    try:
+        for stage in stages:
+            cls = node_class(stage)
+            if cls is None:
+                reason = f"module {stage.module} is not part of this build"
+                if stage.name in required:
+                    raise StartupError(f"{stage.name}: {reason}")
+                skipped.append((stage, reason))
+                continue
+            try:
+                built.append((stage, instantiate(cls, stage.name, context, parameters.get(stage.name))))
+            except StartupError as err:
+                if stage.name in required:
+                    raise StartupError(f"{stage.name}: {err}") from err
+                skipped.append((stage, str(err)))
+    except BaseException:
+        for _, node in built:
+            node.destroy_node()
+        raise
+    return built, skipped
+
+
+def make_executor(nodes: Sequence[Node], context=None):
+    """One MultiThreadedExecutor for all nodes: slow inference in one node must not stall the others."""
+    from rclpy.executors import MultiThreadedExecutor
+    executor = MultiThreadedExecutor(num_threads=max(2, len(nodes) + 1), context=context)
+    for node in nodes:
+        executor.add_node(node)
+    return executor
+
+
+def main(argv=None) -> int:
+    """``python -m proxmap_ros.nodes.composition --input depth``: the live chain in one process."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    parser = argparse.ArgumentParser(description="run the proxmap chain in one process")
+    parser.add_argument("--input", choices=("scan", "depth"), default="depth", help="occupancy_mapper input")
+    parser.add_argument("--only", nargs="+", metavar="NODE", help="stages to run (default: all available)")
+    args, ros_args = parser.parse_known_args(argv)
+    stages = [s for s in CHAIN if args.only is None or s.name in args.only]
+    rclpy.init(args=ros_args)
+    built: list[tuple[Stage, Node]] = []
+    try:
+        built, skipped = build_chain(stages, {"occupancy_mapper": {"input": args.input}})
+        for stage, reason in skipped:
+            print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
+        make_executor([n for _, n in built]).spin()
+    except StartupError as err:
+        print(f"[composition] error: {err}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for _, node in built:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
