@@ -278,3 +278,42 @@ def test_bad_parameters_stop_the_node_with_one_line(start_node):
     code, output = proc.wait(timeout=30)
     assert code == 2
     assert "input" in output and "scan, depth" in output and "Traceback" not in output
+
+
+# --- shipped configuration -------------------------------------------------------------------
+
+def _flatten(tree, prefix=""):
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
+    import yaml
+    from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
+    shipped = _flatten(yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
+                       ["occupancy_mapper"]["ros__parameters"])
+    declared = {}
+    for mode in ("depth", "scan"):
+        node = OccupancyMapperNode(context=context, input=mode)
+        try:
+            for name in node.list_parameters([], 0).names:
+                if name not in ("use_sim_time", "start_type_description_service", "input"):
+                    declared[name] = node.get_parameter(name).value
+        finally:
+            node.destroy_node()
+    assert shipped.pop("input") == "depth"
+    assert set(shipped) == set(declared)
+    for name, value in declared.items():
+        assert shipped[name] == pytest.approx(value) if isinstance(value, float) else shipped[name] == value, name
+
+
+def test_launch_file_compiles():
+    source = (REPO / "launch" / "proxmap.launch.py").read_text()
+    compile(source, "proxmap.launch.py", "exec")
+    for executable in ("occupancy_mapper", "predictor", "speed_governor"):
+        assert f'executable="{executable}"' in source

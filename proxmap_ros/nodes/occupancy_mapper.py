@@ -12,7 +12,7 @@ waits for transforms is one more thing that silently stops. Bad input never stop
 refused message is counted by reason on ``/diagnostics`` with a throttled warning, and the next
 good message is processed as usual.
 
-CameraInfo is matched to an image by stamp (the nearest within ``camera_info_tolerance``), else
+CameraInfo is matched to an image by stamp (the nearest within ``depth.camera_info_tolerance``), else
 the newest one is used: drivers publish the two on separate topics, intrinsics rarely change, and
 a lost CameraInfo must not cost an image. message_filters is not available on a pip install and
 an exact-time synchroniser would drop every frame of a driver that stamps them differently.
@@ -93,7 +93,7 @@ class OccupancyMapperNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=_as_parameters(parameter_overrides) + _as_parameters(parameters))
-        self.input = declare(self, "input", "scan", "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
+        self.input = declare(self, "input", "depth", "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
                              choices=INPUTS, read_only=True)
         self.frame_id = declare(self, "frame_id", "base_link",
                                 "frame of the published grid (the robot frame the sensor poses are given in)",
@@ -103,7 +103,7 @@ class OccupancyMapperNode(Node):
             self.laser = self._laser_parameters()
         else:
             self.camera = self._camera_parameters()
-            tolerance = declare(self, "camera_info_tolerance", 0.05,
+            tolerance = declare(self, "depth.camera_info_tolerance", 0.05,
                                 "max stamp difference for a CameraInfo to count as the image's own [s]; "
                                 "otherwise the newest CameraInfo is used", min_value=0.0, max_value=10.0)
             self.camera_infos = CameraInfoMatcher(tolerance)
@@ -162,17 +162,17 @@ class OccupancyMapperNode(Node):
             pose[angle] = declare(self, f"camera.{angle}", getattr(d, angle),
                                   f"camera body frame (x forward, not optical) {angle} in base_link [rad]",
                                   min_value=-math.pi, max_value=math.pi)
-        floor = declare(self, "floor_tolerance", d.floor_tolerance,
+        floor = declare(self, "depth.floor_tolerance", d.floor_tolerance,
                         "points within this height of the floor (z = 0 in base_link) are free floor [m]",
                         min_value=0.0, max_value=1.0)
-        top = declare(self, "max_obstacle_height", d.max_obstacle_height,
+        top = declare(self, "depth.max_obstacle_height", d.max_obstacle_height,
                       "points higher than this are ignored (ceiling, things the robot passes under) [m]",
                       min_value=0.0, max_value=10.0)
         min_range = declare(self, "depth.min_range", d.min_range, "depth values below this are ignored [m]",
                             min_value=0.0, max_value=100.0)
         max_range = declare(self, "depth.max_range", d.max_range, "depth values above this are ignored [m]",
                             min_value=0.0, max_value=100.0)
-        names = [f"camera.{k}" for k in pose] + ["floor_tolerance", "max_obstacle_height",
+        names = [f"camera.{k}" for k in pose] + ["depth.floor_tolerance", "depth.max_obstacle_height",
                                                  "depth.min_range", "depth.max_range"]
         refuse_runtime_changes(self, names)
         try:
