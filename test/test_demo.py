@@ -84,3 +84,43 @@ def test_demo_refuses_foreign_folders_and_bad_arguments(tmp_path):
     run = _demo("--bag", str(tmp_path / "nope"), "--out", str(tmp_path / "y"))
     assert run.returncode == 2 and "does not exist" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def _flatten(tree, prefix=""):
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_model):
+    """config/<node>.yaml (used by the launch file) must not drift from the nodes."""
+    import rclpy
+    import yaml
+    from proxmap_ros.nodes.common import StartupError
+    from proxmap_ros.nodes.composition import CHAIN, instantiate, node_class
+    rclpy.init()  # the default context: every node class can be built in it
+    try:
+        for stage in CHAIN[1:]:
+            cls = node_class(stage)
+            shipped = _flatten(yaml.safe_load((REPO / "config" / f"{stage.name}.yaml").read_text())
+                               [stage.name]["ros__parameters"])
+            overrides = {"model": str(untrained_model)} if stage.name == "predictor" else None
+            try:
+                node = instantiate(cls, stage.name, None, overrides)
+            except StartupError as err:
+                pytest.fail(f"{stage.name} does not start with its defaults: {err}")
+            try:
+                declared = {n: node.get_parameter(n).value for n in node.list_parameters([], 0).names}
+            finally:
+                node.destroy_node()
+            unknown = set(shipped) - set(declared)
+            assert not unknown, f"config/{stage.name}.yaml names parameters the node lacks: {sorted(unknown)}"
+            for name, value in shipped.items():
+                assert value == pytest.approx(declared[name]) if isinstance(value, float) else value == declared[name], \
+                    f"config/{stage.name}.yaml: {name} is {value!r}, the node's default {declared[name]!r}"
+    finally:
+        rclpy.try_shutdown()

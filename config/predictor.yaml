@@ -1,0 +1,15 @@
+# predictor parameters (the node's defaults). `model` is left out: by default the node loads the
+# packaged models/proxmap.pt from the share directory; set it here or with the launch argument.
+predictor:
+  ros__parameters:
+    # model: /path/to/model.pt
+    device: auto               # cpu | cuda | auto
+    threads: 0                 # torch intra-op threads; 0 = torch's default
+    publish_confidence: true   # also publish proxmap/free_confidence
+    resample_mismatched: true  # resample grids of another geometry onto the model's grid and back
+    frame_id: base_link
+    grid: {size: 256, extent: 5.0, origin_x: 0.0, origin_y: -2.5}
+    qos:
+      input: {reliability: reliable, depth: 5, durability: volatile}
+      predicted: {reliability: reliable, depth: 1, durability: volatile}
+      free_confidence: {reliability: reliable, depth: 1, durability: volatile}

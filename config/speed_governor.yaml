@@ -1,0 +1,33 @@
+# speed_governor parameters (the node's defaults; README explains the speed law).
+speed_governor:
+  ros__parameters:
+    cmd_vel_type: twist        # twist | twist_stamped
+    base_frame_id: base_link
+    use_tf: true               # use tf2 where installed, else odometry only
+    lookahead_dist: 2.0        # m
+    robot_width: 0.6           # m
+    min_scale: 0.2
+    full_speed_confidence: 0.73
+    unknown_confidence: 0.0
+    confidence_aggregation: min
+    confidence_percentile: 5.0
+    stop_dist: 0.3             # m
+    slowdown_dist: 1.0         # m
+    occupied_confidence: 0.495
+    obstacle_min_cells: 1
+    max_scale_increase_rate: 0.5   # 1/s
+    max_scale_decrease_rate: 2.0   # 1/s
+    scale_angular: true
+    fallback_scale: 0.0
+    no_plan_behavior: min_scale
+    grid_timeout: 1.0          # s
+    plan_timeout: 5.0          # s
+    odom_timeout: 0.5          # s
+    cmd_vel_timeout: 0.5       # s
+    qos:
+      cmd_vel_in: {reliability: reliable, depth: 5, durability: volatile}
+      plan: {reliability: reliable, depth: 1, durability: volatile}
+      free_confidence: {reliability: reliable, depth: 1, durability: volatile}
+      odom: {reliability: best_effort, depth: 5, durability: volatile}
+      cmd_vel: {reliability: reliable, depth: 1, durability: volatile}
+      speed_scale: {reliability: reliable, depth: 1, durability: volatile}
