@@ -23,6 +23,7 @@ import json
 import math
 import os
 import platform
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -309,7 +310,8 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         if settings.progress and main_rank:
             from tqdm import tqdm
             bar = tqdm(total=len(batches) * len(batches[0]) * world, desc=f"{spec.name} epoch {epoch}",
-                       unit="map", dynamic_ncols=True, leave=False)
+                       unit="map", dynamic_ncols=True, leave=False,
+                       mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets few lines
         for idx in batches:
             x, y, _ = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
             out = net(x)
