@@ -46,9 +46,11 @@ def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
     scans = [_scan(100 + k, 250_000_000, [1.0 + k, math.inf, 2.5]) for k in range(3)]
     twist = Twist()
     twist.linear.x = 0.7
+    # serialised once: rclpy leaves CDR padding bytes uninitialised, so two calls may differ there
+    scan_bytes = [serialize(s) for s in scans]
     with BagWriter(out) as bag:
-        for k, scan in enumerate(scans):
-            bag.write("scan", "sensor_msgs/msg/LaserScan", 10 + 2 * k, serialize(scan))
+        for k, data in enumerate(scan_bytes):
+            bag.write("scan", "sensor_msgs/msg/LaserScan", 10 + 2 * k, data)
         bag.write("/cmd_vel", "geometry_msgs/msg/Twist", 11, serialize(twist))
         assert bag.counts == {"/scan": 3, "/cmd_vel": 1}
 
@@ -59,7 +61,7 @@ def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
         stored = list(bag.messages())
         only_scans = list(bag.messages(["scan"]))
     assert [m.timestamp_ns for m in stored] == [10, 11, 12, 14]  # log-time order across topics
-    assert [m.data for m in only_scans] == [serialize(s) for s in scans]
+    assert [m.data for m in only_scans] == scan_bytes
     back = deserialize(only_scans[1].data, only_scans[1].msgtype)
     assert back.header.stamp.sec == 101 and back.header.frame_id == "laser"
     assert list(back.ranges) == [2.0, math.inf, 2.5]
@@ -69,7 +71,7 @@ def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
     assert [(r[0], r[1], r[2], r[3]) for r in rows] == [
         ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 10), ("geometry_msgs/msg/Twist", "/cmd_vel", "cdr", 11),
         ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 12), ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 14)]
-    assert rows[2][4] == serialize(scans[1])
+    assert rows[2][4] == scan_bytes[1]
     # and rosbags' own CDR decoder agrees with rclpy's encoder
     decoded = typestore().deserialize_cdr(rows[3][4], "sensor_msgs/msg/LaserScan")
     assert decoded.header.stamp.sec == 102 and decoded.ranges[0] == pytest.approx(3.0)

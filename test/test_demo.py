@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
-import sys
 
 import pytest
 
@@ -14,9 +14,13 @@ from proxmap_ros.bag.samples import DEPTH_BAG, SCAN_BAG
 from conftest import REPO, executable
 
 
+# a namespace of its own: another test run on this machine may share the ROS domain
+NS = f"/demo_test_{os.getpid()}"
+
+
 def _demo(*args, cwd=None, timeout=120):
-    return subprocess.run([executable("proxmap"), "demo", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd)
+    return subprocess.run([executable("proxmap"), "demo", "--namespace", NS, *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +45,7 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     run = _demo("--rate", "0", "--out", str(out), "--model", str(untrained_model))
     assert run.returncode == 0, run.stdout + run.stderr
     summary = json.loads((out / "summary.json").read_text())
+    assert summary["namespace"] == NS
     assert summary["chain"][:2] == ["occupancy_mapper", "predictor"]
     frames = summary["frames_in"]
     assert frames == 50 and summary["unanswered_frames"] == 0
@@ -53,7 +58,7 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     # the recorded bag: one observed and one predicted grid per image, stamps preserved
     images = _sensor_stamps(REPO / "bags" / DEPTH_BAG, "/depth/image_raw")
     for topic in ("/proxmap/observed", "/proxmap/predicted"):
-        assert _sensor_stamps(out / "grids", topic) == images
+        assert _sensor_stamps(out / "grids", NS + topic) == images
     assert (out / "sheet.png").stat().st_size > 10_000
     text = (out / "summary.txt").read_text()
     assert "50 frames" in text and "p50" in text and "skipped: 0" in text
@@ -71,7 +76,7 @@ def test_demo_on_the_scan_bag_replaces_its_own_previous_output(tmp_path):
     again = _demo("--input", "scan", "--rate", "0", "--out", str(out), "--skip", "predictor", "speed_governor")
     assert again.returncode == 0, again.stdout + again.stderr
     assert (out / "summary.json").stat().st_mtime_ns > before
-    assert _sensor_stamps(out / "grids", "/proxmap/observed") == _sensor_stamps(REPO / "bags" / SCAN_BAG, "/scan")
+    assert _sensor_stamps(out / "grids", NS + "/proxmap/observed") == _sensor_stamps(REPO / "bags" / SCAN_BAG, "/scan")
 
 
 def test_demo_refuses_foreign_folders_and_bad_arguments(tmp_path):

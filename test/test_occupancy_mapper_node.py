@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -44,10 +45,26 @@ RELIABLE_INPUTS = {"qos.scan.reliability": "reliable", "qos.depth_image.reliabil
                    "qos.camera_info.reliability": "reliable"}
 
 
+_ISOLATED = iter(range(10**6))
+
+
+def _isolated_mapper(start_node, params):
+    """A mapper in a namespace and under a node name of its own: another test run on this machine
+    may share the ROS domain, and its nodes must neither feed nor answer ours."""
+    k = next(_ISOLATED)
+    ns, name = f"/mapper_test_{os.getpid()}_{k}", f"occupancy_mapper_{os.getpid()}_{k}"
+    proc = start_node("occupancy_mapper", params={**params, **RELIABLE_INPUTS},
+                      remaps={"__ns": ns, "__node": name})
+    return proc, ns, name
+
+
 def _replay_through_mapper(start_node, context, tmp_path, bag_name, sensor_topic, params):
-    mapper = start_node("occupancy_mapper", params={**params, **RELIABLE_INPUTS})
+    mapper, ns, _ = _isolated_mapper(start_node, params)
     out = tmp_path / "grids"
-    result = replay_bag(BAGS / bag_name, out, ReplayOptions(rate=0, record=["proxmap/observed"]), context=context)
+    with BagReader(BAGS / bag_name) as bag:
+        remap = {t: ns + t for t in bag.topics}
+    result = replay_bag(BAGS / bag_name, out, ReplayOptions(rate=0, remap=remap, record=[f"{ns}/proxmap/observed"]),
+                        context=context)
     assert mapper.proc.poll() is None, mapper.stop()
     with BagReader(BAGS / bag_name) as bag:
         sensor_stamps = [header_stamp_ns(m.data) for m in bag.messages([sensor_topic])]
@@ -58,7 +75,8 @@ def _replay_through_mapper(start_node, context, tmp_path, bag_name, sensor_topic
             poses[header_stamp_ns(m.data)] = (odom.pose.pose.position.x, odom.pose.pose.position.y,
                                               yaw_from_quaternion(q.x, q.y, q.z, q.w))
     with BagReader(out) as bag:
-        grids = [deserialize(m.data, m.msgtype) for m in bag.messages(["/proxmap/observed"])]
+        grids = [deserialize(m.data, m.msgtype) for m in bag.messages([f"{ns}/proxmap/observed"])]
+    result.recorded = {t[len(ns):]: n for t, n in result.recorded.items()}
     return result, sensor_stamps, poses, grids
 
 
@@ -140,14 +158,15 @@ def test_depth_bag_replays_into_one_grid_per_image(start_node, context, tmp_path
 class Probe:
     """Publishes into the mapper and collects its grids and diagnostics."""
 
-    def __init__(self, node, inputs):
+    def __init__(self, node, inputs, ns, mapper_name):
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import OccupancyGrid
         self.node = node
-        self.pubs = {topic: node.create_publisher(msgtype, topic, 10) for topic, msgtype in inputs.items()}
+        self.mapper_name = mapper_name
+        self.pubs = {topic: node.create_publisher(msgtype, f"{ns}/{topic}", 10) for topic, msgtype in inputs.items()}
         self.grids: dict[int, object] = {}
         self.diagnostics: dict[str, str] = {}
-        self.grid_sub = node.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, 10)
+        self.grid_sub = node.create_subscription(OccupancyGrid, f"{ns}/proxmap/observed", self._on_grid, 10)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
 
     def _on_grid(self, msg):
@@ -155,7 +174,7 @@ class Probe:
 
     def _on_diag(self, msg):
         for status in msg.status:
-            if status.name == "occupancy_mapper":
+            if status.name == self.mapper_name:
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
 
     def wait_ready(self):
@@ -188,9 +207,8 @@ def _scan(sec, n=181, increment=math.radians(1.0), value=2.0):
 
 def test_bad_scans_are_dropped_counted_and_the_next_scan_works(start_node, ros_node):
     from sensor_msgs.msg import LaserScan
-    mapper = start_node("occupancy_mapper", params={"input": "scan", "grid.size": 128, "grid.extent": 4.0,
-                                                    **RELIABLE_INPUTS})
-    probe = Probe(ros_node, {"scan": LaserScan})
+    mapper, ns, name = _isolated_mapper(start_node, {"input": "scan", "grid.size": 128, "grid.extent": 4.0})
+    probe = Probe(ros_node, {"scan": LaserScan}, ns, name)
     probe.wait_ready()
     send = probe.pubs["scan"].publish
     bad_cases = [("angle_increment", _scan(11, increment=0.0)),
@@ -242,8 +260,8 @@ def _image(sec, width=240, height=180, encoding="16UC1", depth_m=1.5, short=Fals
 
 def test_bad_depth_input_is_dropped_counted_and_the_next_image_works(start_node, ros_node):
     from sensor_msgs.msg import CameraInfo, Image
-    mapper = start_node("occupancy_mapper", params={"input": "depth", **RELIABLE_INPUTS})
-    probe = Probe(ros_node, {"depth/image_raw": Image, "depth/camera_info": CameraInfo})
+    mapper, ns, name = _isolated_mapper(start_node, {"input": "depth"})
+    probe = Probe(ros_node, {"depth/image_raw": Image, "depth/camera_info": CameraInfo}, ns, name)
     probe.wait_ready()
     image, info = probe.pubs["depth/image_raw"].publish, probe.pubs["depth/camera_info"].publish
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import threading
+import os
 import time
 
 import pytest
@@ -19,6 +19,9 @@ from proxmap_ros.bag.samples import SCAN_BAG
 from conftest import REPO
 
 SAMPLE_SCAN = REPO / "bags" / SCAN_BAG
+# names of our own: another test run on this machine may share the ROS domain
+SCAN = f"/replay_test_{os.getpid()}/scan"
+ECHO = f"/replay_test_{os.getpid()}/echo"
 
 
 @pytest.fixture
@@ -32,7 +35,7 @@ def context():
 class Echo(Node):
     """Republishes what it receives (raw bytes) on another topic; optionally slow or lossy."""
 
-    def __init__(self, context, source="/test/scan", target="/test/echo", delay_s=0.0, drop_every=0,
+    def __init__(self, context, source=SCAN, target=ECHO, delay_s=0.0, drop_every=0,
                  depth=10, best_effort=False):
         super().__init__("echo", context=context)
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
@@ -71,22 +74,22 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
     out = tmp_path / "out"
     echo = Echo(context)
     try:
-        result = replay_bag(SAMPLE_SCAN, out, ReplayOptions(rate=0, remap={"/scan": "/test/scan"},
-                                                            record=["/test/echo"]), nodes=[echo], context=context)
+        result = replay_bag(SAMPLE_SCAN, out, ReplayOptions(rate=0, remap={"/scan": SCAN},
+                                                            record=[ECHO]), nodes=[echo], context=context)
     finally:
         echo.destroy_node()
     with BagReader(SAMPLE_SCAN) as bag:
         scans = [m.data for m in bag.messages(["/scan"])]
         others = {t: i.count for t, i in bag.topics.items() if t != "/scan"}
-    assert result.published == {"/test/scan": len(scans), **others}
-    assert result.recorded == {"/test/echo": len(scans)}
-    assert result.pace_input == "/test/scan" and result.pace_output == "/test/echo"
+    assert result.published == {SCAN: len(scans), **others}
+    assert result.recorded == {ECHO: len(scans)}
+    assert result.pace_input == SCAN and result.pace_output == ECHO
     assert result.pace_timeouts == 0 and result.expected_missing() == 0
     assert result.settled == "every expected output arrived"
-    assert len(result.latencies_s["/test/echo"]) == len(scans)
+    assert len(result.latencies_s[ECHO]) == len(scans)
     with BagReader(out) as bag:
         assert {t: (i.msgtype, i.count) for t, i in bag.topics.items()} == {
-            "/test/echo": ("sensor_msgs/msg/LaserScan", len(scans))}
+            ECHO: ("sensor_msgs/msg/LaserScan", len(scans))}
         recorded = [m for m in bag.messages()]
     assert [m.data for m in recorded] == scans  # same bytes, so same stamps, frames, ranges
     # recorded at receive time, like `ros2 bag record`: now, not the bag's 2023 stamps
@@ -98,8 +101,8 @@ def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, contex
     bag = _scan_bag(tmp_path / "in", n=6, spacing_s=0.2)
     echo = Echo(context)
     try:
-        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=2.0, remap={"scan": "test/scan"},
-                                                                 record=["test/echo"], clock=True),
+        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=2.0, remap={"scan": SCAN[1:]},
+                                                                 record=[ECHO[1:]], clock=True),
                             nodes=[echo], context=context)
     finally:
         echo.destroy_node()
@@ -108,7 +111,7 @@ def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, contex
     assert len(times) == 6
     span = times[-1] - times[0]  # 1.0 s of bag at rate 2 -> 0.5 s
     assert 0.4 < span < 0.9, f"6 messages 0.2 s apart at rate 2 took {span:.3f} s"
-    assert result.published == {"/test/scan": 6}
+    assert result.published == {SCAN: 6}
     t0 = 1_700_000_000 * 10**9
     assert echo.clock_ns[:6] == [t0 + k * 200_000_000 for k in range(6)]
 
@@ -118,11 +121,11 @@ def test_lock_step_keeps_up_with_a_slow_lossy_queue(tmp_path, context):
     bag = _scan_bag(tmp_path / "in", n=12, spacing_s=0.001)
     echo = Echo(context, delay_s=0.05, depth=1, best_effort=True)
     try:
-        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=0, remap={"/scan": "/test/scan"},
-                                                                 record=["/test/echo"]), nodes=[echo], context=context)
+        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=0, remap={"/scan": SCAN},
+                                                                 record=[ECHO]), nodes=[echo], context=context)
     finally:
         echo.destroy_node()
-    assert result.recorded == {"/test/echo": 12} and result.pace_timeouts == 0
+    assert result.recorded == {ECHO: 12} and result.pace_timeouts == 0
 
 
 def test_unanswered_inputs_time_out_and_the_replay_still_ends(tmp_path, context):
@@ -131,12 +134,12 @@ def test_unanswered_inputs_time_out_and_the_replay_still_ends(tmp_path, context)
     try:
         started = time.monotonic()
         result = replay_bag(bag, tmp_path / "out",
-                            ReplayOptions(rate=0, remap={"/scan": "/test/scan"}, record=["/test/echo"],
+                            ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[ECHO],
                                           pace_timeout_s=0.3, settle_s=0.3), nodes=[echo], context=context)
         elapsed = time.monotonic() - started
     finally:
         echo.destroy_node()
-    assert result.recorded == {"/test/echo": 6}
+    assert result.recorded == {ECHO: 6}
     assert result.pace_timeouts == 2  # the 3rd and 6th; the 9th is the last, waited for by settling
     assert result.expected_missing() == 3
     assert result.settled == "outputs quiet for 0.3 s"
@@ -146,11 +149,12 @@ def test_unanswered_inputs_time_out_and_the_replay_still_ends(tmp_path, context)
 def test_missing_node_is_an_error_naming_the_topic_within_the_deadline(tmp_path, context):
     bag = _scan_bag(tmp_path / "in", n=2, spacing_s=0.1)
     started = time.monotonic()
-    with pytest.raises(ReplayError, match="/nobody/answers"):
-        replay_bag(bag, tmp_path / "out", ReplayOptions(rate=0, record=["/nobody/answers"], discovery_timeout_s=1.0),
-                   context=context)
-    with pytest.raises(ReplayError, match="/scan"):  # no subscriber for the input
-        replay_bag(bag, None, ReplayOptions(rate=0, discovery_timeout_s=1.0), context=context)
+    nobody = f"/nobody_{os.getpid()}/answers"
+    with pytest.raises(ReplayError, match=nobody):
+        replay_bag(bag, tmp_path / "out", ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[nobody],
+                                                        discovery_timeout_s=1.0), context=context)
+    with pytest.raises(ReplayError, match=SCAN):  # no subscriber for the input
+        replay_bag(bag, None, ReplayOptions(rate=0, remap={"/scan": SCAN}, discovery_timeout_s=1.0), context=context)
     assert time.monotonic() - started < 10.0
     assert not (tmp_path / "out").exists()
 

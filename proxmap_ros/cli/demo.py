@@ -34,8 +34,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip", nargs="+", default=[], metavar="NODE",
                         help="chain stages to leave out (predictor, speed_governor)")
     parser.add_argument("--frames", type=int, default=4, help="frames drawn in sheet.png (default 4)")
+    parser.add_argument("--namespace", default="",
+                        help="run the chain and replay in this ROS namespace (keeps the demo apart from "
+                             "other nodes on the same ROS domain)")
     parser.add_argument("--param", nargs="+", default=[], metavar="NODE:NAME:=VALUE",
                         help="parameter overrides, e.g. occupancy_mapper:laser.fov:=1.5708")
+
+
+def _namespace(text: str) -> str:
+    """'' or an absolute namespace without a trailing slash ('/demo')."""
+    import re
+    ns = text.strip().strip("/")
+    if ns and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*", ns):
+        raise CliError(f"--namespace '{text}' is not a valid ROS namespace")
+    return "/" + ns if ns else ""
 
 
 def _parse_value(text: str):
@@ -92,19 +104,20 @@ def _node_figures(node) -> dict[str, str]:
     return {kv.key: kv.value for kv in diag.status().values}
 
 
-def _read_outputs(bag: Path):
-    """Recorded grids by topic and stamp, and the speed scales, from the output bag."""
+def _read_outputs(bag: Path, ns: str = ""):
+    """Recorded grids by topic (namespace removed) and stamp, and the speed scales, from the output bag."""
     from ..bag.codec import deserialize
     from ..bag.io import BagReader
     grids: dict[str, dict[int, object]] = {}
     scales: list[float] = []
     with BagReader(bag) as reader:
         for m in reader.messages():
+            topic = m.topic[len(ns):]
             if m.msgtype == "nav_msgs/msg/OccupancyGrid":
                 msg = deserialize(m.data, m.msgtype)
                 stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-                grids.setdefault(m.topic, {})[stamp] = msg
-            elif m.topic == "/proxmap/speed_scale":
+                grids.setdefault(topic, {})[stamp] = msg
+            elif topic == "/proxmap/speed_scale":
                 scales.append(float(deserialize(m.data, m.msgtype).data))
     return grids, scales
 
@@ -139,6 +152,7 @@ def main(args: argparse.Namespace) -> int:
         raise CliError(f"--rate must be >= 0, got {args.rate}")
     if args.frames < 1:
         raise CliError(f"--frames must be at least 1, got {args.frames}")
+    ns = _namespace(args.namespace)
     optional = ("predictor", "speed_governor")
     unknown = set(args.skip) - set(optional)
     if unknown:
@@ -158,7 +172,7 @@ def main(args: argparse.Namespace) -> int:
     from ..nodes.composition import CHAIN, build_chain, make_executor
 
     stages = [s for s in CHAIN if s.name not in args.skip]
-    rclpy.init()
+    rclpy.init(args=["--ros-args", "-r", f"__ns:={ns}"] if ns else None)
     built = []
     try:
         try:
@@ -170,10 +184,14 @@ def main(args: argparse.Namespace) -> int:
         for stage, reason in skipped:
             print(f"  {stage.name} left out: {reason}")
         grid_outputs = [s.grid_output for s, _ in built if s.grid_output]
-        record = [t for s, _ in built for t in s.outputs]
-        remap = {"/cmd_vel_nav": "/cmd_vel_in"} if "speed_governor" in names else {}
+        record = [ns + t for s, _ in built for t in s.outputs]
+        from ..bag.io import BagReader
+        with BagReader(bag) as reader:
+            remap = {t: ns + t for t in reader.topics}
+        if "speed_governor" in names:
+            remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"  # the planner's command is what the governor scales
         options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=SENSOR_TOPIC[args.input],
-                                pace_output=grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0)
+                                pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0)
         from rclpy.node import Node
         replay_node = Node("proxmap_demo_replay")
         built.append((None, replay_node))
@@ -187,14 +205,15 @@ def main(args: argparse.Namespace) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
 
-    grids, scales = _read_outputs(out / "grids")
-    frames_in = result.published.get(SENSOR_TOPIC[args.input], 0)
+    grids, scales = _read_outputs(out / "grids", ns)
+    frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
     summary = {
         "bag": str(bag), "input": args.input, "rate": args.rate, "out": str(out),
         "chain": names, "left_out": {s.name: r for s, r in skipped},
         "frames_in": frames_in, "sensor_topic": SENSOR_TOPIC[args.input],
-        "outputs": dict(sorted(result.recorded.items())),
-        "latency_from_sensor": {t: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},
+        "namespace": ns or "/",
+        "outputs": {t[len(ns):]: n for t, n in sorted(result.recorded.items())},
+        "latency_from_sensor": {t[len(ns):]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},
         "unanswered_frames": result.expected_missing(),
         "dropped_by_mapper": {k: int(v) for k, v in figures.get("occupancy_mapper", {}).items()
                               if k.startswith("dropped")},
