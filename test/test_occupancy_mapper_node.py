@@ -66,6 +66,7 @@ def _replay_through_mapper(start_node, context, tmp_path, bag_name, sensor_topic
     result = replay_bag(BAGS / bag_name, out, ReplayOptions(rate=0, remap=remap, record=[f"{ns}/proxmap/observed"]),
                         context=context)
     assert mapper.proc.poll() is None, mapper.stop()
+    result.mapper_log = mapper.stop()
     with BagReader(BAGS / bag_name) as bag:
         sensor_stamps = [header_stamp_ns(m.data) for m in bag.messages([sensor_topic])]
         poses = {}
@@ -126,7 +127,8 @@ def _check_grids_against_world(grids, sensor_stamps, poses, first_frame_box_cell
 def test_scan_bag_replays_into_one_grid_per_scan(start_node, context, tmp_path):
     result, stamps, poses, grids = _replay_through_mapper(start_node, context, tmp_path, SCAN_BAG, "/scan",
                                                           {"input": "scan"})
-    assert result.recorded["/proxmap/observed"] == len(stamps) == 50 and result.pace_timeouts == 0
+    assert result.recorded["/proxmap/observed"] == len(stamps) == 50 and result.pace_timeouts == 0, \
+        (result, result.mapper_log)
     # 0.8 m wide face at 2.2 m, beams every 0.25 deg: ~80 beam hits over ~41 cells of face
     _check_grids_against_world(grids, stamps, poses, first_frame_box_cells=35, floor_free_fraction=1.0)
 
@@ -134,7 +136,8 @@ def test_scan_bag_replays_into_one_grid_per_scan(start_node, context, tmp_path):
 def test_depth_bag_replays_into_one_grid_per_image(start_node, context, tmp_path):
     result, stamps, poses, grids = _replay_through_mapper(start_node, context, tmp_path, DEPTH_BAG,
                                                           "/depth/image_raw", {"input": "depth"})
-    assert result.recorded["/proxmap/observed"] == len(stamps) == 50 and result.pace_timeouts == 0
+    assert result.recorded["/proxmap/observed"] == len(stamps) == 50 and result.pace_timeouts == 0, \
+        (result, result.mapper_log)
     # image rows sample the floor more sparsely than 2 cm beyond ~1 m: free with unknown gaps
     _check_grids_against_world(grids, stamps, poses, first_frame_box_cells=35, floor_free_fraction=0.5)
     # the shelf 1.3 m up is above max_obstacle_height: nothing under it may be occupied
@@ -265,9 +268,13 @@ def test_bad_depth_input_is_dropped_counted_and_the_next_image_works(start_node,
     probe.wait_ready()
     image, info = probe.pubs["depth/image_raw"].publish, probe.pubs["depth/camera_info"].publish
 
-    image(_image(10))  # before any CameraInfo
+    # before any CameraInfo: 9 waits for one and is replaced by 10, which waits; CameraInfo 1 is
+    # not 10's, so 10 goes too; the image of 1 then works
+    image(_image(9))
+    image(_image(10))
     assert probe.expect_drops({"camera_info_missing": 1}), probe.diagnostics
     info(_info(1))
+    assert probe.expect_drops({"camera_info_missing": 2}), probe.diagnostics
     image(_image(1))
     assert probe.expect_grid(1), mapper.stop()
     cases = [("encoding", lambda s: image(_image(s, encoding="rgb8"))),
@@ -280,15 +287,30 @@ def test_bad_depth_input_is_dropped_counted_and_the_next_image_works(start_node,
         info(_info(2 + k))
         image(_image(2 + k))
         assert probe.expect_grid(2 + k), f"no grid after the '{reason}' image"
-    assert probe.expect_drops({"camera_info_missing": 1, "encoding": 1, "size_mismatch": 1, "image_size": 1,
+    assert probe.expect_drops({"camera_info_missing": 2, "encoding": 1, "size_mismatch": 1, "image_size": 1,
                                "all_invalid": 1, "camera_info": 1}), probe.diagnostics
-    assert not set(range(20, 25)) & set(probe.grids) and 10 not in probe.grids
+    assert not set(range(20, 25)) & set(probe.grids) and not {9, 10} & set(probe.grids)
     # a wall 1.5 m ahead at 0.5 m camera height: occupied cells at x = 1.5 m
     wire, geometry = grid_from_msg(probe.grids[1])
     classes = g.prob_to_class(g.decode_prob(wire))
     _, j, _ = geometry.world_to_cell(1.5, 0.0)
     assert (classes[:, int(j) - 1:int(j) + 2] == g.OCCUPIED).sum() > 50
     assert not (classes[:, int(j) + 2:] == g.OCCUPIED).any()
+
+
+def test_an_image_that_overtakes_its_first_camera_info_waits_for_it(start_node, ros_node):
+    from sensor_msgs.msg import CameraInfo, Image
+    mapper, ns, name = _isolated_mapper(start_node, {"input": "depth"})
+    probe = Probe(ros_node, {"depth/image_raw": Image, "depth/camera_info": CameraInfo}, ns, name)
+    probe.wait_ready()
+    probe.pubs["depth/image_raw"].publish(_image(5))
+    # the image is held, neither mapped nor dropped, until its CameraInfo comes
+    assert spin_until(ros_node, lambda: probe.diagnostics.get("messages_in") == "0")
+    assert not probe.grids
+    probe.pubs["depth/camera_info"].publish(_info(5))
+    assert probe.expect_grid(5), mapper.stop()
+    assert spin_until(ros_node, lambda: probe.diagnostics.get("messages_out") == "1")
+    assert probe.diagnostics["dropped_total"] == "0"
 
 
 def test_bad_parameters_stop_the_node_with_one_line(start_node):

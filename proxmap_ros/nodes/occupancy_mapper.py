@@ -13,7 +13,8 @@ refused message is counted by reason on ``/diagnostics`` with a throttled warnin
 good message is processed as usual.
 
 CameraInfo is matched to an image by stamp (the nearest within ``depth.camera_info_tolerance``), else
-the newest one is used: drivers publish the two on separate topics, intrinsics rarely change, and
+the newest one is used (an image that comes before any CameraInfo waits for the first one, in a
+slot of one): drivers publish the two on separate topics, intrinsics rarely change, and
 a lost CameraInfo must not cost an image. message_filters is not available on a pip install and
 an exact-time synchroniser would drop every frame of a driver that stamps them differently.
 """
@@ -107,6 +108,7 @@ class OccupancyMapperNode(Node):
                                 "max stamp difference for a CameraInfo to count as the image's own [s]; "
                                 "otherwise the newest CameraInfo is used", min_value=0.0, max_value=10.0)
             self.camera_infos = CameraInfoMatcher(tolerance)
+            self._waiting_image: Image | None = None  # the newest image that came before any CameraInfo
         refuse_runtime_changes(self, ["input", "frame_id"])
 
         observed_qos = declare_qos(self, "observed", "reliable", 1)
@@ -119,7 +121,7 @@ class OccupancyMapperNode(Node):
         else:
             image_qos = declare_qos(self, "depth_image", "best_effort", 5)
             info_qos = declare_qos(self, "camera_info", "best_effort", 5)
-            self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self.camera_infos.add, info_qos)
+            self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self._on_camera_info, info_qos)
             self.sub = self.create_subscription(Image, "depth/image_raw", self._on_image, image_qos)
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
             source = f"'{self.sub.topic_name}' + '{self.sub_info.topic_name}'"
@@ -187,7 +189,32 @@ class OccupancyMapperNode(Node):
         self._process(msg, lambda: scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
                                                   msg.range_min, msg.range_max, self.laser))
 
+    def _on_camera_info(self, info: CameraInfo) -> None:
+        self.camera_infos.add(info)
+        waiting, self._waiting_image = self._waiting_image, None
+        if waiting is None:
+            return
+        if abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp)) <= self.camera_infos.tolerance_ns:
+            self._on_image(waiting)
+        else:
+            self._refuse_waiting(waiting, "the first CameraInfo is not the image's")
+
+    def _refuse_waiting(self, image: Image, why: str) -> None:
+        self.diag.input_rate.tick()
+        self.diag.reject(InputRejected("camera_info_missing", f"no CameraInfo for the image of "
+                                       f"{_stamp_ns(image.header.stamp) / 1e9:.3f} s on depth/camera_info ({why}); "
+                                       "it cannot be back-projected"))
+        self.diag.set_status(DiagnosticStatus.WARN, "dropping input: camera_info_missing")
+
     def _on_image(self, msg: Image) -> None:
+        if not len(self.camera_infos):
+            # The two topics are not ordered with respect to each other: at start-up an image can
+            # overtake its CameraInfo. Hold the newest one until the first CameraInfo arrives.
+            if self._waiting_image is not None:
+                self._refuse_waiting(self._waiting_image, "none received yet")
+            self._waiting_image = msg
+            return
+
         def counts():
             info = self.camera_infos.match(msg.header.stamp)
             fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, msg.width, msg.height)
