@@ -80,3 +80,18 @@ def test_existing_bags_are_refused_unless_forced(sim_bags):
     out, _ = sim_bags
     with pytest.raises(BagError, match="already exists"):
         make_sim_bags(out, SHORT)
+
+
+def test_scans_map_to_the_truth_inputs_with_the_datasets_field_of_view(sim_bags):
+    import math
+
+    from proxmap_ros.core.laser import LaserModel, scan_to_counts
+    _, paths = sim_bags
+    truth = np.load(paths["truth"])
+    with BagReader(paths["scan"]) as bag:
+        scans = [deserialize(m.data, m.msgtype) for m in bag.messages(["/scan"])]
+    for k in (0, 7):
+        s = scans[k]
+        counts = scan_to_counts(np.asarray(s.ranges), s.angle_min, s.angle_max, s.angle_increment, s.range_min,
+                                s.range_max, LaserModel(fov=math.radians(SHORT.truth_laser_fov_deg)))
+        np.testing.assert_array_equal(counts, truth["laser_input"][k])

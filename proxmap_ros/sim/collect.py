@@ -219,11 +219,13 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
         return views[0], views
     if params.sensor == "laser":
         spec = params.laser()
+        # LaserScan carries float32 angles and limits: use what a node would receive
+        scan_geometry = [float(np.float32(v)) for v in (spec.angle_min, spec.angle_max, spec.angle_increment,
+                                                         spec.range_min, spec.range_max)]
         views = []
         for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
             ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
-            views.append(scan_to_counts(ranges, spec.angle_min, spec.angle_max, spec.angle_increment,
-                                        spec.range_min, spec.range_max, params.laser_model(x, y, yaw)))
+            views.append(scan_to_counts(ranges, *scan_geometry, params.laser_model(x, y, yaw)))
         return views[0], views
     # Wei et al.: the same pose, a lower and a higher camera tilted down
     spec = params.camera()

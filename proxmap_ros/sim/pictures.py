@@ -37,7 +37,7 @@ def preview_pairs(directory, out, pairs: int = 6, seed: int = 0, per_row: int = 
         label = []
         for inp, tgt, room, pose in picks[start:start + per_row]:
             row += [viz.counts_rgb(inp), viz.counts_rgb(tgt)]
-            label.append(f"room {room} ({pose[0]:.1f}, {pose[1]:.1f}, {math.degrees(pose[2]):.0f} deg)")
+            label.append(f"room {room}, {math.degrees(pose[2]):.0f}\N{DEGREE SIGN}")
         rows.append(row)
         labels.append(" | ".join(label))
     titles = ["input (Cam_Center)", "target (3 views fused)"] * per_row

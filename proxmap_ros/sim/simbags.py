@@ -320,8 +320,10 @@ def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None
                                    serialize(_scan(t_ns, ranges, laser, st.sensor_rate_hz)))
                 model = LaserModel(x=vx, y=vy, yaw=vyaw, fov=truth_fov, mode=params.laser_mode,
                                    polygon_max_gap=params.laser_polygon_max_gap)
-                laser_views.append(scan_to_counts(ranges, laser.angle_min, laser.angle_max, laser.angle_increment,
-                                                  laser.range_min, laser.range_max, model))
+                # the message carries float32 angles and limits: map what the node will receive
+                a_min, a_max, a_inc, r_min, r_max = (float(np.float32(v)) for v in (
+                    laser.angle_min, laser.angle_max, laser.angle_increment, laser.range_min, laser.range_max))
+                laser_views.append(scan_to_counts(ranges, a_min, a_max, a_inc, r_min, r_max, model))
             truth["stamp_ns"].append(t_ns)
             truth["pose"].append(pose)
             truth["depth_input"].append(depth_views[0])
