@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from ..core.grid import PROXIMAL_GRID
 from ..data.shards import MANIFEST, DatasetError, ShardWriter, read_manifest
 from .collect import CollectionParams, collect_room_yaw
 from .world import GENERATOR_VERSION, make_world, split_rooms
@@ -45,6 +46,14 @@ def build_manifest(domain: str, split: str, params: CollectionParams, rooms) -> 
         "sensor": params.sensor,
         "rooms": list(rooms),
         "params": params.to_dict(),
+        "geometry": {"size": PROXIMAL_GRID.size, "resolution": PROXIMAL_GRID.resolution,
+                     "origin_x": PROXIMAL_GRID.origin_x, "origin_y": PROXIMAL_GRID.origin_y},
+        "arrays": {"inputs": "(N, H, W) int8 counts of the input view (Cam_Center, or Wei's lower camera)",
+                   "targets": "(N, H, W) int8 counts, core.grid.fuse_views of all views",
+                   "room_id": "(N,) int32", "pose": "(N, 3) float32 world x, y (m), yaw (rad)",
+                   "pose_index": "(N,) int32 position * yaw steps + yaw step, within the room",
+                   "occupied_fraction": "(N,) float32 of the target, on params.occupied_basis",
+                   "views": "(N, V, H, W) int8 the other views' counts (only with keep_views)"},
         "world_digests": {str(r): make_world(domain, r, params.seed).digest() for r in rooms},
     }
 

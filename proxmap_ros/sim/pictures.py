@@ -40,7 +40,10 @@ def preview_pairs(directory, out, pairs: int = 6, seed: int = 0, per_row: int = 
             label.append(f"room {room}, {math.degrees(pose[2]):.0f}\N{DEGREE SIGN}")
         rows.append(row)
         labels.append(" | ".join(label))
-    titles = ["input (Cam_Center)", "target (3 views fused)"] * per_row
+    if manifest.get("sensor") == "wei":
+        titles = ["input (lower camera)", "target (lower + higher)"] * per_row
+    else:
+        titles = ["input (Cam_Center)", "target (3 views fused)"] * per_row
     footer = (f"{manifest['domain']}/{manifest['split']}/{manifest.get('sensor', '?')}: {manifest['num_pairs']} pairs; "
               "red occupied, green unknown, blue free; robot at the bottom centre looking up")
     return viz.save_sheet(rows, out, titles=titles, row_labels=labels, footer=footer)
