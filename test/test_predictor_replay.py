@@ -42,7 +42,7 @@ def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_pat
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        mapper = OccupancyMapperNode(context=context)
+        mapper = OccupancyMapperNode(context=context, input="scan")
         predictor = PredictorNode(context=context, model=str(model), device="cpu", threads=1)
         try:
             busy0, own0, t0 = *cpu_seconds(), time.monotonic()
