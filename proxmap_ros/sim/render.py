@@ -268,6 +268,11 @@ class Renderer:
         m_idx = np.repeat(owners, lengths)
         offsets = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
         r_idx = order[np.repeat(starts, lengths) + offsets]
+        # a ray that meets the floor (or ceiling) before it gets near a primitive cannot hit it:
+        # compare the primitive's nearest possible distance with the ray's horizontal reach
+        reach = best * np.hypot(hx, hy)
+        keep = self._nearest_distance(ox, oy)[m_idx] <= reach[r_idx]
+        m_idx, r_idx = m_idx[keep], r_idx[keep]
         s_in, s_out = self._pair_intervals(ox, oy, m_idx, hx[r_idx], hy[r_idx])
         b = hz[r_idx]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -278,6 +283,12 @@ class Renderer:
             hit = entry <= leave
         np.minimum.at(best, r_idx[hit], entry[hit])
         return best
+
+    def _nearest_distance(self, ox: float, oy: float) -> np.ndarray:
+        """A lower bound of the horizontal distance from (ox, oy) to every footprint."""
+        b = np.hypot(self._box_c[:, 0] - ox, self._box_c[:, 1] - oy) - np.hypot(self._box_h[:, 0], self._box_h[:, 1])
+        c = np.hypot(self._cyl_c[:, 0] - ox, self._cyl_c[:, 1] - oy) - np.sqrt(self._cyl_r2)
+        return np.concatenate([b, c]) - 1e-6
 
     def _angular_extents(self, ox: float, oy: float):
         """Azimuth of every primitive's centre seen from (ox, oy) and the half-width of the
