@@ -92,6 +92,11 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
             ECHO: ("sensor_msgs/msg/LaserScan", len(scans))}
         recorded = [m for m in bag.messages()]
     assert [m.data for m in recorded] == scans  # same bytes, so same stamps, frames, ranges
+    from mcap.reader import make_reader  # and the other MCAP implementation reads the recording too
+    (mcap_file,) = out.glob("*.mcap")
+    with open(mcap_file, "rb") as f:
+        rows = [(s.name, c.topic, m.log_time, m.data) for s, c, m in make_reader(f).iter_messages()]
+    assert rows == [("sensor_msgs/msg/LaserScan", ECHO, m.timestamp_ns, m.data) for m in recorded]
     # recorded at receive time, like `ros2 bag record`: now, not the bag's 2023 stamps
     assert abs(recorded[0].timestamp_ns - time.time_ns()) < 120e9
     assert header_stamp_ns(recorded[0].data) == 1_700_000_000 * 10**9
