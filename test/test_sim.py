@@ -73,6 +73,9 @@ def test_depth_of_a_box_face_floor_and_ceiling():
     r = Renderer(world_from_primitives(boxes=[BOX]))
     depth = r.depth_image((0.0, 0.0, 0.0), spec=ODD)
     fx, fy, cx, cy = ODD.intrinsics()
+    assert (fx, cx, cy) == pytest.approx((80.5, 80.0, 80.0))  # 90 degrees over 161 pixels
+    same, k = r.depth_frame((0.0, 0.0, 0.0), spec=ODD)
+    assert k == [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0] and same.tobytes() == depth.tobytes()
     assert depth[80, 80] == pytest.approx(2.5, abs=1e-5)  # the optical axis meets the face
     for v in range(0, 161, 8):
         yn = centre_column_ray(ODD, v)

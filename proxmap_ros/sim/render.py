@@ -381,6 +381,12 @@ class Renderer:
             depth = _noisy_depth(depth, noise, rng if rng is not None else np.random.default_rng(0))
         return depth
 
+    def depth_frame(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
+                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
+                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, list[float]]:
+        """(depth in metres, CameraInfo.k): what an Image + CameraInfo pair carries."""
+        return self.depth_image(robot_pose, camera_pose, spec, noise, rng), spec.k_matrix()
+
     def laser_scan(self, robot_pose, laser_pose=(0.0, 0.0, 0.0), spec: LaserSpec = LaserSpec(),
                    noise: SensorNoise | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
         """LaserScan.ranges (float32, metres) of a laser at ``laser_pose`` = (x, y, yaw) in
