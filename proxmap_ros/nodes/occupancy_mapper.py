@@ -109,7 +109,7 @@ class OccupancyMapperNode(Node):
                                 "otherwise the newest CameraInfo is used", min_value=0.0, max_value=10.0)
             self.camera_infos = CameraInfoMatcher(tolerance)
             self._waiting_image: Image | None = None  # the newest image that came before any CameraInfo
-        refuse_runtime_changes(self, ["input", "frame_id"])
+        refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance"])
 
         observed_qos = declare_qos(self, "observed", "reliable", 1)
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
