@@ -120,9 +120,12 @@ def test_evaluate_cli_end_to_end(tmp_path, capsys):
     path = save_checkpoint(tmp_path / "m.pt", model.eval(), config)
     out = tmp_path / "eval"
     assert proxmap(["evaluate", "--data", str(data), "--models", str(path), "--out", str(out),
-                    "--examples", "2", "--quiet", "--threads", "1"]) == 0
+                    "--examples", "2", "--quiet", "--threads", "1", "--forced"]) == 0
     result = json.loads((out / "results.json").read_text())
-    assert set(result["methods"]) == {"No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP"}
+    assert set(result["methods"]) == {"No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP",
+                                      "ProxMaP (forced free/occupied)"}
+    forced = result["methods"]["ProxMaP (forced free/occupied)"]
+    assert forced["row"]["left_unknown"] == 0.0 and forced["model"] == str(path)
     nop = result["methods"]["No prediction (input)"]["row"]
     assert nop["accuracy"] == 0.0 and nop["left_unknown"] == 1.0
     all_cells = np.array(result["methods"]["Unknown -> free"]["confusion"]["all"])

@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument("--no-baselines", action="store_true", help="leave out the non-learned rows")
+    parser.add_argument("--forced", action="store_true",
+                        help="also score each model forced to choose free or occupied everywhere (diagnostic)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -37,7 +39,7 @@ def main(args: argparse.Namespace) -> int:
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["evaluate"] else None
     result = evaluate(args.data, args.models, args.out, examples=args.examples, batch=args.batch,
                       limit=args.limit, threads=args.threads, baselines=not args.no_baselines,
-                      progress=not args.quiet, command=command)
+                      progress=not args.quiet, command=command, forced=args.forced)
     print(markdown_table({m: v["row"] for m, v in result["methods"].items()}))
     print(f"written: {args.out / 'results.md'}, {args.out / 'results.json'}"
           + (f", {args.out / 'sheet.png'}" if args.examples else ""))

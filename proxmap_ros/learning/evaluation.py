@@ -42,9 +42,19 @@ def _model_label(config: dict[str, Any], path: Path, taken: set[str]) -> str:
     return label
 
 
+FORCED = " (forced free/occupied)"
+
+
+def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
+    """Free or occupied for every cell, whichever the model finds likelier: a diagnostic that
+    separates "knows what is there" from "knows whether the target will know it"."""
+    _, p_free, p_occ = predict_batch(model, counts, task)
+    return torch.where(p_occ > p_free, g.OCCUPIED, g.FREE).numpy()
+
+
 def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
              threads: int | None = None, baselines: bool = True, progress: bool = True,
-             command: str | None = None) -> dict[str, Any]:
+             command: str | None = None, forced: bool = False) -> dict[str, Any]:
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if threads:
         torch.set_num_threads(threads)
@@ -65,6 +75,8 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
         models[label] = (fuse_batchnorm(model.eval()), config, path)
 
     methods = (list(BASELINES) if baselines else []) + list(models)
+    if forced:
+        methods += [m + FORCED for m in models]
     cms = {m: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for m in methods}
     seconds = {m: 0.0 for m in methods}
     n = len(inputs)
@@ -84,6 +96,9 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
             t0 = time.perf_counter()
             if name in BASELINES:
                 preds[name] = BASELINES[name](in_cls)
+            elif name.endswith(FORCED):
+                model, config, _ = models[name[:-len(FORCED)]]
+                preds[name] = forced_choice(model, torch.from_numpy(in_counts), config["task"])
             else:
                 model, config, _ = models[name]
                 preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"])[0].numpy()
@@ -109,7 +124,9 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                       "all": "every cell (confusion matrix only)"},
         "methods": {m: {"row": rows[m], "confusion": {s: cms[m][s].tolist() for s in M.CELL_SETS},
                         "ms_per_grid": 1e3 * seconds[m] / max(n, 1),
-                        **({"model": str(models[m][2]), "config": models[m][1]} if m in models else {})}
+                        **({"model": str(models[m][2]), "config": models[m][1]} if m in models else {}),
+                        **({"model": str(models[m[:-len(FORCED)]][2]), "diagnostic": True}
+                           if m.endswith(FORCED) else {})}
                     for m in methods},
         "command": command,
     }
@@ -141,7 +158,7 @@ def markdown_report(result: dict[str, Any], rows, cms) -> str:
 def write_sheet(path: Path, sheet: dict[int, dict[str, np.ndarray]], methods: list[str]) -> Path:
     from ..viz import classes_rgb, save_sheet
 
-    columns = ["input", "target"] + [m for m in methods if m != NO_PREDICTION]
+    columns = ["input", "target"] + [m for m in methods if m != NO_PREDICTION and not m.endswith(FORCED)]
     rows = [[classes_rgb(sheet[k][c]) for c in columns] for k in sorted(sheet)]
     titles = [c if len(c) < 22 else c[:20] + ".." for c in columns]
     return save_sheet(rows, path, titles=titles, row_labels=[f"pair {k}" for k in sorted(sheet)],
