@@ -25,7 +25,7 @@ from proxmap_ros.nodes.common import StartupError, grid_from_msg, grid_msg
 from proxmap_ros.nodes.predictor import PredictorNode, make_executor
 from conftest import spin_until, wait_for_subscribers
 
-from test_predictor_models import corridor_counts, cpu_seconds, slow_model, tiny_trained_model
+from test_predictor_models import corridor_counts, cpu_seconds, isolated_names, slow_model, tiny_trained_model
 
 
 @pytest.fixture(scope="module")
@@ -33,14 +33,20 @@ def model_path(tmp_path_factory):
     return tiny_trained_model(tmp_path_factory.mktemp("model") / "tiny.pt")
 
 
+@pytest.fixture
+def names():
+    return isolated_names()
+
+
 @contextlib.contextmanager
-def running_predictor(**parameters):
+def running_predictor(names, **parameters):
     """A PredictorNode spinning on its own MultiThreadedExecutor; torn down afterwards."""
     context = rclpy.Context()
     rclpy.init(context=context)
     node = executor = thread = None
+    namespace, name = names
     try:
-        node = PredictorNode(context=context, **parameters)
+        node = PredictorNode(name, namespace=namespace, context=context, **parameters)
         executor = make_executor(context=context)
         executor.add_node(node)
         thread = threading.Thread(target=executor.spin, daemon=True)
@@ -77,17 +83,18 @@ def publish_until_received(ros_node, pub, msg, received, count_before, timeout=2
 
 
 @pytest.fixture
-def grids(ros_node):
+def grids(ros_node, names):
     """(publisher of proxmap/observed, collector of predicted, collector of free_confidence)."""
-    pub = ros_node.create_publisher(OccupancyGrid, "proxmap/observed", 10)
-    return pub, Collector(ros_node, "proxmap/predicted"), Collector(ros_node, "proxmap/free_confidence")
+    ns = names[0]
+    pub = ros_node.create_publisher(OccupancyGrid, f"{ns}/proxmap/observed", 10)
+    return pub, Collector(ros_node, f"{ns}/proxmap/predicted"), Collector(ros_node, f"{ns}/proxmap/free_confidence")
 
 
-def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, grids, model_path):
+def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, grids, model_path, names):
     pub, predicted, confidence = grids
-    with running_predictor(model=str(model_path), device="cpu", threads=1) as node:
+    with running_predictor(names, model=str(model_path), device="cpu", threads=1) as node:
         assert wait_for_subscribers(ros_node, pub)
-        assert spin_until(ros_node, lambda: ros_node.count_publishers("proxmap/predicted") >= 1)
+        assert spin_until(ros_node, lambda: ros_node.count_publishers(f"{names[0]}/proxmap/predicted") >= 1)
         sent = []
         busy0, own0 = cpu_seconds()
         start = time.monotonic()
@@ -126,9 +133,9 @@ def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, gri
         assert free_cells.any() and np.median(conf[free_cells]) > 50
 
 
-def test_a_slow_model_skips_intermediate_grids_and_always_serves_the_newest(ros_node, grids, tmp_path):
+def test_a_slow_model_skips_intermediate_grids_and_always_serves_the_newest(ros_node, grids, tmp_path, names):
     pub, predicted, _ = grids
-    with running_predictor(model=str(slow_model(tmp_path / "slow.pt")), device="cpu", threads=1,
+    with running_predictor(names, model=str(slow_model(tmp_path / "slow.pt")), device="cpu", threads=1,
                            publish_confidence=False) as node:
         assert wait_for_subscribers(ros_node, pub)
         counts = corridor_counts(np.random.default_rng(0), PROXIMAL_GRID, visible_columns=80)
@@ -148,10 +155,10 @@ def test_a_slow_model_skips_intermediate_grids_and_always_serves_the_newest(ros_
     assert stamps == sorted(stamps), "no grid is served after a newer one"
 
 
-def test_grids_of_another_size_are_resampled_to_the_model_and_back(ros_node, grids, model_path):
+def test_grids_of_another_size_are_resampled_to_the_model_and_back(ros_node, grids, model_path, names):
     pub, predicted, confidence = grids
     half = GridGeometry.from_extent(128, PROXIMAL_GRID.extent)
-    with running_predictor(model=str(model_path), device="cpu", threads=1) as node:
+    with running_predictor(names, model=str(model_path), device="cpu", threads=1) as node:
         assert wait_for_subscribers(ros_node, pub)
         wire = encode_counts(corridor_counts(np.random.default_rng(3), half, visible_columns=50))
         msg = grid_msg(wire, half, header(0))
@@ -166,12 +173,12 @@ def test_grids_of_another_size_are_resampled_to_the_model_and_back(ros_node, gri
     assert (values[~sensed] != WIRE_UNKNOWN).mean() > 0.5
 
 
-def test_rejected_grids_are_counted_on_diagnostics_and_the_node_goes_on(ros_node, grids, model_path):
+def test_rejected_grids_are_counted_on_diagnostics_and_the_node_goes_on(ros_node, grids, model_path, names):
     pub, predicted, _ = grids
     diagnostics = Collector(ros_node, "/diagnostics", DiagnosticArray)
     half = GridGeometry.from_extent(128, PROXIMAL_GRID.extent)
     shifted = GridGeometry(size=256, resolution=PROXIMAL_GRID.resolution, origin_x=-2.5, origin_y=-2.5)
-    with running_predictor(model=str(model_path), device="cpu", threads=1, resample_mismatched=False) as node:
+    with running_predictor(names, model=str(model_path), device="cpu", threads=1, resample_mismatched=False) as node:
         assert wait_for_subscribers(ros_node, pub)
         empty = np.zeros((128, 128), dtype=np.int8)
         pub.publish(grid_msg(encode_counts(empty), half, header(0)))       # other size, no resampling
@@ -184,7 +191,7 @@ def test_rejected_grids_are_counted_on_diagnostics_and_the_node_goes_on(ros_node
         def counted():
             for array in diagnostics.msgs:
                 kv = {v.key: v.value for v in array.status[0].values} if array.status else {}
-                if (array.status and array.status[0].name == "predictor" and kv.get("dropped.geometry_mismatch") == "1"
+                if (array.status and array.status[0].name == names[1] and kv.get("dropped.geometry_mismatch") == "1"
                         and kv.get("dropped.frame_geometry") == "1"):
                     return kv
             return None
@@ -198,8 +205,8 @@ def test_rejected_grids_are_counted_on_diagnostics_and_the_node_goes_on(ros_node
         assert key in kv
 
 
-def test_a_grid_configuration_the_model_cannot_serve_is_refused_at_start(model_path):
+def test_a_grid_configuration_the_model_cannot_serve_is_refused_at_start(model_path, names):
     with pytest.raises(StartupError, match=r"trained on 256x256"):
-        with running_predictor(model=str(model_path), device="cpu", resample_mismatched=False,
+        with running_predictor(names, model=str(model_path), device="cpu", resample_mismatched=False,
                                parameter_overrides={"grid.size": 128}):
             pass

@@ -93,3 +93,14 @@ def cpu_seconds() -> tuple[float, float]:
     busy = (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")  # all but idle, iowait
     own = os.times()
     return busy, own.user + own.system
+
+
+_ISOLATED = iter(range(10**6))
+
+
+def isolated_names(kind: str = "predictor") -> tuple[str, str]:
+    """(namespace, node name) of our own: another test run on this machine may share the ROS
+    domain, and its nodes must neither feed nor answer ours (/diagnostics is global, so the node
+    name must be unique too)."""
+    k = next(_ISOLATED)
+    return f"/{kind}_test_{os.getpid()}_{k}", f"{kind}_{os.getpid()}_{k}"

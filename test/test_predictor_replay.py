@@ -17,7 +17,7 @@ from proxmap_ros.core.grid import WIRE_UNKNOWN
 from proxmap_ros.nodes.common import grid_from_msg
 from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
 from proxmap_ros.nodes.predictor import PredictorNode
-from test_predictor_models import cpu_seconds, tiny_trained_model
+from test_predictor_models import cpu_seconds, isolated_names, tiny_trained_model
 
 SCAN_BAG = REPO / "bags" / "sample_scan"
 GRID = "nav_msgs/msg/OccupancyGrid"
@@ -42,14 +42,15 @@ def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_pat
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        mapper = OccupancyMapperNode(context=context, input="scan")
-        predictor = PredictorNode(context=context, model=str(model), device="cpu", threads=1)
+        ns, name = isolated_names()
+        mapper = OccupancyMapperNode(f"mapper_{name}", namespace=ns, context=context, input="scan")
+        predictor = PredictorNode(name, namespace=ns, context=context, model=str(model), device="cpu", threads=1)
         try:
             busy0, own0, t0 = *cpu_seconds(), time.monotonic()
             result = replay_bag(SCAN_BAG, tmp_path / "out", ReplayOptions(
-                rate=1.0, play_topics=["/scan"],
-                record=["/proxmap/predicted", "/proxmap/observed", "/proxmap/free_confidence"],
-                pace_output="/proxmap/predicted"), nodes=[mapper, predictor], context=context)
+                rate=1.0, play_topics=["/scan"], remap={"/scan": f"{ns}/scan"},
+                record=[f"{ns}/proxmap/predicted", f"{ns}/proxmap/observed", f"{ns}/proxmap/free_confidence"],
+                pace_output=f"{ns}/proxmap/predicted"), nodes=[mapper, predictor], context=context)
             skipped = predictor.mailbox.skipped
             intake = predictor.diag.input_rate.total
             served = predictor.diag.output_rate.total
@@ -67,14 +68,16 @@ def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_pat
     # exactly one observed and one predicted grid.
     others_cores = ((busy1 - busy0) - (own1 - own0)) / (t1 - t0)
     idle = others_cores < 0.33
-    assert result.published["/scan"] == scans == 50
-    observed = grids_by_stamp(tmp_path / "out", "/proxmap/observed")
-    predicted = grids_by_stamp(tmp_path / "out", "/proxmap/predicted")
-    confidence = grids_by_stamp(tmp_path / "out", "/proxmap/free_confidence")
+    assert result.published[f"{ns}/scan"] == scans == 50
+    observed = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/observed")
+    predicted = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/predicted")
+    confidence = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/free_confidence")
     assert observed.keys() <= scan_stamps
     assert intake == len(observed), (intake, len(observed))
     assert len(predicted) + skipped == intake, (intake, served, skipped, len(predicted), result.settled)
-    assert predicted.keys() <= observed.keys() and confidence.keys() == predicted.keys()
+    assert predicted.keys() <= observed.keys()
+    # the replay ends once the last predicted grid is in; its free_confidence twin may still be on the way
+    assert confidence.keys() <= predicted.keys() and len(confidence) >= len(predicted) - 1
     if idle:
         assert len(observed) == scans and skipped == 0, (len(observed), skipped, others_cores)
     assert len(predicted) >= scans // 2

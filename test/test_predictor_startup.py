@@ -16,6 +16,7 @@ from proxmap_ros.learning.checkpoint import save_checkpoint
 from proxmap_ros.learning.variants import build_model
 from proxmap_ros.nodes.common import grid_msg
 from std_msgs.msg import Header
+from test_predictor_models import isolated_names
 
 
 @pytest.fixture(scope="module")
@@ -65,16 +66,18 @@ def test_weights_that_do_not_fit_their_config_are_one_line(start_node, tmp_path,
 
 
 def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_model):
-    proc = start_node("predictor", params={"model": str(good_model), "device": "cpu", "threads": 1})
-    pub = ros_node.create_publisher(OccupancyGrid, "proxmap/observed", 10)
+    ns, name = isolated_names()
+    proc = start_node("predictor", params={"model": str(good_model), "device": "cpu", "threads": 1},
+                      remaps={"__ns": ns, "__node": name})
+    pub = ros_node.create_publisher(OccupancyGrid, f"{ns}/proxmap/observed", 10)
     received = []
-    ros_node.create_subscription(OccupancyGrid, "proxmap/predicted", received.append, 10)
+    ros_node.create_subscription(OccupancyGrid, f"{ns}/proxmap/predicted", received.append, 10)
     assert wait_for_subscribers(ros_node, pub, timeout=60), proc.stop()
     counts = np.zeros(PROXIMAL_GRID.shape, dtype=np.int8)
     counts[:, :40] = -3
     msg = grid_msg(encode_counts(counts), PROXIMAL_GRID, Header(frame_id="base_link"))
     msg.header.stamp.sec = 7
-    assert spin_until(ros_node, lambda: ros_node.count_publishers("proxmap/predicted") >= 1, 30)
+    assert spin_until(ros_node, lambda: ros_node.count_publishers(f"{ns}/proxmap/predicted") >= 1, 30)
     pub.publish(msg)
     assert spin_until(ros_node, lambda: len(received) == 1, 30), proc.stop()
     assert received[0].header.stamp.sec == 7 and received[0].header.frame_id == "base_link"
