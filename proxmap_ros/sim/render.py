@@ -315,97 +315,48 @@ class Renderer:
         return np.concatenate([b_centre, c_centre]), np.concatenate([b_half, c_half])
 
     def _pair_intervals(self, ox: float, oy: float, m_idx: np.ndarray, hx: np.ndarray, hy: np.ndarray):
-        """Entry/exit parameters of ray k into primitive m_idx[k] (1-D over the pairs)."""
+        """Entry/exit parameters of ray k into primitive m_idx[k] (1-D over the pairs).
+
+        Per-primitive terms are computed once for this origin and gathered as rows.
+        """
+        nb = self._nb
         s_in = np.empty(len(m_idx))
         s_out = np.empty(len(m_idx))
-        is_box = m_idx < self._nb
+        is_box = m_idx < nb
         with np.errstate(divide="ignore", invalid="ignore"):
-            m = m_idx[is_box]
+            dx = ox - self._box_c[:, 0]
+            dy = oy - self._box_c[:, 1]
+            cb, sb = self._box_cos, self._box_sin
+            table = np.stack([cb, sb, cb * dx + sb * dy, -sb * dx + cb * dy, self._box_h[:, 0], self._box_h[:, 1]],
+                             axis=1)
+            rows = table[m_idx[is_box]]
             bx, by = hx[is_box], hy[is_box]
-            dx = ox - self._box_c[m, 0]
-            dy = oy - self._box_c[m, 1]
-            cb, sb = self._box_cos[m], self._box_sin[m]
-            lx = cb * dx + sb * dy
-            ly = -sb * dx + cb * dy
-            ux = cb * bx + sb * by
-            uy = -sb * bx + cb * by
-            ax, ay = self._box_h[m, 0], self._box_h[m, 1]
-            t1 = (-ax - lx) / ux
-            t2 = (ax - lx) / ux
-            t3 = (-ay - ly) / uy
-            t4 = (ay - ly) / uy
+            ux = rows[:, 0] * bx + rows[:, 1] * by
+            uy = rows[:, 0] * by - rows[:, 1] * bx
+            t1 = (-rows[:, 4] - rows[:, 2]) / ux
+            t2 = (rows[:, 4] - rows[:, 2]) / ux
+            t3 = (-rows[:, 5] - rows[:, 3]) / uy
+            t4 = (rows[:, 5] - rows[:, 3]) / uy
             s_in[is_box] = np.maximum(np.minimum(t1, t2), np.minimum(t3, t4))
             s_out[is_box] = np.minimum(np.maximum(t1, t2), np.maximum(t3, t4))
-            m = m_idx[~is_box] - self._nb
-            cx_, cy_ = hx[~is_box], hy[~is_box]
-            ex = ox - self._cyl_c[m, 0]
-            ey = oy - self._cyl_c[m, 1]
-            a = cx_ * cx_ + cy_ * cy_
-            bb = ex * cx_ + ey * cy_
-            cc = ex * ex + ey * ey - self._cyl_r2[m]
-            root = np.sqrt(bb * bb - a * cc)
-            ci = (-bb - root) / a
-            co = (-bb + root) / a
-            vertical = a <= _EPS
-            ci = np.where(vertical, np.where(cc <= 0.0, -np.inf, np.nan), ci)
-            co = np.where(vertical, np.where(cc <= 0.0, np.inf, np.nan), co)
-            s_in[~is_box] = ci
-            s_out[~is_box] = co
+            if nb < len(self.z0):
+                ex = ox - self._cyl_c[:, 0]
+                ey = oy - self._cyl_c[:, 1]
+                ctable = np.stack([ex, ey, ex * ex + ey * ey - self._cyl_r2], axis=1)
+                crow = ctable[m_idx[~is_box] - nb]
+                cx_, cy_ = hx[~is_box], hy[~is_box]
+                a = cx_ * cx_ + cy_ * cy_
+                bb = crow[:, 0] * cx_ + crow[:, 1] * cy_
+                cc = crow[:, 2]
+                root = np.sqrt(bb * bb - a * cc)
+                ci = (-bb - root) / a
+                co = (-bb + root) / a
+                vertical = a <= _EPS
+                ci = np.where(vertical, np.where(cc <= 0.0, -np.inf, np.nan), ci)
+                co = np.where(vertical, np.where(cc <= 0.0, np.inf, np.nan), co)
+                s_in[~is_box] = ci
+                s_out[~is_box] = co
         return s_in, s_out
-
-    # -- sensors ----------------------------------------------------------------------------
-    def depth_image(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
-                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
-                    rng: np.random.Generator | None = None) -> np.ndarray:
-        """(H, W) float32 depth (optical z, metres; NaN = no return) seen from a camera at
-        ``camera_pose`` = (x, y, z, roll, pitch, yaw) in base_link (body frame, x forward, the
-        DepthCameraModel convention) of a robot at world ``robot_pose`` = (x, y, yaw)."""
-        px, py, pyaw = robot_pose
-        world_cam = pose_matrix(px, py, 0.0, 0.0, 0.0, pyaw) @ pose_matrix(*camera_pose)
-        rot = world_cam[:3, :3]
-        origin = world_cam[:3, 3]
-        fx, fy, cx, cy = spec.intrinsics()
-        xn = (np.arange(spec.width) - cx) / fx
-        yn = (np.arange(spec.height) - cy) / fy
-        if abs(rot[2, 2] - 1.0) < 1e-12:
-            # level camera: body ray (1, -xn, -yn); its optical z (the depth) is the parameter
-            hdirs = np.stack([np.ones_like(xn), -xn], axis=1) @ rot[:2, :2].T
-            depth = self.cast(origin, hdirs, -yn[None, :]).T
-        else:
-            vv, uu = np.meshgrid(yn, xn, indexing="ij")
-            optical = np.stack([uu, vv, np.ones_like(uu)], axis=-1).reshape(-1, 3)
-            dirs = optical @ (rot @ BODY_FROM_OPTICAL).T
-            depth = self.cast_rays(origin, dirs).reshape(spec.height, spec.width)
-        depth = depth.astype(np.float32)
-        if noise is not None and noise != NO_NOISE:
-            depth = _noisy_depth(depth, noise, rng if rng is not None else np.random.default_rng(0))
-        return depth
-
-    def depth_frame(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
-                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
-                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, list[float]]:
-        """(depth in metres, CameraInfo.k): what an Image + CameraInfo pair carries."""
-        return self.depth_image(robot_pose, camera_pose, spec, noise, rng), spec.k_matrix()
-
-    def laser_scan(self, robot_pose, laser_pose=(0.0, 0.0, 0.0), spec: LaserSpec = LaserSpec(),
-                   noise: SensorNoise | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
-        """LaserScan.ranges (float32, metres) of a laser at ``laser_pose`` = (x, y, yaw) in
-        base_link, ``spec.height`` above the floor; +inf where nothing is within range_max."""
-        px, py, pyaw = robot_pose
-        lx, ly, lyaw = laser_pose
-        c, s = math.cos(pyaw), math.sin(pyaw)
-        origin = (px + c * lx - s * ly, py + s * lx + c * ly, spec.height)
-        ang = pyaw + lyaw + spec.angles()
-        hdirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        ranges = self.cast(origin, hdirs, np.zeros((1, 1)))[:, 0]
-        if noise is not None and noise != NO_NOISE:
-            rng = rng if rng is not None else np.random.default_rng(0)
-            ranges = ranges + rng.normal(0.0, noise.laser_sigma, size=ranges.shape)
-            ranges[rng.random(ranges.shape) < noise.laser_dropout] = np.nan
-        ranges = ranges.astype(np.float32)
-        ranges[ranges > spec.range_max] = np.inf
-        ranges[ranges < spec.range_min] = -np.inf
-        return ranges
 
 
 def _noisy_depth(depth: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
