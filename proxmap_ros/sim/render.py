@@ -358,6 +358,60 @@ class Renderer:
                 s_out[~is_box] = co
         return s_in, s_out
 
+    # -- sensors ----------------------------------------------------------------------------
+    def depth_image(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
+                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
+                    rng: np.random.Generator | None = None) -> np.ndarray:
+        """(H, W) float32 depth (optical z, metres; NaN = no return) seen from a camera at
+        ``camera_pose`` = (x, y, z, roll, pitch, yaw) in base_link (body frame, x forward, the
+        DepthCameraModel convention) of a robot at world ``robot_pose`` = (x, y, yaw)."""
+        px, py, pyaw = robot_pose
+        world_cam = pose_matrix(px, py, 0.0, 0.0, 0.0, pyaw) @ pose_matrix(*camera_pose)
+        rot = world_cam[:3, :3]
+        origin = world_cam[:3, 3]
+        fx, fy, cx, cy = spec.intrinsics()
+        xn = (np.arange(spec.width) - cx) / fx
+        yn = (np.arange(spec.height) - cy) / fy
+        if abs(rot[2, 2] - 1.0) < 1e-12:
+            # level camera: body ray (1, -xn, -yn); its optical z (the depth) is the parameter
+            hdirs = np.stack([np.ones_like(xn), -xn], axis=1) @ rot[:2, :2].T
+            depth = self.cast(origin, hdirs, -yn[None, :]).T
+        else:
+            vv, uu = np.meshgrid(yn, xn, indexing="ij")
+            optical = np.stack([uu, vv, np.ones_like(uu)], axis=-1).reshape(-1, 3)
+            dirs = optical @ (rot @ BODY_FROM_OPTICAL).T
+            depth = self.cast_rays(origin, dirs).reshape(spec.height, spec.width)
+        depth = depth.astype(np.float32)
+        if noise is not None and noise != NO_NOISE:
+            depth = _noisy_depth(depth, noise, rng if rng is not None else np.random.default_rng(0))
+        return depth
+
+    def depth_frame(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
+                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
+                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, list[float]]:
+        """(depth in metres, CameraInfo.k): what an Image + CameraInfo pair carries."""
+        return self.depth_image(robot_pose, camera_pose, spec, noise, rng), spec.k_matrix()
+
+    def laser_scan(self, robot_pose, laser_pose=(0.0, 0.0, 0.0), spec: LaserSpec = LaserSpec(),
+                   noise: SensorNoise | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
+        """LaserScan.ranges (float32, metres) of a laser at ``laser_pose`` = (x, y, yaw) in
+        base_link, ``spec.height`` above the floor; +inf where nothing is within range_max."""
+        px, py, pyaw = robot_pose
+        lx, ly, lyaw = laser_pose
+        c, s = math.cos(pyaw), math.sin(pyaw)
+        origin = (px + c * lx - s * ly, py + s * lx + c * ly, spec.height)
+        ang = pyaw + lyaw + spec.angles()
+        hdirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        ranges = self.cast(origin, hdirs, np.zeros((1, 1)))[:, 0]
+        if noise is not None and noise != NO_NOISE:
+            rng = rng if rng is not None else np.random.default_rng(0)
+            ranges = ranges + rng.normal(0.0, noise.laser_sigma, size=ranges.shape)
+            ranges[rng.random(ranges.shape) < noise.laser_dropout] = np.nan
+        ranges = ranges.astype(np.float32)
+        ranges[ranges > spec.range_max] = np.inf
+        ranges[ranges < spec.range_min] = -np.inf
+        return ranges
+
 
 def _noisy_depth(depth: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
     sigma = noise.depth_sigma0 + noise.depth_sigma2 * depth.astype(np.float64) ** 2
