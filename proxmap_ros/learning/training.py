@@ -269,7 +269,10 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
     model.to(device)
     disc = gan_loss = opt_d = None
     if spec.gan:
-        disc = PatchDiscriminator(2 * spec.channels, width=max(8, 2 * settings.width)).to(device)
+        # as wide as the generator: at width 8 the 70x70 PatchGAN already costs more than the
+        # pooled generator per map on a CPU
+        disc = PatchDiscriminator(2 * spec.channels, width=max(8, settings.width)).to(device)
+        config["training"]["discriminator"] = disc.describe()
         gan_loss = GANLoss().to(device)
         opt_d = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.5, 0.999))
     opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(0.5, 0.999) if spec.gan else (0.9, 0.999))
