@@ -3,6 +3,7 @@ line naming the file and the problem (exit 2, no traceback); a good one starts a
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -25,8 +26,8 @@ def good_model(tmp_path_factory):
     return save_checkpoint(path, *build_model("proxmap", width=4, pool=2, name="good"))
 
 
-def assert_one_line_error(start_node, model, *fragments):
-    proc = start_node("predictor", params={"model": str(model), "device": "cpu"})
+def assert_one_line_error(start_node, model, *fragments, **params):
+    proc = start_node("predictor", params={"model": str(model), "device": "cpu", **params})
     code, output = proc.wait(timeout=60)
     lines = [line for line in output.splitlines() if line.strip()]
     assert code == 2, output
@@ -63,6 +64,12 @@ def test_weights_that_do_not_fit_their_config_are_one_line(start_node, tmp_path,
     wrong = tmp_path / "wrong_config.pt"
     torch.save(payload, wrong)
     assert_one_line_error(start_node, wrong, str(wrong), "do not fit")
+
+
+def test_the_onnxruntime_backend_without_onnxruntime_is_one_line(start_node, good_model):
+    if importlib.util.find_spec("onnxruntime") is not None:
+        pytest.skip("onnxruntime is installed here (test_predictor_onnx covers the backend)")
+    assert_one_line_error(start_node, good_model, "needs the onnxruntime package", backend="onnxruntime")
 
 
 def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_model):

@@ -163,6 +163,106 @@ class LatestGrid:
             return item
 
 
+# --- ONNX Runtime backend (optional: onnxruntime to run, onnx to export) -----------------------
+
+ONNX_SHA_KEY = "proxmap_checkpoint_sha256"
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def onnx_sidecar(model: Path) -> Path:
+    """Where ``proxmap export-onnx`` puts a checkpoint's ONNX export: next to it, ``.onnx``."""
+    return model.with_suffix(".onnx")
+
+
+def export_onnx_bytes(predictor, checkpoint: Path) -> bytes:
+    """The predictor's network (BatchNorm already folded) as an ONNX model, tagged with the
+    checkpoint's sha256 so a stale export is recognised. Needs the ``onnx`` package."""
+    import io
+    import warnings
+
+    import torch
+    try:
+        import onnx
+    except ImportError as err:
+        raise RuntimeError("exporting to ONNX needs the 'onnx' package (pip install onnx)") from err
+    from ..learning.variants import encode_inputs
+
+    example = encode_inputs(torch.zeros((1,) + predictor.geometry.shape, dtype=torch.int8), predictor.task)
+    buffer = io.BytesIO()
+    model = predictor.model.to("cpu").eval()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # tracer warnings about shape checks that are constant here
+        torch.onnx.export(model, (example,), buffer, dynamo=False, opset_version=17,
+                          input_names=["inputs"], output_names=["outputs"])
+    proto = onnx.load_from_string(buffer.getvalue())
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = ONNX_SHA_KEY, file_sha256(checkpoint)
+    return proto.SerializeToString()
+
+
+class OnnxGridPredictor:
+    """``GridPredictor``'s interface with the network run by ONNX Runtime.
+
+    The checkpoint is still loaded (and validated) through ``GridPredictor``: its config, grid
+    geometry and the shared ``encode_inputs``/``decode_outputs`` stay the single source of truth;
+    only the network's forward pass moves to ONNX Runtime, which is faster on small CPUs. The ONNX
+    graph is the ``export-onnx`` file next to the checkpoint if it was exported from this very
+    checkpoint, else an export made in memory at start-up.
+    """
+
+    def __init__(self, path, threads: int | None = None):
+        import onnxruntime
+
+        from ..learning.inference import GridPredictor
+
+        self.path = Path(path)
+        base = GridPredictor(self.path, device="cpu", threads=threads)
+        self.config, self.name, self.task, self.geometry = base.config, base.name, base.task, base.geometry
+        sidecar = onnx_sidecar(self.path)
+        self.source = "in-memory export"
+        graph = None
+        if sidecar.is_file():
+            graph = sidecar.read_bytes()
+            options = onnxruntime.SessionOptions()
+            session = onnxruntime.InferenceSession(graph, options, providers=["CPUExecutionProvider"])
+            tag = session.get_modelmeta().custom_metadata_map.get(ONNX_SHA_KEY)
+            if tag != file_sha256(self.path):
+                raise ValueError(f"'{sidecar}' was not exported from '{self.path}' (checkpoint hash differs); "
+                                 "re-export it with `proxmap export-onnx` or delete it")
+            self.source = str(sidecar)
+        if graph is None:
+            graph = export_onnx_bytes(base, self.path)
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = int(threads or 0)
+        options.inter_op_num_threads = 1
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.session = onnxruntime.InferenceSession(graph, options, providers=["CPUExecutionProvider"])
+
+    def predict(self, counts: np.ndarray):
+        import torch
+
+        from ..learning.inference import Prediction
+        from ..learning.variants import decode_outputs, encode_inputs
+
+        counts = np.asarray(counts)
+        if counts.shape != self.geometry.shape:
+            raise InputRejected("grid_shape", f"model {self.name} expects a {self.geometry.shape} grid, "
+                                              f"got {counts.shape}")
+        tensor = torch.from_numpy(np.ascontiguousarray(counts, dtype=np.int8))[None]
+        outputs = self.session.run(None, {"inputs": encode_inputs(tensor, self.task).numpy()})[0]
+        classes, p_free, p_occ = decode_outputs(torch.from_numpy(outputs), self.task)
+        return Prediction(classes=classes[0].numpy(), p_free=p_free[0].numpy().astype(np.float32, copy=False),
+                          p_occupied=p_occ[0].numpy().astype(np.float32, copy=False))
+
+
 # --- the node --------------------------------------------------------------------------------
 
 def _as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[Parameter]:
@@ -191,8 +291,12 @@ class PredictorNode(Node):
                         "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
         device = declare(self, "device", "auto", "where the model runs (auto = cuda if available)",
                          choices=("cpu", "cuda", "auto"), read_only=True)
-        threads = declare(self, "threads", 0, "torch intra-op threads (0 = torch's default)",
+        threads = declare(self, "threads", 0, "intra-op threads of torch / ONNX Runtime (0 = their default)",
                           min_value=0, max_value=256, read_only=True)
+        backend = declare(self, "backend", "torch",
+                          "what runs the network: torch, or onnxruntime (CPU only; needs the onnxruntime "
+                          "package, and onnx too unless `proxmap export-onnx` wrote the .onnx beside the model)",
+                          choices=("torch", "onnxruntime"), read_only=True)
         self.publish_confidence = declare(self, "publish_confidence", True,
                                           "also publish proxmap/free_confidence", read_only=True)
         self.resample_mismatched = declare(
@@ -212,7 +316,7 @@ class PredictorNode(Node):
         refuse_runtime_changes(self, ["frame_id"])
 
         self.model_path = Path(model).expanduser()
-        self.predictor = self._load_model(self.model_path, device, threads or None)
+        self.predictor = self._load_model(self.model_path, device, threads or None, backend)
         self.model_geometry: GridGeometry = self.predictor.geometry
         if not self.resample_mismatched and not self.mapper_geometry.matches(self.model_geometry):
             raise StartupError(f"the grid parameters describe {describe(self.mapper_geometry)} but model "
@@ -229,6 +333,7 @@ class PredictorNode(Node):
             "model": self.predictor.name,
             "model_path": str(self.model_path),
             "device": self.device,
+            "backend": self.backend,
             "skipped_grids": lambda: self.mailbox.skipped,
             "resampled_grids": lambda: self.resampled,
             "inference_p50_ms": lambda: f"{1e3 * self.inference.percentile(50):.2f}",
@@ -245,30 +350,44 @@ class PredictorNode(Node):
         self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos,
                                             callback_group=MutuallyExclusiveCallbackGroup())
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
-        self.get_logger().info(f"model '{self.model_path}' ({self.predictor.name}) on {self.device}, "
-                               f"{describe(self.model_geometry)}")
+        self.get_logger().info(f"model '{self.model_path}' ({self.predictor.name}) on {self.device} with "
+                               f"{self.backend}"
+                               + (f" ({self.predictor.source})" if self.backend == "onnxruntime" else "")
+                               + f", {describe(self.model_geometry)}")
 
     # -- start-up --
 
-    def _load_model(self, path: Path, device: str, threads: int | None):
-        try:
-            import torch
+    def _load_model(self, path: Path, device: str, threads: int | None, backend: str = "torch"):
+        import torch
 
-            from ..learning.checkpoint import CheckpointError
-            from ..learning.inference import GridPredictor
-        except ImportError as err:
-            raise StartupError(f"cannot import the inference stack ({err}); install torch") from err
+        from ..learning.checkpoint import CheckpointError
+        from ..learning.inference import GridPredictor
+
         if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
+            device = "cuda" if torch.cuda.is_available() and backend == "torch" else "cpu"
+        elif device == "cuda" and backend != "torch":
+            raise StartupError(f"backend '{backend}' runs on the CPU only; use device:=cpu or backend:=torch")
         elif device == "cuda" and not torch.cuda.is_available():
             raise StartupError("device 'cuda' requested but torch sees no CUDA device; use device:=cpu or auto")
         self.device = device
+        self.backend = backend
         if not path.is_file():
             raise StartupError(f"model file '{path}' does not exist"
                                + (" (the packaged default; train one with `proxmap train` or set the "
                                   "'model' parameter)" if path == default_model_path() else ""))
         try:
-            predictor = GridPredictor(str(path), device=device, threads=threads)
+            if backend == "onnxruntime":
+                try:
+                    import onnxruntime  # noqa: F401  (checked here for a clear message)
+                except ImportError as err:
+                    raise StartupError("backend 'onnxruntime' needs the onnxruntime package "
+                                       "(pip install onnxruntime) or backend:=torch") from err
+                try:
+                    predictor = OnnxGridPredictor(path, threads=threads)
+                except (RuntimeError, ValueError) as err:  # no onnx to export with, stale .onnx
+                    raise StartupError(f"backend 'onnxruntime' for '{path}': {err}") from err
+            else:
+                predictor = GridPredictor(str(path), device=device, threads=threads)
         except CheckpointError as err:
             raise StartupError(str(err)) from err
         # The first forward pass allocates and picks kernels; pay for it now, not on the first grid.
