@@ -17,6 +17,7 @@ VERBS = {
     "dataset": "dataset",    # generate / preview simulator datasets
     "train": "train",        # train a model variant
     "evaluate": "evaluate",  # Table I/II metrics
+    "export-onnx": "export_onnx",  # ONNX file for the predictor's onnxruntime backend
 }
 
 
