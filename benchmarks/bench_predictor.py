@@ -216,6 +216,8 @@ def main(argv=None) -> int:
     parser.add_argument("--cores", type=int, default=2, help="CPUs the nodes are pinned to (default 2)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads of the predictor")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    parser.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
+                        help="the predictor's backend parameter")
     parser.add_argument("--bag", default=str(REPO / "bags" / "sample_scan"), help="bag whose /scan is played")
     args = parser.parse_args(argv)
 
@@ -240,7 +242,8 @@ def main(argv=None) -> int:
           f"of {os.cpu_count()}; predictor threads {args.threads}; ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']}")
 
     mapper = NodeProcess("occupancy_mapper", {"input": "scan"}, cores, work / "mapper.log")
-    predictor = NodeProcess("predictor", {"model": str(model), "device": args.device, "threads": args.threads},
+    predictor = NodeProcess("predictor", {"model": str(model), "device": args.device, "threads": args.threads,
+                                          "backend": args.backend},
                             cores, work / "predictor.log")
     driver = None
     rows = []
@@ -272,7 +275,9 @@ def main(argv=None) -> int:
         mapper.stop()
 
     diag = main_phase["diag"]
-    print(f"\nend to end LaserScan -> proxmap/predicted, model {diag.get('model', '?')} on {diag.get('device', '?')}")
+    print(f"\nend to end LaserScan -> proxmap/predicted, model {diag.get('model', '?')} on {diag.get('device', '?')} "
+          f"with {diag.get('backend', '?')}; load average at the end {os.getloadavg()[0]:.2f} "
+          f"(other processes compete for the {len(cores)} CPUs)")
     print(f"{'rate Hz':>8} {'sent':>6} {'out':>6} {'skipped':>8} {'lost':>5} {'p50 ms':>8} {'p95 ms':>8}")
     for rate, phase in rows:
         p50, p95 = percentiles_ms(phase["latencies"])
