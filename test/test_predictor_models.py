@@ -48,10 +48,11 @@ def corridor_counts(rng, geometry=PROXIMAL_GRID, visible_columns=None) -> np.nda
 _TRAINED: dict[tuple[int, int], Path] = {}
 
 
-def tiny_trained_model(path: Path, steps: int = 25, seed: int = 0) -> Path:
+def tiny_trained_model(path: Path, steps: int = 15, seed: int = 0) -> Path:
     """A width-4 ProxMaP UNet on the paper's grid, trained a few steps on corridors.
 
-    Trained once per test run (seconds on two cores); later calls copy the file.
+    Trained once per test run, on one thread (a few seconds; two threads were 7x slower on a
+    2-core machine busy with other work); later calls copy the file.
     """
     done = _TRAINED.get((steps, seed))
     if done is not None and done.is_file():
@@ -59,6 +60,8 @@ def tiny_trained_model(path: Path, steps: int = 25, seed: int = 0) -> Path:
         return path
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     model, config = build_model("proxmap", width=4, pool=2, geometry=PROXIMAL_GRID, name="tiny",
                                 training={"data": "constructed corridors (test)", "steps": steps})
     optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
@@ -73,6 +76,7 @@ def tiny_trained_model(path: Path, steps: int = 25, seed: int = 0) -> Path:
         loss.backward()
         optimiser.step()
     model.eval()
+    torch.set_num_threads(threads)
     _TRAINED[(steps, seed)] = save_checkpoint(path, model, config)
     return path
 
