@@ -214,7 +214,8 @@ def main(argv=None) -> int:
     parser.add_argument("--fresh", action="store_true",
                         help="time an untrained network of the default architecture instead of a trained model")
     parser.add_argument("--cores", type=int, default=2, help="CPUs the nodes are pinned to (default 2)")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads of the predictor")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="the predictor's threads parameter (default 1: on 2 shared cores more threads only contend)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     parser.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
                         help="the predictor's backend parameter")
