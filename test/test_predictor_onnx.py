@@ -66,6 +66,10 @@ def test_a_stale_export_is_refused_and_a_missing_one_is_made_in_memory(model, tm
     try:
         with pytest.raises(StartupError, match=r"was not exported from"):
             PredictorNode(names[1], namespace=names[0], context=context, model=str(local), backend="onnxruntime")
+        onnx_sidecar(local).write_bytes(b"not a graph")
+        with pytest.raises(StartupError, match=r"is not a usable ONNX file"):
+            PredictorNode(names[1] + "_x", namespace=names[0], context=context, model=str(local),
+                          backend="onnxruntime")
         onnx_sidecar(local).unlink()
         node = PredictorNode(names[1] + "_b", namespace=names[0], context=context, model=str(local),
                              backend="onnxruntime", threads=1)

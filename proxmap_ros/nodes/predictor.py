@@ -213,7 +213,8 @@ class OnnxGridPredictor:
 
     The checkpoint is still loaded (and validated) through ``GridPredictor``: its config, grid
     geometry and the shared ``encode_inputs``/``decode_outputs`` stay the single source of truth;
-    only the network's forward pass moves to ONNX Runtime, which is faster on small CPUs. The ONNX
+    only the network's forward pass moves to ONNX Runtime (faster than torch for the network alone
+    on one CPU thread; end to end it did not beat torch on a busy 2-core machine). The ONNX
     graph is the ``export-onnx`` file next to the checkpoint if it was exported from this very
     checkpoint, else an export made in memory at start-up.
     """
@@ -226,20 +227,6 @@ class OnnxGridPredictor:
         self.path = Path(path)
         base = GridPredictor(self.path, device="cpu", threads=threads)
         self.config, self.name, self.task, self.geometry = base.config, base.name, base.task, base.geometry
-        sidecar = onnx_sidecar(self.path)
-        self.source = "in-memory export"
-        graph = None
-        if sidecar.is_file():
-            graph = sidecar.read_bytes()
-            options = onnxruntime.SessionOptions()
-            session = onnxruntime.InferenceSession(graph, options, providers=["CPUExecutionProvider"])
-            tag = session.get_modelmeta().custom_metadata_map.get(ONNX_SHA_KEY)
-            if tag != file_sha256(self.path):
-                raise ValueError(f"'{sidecar}' was not exported from '{self.path}' (checkpoint hash differs); "
-                                 "re-export it with `proxmap export-onnx` or delete it")
-            self.source = str(sidecar)
-        if graph is None:
-            graph = export_onnx_bytes(base, self.path)
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = int(threads or 0)
         options.inter_op_num_threads = 1
@@ -247,7 +234,23 @@ class OnnxGridPredictor:
         # ORT's workers busy-wait for work by default: on a robot's few cores that steals the CPU the
         # mapper and the other nodes need (measured: 2x slower end to end under load).
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.session = onnxruntime.InferenceSession(graph, options, providers=["CPUExecutionProvider"])
+        sidecar = onnx_sidecar(self.path)
+        if sidecar.is_file():
+            try:  # onnxruntime's errors are plain Exception subclasses (InvalidProtobuf, Fail, ...)
+                self.session = onnxruntime.InferenceSession(sidecar.read_bytes(), options,
+                                                            providers=["CPUExecutionProvider"])
+            except Exception as err:
+                raise ValueError(f"'{sidecar}' is not a usable ONNX file ({str(err).splitlines()[0]}); "
+                                 "re-export it with `proxmap export-onnx --force` or delete it") from err
+            tag = self.session.get_modelmeta().custom_metadata_map.get(ONNX_SHA_KEY)
+            if tag != file_sha256(self.path):
+                raise ValueError(f"'{sidecar}' was not exported from '{self.path}' (checkpoint hash differs); "
+                                 "re-export it with `proxmap export-onnx --force` or delete it")
+            self.source = str(sidecar)
+        else:
+            self.session = onnxruntime.InferenceSession(export_onnx_bytes(base, self.path), options,
+                                                        providers=["CPUExecutionProvider"])
+            self.source = "in-memory export"
 
     def predict(self, counts: np.ndarray):
         import torch
