@@ -17,6 +17,7 @@ from proxmap_ros.core.grid import WIRE_UNKNOWN
 from proxmap_ros.nodes.common import grid_from_msg
 from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
 from proxmap_ros.nodes.predictor import PredictorNode
+from proxmap_ros.resources import model_path
 from test_predictor_models import cpu_seconds, isolated_names, tiny_trained_model
 
 SCAN_BAG = REPO / "bags" / "sample_scan"
@@ -32,9 +33,26 @@ def grids_by_stamp(bag, topic):
     return out
 
 
+def shipped_model():
+    """The packaged model for laser grids (proxmap_laser.pt), else the default proxmap.pt."""
+    for name in ("proxmap_laser.pt", "proxmap.pt"):
+        if model_path(name).is_file():
+            return model_path(name)
+    return None
+
+
+# (model, least median fraction of the unknown cells it must fill): the tiny model is trained on
+# corridors that are known everywhere, so it fills nearly all; a real model may rightly leave far,
+# unseeable cells unknown, but must fill some.
+MODELS = [pytest.param("tiny", 0.5, id="tiny-trained-here"),
+          pytest.param("shipped", 0.01, id="shipped",
+                       marks=pytest.mark.skipif(shipped_model() is None, reason="no shipped model in models/"))]
+
+
 @pytest.mark.skipif(not (SCAN_BAG / "metadata.yaml").is_file(), reason="bags/sample_scan not built")
-def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_path):
-    model = tiny_trained_model(tmp_path / "tiny.pt")
+@pytest.mark.parametrize("which,least_filled", MODELS)
+def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_path, which, least_filled):
+    model = tiny_trained_model(tmp_path / "tiny.pt") if which == "tiny" else shipped_model()
     with BagReader(SCAN_BAG) as reader:
         scans = reader.topics["/scan"].count
         scan_stamps = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in
@@ -93,4 +111,4 @@ def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_pat
         assert sensed.any()
         assert np.array_equal(out_values[sensed], obs_values[sensed])
         filled_fractions.append(np.mean(out_values[~sensed] != WIRE_UNKNOWN))
-    assert np.median(filled_fractions) > 0.5, "unknown proximal cells are filled by the model"
+    assert np.median(filled_fractions) > least_filled, "unknown proximal cells are filled by the model"
