@@ -7,6 +7,7 @@ every node needs in the same way lives here once.
 from __future__ import annotations
 
 import collections
+import os
 import sys
 import time
 from typing import Any, Callable, Iterable
@@ -18,6 +19,7 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from ..core.errors import InputRejected
@@ -30,6 +32,15 @@ class StartupError(Exception):
 
 
 # --- parameters ------------------------------------------------------------------------------
+
+def as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[Parameter]:
+    """Parameter overrides given as a dict (composition, tests) or as rclpy Parameters."""
+    if values is None:
+        return []
+    if isinstance(values, dict):
+        return [Parameter(name, value=value) for name, value in values.items()]
+    return list(values)
+
 
 def declare(node: Node, name: str, default: Any, description: str, *, min_value=None, max_value=None,
             choices: Iterable[str] | None = None, read_only: bool = False) -> Any:
@@ -235,7 +246,8 @@ def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) ->
         else:
             rclpy.spin(node)
     except StartupError as err:
-        name = getattr(node, "get_name", lambda: "proxmap")() if node else "proxmap"
+        # the node may have failed inside its constructor: name it after the console script then
+        name = node.get_name() if node is not None else os.path.basename(sys.argv[0] or "proxmap")
         print(f"[{name}] error: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -38,8 +38,8 @@ from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
 from ..core.laser import LaserModel, scan_to_counts
-from .common import (NodeDiagnostics, StartupError, declare, declare_qos, geometry_parameters, grid_msg,
-                     refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, geometry_parameters,
+                     grid_msg, refuse_runtime_changes, run_node)
 
 INPUTS = ("scan", "depth")
 
@@ -74,14 +74,6 @@ class CameraInfoMatcher:
         return self._infos[-1]
 
 
-def _as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[Parameter]:
-    if values is None:
-        return []
-    if isinstance(values, dict):
-        return [Parameter(name, value=value) for name, value in values.items()]
-    return list(values)
-
-
 class OccupancyMapperNode(Node):
     """Sensor messages -> ``proxmap/observed``.
 
@@ -93,7 +85,7 @@ class OccupancyMapperNode(Node):
     def __init__(self, node_name: str = "occupancy_mapper", *, namespace: str | None = None, context=None,
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
-                         parameter_overrides=_as_parameters(parameter_overrides) + _as_parameters(parameters))
+                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
         self.input = declare(self, "input", "depth", "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
                              choices=INPUTS, read_only=True)
         self.frame_id = declare(self, "frame_id", "base_link",

@@ -12,6 +12,7 @@ import collections
 import math
 import re
 import time
+from typing import Any, Iterable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -19,6 +20,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.time import Time
 from std_msgs.msg import Float32
 
@@ -26,8 +28,8 @@ from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.grid import GridGeometry
 from ..core.transforms import se2_apply, se2_inverse_apply, yaw_from_quaternion
-from .common import (NodeDiagnostics, StartupError, declare, declare_qos, grid_from_msg, refuse_runtime_changes,
-                     run_node)
+from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, grid_from_msg,
+                     refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -89,8 +91,13 @@ class OdometryHistory:
 
 
 class SpeedGovernor(Node):
-    def __init__(self):
-        super().__init__("speed_governor")
+    """cmd_vel_in x speed law -> cmd_vel. Constructible in-process for composition like every node
+    of the package: ``SpeedGovernor(parameter_overrides={'min_scale': 0.3}, context=ctx)``."""
+
+    def __init__(self, node_name: str = "speed_governor", *, namespace: str | None = None, context=None,
+                 parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
+        super().__init__(node_name, namespace=namespace, context=context,
+                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
         self.diag = NodeDiagnostics(self)
         self._declare_parameters()
         self.msg_type = CMD_VEL_TYPES[self.cmd_vel_type]
