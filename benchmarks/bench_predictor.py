@@ -253,9 +253,16 @@ def main(argv=None) -> int:
         driver.wait_for_chain(120.0, [mapper, predictor])
         driver.run(scans, args.rate, 2.0)  # warm the whole chain (discovery, first allocations)
         rss_start = (rss_mib(mapper.proc.pid), rss_mib(predictor.proc.pid))
-        with tqdm(total=int(round(args.duration * args.rate)), desc=f"{args.rate:g} Hz", unit="scan",
-                  leave=False) as bar:
-            main_phase = driver.run(scans, args.rate, args.duration, on_progress=bar.update)
+        total = int(round(args.duration * args.rate))
+        trace: list[tuple[float, float]] = []  # (seconds into the run, predictor RSS MiB), 10 samples
+
+        def progress(bar=None):
+            bar.update()
+            if bar.n % max(1, total // 10) == 0:
+                trace.append((bar.n / args.rate, rss_mib(predictor.proc.pid)))
+
+        with tqdm(total=total, desc=f"{args.rate:g} Hz", unit="scan", leave=False) as bar:
+            main_phase = driver.run(scans, args.rate, args.duration, on_progress=lambda: progress(bar))
         rss_end = (rss_mib(mapper.proc.pid), rss_mib(predictor.proc.pid))
         rows.append((args.rate, main_phase))
         sustained = args.rate if main_phase["skipped"] == 0 and main_phase["lost"] == 0 else None
@@ -296,6 +303,7 @@ def main(argv=None) -> int:
           f" (tried {', '.join(f'{r:g}' for r, _ in rows)} Hz)")
     print(f"RSS mapper {rss_start[0]:.1f} -> {rss_end[0]:.1f} MiB, predictor {rss_start[1]:.1f} -> "
           f"{rss_end[1]:.1f} MiB over {args.duration:g} s")
+    print("predictor RSS during the run: " + ", ".join(f"{t:.0f} s {m:.1f}" for t, m in trace) + " MiB")
     ok = p50 <= P50_TARGET_MS and p95 <= P95_TARGET_MS and main_phase["skipped"] == 0
     print("targets met" if ok else "targets NOT met")
     with contextlib.suppress(OSError):
