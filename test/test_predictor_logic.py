@@ -4,7 +4,6 @@ and resampling between grid geometries. No rclpy, no model: fast and exact."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from proxmap_ros.core.grid import (FREE, OCCUPIED, PROXIMAL_GRID, UNKNOWN, WIRE_UNKNOWN, GridGeometry,
                                    counts_to_class, decode_counts, decode_prob, encode_counts,

@@ -26,6 +26,7 @@ What is published (both with the input's header, so stamps and frames pass throu
 
 from __future__ import annotations
 
+import importlib.util
 import threading
 import time
 from pathlib import Path
@@ -45,7 +46,7 @@ from ..core.grid import (FREE, OCCUPIED, UNKNOWN, WIRE_UNKNOWN, GridGeometry, cl
                          decode_counts, encode_counts)
 from ..core.stats import LatencyStats, RateMeter
 from .common import (NodeDiagnostics, StartupError, declare, declare_qos, geometry_parameters,
-                     grid_from_msg, grid_msg, refuse_runtime_changes, run_node)
+                     grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
@@ -319,7 +320,6 @@ class PredictorNode(Node):
         input_qos = declare_qos(self, "input", "reliable", 5)
         predicted_qos = declare_qos(self, "predicted", "reliable", 1)
         confidence_qos = declare_qos(self, "free_confidence", "reliable", 1)
-        refuse_runtime_changes(self, ["frame_id"])
 
         self.model_path = Path(model).expanduser()
         self.predictor = self._load_model(self.model_path, device, threads or None, backend)
@@ -383,11 +383,9 @@ class PredictorNode(Node):
                                   "'model' parameter)" if path == default_model_path() else ""))
         try:
             if backend == "onnxruntime":
-                try:
-                    import onnxruntime  # noqa: F401  (checked here for a clear message)
-                except ImportError as err:
+                if importlib.util.find_spec("onnxruntime") is None:
                     raise StartupError("backend 'onnxruntime' needs the onnxruntime package "
-                                       "(pip install onnxruntime) or backend:=torch") from err
+                                       "(pip install onnxruntime) or backend:=torch")
                 try:
                     predictor = OnnxGridPredictor(path, threads=threads)
                 except (RuntimeError, ValueError) as err:  # no onnx to export with, stale .onnx
