@@ -28,7 +28,14 @@ def test_model_values_classify_as_the_model_class_under_both_decodings():
     known = classes != UNKNOWN
     assert np.array_equal(prob_to_class(decode_prob(wire))[known], classes[known])
     assert np.array_equal(counts_to_class(decode_counts(wire))[known], classes[known])
-    assert np.array_equal(confidence, np.rint(100 * p_free).astype(np.int8))
+    # free confidence: P(free) inside the class band; unknown-class cells are unknown, not obstacles
+    assert np.all(confidence[classes == UNKNOWN] == WIRE_UNKNOWN)
+    raw = np.rint(100 * p_free).astype(np.int16)
+    assert np.array_equal(confidence[classes == FREE], np.maximum(raw, 100 - FREE_WIRE_MAX)[classes == FREE])
+    assert np.array_equal(confidence[classes == OCCUPIED],
+                          np.minimum(raw, 100 - OCCUPIED_WIRE_MIN)[classes == OCCUPIED])
+    assert np.all(confidence[classes == FREE] / 100 > 0.495)
+    assert np.all(confidence[classes == OCCUPIED] / 100 <= 0.495)
 
 
 def test_model_value_is_occupied_share_of_the_known_mass_with_a_class_clamp():

@@ -19,9 +19,11 @@ What is published (both with the input's header, so stamps and frames pass throu
 ``proxmap/free_confidence``
     P(free) per cell in 0..100. Sensed cells: ``100 - value`` = ``round(100 * (1 - p))`` with p the
     sensed P(occupied) from the count, for free and occupied cells alike. Unsensed cells:
-    ``round(100 * P(free))`` from the model's three-class output (an unknown-leaning cell therefore
-    has a low confidence, which is what a speed governor wants). -1 only where the grid has no
-    model coverage (cells outside the model's grid on the resampling path).
+    ``round(100 * P(free))`` from the model's three-class output, held inside the band of the
+    model's class (predicted free >= 52, predicted occupied <= 48, like sensed cells), and -1 where
+    the model says unknown or has no coverage (outside its grid on the resampling path). So the
+    governor reads "occupied" only where the model predicts an obstacle, and "unknown" (slow, not
+    stop) where it cannot tell.
 """
 
 from __future__ import annotations
@@ -45,8 +47,8 @@ from ..core.errors import InputRejected
 from ..core.grid import (FREE, OCCUPIED, UNKNOWN, WIRE_UNKNOWN, GridGeometry, clip_counts,
                          decode_counts, encode_counts)
 from ..core.stats import LatencyStats, RateMeter
-from .common import (NodeDiagnostics, StartupError, declare, declare_qos, geometry_parameters,
-                     grid_from_msg, grid_msg, run_node)
+from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos,
+                     geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
@@ -78,7 +80,14 @@ def model_wire(classes: np.ndarray, p_free: np.ndarray, p_occupied: np.ndarray) 
     wire = np.where(classes == FREE, np.minimum(wire, FREE_WIRE_MAX), wire)
     wire = np.where(classes == OCCUPIED, np.maximum(wire, OCCUPIED_WIRE_MIN), wire)
     wire = np.where(classes == UNKNOWN, WIRE_UNKNOWN, wire).astype(np.int8)
-    confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int8)
+    # P(free), held inside the band of the model's class so that the speed governor's obstacle
+    # test (P(free) <= 0.495) fires on predicted-occupied cells only; a cell the model cannot call
+    # is unknown (-1, i.e. slow down) rather than a low-confidence "obstacle" (stop), which on a
+    # forward camera would stop the robot before every unseen patch of floor.
+    confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int16)
+    confidence = np.where(classes == FREE, np.maximum(confidence, 100 - FREE_WIRE_MAX), confidence)
+    confidence = np.where(classes == OCCUPIED, np.minimum(confidence, 100 - OCCUPIED_WIRE_MIN), confidence)
+    confidence = np.where(classes == UNKNOWN, WIRE_UNKNOWN, confidence).astype(np.int8)
     return wire, confidence
 
 
@@ -272,14 +281,6 @@ class OnnxGridPredictor:
 
 # --- the node --------------------------------------------------------------------------------
 
-def _as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[Parameter]:
-    if values is None:
-        return []
-    if isinstance(values, dict):
-        return [Parameter(name, value=value) for name, value in values.items()]
-    return list(values)
-
-
 class PredictorNode(Node):
     """Subscribes ``proxmap/observed``; publishes ``proxmap/predicted`` and ``proxmap/free_confidence``.
 
@@ -292,7 +293,7 @@ class PredictorNode(Node):
     def __init__(self, node_name: str = "predictor", *, namespace: str | None = None, context=None,
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
-                         parameter_overrides=_as_parameters(parameter_overrides) + _as_parameters(parameters))
+                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
         default_model = default_model_path()
         model = declare(self, "model", str(default_model),
                         "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
