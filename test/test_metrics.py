@@ -134,5 +134,9 @@ def test_evaluate_cli_end_to_end(tmp_path, capsys):
     md = (out / "results.md").read_text()
     assert "evaluation cells" in md and "### ProxMaP" in md
     assert "| Nearest known cell |" in capsys.readouterr().out
+    assert proxmap(["evaluate", "--data", str(data), "--out", str(tmp_path / "strided"), "--stride", "5",
+                    "--examples", "0", "--quiet"]) == 0
+    strided = json.loads((tmp_path / "strided" / "results.json").read_text())
+    assert strided["dataset"]["pairs"] == 3 and strided["dataset"]["stride"] == 5  # pairs 0, 5, 10
     wrong = save_checkpoint(tmp_path / "w.pt", *build_model("proxmap", width=4, pool=1))
     assert proxmap(["evaluate", "--data", str(data), "--models", str(wrong), "--out", str(out), "--quiet"]) == 2

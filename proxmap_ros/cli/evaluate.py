@@ -20,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output directory: results.md, results.json, sheet.png")
     parser.add_argument("--examples", type=int, default=6, help="grids on the qualitative sheet (default: 6)")
     parser.add_argument("--limit", type=int, default=None, help="score only the first N pairs")
+    parser.add_argument("--stride", type=int, default=1, help="score every K-th pair only (default: all)")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument("--no-baselines", action="store_true", help="leave out the non-learned rows")
@@ -32,14 +33,14 @@ def main(args: argparse.Namespace) -> int:
     from ..learning.evaluation import evaluate
     from ..learning.metrics import markdown_table
 
-    if args.batch < 1 or (args.limit is not None and args.limit < 1) or args.examples < 0:
+    if args.stride < 1 or args.batch < 1 or (args.limit is not None and args.limit < 1) or args.examples < 0:
         raise CliError("--batch and --limit must be at least 1, --examples at least 0")
     if not args.models and args.no_baselines:
         raise CliError("nothing to evaluate: no --models and --no-baselines")
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["evaluate"] else None
     result = evaluate(args.data, args.models, args.out, examples=args.examples, batch=args.batch,
                       limit=args.limit, threads=args.threads, baselines=not args.no_baselines,
-                      progress=not args.quiet, command=command, forced=args.forced)
+                      progress=not args.quiet, command=command, forced=args.forced, stride=args.stride)
     print(markdown_table({m: v["row"] for m, v in result["methods"].items()}))
     print(f"written: {args.out / 'results.md'}, {args.out / 'results.json'}"
           + (f", {args.out / 'sheet.png'}" if args.examples else ""))

@@ -54,13 +54,15 @@ def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
 
 def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
              threads: int | None = None, baselines: bool = True, progress: bool = True,
-             command: str | None = None, forced: bool = False) -> dict[str, Any]:
+             command: str | None = None, forced: bool = False, stride: int = 1) -> dict[str, Any]:
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if threads:
         torch.set_num_threads(threads)
     data = load_dataset(data_dir)
     manifest = read_manifest(data_dir)
     inputs, targets = data["inputs"], data["targets"]
+    if stride > 1:  # every stride-th pair: a subset that still spans every room
+        inputs, targets = inputs[::stride], targets[::stride]
     if limit is not None:
         inputs, targets = inputs[:limit], targets[:limit]
     geometry = dataset_geometry(manifest, inputs.shape[1])
@@ -116,7 +118,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
 
     rows = {m: M.table_row(cms[m]) for m in methods}
     result = {
-        "dataset": {"path": str(data_dir), "pairs": int(n), "generator": manifest.get("generator"),
+        "dataset": {"path": str(data_dir), "pairs": int(n), "stride": stride, "generator": manifest.get("generator"),
                     "split": manifest.get("split"), "manifest_keys": sorted(manifest)},
         "cell_sets": {"evaluation": "unknown in the input and free/occupied in the target "
                                     "(free/occupied P/R/F1, accuracy, left unknown)",
@@ -140,7 +142,8 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
 
 def markdown_report(result: dict[str, Any], rows, cms) -> str:
     ds = result["dataset"]
-    parts = [f"# Evaluation on `{ds['path']}` ({ds['pairs']} pairs)", ""]
+    every = f", every {ds['stride']}th pair" if ds.get("stride", 1) > 1 else ""
+    parts = [f"# Evaluation on `{ds['path']}` ({ds['pairs']} pairs{every})", ""]
     if result.get("command"):
         parts += ["```", result["command"], "```", ""]
     parts += [M.markdown_table(rows), "",
