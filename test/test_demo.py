@@ -9,7 +9,9 @@ import subprocess
 import pytest
 
 from proxmap_ros.bag.io import BagReader, header_stamp_ns
-from proxmap_ros.bag.samples import DEPTH_BAG, SCAN_BAG
+from proxmap_ros.cli.demo import SAMPLE_BAG
+
+DEPTH_BAG, SCAN_BAG = SAMPLE_BAG["depth"], SAMPLE_BAG["scan"]
 
 from conftest import REPO, executable
 
@@ -48,7 +50,8 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     assert summary["namespace"] == NS
     assert summary["chain"][:2] == ["occupancy_mapper", "predictor"]
     frames = summary["frames_in"]
-    assert frames == 50 and summary["unanswered_frames"] == 0
+    images = _sensor_stamps(REPO / "bags" / DEPTH_BAG, "/depth/image_raw")
+    assert frames == len(images) >= 50 and summary["unanswered_frames"] == 0
     assert summary["outputs"]["/proxmap/observed"] == frames
     assert summary["outputs"]["/proxmap/predicted"] == frames  # lock-step paces on the predictor: none skipped
     assert summary["skipped_by_predictor"] == 0
@@ -56,12 +59,11 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     latency = summary["latency_from_sensor"]["/proxmap/predicted"]
     assert latency["n"] == frames and 0 < latency["p50_ms"] <= latency["p95_ms"]
     # the recorded bag: one observed and one predicted grid per image, stamps preserved
-    images = _sensor_stamps(REPO / "bags" / DEPTH_BAG, "/depth/image_raw")
     for topic in ("/proxmap/observed", "/proxmap/predicted"):
         assert _sensor_stamps(out / "grids", NS + topic) == images
     assert (out / "sheet.png").stat().st_size > 10_000
     text = (out / "summary.txt").read_text()
-    assert "50 frames" in text and "p50" in text and "skipped: 0" in text
+    assert f"{frames} frames" in text and "p50" in text and "skipped: 0" in text
     assert text.strip() in run.stdout
 
 
@@ -71,7 +73,7 @@ def test_demo_on_the_scan_bag_replaces_its_own_previous_output(tmp_path):
     assert first.returncode == 0, first.stdout + first.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert "predictor" not in summary["chain"]
-    assert summary["outputs"]["/proxmap/observed"] == 50
+    assert summary["outputs"]["/proxmap/observed"] == len(_sensor_stamps(REPO / "bags" / SCAN_BAG, "/scan"))
     before = (out / "summary.json").stat().st_mtime_ns
     again = _demo("--input", "scan", "--rate", "0", "--out", str(out), "--skip", "predictor", "speed_governor")
     assert again.returncode == 0, again.stdout + again.stderr

@@ -19,7 +19,13 @@ HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG 
 
 OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
 SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}
-SAMPLE_BAG = {"scan": "sample_scan", "depth": "sample_depth"}
+# the simulator's drive through a living test room (proxmap bags make), and the model trained on
+# the same kind of map: depth maps (free space from floor points) and laser maps (free space by
+# ray traversal) look different, so each input has its own model
+SAMPLE_BAG = {"scan": "sim_living_scan", "depth": "sim_living_depth"}
+DEFAULT_MODEL = {"scan": "proxmap_laser.pt", "depth": "proxmap.pt"}
+# the laser model was trained with the paper's real-robot field of view (90 degrees)
+DEFAULT_MAPPER_PARAMS = {"scan": {"laser.fov": 1.5708}, "depth": {}}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                  "files there are replaced)")
     parser.add_argument("--rate", type=float, default=1.0,
                         help="bag time scale (default 1.0 = real time); 0 = lock-step, as fast as the chain answers")
-    parser.add_argument("--model", type=Path, help="predictor model (default: the packaged models/proxmap.pt)")
+    parser.add_argument("--model", type=Path, help="predictor model (default: the packaged models/proxmap.pt "
+                                                   "for depth, models/proxmap_laser.pt for scan)")
     parser.add_argument("--skip", nargs="+", default=[], metavar="NODE",
                         help="chain stages to leave out (predictor, speed_governor)")
     parser.add_argument("--frames", type=int, default=4, help="frames drawn in sheet.png (default 4)")
@@ -56,11 +63,16 @@ def _parse_value(text: str):
 
 
 def _parameters(args) -> dict[str, dict]:
-    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input}}
+    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input, **DEFAULT_MAPPER_PARAMS[args.input]}}
     if args.model is not None:
         if not args.model.is_file():
             raise CliError(f"--model '{args.model}' does not exist")
         params["predictor"] = {"model": str(args.model.resolve()), "device": "cpu"}
+    else:
+        from ..resources import model_path
+        default = model_path(DEFAULT_MODEL[args.input])
+        if default.is_file():
+            params["predictor"] = {"model": str(default), "device": "cpu"}
     for item in args.param:
         node, sep, rest = item.partition(":")
         name, sep2, value = rest.partition(":=")
