@@ -83,6 +83,9 @@ def model_card(model_path, evals: list[Path], commands: list[str], notes: list[s
     parts += [f"- file: {size_mb:.1f} MB, state_dict + JSON config (`proxmap_ros.learning.checkpoint`)", ""]
     parts += ["## Scores", ""]
     for ev in evals:
+        if not Path(ev).is_file():
+            parts += [f"Not scored on the set of `{ev}` (no evaluation output).", ""]
+            continue
         result = json.loads(Path(ev).read_text())
         mine = {m: v for m, v in result["methods"].items()
                 if "model" not in v or Path(v["model"]).name == model_path.name}
