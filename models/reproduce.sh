@@ -42,6 +42,7 @@ if [[ $WHAT == evaluate || $WHAT == all ]]; then
   $PX evaluate --data $D/living_depth_test    --models "${depth[@]}" --out $E/table1_living_depth    --threads 2 --quiet --forced
   $PX evaluate --data $D/apartment_depth_test --models "${depth[@]}" --out $E/table2_apartment_depth --threads 2 --quiet --forced
   $PX evaluate --data $D/living_depth_test    --models models/variants/wei.pt --out $E/wei_living_depth --threads 2 --quiet --forced --no-baselines
+  $PX evaluate --data $D/apartment_depth_test --models models/variants/wei.pt --out $E/wei_apartment_depth --threads 2 --quiet --forced --no-baselines
   $PX evaluate --data $D/living_laser_test    --models models/proxmap_laser.pt --out $E/table1_living_laser --threads 2 --quiet --forced
   $PX evaluate --data $D/apartment_laser_test --models models/proxmap_laser.pt --out $E/table2_apartment_laser --threads 2 --quiet --forced --stride 4
 fi
