@@ -7,7 +7,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PX=".venv/bin/python -m proxmap_ros.cli.main"
 WHAT="${1:-all}"
-D=data
+# the 0.25-scale sets the models were trained and scored on (data/ may hold full-size sets too)
+D=data/quarter
 
 if [[ $WHAT == data || $WHAT == all ]]; then
   # exactly the sets used (reduced scale 0.25), from their manifests

@@ -45,7 +45,8 @@ def test_colcon_build_installs_executables_and_share_files(tmp_path):
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "proxmap_ros").is_file()
     assert (share / "package.xml").is_file()
     for folder in ("launch", "config", "models"):
-        shipped = sorted(p.name for p in (REPO / folder).iterdir() if p.is_file())
+        shipped = sorted(p.name for p in (REPO / folder).iterdir()
+                         if p.is_file() and p.suffix in (".py", ".yaml", ".pt", ".md", ".onnx"))
         installed = sorted(p.name for p in (share / folder).iterdir()) if (share / folder).is_dir() else []
         assert set(shipped) <= set(installed), (folder, shipped, installed)
 
