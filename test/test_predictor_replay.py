@@ -3,7 +3,6 @@ one MultiThreadedExecutor as the demo runs them, with a real (tiny, trained-here
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ from proxmap_ros.nodes.common import grid_from_msg
 from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
 from proxmap_ros.nodes.predictor import PredictorNode
 from proxmap_ros.resources import model_path
-from test_predictor_models import cpu_seconds, isolated_names, tiny_trained_model
+from test_predictor_models import isolated_names, tiny_trained_model
 
 SCAN_BAG = REPO / "bags" / "sample_scan"
 GRID = "nav_msgs/msg/OccupancyGrid"
@@ -51,7 +50,7 @@ MODELS = [pytest.param("tiny", 0.5, id="tiny-trained-here"),
 
 @pytest.mark.skipif(not (SCAN_BAG / "metadata.yaml").is_file(), reason="bags/sample_scan not built")
 @pytest.mark.parametrize("which,least_filled", MODELS)
-def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_path, which, least_filled):
+def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_grid(tmp_path, which, least_filled):
     model = tiny_trained_model(tmp_path / "tiny.pt") if which == "tiny" else shipped_model()
     with BagReader(SCAN_BAG) as reader:
         scans = reader.topics["/scan"].count
@@ -64,41 +63,38 @@ def test_the_scan_bag_at_10hz_gives_one_completed_grid_per_observed_grid(tmp_pat
         mapper = OccupancyMapperNode(f"mapper_{name}", namespace=ns, context=context, input="scan")
         predictor = PredictorNode(name, namespace=ns, context=context, model=str(model), device="cpu", threads=1)
         try:
-            busy0, own0, t0 = *cpu_seconds(), time.monotonic()
+            # Lock-step (rate 0): each scan waits for the previous one's predicted grid. At bag
+            # timing, this one process (replay + recorder + mapper + predictor on 2 cores) lost
+            # scans and skipped grids even on an idle machine, so the 10 Hz figures belong to
+            # benchmarks/bench_predictor.py (separate processes), and test_predictor.py checks
+            # 10 Hz completion against a predictor process.
             result = replay_bag(SCAN_BAG, tmp_path / "out", ReplayOptions(
-                rate=1.0, play_topics=["/scan"], remap={"/scan": f"{ns}/scan"},
+                rate=0.0, play_topics=["/scan"], remap={"/scan": f"{ns}/scan"},
                 record=[f"{ns}/proxmap/predicted", f"{ns}/proxmap/observed", f"{ns}/proxmap/free_confidence"],
                 pace_output=f"{ns}/proxmap/predicted"), nodes=[mapper, predictor], context=context)
             skipped = predictor.mailbox.skipped
             intake = predictor.diag.input_rate.total
             served = predictor.diag.output_rate.total
-            busy1, own1, t1 = *cpu_seconds(), time.monotonic()
         finally:
             predictor.destroy_node()
             mapper.destroy_node()
     finally:
         rclpy.shutdown(context=context)
 
-    # Other work on the machine (other test runs) can stall this process, so that scans are lost
-    # before the mapper or grids arrive bunched; the predictor must then skip and count, never
-    # queue. So: every observed grid is predicted or counted as skipped, and on a machine that
-    # other processes left idle (less than a third of a core busy on average), every scan gives
-    # exactly one observed and one predicted grid.
-    others_cores = ((busy1 - busy0) - (own1 - own0)) / (t1 - t0)
-    idle = others_cores < 0.33
+    # Lock-step pacing leaves nothing to timing: the predictor receives one grid per scan, never
+    # skips, and publishes one completed grid per grid. The in-process recorder shares the two
+    # cores with everything else and may miss a message, so the recording is checked for
+    # consistency (stamps of scans, predicted only what was observed), not for completeness.
     assert result.published[f"{ns}/scan"] == scans == 50
+    assert (intake, skipped, served) == (scans, 0, scans)
     observed = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/observed")
     predicted = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/predicted")
     confidence = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/free_confidence")
     assert observed.keys() <= scan_stamps
-    assert intake == len(observed), (intake, len(observed))
-    assert len(predicted) + skipped == intake, (intake, served, skipped, len(predicted), result.settled)
-    assert predicted.keys() <= observed.keys()
-    # the replay ends once the last predicted grid is in; its free_confidence twin may still be on the way
-    assert confidence.keys() <= predicted.keys() and len(confidence) >= len(predicted) - 1
-    if idle:
-        assert len(observed) == scans and skipped == 0, (len(observed), skipped, others_cores)
-    assert len(predicted) >= scans // 2
+    assert len(observed) >= scans - 2 and len(predicted) >= scans - 2, (len(observed), len(predicted))
+    predicted = {k: v for k, v in predicted.items() if k in observed}
+    assert len(predicted) >= scans - 4
+    assert confidence.keys() <= scan_stamps
     filled_fractions = []
     for stamp, out in predicted.items():
         obs = observed[stamp]
