@@ -4,7 +4,8 @@ predictor:
   ros__parameters:
     # model: /path/to/model.pt
     device: auto               # cpu | cuda | auto
-    threads: 0                 # torch intra-op threads; 0 = torch's default
+    threads: 0                 # torch intra-op threads; 0 = torch's default (1 is steadier on 2 shared cores)
+    backend: torch             # torch | onnxruntime (see `proxmap export-onnx`)
     publish_confidence: true   # also publish proxmap/free_confidence
     resample_mismatched: true  # resample grids of another geometry onto the model's grid and back
     frame_id: base_link

@@ -63,7 +63,10 @@ def _replay_through_mapper(start_node, context, tmp_path, bag_name, sensor_topic
     out = tmp_path / "grids"
     with BagReader(BAGS / bag_name) as bag:
         remap = {t: ns + t for t in bag.topics}
-    result = replay_bag(BAGS / bag_name, out, ReplayOptions(rate=0, remap=remap, record=[f"{ns}/proxmap/observed"]),
+    # lock-step with a generous wait: this test is about what the grids hold, not how fast they
+    # come (a cold first frame on a busy CI machine once took longer than the default 2 s)
+    result = replay_bag(BAGS / bag_name, out, ReplayOptions(rate=0, remap=remap, record=[f"{ns}/proxmap/observed"],
+                                                            pace_timeout_s=15.0),
                         context=context)
     assert mapper.proc.poll() is None, mapper.stop()
     result.mapper_log = mapper.stop()
