@@ -103,10 +103,12 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
 
 
 def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, context):
-    bag = _scan_bag(tmp_path / "in", n=6, spacing_s=0.2)
+    # 5 s of bag at rate 4 -> 1.25 s; unscaled it would be 5 s. The margin above absorbs a stall
+    # of a busy CI machine and still tells the two apart.
+    bag = _scan_bag(tmp_path / "in", n=6, spacing_s=1.0)
     echo = Echo(context)
     try:
-        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=2.0, remap={"scan": SCAN[1:]},
+        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=4.0, remap={"scan": SCAN[1:]},
                                                                  record=[ECHO[1:]], clock=True),
                             nodes=[echo], context=context)
     finally:
@@ -114,11 +116,11 @@ def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, contex
     with BagReader(tmp_path / "out") as out:
         times = [m.timestamp_ns / 1e9 for m in out.messages()]
     assert len(times) == 6
-    span = times[-1] - times[0]  # 1.0 s of bag at rate 2 -> 0.5 s
-    assert 0.4 < span < 0.9, f"6 messages 0.2 s apart at rate 2 took {span:.3f} s"
+    span = times[-1] - times[0]
+    assert 1.15 < span < 3.0, f"6 messages 1 s apart at rate 4 took {span:.3f} s"
     assert result.published == {SCAN: 6}
     t0 = 1_700_000_000 * 10**9
-    assert echo.clock_ns[:6] == [t0 + k * 200_000_000 for k in range(6)]
+    assert echo.clock_ns[:6] == [t0 + k * 1_000_000_000 for k in range(6)]
 
 
 def test_lock_step_keeps_up_with_a_slow_lossy_queue(tmp_path, context):
