@@ -103,8 +103,8 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
 
 
 def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, context):
-    # 5 s of bag at rate 4 -> 1.25 s; unscaled it would be 5 s. The margin above absorbs a stall
-    # of a busy CI machine and still tells the two apart.
+    # 5 s of bag at rate 4 -> 1.25 s; unscaled it would be 5 s, unpaced about 0 s. The wide margins
+    # absorb a late first message or a stall on a busy CI machine and still tell the three apart.
     bag = _scan_bag(tmp_path / "in", n=6, spacing_s=1.0)
     echo = Echo(context)
     try:
@@ -117,7 +117,7 @@ def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, contex
         times = [m.timestamp_ns / 1e9 for m in out.messages()]
     assert len(times) == 6
     span = times[-1] - times[0]
-    assert 1.15 < span < 3.0, f"6 messages 1 s apart at rate 4 took {span:.3f} s"
+    assert 0.75 < span < 3.0, f"6 messages 1 s apart at rate 4 took {span:.3f} s"
     assert result.published == {SCAN: 6}
     t0 = 1_700_000_000 * 10**9
     assert echo.clock_ns[:6] == [t0 + k * 1_000_000_000 for k in range(6)]
