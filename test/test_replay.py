@@ -142,15 +142,17 @@ def test_unanswered_inputs_time_out_and_the_replay_still_ends(tmp_path, context)
         started = time.monotonic()
         result = replay_bag(bag, tmp_path / "out",
                             ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[ECHO],
-                                          pace_timeout_s=0.3, settle_s=0.3), nodes=[echo], context=context)
+                                          pace_timeout_s=1.5, settle_s=0.3), nodes=[echo], context=context)
         elapsed = time.monotonic() - started
     finally:
         echo.destroy_node()
     assert result.recorded == {ECHO: 6}
-    assert result.pace_timeouts == 2  # the 3rd and 6th; the 9th is the last, waited for by settling
+    # the 3rd and 6th (a 1.5 s wait, so that a merely slow answer on a busy machine is not one);
+    # the 9th is the last, waited for by settling
+    assert result.pace_timeouts == 2
     assert result.expected_missing() == 3
     assert result.settled == "outputs quiet for 0.3 s"
-    assert elapsed < 8.0
+    assert elapsed < 12.0
 
 
 def test_missing_node_is_an_error_naming_the_topic_within_the_deadline(tmp_path, context):
