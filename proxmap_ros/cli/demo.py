@@ -34,8 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bag", type=Path, help="another rosbag2 bag instead of the bundled sample")
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag name>; a previous demo's "
                                                  "files there are replaced)")
-    parser.add_argument("--rate", type=float, default=1.0,
-                        help="bag time scale (default 1.0 = real time); 0 = lock-step, as fast as the chain answers")
+    parser.add_argument("--rate", type=float, default=0.0,
+                        help="bag time scale: 1.0 = real time, 2.0 = twice as fast; 0 (default) = lock-step, "
+                             "each frame waits for the chain's answer, so every frame is processed")
     parser.add_argument("--model", type=Path, help="predictor model (default: the packaged models/proxmap.pt "
                                                    "for depth, models/proxmap_laser.pt for scan)")
     parser.add_argument("--skip", nargs="+", default=[], metavar="NODE",
