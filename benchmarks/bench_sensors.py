@@ -82,13 +82,14 @@ def main() -> int:
     print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs visible, "
           f"numpy {np.__version__}, python {platform.python_version()}")
     data = room_depth_image()
-    cam = DepthCameraModel()
+    rows = []
+    for fill in (True, False):
+        cam = DepthCameraModel(floor_fill=fill)
 
-    def depth_frame():
-        depth = decode_depth_image(data, "16UC1", 480, 640, 1280, False)
-        return depth_to_counts(depth, 525.0, 525.0, 319.5, 239.5, cam)
-
-    rows = [("depth 640x480 16UC1 (decode + counts)", depth_frame, DEPTH_TARGET_MS)]
+        def depth_frame(cam=cam):
+            depth = decode_depth_image(data, "16UC1", 480, 640, 1280, False)
+            return depth_to_counts(depth, 525.0, 525.0, 319.5, 239.5, cam)
+        rows.append((f"depth 640x480 16UC1, floor_fill={str(fill).lower()}", depth_frame, DEPTH_TARGET_MS))
     ranges, amin, amax, inc = room_scan()
     for mode in ("polygon", "beams"):
         model = LaserModel(mode=mode)

@@ -22,6 +22,7 @@ occupancy_mapper:
       max_obstacle_height: 1.0 # m; higher points (ceiling, table tops above the robot) are ignored
       min_range: 0.1           # m, on the depth value
       max_range: 10.0          # m
+      floor_fill: true         # free the floor between neighbouring floor pixels; false = points only (paper)
       camera_info_tolerance: 0.05  # s; else the newest CameraInfo is used
     laser:
       x: 0.0

@@ -109,3 +109,24 @@ def test_default_split_rooms_are_the_test_rooms(small_set):
     from proxmap_ros.sim.dataset import build_manifest
     m = build_manifest("living", "test", SMALL, LIVING_TEST_ROOMS)
     assert m["rooms"] == list(range(20, 30)) and len(m["world_digests"]) == 10
+
+
+def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_it(small_set, tmp_path):
+    out, manifest = small_set
+    assert manifest["params"]["depth_floor_fill"] is True
+    old = dict(manifest["params"])
+    del old["depth_floor_fill"]  # a manifest written before the fill existed
+    assert CollectionParams.from_dict(old).depth_floor_fill is False
+    # the fill only adds free cells: the same poses without it have the same obstacles, less free
+    plain = generate(tmp_path / "plain", "living", "test",
+                     CollectionParams(scale=0.04, keep_views=True, depth_floor_fill=False),
+                     workers=1, progress=False, rooms=[20])
+    filled, points_only = load_dataset(out), load_dataset(tmp_path / "plain")
+    assert plain["params"]["depth_floor_fill"] is False
+    in_room = np.flatnonzero(filled["room_id"] == 20)
+    both = [(int(in_room[np.flatnonzero(filled["pose_index"][in_room] == p)[0]]), k)
+            for k, p in enumerate(points_only["pose_index"]) if p in set(filled["pose_index"][in_room])]
+    assert len(both) >= 3
+    for a, b in ((filled["inputs"][i], points_only["inputs"][k]) for i, k in both):
+        np.testing.assert_array_equal(a > 0, b > 0)
+        assert (a < 0).sum() > 1.5 * (b < 0).sum()

@@ -198,10 +198,11 @@ def room_depth(height, width, fx, fy, cx, cy, cam_z=0.5) -> np.ndarray:
 
 @pytest.mark.parametrize("height, width, fx, min_dense", [(240, 320, 300.0, 1000), (480, 640, 525.0, 1000),
                                                       (97, 131, 80.0, 0)])
-def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_dense):
+@pytest.mark.parametrize("floor_fill", [False, True])
+def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_dense, floor_fill):
     cx, cy = (width - 1) / 2, (height - 1) / 2
     depth = room_depth(height, width, fx, fx, cx, cy)
-    c = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel())
+    c = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=floor_fill))
     wall_col = int(WALL_X / RES)
     occupied = np.argwhere(c > 0)
     assert occupied.size and set(occupied[:, 1].tolist()) == {wall_col}  # only the wall, no ceiling
@@ -247,7 +248,7 @@ def test_counts_are_the_clipped_totals_of_the_points():
     """The fast binning equals core.grid.accumulate over the classified points."""
     height, width, fx = 240, 320, 300.0
     cx, cy = (width - 1) / 2, (height - 1) / 2
-    model = DepthCameraModel(pitch=0.2, yaw=-0.3, y=0.4)
+    model = DepthCameraModel(pitch=0.2, yaw=-0.3, y=0.4, floor_fill=False)
     depth = room_depth(height, width, fx, fx, cx, cy)
     points = depth_to_points(depth, fx, fx, cx, cy, model)
     keep = points[:, 2] <= model.max_obstacle_height
@@ -275,3 +276,80 @@ def test_bad_model_settings_are_refused():
         DepthCameraModel(floor_tolerance=1.5, max_obstacle_height=1.0)
     with pytest.raises(ValueError):
         DepthCameraModel(min_range=5.0, max_range=1.0)
+
+
+# --- floor fill ------------------------------------------------------------------------------
+
+def _seen_floor(fx, cx, cy, wall_x=WALL_X):
+    """Cells whose floor a level camera at 0.5 m sees in room_depth, away from the view's edges."""
+    x, y = PROXIMAL_GRID.cell_centers()
+    near_floor = 0.5 / (cy / fx)
+    return (x > near_floor + 0.1) & (x < wall_x - 0.1) & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05)
+
+
+@pytest.mark.parametrize("height, width, fx", [(160, 160, 80.0), (240, 320, 300.0), (97, 131, 80.0)])
+def test_floor_fill_frees_the_whole_seen_floor_and_changes_nothing_else(height, width, fx):
+    """Rows of floor points land up to 20 cells apart at 3 m; the fill closes every gap between them."""
+    cx, cy = (width - 1) / 2, (height - 1) / 2
+    depth = room_depth(height, width, fx, fx, cx, cy)
+    points_only = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=False))
+    filled = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=True))
+    seen = _seen_floor(fx, cx, cy)
+    assert (points_only[seen] < 0).mean() < 0.75  # striped without the fill
+    assert (filled[seen] < 0).all()
+    added = filled != points_only
+    assert (points_only[added] == 0).all() and (filled[added] == -1).all()  # only empty cells, -1 each
+    wall_col = int(WALL_X / RES)
+    assert (filled[:, wall_col + 1:] == 0).all()  # the wall's bottom rows do not open the floor behind it
+    np.testing.assert_array_equal(filled > 0, points_only > 0)
+
+
+def test_floor_fill_leaves_the_floor_behind_an_obstacle_unknown():
+    """A 0.3 m high box 1.5-1.8 m ahead hides the floor behind it: none of that is filled."""
+    height, width, fx = 240, 320, 300.0
+    cx, cy = (width - 1) / 2, (height - 1) / 2
+    depth = room_depth(height, width, fx, fx, cx, cy).astype(np.float64)
+    a = (np.arange(width) - cx) / fx
+    b = ((np.arange(height) - cy) / fx)[:, None] + 0.0 * a
+    half_width, near, far, top = 0.4, 1.5, 1.8, 0.3
+    # a ray at depth d is at height 0.5 - b d and lateral -a d; it meets the front face at d = near
+    front = (np.abs(a * near) <= half_width) & (0.5 - b * near <= top) & (0.5 - b * near >= 0.0)
+    # over the top it meets the lid (z = top) between near and far
+    with np.errstate(divide="ignore"):
+        d_lid = np.where(b > 0, (0.5 - top) / b, np.inf)
+    lid = (d_lid > near) & (d_lid <= far) & (np.abs(a * d_lid) <= half_width)
+    depth = np.where(front, np.minimum(depth, near), depth)
+    depth = np.where(lid & ~front, np.minimum(depth, d_lid), depth).astype(np.float32)
+    c = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=True))
+    x, y = PROXIMAL_GRID.cell_centers()
+    # the floor shadow behind the box: beyond it, within the rays that pass over the lid's far edge
+    shadow = ((x > far + 0.05) & (np.abs(y) < half_width * x / far - 0.05)
+              & (x < min(far * 0.5 / (0.5 - top), WALL_X) - 0.05))
+    assert shadow.sum() > 500
+    assert (c[shadow] == 0).all()
+    in_front = (x > 0.5 / (cy / fx) + 0.03) & (x < near - 0.05) & (np.abs(y) < 0.3)  # from the lowest row on
+    assert (c[in_front] < 0).all()
+    face = (np.abs(x - near) < RES) & (np.abs(y) < half_width - 0.05)
+    assert (c[face] > 0).mean() > 0.9
+
+
+def test_floor_fill_on_a_tilted_camera_fills_its_footprint():
+    """A camera 1.5 m up, tilted 30 degrees down (the Wei et al. low camera), sees a floor trapezoid."""
+    height, width, fx = 160, 160, 80.0
+    cx, cy = (width - 1) / 2, (height - 1) / 2
+    model = DepthCameraModel(z=1.5, pitch=math.radians(30.0), floor_fill=True)
+    rays = model.base_from_optical()[:3, :3] @ np.stack(np.broadcast_arrays(
+        ((np.arange(width) - cx) / fx)[None, :], ((np.arange(height) - cy) / fx)[:, None], 1.0)).reshape(3, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(rays[2] < 0, 1.5 / -rays[2], np.inf)  # metres along the (a, b, 1) ray = depth
+    depth = np.minimum(t, 20.0).reshape(height, width).astype(np.float32)
+    points_only = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(z=1.5, pitch=math.radians(30.0),
+                                                                          floor_fill=False))
+    filled = depth_to_counts(depth, fx, fx, cx, cy, model)
+    assert filled.max() == 0 and points_only.max() == 0
+    assert (filled < 0).sum() > 1.5 * (points_only < 0).sum()
+    # every cell between the floor points of the image's rows and columns is free: no holes inside
+    i, j = np.nonzero(points_only < 0)
+    x, y = PROXIMAL_GRID.cell_centers()
+    inner = (x > x[i, j].min() + 0.2) & (x < 4.5) & (np.abs(y) < 0.5 * x)
+    assert inner.sum() > 1000 and (filled[inner] < 0).all()

@@ -42,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="--max-occupied is a fraction of the target's known cells (default) or of all cells")
     gen.add_argument("--noise", choices=("auto", "on", "off"), default="auto",
                      help="sensor noise: auto = apartment only")
+    gen.add_argument("--no-floor-fill", action="store_true",
+                     help="depth/wei: count floor points only, as the paper does (striped floor at range); "
+                          "default: also free the floor between neighbouring floor pixels, as the node does")
     gen.add_argument("--keep-views", action="store_true", help="also store the side views' counts")
     gen.add_argument("--from-manifest", default=None, metavar="DIR",
                      help="regenerate exactly the dataset described by DIR/manifest.json")
@@ -101,7 +104,7 @@ def _generate(args) -> int:
                                       occupied_basis=args.occupied_basis,
                                       side_yaw_deg=args.side_yaw, side_outward=not args.side_inward,
                                       max_occupied_fraction=args.max_occupied, noise=args.noise,
-                                      keep_views=args.keep_views)
+                                      keep_views=args.keep_views, depth_floor_fill=not args.no_floor_fill)
         except (WorldError, ValueError) as err:
             raise CliError(str(err)) from err
         rooms = None

@@ -9,6 +9,23 @@ ceiling by segmentation and notes that height filtering after re-projection can 
 robot only the height is available. Points are binned into the grid and each cell's total is
 clipped to the count range afterwards, as in the paper.
 
+Floor fill (``DepthCameraModel.floor_fill``, on by default). A camera samples the floor in image
+rows, and beyond about 1-1.5 m two neighbouring rows land more than one 2 cm cell apart (at 4 m
+from a 0.5 m high camera with 160 rows over 90 degrees, about 15 cells), so pure point counting
+leaves the floor striped: free rows with unknown cells between them. But the camera saw that floor:
+the rays between two neighbouring floor pixels hit the floor between their points (if anything
+stood there, some pixel would have hit it). So the floor area enclosed by four neighbouring floor
+pixels (a 2x2 block) is free too, which is the depth counterpart of the laser's visibility polygon.
+A cell is filled only if its floor point is no deeper than the deepest of the block's four
+points: the bottom few centimetres of a wall lie within the floor tolerance, and a block of them
+would otherwise "see" floor behind the wall. Only cells that got no point at all are filled, with -1 each per image, so the fill never
+weakens or cancels a measured obstacle and a cell's free evidence does not depend on how many
+pixels cover it. The floor is the plane z = 0 of ``base_link``; a block that straddles an obstacle
+edge has a non-floor corner and stays unfilled. Which block of pixels covers which cell is a
+property of the camera geometry alone (a homography of the floor plane), so it is cached with the
+rays, and a frame costs a gather of four depths per cell (about 0.5 ms at 640x480). With
+``floor_fill`` off the counting is exactly the paper's.
+
 Range limits apply to the depth value (distance along the optical axis), which is what depth
 sensors specify. The camera pose is that of its *body* frame (x forward, y left, z up, REP-103);
 the optical frame (z forward, x right, y down) in which images are defined is applied here, so a
@@ -107,6 +124,7 @@ class DepthCameraModel:
     max_obstacle_height: float = 1.0  # m; points above are ceiling / passable, ignored
     min_range: float = 0.1  # m, on the depth value
     max_range: float = 10.0
+    floor_fill: bool = True  # free the floor between neighbouring floor pixels (module docstring)
     geometry: GridGeometry = field(default=PROXIMAL_GRID)
 
     def __post_init__(self) -> None:
@@ -142,6 +160,11 @@ class _PixelRays:
     keep_hi: np.ndarray
     floor_lo: np.ndarray  # d in (floor_lo, floor_hi): |z| < floor_tolerance
     floor_hi: np.ndarray
+    fill_cells: np.ndarray  # (F,) flat grid cells whose centre's floor point the camera frames
+    fill_corners: np.ndarray  # (4, F) flat pixel indices of the 2x2 block of pixels around it
+    fill_lo: np.ndarray  # (4, F) a corner is floor (and in range) if its depth is in (fill_lo, fill_hi)
+    fill_hi: np.ndarray
+    fill_depth: np.ndarray  # (F,) float32 depth value of the cell centre's floor point
 
 
 def _depth_interval(offset: np.ndarray, rate: np.ndarray, lower: float, upper: float):
@@ -188,11 +211,49 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
         np.minimum(hi, h, out=hi)
     floor_lo, floor_hi = _depth_interval(np.full(n, model.z), rays[2], -model.floor_tolerance,
                                          model.floor_tolerance)
+    fill_cells, fill_corners, fill_depth = _floor_blocks(fx, fy, cx, cy, height, width, model)
+    # floor band and range limits folded into one open interval per corner
+    below = np.nextafter(np.float32(model.min_range), np.float32(-np.inf))
+    above = np.nextafter(np.float32(model.max_range), np.float32(np.inf))
+    fill_lo = np.maximum(floor_lo.astype(np.float32)[fill_corners], below)
+    fill_hi = np.minimum(floor_hi.astype(np.float32)[fill_corners], above)
     f32 = np.float32
     return _frozen(_PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32), ray_z=rays[2].astype(f32),
                       col_rate=col_rate.astype(f32), row_rate=row_rate.astype(f32), col0=col0, row0=row0,
                       keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
-                      floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32)))
+                      floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32),
+                      fill_cells=fill_cells, fill_corners=fill_corners, fill_lo=fill_lo, fill_hi=fill_hi,
+                      fill_depth=fill_depth))
+
+
+def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width: int,
+                  model: DepthCameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For floor fill: each grid cell whose centre, on the floor, the image frames, its block's four
+    pixels and the depth value of its floor point.
+
+    The centre (x, y, 0) is projected into the image; pixel centres sit at integer (u, v), so the
+    block of pixels (v0, u0), (v0, u0 + 1), (v0 + 1, u0), (v0 + 1, u0 + 1) with u0 = floor(u) and
+    v0 = floor(v) encloses it. Cells whose floor point is behind the camera, outside the image's
+    pixel centres or outside the depth range limits get no block.
+    """
+    if not model.floor_fill or height < 2 or width < 2:
+        return np.zeros(0, np.int64), np.zeros((4, 0), np.int64), np.zeros(0, np.float32)
+    geo = model.geometry
+    xs, ys = geo.cell_centers()
+    base = model.base_from_optical()
+    rot, origin = base[:3, :3], base[:3, 3]
+    points = np.stack([xs.ravel() - origin[0], ys.ravel() - origin[1], np.full(xs.size, -origin[2])])
+    opt = rot.T @ points  # optical frame: z is the depth value
+    z = opt[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = fx * opt[0] / z + cx
+        v = fy * opt[1] / z + cy
+    ok = (z >= model.min_range) & (z <= model.max_range)
+    ok &= (u >= 0.0) & (u < width - 1) & (v >= 0.0) & (v < height - 1)
+    cells = np.flatnonzero(ok)
+    top_left = np.floor(v[ok]).astype(np.int64) * width + np.floor(u[ok]).astype(np.int64)
+    corners = top_left + np.array([0, 1, width, width + 1])[:, None]
+    return cells, corners, z[ok].astype(np.float32)
 
 
 def _frozen(tables):
@@ -253,4 +314,13 @@ def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
     index += 2 * col.astype(np.int32)
     index += (d <= rays.floor_lo[keep]) | (d >= rays.floor_hi[keep])
     tally = np.bincount(index, minlength=2 * size * size).reshape(-1, 2)
-    return clip_counts((tally[:, 1] - tally[:, 0]).reshape(model.geometry.shape))
+    net = tally[:, 1] - tally[:, 0]
+    if rays.fill_cells.size:
+        corner_depth = flat[rays.fill_corners]  # (4, F); NaN fails every comparison
+        floor = (corner_depth > rays.fill_lo) & (corner_depth < rays.fill_hi)
+        seen = floor.all(axis=0)
+        seen &= rays.fill_depth <= corner_depth.max(axis=0)
+        cells = rays.fill_cells[seen]
+        untouched = cells[(tally[cells, 0] == 0) & (tally[cells, 1] == 0)]
+        net[untouched] = -1
+    return clip_counts(net.reshape(model.geometry.shape))

@@ -166,12 +166,16 @@ class OccupancyMapperNode(Node):
                             min_value=0.0, max_value=100.0)
         max_range = declare(self, "depth.max_range", d.max_range, "depth values above this are ignored [m]",
                             min_value=0.0, max_value=100.0)
+        fill = declare(self, "depth.floor_fill", d.floor_fill,
+                       "also free the floor between neighbouring floor pixels (the image samples the floor "
+                       "in rows that land several cells apart at range); false = floor points only, as the paper")
         names = [f"camera.{k}" for k in pose] + ["depth.floor_tolerance", "depth.max_obstacle_height",
-                                                 "depth.min_range", "depth.max_range"]
+                                                 "depth.min_range", "depth.max_range", "depth.floor_fill"]
         refuse_runtime_changes(self, names)
         try:
             return DepthCameraModel(**pose, floor_tolerance=floor, max_obstacle_height=top,
-                                    min_range=min_range, max_range=max_range, geometry=self.geometry)
+                                    min_range=min_range, max_range=max_range, floor_fill=fill,
+                                    geometry=self.geometry)
         except ValueError as err:
             raise StartupError(f"camera parameters: {err}") from err
 

@@ -79,6 +79,7 @@ class CollectionParams:
     max_obstacle_height: float = 1.0
     min_range: float = 0.1
     max_range: float = 10.0
+    depth_floor_fill: bool = True  # core.depth floor fill, as the occupancy_mapper node does by default
     # laser (the paper's real robot: a 90 degree Hokuyo)
     laser_fov_deg: float = 90.0
     laser_beams: int = 361
@@ -125,7 +126,9 @@ class CollectionParams:
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"unknown collection parameters {sorted(unknown)}")
-        return cls(**d)
+        # manifests written before depth floor fill existed were made without it; they must
+        # still regenerate bit for bit
+        return cls(**{"depth_floor_fill": False, **d})
 
     # -- derived sensor objects -----------------------------------------------------------
     def camera(self) -> CameraSpec:
@@ -150,7 +153,8 @@ class CollectionParams:
         return DepthCameraModel(x=x, y=y, z=self.camera_z if z is None else z, pitch=pitch, yaw=yaw,
                                 floor_tolerance=self.floor_tolerance,
                                 max_obstacle_height=self.max_obstacle_height,
-                                min_range=self.min_range, max_range=self.max_range)
+                                min_range=self.min_range, max_range=self.max_range,
+                                floor_fill=self.depth_floor_fill)
 
     def laser_model(self, x=0.0, y=0.0, yaw=0.0) -> LaserModel:
         return LaserModel(x=x, y=y, yaw=yaw, mode=self.laser_mode, polygon_max_gap=self.laser_polygon_max_gap)
