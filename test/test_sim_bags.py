@@ -95,3 +95,50 @@ def test_scans_map_to_the_truth_inputs_with_the_datasets_field_of_view(sim_bags)
         counts = scan_to_counts(np.asarray(s.ranges), s.angle_min, s.angle_max, s.angle_increment, s.range_min,
                                 s.range_max, LaserModel(fov=math.radians(SHORT.truth_laser_fov_deg)))
         np.testing.assert_array_equal(counts, truth["laser_input"][k])
+
+
+# --- the bundled bags (bags/sim_living_*) --------------------------------------------------------
+
+def test_the_bundled_world_file_gives_back_the_simulator_world():
+    from bag_world import WORLD_FILE
+
+    from proxmap_ros.sim.simbags import world_from_description
+    from proxmap_ros.sim.world import make_world
+    description = json.loads(WORLD_FILE.read_text())
+    world = world_from_description(description)
+    st = description["settings"]
+    assert world.digest() == description["world"]["digest"] == make_world(st["domain"], st["room"], st["seed"]).digest()
+    assert world.box_kinds.count("lintel") >= 1 and world.ceiling == description["world"]["ceiling"]
+
+
+def test_the_bundled_truth_is_what_the_mapper_makes_of_the_bundled_bags():
+    """``<name>_truth.npz`` holds the occupancy_mapper's counts (depth defaults; laser with the
+    truth's field of view) for every frame of the bundled bags. After a change to the counting,
+    regenerate the bags: ``proxmap bags make --force``."""
+    import math
+
+    from bag_world import DEPTH_BAG, SCAN_BAG, TRUTH_FILE, description
+
+    from proxmap_ros.core.depth import DepthCameraModel
+    from proxmap_ros.core.laser import LaserModel, scan_to_counts
+    truth = np.load(TRUTH_FILE)
+    stale = "bags/sim_living_truth.npz is stale for {}: regenerate with 'proxmap bags make --force'"
+    fov = math.radians(description()["settings"]["truth_laser_fov_deg"])
+    with BagReader(SCAN_BAG) as bag:
+        scans = [deserialize(m.data, m.msgtype) for m in bag.messages(["/scan"])]
+    assert [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in scans] == truth["stamp_ns"].tolist()
+    for k, s in enumerate(scans):
+        counts = scan_to_counts(np.asarray(s.ranges), s.angle_min, s.angle_max, s.angle_increment, s.range_min,
+                                s.range_max, LaserModel(fov=fov))
+        assert np.array_equal(counts, truth["laser_input"][k]), stale.format(f"laser frame {k}")
+    with BagReader(DEPTH_BAG) as bag:
+        info = deserialize(next(bag.messages(["/depth/camera_info"])).data, "sensor_msgs/msg/CameraInfo")
+        images = [deserialize(m.data, m.msgtype) for m in bag.messages(["/depth/image_raw"])]
+    assert [i.header.stamp.sec * 10**9 + i.header.stamp.nanosec for i in images] == truth["stamp_ns"].tolist()
+    model = DepthCameraModel()
+    for k, image in enumerate(images):
+        fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, image.width, image.height)
+        depth = decode_depth_image(bytes(image.data), image.encoding, image.height, image.width, image.step,
+                                   bool(image.is_bigendian))
+        assert np.array_equal(depth_to_counts(depth, fx, fy, cx, cy, model), truth["depth_input"][k]), \
+            stale.format(f"depth frame {k}")

@@ -239,6 +239,21 @@ def world_description(world: World) -> dict:
             "floor_rects": world.floor_rects.tolist(), "boxes": boxes, "cylinders": cyls}
 
 
+def world_from_description(description: dict) -> World:
+    """The ``World`` back from ``world_description`` (or a whole ``<name>_world.json``): the same
+    primitives, kinds and floor, so ``digest()`` matches the recorded one. The world's sensor-noise
+    flag is not part of the description (False)."""
+    w = description.get("world", description)
+    boxes = np.array([[b[k] for k in ("cx", "cy", "yaw", "hx", "hy", "z0", "z1")] for b in w["boxes"]],
+                     dtype=np.float64).reshape(-1, 7)
+    cyls = np.array([[c[k] for k in ("cx", "cy", "r", "z0", "z1")] for c in w["cylinders"]],
+                    dtype=np.float64).reshape(-1, 5)
+    seed = int(description.get("settings", {}).get("seed", 0))
+    return World(domain=w["domain"], room_id=int(w["room_id"]), seed=seed, boxes=boxes, box_kinds=[b["kind"] for b in w["boxes"]], cylinders=cyls,
+                 cylinder_kinds=[c["kind"] for c in w["cylinders"]],
+                 floor_rects=np.asarray(w["floor_rects"], dtype=np.float64).reshape(-1, 4), ceiling=float(w["ceiling"]))
+
+
 # --- the recording ------------------------------------------------------------------------------
 
 def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None, force: bool = False) -> dict[str, Path]:
