@@ -116,6 +116,17 @@ def ros_node():
     rclpy.shutdown(context=context)
 
 
+def flatten(tree: dict, prefix: str = "") -> dict:
+    """A nested parameter file section as ROS parameter names: {"a": {"b": 1}} -> {"a.b": 1}."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def spin_until(node, predicate, timeout: float = 20.0, step: float = 0.05) -> bool:
     """Spin the test node until ``predicate()`` is true or the deadline passes; never a blind sleep."""
     deadline = time.monotonic() + timeout

@@ -13,7 +13,7 @@ from proxmap_ros.cli.demo import SAMPLE_BAG
 
 DEPTH_BAG, SCAN_BAG = SAMPLE_BAG["depth"], SAMPLE_BAG["scan"]
 
-from conftest import REPO, executable
+from conftest import REPO, executable, flatten
 
 
 # a namespace of its own: another test run on this machine may share the ROS domain
@@ -93,16 +93,6 @@ def test_demo_refuses_foreign_folders_and_bad_arguments(tmp_path):
     assert "Traceback" not in run.stderr
 
 
-def _flatten(tree, prefix=""):
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_model):
     """config/<node>.yaml (used by the launch file) must not drift from the nodes."""
     import rclpy
@@ -113,7 +103,7 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
     try:
         for stage in CHAIN[1:]:
             cls = node_class(stage)
-            shipped = _flatten(yaml.safe_load((REPO / "config" / f"{stage.name}.yaml").read_text())
+            shipped = flatten(yaml.safe_load((REPO / "config" / f"{stage.name}.yaml").read_text())
                                [stage.name]["ros__parameters"])
             overrides = {"model": str(untrained_model)} if stage.name == "predictor" else None
             try:
