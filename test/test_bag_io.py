@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -14,11 +13,10 @@ from proxmap_ros.bag.codec import deserialize, message_class, serialize
 from proxmap_ros.bag.io import (BagError, BagReader, BagWriter, has_header, header_stamp_ns, normalise_topic,
                                 typestore)
 from proxmap_ros.bag.replay import parse_remaps
-from proxmap_ros.bag.samples import DEPTH_BAG, SCAN_BAG, WORLD_FILE, SampleSensors, trajectory
 from proxmap_ros.core.depth import check_camera_info, decode_depth_image
 
-REPO = Path(__file__).resolve().parent.parent
-BAGS = REPO / "bags"
+from bag_world import DEPTH_BAG, DEPTH_TOPICS, SCAN_BAG, SCAN_TOPICS, TRUTH_FILE, description, first_door_jamb, \
+    sensor_frames
 
 
 def _scan(sec: int, nanosec: int, ranges):
@@ -131,28 +129,21 @@ def test_topic_names_and_remaps_are_normalised():
         message_class("no_such_pkg/msg/Thing")
 
 
-# --- the bundled sample bags -------------------------------------------------------------------
+# --- the bundled simulator bags ------------------------------------------------------------------
 
-@pytest.mark.parametrize("name, topics", [
-    (SCAN_BAG, {"/scan": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
-                "/cmd_vel_nav": "geometry_msgs/msg/Twist", "/plan": "nav_msgs/msg/Path"}),
-    (DEPTH_BAG, {"/depth/image_raw": "sensor_msgs/msg/Image", "/depth/camera_info": "sensor_msgs/msg/CameraInfo",
-                 "/odom": "nav_msgs/msg/Odometry", "/cmd_vel_nav": "geometry_msgs/msg/Twist",
-                 "/plan": "nav_msgs/msg/Path"}),
-])
-def test_sample_bags_are_small_complete_and_readable_by_both_libraries(name, topics):
-    bag_dir = BAGS / name
+@pytest.mark.parametrize("bag_dir, topics", [(SCAN_BAG, SCAN_TOPICS), (DEPTH_BAG, DEPTH_TOPICS)],
+                         ids=["scan", "depth"])
+def test_bundled_bags_are_small_complete_and_readable_by_both_libraries(bag_dir, topics):
     size = sum(p.stat().st_size for p in bag_dir.iterdir())
-    assert size < 6e6, f"{name} is {size / 1e6:.1f} MB; sample bags must stay small"
-    sensors = SampleSensors()
-    frames = round(sensors.duration_s * sensors.sensor_rate_hz)
+    assert size < 6e6, f"{bag_dir.name} is {size / 1e6:.1f} MB; bundled bags must stay small"
+    frames = sensor_frames()
     with BagReader(bag_dir) as bag:
         assert {t: i.msgtype for t, i in bag.topics.items()} == topics
-        sensor_topic = "/scan" if name == SCAN_BAG else "/depth/image_raw"
-        assert bag.topics[sensor_topic].count == frames
+        sensor_topic = "/scan" if bag_dir == SCAN_BAG else "/depth/image_raw"
+        assert bag.topics[sensor_topic].count == frames == len(np.load(TRUTH_FILE)["stamp_ns"])
         stored = list(bag.messages())
     for m in stored:
-        if has_header(m.msgtype):  # sample bags are logged at their header stamps
+        if has_header(m.msgtype):  # the simulator logs messages at their header stamps
             assert header_stamp_ns(m.data) == m.timestamp_ns
     rows = _mcap_messages(bag_dir)
     assert len(rows) == len(stored)
@@ -160,20 +151,49 @@ def test_sample_bags_are_small_complete_and_readable_by_both_libraries(name, top
     assert all(r[2] == "cdr" for r in rows)
 
 
-def test_sample_depth_images_show_the_box_ahead_and_the_floor():
-    """First frame: the robot faces box_ahead; the centre pixel sees its front face."""
-    world = json.loads((BAGS / WORLD_FILE).read_text())
-    box = next(b for b in world["world"]["boxes"] if b["name"] == "box_ahead")
-    with BagReader(BAGS / DEPTH_BAG) as bag:
-        image = next(deserialize(m.data, m.msgtype) for m in bag.messages(["/depth/image_raw"]))
-        info = next(deserialize(m.data, m.msgtype) for m in bag.messages(["/depth/camera_info"]))
+def _first(bag_dir, topic):
+    with BagReader(bag_dir) as bag:
+        return next(deserialize(m.data, m.msgtype) for m in bag.messages([topic]))
+
+
+def _first_pose():
+    odom = _first(DEPTH_BAG, "/odom")
+    q = odom.pose.pose.orientation
+    assert (q.x, q.y, q.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)  # the drive starts along +x
+    return odom.pose.pose.position.x, odom.pose.pose.position.y, 0.0
+
+
+def test_first_depth_image_sees_the_door_jamb_at_its_distance_and_the_floor():
+    """Frame 0: the wall on the robot's left ends at a door; its end face (the jamb) is square to
+    the camera, so every pixel that sees it reads the face's forward distance."""
+    image, info = _first(DEPTH_BAG, "/depth/image_raw"), _first(DEPTH_BAG, "/depth/camera_info")
     fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, image.width, image.height)
     depth = decode_depth_image(bytes(image.data), image.encoding, image.height, image.width, image.step,
                                bool(image.is_bigendian))
-    x0, _, _, _, _ = trajectory(0.0)
-    centre = depth[image.height // 2, image.width // 2]
-    assert centre == pytest.approx(box["min"][0] - float(x0), abs=0.002)
+    camera = description()["sensors"]
+    assert camera["camera_frame"] == image.header.frame_id
+    camera_z = camera["camera_z"]  # at base_link's origin, level
+    jamb = first_door_jamb(_first_pose())
+    d = jamb["x"]
+    # where a pixel's ray meets the face's plane: left of the optical axis (-optical x) and height
+    v, u = np.indices(depth.shape)
+    left = -(u - cx) / fx * d
+    height = camera_z - (v - cy) / fy * d
+    on_face = ((left > jamb["y0"] + 0.01) & (left < jamb["y1"] - 0.01)
+               & (height > 0.01) & (height < jamb["z1"] - 0.01))
+    assert on_face.sum() > 200
+    np.testing.assert_allclose(depth[on_face], d, atol=0.0015)  # mm encoding
     # the bottom row sees the floor, camera_z below the optical axis
     v = image.height - 1
-    expected = SampleSensors().camera_z * fy / (v - cy)
-    assert np.nanmedian(depth[v]) == pytest.approx(expected, abs=0.003)
+    assert np.nanmedian(depth[v]) == pytest.approx(camera_z * fy / (v - cy), abs=0.003)
+
+
+def test_first_scan_sees_the_door_jamb_at_its_distance():
+    scan = _first(SCAN_BAG, "/scan")
+    assert scan.header.frame_id == description()["sensors"]["laser_frame"]  # at base_link's origin
+    jamb = first_door_jamb(_first_pose())
+    angles = scan.angle_min + np.arange(len(scan.ranges)) * scan.angle_increment
+    left = jamb["x"] * np.tan(angles)
+    on_face = (np.abs(angles) < math.pi / 2) & (left > jamb["y0"] + 0.01) & (left < jamb["y1"] - 0.01)
+    assert on_face.sum() >= 10
+    np.testing.assert_allclose(np.asarray(scan.ranges)[on_face], jamb["x"] / np.cos(angles[on_face]), atol=1e-4)

@@ -1,8 +1,7 @@
-"""occupancy_mapper as a real process: sample bags replayed through it, bad input sent live."""
+"""occupancy_mapper as a real process: the simulator bags replayed through it, bad input sent live."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 
@@ -13,16 +12,15 @@ import rclpy
 from proxmap_ros.bag.codec import deserialize
 from proxmap_ros.bag.io import BagReader, header_stamp_ns
 from proxmap_ros.bag.replay import ReplayOptions, replay_bag
-from proxmap_ros.bag.samples import DEPTH_BAG, SCAN_BAG, WORLD_FILE
 from proxmap_ros.core import grid as g
-from proxmap_ros.core.transforms import se2_apply, yaw_from_quaternion
+from proxmap_ros.core.depth import DepthCameraModel, check_camera_info, decode_depth_image, depth_to_counts
+from proxmap_ros.core.laser import LaserModel, scan_to_counts
+from proxmap_ros.core.transforms import yaw_from_quaternion
 from proxmap_ros.nodes.common import grid_from_msg
 
-from conftest import REPO, spin_until, wait_for_subscribers
-
-BAGS = REPO / "bags"
-WORLD = json.loads((BAGS / WORLD_FILE).read_text())["world"]
-FOOTPRINTS = {f["name"]: (f["xmin"], f["ymin"], f["xmax"], f["ymax"]) for f in WORLD["footprints"]}
+from bag_world import (DEPTH_BAG, DEPTH_BAND, SCAN_BAG, above, description, first_door_jamb, footprint_distance,
+                       in_band, laser_height, selected, sensor_frames, shrunk, world)
+from conftest import REPO, flatten, spin_until, wait_for_subscribers
 
 
 @pytest.fixture
@@ -33,13 +31,7 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-def _inside(points, box, margin=0.0):
-    x0, y0, x1, y1 = box
-    return ((points[:, 0] >= x0 - margin) & (points[:, 0] <= x1 + margin)
-            & (points[:, 1] >= y0 - margin) & (points[:, 1] <= y1 + margin))
-
-
-# Best-effort sensor subscriptions (the default) may lose an 86 kB image on a loaded machine; these
+# Best-effort sensor subscriptions (the default) may lose a 51 kB image on a loaded machine; these
 # tests are about what the mapper makes of every message, so its inputs are made reliable here.
 RELIABLE_INPUTS = {"qos.scan.reliability": "reliable", "qos.depth_image.reliability": "reliable",
                    "qos.camera_info.reliability": "reliable"}
@@ -58,19 +50,19 @@ def _isolated_mapper(start_node, params):
     return proc, ns, name
 
 
-def _replay_through_mapper(start_node, context, tmp_path, bag_name, sensor_topic, params):
+def _replay_through_mapper(start_node, context, tmp_path, bag_dir, sensor_topic, params):
     mapper, ns, _ = _isolated_mapper(start_node, params)
     out = tmp_path / "grids"
-    with BagReader(BAGS / bag_name) as bag:
+    with BagReader(bag_dir) as bag:
         remap = {t: ns + t for t in bag.topics}
     # lock-step with a generous wait: this test is about what the grids hold, not how fast they
     # come (a cold first frame on a busy CI machine once took longer than the default 2 s)
-    result = replay_bag(BAGS / bag_name, out, ReplayOptions(rate=0, remap=remap, record=[f"{ns}/proxmap/observed"],
-                                                            pace_timeout_s=15.0),
+    result = replay_bag(bag_dir, out, ReplayOptions(rate=0, remap=remap, record=[f"{ns}/proxmap/observed"],
+                                                    pace_timeout_s=15.0),
                         context=context)
     assert mapper.proc.poll() is None, mapper.stop()
     result.mapper_log = mapper.stop()
-    with BagReader(BAGS / bag_name) as bag:
+    with BagReader(bag_dir) as bag:
         sensor_stamps = [header_stamp_ns(m.data) for m in bag.messages([sensor_topic])]
         poses = {}
         for m in bag.messages(["/odom"]):
@@ -84,79 +76,118 @@ def _replay_through_mapper(start_node, context, tmp_path, bag_name, sensor_topic
     return result, sensor_stamps, poses, grids
 
 
-def _check_grids_against_world(grids, sensor_stamps, poses, first_frame_box_cells, floor_free_fraction):
-    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in grids]
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def _check_counts(grids, expected_by_stamp):
+    """Each grid carries exactly the counts the core functions give for its input message: the
+    node and the simulator's truth file (tested against the same functions in test_sim_bags) share
+    one code path."""
+    for msg in grids:
+        wire, _ = grid_from_msg(msg)
+        np.testing.assert_array_equal(g.decode_counts(wire, strict=True), expected_by_stamp[_stamp(msg)])
+
+
+def _check_grids_against_world(grids, sensor_stamps, poses, sees, hides_floor, ahead_free, wedge_free):
+    """The grids against the simulator world the bag was rendered from.
+
+    ``sees``: the height band (lo, hi) of what the sensor calls an obstacle; ``hides_floor``: the
+    band of primitives no free cell may lie inside; ``ahead_free``: (up to x, least fraction) of the
+    floor straight ahead in frame 0 that must be free; ``wedge_free``: the least free fraction of
+    the floor between the robot and the door jamb in frame 0.
+    """
+    stamps = [_stamp(m) for m in grids]
     assert sorted(stamps) == sensor_stamps  # one grid per input message, each with its input's stamp
-    geometry = None
-    occupied_hits = occupied_total = free_wrong = free_total = 0
+    res = g.PROXIMAL_GRID.resolution
+    obstacles = selected(world(), in_band(*sees))
+    solid = shrunk(selected(world(), in_band(*hides_floor)), res)
+    # door lintels, the lamp shade, table tops above a laser: what the sensor sees over or under
+    overhangs = shrunk(selected(world(), above(sees[1])), 2 * res)
+    occupied_hits = occupied_total = free_wrong = free_total = seen_under = 0
     for msg, stamp in zip(grids, stamps):
         assert msg.header.frame_id == "base_link"
         wire, geometry = grid_from_msg(msg)
         assert geometry.matches(g.PROXIMAL_GRID)
         classes = g.prob_to_class(g.decode_prob(wire))
-        xs, ys = geometry.cell_centers()
-        world = se2_apply(poses[stamp], np.stack([xs.ravel(), ys.ravel()], axis=1))
-        occupied = world[classes.ravel() == g.OCCUPIED]
-        free = world[classes.ravel() == g.FREE]
-        near_obstacle = np.zeros(len(occupied), dtype=bool)
-        in_obstacle = np.zeros(len(free), dtype=bool)
-        for box in FOOTPRINTS.values():
-            near_obstacle |= _inside(occupied, box, margin=2 * geometry.resolution)
-            in_obstacle |= _inside(free, box, margin=-geometry.resolution)
-        occupied_hits += near_obstacle.sum()
-        occupied_total += len(occupied)
-        free_wrong += in_obstacle.sum()
-        free_total += len(free)
+        occupied, free = classes == g.OCCUPIED, classes == g.FREE
+        near_obstacle = footprint_distance(obstacles, poses[stamp]) <= 2 * res
+        occupied_hits += (occupied & near_obstacle).sum()
+        occupied_total += occupied.sum()
+        free_wrong += (free & (footprint_distance(solid, poses[stamp]) == 0)).sum()
+        free_total += free.sum()
+        under = (footprint_distance(overhangs, poses[stamp]) == 0) & ~near_obstacle
+        assert not (occupied & under).any(), "nothing under an overhang may be occupied"
+        seen_under += (under & ~(classes == g.UNKNOWN)).sum()
     assert occupied_total > 0 and free_total > 0
-    assert occupied_hits / occupied_total > 0.97, "occupied cells must lie on the world's obstacles"
+    assert occupied_hits / occupied_total > 0.99, "occupied cells must lie on the world's obstacles"
     assert free_wrong / free_total < 0.005, "free cells must not lie inside obstacles"
+    assert seen_under > 0, "the test needs the floor under an overhang in view"
 
-    # frame 0: the robot faces box_ahead; its front face is occupied, the floor before it is free
+    # frame 0: the wall on the left is interrupted by a door, and the wall's end beyond the door (its
+    # jamb) faces the robot: occupied at its distance, the floor on the rays to it clear
     first = grids[stamps.index(sensor_stamps[0])]
     wire, geometry = grid_from_msg(first)
     classes = g.prob_to_class(g.decode_prob(wire))
     pose = poses[sensor_stamps[0]]
+    jamb = first_door_jamb(pose)
     xs, ys = geometry.cell_centers()
-    world = se2_apply(pose, np.stack([xs.ravel(), ys.ravel()], axis=1))
-    box = FOOTPRINTS["box_ahead"]
-    at_box = _inside(world, box, margin=geometry.resolution).reshape(classes.shape)
-    assert (classes[at_box] == g.OCCUPIED).sum() >= first_frame_box_cells
-    distance_to_face = box[0] - pose[0]
-    floor = (xs > 0.8) & (xs < distance_to_face - 0.2) & (np.abs(ys) < 0.25)
-    assert floor.sum() > 500 and not (classes[floor] == g.OCCUPIED).any()
-    assert (classes[floor] == g.FREE).mean() >= floor_free_fraction
+    face = (np.abs(xs - jamb["x"]) <= res) & (ys > jamb["y0"] + res) & (ys < jamb["y1"] - res)
+    rows = np.unique(np.nonzero(face)[0])
+    assert len(rows) >= 4 and all((classes[r][face[r]] == g.OCCUPIED).any() for r in rows), \
+        f"the jamb {jamb['x']:.3f} m ahead must be occupied across its face"
+    slope = ys / np.maximum(xs, 1e-9)
+    wedge = ((xs > 0.2) & (xs < jamb["x"] - 2 * res)
+             & (slope > (jamb["y0"] + res) / jamb["x"]) & (slope < (jamb["y1"] - res) / jamb["x"]))
+    assert wedge.sum() > 100 and not (classes[wedge] == g.OCCUPIED).any()
+    assert (classes[wedge] == g.FREE).mean() >= wedge_free
+    # straight ahead the world is clear to the grid's end (the next obstacle is 5.9 m away)
+    ahead = (xs > 0.5) & (np.abs(ys) < 0.1)
+    assert (footprint_distance(obstacles, pose)[ahead] > 2 * res).all()
+    assert not (classes[ahead] == g.OCCUPIED).any()
+    up_to, fraction = ahead_free
+    assert (classes[ahead & (xs < up_to)] == g.FREE).mean() >= fraction
 
 
-def test_scan_bag_replays_into_one_grid_per_scan(start_node, context, tmp_path):
+def test_scan_bag_replays_into_the_truth_grids(start_node, context, tmp_path):
+    fov = math.radians(description()["settings"]["truth_laser_fov_deg"])  # as the truth file and the demo
     result, stamps, poses, grids = _replay_through_mapper(start_node, context, tmp_path, SCAN_BAG, "/scan",
-                                                          {"input": "scan"})
-    assert result.recorded["/proxmap/observed"] == len(stamps) == 50 and result.pace_timeouts == 0, \
+                                                          {"input": "scan", "laser.fov": fov})
+    assert result.recorded["/proxmap/observed"] == len(stamps) == sensor_frames() and result.pace_timeouts == 0, \
         (result, result.mapper_log)
-    # 0.8 m wide face at 2.2 m, beams every 0.25 deg: ~80 beam hits over ~41 cells of face
-    _check_grids_against_world(grids, stamps, poses, first_frame_box_cells=35, floor_free_fraction=1.0)
+    expected = {}
+    with BagReader(SCAN_BAG) as bag:
+        for m in bag.messages(["/scan"]):
+            s = deserialize(m.data, m.msgtype)
+            expected[_stamp(s)] = scan_to_counts(np.asarray(s.ranges), s.angle_min, s.angle_max, s.angle_increment,
+                                                 s.range_min, s.range_max, LaserModel(fov=fov))
+    _check_counts(grids, expected)
+    height = laser_height()
+    # beams pass through everything except what stands at the laser's height
+    _check_grids_against_world(grids, stamps, poses, sees=(height, height), hides_floor=(height, height),
+                               ahead_free=(5.0, 1.0), wedge_free=1.0)
 
 
-def test_depth_bag_replays_into_one_grid_per_image(start_node, context, tmp_path):
+def test_depth_bag_replays_into_the_truth_grids(start_node, context, tmp_path):
     result, stamps, poses, grids = _replay_through_mapper(start_node, context, tmp_path, DEPTH_BAG,
                                                           "/depth/image_raw", {"input": "depth"})
-    assert result.recorded["/proxmap/observed"] == len(stamps) == 50 and result.pace_timeouts == 0, \
+    assert result.recorded["/proxmap/observed"] == len(stamps) == sensor_frames() and result.pace_timeouts == 0, \
         (result, result.mapper_log)
-    # image rows sample the floor more sparsely than 2 cm beyond ~1 m: free with unknown gaps
-    _check_grids_against_world(grids, stamps, poses, first_frame_box_cells=35, floor_free_fraction=0.5)
-    # the shelf 1.3 m up is above max_obstacle_height: nothing under it may be occupied
-    shelf = next(b for b in WORLD["boxes"] if b["name"] == "high_shelf")
-    shelf_box = (shelf["min"][0], shelf["min"][1], shelf["max"][0], shelf["max"][1])
-    seen_under_shelf = 0
-    for msg in grids:
-        wire, geometry = grid_from_msg(msg)
-        classes = g.prob_to_class(g.decode_prob(wire))
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        xs, ys = geometry.cell_centers()
-        world = se2_apply(poses[stamp], np.stack([xs.ravel(), ys.ravel()], axis=1))
-        under = _inside(world, shelf_box, margin=-0.1).reshape(classes.shape)
-        seen_under_shelf += (classes[under] != g.UNKNOWN).sum()
-        assert not (classes[under] == g.OCCUPIED).any()
-    assert seen_under_shelf > 0, "the test needs the floor under the shelf in view"
+    expected = {}
+    with BagReader(DEPTH_BAG) as bag:
+        info = deserialize(next(bag.messages(["/depth/camera_info"])).data, "sensor_msgs/msg/CameraInfo")
+        for m in bag.messages(["/depth/image_raw"]):
+            image = deserialize(m.data, m.msgtype)
+            fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, image.width, image.height)
+            depth = decode_depth_image(bytes(image.data), image.encoding, image.height, image.width, image.step,
+                                       bool(image.is_bigendian))
+            expected[_stamp(image)] = depth_to_counts(depth, fx, fy, cx, cy, DepthCameraModel())
+    _check_counts(grids, expected)
+    # obstacles are points between the floor band and max_obstacle_height; the floor is hidden only
+    # by what stands on it (the camera sees the floor under a table top); image rows sample the floor
+    # more sparsely than a cell beyond ~1.5 m, so the free fractions are lower bounds
+    _check_grids_against_world(grids, stamps, poses, sees=DEPTH_BAND, hides_floor=(DEPTH_BAND[0], DEPTH_BAND[0]),
+                               ahead_free=(1.5, 0.7), wedge_free=0.6)
 
 
 # --- bad input, live -------------------------------------------------------------------------
@@ -325,20 +356,10 @@ def test_bad_parameters_stop_the_node_with_one_line(start_node):
 
 # --- shipped configuration -------------------------------------------------------------------
 
-def _flatten(tree, prefix=""):
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
     import yaml
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
-    shipped = _flatten(yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
+    shipped = flatten(yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
                        ["occupancy_mapper"]["ros__parameters"])
     declared = {}
     for mode in ("depth", "scan"):

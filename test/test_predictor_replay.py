@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import rclpy
 
-from conftest import REPO
+from bag_world import SCAN_BAG, sensor_frames
 from proxmap_ros.bag.codec import deserialize
 from proxmap_ros.bag.io import BagReader
 from proxmap_ros.bag.replay import ReplayOptions, replay_bag
@@ -19,7 +19,6 @@ from proxmap_ros.nodes.predictor import PredictorNode
 from proxmap_ros.resources import model_path
 from test_predictor_models import isolated_names, tiny_trained_model
 
-SCAN_BAG = REPO / "bags" / "sample_scan"
 GRID = "nav_msgs/msg/OccupancyGrid"
 
 
@@ -48,7 +47,6 @@ MODELS = [pytest.param("tiny", 0.5, id="tiny-trained-here"),
                        marks=pytest.mark.skipif(shipped_model() is None, reason="no shipped model in models/"))]
 
 
-@pytest.mark.skipif(not (SCAN_BAG / "metadata.yaml").is_file(), reason="bags/sample_scan not built")
 @pytest.mark.parametrize("which,least_filled", MODELS)
 def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_grid(tmp_path, which, least_filled):
     model = tiny_trained_model(tmp_path / "tiny.pt") if which == "tiny" else shipped_model()
@@ -85,7 +83,7 @@ def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_g
     # skips, and publishes one completed grid per grid. The in-process recorder shares the two
     # cores with everything else and may miss a message, so the recording is checked for
     # consistency (stamps of scans, predicted only what was observed), not for completeness.
-    assert result.published[f"{ns}/scan"] == scans == 50
+    assert result.published[f"{ns}/scan"] == scans == sensor_frames()
     assert (intake, skipped, served) == (scans, 0, scans)
     observed = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/observed")
     predicted = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/predicted")

@@ -14,11 +14,9 @@ from sensor_msgs.msg import LaserScan
 from proxmap_ros.bag.codec import serialize
 from proxmap_ros.bag.io import BagError, BagReader, BagWriter, header_stamp_ns
 from proxmap_ros.bag.replay import ReplayError, ReplayOptions, replay_bag
-from proxmap_ros.bag.samples import SCAN_BAG
 
-from conftest import REPO
+from bag_world import SCAN_BAG
 
-SAMPLE_SCAN = REPO / "bags" / SCAN_BAG
 # names of our own: another test run on this machine may share the ROS domain
 SCAN = f"/replay_test_{os.getpid()}/scan"
 ECHO = f"/replay_test_{os.getpid()}/echo"
@@ -74,11 +72,11 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
     out = tmp_path / "out"
     echo = Echo(context)
     try:
-        result = replay_bag(SAMPLE_SCAN, out, ReplayOptions(rate=0, remap={"/scan": SCAN},
+        result = replay_bag(SCAN_BAG, out, ReplayOptions(rate=0, remap={"/scan": SCAN},
                                                             record=[ECHO]), nodes=[echo], context=context)
     finally:
         echo.destroy_node()
-    with BagReader(SAMPLE_SCAN) as bag:
+    with BagReader(SCAN_BAG) as bag:
         scans = [m.data for m in bag.messages(["/scan"])]
         others = {t: i.count for t, i in bag.topics.items() if t != "/scan"}
     assert result.published == {SCAN: len(scans), **others}
@@ -99,7 +97,7 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
     assert rows == [("sensor_msgs/msg/LaserScan", ECHO, m.timestamp_ns, m.data) for m in recorded]
     # recorded at receive time, like `ros2 bag record`: now, not the bag's 2023 stamps
     assert abs(recorded[0].timestamp_ns - time.time_ns()) < 120e9
-    assert header_stamp_ns(recorded[0].data) == 1_700_000_000 * 10**9
+    assert header_stamp_ns(recorded[0].data) == header_stamp_ns(scans[0])
 
 
 def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, context):
