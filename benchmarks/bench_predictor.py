@@ -219,7 +219,7 @@ def main(argv=None) -> int:
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     parser.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
                         help="the predictor's backend parameter")
-    parser.add_argument("--bag", default=str(REPO / "bags" / "sample_scan"), help="bag whose /scan is played")
+    parser.add_argument("--bag", default=str(REPO / "bags" / "sim_living_scan"), help="bag whose /scan is played")
     args = parser.parse_args(argv)
 
     from tqdm import tqdm

@@ -13,7 +13,7 @@ from . import CliError
 VERBS = {
     "demo": "demo",          # the main job: bundled bag through the whole chain
     "replay": "replay",      # replay a bag through running nodes, record outputs
-    "bags": "bags",          # make the bundled sample bags
+    "bags": "bags",          # make the bundled simulator bags
     "dataset": "dataset",    # generate / preview simulator datasets
     "train": "train",        # train a model variant
     "evaluate": "evaluate",  # Table I/II metrics

@@ -19,7 +19,7 @@ For nodes that run on bag time, pass --clock and start them with --ros-args -p u
 
 example:
   occupancy_mapper --ros-args -p input:=depth &
-  proxmap replay bags/sample_depth --out out/grids --topics proxmap/observed --rate 0
+  proxmap replay bags/sim_living_depth --out out/grids --topics proxmap/observed --rate 0
 """
 
 
