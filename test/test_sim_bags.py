@@ -130,7 +130,8 @@ def test_the_bundled_truth_is_what_the_mapper_makes_of_the_bundled_bags():
     for k, s in enumerate(scans):
         counts = scan_to_counts(np.asarray(s.ranges), s.angle_min, s.angle_max, s.angle_increment, s.range_min,
                                 s.range_max, LaserModel(fov=fov))
-        assert np.array_equal(counts, truth["laser_input"][k]), stale.format(f"laser frame {k}")
+        same = np.array_equal(counts, truth["laser_input"][k])
+        assert same, stale.format(f"laser frame {k}")
     with BagReader(DEPTH_BAG) as bag:
         info = deserialize(next(bag.messages(["/depth/camera_info"])).data, "sensor_msgs/msg/CameraInfo")
         images = [deserialize(m.data, m.msgtype) for m in bag.messages(["/depth/image_raw"])]
@@ -140,5 +141,5 @@ def test_the_bundled_truth_is_what_the_mapper_makes_of_the_bundled_bags():
         fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, image.width, image.height)
         depth = decode_depth_image(bytes(image.data), image.encoding, image.height, image.width, image.step,
                                    bool(image.is_bigendian))
-        assert np.array_equal(depth_to_counts(depth, fx, fy, cx, cy, model), truth["depth_input"][k]), \
-            stale.format(f"depth frame {k}")
+        same = np.array_equal(depth_to_counts(depth, fx, fy, cx, cy, model), truth["depth_input"][k])
+        assert same, stale.format(f"depth frame {k}")
