@@ -281,10 +281,16 @@ def test_bad_model_settings_are_refused():
 # --- floor fill ------------------------------------------------------------------------------
 
 def _seen_floor(fx, cx, cy, wall_x=WALL_X):
-    """Cells whose floor a level camera at 0.5 m sees in room_depth, away from the view's edges."""
+    """Cells whose floor a level camera at 0.5 m sees in room_depth, away from the view's edges.
+
+    The last row spacing before the wall (d^2 / (h f)) is left out too: the fill stops where the
+    pixels' interpolated surface does, and the block over the wall's foot interpolates short.
+    """
     x, y = PROXIMAL_GRID.cell_centers()
     near_floor = 0.5 / (cy / fx)
-    return (x > near_floor + 0.1) & (x < wall_x - 0.1) & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05)
+    last_gap = max(0.1, wall_x ** 2 / (0.5 * fx))
+    return ((x > near_floor + 0.1) & (x < wall_x - last_gap)
+            & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05))
 
 
 @pytest.mark.parametrize("height, width, fx", [(160, 160, 80.0), (240, 320, 300.0), (97, 131, 80.0)])
@@ -353,3 +359,24 @@ def test_floor_fill_on_a_tilted_camera_fills_its_footprint():
     x, y = PROXIMAL_GRID.cell_centers()
     inner = (x > x[i, j].min() + 0.2) & (x < 4.5) & (np.abs(y) < 0.5 * x)
     assert inner.sum() > 1000 and (filled[inner] < 0).all()
+
+
+@pytest.mark.parametrize("angle_deg", [35.0, 60.0, -70.0])
+def test_floor_fill_does_not_open_the_floor_behind_a_slanted_wall(angle_deg):
+    """Seen at a slant, a wall's foot (within the floor tolerance) fills whole blocks of pixels
+    whose depths vary along the wall; only floor in front of the surface they see may be filled."""
+    height, width, fx = 160, 160, 80.0
+    cx, cy = (width - 1) / 2, (height - 1) / 2
+    theta, distance = math.radians(angle_deg), 1.8  # wall: x cos(theta) + y sin(theta) = distance
+    a = ((np.arange(width) - cx) / fx)[None, :]  # base_link direction per unit depth: (1, -a, -b)
+    b = ((np.arange(height) - cy) / fx)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        toward = math.cos(theta) - a * math.sin(theta)
+        wall = np.where(toward > 0, distance / toward, np.inf) + 0.0 * b
+        floor = np.where(b > 0, 0.5 / b, np.inf) + 0.0 * a
+    depth = np.minimum(np.minimum(wall, floor), 9.0).astype(np.float32)
+    c = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=True))
+    x, y = PROXIMAL_GRID.cell_centers()
+    beyond = x * math.cos(theta) + y * math.sin(theta) - distance  # > 0 behind the wall's face
+    assert (c[beyond < -0.3] < 0).sum() > 2000  # the floor in front is filled ...
+    assert not (c[beyond > 0.5 * RES] < 0).any()  # ... and nothing behind the face

@@ -16,9 +16,12 @@ leaves the floor striped: free rows with unknown cells between them. But the cam
 the rays between two neighbouring floor pixels hit the floor between their points (if anything
 stood there, some pixel would have hit it). So the floor area enclosed by four neighbouring floor
 pixels (a 2x2 block) is free too, which is the depth counterpart of the laser's visibility polygon.
-A cell is filled only if its floor point is no deeper than the deepest of the block's four
-points: the bottom few centimetres of a wall lie within the floor tolerance, and a block of them
-would otherwise "see" floor behind the wall. Only cells that got no point at all are filled, with -1 each per image, so the fill never
+A cell is filled only if its floor point does not lie behind the surface that the block's four
+depths interpolate (bilinearly) to along the cell's ray: the bottom few centimetres of a wall lie
+within the floor tolerance, and a block of them would otherwise "see" floor behind or inside the
+wall. A flat floor's depth is convex across rows, so the interpolation never cuts real floor
+short; over the crease where floor meets a wall it does, so up to one row spacing in front of a
+wall may stay unknown, the safe side. Only cells that got no point at all are filled, with -1 each per image, so the fill never
 weakens or cancels a measured obstacle and a cell's free evidence does not depend on how many
 pixels cover it. The floor is the plane z = 0 of ``base_link``; a block that straddles an obstacle
 edge has a non-floor corner and stays unfilled. Which block of pixels covers which cell is a
@@ -164,7 +167,8 @@ class _PixelRays:
     fill_corners: np.ndarray  # (4, F) flat pixel indices of the 2x2 block of pixels around it
     fill_lo: np.ndarray  # (4, F) a corner is floor (and in range) if its depth is in (fill_lo, fill_hi)
     fill_hi: np.ndarray
-    fill_depth: np.ndarray  # (F,) float32 depth value of the cell centre's floor point
+    fill_depth: np.ndarray  # (F,) float32 depth value of the cell centre's floor point, less the slack
+    fill_weights: np.ndarray  # (4, F) bilinear weights of the corners at the centre's image point
 
 
 def _depth_interval(offset: np.ndarray, rate: np.ndarray, lower: float, upper: float):
@@ -180,6 +184,11 @@ def _depth_interval(offset: np.ndarray, rate: np.ndarray, lower: float, upper: f
     hi = np.where(flat, np.where(inside, np.inf, -np.inf), hi)
     return lo, hi
 
+
+# floor fill: a cell's floor point may lie this far (m, in depth) behind the surface that the
+# block's pixels interpolate to; 16UC1 depth is rounded to 1 mm, and a flat floor's depth is
+# convex across rows, so the interpolated surface never lies in front of the real floor
+_FILL_DEPTH_SLACK = 0.005
 
 # a point this close (in cells) to the grid's far edges is dropped, so that float32 rounding can
 # never put a kept point into column/row ``size`` (which would wrap into the next row)
@@ -211,7 +220,7 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
         np.minimum(hi, h, out=hi)
     floor_lo, floor_hi = _depth_interval(np.full(n, model.z), rays[2], -model.floor_tolerance,
                                          model.floor_tolerance)
-    fill_cells, fill_corners, fill_depth = _floor_blocks(fx, fy, cx, cy, height, width, model)
+    fill_cells, fill_corners, fill_depth, fill_weights = _floor_blocks(fx, fy, cx, cy, height, width, model)
     # floor band and range limits folded into one open interval per corner
     below = np.nextafter(np.float32(model.min_range), np.float32(-np.inf))
     above = np.nextafter(np.float32(model.max_range), np.float32(np.inf))
@@ -223,13 +232,13 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
                       keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
                       floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32),
                       fill_cells=fill_cells, fill_corners=fill_corners, fill_lo=fill_lo, fill_hi=fill_hi,
-                      fill_depth=fill_depth))
+                      fill_depth=fill_depth, fill_weights=fill_weights))
 
 
 def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width: int,
-                  model: DepthCameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  model: DepthCameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For floor fill: each grid cell whose centre, on the floor, the image frames, its block's four
-    pixels and the depth value of its floor point.
+    pixels, the depth value of its floor point and the corners' bilinear weights at its image point.
 
     The centre (x, y, 0) is projected into the image; pixel centres sit at integer (u, v), so the
     block of pixels (v0, u0), (v0, u0 + 1), (v0 + 1, u0), (v0 + 1, u0 + 1) with u0 = floor(u) and
@@ -237,7 +246,7 @@ def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width
     pixel centres or outside the depth range limits get no block.
     """
     if not model.floor_fill or height < 2 or width < 2:
-        return np.zeros(0, np.int64), np.zeros((4, 0), np.int64), np.zeros(0, np.float32)
+        return np.zeros(0, np.int64), np.zeros((4, 0), np.int64), np.zeros(0, np.float32), np.zeros((4, 0), np.float32)
     geo = model.geometry
     xs, ys = geo.cell_centers()
     base = model.base_from_optical()
@@ -251,9 +260,12 @@ def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width
     ok = (z >= model.min_range) & (z <= model.max_range)
     ok &= (u >= 0.0) & (u < width - 1) & (v >= 0.0) & (v < height - 1)
     cells = np.flatnonzero(ok)
-    top_left = np.floor(v[ok]).astype(np.int64) * width + np.floor(u[ok]).astype(np.int64)
+    u0, v0 = np.floor(u[ok]), np.floor(v[ok])
+    top_left = v0.astype(np.int64) * width + u0.astype(np.int64)
     corners = top_left + np.array([0, 1, width, width + 1])[:, None]
-    return cells, corners, z[ok].astype(np.float32)
+    fu, fv = u[ok] - u0, v[ok] - v0
+    weights = np.stack([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv]).astype(np.float32)
+    return cells, corners, (z[ok] - _FILL_DEPTH_SLACK).astype(np.float32), weights
 
 
 def _frozen(tables):
@@ -319,7 +331,9 @@ def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
         corner_depth = flat[rays.fill_corners]  # (4, F); NaN fails every comparison
         floor = (corner_depth > rays.fill_lo) & (corner_depth < rays.fill_hi)
         seen = floor.all(axis=0)
-        seen &= rays.fill_depth <= corner_depth.max(axis=0)
+        # the cell's floor point must not lie behind the surface the four pixels see
+        surface = (corner_depth * rays.fill_weights).sum(axis=0)
+        seen &= rays.fill_depth <= surface
         cells = rays.fill_cells[seen]
         untouched = cells[(tally[cells, 0] == 0) & (tally[cells, 1] == 0)]
         net[untouched] = -1
