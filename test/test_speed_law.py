@@ -191,3 +191,16 @@ def test_cells_under_the_robot_behind_the_grid_edge_are_not_unknown():
     a = math.radians(40.0)
     path = np.stack([np.linspace(0.0, 3.0, 61) * math.cos(a), np.linspace(0.0, 3.0, 61) * math.sin(a)], axis=1)
     assert law.evaluate(grid(100), G, path, P).target == 1.0
+
+
+def test_unknown_cells_under_the_robot_itself_are_not_doubt():
+    """A 90 degree sensor sees nothing beside its own front: only the robot stands there."""
+    xs, ys = G.cell_centers()
+    under = (np.hypot(xs, ys) <= P.robot_width / 2) & (np.abs(ys) > xs)  # beside a 90 degree field of view
+    wire = np.where(under, -1, 100).astype(np.int8)
+    d = law.evaluate(wire, G, straight(), P)
+    assert d.target == 1.0 and d.reason == law.OK
+    # the same unknown just outside the footprint, where the robot is about to drive, is doubt
+    beside = (np.hypot(xs, ys) > P.robot_width / 2 + 0.02) & (np.hypot(xs, ys) < 0.5) & (np.abs(ys) < 0.3)
+    d = law.evaluate(np.where(beside, -1, wire).astype(np.int8), G, straight(), P)
+    assert d.target == pytest.approx(P.min_scale) and d.reason == law.CONFIDENCE

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from . import CliError
@@ -24,8 +25,9 @@ SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}
 # ray traversal) look different, so each input has its own model
 SAMPLE_BAG = {"scan": "sim_living_scan", "depth": "sim_living_depth"}
 DEFAULT_MODEL = {"scan": "proxmap_laser.pt", "depth": "proxmap.pt"}
-# the laser model was trained with the paper's real-robot field of view (90 degrees)
-DEFAULT_MAPPER_PARAMS = {"scan": {"laser.fov": 1.5708}, "depth": {}}
+# the laser model was trained with the paper's real-robot field of view (90 degrees), exactly as
+# the simulator crops it (1.5708 would keep one more edge beam than the training data had)
+DEFAULT_MAPPER_PARAMS = {"scan": {"laser.fov": math.pi / 2}, "depth": {}}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -9,6 +9,8 @@ for the commanded velocity, computed from the predictor's free-confidence grid (
    ``lookahead`` metres of arc length. Every cell within ``robot_width / 2`` of it is sampled,
    each with ``s``, the arc length at which the robot reaches it. Cells outside the grid are
    unknown, except those under the robot itself (``s < robot_width / 2`` behind the grid's edge).
+   Unknown cells under the robot's own footprint (a disc of diameter ``robot_width`` at the
+   origin) are not doubtful either: the robot stands there, and a forward sensor cannot see them.
 2. Confidence. Per cell ``q = clip(c / full_speed_confidence, 0, 1)``, with unknown cells taking
    ``unknown_confidence``. Beyond ``slowdown_distance`` a cell's shortfall fades out linearly,
    reaching nothing at ``lookahead``: ``q' = q + (1 - q) * fade(s)``, so a doubtful cell slows the
@@ -249,7 +251,12 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
         return SpeedDecision(params.min_scale, NO_PATH, float("nan"), float("inf"), 0, 0.0)
     c = corridor_confidence(wire, corridor)
     known = ~np.isnan(c)
-    q = np.where(known, c, params.unknown_confidence) / params.full_speed_confidence
+    # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them
+    # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt
+    x, y = geometry.cell_center(corridor.i, corridor.j)
+    footprint = np.hypot(x, y) <= params.robot_width / 2.0
+    q = np.where(known, c, np.where(footprint, params.full_speed_confidence, params.unknown_confidence))
+    q = q / params.full_speed_confidence
     q = np.clip(q, 0.0, 1.0)
     q_eff = q + (1.0 - q) * fade(corridor.s, params)
     if params.aggregation == "min":
