@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -275,3 +276,23 @@ def test_bad_parameter_combination_stops_start_up(start_node):
     code, out = proc.wait(timeout=30.0)
     assert code == 2
     assert "stop_dist (1.5) < slowdown_dist (1.0) <= lookahead_dist (2.0)" in out
+
+
+@pytest.mark.parametrize("memory_time", [3.0, 0.0])
+def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ros_node, memory_time):
+    """The floor just ahead of a forward camera is unknown in every grid once the robot is close;
+    with memory the governor recalls it from the grids it saw on the way, moved by odometry."""
+    start_node("speed_governor", params={**FAST, "memory_time": memory_time})
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    x, _ = G.cell_centers()
+    rig.odom_pose, rig.plan = (0.0, 0.0, 0.0), ("base_link", straight())
+    rig.wire = np.where(x < 0.6, -1, 100).astype(np.int8)  # blind up to 0.6 m, free beyond
+    assert rig.run_until(settled_at(rig, CMD[0] * 0.2, CMD[1] * 0.2)), rig.out[-3:]  # min_scale
+    rig.odom_pose = (0.7, 0.0, 0.0)  # 0.7 m on: the cells now 0-0.6 m ahead were seen 0.7-1.3 m ahead
+    if memory_time > 0:
+        assert rig.run_until(settled_at(rig, CMD[0], CMD[1])), rig.out[-3:]
+        assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.OK)
+    else:
+        assert rig.run_until(lambda: len(rig.out) > 40)
+        assert abs(rig.last()[0] - CMD[0] * 0.2) < 1e-4

@@ -204,3 +204,21 @@ def test_unknown_cells_under_the_robot_itself_are_not_doubt():
     beside = (np.hypot(xs, ys) > P.robot_width / 2 + 0.02) & (np.hypot(xs, ys) < 0.5) & (np.abs(ys) < 0.3)
     d = law.evaluate(np.where(beside, -1, wire).astype(np.int8), G, straight(), P)
     assert d.target == pytest.approx(P.min_scale) and d.reason == law.CONFIDENCE
+
+
+def test_grid_memory_recalls_points_through_odometry_newest_first_within_its_horizon():
+    memory = law.GridMemory(horizon_s=3.0)
+    xs, ys = G.cell_centers()
+    old = np.where(xs > 1.0, 90, -1).astype(np.int8)  # at t = 0 s, pose (1, 2, 90 deg): known beyond 1 m
+    memory.add(0, (1.0, 2.0, math.pi / 2), old, G)
+    newer = np.where(xs > 1.2, 30, -1).astype(np.int8)  # at t = 1 s, same pose: 30 beyond 1.2 m
+    memory.add(int(1e9), (1.0, 2.0, math.pi / 2), newer, G)
+    # at t = 2 s the robot has moved 1 m along +y (its forward): old 1.1 m / 1.5 m ahead = now 0.1 / 0.5
+    now = (1.0, 3.0, math.pi / 2)
+    got = memory.recall([0.1, 0.5, -0.5], [0.0, 0.0, 0.0], now, int(2e9))
+    assert got[0] == pytest.approx(0.9) and got[1] == pytest.approx(0.3)  # only the old grid knew 1.1 m
+    assert math.isnan(got[2])  # behind the robot then as now: never seen
+    # past the horizon nothing is recalled; a jump back in time (bag loop) forgets everything
+    assert np.isnan(memory.recall([0.5], [0.0], now, int(5e9))).all()
+    memory.add(0, (0.0, 0.0, 0.0), old, G)
+    assert len(memory) == 1

@@ -11,6 +11,8 @@ for the commanded velocity, computed from the predictor's free-confidence grid (
    unknown, except those under the robot itself (``s < robot_width / 2`` behind the grid's edge).
    Unknown cells under the robot's own footprint (a disc of diameter ``robot_width`` at the
    origin) are not doubtful either: the robot stands there, and a forward sensor cannot see them.
+   Other unknown cells may be recalled from the grids of the last moments (``GridMemory``): the
+   blind zone just ahead of a forward camera was in view while the robot approached it.
 2. Confidence. Per cell ``q = clip(c / full_speed_confidence, 0, 1)``, with unknown cells taking
    ``unknown_confidence``. Beyond ``slowdown_distance`` a cell's shortfall fades out linearly,
    reaching nothing at ``lookahead``: ``q' = q + (1 - q) * fade(s)``, so a doubtful cell slows the
@@ -29,12 +31,14 @@ Pure numpy; the node only turns messages into these calls.
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .grid import COUNT_MIN, OCCUPIED_MIN_P, GridGeometry, encode_counts
+from .transforms import se2_apply, se2_inverse_apply
 
 # Reasons, as they appear on /diagnostics. The node adds the ones about its inputs.
 OK = "ok"
@@ -243,18 +247,76 @@ def fade(s, params: SpeedLawParams) -> np.ndarray:
     return np.clip((s - params.slowdown_distance) / span, 0.0, 1.0)
 
 
-def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLawParams = SpeedLawParams()
-             ) -> SpeedDecision:
-    """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2)."""
+class GridMemory:
+    """Recent free-confidence grids, each with the odometry pose of the robot when it was made.
+
+    A forward sensor cannot see the floor just ahead of the robot (a 0.5 m high depth camera with a
+    90 degree field of view sees the floor from 0.5 m on), so every single grid is unknown there
+    and the law alone would hold the robot at ``min_scale`` for ever. But the robot saw that floor
+    a moment ago, while approaching it. ``recall`` looks a point up in the grids of the last
+    ``horizon_s`` seconds, newest first, moved into the current pose by odometry. Something that
+    has since stepped into the blind zone is in view above it (a leg, a box), so it shows as
+    occupied in the current grid, which always wins; only cells the current grid does not know
+    are recalled.
+    """
+
+    def __init__(self, horizon_s: float = 3.0, max_grids: int = 60):
+        self.horizon_ns = int(horizon_s * 1e9)
+        self._grids: collections.deque = collections.deque(maxlen=max_grids)
+
+    def __len__(self) -> int:
+        return len(self._grids)
+
+    def add(self, stamp_ns: int, pose, wire: np.ndarray, geometry: GridGeometry) -> None:
+        if self._grids and stamp_ns < self._grids[-1][0]:  # time went back (bag loop, sim reset)
+            self._grids.clear()
+        self._grids.append((int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry))
+
+    def recall(self, x, y, pose, stamp_ns: int) -> np.ndarray:
+        """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
+        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        out = np.full(x.shape, np.nan)
+        if not len(self._grids) or x.size == 0:
+            return out
+        world = se2_apply(pose, np.stack([x, y], axis=-1))
+        for t, then, wire, geometry in reversed(self._grids):
+            if t > stamp_ns or stamp_ns - t > self.horizon_ns:
+                continue
+            todo = np.isnan(out)
+            if not todo.any():
+                break
+            local = se2_inverse_apply(then, world[todo])
+            i, j, inside = geometry.world_to_cell(local[:, 0], local[:, 1])
+            values = np.full(i.shape, -1, dtype=np.int16)
+            values[inside] = wire[i[inside], j[inside]]
+            known = values >= 0
+            idx = np.flatnonzero(todo)[known]
+            out[idx] = np.minimum(values[known], 100) / 100.0
+        return out
+
+
+def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLawParams = SpeedLawParams(),
+             recall=None) -> SpeedDecision:
+    """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2).
+
+    ``recall(x, y)``, if given, supplies P(free) (NaN = unknown) for corridor cells the grid does
+    not know, e.g. ``GridMemory.recall`` bound to the robot's pose.
+    """
     corridor = corridor_cells(path_xy, geometry, params)
     if corridor.i.size == 0:
         return SpeedDecision(params.min_scale, NO_PATH, float("nan"), float("inf"), 0, 0.0)
     c = corridor_confidence(wire, corridor)
+    x, y = geometry.cell_center(corridor.i, corridor.j)
+    if recall is not None and np.isnan(c).any():
+        unknown = np.isnan(c)
+        c[unknown] = recall(x[unknown], y[unknown])
     known = ~np.isnan(c)
     # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them
     # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt
-    x, y = geometry.cell_center(corridor.i, corridor.j)
-    footprint = np.hypot(x, y) <= params.robot_width / 2.0
+    # (a cell counts when it touches the disc: the corridor's own edge cells at s = 0 do)
+    footprint = np.hypot(x, y) <= params.robot_width / 2.0 + geometry.resolution / math.sqrt(2.0)
     q = np.where(known, c, np.where(footprint, params.full_speed_confidence, params.unknown_confidence))
     q = q / params.full_speed_confidence
     q = np.clip(q, 0.0, 1.0)

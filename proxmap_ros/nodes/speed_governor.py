@@ -104,6 +104,7 @@ class SpeedGovernor(Node):
 
         self.limiter = law.ScaleLimiter(self.rates)
         self.odometry = OdometryHistory()
+        self.memory = law.GridMemory(horizon_s=self.values["memory_time"])
         self.grid: tuple[np.ndarray, GridGeometry] | None = None
         self.grid_stamp_ns = 0
         self.plan_xy: np.ndarray | None = None
@@ -225,6 +226,11 @@ class SpeedGovernor(Node):
             "odom_timeout": declare(self, "odom_timeout", 0.5,
                                     "odometry older than this is stale when it relates the plan [s]",
                                     min_value=0.01, max_value=3600.0),
+            "memory_time": declare(self, "memory_time", 3.0,
+                                   "unknown corridor cells take the newest known value from the grids of the "
+                                   "last memory_time seconds, moved by odometry (the floor just ahead of a "
+                                   "forward camera is seen only while the robot approaches it) [s]; 0 = off",
+                                   min_value=0.0, max_value=60.0),
             "cmd_vel_timeout": declare(self, "cmd_vel_timeout", 0.5,
                                        "without cmd_vel_in for this long, one zero command is sent [s]",
                                        min_value=0.01, max_value=3600.0),
@@ -250,6 +256,8 @@ class SpeedGovernor(Node):
         self.law, self.rates = new_law, new_rates
         if hasattr(self, "limiter"):
             self.limiter.limits = new_rates
+        if hasattr(self, "memory"):
+            self.memory.horizon_ns = int(values["memory_time"] * 1e9)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = dict(self.values)
@@ -287,6 +295,8 @@ class SpeedGovernor(Node):
             self.diag.reject(err)
             return
         self.grid_stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
+        if self.values["memory_time"] > 0.0 and len(self.odometry):
+            self.memory.add(self.grid_stamp_ns, self.odometry.pose_at(self.grid_stamp_ns), *self.grid)
         self._touch("free_confidence")
 
     def on_plan(self, msg: Path) -> None:
@@ -355,7 +365,11 @@ class SpeedGovernor(Node):
         if path is None:
             return v["fallback_scale"], why, True
         wire, geometry = self.grid
-        self.decision = law.evaluate(wire, geometry, path, self.law)
+        recall = None
+        if len(self.memory) > 1 and self._age("odom") <= v["odom_timeout"]:
+            pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
+            recall = lambda x, y: self.memory.recall(x, y, pose, stamp)  # noqa: E731
+        self.decision = law.evaluate(wire, geometry, path, self.law, recall=recall)
         d = self.decision
         return d.target, d.reason, d.reason == law.OBSTACLE and d.target == 0.0
 
