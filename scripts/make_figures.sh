@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerate the pictures in README.md and docs/ from the bundled bags and models.
-# (docs/preview_pairs.png needs a generated dataset: see README, "Simulator and datasets".)
+# (docs/preview_pairs.png needs the floor-fill training set: bash models/reproduce.sh data)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup_env.sh
@@ -12,8 +12,9 @@ cp out/figures_depth/sheet.png docs/demo_sheet_depth.png
 .venv/bin/proxmap demo --input scan --out out/figures_scan --rate 0
 cp out/figures_scan/sheet.png docs/demo_sheet_scan.png
 .venv/bin/python scripts/plot_speed_law.py
+.venv/bin/python scripts/plot_speed_trace.py out/figures_depth out/figures_scan --out docs/speed_trace.png
 .venv/bin/proxmap dataset world --domain living --room 21 --out docs/preview_world.png
-if [ -f data/living_depth_train/manifest.json ]; then
-  .venv/bin/proxmap dataset preview data/living_depth_train --out docs/preview_pairs.png
+if [ -f data/fill/living_depth_train/manifest.json ]; then
+  .venv/bin/proxmap dataset preview data/fill/living_depth_train --out docs/preview_pairs.png
 fi
 echo "$machine" > docs/figures_machine.txt

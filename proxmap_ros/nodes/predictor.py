@@ -419,9 +419,10 @@ class PredictorNode(Node):
         except InputRejected as err:
             self.diag.reject(err)
             return
-        self.pub_predicted.publish(grid_msg(predicted, geometry, msg.header))
+        # the governor's input first; the predicted grid is the answer a lock-step replay waits for
         if self.pub_confidence is not None:
             self.pub_confidence.publish(grid_msg(confidence, geometry, msg.header))
+        self.pub_predicted.publish(grid_msg(predicted, geometry, msg.header))
         self.diag.output_rate.tick()
         self.diag.latency.add(time.monotonic() - received)
         if self.skip_rate.rate() > 0:
