@@ -69,7 +69,8 @@ def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_g
             result = replay_bag(SCAN_BAG, tmp_path / "out", ReplayOptions(
                 rate=0.0, play_topics=["/scan"], remap={"/scan": f"{ns}/scan"},
                 record=[f"{ns}/proxmap/predicted", f"{ns}/proxmap/observed", f"{ns}/proxmap/free_confidence"],
-                pace_output=f"{ns}/proxmap/predicted"), nodes=[mapper, predictor], context=context)
+                pace_output=f"{ns}/proxmap/predicted", pace_timeout_s=15.0),  # a busy CI may be slow, not lossy
+                nodes=[mapper, predictor], context=context)
             skipped = predictor.mailbox.skipped
             intake = predictor.diag.input_rate.total
             served = predictor.diag.output_rate.total

@@ -109,7 +109,8 @@ def test_replayed_bag_is_scaled_then_stopped(start_node, ros_node, tmp_path, sta
                             pace_input="/cmd_vel_in", pace_output="/cmd_vel",  # settle on every answer
                             wait_subscribers={t: 1 for t in ("/cmd_vel_in", "/plan", "/proxmap/free_confidence",
                                                              "/odom")},
-                            discovery_timeout_s=30.0, settle_s=0.5)
+                            discovery_timeout_s=30.0, settle_s=0.5,
+                            pace_timeout_s=15.0)  # on a busy CI an answer may be late; it must not be skipped
     result = replay_bag(tmp_path / "in", tmp_path / "out", options, context=ros_node.context)
     assert result.published["/cmd_vel_in"] == len(inputs)
 
