@@ -124,8 +124,8 @@ def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_
     filled, points_only = load_dataset(out), load_dataset(tmp_path / "plain")
     assert plain["params"]["depth_floor_fill"] is False
     in_room = np.flatnonzero(filled["room_id"] == 20)
-    both = [(int(in_room[np.flatnonzero(filled["pose_index"][in_room] == p)[0]]), k)
-            for k, p in enumerate(points_only["pose_index"]) if p in set(filled["pose_index"][in_room])]
+    row_of_pose = {int(filled["pose_index"][i]): int(i) for i in in_room}
+    both = [(row_of_pose[int(p)], k) for k, p in enumerate(points_only["pose_index"]) if int(p) in row_of_pose]
     assert len(both) >= 3
     for a, b in ((filled["inputs"][i], points_only["inputs"][k]) for i, k in both):
         np.testing.assert_array_equal(a > 0, b > 0)

@@ -196,6 +196,22 @@ def room_depth(height, width, fx, fy, cx, cy, cam_z=0.5) -> np.ndarray:
     return np.minimum(np.minimum(floor, ceiling), WALL_X).astype(np.float32)
 
 
+def _seen_floor(fx, cx, cy, far_margin=None, wall_x=WALL_X):
+    """Cells whose floor a level camera at 0.5 m sees in room_depth, away from the view's edges and
+    ``far_margin`` short of the wall.
+
+    By default the margin is the last row spacing before the wall (d^2 / (h f)), at least 0.1 m:
+    the fill stops where the pixels' interpolated surface does, and the block over the wall's foot
+    interpolates short.
+    """
+    x, y = PROXIMAL_GRID.cell_centers()
+    near_floor = 0.5 / (cy / fx)  # where the lowest pixel row meets the floor
+    if far_margin is None:
+        far_margin = max(0.1, wall_x ** 2 / (0.5 * fx))
+    return ((x > near_floor + 0.1) & (x < wall_x - far_margin)
+            & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05))
+
+
 @pytest.mark.parametrize("height, width, fx, min_dense", [(240, 320, 300.0, 1000), (480, 640, 525.0, 1000),
                                                       (97, 131, 80.0, 0)])
 @pytest.mark.parametrize("floor_fill", [False, True])
@@ -209,11 +225,8 @@ def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_
     assert c[128, wall_col] > 0
     free = np.argwhere(c < 0)
     assert free[:, 1].max() < wall_col  # floor only in front of the wall
-    x, y = PROXIMAL_GRID.cell_centers()
-    half_fov = math.atan(cx / fx)
-    near_floor = 0.5 / (cy / fx)  # where the lowest pixel row meets the floor
-    seen_floor = ((x > near_floor + 0.1) & (x < WALL_X - 0.1)
-                  & (np.abs(np.arctan2(y, x)) < half_fov - 0.05))
+    x, _ = PROXIMAL_GRID.cell_centers()
+    seen_floor = _seen_floor(fx, cx, cy, far_margin=0.1)
     assert (c[seen_floor] <= 0).all()
     # floor pixels thin out with distance (rows land d^2 / (h f) apart); where they are denser
     # than the cells, every floor cell in view is free
@@ -279,19 +292,6 @@ def test_bad_model_settings_are_refused():
 
 
 # --- floor fill ------------------------------------------------------------------------------
-
-def _seen_floor(fx, cx, cy, wall_x=WALL_X):
-    """Cells whose floor a level camera at 0.5 m sees in room_depth, away from the view's edges.
-
-    The last row spacing before the wall (d^2 / (h f)) is left out too: the fill stops where the
-    pixels' interpolated surface does, and the block over the wall's foot interpolates short.
-    """
-    x, y = PROXIMAL_GRID.cell_centers()
-    near_floor = 0.5 / (cy / fx)
-    last_gap = max(0.1, wall_x ** 2 / (0.5 * fx))
-    return ((x > near_floor + 0.1) & (x < wall_x - last_gap)
-            & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05))
-
 
 @pytest.mark.parametrize("height, width, fx", [(160, 160, 80.0), (240, 320, 300.0), (97, 131, 80.0)])
 def test_floor_fill_frees_the_whole_seen_floor_and_changes_nothing_else(height, width, fx):

@@ -34,7 +34,7 @@ def main(args: argparse.Namespace) -> int:
     from ..learning.metrics import markdown_table
 
     if args.stride < 1 or args.batch < 1 or (args.limit is not None and args.limit < 1) or args.examples < 0:
-        raise CliError("--batch and --limit must be at least 1, --examples at least 0")
+        raise CliError("--stride, --batch and --limit must be at least 1, --examples at least 0")
     if not args.models and args.no_baselines:
         raise CliError("nothing to evaluate: no --models and --no-baselines")
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["evaluate"] else None

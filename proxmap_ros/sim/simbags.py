@@ -249,9 +249,11 @@ def world_from_description(description: dict) -> World:
     cyls = np.array([[c[k] for k in ("cx", "cy", "r", "z0", "z1")] for c in w["cylinders"]],
                     dtype=np.float64).reshape(-1, 5)
     seed = int(description.get("settings", {}).get("seed", 0))
-    return World(domain=w["domain"], room_id=int(w["room_id"]), seed=seed, boxes=boxes, box_kinds=[b["kind"] for b in w["boxes"]], cylinders=cyls,
-                 cylinder_kinds=[c["kind"] for c in w["cylinders"]],
-                 floor_rects=np.asarray(w["floor_rects"], dtype=np.float64).reshape(-1, 4), ceiling=float(w["ceiling"]))
+    return World(domain=w["domain"], room_id=int(w["room_id"]), seed=seed,
+                 boxes=boxes, box_kinds=[b["kind"] for b in w["boxes"]],
+                 cylinders=cyls, cylinder_kinds=[c["kind"] for c in w["cylinders"]],
+                 floor_rects=np.asarray(w["floor_rects"], dtype=np.float64).reshape(-1, 4),
+                 ceiling=float(w["ceiling"]))
 
 
 # --- the recording ------------------------------------------------------------------------------
