@@ -278,7 +278,9 @@ def test_bad_parameter_combination_stops_start_up(start_node):
     assert "stop_dist (1.5) < slowdown_dist (1.0) <= lookahead_dist (2.0)" in out
 
 
-@pytest.mark.parametrize("memory_time", [3.0, 0.0])
+# 20 s, not the default 3 s: the rig stops "driving" after the move, and once the old grids age out
+# the governor rightly falls back to min_scale, which would race the 1 Hz diagnostics check below
+@pytest.mark.parametrize("memory_time", [20.0, 0.0])
 def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ros_node, memory_time):
     """The floor just ahead of a forward camera is unknown in every grid once the robot is close;
     with memory the governor recalls it from the grids it saw on the way, moved by odometry."""
@@ -292,7 +294,7 @@ def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ro
     rig.odom_pose = (0.7, 0.0, 0.0)  # 0.7 m on: the cells now 0-0.6 m ahead were seen 0.7-1.3 m ahead
     if memory_time > 0:
         assert rig.run_until(settled_at(rig, CMD[0], CMD[1])), rig.out[-3:]
-        assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.OK)
+        assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.OK), rig.diagnostics[-2:]
     else:
         assert rig.run_until(lambda: len(rig.out) > 40)
         assert abs(rig.last()[0] - CMD[0] * 0.2) < 1e-4

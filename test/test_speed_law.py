@@ -222,3 +222,15 @@ def test_grid_memory_recalls_points_through_odometry_newest_first_within_its_hor
     assert np.isnan(memory.recall([0.5], [0.0], now, int(5e9))).all()
     memory.add(0, (0.0, 0.0, 0.0), old, G)
     assert len(memory) == 1
+
+
+def test_grid_memory_spans_its_horizon_at_any_grid_rate():
+    """At 100 grids/s a fixed count of grids would span well under a second; the memory keeps one
+    grid per spacing and drops only what is older than its horizon."""
+    memory = law.GridMemory(horizon_s=3.0, spacing_s=0.1)
+    seen = np.full(G.shape, 90, dtype=np.int8)
+    for k in range(500):  # 5 s of grids at 100 Hz
+        memory.add(k * 10_000_000, (0.0, 0.0, 0.0), seen if k < 250 else grid(-1), G)
+    assert 30 <= len(memory) <= 31
+    # 2.4 s after the last known grid (at 2.49 s) it is still recalled; the unknown newer ones add nothing
+    assert memory.recall([1.0], [0.0], (0.0, 0.0, 0.0), 4_990_000_000)[0] == pytest.approx(0.9)

@@ -260,9 +260,14 @@ class GridMemory:
     are recalled.
     """
 
-    def __init__(self, horizon_s: float = 3.0, max_grids: int = 60):
+    def __init__(self, horizon_s: float = 3.0, spacing_s: float = 0.1):
         self.horizon_ns = int(horizon_s * 1e9)
-        self._grids: collections.deque = collections.deque(maxlen=max_grids)
+        # Kept grids are at least spacing_s apart, and only those within the horizon are kept, so
+        # the memory spans its whole horizon at any grid rate (a fixed count of grids would span
+        # less than a second at the rates a lock-step replay or a fast camera reaches) and holds
+        # at most horizon / spacing + 1 grids.
+        self.spacing_ns = int(spacing_s * 1e9)
+        self._grids: collections.deque = collections.deque()
 
     def __len__(self) -> int:
         return len(self._grids)
@@ -270,7 +275,11 @@ class GridMemory:
     def add(self, stamp_ns: int, pose, wire: np.ndarray, geometry: GridGeometry) -> None:
         if self._grids and stamp_ns < self._grids[-1][0]:  # time went back (bag loop, sim reset)
             self._grids.clear()
+        if self._grids and stamp_ns - self._grids[-1][0] < self.spacing_ns:
+            return
         self._grids.append((int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry))
+        while stamp_ns - self._grids[0][0] > self.horizon_ns:
+            self._grids.popleft()
 
     def recall(self, x, y, pose, stamp_ns: int) -> np.ndarray:
         """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
@@ -309,8 +318,8 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
         return SpeedDecision(params.min_scale, NO_PATH, float("nan"), float("inf"), 0, 0.0)
     c = corridor_confidence(wire, corridor)
     x, y = geometry.cell_center(corridor.i, corridor.j)
-    if recall is not None and np.isnan(c).any():
-        unknown = np.isnan(c)
+    unknown = np.isnan(c)
+    if recall is not None and unknown.any():
         c[unknown] = recall(x[unknown], y[unknown])
     known = ~np.isnan(c)
     # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them

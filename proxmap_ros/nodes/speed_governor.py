@@ -366,7 +366,7 @@ class SpeedGovernor(Node):
             return v["fallback_scale"], why, True
         wire, geometry = self.grid
         recall = None
-        if len(self.memory) > 1 and self._age("odom") <= v["odom_timeout"]:
+        if len(self.memory) and self._age("odom") <= v["odom_timeout"]:
             pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
             recall = lambda x, y: self.memory.recall(x, y, pose, stamp)  # noqa: E731
         self.decision = law.evaluate(wire, geometry, path, self.law, recall=recall)
