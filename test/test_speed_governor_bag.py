@@ -27,6 +27,7 @@ from proxmap_ros.nodes.common import grid_msg
 PARAMS = {"max_scale_increase_rate": 1000.0, "max_scale_decrease_rate": 1000.0, "grid_timeout": 0.6,
           "odom_timeout": 0.6, "cmd_vel_timeout": 0.4}
 CMD = (0.5, 0.2)
+TURN_STEP = 0.002  # each command turns a little faster, so an output names its input by angular / linear
 GRID_UNTIL = 1.5  # s of bag time with grids
 CMD_FROM, END = 0.3, 3.0
 SPEED = 0.5  # m/s of the robot up the lane (odom +y)
@@ -50,6 +51,17 @@ def plan_xy() -> np.ndarray:
     return se2_apply(robot_pose(0.0), ahead)
 
 
+def command_turn(k: int) -> float:
+    return CMD[1] + TURN_STEP * k
+
+
+def input_index(linear: float, angular: float) -> int:
+    """Which input an output scaled from: scaling keeps angular / linear (scale_angular is on)."""
+    k = (angular / linear * CMD[0] - CMD[1]) / TURN_STEP
+    assert abs(k - round(k)) < 1e-3, f"output ({linear}, {angular}) is no scaled input"
+    return round(k)
+
+
 def stamp(header: Header, t_ns: int) -> None:
     header.stamp.sec, header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
 
@@ -58,6 +70,7 @@ def make_bag(path, stamped: bool) -> int:
     base = time.time_ns()
     cmd_type = "geometry_msgs/msg/TwistStamped" if stamped else "geometry_msgs/msg/Twist"
     wire = lane_wire()
+    n_cmd = 0
     with BagWriter(path) as bag:
         for k in range(int(END * 100)):  # a 100 Hz tick; each stream at its own rate
             t = k / 100.0
@@ -92,7 +105,8 @@ def make_bag(path, stamped: bool) -> int:
                     msg.header.frame_id = "base_link"
                     stamp(msg.header, t_ns)
                     tw = msg.twist
-                tw.linear.x, tw.angular.z = CMD
+                tw.linear.x, tw.angular.z = CMD[0], command_turn(n_cmd)
+                n_cmd += 1
                 bag.write("/cmd_vel_in", cmd_type, t_ns, serialize(msg))
     return base
 
@@ -117,8 +131,13 @@ def test_replayed_bag_is_scaled_then_stopped(start_node, ros_node, tmp_path, sta
     cmd_type = "geometry_msgs/msg/TwistStamped" if stamped else "geometry_msgs/msg/Twist"
     with BagReader(tmp_path / "out") as reader:
         outputs = [deserialize(m.data, cmd_type) for m in reader.messages(["/cmd_vel"])]
-    assert len(outputs) >= len(inputs)  # one per input (plus, perhaps, the final zero)
-    outputs = outputs[:len(inputs)]
+    # Keep-last QoS (nav2's depth 1 for cmd_vel) may drop a command on a busy machine and the input
+    # watchdog may add a zero, so outputs are matched to inputs by their turn rate, not by position.
+    moving = [(input_index(twist(m, stamped).linear.x, twist(m, stamped).angular.z), twist(m, stamped))
+              for m in outputs if twist(m, stamped).linear.x != 0.0]
+    assert len(moving) >= 10
+    indices = [k for k, _ in moving]
+    assert indices == sorted(set(indices)), "each input answered at most once, in order"
 
     # what the law says for the lane, the plan related by odometry at the grid's stamp
     t_grid = 1.0  # any grid time: the robot moves along the plan, so the corridor is the same
@@ -126,15 +145,22 @@ def test_replayed_bag_is_scaled_then_stopped(start_node, ros_node, tmp_path, sta
                             law.SpeedLawParams()).target
     assert expected == pytest.approx(0.6 / law.SpeedLawParams().full_speed_confidence)
 
-    def twist(m):
-        return m.twist if stamped else m
-
-    fresh = [twist(m) for t, m in zip(inputs, outputs) if CMD_FROM + 0.2 <= t <= GRID_UNTIL - 0.1]
-    stale = [twist(m) for t, m in zip(inputs, outputs) if t >= GRID_UNTIL + PARAMS["grid_timeout"] + 0.4]
-    assert len(fresh) >= 15 and len(stale) >= 5
-    assert all(m.linear.x == pytest.approx(CMD[0] * expected, abs=1e-6) for m in fresh)
-    assert all(m.angular.z == pytest.approx(CMD[1] * expected, abs=1e-6) for m in fresh)
-    assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in stale)
+    fresh = [(k, m) for k, m in moving if CMD_FROM + 0.2 <= inputs[k] <= GRID_UNTIL - 0.1]
+    assert len(fresh) >= 10
+    assert all(m.linear.x == pytest.approx(CMD[0] * expected, abs=1e-6) for _, m in fresh)
+    assert all(m.angular.z == pytest.approx(command_turn(k) * expected, abs=1e-6) for k, m in fresh)
+    # once the grid is stale, nothing moves: no input from then on is passed on, and the stream
+    # ends in zeros (one per stale input, less what the QoS dropped)
+    stale_from = GRID_UNTIL + PARAMS["grid_timeout"] + 0.4
+    assert all(inputs[k] < stale_from for k in indices)
+    last_moving = max(i for i, m in enumerate(outputs) if twist(m, stamped).linear.x != 0.0)
+    tail = outputs[last_moving + 1:]
+    assert len(tail) >= 5
+    assert all(twist(m, stamped).linear.x == 0.0 and twist(m, stamped).angular.z == 0.0 for m in tail)
     if stamped:  # headers pass through: each output carries its input's stamp
         stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in outputs]
         assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+
+
+def twist(m, stamped: bool):
+    return m.twist if stamped else m
