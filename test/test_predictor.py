@@ -1,7 +1,7 @@
 """The predictor node in this process with a real (tiny, trained-here) model and real messages.
 
-The node runs in its own rclpy context on a MultiThreadedExecutor in a background thread, exactly
-as ``main()`` and the composition run it; the test talks to it over DDS from the ``ros_node``
+The node runs in its own rclpy context on a single-threaded executor in a background thread, as
+``main()`` (rclpy.spin) runs it; the test talks to it over DDS from the ``ros_node``
 fixture. Grids here are published directly (the mapper + bag replay path is test_predictor_replay).
 """
 
@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
@@ -22,7 +23,7 @@ from std_msgs.msg import Header
 from proxmap_ros.core.grid import (PROXIMAL_GRID, WIRE_UNKNOWN, GridGeometry, decode_prob, encode_counts,
                                    prob_to_class)
 from proxmap_ros.nodes.common import StartupError, grid_from_msg, grid_msg
-from proxmap_ros.nodes.predictor import PredictorNode, make_executor
+from proxmap_ros.nodes.predictor import PredictorNode
 from conftest import spin_until, wait_for_subscribers
 
 from test_predictor_models import corridor_counts, cpu_seconds, isolated_names, slow_model, tiny_trained_model
@@ -40,14 +41,14 @@ def names():
 
 @contextlib.contextmanager
 def running_predictor(names, **parameters):
-    """A PredictorNode spinning on its own MultiThreadedExecutor; torn down afterwards."""
+    """A PredictorNode spinning on its own single-threaded executor, as rclpy.spin runs it; torn down afterwards."""
     context = rclpy.Context()
     rclpy.init(context=context)
     node = executor = thread = None
     namespace, name = names
     try:
         node = PredictorNode(name, namespace=namespace, context=context, **parameters)
-        executor = make_executor(context=context)
+        executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         thread = threading.Thread(target=executor.spin, daemon=True)
         thread.start()
@@ -149,6 +150,7 @@ def test_a_slow_model_skips_intermediate_grids_and_always_serves_the_newest(ros_
         skipped = node.mailbox.skipped
         assert node.count_publishers("proxmap/free_confidence") == 0
 
+    assert not node.inference_thread.is_alive(), "destroy_node stops the inference thread"
     assert skipped > 0
     assert len(predicted.msgs) + skipped == sent, "every grid is either predicted or counted as skipped"
     stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in predicted.msgs]

@@ -1,5 +1,5 @@
 """The bundled scan bag replayed at its own 10 Hz through occupancy_mapper + predictor, composed in
-one MultiThreadedExecutor as the demo runs them, with a real (tiny, trained-here) model."""
+a thread per node as the demo runs them, with a real (tiny, trained-here) model."""
 
 from __future__ import annotations
 

@@ -376,17 +376,14 @@ def replay_bag(bag: str | Path, out: str | Path | None, options: ReplayOptions |
 
     ``rclpy`` must be initialised for ``context`` (the default context when None).
     """
-    from rclpy.executors import MultiThreadedExecutor
     from rclpy.node import Node
+
+    from ..nodes.common import PerNodeExecutors
 
     node = Node("proxmap_replay", context=context)
     try:
         replayer = BagReplayer(node, bag, out, options)
-        executor = MultiThreadedExecutor(num_threads=max(2, len(nodes) + 1), context=context)
-        executor.add_node(node)
-        for n in nodes:
-            executor.add_node(n)
-        with spinning(executor):
+        with spinning(PerNodeExecutors([node, *nodes], context=context)):
             return replayer.run(progress)
     finally:
         node.destroy_node()

@@ -100,12 +100,12 @@ def main(args: argparse.Namespace) -> int:
     options = options_from_args(args)
     rclpy.init()
     try:
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         node = Node("proxmap_replay")
         try:
             replayer = BagReplayer(node, args.bag, args.out, options)
-            executor = MultiThreadedExecutor(num_threads=2)
+            executor = SingleThreadedExecutor()
             executor.add_node(node)
             with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
                 result = replayer.run(bar.update)

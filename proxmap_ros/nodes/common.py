@@ -9,15 +9,16 @@ from __future__ import annotations
 import collections
 import os
 import sys
+import threading
 import time
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -229,6 +230,73 @@ def geometry_parameters(node: Node) -> GridGeometry:
     origin_y = declare(node, "grid.origin_y", d.origin_y, "base_link y of the grid's right edge [m]",
                        min_value=-100.0, max_value=100.0, read_only=True)
     return GridGeometry(size=size, resolution=extent / size, origin_x=origin_x, origin_y=origin_y)
+
+
+# --- executors -------------------------------------------------------------------------------
+
+class PerNodeExecutors:
+    """Spins each node on its own SingleThreadedExecutor, each in its own thread.
+
+    This is how several nodes share a process (composition, the demo, an in-process replay). Why
+    not rclpy's MultiThreadedExecutor: in rclpy 7.1 (Jazzy) it leaves ready callbacks waiting.
+    ``benchmarks/bench_executors.py`` on the 2-core development machine: a node that only echoes
+    answered with p50 109 ms, max 1.1 s on one MultiThreadedExecutor shared with the sender, and
+    p50 33 ms, p95 561 ms, max 2.0 s on its own in another process. One single-threaded executor
+    per node answered with p50 0.9 ms, max 2.1 ms. The nodes still run side by
+    side (the model's forward pass releases the GIL, so it does not stall the mapper), and each
+    node's callbacks stay serial, as they were written.
+
+    ``spin()`` blocks until ``shutdown()`` or the context ends; a callback that raises ends all
+    of them, and ``spin()`` re-raises its exception, as ``rclpy.spin`` would.
+    """
+
+    def __init__(self, nodes: Sequence[Node] = (), context=None):
+        self._context = context
+        self._executors: list[SingleThreadedExecutor] = []
+        self._threads: list[threading.Thread] = []
+        self._error: BaseException | None = None
+        self._done = threading.Event()
+        for node in nodes:
+            self.add_node(node)
+
+    def add_node(self, node: Node) -> None:
+        executor = SingleThreadedExecutor(context=self._context)
+        executor.add_node(node)
+        self._executors.append(executor)
+
+    def _spin_one(self, executor: SingleThreadedExecutor) -> None:
+        try:
+            executor.spin()
+        except (ExternalShutdownException, ShutdownException):
+            pass
+        except BaseException as err:  # noqa: BLE001 - handed to spin() in the caller's thread
+            if self._error is None:
+                self._error = err
+        finally:
+            self._done.set()  # one ended: spin() decides whether the rest should
+
+    def spin(self) -> None:
+        self._threads = [threading.Thread(target=self._spin_one, args=(e,), daemon=True,
+                                          name=f"spin-{e.get_nodes()[0].get_name()}") for e in self._executors]
+        for thread in self._threads:
+            thread.start()
+        try:
+            while any(t.is_alive() for t in self._threads):
+                self._done.wait(timeout=0.5)  # a timeout keeps the main thread open to SIGINT
+                self._done.clear()
+                if self._error is not None:
+                    break
+        finally:
+            self.shutdown()
+        if self._error is not None:
+            raise self._error
+
+    def shutdown(self, timeout_sec: float | None = 5.0) -> None:
+        for executor in self._executors:
+            executor.shutdown(timeout_sec=timeout_sec)
+        for thread in self._threads:
+            if thread is not threading.current_thread():
+                thread.join(timeout=timeout_sec)
 
 
 # --- main ------------------------------------------------------------------------------------

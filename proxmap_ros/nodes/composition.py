@@ -1,6 +1,8 @@
-"""The whole chain in one process: occupancy_mapper -> predictor -> speed_governor, one executor.
+"""The whole chain in one process: occupancy_mapper -> predictor -> speed_governor.
 
-rclpy's form of composition: several nodes added to one ``MultiThreadedExecutor``. It is how the
+rclpy's form of composition: several nodes in one process, each spun by its own single-threaded
+executor on its own thread (``common.PerNodeExecutors``, which says why not one
+``MultiThreadedExecutor``). It is how the
 pip install runs the chain without a launch system, and how ``proxmap demo`` replays a bag
 through it. ``CHAIN`` lists the stages in order; a stage whose module is not part of this build is
 left out, so the list can name nodes before they exist. Adding a node is one ``Stage`` line.
@@ -20,7 +22,7 @@ from typing import Any, Sequence
 
 from rclpy.node import Node
 
-from .common import StartupError
+from .common import PerNodeExecutors, StartupError
 
 __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
 
@@ -122,13 +124,9 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
     return built, skipped
 
 
-def make_executor(nodes: Sequence[Node], context=None):
-    """One MultiThreadedExecutor for all nodes: slow inference in one node must not stall the others."""
-    from rclpy.executors import MultiThreadedExecutor
-    executor = MultiThreadedExecutor(num_threads=max(2, len(nodes) + 1), context=context)
-    for node in nodes:
-        executor.add_node(node)
-    return executor
+def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
+    """A thread per node: slow inference in one node must not stall the others."""
+    return PerNodeExecutors(nodes, context=context)
 
 
 def main(argv=None) -> int:

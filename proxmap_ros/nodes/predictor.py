@@ -2,9 +2,11 @@
 
 The paper predicted offline "due to the prediction latency". This node runs the model on every
 grid it can and never falls behind: the subscription only drops the newest grid into a one-slot
-mailbox and wakes the inference callback, which runs in its own mutually exclusive callback
-group. A grid that arrives while the model is still busy replaces the waiting one, and the
-replaced grid is counted as skipped, so a slow CPU costs rate, never latency or memory.
+mailbox and wakes the node's inference thread. A grid that arrives while the model is still busy
+replaces the waiting one, and the replaced grid is counted as skipped, so a slow CPU costs rate,
+never latency or memory. The model runs on a thread of the node's own, not in an executor
+callback, so the node needs no MultiThreadedExecutor (whose wake-up stalls cost tens to hundreds
+of milliseconds, see ``nodes.common.PerNodeExecutors``): ``rclpy.spin`` serves it.
 
 What is published (both with the input's header, so stamps and frames pass through unchanged):
 
@@ -32,11 +34,9 @@ import importlib.util
 import threading
 import time
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -154,23 +154,38 @@ class LatestGrid:
     """A mailbox of one: the newest grid waits, a grid it replaces unprocessed counts as skipped."""
 
     def __init__(self):
-        self._lock = threading.Lock()
+        self._ready = threading.Condition()
         self._item: tuple[OccupancyGrid, float] | None = None
         self.skipped = 0
 
     def put(self, msg: OccupancyGrid, received: float) -> bool:
-        """Store ``msg``; True if it replaced a grid that was never processed."""
-        with self._lock:
+        """Store ``msg`` and wake the waiter; True if it replaced a grid that was never processed."""
+        with self._ready:
             replaced = self._item is not None
             if replaced:
                 self.skipped += 1
             self._item = (msg, received)
+            self._ready.notify()
             return replaced
 
     def take(self) -> tuple[OccupancyGrid, float] | None:
-        with self._lock:
+        with self._ready:
             item, self._item = self._item, None
             return item
+
+    def wait(self, stop: Callable[[], bool]) -> tuple[OccupancyGrid, float] | None:
+        """Block until a grid waits (and take it) or ``stop()`` holds (None); see ``wake``."""
+        with self._ready:
+            self._ready.wait_for(lambda: self._item is not None or stop())
+            if stop():
+                return None
+            item, self._item = self._item, None
+            return item
+
+    def wake(self) -> None:
+        """Make a waiter re-check its stop condition."""
+        with self._ready:
+            self._ready.notify_all()
 
 
 # --- ONNX Runtime backend (optional: onnxruntime to run, onnx to export) -----------------------
@@ -285,9 +300,9 @@ class PredictorNode(Node):
     """Subscribes ``proxmap/observed``; publishes ``proxmap/predicted`` and ``proxmap/free_confidence``.
 
     Constructible in-process for composition: ``PredictorNode(model='x.pt', device='cpu')`` or
-    ``PredictorNode(parameter_overrides={'qos.input.depth': 1})``. Spin it with a
-    ``MultiThreadedExecutor`` (at least two threads; ``make_executor()``) so grids keep arriving,
-    and older ones keep being skipped, while the model runs.
+    ``PredictorNode(parameter_overrides={'qos.input.depth': 1})``. Any executor spins it: grids
+    keep arriving, and older ones keep being skipped, while the inference thread runs the model.
+    ``destroy_node()`` stops that thread.
     """
 
     def __init__(self, node_name: str = "predictor", *, namespace: str | None = None, context=None,
@@ -350,12 +365,13 @@ class PredictorNode(Node):
         self.pub_predicted = self.create_publisher(OccupancyGrid, "proxmap/predicted", predicted_qos)
         self.pub_confidence = (self.create_publisher(OccupancyGrid, "proxmap/free_confidence", confidence_qos)
                                if self.publish_confidence else None)
-        # Intake and inference must not share a mutually exclusive group: intake has to keep
-        # running (and replacing the waiting grid) while the model is busy.
-        self._inference_group = MutuallyExclusiveCallbackGroup()
-        self._wake = self.create_guard_condition(self._on_wake, self._inference_group)
-        self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos,
-                                            callback_group=MutuallyExclusiveCallbackGroup())
+        # Intake must keep running (and replacing the waiting grid) while the model is busy, so
+        # the model runs on a thread of its own, woken through the mailbox.
+        self._stopping = False
+        self.inference_thread = threading.Thread(target=self._inference_loop, daemon=True,
+                                                  name=f"{node_name}-inference")
+        self.inference_thread.start()
+        self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos)
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
         self.get_logger().info(f"model '{self.model_path}' ({self.predictor.name}) on {self.device} with "
                                f"{self.backend}"
@@ -407,13 +423,26 @@ class PredictorNode(Node):
         self.diag.input_rate.tick()
         if self.mailbox.put(msg, time.monotonic()):
             self.skip_rate.tick()
-        self._wake.trigger()
 
-    def _on_wake(self) -> None:
-        item = self.mailbox.take()
-        if item is None:
-            return
-        msg, received = item
+    def _inference_loop(self) -> None:
+        while True:
+            item = self.mailbox.wait(lambda: self._stopping)
+            if item is None:
+                return
+            try:
+                self._predict_and_publish(*item)
+            except Exception as err:  # noqa: BLE001 - the thread must outlive one bad grid
+                if self._stopping or not self.context.ok():
+                    return  # shutting down: publishing fails, and that is no news
+                self.diag.drop("inference_error", f"prediction failed, grid dropped: {err!r}")
+
+    def destroy_node(self) -> None:
+        self._stopping = True
+        self.mailbox.wake()
+        self.inference_thread.join(timeout=10.0)
+        super().destroy_node()
+
+    def _predict_and_publish(self, msg: OccupancyGrid, received: float) -> None:
         try:
             predicted, confidence, geometry = self.process(msg)
         except InputRejected as err:
@@ -471,13 +500,8 @@ class PredictorNode(Node):
         return resampler
 
 
-def make_executor(context=None, num_threads: int = 2) -> MultiThreadedExecutor:
-    """Two threads: one keeps taking grids while the other runs the model."""
-    return MultiThreadedExecutor(num_threads=num_threads, context=context)
-
-
 def main(args=None) -> int:
-    return run_node(PredictorNode, args, executor_factory=make_executor)
+    return run_node(PredictorNode, args)
 
 
 if __name__ == "__main__":
