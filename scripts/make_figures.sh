@@ -7,9 +7,11 @@ bash scripts/setup_env.sh
 source scripts/ros_env.sh
 machine="$(nproc)-core $(uname -m) CPU ($(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'))"
 echo "figures made on: $machine"
-.venv/bin/proxmap demo --input depth --out out/figures_depth --rate 0
+# at the bag's own timing: the governor's ramp limits are per second of wall time, so a
+# lock-step replay (faster than the drive) would draw a slower ramp than a robot would see
+.venv/bin/proxmap demo --input depth --out out/figures_depth --rate 1
 cp out/figures_depth/sheet.png docs/demo_sheet_depth.png
-.venv/bin/proxmap demo --input scan --out out/figures_scan --rate 0
+.venv/bin/proxmap demo --input scan --out out/figures_scan --rate 1
 cp out/figures_scan/sheet.png docs/demo_sheet_scan.png
 .venv/bin/python scripts/plot_speed_law.py
 .venv/bin/python scripts/plot_speed_trace.py out/figures_depth out/figures_scan --out docs/speed_trace.png

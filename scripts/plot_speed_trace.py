@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    ax.set_title("speed_governor on the bundled drive (proxmap demo, lock-step)", fontsize=10)
+    ax.set_title("speed_governor on the bundled drive (proxmap demo --rate 1)", fontsize=10)
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out)
