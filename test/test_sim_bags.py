@@ -76,6 +76,15 @@ def test_odometry_follows_a_collision_free_path(sim_bags):
     assert world["world"]["room_id"] == SHORT.room and world["path"]["length_m"] > 3.0
 
 
+def test_bags_made_twice_are_the_same_bytes(sim_bags, tmp_path):
+    out, _ = sim_bags
+    make_sim_bags(tmp_path, SHORT)
+    made = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert made and made == sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    for name in made:
+        assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
+
+
 def test_existing_bags_are_refused_unless_forced(sim_bags):
     out, _ = sim_bags
     with pytest.raises(BagError, match="already exists"):

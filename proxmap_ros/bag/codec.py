@@ -1,7 +1,10 @@
 """Live ROS message types <-> the CDR bytes rosbag2 stores, through rclpy itself.
 
-rclpy's serialiser is the one the middleware uses, so bytes made here are exactly what a
-publisher would have put on the wire and what ``ros2 bag record`` would have stored.
+rclpy's serialiser is the one the middleware uses, so bytes made here hold exactly what a
+publisher would have put on the wire and what ``ros2 bag record`` would have stored, with one
+difference: ``serialize`` zeroes the CDR alignment padding. rclpy leaves those bytes as whatever
+was in memory (the padding after a frame_id differed between two runs), so without this, a bag
+made twice from the same values would differ in its bytes.
 """
 
 from __future__ import annotations
@@ -32,8 +35,34 @@ def message_class(msgtype: str) -> type:
 
 
 def serialize(msg: Any) -> bytes:
+    """CDR bytes of ``msg`` with zeroed padding (types rosbags does not know keep rclpy's bytes)."""
     from rclpy.serialization import serialize_message
-    return serialize_message(msg)
+    data = serialize_message(msg)
+    store = _typestore()
+    msgtype = _type_name(type(msg))
+    if store is None or msgtype not in store.fielddefs:
+        return data
+    # rosbags writes every padding byte as zero; the values round-trip exactly
+    return bytes(store.serialize_cdr(store.deserialize_cdr(data, msgtype), msgtype))
+
+
+def _type_name(cls: type) -> str:
+    """rclpy class -> 'pkg/msg/Name' (its module is pkg.msg._name)."""
+    package, kind = cls.__module__.split(".")[:2]
+    return f"{package}/{kind}/{cls.__name__}"
+
+
+_STORE: list = []
+
+
+def _typestore():
+    if not _STORE:
+        try:
+            from rosbags.typesys import Stores, get_typestore
+            _STORE.append(get_typestore(Stores.ROS2_JAZZY))
+        except ImportError:
+            _STORE.append(None)
+    return _STORE[0]
 
 
 def deserialize(data: bytes, msgtype: str) -> Any:
