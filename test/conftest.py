@@ -99,6 +99,16 @@ def start_node():
 
 
 @pytest.fixture
+def context():
+    """An rclpy context of the test's own, for nodes built in this process."""
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
 def ros_node():
     """A plain rclpy node in this test process for publishing and subscribing."""
     import rclpy

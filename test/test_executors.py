@@ -6,8 +6,6 @@ import os
 import threading
 import time
 
-import pytest
-import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Header
 
@@ -15,14 +13,6 @@ from proxmap_ros.bag.replay import spinning
 from proxmap_ros.nodes.common import PerNodeExecutors
 
 PING, PONG = f"/executors_test_{os.getpid()}/ping", f"/executors_test_{os.getpid()}/pong"
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def echo_and_pinger(context, fail_on: str | None = None):

@@ -7,7 +7,6 @@ import os
 
 import numpy as np
 import pytest
-import rclpy
 
 from proxmap_ros.bag.codec import deserialize
 from proxmap_ros.bag.io import BagReader, header_stamp_ns
@@ -21,14 +20,6 @@ from proxmap_ros.nodes.common import grid_from_msg
 from bag_world import (DEPTH_BAG, DEPTH_BAND, SCAN_BAG, above, description, first_door_jamb, footprint_distance,
                        in_band, laser_height, selected, sensor_frames, shrunk, world)
 from conftest import REPO, flatten, spin_until, wait_for_subscribers
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 # Best-effort sensor subscriptions (the default) may lose a 51 kB image on a loaded machine; these

@@ -6,7 +6,6 @@ import os
 import time
 
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
@@ -20,14 +19,6 @@ from bag_world import SCAN_BAG
 # names of our own: another test run on this machine may share the ROS domain
 SCAN = f"/replay_test_{os.getpid()}/scan"
 ECHO = f"/replay_test_{os.getpid()}/echo"
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 class Echo(Node):
