@@ -7,8 +7,8 @@ bash scripts/setup_env.sh
 source scripts/ros_env.sh
 machine="$(nproc)-core $(uname -m) CPU ($(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'))"
 echo "figures made on: $machine"
-# at the bag's own timing: the governor's ramp limits are per second of wall time, so a
-# lock-step replay (faster than the drive) would draw a slower ramp than a robot would see
+# at the bag's own timing, as on the robot: the trace then also shows that nothing was skipped
+# (a lock-step demo governs on the bag's /clock and draws nearly the same trace)
 .venv/bin/proxmap demo --input depth --out out/figures_depth --rate 1
 cp out/figures_depth/sheet.png docs/demo_sheet_depth.png
 .venv/bin/proxmap demo --input scan --out out/figures_scan --rate 1

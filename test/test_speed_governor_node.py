@@ -173,6 +173,36 @@ def test_stale_grid_stops_until_fresh(start_node, ros_node):
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)
 
 
+def test_under_use_sim_time_inputs_age_on_the_bag_clock(start_node, ros_node):
+    """A replayed bag's /clock, not the wall clock, decides when the grid is stale."""
+    from rosgraph_msgs.msg import Clock
+    start_node("speed_governor", params={**FAST, "use_sim_time": True})
+    rig = Rig(ros_node)
+    clock_pub = ros_node.create_publisher(Clock, "/clock", 10)
+    bag_time = {"ns": 1_700_000_000 * 10**9, "step_ns": 50_000_000}  # the bag's 20 Hz
+    feed = rig.feed
+
+    def feed_with_clock():
+        bag_time["ns"] += bag_time["step_ns"]
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(bag_time["ns"], 10**9)
+        clock_pub.publish(clock)
+        feed()
+    rig.feed = feed_with_clock
+    rig.wait_ready()
+    assert wait_for_subscribers(ros_node, clock_pub, timeout=10.0), "use_sim_time did not subscribe /clock"
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.wire, bag_time["step_ns"] = None, 0  # the predictor stops, while the bag's clock stands still
+    moving = len(rig.out)
+    assert not rig.run_until(lambda: rig.last()[0] == 0.0, timeout=2.0 * FAST["grid_timeout"] + 0.5), \
+        "stale by the wall clock although no bag time passed"
+    assert len(rig.out) > moving + 10 and rig.last() == pytest.approx(CMD)
+    bag_time["step_ns"] = 50_000_000  # now the bag's time moves on
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.STALE)
+
+
 def test_path_in_odom_frame_is_transformed_with_odometry(start_node, ros_node):
     start_node("speed_governor", params=FAST)
     rig = Rig(ros_node)

@@ -19,10 +19,10 @@ Start and end
     after the last input.
 
 Clock
-    No ``/clock`` is published by default: the nodes of this package work on header stamps, which
-    replay unchanged, and need no simulated time. With ``clock=True`` the bag's log time is
-    published on ``/clock`` before each message, so nodes started with ``use_sim_time:=true`` see
-    bag time.
+    No ``/clock`` is published by default: the mapper and predictor work on header stamps, which
+    replay unchanged. With ``clock=True`` the bag's log time is published on ``/clock`` before
+    each message, so nodes started with ``use_sim_time:=true`` see bag time; the speed governor's
+    timeouts and ramp then follow the bag, however fast it is replayed.
 """
 
 from __future__ import annotations

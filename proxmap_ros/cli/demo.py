@@ -76,6 +76,9 @@ def _parameters(args) -> dict[str, dict]:
         default = model_path(DEFAULT_MODEL[args.input])
         if default.is_file():
             params["predictor"] = {"model": str(default), "device": "cpu"}
+    # the replay publishes the bag's time on /clock: the governor's timeouts and ramp then run on
+    # bag time, so a lock-step replay (faster than the drive) governs as the robot would have
+    params["speed_governor"] = {"use_sim_time": True}
     for item in args.param:
         node, sep, rest = item.partition(":")
         name, sep2, value = rest.partition(":=")
@@ -206,7 +209,8 @@ def main(args: argparse.Namespace) -> int:
         if "speed_governor" in names:
             remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"  # the planner's command is what the governor scales
         options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=SENSOR_TOPIC[args.input],
-                                pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0)
+                                pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0,
+                                clock=True)
         from rclpy.node import Node
         replay_node = Node("proxmap_demo_replay")
         built.append((None, replay_node))

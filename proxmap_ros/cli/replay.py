@@ -14,8 +14,9 @@ timing: --rate 1 keeps the bag's timing, --rate 2 plays twice as fast, --rate 0 
 (each sensor message waits until the chain answered the previous one on the first --topics
 topic: as fast as the nodes keep up, nothing lost to full queues).
 
-clock: header stamps replay unchanged and proxmap's nodes work on them, so no /clock is needed.
-For nodes that run on bag time, pass --clock and start them with --ros-args -p use_sim_time:=true.
+clock: header stamps replay unchanged; the mapper and predictor work on them alone. The speed
+governor's timeouts and ramp follow bag time when you pass --clock and start it with
+--ros-args -p use_sim_time:=true (what proxmap demo does), else the wall clock.
 
 example:
   occupancy_mapper --ros-args -p input:=depth &

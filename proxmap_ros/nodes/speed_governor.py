@@ -109,7 +109,7 @@ class SpeedGovernor(Node):
         self.grid_stamp_ns = 0
         self.plan_xy: np.ndarray | None = None
         self.plan_frame = ""
-        self.received: dict[str, float] = {}  # input -> monotonic receive time
+        self.received: dict[str, float] = {}  # input -> receive time on self._now()'s clock
         self.last_eval: float | None = None
         self.stop_pending = False  # a non-zero command went out; owe one zero when the input stops
         self.last_out_frame = ""
@@ -272,13 +272,27 @@ class SpeedGovernor(Node):
 
     # --- inputs ----------------------------------------------------------------------------
 
+    def _now(self) -> float:
+        """Seconds on the clock every timeout and ramp runs on: ROS time under ``use_sim_time``
+        (a replayed bag's ``/clock``, so a lock-step or slowed replay keeps the robot's timing),
+        else the monotonic clock, which no NTP step can move."""
+        clock = self.get_clock()
+        if clock.ros_time_is_active:
+            return clock.now().nanoseconds * 1e-9
+        return time.monotonic()
+
     def _touch(self, name: str) -> None:
-        self.received[name] = time.monotonic()
+        self.received[name] = self._now()
         self.diag.input_rate.tick()
 
     def _age(self, name: str) -> float:
+        """Seconds since ``name`` last arrived; never arrived, or a clock that jumped back (a
+        replay started over), is infinitely old: stale until the input arrives again."""
         t = self.received.get(name)
-        return math.inf if t is None else time.monotonic() - t
+        if t is None:
+            return math.inf
+        age = self._now() - t
+        return math.inf if age < 0.0 else age
 
     def _age_text(self, name: str) -> str:
         age = self._age(name)
@@ -384,8 +398,8 @@ class SpeedGovernor(Node):
             self.diag.drop("nonfinite_cmd_vel", "cmd_vel_in has NaN or infinite components; sending zero")
             self._publish(self._zero(msg), 0.0)
             return
-        now = time.monotonic()
-        dt = 0.0 if self.last_eval is None else min(now - self.last_eval, self.values["cmd_vel_timeout"])
+        now = self._now()
+        dt = 0.0 if self.last_eval is None else min(max(now - self.last_eval, 0.0), self.values["cmd_vel_timeout"])
         self.last_eval = now
         self.target, self.reason, immediate = self.decide()
         scale = self.limiter.step(self.target, dt, immediate)
