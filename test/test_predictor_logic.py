@@ -123,3 +123,24 @@ def test_the_mailbox_keeps_only_the_newest_grid_and_counts_the_rest():
     assert box.take() == ("c", 2.0)
     assert box.take() is None
     assert box.skipped == 2
+
+
+def test_the_mailbox_wakes_its_waiter_with_a_grid_and_lets_it_go_on_stop():
+    import threading
+    import time
+    box, got, stop = LatestGrid(), [], threading.Event()
+
+    def waiter():
+        while (item := box.wait(stop.is_set)) is not None:
+            got.append(item)
+    thread = threading.Thread(target=waiter, daemon=True)
+    thread.start()
+    box.put("a", 0.0)
+    deadline = time.monotonic() + 5.0  # until the waiter took it: a deadline, not a blind sleep
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert got == [("a", 0.0)]
+    stop.set()
+    box.wake()
+    thread.join(timeout=5.0)
+    assert not thread.is_alive(), "wake() lets a stopped waiter return"
