@@ -109,21 +109,17 @@ def context():
 
 
 @pytest.fixture
-def ros_node():
+def ros_node(context):
     """A plain rclpy node in this test process for publishing and subscribing."""
-    import rclpy
-    from rclpy.node import Node
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = Node(f"proxmap_test_{os.getpid()}", context=context)
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    node = Node(f"proxmap_test_{os.getpid()}", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     node.test_executor = executor  # used by spin_until
     yield node
     executor.shutdown()
     node.destroy_node()
-    rclpy.shutdown(context=context)
 
 
 def flatten(tree: dict, prefix: str = "") -> dict:

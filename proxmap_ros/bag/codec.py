@@ -9,6 +9,7 @@ made twice from the same values would differ in its bytes.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from typing import Any
 
@@ -52,17 +53,14 @@ def _type_name(cls: type) -> str:
     return f"{package}/{kind}/{cls.__name__}"
 
 
-_STORE: list = []
-
-
+@functools.cache
 def _typestore():
-    if not _STORE:
-        try:
-            from rosbags.typesys import Stores, get_typestore
-            _STORE.append(get_typestore(Stores.ROS2_JAZZY))
-        except ImportError:
-            _STORE.append(None)
-    return _STORE[0]
+    """rosbags' Jazzy types, built once; None where rosbags is not installed (a colcon build)."""
+    try:
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        return None
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def deserialize(data: bytes, msgtype: str) -> Any:

@@ -23,8 +23,9 @@ wall. A flat floor's depth is convex across rows, so the interpolation never cut
 short; over the crease where floor meets a wall it does, so up to one row spacing in front of a
 wall may stay unknown, the safe side. Only cells that got no point at all are filled, with -1
 each per image, so the fill never weakens or cancels a measured obstacle and a cell's free
-evidence does not depend on how many pixels cover it. The floor is the plane z = 0 of ``base_link``; a block that straddles an obstacle
-edge has a non-floor corner and stays unfilled. Which block of pixels covers which cell is a
+evidence does not depend on how many pixels cover it. The floor is the plane z = 0 of
+``base_link``; a block that straddles an obstacle edge has a non-floor corner and stays
+unfilled. Which block of pixels covers which cell is a
 property of the camera geometry alone (a homography of the floor plane), so it is cached with the
 rays, and a frame costs a gather of four depths per cell (about 0.5 ms at 640x480). With
 ``floor_fill`` off the counting is exactly the paper's.
