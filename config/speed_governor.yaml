@@ -7,7 +7,7 @@ speed_governor:
     lookahead_dist: 2.0        # m
     robot_width: 0.6           # m
     min_scale: 0.2
-    full_speed_confidence: 0.73
+    full_speed_confidence: 0.9
     unknown_confidence: 0.0
     confidence_aggregation: min
     confidence_percentile: 5.0

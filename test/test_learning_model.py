@@ -13,6 +13,7 @@ from proxmap_ros.learning.checkpoint import (CheckpointError, load_checkpoint, r
                                              save_checkpoint)
 from proxmap_ros.learning.inference import GridPredictor
 from proxmap_ros.learning.unet import PatchDiscriminator, UNet, fuse_batchnorm
+from proxmap_ros.core.completion import completed_classes
 from proxmap_ros.learning.variants import (build_model, decode_outputs, encode_inputs,
                                            encode_targets, mirror_left_right)
 
@@ -151,11 +152,11 @@ def test_grid_predictor_on_its_geometry(tmp_path):
     pred = predictor.predict(counts)
     assert pred.classes.shape == SMALL.shape and pred.classes.dtype == np.int64
     assert pred.p_free.dtype == np.float32 and np.all((pred.p_free >= 0) & (pred.p_free <= 1))
-    kept = predictor.predict(counts, keep_observed=True)
-    assert kept.classes[30, 30] == g.OCCUPIED and kept.classes[15, 6] == g.FREE
-    np.testing.assert_allclose(kept.p_occupied[30, 30], g.counts_to_prob(np.int8(7)), rtol=1e-6)
+    kept = completed_classes(counts, pred.classes)
+    assert kept[30, 30] == g.OCCUPIED and kept[15, 6] == g.FREE
     # unobserved cells are the model's, untouched
-    np.testing.assert_array_equal(kept.classes[40:, 40:], pred.classes[40:, 40:])
+    np.testing.assert_array_equal(kept[40:, 40:], pred.classes[40:, 40:])
+    assert predictor.rule.is_argmax  # a classification model without thresholds
     with pytest.raises(InputRejected) as err:
         predictor.predict(np.zeros((32, 32), dtype=np.int8))
     assert err.value.reason == "grid_shape"

@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid
 from std_msgs.msg import Header
 
+from proxmap_ros.core.completion import ConfidenceMapping
 from proxmap_ros.core.grid import (PROXIMAL_GRID, WIRE_UNKNOWN, GridGeometry, decode_prob, encode_counts,
                                    prob_to_class)
 from proxmap_ros.nodes.common import StartupError, grid_from_msg, grid_msg
@@ -127,7 +128,7 @@ def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, gri
         filled = values[unknown_in] != WIRE_UNKNOWN
         assert filled.mean() > 0.5, "most unknown cells should be filled by the model"
         conf, _ = grid_from_msg(free)
-        assert np.array_equal(conf[sensed], 100 - wire[sensed])
+        assert np.array_equal(conf[sensed], ConfidenceMapping().sensed(wire)[sensed])
         assert conf.min() >= 0 and conf.max() <= 100
         # a cell the model fills free must be the more-likely-free one on the confidence grid too
         free_cells = unknown_in & (prob_to_class(decode_prob(values)) == 0)

@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from proxmap_ros.core.grid import (FREE, OCCUPIED, PROXIMAL_GRID, UNKNOWN, WIRE_UNKNOWN, GridGeometry,
-                                   counts_to_class, decode_counts, decode_prob, encode_counts,
-                                   prob_to_class)
-from proxmap_ros.nodes.predictor import (FREE_WIRE_MAX, OCCUPIED_WIRE_MIN, GridResampler, LatestGrid,
-                                         complete, model_wire)
+import pytest
+
+from proxmap_ros.core.completion import (ConfidenceMapping, DecisionRule, GridResampler, complete,
+                                         complete_counts, model_wire)
+from proxmap_ros.core.grid import (FREE, FREE_WIRE_MAX, OCCUPIED, OCCUPIED_WIRE_MIN, PREDICTED_FREE_CONFIDENCE_MAX,
+                                   PROXIMAL_GRID, SENSED_FREE_CONFIDENCE_MIN, UNKNOWN,
+                                   WIRE_UNKNOWN, GridGeometry, counts_to_class, decode_counts, decode_prob,
+                                   encode_counts, prob_to_class)
+from proxmap_ros.nodes.predictor import LatestGrid
 
 
 def random_probabilities(shape, rng):
@@ -31,7 +35,8 @@ def test_model_values_classify_as_the_model_class_under_both_decodings():
     # free confidence: P(free) inside the class band; unknown-class cells are unknown, not obstacles
     assert np.all(confidence[classes == UNKNOWN] == WIRE_UNKNOWN)
     raw = np.rint(100 * p_free).astype(np.int16)
-    assert np.array_equal(confidence[classes == FREE], np.maximum(raw, 100 - FREE_WIRE_MAX)[classes == FREE])
+    capped = np.clip(raw, 100 - FREE_WIRE_MAX, PREDICTED_FREE_CONFIDENCE_MAX)
+    assert np.array_equal(confidence[classes == FREE], capped[classes == FREE])
     assert np.array_equal(confidence[classes == OCCUPIED],
                           np.minimum(raw, 100 - OCCUPIED_WIRE_MIN)[classes == OCCUPIED])
     assert np.all(confidence[classes == FREE] / 100 > 0.495)
@@ -48,20 +53,59 @@ def test_model_value_is_occupied_share_of_the_known_mass_with_a_class_clamp():
     assert (FREE_WIRE_MAX, OCCUPIED_WIRE_MIN) == (48, 52)
 
 
-def test_sensed_cells_win_and_their_confidence_is_one_minus_p():
-    counts = np.array([[-3, 0, 4, 0, -10, 10]])
+def test_sensed_cells_win_and_sensed_free_is_trusted_more_than_any_prediction():
+    counts = np.array([[-3, 0, 4, 0, -10, 10, -1]])
     observed = encode_counts(counts)
-    predicted = np.array([[80, 10, 5, WIRE_UNKNOWN, 90, 2]], dtype=np.int8)
-    confidence = np.array([[20, 90, 95, 30, 10, 98]], dtype=np.int8)
+    predicted = np.array([[80, 10, 5, WIRE_UNKNOWN, 90, 2, 3]], dtype=np.int8)
+    confidence = np.array([[20, 89, 95, 30, 10, 98, 89]], dtype=np.int8)
     out, free = complete(observed, predicted, confidence)
 
     sensed = counts != 0
     assert np.array_equal(out[sensed], observed[sensed])
     assert out[0, 1] == 10 and out[0, 3] == WIRE_UNKNOWN
+    # sensed free: from SENSED_FREE_CONFIDENCE_MIN (one point) to 100 (COUNT_MIN points)
+    assert free[0, 6] == SENSED_FREE_CONFIDENCE_MIN and free[0, 4] == 100
+    assert SENSED_FREE_CONFIDENCE_MIN < free[0, 0] < 100
+    # sensed occupied: 1 - p, inside the occupied band
     p = 1 / (1 + np.exp(-0.1 * counts))
-    expected_sensed = np.rint(100 * (1 - p)).astype(np.int8)
-    assert np.array_equal(free[sensed], expected_sensed[sensed])
-    assert free[0, 1] == 90 and free[0, 3] == 30
+    occupied = counts > 0
+    assert np.array_equal(free[occupied], np.rint(100 * (1 - p)).astype(np.int8)[occupied])
+    assert free[0, 1] == 89 and free[0, 3] == 30
+
+
+def test_no_prediction_is_trusted_more_than_the_least_sensed_free_cell():
+    rng = np.random.default_rng(3)
+    p_free, p_unknown, p_occ = random_probabilities((64, 64), rng)
+    p_free[:8] = 1.0  # a model that is certain
+    classes = DecisionRule().classify(p_free, p_occ)
+    counts = rng.integers(-10, 11, size=(64, 64)).astype(np.int8)
+    counts[::2] = 0
+    for mapping in (ConfidenceMapping(), ConfidenceMapping(sensed_free_min=70, predicted_free_max=60)):
+        _, free = complete_counts(counts, classes, p_free, p_occ, mapping)
+        sensed_free = free[counts < 0]
+        predicted_free = free[(counts == 0) & (classes == FREE)]
+        assert predicted_free.size and sensed_free.size
+        assert predicted_free.max() <= mapping.predicted_free_max <= sensed_free.min()
+    with pytest.raises(ValueError, match="trusted more"):
+        ConfidenceMapping(sensed_free_min=70, predicted_free_max=80)
+
+
+def test_decision_rule_thresholds_and_argmax():
+    p_free = np.array([0.50, 0.20, 0.30, 0.10, 0.60])
+    p_occ = np.array([0.10, 0.30, 0.25, 0.20, 0.30])
+    # argmax over (free, unknown = 1 - free - occ, occupied)
+    assert DecisionRule().classify(p_free, p_occ).tolist() == [FREE, UNKNOWN, UNKNOWN, UNKNOWN, FREE]
+    rule = DecisionRule(occupied_min_p=0.25, free_min_p=0.4)
+    # occupied is tested first: 0.30 >= 0.25 beats P(free) 0.60
+    assert rule.classify(p_free, p_occ).tolist() == [FREE, OCCUPIED, OCCUPIED, UNKNOWN, OCCUPIED]
+    assert DecisionRule.from_config({"task": "classification", "decision": rule.to_config()}) == rule
+    assert DecisionRule.from_config({"task": "classification"}).is_argmax
+    paper = DecisionRule.from_config({"task": "regression"})
+    p = np.array([0.49, 0.495, 0.5, 0.505, 0.6], dtype=np.float32)
+    assert paper.classify(1 - p, p).tolist() == prob_to_class(p).tolist()
+    for bad in ({"rule": "vote"}, {"rule": "thresholds", "occupied_min_p": 0.3}, [1, 2]):
+        with pytest.raises(ValueError):
+            DecisionRule.from_config({"task": "classification", "decision": bad})
 
 
 def test_resampling_the_model_grid_onto_itself_is_the_identity():

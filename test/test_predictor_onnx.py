@@ -17,7 +17,8 @@ from proxmap_ros.learning.checkpoint import save_checkpoint
 from proxmap_ros.learning.inference import GridPredictor
 from proxmap_ros.learning.variants import build_model
 from proxmap_ros.nodes.common import StartupError, grid_msg
-from proxmap_ros.nodes.predictor import OnnxGridPredictor, PredictorNode, onnx_sidecar
+from proxmap_ros.learning.onnx_backend import OnnxGridPredictor, onnx_sidecar
+from proxmap_ros.nodes.predictor import PredictorNode
 from test_predictor_models import corridor_counts, isolated_names, tiny_trained_model
 
 pytest.importorskip("onnxruntime")

@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from ..learning.inference import GridPredictor
-    from ..nodes.predictor import export_onnx_bytes, onnx_sidecar
+    from ..learning.onnx_backend import export_onnx_bytes, onnx_sidecar
 
     out = args.out or onnx_sidecar(args.model)
     if out.exists() and not args.force:

@@ -213,6 +213,22 @@ for _c, _w in zip(_COUNT_RANGE, _WIRE_OF_COUNT):
     _WIRE_IS_COUNT[int(_w) + 128] = True
 
 
+#: The wire values nearest to 50 that still classify free / occupied under both decodings
+#: (``decode_prob`` + the thresholds above, and ``decode_counts``, whose nearest-count rounding
+#: sends 49..51 to count 0): a predicted cell is published inside its class's band.
+FREE_WIRE_MAX = int(_WIRE_OF_COUNT[-1 - COUNT_MIN])  # encode_counts(-1) = 48
+OCCUPIED_WIRE_MIN = int(_WIRE_OF_COUNT[1 - COUNT_MIN])  # encode_counts(+1) = 52
+
+# --- free confidence (proxmap/free_confidence, 0..100 = how sure a cell is free) ---------------
+#: A sensed free cell is trusted at least as much as any predicted one (the paper prefers sensed
+#: cells in the cost map and in the speed): one free point gives this confidence, and each further
+#: point adds a share of the way to 100 (COUNT_MIN points = 100).
+SENSED_FREE_CONFIDENCE_MIN = 90
+#: A predicted free cell's confidence is the model's P(free), but never above this (< the sensed
+#: minimum), and never below 100 - FREE_WIRE_MAX (52), the band of the free class.
+PREDICTED_FREE_CONFIDENCE_MAX = 89
+
+
 def decode_counts(wire, strict: bool = False) -> np.ndarray:
     """OccupancyGrid.data values -> counts; the exact inverse of ``encode_counts``.
 

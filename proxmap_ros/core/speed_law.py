@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import COUNT_MIN, OCCUPIED_MIN_P, GridGeometry, encode_counts
+from .grid import OCCUPIED_MIN_P, SENSED_FREE_CONFIDENCE_MIN, GridGeometry
 from .transforms import se2_apply, se2_inverse_apply
 
 # Reasons, as they appear on /diagnostics. The node adds the ones about its inputs.
@@ -51,10 +51,10 @@ NO_TRANSFORM = "no_transform"
 #: P(free) at or below which a cell is occupied: the paper's occupied class (P(occ) >= 0.505).
 OCCUPIED_CONFIDENCE = 1.0 - OCCUPIED_MIN_P
 
-#: P(free) of the strongest free evidence (count COUNT_MIN) as it reaches the wire: 0.73. A sensed
-#: cell can never be more confident than this (log-odds 0.1 per point, clipped at 10 points), so
-#: full speed starts here by default; the model's P(free) for predicted cells may exceed it.
-SENSED_FREE_CONFIDENCE = (100 - int(encode_counts([COUNT_MIN])[0])) / 100.0
+#: Free confidence of the least sensed free cell (one free point, ``core.completion``): full speed
+#: starts here by default, so what the sensor saw free is driven at full speed and a predicted
+#: free cell (capped below it) slows the robot in proportion to the model's P(free).
+SENSED_FREE_CONFIDENCE = SENSED_FREE_CONFIDENCE_MIN / 100.0
 
 AGGREGATIONS = ("min", "percentile")
 

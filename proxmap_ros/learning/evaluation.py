@@ -20,6 +20,7 @@ from ..core import grid as g
 from ..data.shards import load_dataset, read_manifest
 from . import metrics as M
 from .checkpoint import CheckpointError, load_checkpoint
+from ..core.completion import DecisionRule
 from .inference import geometry_from_config, predict_batch
 from .training import dataset_geometry
 from .unet import fuse_batchnorm
@@ -103,7 +104,8 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                 preds[name] = forced_choice(model, torch.from_numpy(in_counts), config["task"])
             else:
                 model, config, _ = models[name]
-                preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"])[0].numpy()
+                preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
+                                            DecisionRule.from_config(config))[0].numpy()
             seconds[name] += time.perf_counter() - t0
             for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
                 cms[name][cell_set] += cm

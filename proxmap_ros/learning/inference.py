@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from ..core import grid as g
+from ..core.completion import DecisionRule
 from ..core.errors import InputRejected
 from .checkpoint import CheckpointError, load_checkpoint
 from .unet import fuse_batchnorm
@@ -37,9 +38,9 @@ def geometry_from_config(config: dict[str, Any]) -> g.GridGeometry:
 
 
 @torch.inference_mode()
-def predict_batch(model: nn.Module, counts: torch.Tensor, task: str):
+def predict_batch(model: nn.Module, counts: torch.Tensor, task: str, rule: DecisionRule | None = None):
     """(N, H, W) int8 counts -> (classes, p_free, p_occupied) tensors, each (N, H, W)."""
-    return decode_outputs(model(encode_inputs(counts, task)), task)
+    return decode_outputs(model(encode_inputs(counts, task)), task, rule)
 
 
 class GridPredictor:
@@ -58,6 +59,10 @@ class GridPredictor:
         if self.task not in ("classification", "regression"):
             raise CheckpointError(f"{self.path}: config has no valid task ({self.task!r})")
         self.geometry = geometry_from_config(config)
+        try:
+            self.rule = DecisionRule.from_config(config)
+        except ValueError as err:
+            raise CheckpointError(f"{self.path}: {err}") from err
         if threads is not None:
             torch.set_num_threads(max(1, int(threads)))
         try:
@@ -68,11 +73,10 @@ class GridPredictor:
             model = fuse_batchnorm(model)
         self.model = model.to(self.device).eval()
 
-    def predict(self, counts: np.ndarray, keep_observed: bool = False) -> Prediction:
-        """Predict every cell of an observed (H, W) count grid.
+    def predict(self, counts: np.ndarray) -> Prediction:
+        """The model's class and probabilities for every cell of an observed (H, W) count grid.
 
-        With ``keep_observed`` the cells that have evidence keep their observed class and
-        probability (what the predictor publishes: sensed cells kept, unknown cells filled).
+        Sensed cells are not overlaid here: ``core.completion`` does that, for every caller alike.
         Raises ``InputRejected('grid_shape', ...)`` for a grid of the wrong size.
         """
         counts = np.asarray(counts)
@@ -80,15 +84,7 @@ class GridPredictor:
             raise InputRejected("grid_shape", f"model {self.name} expects a {self.geometry.shape} grid, "
                                               f"got {counts.shape}")
         tensor = torch.from_numpy(np.ascontiguousarray(counts, dtype=g.COUNT_DTYPE))[None].to(self.device)
-        classes, p_free, p_occ = predict_batch(self.model, tensor, self.task)
-        classes = classes[0].cpu().numpy()
-        p_free = p_free[0].cpu().numpy().astype(np.float32, copy=False)
-        p_occ = p_occ[0].cpu().numpy().astype(np.float32, copy=False)
-        if keep_observed:
-            observed = counts != 0
-            if observed.any():
-                obs_p = g.counts_to_prob(counts)
-                classes = np.where(observed, g.counts_to_class(counts), classes)
-                p_occ = np.where(observed, obs_p, p_occ).astype(np.float32)
-                p_free = np.where(observed, 1.0 - obs_p, p_free).astype(np.float32)
-        return Prediction(classes=classes, p_free=p_free, p_occupied=p_occ)
+        classes, p_free, p_occ = predict_batch(self.model, tensor, self.task, self.rule)
+        return Prediction(classes=classes[0].cpu().numpy(),
+                          p_free=p_free[0].cpu().numpy().astype(np.float32, copy=False),
+                          p_occupied=p_occ[0].cpu().numpy().astype(np.float32, copy=False))

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from ..core import grid as g
+from ..core.completion import DecisionRule
 
 CLASSIFICATION = "classification"
 REGRESSION = "regression"
@@ -106,20 +107,24 @@ def output_probs(outputs: torch.Tensor, task: str) -> torch.Tensor:
     return torch.sigmoid(outputs)
 
 
-def decode_outputs(outputs: torch.Tensor, task: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def decode_outputs(outputs: torch.Tensor, task: str, rule: DecisionRule | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Raw outputs (N, C, H, W) -> (classes int64, p_free, p_occupied), each (N, H, W).
 
-    Classification: argmax of the logits (paper: "the most likely label"); regression: the
-    0.495 / 0.505 thresholds of ``core.grid`` on the sigmoid.
+    The class comes from ``rule`` (``core.completion.DecisionRule``, the one home of the decision
+    rule); without one, the task's default: the argmax for classification (paper: "the most
+    likely label"), the 0.495 / 0.505 thresholds of ``core.grid`` on the sigmoid for regression.
     """
     if task == CLASSIFICATION:
         probs = torch.softmax(outputs, dim=1)
-        return outputs.argmax(dim=1), probs[:, g.FREE], probs[:, g.OCCUPIED]
-    p_occ = torch.sigmoid(outputs[:, 0])
-    classes = torch.full(p_occ.shape, g.UNKNOWN, dtype=torch.int64, device=p_occ.device)
-    classes[p_occ <= g.FREE_MAX_P] = g.FREE
-    classes[p_occ >= g.OCCUPIED_MIN_P] = g.OCCUPIED
-    return classes, 1.0 - p_occ, p_occ
+        p_free, p_occ = probs[:, g.FREE], probs[:, g.OCCUPIED]
+    else:
+        p_occ = torch.sigmoid(outputs[:, 0])
+        p_free = 1.0 - p_occ
+    if rule is None:
+        rule = DecisionRule.from_config({"task": task})
+    classes = rule.classify(p_free.detach().cpu().numpy(), p_occ.detach().cpu().numpy())
+    return torch.from_numpy(classes).to(outputs.device), p_free, p_occ
 
 
 def mirror_left_right(counts: torch.Tensor) -> torch.Tensor:

@@ -19,13 +19,13 @@ What is published (both with the input's header, so stamps and frames pass throu
     predicted-free cells are at most ``encode_counts(-1)`` (48) and predicted-occupied cells at
     least ``encode_counts(+1)`` (52).
 ``proxmap/free_confidence``
-    P(free) per cell in 0..100. Sensed cells: ``100 - value`` = ``round(100 * (1 - p))`` with p the
-    sensed P(occupied) from the count, for free and occupied cells alike. Unsensed cells:
-    ``round(100 * P(free))`` from the model's three-class output, held inside the band of the
-    model's class (predicted free >= 52, predicted occupied <= 48, like sensed cells), and -1 where
-    the model says unknown or has no coverage (outside its grid on the resampling path). So the
-    governor reads "occupied" only where the model predicts an obstacle, and "unknown" (slow, not
-    stop) where it cannot tell.
+    How sure each cell is to be free, 0..100 (``core.completion.ConfidenceMapping``): a sensed
+    free cell from its evidence count (``confidence.sensed_free_min`` for one point, up to 100), a
+    predicted free cell from the model's P(free) capped at ``confidence.predicted_free_max``, so a
+    sensed free cell is never less trusted than a predicted one; occupied cells (sensed or
+    predicted) at most 48, and -1 where the model says unknown or has no coverage (outside its
+    grid on the resampling path). So the governor reads "occupied" only where the model predicts
+    an obstacle, and "unknown" (slow, not stop) where it cannot tell.
 """
 
 from __future__ import annotations
@@ -43,106 +43,19 @@ from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
 
+from ..core.completion import ConfidenceMapping, GridResampler, complete, model_wire
 from ..core.errors import InputRejected
-from ..core.grid import (FREE, OCCUPIED, UNKNOWN, WIRE_UNKNOWN, GridGeometry, clip_counts,
-                         decode_counts, encode_counts)
+from ..core.grid import GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
 from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos,
                      geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
-# The wire values nearest to 50 that still classify free / occupied under both decodings
-# (decode_prob + thresholds, and decode_counts, whose nearest-count rounding sends 49..51 to 0).
-FREE_WIRE_MAX = int(encode_counts(np.array([-1]))[0])
-OCCUPIED_WIRE_MIN = int(encode_counts(np.array([1]))[0])
-
-
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
     from ..resources import model_path
     return model_path(DEFAULT_MODEL_FILE)
-
-
-# --- pure completion logic (no rclpy; tested directly) ---------------------------------------
-
-def model_wire(classes: np.ndarray, p_free: np.ndarray, p_occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The model's own grid values: (predicted wire values, free confidence 0..100), both int8.
-
-    See the module docstring for the exact encoding; the clamp makes the published number agree
-    with the model's class even where the class came from a third (unknown) probability mass.
-    """
-    p_free = np.asarray(p_free, dtype=np.float32)
-    p_occupied = np.asarray(p_occupied, dtype=np.float32)
-    known_mass = p_free + p_occupied
-    q = np.divide(p_occupied, known_mass, out=np.full_like(p_occupied, 0.5), where=known_mass > 0)
-    wire = np.rint(100.0 * np.clip(q, 0.0, 1.0)).astype(np.int16)
-    wire = np.where(classes == FREE, np.minimum(wire, FREE_WIRE_MAX), wire)
-    wire = np.where(classes == OCCUPIED, np.maximum(wire, OCCUPIED_WIRE_MIN), wire)
-    wire = np.where(classes == UNKNOWN, WIRE_UNKNOWN, wire).astype(np.int8)
-    # P(free), held inside the band of the model's class so that the speed governor's obstacle
-    # test (P(free) <= 0.495) fires on predicted-occupied cells only; a cell the model cannot call
-    # is unknown (-1, i.e. slow down) rather than a low-confidence "obstacle" (stop), which on a
-    # forward camera would stop the robot before every unseen patch of floor.
-    confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int16)
-    confidence = np.where(classes == FREE, np.maximum(confidence, 100 - FREE_WIRE_MAX), confidence)
-    confidence = np.where(classes == OCCUPIED, np.minimum(confidence, 100 - OCCUPIED_WIRE_MIN), confidence)
-    confidence = np.where(classes == UNKNOWN, WIRE_UNKNOWN, confidence).astype(np.int8)
-    return wire, confidence
-
-
-def complete(observed: np.ndarray, predicted: np.ndarray, confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Overlay the sensed cells of ``observed`` on the model's grids (all int8 wire values).
-
-    ``predicted``/``confidence`` may hold -1 where the model has nothing (outside its grid);
-    sensed cells win regardless, and their confidence is ``100 - value``.
-    """
-    observed = np.asarray(observed, dtype=np.int8)
-    sensed = observed != WIRE_UNKNOWN
-    out = np.where(sensed, observed, predicted).astype(np.int8)
-    free = np.where(sensed, 100 - observed.astype(np.int16), confidence).astype(np.int8)
-    return out, free
-
-
-class GridResampler:
-    """Counts from a grid of one geometry onto the model's grid, and model values back.
-
-    Both directions work on cell centres in base_link, so size, resolution and origin may all
-    differ. Onto the model grid: a model cell that contains source cell centres gets their fused
-    evidence (max |count| with the sign of the sum, the paper's Eq. 1 rule for combining evidence
-    of one place); a model cell that contains none (source coarser) takes the source cell under its
-    centre. Back: each source cell takes the model cell under its centre, -1 outside the model grid.
-    """
-
-    def __init__(self, source: GridGeometry, target: GridGeometry):
-        self.source = source
-        self.target = target
-        sx, sy = source.cell_centers()
-        ti, tj, inside = target.world_to_cell(sx, sy)
-        self._src_inside = np.flatnonzero(inside.ravel())
-        self._tgt_of_src = (ti * target.size + tj).ravel()[self._src_inside]
-        n_target = target.size * target.size
-        self._covered = np.bincount(self._tgt_of_src, minlength=n_target) > 0
-        tx, ty = target.cell_centers()
-        si, sj, tin = source.world_to_cell(tx, ty)
-        self._tgt_nearest = np.flatnonzero(tin.ravel() & ~self._covered)
-        self._src_of_tgt = (si * source.size + sj).ravel()[self._tgt_nearest]
-
-    def to_model(self, counts: np.ndarray) -> np.ndarray:
-        flat = np.asarray(counts).ravel().astype(np.int32)
-        n_target = self.target.size * self.target.size
-        values = flat[self._src_inside]
-        total = np.bincount(self._tgt_of_src, weights=values, minlength=n_target)
-        strongest = np.zeros(n_target, dtype=np.int32)
-        np.maximum.at(strongest, self._tgt_of_src, np.abs(values))
-        out = (strongest * np.sign(total)).astype(np.int32)
-        out[self._tgt_nearest] = flat[self._src_of_tgt]
-        return clip_counts(out.reshape(self.target.shape))
-
-    def to_source(self, model_values: np.ndarray) -> np.ndarray:
-        out = np.full(self.source.size * self.source.size, WIRE_UNKNOWN, dtype=np.int8)
-        out[self._src_inside] = np.asarray(model_values, dtype=np.int8).ravel()[self._tgt_of_src]
-        return out.reshape(self.source.shape)
 
 
 def describe(geometry: GridGeometry) -> str:
@@ -188,112 +101,6 @@ class LatestGrid:
             self._ready.notify_all()
 
 
-# --- ONNX Runtime backend (optional: onnxruntime to run, onnx to export) -----------------------
-
-ONNX_SHA_KEY = "proxmap_checkpoint_sha256"
-
-
-def file_sha256(path: Path) -> str:
-    import hashlib
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def onnx_sidecar(model: Path) -> Path:
-    """Where ``proxmap export-onnx`` puts a checkpoint's ONNX export: next to it, ``.onnx``."""
-    return model.with_suffix(".onnx")
-
-
-def export_onnx_bytes(predictor, checkpoint: Path) -> bytes:
-    """The predictor's network (BatchNorm already folded) as an ONNX model, tagged with the
-    checkpoint's sha256 so a stale export is recognised. Needs the ``onnx`` package."""
-    import io
-    import warnings
-
-    import torch
-    try:
-        import onnx
-    except ImportError as err:
-        raise RuntimeError("exporting to ONNX needs the 'onnx' package (pip install onnx)") from err
-    from ..learning.variants import encode_inputs
-
-    example = encode_inputs(torch.zeros((1,) + predictor.geometry.shape, dtype=torch.int8), predictor.task)
-    buffer = io.BytesIO()
-    model = predictor.model.to("cpu").eval()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # tracer warnings about shape checks that are constant here
-        torch.onnx.export(model, (example,), buffer, dynamo=False, opset_version=17,
-                          input_names=["inputs"], output_names=["outputs"])
-    proto = onnx.load_from_string(buffer.getvalue())
-    entry = proto.metadata_props.add()
-    entry.key, entry.value = ONNX_SHA_KEY, file_sha256(checkpoint)
-    return proto.SerializeToString()
-
-
-class OnnxGridPredictor:
-    """``GridPredictor``'s interface with the network run by ONNX Runtime.
-
-    The checkpoint is still loaded (and validated) through ``GridPredictor``: its config, grid
-    geometry and the shared ``encode_inputs``/``decode_outputs`` stay the single source of truth;
-    only the network's forward pass moves to ONNX Runtime (faster than torch for the network alone
-    on one CPU thread; end to end it did not beat torch on a busy 2-core machine). The ONNX
-    graph is the ``export-onnx`` file next to the checkpoint if it was exported from this very
-    checkpoint, else an export made in memory at start-up.
-    """
-
-    def __init__(self, path, threads: int | None = None):
-        import onnxruntime
-
-        from ..learning.inference import GridPredictor
-
-        self.path = Path(path)
-        base = GridPredictor(self.path, device="cpu", threads=threads)
-        self.config, self.name, self.task, self.geometry = base.config, base.name, base.task, base.geometry
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = int(threads or 0)
-        options.inter_op_num_threads = 1
-        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
-        # ORT's workers busy-wait for work by default: on a robot's few cores that steals the CPU the
-        # mapper and the other nodes need (measured: 2x slower end to end under load).
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        sidecar = onnx_sidecar(self.path)
-        if sidecar.is_file():
-            try:  # onnxruntime's errors are plain Exception subclasses (InvalidProtobuf, Fail, ...)
-                self.session = onnxruntime.InferenceSession(sidecar.read_bytes(), options,
-                                                            providers=["CPUExecutionProvider"])
-            except Exception as err:
-                raise ValueError(f"'{sidecar}' is not a usable ONNX file ({str(err).splitlines()[0]}); "
-                                 "re-export it with `proxmap export-onnx --force` or delete it") from err
-            tag = self.session.get_modelmeta().custom_metadata_map.get(ONNX_SHA_KEY)
-            if tag != file_sha256(self.path):
-                raise ValueError(f"'{sidecar}' was not exported from '{self.path}' (checkpoint hash differs); "
-                                 "re-export it with `proxmap export-onnx --force` or delete it")
-            self.source = str(sidecar)
-        else:
-            self.session = onnxruntime.InferenceSession(export_onnx_bytes(base, self.path), options,
-                                                        providers=["CPUExecutionProvider"])
-            self.source = "in-memory export"
-
-    def predict(self, counts: np.ndarray):
-        import torch
-
-        from ..learning.inference import Prediction
-        from ..learning.variants import decode_outputs, encode_inputs
-
-        counts = np.asarray(counts)
-        if counts.shape != self.geometry.shape:
-            raise InputRejected("grid_shape", f"model {self.name} expects a {self.geometry.shape} grid, "
-                                              f"got {counts.shape}")
-        tensor = torch.from_numpy(np.ascontiguousarray(counts, dtype=np.int8))[None]
-        outputs = self.session.run(None, {"inputs": encode_inputs(tensor, self.task).numpy()})[0]
-        classes, p_free, p_occ = decode_outputs(torch.from_numpy(outputs), self.task)
-        return Prediction(classes=classes[0].numpy(), p_free=p_free[0].numpy().astype(np.float32, copy=False),
-                          p_occupied=p_occ[0].numpy().astype(np.float32, copy=False))
-
-
 # --- the node --------------------------------------------------------------------------------
 
 class PredictorNode(Node):
@@ -331,6 +138,19 @@ class PredictorNode(Node):
                                 "predicted (the model is ego-centric) but must have the mapper's geometry",
                                 read_only=True)
         self.mapper_geometry = geometry_parameters(self)
+        defaults = ConfidenceMapping()
+        try:
+            self.mapping = ConfidenceMapping(
+                sensed_free_min=declare(self, "confidence.sensed_free_min", defaults.sensed_free_min,
+                                        "free confidence of a cell sensed free by one point (COUNT_MIN points: "
+                                        "100); sensed cells are trusted at least as much as predicted ones",
+                                        min_value=52, max_value=100, read_only=True),
+                predicted_free_max=declare(self, "confidence.predicted_free_max", defaults.predicted_free_max,
+                                           "highest free confidence of a predicted free cell (the model's "
+                                           "P(free) in percent, capped here; <= confidence.sensed_free_min)",
+                                           min_value=52, max_value=100, read_only=True))
+        except ValueError as err:
+            raise StartupError(str(err)) from err
         # Depth 5 is only a transport buffer for intake hiccups: the one-grid mailbox decides what
         # is processed and counts every grid it drops (a DDS-side drop could not be counted).
         input_qos = declare_qos(self, "input", "reliable", 5)
@@ -404,6 +224,7 @@ class PredictorNode(Node):
                     raise StartupError("backend 'onnxruntime' needs the onnxruntime package "
                                        "(pip install onnxruntime) or backend:=torch")
                 try:
+                    from ..learning.onnx_backend import OnnxGridPredictor
                     predictor = OnnxGridPredictor(path, threads=threads)
                 except (RuntimeError, ValueError) as err:  # no onnx to export with, stale .onnx
                     raise StartupError(f"backend 'onnxruntime' for '{path}': {err}") from err
@@ -483,10 +304,10 @@ class PredictorNode(Node):
         started = time.perf_counter()
         prediction = self.predictor.predict(counts)
         self.inference.add(time.perf_counter() - started)
-        wire, confidence = model_wire(prediction.classes, prediction.p_free, prediction.p_occupied)
+        wire, confidence = model_wire(prediction.classes, prediction.p_free, prediction.p_occupied, self.mapping)
         if resampler is not None:
             wire, confidence = resampler.to_source(wire), resampler.to_source(confidence)
-        predicted, free_confidence = complete(observed, wire, confidence)
+        predicted, free_confidence = complete(observed, wire, confidence, self.mapping)
         return predicted, free_confidence, geometry
 
     def _resampler(self, geometry: GridGeometry) -> GridResampler:
