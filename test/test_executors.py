@@ -78,3 +78,22 @@ def test_a_callback_that_raises_ends_every_node_and_spin_reraises_it(context):
     assert answers == ["good"]
     echo.destroy_node()
     pinger.destroy_node()
+
+
+def test_deployed_nodes_survive_a_raising_callback_and_count_it(context):
+    """survive_errors (console scripts, composition): one message is lost, the node goes on."""
+    from proxmap_ros.nodes.common import NodeDiagnostics
+    echo, pinger, ping, answers, answered = echo_and_pinger(context, fail_on="bad")
+    echo.diag = NodeDiagnostics(echo)
+    executors = PerNodeExecutors([echo, pinger], context=context, survive_errors=True)
+    with spinning(executors):
+        wait_matched(ping, pinger)
+        for frame in ("good", "bad", "bad", "after"):
+            answered.clear()
+            ping.publish(Header(frame_id=frame))
+            if frame != "bad":
+                assert answered.wait(10.0), f"no answer to {frame}"
+        assert answers == ["good", "after"]
+        assert echo.diag.dropped["callback_error"] == 2
+    echo.destroy_node()
+    pinger.destroy_node()

@@ -114,12 +114,15 @@ def make_bag(path, stamped: bool) -> int:
 @pytest.mark.parametrize("stamped", [False, True], ids=["Twist", "TwistStamped"])
 def test_replayed_bag_is_scaled_then_stopped(start_node, ros_node, tmp_path, stamped):
     make_bag(tmp_path / "in", stamped)
-    start_node("speed_governor", params={**PARAMS, "cmd_vel_type": "twist_stamped" if stamped else "twist"})
+    # the bag's clock drives the governor, as a replay should: the grids' header stamps are checked
+    # against it (on the wall clock they would be as old as the replay's discovery wait)
+    start_node("speed_governor", params={**PARAMS, "cmd_vel_type": "twist_stamped" if stamped else "twist",
+                                         "use_sim_time": True})
     inputs = []
     with BagReader(tmp_path / "in") as reader:
         first = reader.start_ns
         inputs = [(m.timestamp_ns - first) / 1e9 for m in reader.messages(["/cmd_vel_in"])]
-    options = ReplayOptions(rate=1.0, record=["/cmd_vel", "/proxmap/speed_scale"],
+    options = ReplayOptions(rate=1.0, record=["/cmd_vel", "/proxmap/speed_scale"], clock=True,
                             pace_input="/cmd_vel_in", pace_output="/cmd_vel",  # settle on every answer
                             wait_subscribers={t: 1 for t in ("/cmd_vel_in", "/plan", "/proxmap/free_confidence",
                                                              "/odom")},

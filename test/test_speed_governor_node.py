@@ -13,7 +13,9 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from std_msgs.msg import Float32, Header
 
 from conftest import spin_until, wait_for_publishers, wait_for_subscribers
@@ -50,6 +52,8 @@ class Rig:
         self.odom_pose: tuple[float, float, float] | None = None
         self.cmd: tuple[float, float] | None = CMD
         self.frame = "base_link"
+        self.quaternion: tuple[float, float, float, float] | None = None  # odometry's, if not from the yaw
+        self.grid_stamp_offset_s = 0.0  # grids stamped this far from now (a stalled or skewed predictor)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
@@ -71,12 +75,16 @@ class Rig:
             odom = Odometry(header=self.header("odom"), child_frame_id="base_link")
             x, y, yaw = self.odom_pose
             odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
-            q = quaternion_from_yaw(yaw)
+            q = self.quaternion or quaternion_from_yaw(yaw)
             o = odom.pose.pose.orientation
             o.x, o.y, o.z, o.w = q
             self.odom_pub.publish(odom)
         if self.wire is not None:
-            self.grid_pub.publish(grid_msg(self.wire, G, self.header("base_link")))
+            header = self.header("base_link")
+            if self.grid_stamp_offset_s:
+                header.stamp = (Time.from_msg(header.stamp)
+                                + Duration(nanoseconds=int(self.grid_stamp_offset_s * 1e9))).to_msg()
+            self.grid_pub.publish(grid_msg(self.wire, G, header))
         if self.plan is not None:
             frame, xy = self.plan
             path = Path(header=self.header(frame))
@@ -189,6 +197,9 @@ def test_under_use_sim_time_inputs_age_on_the_bag_clock(start_node, ros_node):
         clock_pub.publish(clock)
         feed()
     rig.feed = feed_with_clock
+    # the publishers stamp their headers with the bag's clock too, as a replayed bag's do
+    rig.header = lambda frame: Header(stamp=Clock(clock=Time(nanoseconds=bag_time["ns"]).to_msg()).clock,
+                                      frame_id=frame)
     rig.wait_ready()
     assert wait_for_subscribers(ros_node, clock_pub, timeout=10.0), "use_sim_time did not subscribe /clock"
     rig.wire, rig.plan = uniform(100), ("base_link", straight())
@@ -328,3 +339,94 @@ def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ro
     else:
         assert rig.run_until(lambda: len(rig.out) > 40)
         assert abs(rig.last()[0] - CMD[0] * 0.2) < 1e-4
+
+
+# --- the governor fails towards zero (issue 10, items 1-4) -------------------------------------
+
+def dropped(rig: Rig, reason: str) -> int:
+    return int(rig.diagnostics[-1].get(f"dropped.{reason}", "0")) if rig.diagnostics else 0
+
+
+def test_a_warning_and_an_error_from_one_log_site_do_not_crash_it(start_node, ros_node):
+    """rclpy fixes each log call site's severity; a dropped-input warning and an unrelatable plan
+    frame's error used to share one and raised, killing the node with the last command moving."""
+    proc = start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.cmd = (math.nan, 0.4)  # a warning ...
+    assert rig.run_until(lambda: dropped(rig, "nonfinite_cmd_vel") >= 1)
+    rig.cmd, rig.plan = CMD, ("map", straight())  # ... then an error, without tf2
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM)
+    rig.cmd = (math.nan, 0.4)  # and a warning again
+    n = len(rig.out)
+    assert rig.run_until(lambda: dropped(rig, "nonfinite_cmd_vel") >= 3 and len(rig.out) > n + 5)
+    assert proc.proc.poll() is None, "the governor died"
+    assert all((m.linear.x, m.angular.z) == (0.0, 0.0) for m in rig.out[n:])
+    out = proc.stop()
+    print(out)
+    assert "cannot relate plan frame 'map'" in out and "Traceback" not in out
+
+
+def block_ahead(distance: float = 0.7) -> np.ndarray:
+    """Free everywhere, with an obstacle 0.3 m wide ``distance`` ahead of the robot."""
+    wire = uniform(100)
+    x, y = G.cell_centers()
+    wire[(np.abs(x - distance) < 0.05) & (np.abs(y) < 0.15)] = 0
+    return wire
+
+
+@pytest.mark.parametrize("quaternion, usable", [
+    ((0.0, 0.0, 0.72, 0.72), True),  # 2% long: normalised, read as the 90 degrees it means
+    ((0.0, 0.0, 0.5, 0.5), False),  # 29% short: not a rotation a driver meant; refused
+    ((0.0, 0.0, 2.0, 2.0), False),
+    ((0.0, 0.0, 0.0, 0.0), False),
+], ids=["slightly-off", "short", "long", "zero"])
+def test_odometry_quaternions_are_normalised_or_refused(start_node, ros_node, quaternion, usable):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    pose = (2.0, 1.0, math.radians(90.0))
+    rig.wire, rig.odom_pose, rig.quaternion = block_ahead(), pose, quaternion
+    rig.plan = ("odom", se2_apply(pose, straight()))
+    expected = law.evaluate(rig.wire, G, straight(), law.SpeedLawParams()).target
+    assert expected < 0.5  # the obstacle 0.7 m ahead slows the robot (a wrong heading misses it)
+    if usable:
+        assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1] * expected)), rig.out[-3:]
+    else:
+        assert rig.run_until(lambda: dropped(rig, "odom_quaternion") >= 5)
+        assert rig.run_until(settled_at(rig, 0.0, 0.0))
+        assert all(abs(m.linear.x) <= CMD[0] * expected + 1e-9 for m in rig.out)
+
+
+@pytest.mark.parametrize("value", [102, 127, -2, -27])
+def test_grid_values_outside_the_occupancy_range_are_refused(start_node, ros_node, value):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    bad = uniform(100)
+    bad[100:110, 0:50] = value
+    rig.wire = bad
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+    assert rig.run_until(lambda: dropped(rig, "grid_values") >= 3 and rig.diagnostics[-1]["reason"] == law.STALE)
+    assert rig.last() == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("offset_s", [-30.0, -1.5, 3600.0, 1.0])
+def test_grids_stamped_long_ago_or_in_the_future_stop_the_robot(start_node, ros_node, offset_s):
+    """A grid is as old as its sensor data: a predictor that stalled (SIGSTOP) and then sends its
+    backlog, or a machine whose clock is off, must not drive the robot."""
+    start_node("speed_governor", params=FAST)  # grid_timeout 0.6 s, stamp_tolerance 0.25 s
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.grid_stamp_offset_s = offset_s
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.STALE
+                         and "stamped" in rig.diagnostics[-1]["why"])
+    rig.grid_stamp_offset_s = -0.2  # a slightly late grid, within grid_timeout, is fine
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)

@@ -38,8 +38,30 @@ OPTICAL_FROM_BODY = np.array([[0.0, -1.0, 0.0],
 BODY_FROM_OPTICAL = OPTICAL_FROM_BODY.T
 
 
+#: How far from unit length a quaternion may be and still be read (after normalising): float32
+#: drivers and integrators drift a little; anything further off is a bug, not a heading.
+QUATERNION_NORM_TOLERANCE = 0.1
+
+
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Yaw of a unit quaternion (x, y, z, w); ``planar_yaw`` checks and normalises first."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def planar_yaw(x: float, y: float, z: float, w: float,
+               tolerance: float = QUATERNION_NORM_TOLERANCE) -> float:
+    """Yaw of a quaternion from a message, normalised; ValueError if it is not a rotation.
+
+    REP-103 orientations are unit quaternions. The yaw formula is only right for unit ones
+    ((0, 0, 0.5, 0.5) would read 45 degrees instead of 90), so a slightly-off quaternion is
+    normalised, and one whose norm is non-finite, zero or off by more than ``tolerance`` is refused
+    rather than guessed: a heading that is wrong turns every path the governor checks.
+    """
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or abs(n - 1.0) > tolerance:
+        raise ValueError(f"orientation ({x:.6g}, {y:.6g}, {z:.6g}, {w:.6g}) has norm {n:.6g}, "
+                         f"not 1 (tolerance {tolerance})")
+    return yaw_from_quaternion(x / n, y / n, z / n, w / n)
 
 
 def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:

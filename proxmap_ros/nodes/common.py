@@ -11,6 +11,7 @@ import os
 import sys
 import threading
 import time
+import traceback
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -24,7 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from ..core.errors import InputRejected
-from ..core.grid import GridGeometry
+from ..core.grid import WIRE_UNKNOWN, GridGeometry
 from ..core.stats import LatencyStats, RateMeter
 
 
@@ -149,7 +150,12 @@ class NodeDiagnostics:
             self._last_log[key] = now
             logger = self._node.get_logger()
             suppressed = f" (reason '{key}' seen {self.dropped[key]} times)" if self.dropped[key] > 1 else ""
-            (logger.error if error else logger.warning)(text + suppressed)
+            # one call site per severity: rclpy fixes the severity of each call site, and raises
+            # (crashing the node) if the same line logs at another one
+            if error:
+                logger.error(text + suppressed)
+            else:
+                logger.warning(text + suppressed)
 
     def set_status(self, level: int, message: str) -> None:
         self.level, self.message = level, message
@@ -212,9 +218,19 @@ def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
         raise InputRejected("grid_rotated", "grid origin is rotated; only axis-aligned grids are supported")
     if not (info.resolution > 0 and np.isfinite(info.resolution)):
         raise InputRejected("grid_resolution", f"grid resolution {info.resolution} is not positive")
+    origin = info.origin.position
+    if not all(np.isfinite(v) for v in (origin.x, origin.y, origin.z, q.w)):
+        raise InputRejected("grid_origin", f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its "
+                            "orientation is not finite")
     geometry = GridGeometry(size=int(info.width), resolution=float(info.resolution),
-                            origin_x=float(info.origin.position.x), origin_y=float(info.origin.position.y))
+                            origin_x=float(origin.x), origin_y=float(origin.y))
     wire = np.frombuffer(np.asarray(msg.data, dtype=np.int8).tobytes(), dtype=np.int8)
+    low, high = int(wire.min()), int(wire.max())
+    if low < WIRE_UNKNOWN or high > 100:
+        # OccupancyGrid values are -1 or 0..100; anything else would wrap or read as certainty
+        # downstream (a free confidence of 102, an occupancy of -27), so the grid is refused whole
+        raise InputRejected("grid_values", f"grid holds values in [{low}, {high}]; OccupancyGrid cells "
+                            "must be -1 (unknown) or 0..100")
     return wire.reshape(geometry.shape), geometry
 
 
@@ -246,16 +262,22 @@ class PerNodeExecutors:
     side (the model's forward pass releases the GIL, so it does not stall the mapper), and each
     node's callbacks stay serial, as they were written.
 
-    ``spin()`` blocks until ``shutdown()`` or the context ends; a callback that raises ends all
-    of them, and ``spin()`` re-raises its exception, as ``rclpy.spin`` would.
+    ``spin()`` blocks until ``shutdown()`` or the context ends. A callback that raises ends all
+    of them, and ``spin()`` re-raises its exception, as ``rclpy.spin`` would; unless
+    ``survive_errors``, which deployed nodes use: then the error costs that one message (counted
+    as ``dropped.callback_error`` on the node's diagnostics, logged throttled) and spinning goes
+    on. rclpy itself can raise while taking a message (a pybind11 conversion error seen here with
+    NaN-carrying messages, rclpy issue 848), before any callback of ours could catch it.
     """
 
-    def __init__(self, nodes: Sequence[Node] = (), context=None):
+    def __init__(self, nodes: Sequence[Node] = (), context=None, survive_errors: bool = False):
         self._context = context
+        self._survive = survive_errors
         self._executors: list[SingleThreadedExecutor] = []
         self._threads: list[threading.Thread] = []
         self._error: BaseException | None = None
         self._done = threading.Event()
+        self._stopping = False
         for node in nodes:
             self.add_node(node)
 
@@ -266,7 +288,17 @@ class PerNodeExecutors:
 
     def _spin_one(self, executor: SingleThreadedExecutor) -> None:
         try:
-            executor.spin()
+            if not self._survive:
+                executor.spin()
+            else:
+                node = executor.get_nodes()[0]
+                while node.context.ok() and not self._stopping:
+                    try:
+                        executor.spin_once(timeout_sec=0.2)
+                    except (ExternalShutdownException, ShutdownException, KeyboardInterrupt):
+                        raise
+                    except Exception as err:  # noqa: BLE001 - one message lost, the node goes on
+                        report_callback_error(node, err)
         except (ExternalShutdownException, ShutdownException):
             pass
         except BaseException as err:  # noqa: BLE001 - handed to spin() in the caller's thread
@@ -292,11 +324,25 @@ class PerNodeExecutors:
             raise self._error
 
     def shutdown(self, timeout_sec: float | None = 5.0) -> None:
+        self._stopping = True
         for executor in self._executors:
             executor.shutdown(timeout_sec=timeout_sec)
         for thread in self._threads:
             if thread is not threading.current_thread():
                 thread.join(timeout=timeout_sec)
+
+
+def report_callback_error(node: Node, err: BaseException) -> None:
+    """An error that escaped a callback (or rclpy's take): counted and logged, throttled."""
+    diag = getattr(node, "diag", None)
+    where = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
+    text = f"a callback failed and its message was dropped: {err!r}" + (
+        f" at {os.path.basename(where.filename)}:{where.lineno}" if where else "")
+    if isinstance(diag, NodeDiagnostics):
+        diag.dropped["callback_error"] += 1
+        diag.warn_throttled("callback_error", text, error=True)
+    else:
+        node.get_logger().error(text, throttle_duration_sec=5.0)
 
 
 # --- main ------------------------------------------------------------------------------------
@@ -312,7 +358,7 @@ def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) ->
             executor.add_node(node)
             executor.spin()
         else:
-            rclpy.spin(node)
+            PerNodeExecutors([node], survive_errors=True).spin()
     except StartupError as err:
         # the node may have failed inside its constructor: name it after the console script then
         name = node.get_name() if node is not None else os.path.basename(sys.argv[0] or "proxmap")

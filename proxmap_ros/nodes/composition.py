@@ -126,7 +126,7 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
 
 def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
     """A thread per node: slow inference in one node must not stall the others."""
-    return PerNodeExecutors(nodes, context=context)
+    return PerNodeExecutors(nodes, context=context, survive_errors=True)
 
 
 def main(argv=None) -> int:

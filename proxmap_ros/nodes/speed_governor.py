@@ -8,7 +8,6 @@ input stops it publishes one zero and goes quiet, and a stale input stops the ro
 
 from __future__ import annotations
 
-import collections
 import math
 import re
 import time
@@ -26,8 +25,8 @@ from std_msgs.msg import Float32
 
 from ..core import speed_law as law
 from ..core.errors import InputRejected
-from ..core.grid import GridGeometry
-from ..core.transforms import se2_apply, se2_inverse_apply, yaw_from_quaternion
+from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
+from ..core.transforms import planar_yaw
 from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, grid_from_msg,
                      refuse_runtime_changes, run_node)
 
@@ -37,7 +36,6 @@ except ImportError:  # pragma: no cover - depends on the installation
     tf2_ros = None
 
 CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
-NO_PLAN_BEHAVIOURS = ("min_scale", "stop", "unscaled")
 QOS_ENDPOINTS = ("cmd_vel_in", "plan", "free_confidence", "odom", "cmd_vel", "speed_scale")
 
 # ROS parameter -> SpeedLawParams field (metres, P(free) in [0, 1])
@@ -55,39 +53,9 @@ _LAW_PARAMETERS = {
     "obstacle_min_cells": "obstacle_min_cells",
 }
 _RATE_PARAMETERS = {"max_scale_increase_rate": "increase_rate", "max_scale_decrease_rate": "decrease_rate"}
-
-
-class OdometryHistory:
-    """Recent odometry poses, so a path in the odometry frame is related at the grid's own stamp."""
-
-    def __init__(self, maxlen: int = 200):
-        self._stamps: collections.deque[int] = collections.deque(maxlen=maxlen)
-        self._poses: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=maxlen)
-        self.frame_id = ""
-
-    def add(self, stamp_ns: int, frame_id: str, pose: tuple[float, float, float]) -> None:
-        if self._stamps and stamp_ns < self._stamps[-1]:  # time went back (bag loop, sim reset)
-            self._stamps.clear()
-            self._poses.clear()
-        self.frame_id = frame_id
-        self._stamps.append(stamp_ns)
-        self._poses.append(pose)
-
-    def __len__(self) -> int:
-        return len(self._stamps)
-
-    def pose_at(self, stamp_ns: int) -> tuple[float, float, float]:
-        """Pose interpolated at ``stamp_ns``; the nearest end outside the recorded span."""
-        stamps = np.fromiter(self._stamps, dtype=np.int64)
-        k = int(np.searchsorted(stamps, stamp_ns))
-        if k <= 0:
-            return self._poses[0]
-        if k >= len(stamps):
-            return self._poses[-1]
-        (x0, y0, a0), (x1, y1, a1) = self._poses[k - 1], self._poses[k]
-        t = (stamp_ns - stamps[k - 1]) / max(1, stamps[k] - stamps[k - 1])
-        da = math.atan2(math.sin(a1 - a0), math.cos(a1 - a0))
-        return (x0 + t * (x1 - x0), y0 + t * (y1 - y0), a0 + t * da)
+# ROS parameter -> GovernorSettings field (same names)
+_POLICY_PARAMETERS = ("fallback_scale", "no_plan_behavior", "grid_timeout", "plan_timeout", "odom_timeout",
+                      "cmd_vel_timeout", "memory_time", "stamp_tolerance")
 
 
 class SpeedGovernor(Node):
@@ -102,19 +70,12 @@ class SpeedGovernor(Node):
         self._declare_parameters()
         self.msg_type = CMD_VEL_TYPES[self.cmd_vel_type]
 
-        self.limiter = law.ScaleLimiter(self.rates)
-        self.odometry = OdometryHistory()
-        self.memory = law.GridMemory(horizon_s=self.values["memory_time"])
-        self.grid: tuple[np.ndarray, GridGeometry] | None = None
-        self.grid_stamp_ns = 0
-        self.plan_xy: np.ndarray | None = None
-        self.plan_frame = ""
-        self.received: dict[str, float] = {}  # input -> receive time on self._now()'s clock
-        self.last_eval: float | None = None
+        self.governor = Governor(self.settings)
+        self.limiter = self.governor.limiter
         self.stop_pending = False  # a non-zero command went out; owe one zero when the input stops
         self.last_out_frame = ""
-        self.decision: law.SpeedDecision | None = None
         self.reason = law.STALE
+        self.detail = "waiting for inputs"
         self.target = 0.0
         self.nonfinite = 0
 
@@ -145,6 +106,7 @@ class SpeedGovernor(Node):
             "reason": lambda: self.reason,
             "confidence": lambda: f"{self.decision.confidence:.3f}" if self.decision else "n/a",
             "obstacle_distance_m": lambda: f"{self.decision.obstacle_distance:.2f}" if self.decision else "n/a",
+            "why": lambda: self.detail or "inputs fresh",
             "nonfinite_cmd_vel": lambda: str(self.nonfinite),
             "tf": "available" if self.tf_buffer is not None else "not used",
         })
@@ -152,8 +114,8 @@ class SpeedGovernor(Node):
             self.diag.values[f"age.{name}_s"] = (lambda n=name: self._age_text(n))
         self.diag.set_status(DiagnosticStatus.WARN, "waiting for inputs")
         self.get_logger().info(
-            f"governing {self.cmd_vel_type} cmd_vel_in -> cmd_vel; lookahead {self.law.lookahead} m, "
-            f"stop {self.law.stop_distance} m, min_scale {self.law.min_scale}, tf "
+            f"governing {self.cmd_vel_type} cmd_vel_in -> cmd_vel; lookahead {self.settings.law.lookahead} m, "
+            f"stop {self.settings.law.stop_distance} m, min_scale {self.settings.law.min_scale}, tf "
             f"{'on' if self.tf_buffer is not None else 'off (odometry only)'}")
 
     # --- parameters ------------------------------------------------------------------------
@@ -234,6 +196,10 @@ class SpeedGovernor(Node):
             "cmd_vel_timeout": declare(self, "cmd_vel_timeout", 0.5,
                                        "without cmd_vel_in for this long, one zero command is sent [s]",
                                        min_value=0.01, max_value=3600.0),
+            "stamp_tolerance": declare(self, "stamp_tolerance", GovernorSettings.stamp_tolerance,
+                                       "clock offset allowed between a grid's header stamp and this node's "
+                                       "clock: a grid stamped more than grid_timeout + this ago, or more than "
+                                       "this in the future, is stale [s]", min_value=0.0, max_value=3600.0),
         }
         try:
             self._apply(values)
@@ -242,10 +208,12 @@ class SpeedGovernor(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _apply(self, values: dict) -> None:
-        """Build the law's parameters from ROS values; ValueError (naming ROS parameters) if refused."""
+        """Build the policy's settings from ROS values; ValueError (naming ROS parameters) if refused."""
         try:
             new_law = law.SpeedLawParams(**{field: values[p] for p, field in _LAW_PARAMETERS.items()})
             new_rates = law.RateLimits(**{field: values[p] for p, field in _RATE_PARAMETERS.items()})
+            settings = GovernorSettings(law=new_law, rates=new_rates, base_frame=self.base_frame,
+                                        **{p: values[p] for p in _POLICY_PARAMETERS})
         except ValueError as err:
             text = str(err)
             for ros_name, field in (("stop_dist", "stop_distance"), ("slowdown_dist", "slowdown_distance"),
@@ -253,11 +221,9 @@ class SpeedGovernor(Node):
                 text = re.sub(rf"\b{field}\b", ros_name, text)
             raise ValueError(text) from err
         self.values = dict(values)
-        self.law, self.rates = new_law, new_rates
-        if hasattr(self, "limiter"):
-            self.limiter.limits = new_rates
-        if hasattr(self, "memory"):
-            self.memory.horizon_ns = int(values["memory_time"] * 1e9)
+        self.settings = settings
+        if hasattr(self, "governor"):
+            self.governor.configure(settings)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         values = dict(self.values)
@@ -281,22 +247,20 @@ class SpeedGovernor(Node):
             return clock.now().nanoseconds * 1e-9
         return time.monotonic()
 
-    def _touch(self, name: str) -> None:
-        self.received[name] = self._now()
+    def _ros_now_ns(self) -> int:
+        """The clock publishers stamp headers with (ROS time, simulated under use_sim_time)."""
+        return self.get_clock().now().nanoseconds
+
+    def _touch(self) -> None:
         self.diag.input_rate.tick()
 
-    def _age(self, name: str) -> float:
-        """Seconds since ``name`` last arrived; never arrived, or a clock that jumped back (a
-        replay started over), is infinitely old: stale until the input arrives again."""
-        t = self.received.get(name)
-        if t is None:
-            return math.inf
-        age = self._now() - t
-        return math.inf if age < 0.0 else age
-
     def _age_text(self, name: str) -> str:
-        age = self._age(name)
+        age = self.governor.age(name, self._now())
         return "never" if math.isinf(age) else f"{age:.2f}"
+
+    @property
+    def decision(self) -> law.SpeedDecision | None:
+        return self.governor.decision
 
     def on_grid(self, msg: OccupancyGrid) -> None:
         if msg.header.frame_id != self.base_frame:
@@ -304,92 +268,56 @@ class SpeedGovernor(Node):
                            f"'{self.base_frame}' (base_frame_id)")
             return
         try:
-            self.grid = grid_from_msg(msg)
+            wire, geometry = grid_from_msg(msg)
         except InputRejected as err:
             self.diag.reject(err)
             return
-        self.grid_stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
-        if self.values["memory_time"] > 0.0 and len(self.odometry):
-            self.memory.add(self.grid_stamp_ns, self.odometry.pose_at(self.grid_stamp_ns), *self.grid)
-        self._touch("free_confidence")
+        self.governor.grid(self._now(), Time.from_msg(msg.header.stamp).nanoseconds, wire, geometry)
+        self._touch()
 
     def on_plan(self, msg: Path) -> None:
         xy = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], dtype=np.float64).reshape(-1, 2)
         if not np.isfinite(xy).all():
             self.diag.drop("plan_nonfinite", "plan has NaN or infinite positions")
             return
-        self.plan_xy, self.plan_frame = xy, msg.header.frame_id
-        self._touch("plan")
+        self.governor.plan(self._now(), msg.header.frame_id, xy)
+        self._touch()
 
     def on_odom(self, msg: Odometry) -> None:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        pose = (p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
-        if not all(math.isfinite(v) for v in pose):
+        if not all(math.isfinite(v) for v in (p.x, p.y)):
             self.diag.drop("odom_nonfinite", "odometry pose has NaN or infinite values")
             return
+        try:
+            yaw = planar_yaw(q.x, q.y, q.z, q.w)
+        except ValueError as err:
+            self.diag.drop("odom_quaternion", f"odometry {err}")
+            return
         if msg.child_frame_id and msg.child_frame_id != self.base_frame:
-            self.diag.warn_throttled("odom_child_frame", f"odometry child_frame_id is '{msg.child_frame_id}', "
-                                     f"not '{self.base_frame}'; using its pose as the robot's")
-        self.odometry.add(Time.from_msg(msg.header.stamp).nanoseconds, msg.header.frame_id, pose)
-        self._touch("odom")
+            self.diag.drop("odom_child_frame", f"odometry child_frame_id is '{msg.child_frame_id}', not "
+                           f"'{self.base_frame}' (base_frame_id): it is not the robot's pose")
+            return
+        self.governor.odom(self._now(), Time.from_msg(msg.header.stamp).nanoseconds, msg.header.frame_id,
+                           (p.x, p.y, yaw))
+        self._touch()
 
-    # --- the decision ----------------------------------------------------------------------
-
-    def _path_in_base(self) -> tuple[np.ndarray | None, str]:
-        """The plan in base_link at the grid's stamp, or (None, reason) when it cannot be had."""
-        frame = self.plan_frame
-        if frame == self.base_frame:
-            return self.plan_xy, law.OK
-        if len(self.odometry) and frame == self.odometry.frame_id:
-            if self._age("odom") > self.values["odom_timeout"]:
-                return None, law.STALE
-            pose = self.odometry.pose_at(self.grid_stamp_ns)
-            return se2_inverse_apply(pose, self.plan_xy), law.OK
-        if self.tf_buffer is not None and frame:
-            for stamp in (Time(nanoseconds=self.grid_stamp_ns), Time()):
-                try:
-                    t = self.tf_buffer.lookup_transform(self.base_frame, frame, stamp)
-                except tf2_ros.TransformException:
-                    continue
-                tr, q = t.transform.translation, t.transform.rotation
-                return se2_apply((tr.x, tr.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)), self.plan_xy), law.OK
-        odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
-                else "and no odometry has arrived to relate it")
-        via_tf = "tf has no transform" if self.tf_buffer is not None else "tf2_ros is not installed"
-        self.diag.warn_throttled(
-            "no_transform", f"cannot relate plan frame '{frame}' to '{self.base_frame}': it is not "
-            f"'{self.base_frame}' {odom}, and {via_tf}; using fallback_scale {self.values['fallback_scale']}",
-            error=True)
-        return None, law.NO_TRANSFORM
-
-    def decide(self) -> tuple[float, str, bool]:
-        """(target scale, reason, immediate) from the current inputs."""
-        v = self.values
-        self.decision = None
-        if self.grid is None or self._age("free_confidence") > v["grid_timeout"]:
-            return v["fallback_scale"], law.STALE, True
-        if self.plan_xy is None or len(self.plan_xy) == 0:
-            behaviour = v["no_plan_behavior"]
-            if behaviour == "stop":
-                return 0.0, law.NO_PATH, True
-            return (1.0 if behaviour == "unscaled" else self.law.min_scale), law.NO_PATH, False
-        if v["plan_timeout"] > 0 and self._age("plan") > v["plan_timeout"]:
-            return v["fallback_scale"], law.STALE, True
-        path, why = self._path_in_base()
-        if path is None:
-            return v["fallback_scale"], why, True
-        wire, geometry = self.grid
-        recall = None
-        if len(self.memory) and self._age("odom") <= v["odom_timeout"]:
-            pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
-            recall = lambda x, y: self.memory.recall(x, y, pose, stamp)  # noqa: E731
-        self.decision = law.evaluate(wire, geometry, path, self.law, recall=recall)
-        d = self.decision
-        return d.target, d.reason, d.reason == law.OBSTACLE and d.target == 0.0
+    def _lookup(self, frame: str, stamp_ns: int):
+        """tf2's pose of ``frame`` in base_link at ``stamp_ns`` (else the latest), or None."""
+        for stamp in (Time(nanoseconds=stamp_ns), Time()):
+            try:
+                t = self.tf_buffer.lookup_transform(self.base_frame, frame, stamp)
+            except tf2_ros.TransformException:
+                continue
+            tr, q = t.transform.translation, t.transform.rotation
+            try:
+                return (tr.x, tr.y, planar_yaw(q.x, q.y, q.z, q.w))
+            except ValueError:
+                return None
+        return None
 
     def on_cmd_vel(self, msg) -> None:
         started = time.perf_counter()
-        self._touch("cmd_vel_in")
+        self._touch()
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
         components = (twist.linear.x, twist.linear.y, twist.linear.z,
                       twist.angular.x, twist.angular.y, twist.angular.z)
@@ -398,19 +326,25 @@ class SpeedGovernor(Node):
             self.diag.drop("nonfinite_cmd_vel", "cmd_vel_in has NaN or infinite components; sending zero")
             self._publish(self._zero(msg), 0.0)
             return
-        now = self._now()
-        dt = 0.0 if self.last_eval is None else min(max(now - self.last_eval, 0.0), self.values["cmd_vel_timeout"])
-        self.last_eval = now
-        self.target, self.reason, immediate = self.decide()
-        scale = self.limiter.step(self.target, dt, immediate)
+        try:
+            step = self.governor.step(self._now(), self._ros_now_ns(),
+                                      self._lookup if self.tf_buffer is not None else None)
+        except Exception as err:  # noqa: BLE001 - a bug must stop the robot, not the node
+            self.diag.drop("internal_error", f"the speed policy failed ({err!r}); sending zero")
+            self._publish(self._zero(msg), 0.0)
+            return
+        self.target, self.reason, self.detail = step.target, step.reason, step.detail
+        if step.detail:
+            self.diag.warn_throttled(f"reason.{step.reason}", f"scale {step.scale:.2f} ({step.reason}): {step.detail}",
+                                     error=step.reason == law.NO_TRANSFORM)
+        scale = step.scale
         out = self.msg_type()
         if isinstance(msg, TwistStamped):
             out.header = msg.header
         o = out.twist if isinstance(out, TwistStamped) else out
         o.linear.x, o.linear.y, o.linear.z = (scale * twist.linear.x, scale * twist.linear.y, scale * twist.linear.z)
         # a blind robot (stale input, unknown frame) must not keep turning either
-        blind = self.reason in (law.STALE, law.NO_TRANSFORM)
-        k = scale if self.values["scale_angular"] or blind else 1.0
+        k = scale if self.values["scale_angular"] or step.blind else 1.0
         o.angular.x, o.angular.y, o.angular.z = (k * twist.angular.x, k * twist.angular.y, k * twist.angular.z)
         self._publish(out, scale)
         self.diag.latency.add(time.perf_counter() - started)
@@ -438,12 +372,10 @@ class SpeedGovernor(Node):
 
     def check_input_stopped(self) -> None:
         """The input went quiet: stop the robot once, never repeat an old command."""
-        if self.last_eval is None or self._age("cmd_vel_in") <= self.values["cmd_vel_timeout"]:
+        if not self.governor.input_stopped(self._now()):
             return
         if self.stop_pending:
             self._publish(self._zero(), 0.0)
-        self.limiter.reset(0.0)
-        self.last_eval = None
         self.diag.set_status(DiagnosticStatus.OK, "idle: no cmd_vel_in")
 
     def _update_status(self) -> None:

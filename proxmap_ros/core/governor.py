@@ -1,0 +1,246 @@
+"""The speed governor's policy, without ROS: which scale each velocity command gets, and why.
+
+``core.speed_law`` says how fast the robot may go given a free-confidence grid and a path. This
+module decides whether the inputs may be believed at all and keeps the state between commands
+(odometry history, grid memory, the rate limiter). Its rule is the collision monitor's: it fails
+towards zero, never towards speed. An input that is missing, too old (by arrival and by its own
+stamp), stamped in the future, or in a frame that cannot be related gives ``fallback_scale``
+(0 by default) at once, and the reason says which input and why, so the node can log it.
+
+The node turns messages into ``Governor.grid / plan / odom`` calls and each ``cmd_vel_in`` into
+``Governor.step(now, ros_now_ns)``; tests drive the same object with plain numbers.
+
+Two clocks, on purpose:
+
+- ``now`` (seconds) times arrivals, timeouts and the ramp: the node passes ROS time under
+  ``use_sim_time`` (a replayed bag's ``/clock``) and the monotonic clock otherwise, which no NTP
+  step can move;
+- ``ros_now_ns`` is the ROS clock the publishers stamp their headers with; a grid's stamp is
+  checked against it, with ``stamp_tolerance`` for the clock offset between machines.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from . import speed_law
+from .grid import GridGeometry
+from .transforms import se2_apply, se2_inverse_apply
+
+NO_PLAN_BEHAVIOURS = ("min_scale", "stop", "unscaled")
+
+#: A lookup (frame, stamp_ns) -> pose (x, y, yaw) of that frame in base_link, or None: tf2 where
+#: the node has it.
+FrameLookup = Callable[[str, int], "tuple[float, float, float] | None"]
+
+
+@dataclass(frozen=True)
+class GovernorSettings:
+    """Everything the policy needs besides the law; seconds unless said otherwise."""
+
+    law: speed_law.SpeedLawParams = field(default_factory=speed_law.SpeedLawParams)
+    rates: speed_law.RateLimits = field(default_factory=speed_law.RateLimits)
+    base_frame: str = "base_link"
+    fallback_scale: float = 0.0
+    no_plan_behavior: str = "min_scale"
+    grid_timeout: float = 1.0
+    plan_timeout: float = 5.0  # 0 = a plan never goes stale
+    odom_timeout: float = 0.5
+    cmd_vel_timeout: float = 0.5
+    memory_time: float = 3.0
+    stamp_tolerance: float = 0.25  # clock offset allowed between the grid's stamp and our clock
+
+    def __post_init__(self) -> None:
+        if self.no_plan_behavior not in NO_PLAN_BEHAVIOURS:
+            raise ValueError(f"no_plan_behavior is {self.no_plan_behavior!r}; it must be one of "
+                             f"{', '.join(NO_PLAN_BEHAVIOURS)}")
+        if not 0.0 <= self.fallback_scale <= 1.0:
+            raise ValueError(f"fallback_scale {self.fallback_scale} is outside [0, 1]")
+        for name in ("grid_timeout", "odom_timeout", "cmd_vel_timeout"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive")
+        for name in ("plan_timeout", "memory_time", "stamp_tolerance"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0")
+
+
+class Step(NamedTuple):
+    """One command's verdict."""
+
+    scale: float  # the applied (rate-limited) scale
+    target: float  # what the policy asked for
+    reason: str  # speed_law's reasons: ok, confidence, obstacle, no_path, stale, no_transform
+    blind: bool  # inputs cannot be trusted: the turn rate is scaled too, whatever scale_angular says
+    detail: str  # which input and why, for the log ('' when the inputs are fine)
+
+
+class OdometryHistory:
+    """Recent odometry poses, so a path in the odometry frame is related at the grid's own stamp."""
+
+    def __init__(self, maxlen: int = 200):
+        self._stamps: collections.deque[int] = collections.deque(maxlen=maxlen)
+        self._poses: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=maxlen)
+        self.frame_id = ""
+
+    def add(self, stamp_ns: int, frame_id: str, pose: tuple[float, float, float]) -> None:
+        if self._stamps and stamp_ns < self._stamps[-1]:  # time went back (bag loop, sim reset)
+            self._stamps.clear()
+            self._poses.clear()
+        self.frame_id = frame_id
+        self._stamps.append(stamp_ns)
+        self._poses.append(pose)
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def pose_at(self, stamp_ns: int) -> tuple[float, float, float]:
+        """Pose interpolated at ``stamp_ns``; the nearest end outside the recorded span."""
+        stamps = np.fromiter(self._stamps, dtype=np.int64)
+        k = int(np.searchsorted(stamps, stamp_ns))
+        if k <= 0:
+            return self._poses[0]
+        if k >= len(stamps):
+            return self._poses[-1]
+        (x0, y0, a0), (x1, y1, a1) = self._poses[k - 1], self._poses[k]
+        t = (stamp_ns - stamps[k - 1]) / max(1, stamps[k] - stamps[k - 1])
+        da = math.atan2(math.sin(a1 - a0), math.cos(a1 - a0))
+        return (x0 + t * (x1 - x0), y0 + t * (y1 - y0), a0 + t * da)
+
+
+class Governor:
+    """The policy's state: latest inputs, odometry, grid memory, the limiter; see the module doc."""
+
+    def __init__(self, settings: GovernorSettings = GovernorSettings()):
+        self.settings = settings
+        self.limiter = speed_law.ScaleLimiter(settings.rates)
+        self.odometry = OdometryHistory()
+        self.memory = speed_law.GridMemory(horizon_s=settings.memory_time)
+        self.grid_wire: np.ndarray | None = None
+        self.grid_geometry: GridGeometry | None = None
+        self.grid_stamp_ns = 0
+        self.plan_xy: np.ndarray | None = None
+        self.plan_frame = ""
+        self.received: dict[str, float] = {}  # input -> arrival time on the ``now`` clock
+        self.last_step: float | None = None
+        self.decision: speed_law.SpeedDecision | None = None
+
+    def configure(self, settings: GovernorSettings) -> None:
+        """New settings at run time; the state (inputs, memory, applied scale) is kept."""
+        self.settings = settings
+        self.limiter.limits = settings.rates
+        self.memory.horizon_ns = int(settings.memory_time * 1e9)
+
+    # --- inputs (already validated by the node: finite, in range, in the right frame) ---
+
+    def grid(self, now: float, stamp_ns: int, wire: np.ndarray, geometry: GridGeometry) -> None:
+        self.grid_wire, self.grid_geometry, self.grid_stamp_ns = wire, geometry, int(stamp_ns)
+        if self.settings.memory_time > 0.0 and len(self.odometry):
+            self.memory.add(self.grid_stamp_ns, self.odometry.pose_at(self.grid_stamp_ns), wire, geometry)
+        self.received["free_confidence"] = now
+
+    def plan(self, now: float, frame: str, xy: np.ndarray) -> None:
+        self.plan_xy, self.plan_frame = np.asarray(xy, dtype=np.float64).reshape(-1, 2), frame
+        self.received["plan"] = now
+
+    def odom(self, now: float, stamp_ns: int, frame: str, pose: tuple[float, float, float]) -> None:
+        self.odometry.add(int(stamp_ns), frame, pose)
+        self.received["odom"] = now
+
+    def age(self, name: str, now: float) -> float:
+        """Seconds since ``name`` arrived; never, or a clock that jumped back (a replay started
+        over), is infinitely old: stale until the input arrives again."""
+        t = self.received.get(name)
+        if t is None:
+            return math.inf
+        age = now - t
+        return math.inf if age < 0.0 else age
+
+    # --- the decision ---
+
+    def _grid_problem(self, now: float, ros_now_ns: int) -> str:
+        """Why the grid cannot be used now ('' if it can)."""
+        s = self.settings
+        if self.grid_wire is None:
+            return "no free-confidence grid has arrived"
+        age = self.age("free_confidence", now)
+        if age > s.grid_timeout:
+            return (f"the last free-confidence grid arrived {age:.2f} s ago (grid_timeout {s.grid_timeout} s)"
+                    if math.isfinite(age) else "the clock jumped back since the last free-confidence grid")
+        stamp_age = (ros_now_ns - self.grid_stamp_ns) * 1e-9
+        if stamp_age > s.grid_timeout + s.stamp_tolerance:
+            return (f"the free-confidence grid is stamped {stamp_age:.2f} s ago (grid_timeout {s.grid_timeout} s "
+                    f"+ stamp_tolerance {s.stamp_tolerance} s): its sensor data is old")
+        if -stamp_age > s.stamp_tolerance:
+            return (f"the free-confidence grid is stamped {-stamp_age:.2f} s in the future (stamp_tolerance "
+                    f"{s.stamp_tolerance} s): the clocks disagree")
+        return ""
+
+    def _path_in_base(self, now: float, lookup: FrameLookup | None) -> tuple[np.ndarray | None, str, str]:
+        """(plan in base_link at the grid's stamp, reason, detail); None when it cannot be had."""
+        s, frame = self.settings, self.plan_frame
+        if frame == s.base_frame:
+            return self.plan_xy, speed_law.OK, ""
+        if len(self.odometry) and frame == self.odometry.frame_id:
+            age = self.age("odom", now)
+            if age > s.odom_timeout:
+                return None, speed_law.STALE, f"odometry is {age:.2f} s old (odom_timeout {s.odom_timeout} s)"
+            return se2_inverse_apply(self.odometry.pose_at(self.grid_stamp_ns), self.plan_xy), speed_law.OK, ""
+        if lookup is not None and frame:
+            pose = lookup(frame, self.grid_stamp_ns)
+            if pose is not None:
+                return se2_apply(pose, self.plan_xy), speed_law.OK, ""
+        odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
+                else "and no odometry has arrived to relate it")
+        via = "tf has no transform" if lookup is not None else "tf2 is not available"
+        return None, speed_law.NO_TRANSFORM, (f"cannot relate plan frame '{frame}' to '{s.base_frame}': it is not "
+                                        f"'{s.base_frame}' {odom}, and {via}")
+
+    def decide(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None
+               ) -> tuple[float, str, bool, str]:
+        """(target scale, reason, immediate, detail) from the current inputs."""
+        s = self.settings
+        self.decision = None
+        problem = self._grid_problem(now, ros_now_ns)
+        if problem:
+            return s.fallback_scale, speed_law.STALE, True, problem
+        if self.plan_xy is None or len(self.plan_xy) == 0:
+            if s.no_plan_behavior == "stop":
+                return 0.0, speed_law.NO_PATH, True, ""
+            return (1.0 if s.no_plan_behavior == "unscaled" else s.law.min_scale), speed_law.NO_PATH, False, ""
+        plan_age = self.age("plan", now)
+        if s.plan_timeout > 0 and plan_age > s.plan_timeout:
+            return s.fallback_scale, speed_law.STALE, True, f"the plan is {plan_age:.2f} s old (plan_timeout {s.plan_timeout} s)"
+        path, why, detail = self._path_in_base(now, lookup)
+        if path is None:
+            return s.fallback_scale, why, True, detail
+        recall = None
+        if len(self.memory) and self.age("odom", now) <= s.odom_timeout:
+            pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
+            recall = lambda x, y: self.memory.recall(x, y, pose, stamp)  # noqa: E731
+        assert self.grid_wire is not None and self.grid_geometry is not None
+        self.decision = speed_law.evaluate(self.grid_wire, self.grid_geometry, path, s.law, recall=recall)
+        d = self.decision
+        return d.target, d.reason, d.reason == speed_law.OBSTACLE and d.target == 0.0, ""
+
+    def step(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None) -> Step:
+        """The scale for one velocity command arriving at ``now``."""
+        self.received["cmd_vel_in"] = now
+        dt = 0.0 if self.last_step is None else min(max(now - self.last_step, 0.0), self.settings.cmd_vel_timeout)
+        self.last_step = now
+        target, reason, immediate, detail = self.decide(now, ros_now_ns, lookup)
+        scale = self.limiter.step(target, dt, immediate)
+        return Step(scale, target, reason, reason in (speed_law.STALE, speed_law.NO_TRANSFORM), detail)
+
+    def input_stopped(self, now: float) -> bool:
+        """True once when cmd_vel_in has gone quiet for cmd_vel_timeout: the ramp starts again
+        from zero, and the node owes the base one zero command."""
+        if self.last_step is None or self.age("cmd_vel_in", now) <= self.settings.cmd_vel_timeout:
+            return False
+        self.limiter.reset(0.0)
+        self.last_step = None
+        return True
