@@ -28,7 +28,9 @@ occupancy_mapper:
       x: 0.0
       y: 0.0
       yaw: 0.0
-      fov: 0.0                 # rad, centred on the laser's +x; 0 = all beams (paper's robot: 1.5708)
+      # fov: rad, centred on the laser's +x; 0 = all beams. Left out on purpose: the launch file
+      # sets it from the input's model (proxmap_ros/inputs.py: 1.5708, the 90 degrees the laser
+      # model was trained on); set it here only for a model trained on another field of view.
       mode: polygon            # polygon (visibility polygon) | beams
       polygon_max_gap: 0.2     # m
       inf_clears: true         # REP-117 +inf clears up to range_max

@@ -1,12 +1,16 @@
 """The proxmap chain on a full ROS 2 install: occupancy_mapper -> predictor -> speed_governor.
 
-    ros2 launch proxmap_ros proxmap.launch.py input:=scan model:=/path/to/model.pt
+    ros2 launch proxmap_ros proxmap.launch.py input:=scan
 
-Each node reads config/<node>.yaml from the package's share directory when that file exists;
-the launch arguments below override what they name. Topic names are the nodes' defaults
-(README, "Topics"); remap them in a launch file of your own that includes this one. On a pip
-install (no launch) the same chain runs in one process: ``python -m proxmap_ros.nodes.composition``
-(live) or ``proxmap demo`` (on a bag).
+``input`` picks the occupancy_mapper's sensor and, from the same table (proxmap_ros/inputs.py,
+which ``proxmap demo`` and ``python -m proxmap_ros.nodes.composition`` read too), the model
+trained on that kind of map and the laser field of view it was trained with. Each node then reads
+config/<node>.yaml from the package's share directory when that file exists, and the launch
+arguments override what they name (``model:=/path/to/model.pt``). Which node gets what, in which
+order, is decided by ``proxmap_ros.launch_plan`` (tested without launch); this file only turns it
+into launch actions. Topic names are the nodes' defaults (README, "Topics"); remap them in a
+launch file of your own that includes this one. On a pip install (no launch) the same chain runs
+in one process: ``python -m proxmap_ros.nodes.composition`` (live) or ``proxmap demo`` (on a bag).
 """
 
 import os
@@ -17,46 +21,22 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-PACKAGE = "proxmap_ros"
-
-
-def _params_file(name):
-    path = os.path.join(get_package_share_directory(PACKAGE), "config", f"{name}.yaml")
-    return [path] if os.path.isfile(path) else []
-
-
-def _flag(context, name):
-    return LaunchConfiguration(name).perform(context).strip().lower() in ("true", "1", "yes", "on")
+from proxmap_ros.inputs import INPUTS
+from proxmap_ros.launch_plan import ARGUMENTS, PACKAGE, chain_nodes
 
 
 def _nodes(context):
-    common = {"use_sim_time": _flag(context, "use_sim_time")}
-    mapper_overrides = dict(common, input=LaunchConfiguration("input").perform(context))
-    nodes = [Node(package=PACKAGE, executable="occupancy_mapper", name="occupancy_mapper", output="screen",
-                  parameters=_params_file("occupancy_mapper") + [mapper_overrides])]
-    if _flag(context, "predictor"):
-        predictor_overrides = dict(common)
-        model = LaunchConfiguration("model").perform(context)
-        if model:
-            predictor_overrides["model"] = model
-        nodes.append(Node(package=PACKAGE, executable="predictor", name="predictor", output="screen",
-                          parameters=_params_file("predictor") + [predictor_overrides]))
-    if _flag(context, "speed_governor"):
-        nodes.append(Node(package=PACKAGE, executable="speed_governor", name="speed_governor", output="screen",
-                          parameters=_params_file("speed_governor") + [common]))
-    return nodes
+    arguments = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    config_dir = os.path.join(get_package_share_directory(PACKAGE), "config")
+    return [Node(package=PACKAGE, executable=spec.executable, name=spec.name, output="screen",
+                 parameters=spec.parameters)
+            for spec in chain_nodes(arguments, config_dir)]
 
 
 def generate_launch_description():
-    return LaunchDescription([
-        DeclareLaunchArgument("input", default_value="depth", choices=["depth", "scan"],
-                              description="occupancy_mapper input: depth (Image + CameraInfo) or scan (LaserScan)"),
-        DeclareLaunchArgument("model", default_value="",
-                              description="predictor model file (empty: config/predictor.yaml or the packaged model)"),
-        DeclareLaunchArgument("predictor", default_value="true", description="start the predictor"),
-        DeclareLaunchArgument("speed_governor", default_value="true", description="start the speed governor"),
-        DeclareLaunchArgument("use_sim_time", default_value="false",
-                              description="run the nodes on /clock (e.g. `ros2 bag play --clock`); the grids "
-                                          "carry their sensor's header stamps either way"),
-        OpaqueFunction(function=_nodes),
-    ])
+    declared = []
+    for name, (default, description) in ARGUMENTS.items():
+        choices = list(INPUTS) if name == "input" else None
+        declared.append(DeclareLaunchArgument(name, default_value=default, description=description,
+                                              **({"choices": choices} if choices else {})))
+    return LaunchDescription(declared + [OpaqueFunction(function=_nodes)])

@@ -11,27 +11,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
+from ..inputs import INPUTS, PROFILES
 from . import CliError
 
 HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
 
 OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
-SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}
-# the simulator's drive through a living test room (proxmap bags make), and the model trained on
-# the same kind of map: depth maps (free space from floor points) and laser maps (free space by
-# ray traversal) look different, so each input has its own model
-SAMPLE_BAG = {"scan": "sim_living_scan", "depth": "sim_living_depth"}
-DEFAULT_MODEL = {"scan": "proxmap_laser.pt", "depth": "proxmap.pt"}
-# the laser model was trained with the paper's real-robot field of view (90 degrees), exactly as
-# the simulator crops it (1.5708 would keep one more edge beam than the training data had)
-DEFAULT_MAPPER_PARAMS = {"scan": {"laser.fov": math.pi / 2}, "depth": {}}
+# which bag, model, sensor topic and mapper settings go with --input: proxmap_ros/inputs.py, the
+# table that the launch file and the composition read too
+SAMPLE_BAG = {name: p.sample_bag for name, p in PROFILES.items()}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--input", choices=("depth", "scan"), default="depth",
+    parser.add_argument("--input", choices=INPUTS, default="depth",
                         help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)")
     parser.add_argument("--bag", type=Path, help="another rosbag2 bag instead of the bundled sample")
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag name>; a previous demo's "
@@ -66,16 +60,12 @@ def _parse_value(text: str):
 
 
 def _parameters(args) -> dict[str, dict]:
-    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input, **DEFAULT_MAPPER_PARAMS[args.input]}}
+    """Per node, the overrides of this run; what --input implies comes as defaults (``inputs``)."""
+    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input}, "predictor": {"device": "cpu"}}
     if args.model is not None:
         if not args.model.is_file():
             raise CliError(f"--model '{args.model}' does not exist")
-        params["predictor"] = {"model": str(args.model.resolve()), "device": "cpu"}
-    else:
-        from ..resources import model_path
-        default = model_path(DEFAULT_MODEL[args.input])
-        if default.is_file():
-            params["predictor"] = {"model": str(default), "device": "cpu"}
+        params["predictor"]["model"] = str(args.model.resolve())
     # the replay publishes the bag's time on /clock: the governor's timeouts and ramp then run on
     # bag time, so a lock-step replay (faster than the drive) governs as the robot would have
     params["speed_governor"] = {"use_sim_time": True}
@@ -175,7 +165,8 @@ def main(args: argparse.Namespace) -> int:
     unknown = set(args.skip) - set(optional)
     if unknown:
         raise CliError(f"--skip: unknown stage {', '.join(sorted(unknown))} (choose from {', '.join(optional)})")
-    bag = args.bag or bag_path(SAMPLE_BAG[args.input])
+    chosen = PROFILES[args.input]
+    bag = args.bag or bag_path(chosen.sample_bag)
     if not bag.exists():
         raise CliError(f"bag '{bag}' does not exist" + ("" if args.bag else "; make it with 'proxmap bags make'"))
     out = args.out or Path("out") / bag.name
@@ -194,7 +185,7 @@ def main(args: argparse.Namespace) -> int:
     built = []
     try:
         try:
-            built, skipped = build_chain(stages, parameters)
+            built, skipped = build_chain(stages, parameters, defaults=chosen.chain_defaults())
         except StartupError as err:
             raise CliError(str(err)) from err
         names = [stage.name for stage, _ in built]
@@ -208,7 +199,7 @@ def main(args: argparse.Namespace) -> int:
             remap = {t: ns + t for t in reader.topics}
         if "speed_governor" in names:
             remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"  # the planner's command is what the governor scales
-        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=SENSOR_TOPIC[args.input],
+        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=chosen.sensor_topic,
                                 pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0,
                                 clock=True)
         from rclpy.node import Node
@@ -225,11 +216,11 @@ def main(args: argparse.Namespace) -> int:
         rclpy.try_shutdown()
 
     grids, scales = _read_outputs(out / "grids", ns)
-    frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
+    frames_in = result.published.get(ns + chosen.sensor_topic, 0)
     summary = {
         "bag": str(bag), "input": args.input, "rate": args.rate, "out": str(out),
         "chain": names, "left_out": {s.name: r for s, r in skipped},
-        "frames_in": frames_in, "sensor_topic": SENSOR_TOPIC[args.input],
+        "frames_in": frames_in, "sensor_topic": chosen.sensor_topic,
         "namespace": ns or "/",
         "outputs": {t[len(ns):]: n for t, n in sorted(result.recorded.items())},
         "latency_from_sensor": {t[len(ns):]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},

@@ -7,12 +7,14 @@ every node needs in the same way lives here once.
 from __future__ import annotations
 
 import collections
+import contextlib
+import contextvars
 import os
 import sys
 import threading
 import time
 import traceback
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import rclpy
@@ -44,13 +46,35 @@ def as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[P
     return list(values)
 
 
+_DEFAULTS: contextvars.ContextVar[Mapping[str, Any]] = contextvars.ContextVar("proxmap_parameter_defaults",
+                                                                              default={})
+
+
+@contextlib.contextmanager
+def parameter_defaults(values: Mapping[str, Any] | None) -> Iterator[None]:
+    """Nodes built inside this block take ``values`` as their parameter defaults.
+
+    This is how a chain launcher (composition, the demo) applies what an input implies
+    (``inputs.PROFILES``: the laser model's field of view, its model file) without taking the
+    last word from the user: unlike ``parameter_overrides``, which rclpy ranks above the command
+    line, a default here still loses to ``--ros-args -p`` and ``--params-file``.
+    """
+    token = _DEFAULTS.set(dict(values or {}))
+    try:
+        yield
+    finally:
+        _DEFAULTS.reset(token)
+
+
 def declare(node: Node, name: str, default: Any, description: str, *, min_value=None, max_value=None,
             choices: Iterable[str] | None = None, read_only: bool = False) -> Any:
     """Declare a parameter with a descriptor (shown by ``ros2 param describe``) and return its value.
 
     Numeric ranges go into the descriptor, so rclpy itself refuses out-of-range values at start-up
-    and at every later set. ``choices`` are checked here and named in the error.
+    and at every later set. ``choices`` are checked here and named in the error. A default given
+    by ``parameter_defaults`` replaces ``default``.
     """
+    default = _DEFAULTS.get().get(name, default)
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices is not None:
         choices = list(choices)

@@ -16,13 +16,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+import os
 import sys
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from rclpy.node import Node
 
-from .common import PerNodeExecutors, StartupError
+from .common import PerNodeExecutors, StartupError, parameter_defaults
 
 __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
 
@@ -71,8 +72,13 @@ def node_class(stage: Stage) -> type[Node] | None:
     raise CompositionError(f"module {stage.module} has no single node class for '{stage.name}'")
 
 
-def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None) -> Node:
-    """Build one node in ``context`` with parameter overrides, by the package's constructor convention."""
+def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None,
+                defaults: dict[str, Any] | None = None) -> Node:
+    """Build one node in ``context`` with parameter overrides, by the package's constructor convention.
+
+    ``defaults`` replace the node's built-in defaults (what an input implies, ``inputs.PROFILES``)
+    but, unlike ``parameters``, lose to the command line (``--ros-args -p``, ``--params-file``).
+    """
     params = inspect.signature(cls.__init__).parameters
     takes_kwargs = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     kwargs: dict[str, Any] = {}
@@ -85,21 +91,26 @@ def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, 
             raise CompositionError(f"{cls.__name__}() takes no 'parameter_overrides'; cannot set "
                                    f"{', '.join(sorted(parameters))}")
         kwargs["parameter_overrides"] = dict(parameters)
-    if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
-        return cls(name, **kwargs)
-    return cls(**kwargs)
+    with parameter_defaults(defaults):
+        if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
+            return cls(name, **kwargs)
+        return cls(**kwargs)
 
 
 def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str, Any]] | None = None,
-                context=None, required: Sequence[str] = ("occupancy_mapper",)
+                context=None, required: Sequence[str] = ("occupancy_mapper",),
+                defaults: dict[str, dict[str, Any]] | None = None
                 ) -> tuple[list[tuple[Stage, Node]], list[tuple[Stage, str]]]:
     """Build every stage that exists and starts; (built, skipped-with-reason).
+
+    ``parameters`` and ``defaults`` are per stage name, as ``instantiate`` takes them.
 
     A stage named in ``required`` that is missing or fails to start raises ``StartupError``; any
     other such stage is skipped with its reason (a predictor without a trained model, say), so the
     chain runs as far as this build allows.
     """
     parameters = parameters or {}
+    defaults = defaults or {}
     built: list[tuple[Stage, Node]] = []
     skipped: list[tuple[Stage, str]] = []
     try:
@@ -112,7 +123,8 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
                 skipped.append((stage, reason))
                 continue
             try:
-                built.append((stage, instantiate(cls, stage.name, context, parameters.get(stage.name))))
+                built.append((stage, instantiate(cls, stage.name, context, parameters.get(stage.name),
+                                                      defaults.get(stage.name))))
             except StartupError as err:
                 if stage.name in required:
                     raise StartupError(f"{stage.name}: {err}") from err
@@ -122,6 +134,28 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
             node.destroy_node()
         raise
     return built, skipped
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(our own arguments, ``--ros-args ...``): rclpy gets only the ROS part, argparse the rest.
+
+    Handing rclpy the whole command line lets it misread our options (``A:=B`` alone is taken for
+    a deprecated remap rule, with a warning); handing argparse the ROS part makes it refuse them.
+    """
+    own: list[str] = []
+    ros: list[str] = []
+    in_ros = False
+    for arg in argv:
+        if arg == "--ros-args":
+            in_ros = True
+            ros.append(arg)
+        elif in_ros and arg == "--":  # rcl's end of the ROS arguments
+            in_ros = False
+        elif in_ros:
+            ros.append(arg)
+        else:
+            own.append(arg)
+    return own, ros
 
 
 def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
@@ -134,15 +168,29 @@ def main(argv=None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    parser = argparse.ArgumentParser(description="run the proxmap chain in one process")
-    parser.add_argument("--input", choices=("scan", "depth"), default="depth", help="occupancy_mapper input")
-    parser.add_argument("--only", nargs="+", metavar="NODE", help="stages to run (default: all available)")
-    args, ros_args = parser.parse_known_args(argv)
+    from ..inputs import INPUTS, profile
+
+    parser = argparse.ArgumentParser(description="run the proxmap chain in one process; --ros-args after "
+                                                 "the options apply to every node")
+    parser.add_argument("--input", choices=INPUTS, default="depth",
+                        help="occupancy_mapper input; it also picks the model and the laser field of view "
+                             "the model was trained on (proxmap_ros/inputs.py)")
+    parser.add_argument("--model", help="predictor model (default: the packaged model for --input)")
+    parser.add_argument("--only", nargs="+", metavar="NODE", choices=[s.name for s in CHAIN],
+                        help="stages to run (default: all available)")
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else list(argv))
+    args = parser.parse_args(own)
+    parameters: dict[str, dict[str, Any]] = {"occupancy_mapper": {"input": args.input}}
+    if args.model is not None:
+        if not os.path.isfile(args.model):
+            print(f"[composition] error: --model '{args.model}' is not a file", file=sys.stderr)
+            return 2
+        parameters["predictor"] = {"model": os.path.abspath(args.model)}
     stages = [s for s in CHAIN if args.only is None or s.name in args.only]
     rclpy.init(args=ros_args)
     built: list[tuple[Stage, Node]] = []
     try:
-        built, skipped = build_chain(stages, {"occupancy_mapper": {"input": args.input}})
+        built, skipped = build_chain(stages, parameters, defaults=profile(args.input).chain_defaults())
         for stage, reason in skipped:
             print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
         make_executor([n for _, n in built]).spin()

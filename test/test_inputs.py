@@ -1,0 +1,99 @@
+"""The input selects its model and laser field of view the same way in the demo, launch and composition.
+
+Issue 10, item 13: ``ros2 launch ... input:=scan`` and ``composition --input scan`` kept the depth
+model and every laser beam while ``proxmap demo --input scan`` used the laser model cropped to the
+90 degrees it was trained on. All three now read ``proxmap_ros.inputs.PROFILES``.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import py_compile
+
+import pytest
+import yaml
+
+from conftest import REPO
+from proxmap_ros.inputs import PROFILES, profile
+from proxmap_ros.launch_plan import ARGUMENTS, chain_nodes, flag
+
+
+def test_the_table_pairs_each_input_with_its_own_packaged_model():
+    assert profile("scan").model_path().name == "proxmap_laser.pt"
+    assert profile("depth").model_path().name == "proxmap.pt"
+    for p in PROFILES.values():
+        assert p.model_path().is_file(), p.model_path()
+    assert profile("scan").mapper_parameters["laser.fov"] == math.pi / 2  # exactly the simulator's crop
+    with pytest.raises(ValueError, match="one of depth, scan"):
+        profile("sonar")
+
+
+def test_launch_plan_for_scan_loads_the_laser_model_and_its_field_of_view():
+    nodes = {n.name: n for n in chain_nodes({"input": "scan"}, str(REPO / "config"))}
+    assert list(nodes) == ["occupancy_mapper", "predictor", "speed_governor"]
+    mapper = nodes["occupancy_mapper"].parameters
+    # implied by the input first, then the package's config file, then the launch arguments
+    assert mapper[0]["laser.fov"] == math.pi / 2
+    assert mapper[1].endswith("config/occupancy_mapper.yaml")
+    assert mapper[-1]["input"] == "scan"
+    predictor = nodes["predictor"].parameters
+    assert predictor[0]["model"].endswith("models/proxmap_laser.pt")
+    assert "model" not in predictor[-1]
+    # the shipped config must not pin what the input decides, or it would win over the table
+    shipped = yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
+    assert "fov" not in shipped["occupancy_mapper"]["ros__parameters"]["laser"]
+    assert "model" not in yaml.safe_load((REPO / "config" / "predictor.yaml").read_text())[
+        "predictor"]["ros__parameters"]
+
+
+def test_launch_plan_explicit_arguments_win_and_bad_ones_are_refused():
+    nodes = {n.name: n for n in chain_nodes({"input": "depth", "model": "/m.pt", "speed_governor": "false",
+                                             "use_sim_time": "true"})}
+    assert list(nodes) == ["occupancy_mapper", "predictor"]
+    assert nodes["predictor"].parameters[0]["model"].endswith("models/proxmap.pt")
+    assert nodes["predictor"].parameters[-1] == {"model": "/m.pt", "use_sim_time": True}
+    assert "laser.fov" not in nodes["occupancy_mapper"].parameters[0]
+    with pytest.raises(ValueError, match="not a boolean"):
+        chain_nodes({"predictor": "maybe"})
+    with pytest.raises(ValueError, match="unknown launch arguments: inptu"):
+        chain_nodes({"inptu": "scan"})
+    assert flag(" On ") and not flag("0")
+
+
+def test_launch_file_compiles_and_declares_the_plans_arguments(tmp_path):
+    """launch is not a wheel here: the file must at least compile and delegate to launch_plan."""
+    path = REPO / "launch" / "proxmap.launch.py"
+    py_compile.compile(str(path), cfile=str(tmp_path / "launch.pyc"), doraise=True)
+    tree = ast.parse(path.read_text())
+    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    assert {"chain_nodes", "DeclareLaunchArgument"} <= called
+    assert set(ARGUMENTS) >= {"input", "model", "use_sim_time"}
+
+
+def test_composition_scan_defaults_yield_to_the_command_line(tmp_path):
+    """In-process, as ``python -m proxmap_ros.nodes.composition --input scan`` builds the chain."""
+    import rclpy
+
+    from proxmap_ros.nodes.composition import CHAIN, build_chain
+
+    stages = [s for s in CHAIN if s.name in ("occupancy_mapper", "predictor")]
+    defaults = profile("scan").chain_defaults()
+    for cli, fov in (([], math.pi / 2), (["--ros-args", "-p", "occupancy_mapper:laser.fov:=3.0"], 3.0)):
+        ctx = rclpy.Context()
+        rclpy.init(args=cli, context=ctx)
+        try:
+            built, skipped = build_chain(stages, {"occupancy_mapper": {"input": "scan"},
+                                                  "predictor": {"device": "cpu"}},
+                                         context=ctx, defaults=defaults)
+            assert not skipped, skipped
+            nodes = {stage.name: node for stage, node in built}
+            try:
+                assert nodes["occupancy_mapper"].get_parameter("laser.fov").value == pytest.approx(fov)
+                assert nodes["occupancy_mapper"].laser.fov == pytest.approx(fov)
+                assert nodes["predictor"].get_parameter("model").value.endswith("proxmap_laser.pt")
+            finally:
+                for node in nodes.values():
+                    node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=ctx)
