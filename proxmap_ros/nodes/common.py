@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import copy
 import contextvars
 import os
 import sys
@@ -94,23 +95,52 @@ def declare(node: Node, name: str, default: Any, description: str, *, min_value=
         value = node.declare_parameter(name, default, desc).value
     except Exception as err:  # rclpy raises several types for out-of-range / wrong-type overrides
         raise StartupError(f"parameter '{name}': {err}") from err
-    if choices is not None and value not in choices:
-        raise StartupError(f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}")
+    if choices is not None:
+        if value not in choices:
+            raise StartupError(f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}")
+        _choices_of(node)[name] = tuple(choices)
     return value
 
 
+def _choices_of(node: Node) -> dict[str, tuple[str, ...]]:
+    """The node's choice parameters, checked by one on-set callback at every later set.
+
+    rclpy's descriptors know ranges but not choices: without this, ``ros2 param set /speed_governor
+    no_plan_behavior bogus`` would succeed at run time although the same value is refused at
+    start-up.
+    """
+    choices = getattr(node, "_proxmap_choices", None)
+    if choices is None:
+        choices = node._proxmap_choices = {}
+
+        def check(params) -> SetParametersResult:
+            for p in params:
+                allowed = choices.get(p.name)
+                if allowed is not None and p.value not in allowed:
+                    return SetParametersResult(successful=False, reason=f"'{p.name}' is {p.value!r}; it "
+                                               f"must be one of {', '.join(allowed)}")
+            return SetParametersResult(successful=True)
+
+        node.add_on_set_parameters_callback(check)
+    return choices
+
+
 def refuse_runtime_changes(node: Node, names: Iterable[str]) -> None:
-    """Parameters that size buffers or pick topics are fixed once the node runs."""
-    fixed = set(names)
+    """Parameters that size buffers, shape sensor models or pick topics are fixed once the node runs.
 
-    def check(params) -> SetParametersResult:
-        for p in params:
-            if p.name in fixed:
-                return SetParametersResult(successful=False,
-                                           reason=f"'{p.name}' can only be set at start-up")
-        return SetParametersResult(successful=True)
-
-    node.add_on_set_parameters_callback(check)
+    They are marked read-only in their descriptors, so ``ros2 param describe`` says so and rclpy
+    itself refuses every later set ("Trying to set a read-only parameter"). Names the node did
+    not declare (the other input's parameters) and names already read-only are skipped.
+    """
+    for name in names:
+        if not node.has_parameter(name):
+            continue
+        desc = node.describe_parameter(name)
+        if desc.read_only:
+            continue
+        fixed = copy.deepcopy(desc)
+        fixed.read_only = True
+        node.set_descriptor(name, fixed)
 
 
 # --- QoS -------------------------------------------------------------------------------------
@@ -120,18 +150,18 @@ _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": Durabil
 
 
 def declare_qos(node: Node, name: str, reliability: str, depth: int, durability: str = "volatile") -> QoSProfile:
-    """QoS of one endpoint from parameters ``qos.<name>.{reliability,depth,durability}``.
+    """QoS of one endpoint from read-only parameters ``qos.<name>.{reliability,depth,durability}``.
 
     Defaults follow INTERFACES.md (sensors best effort depth 5; grids reliable depth 1); users who
     hit a QoS mismatch with their driver or RViz change the parameter, not the code.
     """
     rel = declare(node, f"qos.{name}.reliability", reliability,
-                  f"QoS reliability of '{name}'", choices=_RELIABILITY)
+                  f"QoS reliability of '{name}'", choices=_RELIABILITY, read_only=True)
     dep = declare(node, f"qos.{name}.depth", depth, f"QoS history depth of '{name}'",
-                  min_value=1, max_value=1000)
+                  min_value=1, max_value=1000, read_only=True)
     dur = declare(node, f"qos.{name}.durability", durability,
                   f"QoS durability of '{name}' (transient_local lets late subscribers get the last message)",
-                  choices=_DURABILITY)
+                  choices=_DURABILITY, read_only=True)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=dep,
                       reliability=_RELIABILITY[rel], durability=_DURABILITY[dur])
 
