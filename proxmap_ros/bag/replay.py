@@ -100,8 +100,19 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 
 @contextlib.contextmanager
 def spinning(executor) -> Iterator[None]:
-    """Spin ``executor`` in a background thread for the duration of the block."""
-    thread = threading.Thread(target=executor.spin, name="proxmap-spin", daemon=True)
+    """Spin ``executor`` in a background thread for the duration of the block.
+
+    The context ending under it (a signal, another thread's shutdown) ends the thread quietly;
+    the block's own code notices and unwinds, so there is nothing to report from here.
+    """
+    def spin() -> None:
+        from rclpy.executors import ExternalShutdownException, ShutdownException
+        try:
+            executor.spin()
+        except (ExternalShutdownException, ShutdownException):
+            pass
+
+    thread = threading.Thread(target=spin, name="proxmap-spin", daemon=True)
     thread.start()
     try:
         yield

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 
 from ..inputs import INPUTS, PROFILES
-from . import CliError
+from . import CliError, ros_init
 
 HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
 
@@ -181,7 +181,7 @@ def main(args: argparse.Namespace) -> int:
     from ..nodes.composition import CHAIN, build_chain, make_executor
 
     stages = [s for s in CHAIN if s.name not in args.skip]
-    rclpy.init(args=["--ros-args", "-r", f"__ns:={ns}"] if ns else None)
+    ros_init(["--ros-args", "-r", f"__ns:={ns}"] if ns else [])
     built = []
     try:
         try:

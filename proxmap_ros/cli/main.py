@@ -7,6 +7,7 @@ import argparse
 import importlib
 import sys
 
+from .. import shutdown
 from . import CliError
 
 # verb -> module under proxmap_ros.cli
@@ -56,19 +57,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "verb", None):
-        parser.print_help()
-        return 2
+    """Parse, run the verb; bad input is one line and exit 2, SIGINT or SIGTERM exit 130.
+
+    The first SIGINT or SIGTERM (to the process or its whole group, repeated or not) raises
+    ``KeyboardInterrupt`` in the main thread, once: every verb unwinds through its ``finally``
+    blocks, later signals cannot interrupt that, and verbs that use rclpy (``replay``, ``demo``)
+    init it without its own handlers (``ros_init``), so no context dies under running code.
+    """
+    with shutdown.handling(shutdown.interrupt):
+        return _dispatch(argv)
+
+
+def _dispatch(argv) -> int:
+    verb = "?"
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "verb", None):
+            parser.print_help()
+            return 2
+        verb = args._verb
         return int(args._main(args) or 0)
     except _domain_errors() as err:
-        print(f"proxmap {args._verb}: error: {err}", file=sys.stderr)
+        print(f"proxmap {verb}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"proxmap {args._verb}: interrupted", file=sys.stderr)
-        return 130
+        print(f"proxmap {verb}: interrupted", file=sys.stderr)
+        return shutdown.EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

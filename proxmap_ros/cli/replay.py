@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from . import CliError
+from . import CliError, ros_init
 
 HELP = "replay a rosbag2 bag into the live graph and record output topics into a new MCAP bag"
 
@@ -99,7 +99,7 @@ def main(args: argparse.Namespace) -> int:
     from ..bag.replay import BagReplayer, spinning
 
     options = options_from_args(args)
-    rclpy.init()
+    ros_init()
     try:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node

@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
+from .. import shutdown
 from ..core.errors import InputRejected
 from ..core.grid import WIRE_UNKNOWN, GridGeometry
 from ..core.stats import LatencyStats, RateMeter
@@ -402,11 +403,26 @@ def report_callback_error(node: Node, err: BaseException) -> None:
 # --- main ------------------------------------------------------------------------------------
 
 def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) -> int:
-    """rclpy.init -> build -> spin -> clean shutdown; a StartupError is one line and exit 2."""
+    """rclpy.init -> build -> spin -> clean shutdown; a StartupError is one line and exit 2.
+
+    SIGINT and SIGTERM, once or repeatedly, to the process or its group (launch, systemd), end
+    it with exit code 0 and no traceback: rclpy's handler shuts the context down, which ends the
+    spin, and ``shutdown.handling`` keeps Python from raising ``KeyboardInterrupt`` in the middle
+    of the clean-up.
+    """
+    with shutdown.handling(shutdown.ignore):  # before rclpy.init, so that rclpy's handler chains to it
+        return _run_node(make_node, args, executor_factory)
+
+
+def _run_node(make_node: Callable[[], Node], args, executor_factory) -> int:
     rclpy.init(args=args)
     node = None
     try:
+        if shutdown.requested():  # stopped before rclpy could notice
+            return 0
         node = make_node()
+        if shutdown.requested():  # stopped while the node was being built (a model loading)
+            return 0
         if executor_factory is not None:
             executor = executor_factory()
             executor.add_node(node)
@@ -420,6 +436,10 @@ def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) ->
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not shutdown.requested():
+            raise
+        # the context was shut down under a constructor that was still creating endpoints
     finally:
         if node is not None:
             node.destroy_node()

@@ -23,6 +23,7 @@ from typing import Any, Sequence
 
 from rclpy.node import Node
 
+from .. import shutdown
 from .common import PerNodeExecutors, StartupError, parameter_defaults
 
 __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
@@ -165,10 +166,7 @@ def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
 
 def main(argv=None) -> int:
     """``python -m proxmap_ros.nodes.composition --input depth``: the live chain in one process."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from ..inputs import INPUTS, profile
+    from ..inputs import INPUTS
 
     parser = argparse.ArgumentParser(description="run the proxmap chain in one process; --ros-args after "
                                                  "the options apply to every node")
@@ -187,18 +185,37 @@ def main(argv=None) -> int:
             return 2
         parameters["predictor"] = {"model": os.path.abspath(args.model)}
     stages = [s for s in CHAIN if args.only is None or s.name in args.only]
+    # as common.run_node: SIGINT/SIGTERM end it with 0, no traceback
+    with shutdown.handling(shutdown.ignore):
+        return _run_chain(stages, parameters, args.input, ros_args)
+
+
+def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from ..inputs import profile
+
     rclpy.init(args=ros_args)
     built: list[tuple[Stage, Node]] = []
     try:
-        built, skipped = build_chain(stages, parameters, defaults=profile(args.input).chain_defaults())
+        if shutdown.requested():
+            return 0
+        built, skipped = build_chain(stages, parameters, defaults=profile(input_name).chain_defaults())
         for stage, reason in skipped:
             print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
-        make_executor([n for _, n in built]).spin()
+        if not shutdown.requested():
+            make_executor([n for _, n in built]).spin()
     except StartupError as err:
+        if shutdown.requested():  # a stage failed because the context went away under it
+            return 0
         print(f"[composition] error: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not shutdown.requested():
+            raise
     finally:
         for _, node in built:
             node.destroy_node()
