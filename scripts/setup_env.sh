@@ -19,3 +19,6 @@ fi
 mkdir -p .venv/share/ament_index/resource_index/packages
 touch .venv/share/ament_index/resource_index/packages/proxmap_ros
 [ -e .venv/share/proxmap_ros ] || ln -s "$PWD" .venv/share/proxmap_ros
+# ...and put the executables where `ros2 run proxmap_ros <node>` looks, <prefix>/lib/proxmap_ros/
+# (colcon does it from setup.cfg; the editable install ignores that)
+.venv/bin/python scripts/link_executables.py .venv

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -62,3 +63,43 @@ def test_proxmap_cli_reports_bad_verbs_without_traceback():
     assert ok.returncode == 0 and "replay" in ok.stdout
     bad = subprocess.run([exe, "no-such-verb"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_ros_env_sets_what_a_jazzy_setup_sets():
+    """`ros2 doctor` said "ROS_DISTRO is not set" on the pip install (issue 10, item 16)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")}
+    out = subprocess.run(["bash", "-c", f"source '{REPO}/scripts/ros_env.sh' && env"], capture_output=True,
+                         text=True, timeout=30, env=env).stdout
+    values = dict(line.split("=", 1) for line in out.splitlines() if "=" in line)
+    assert (values["ROS_DISTRO"], values["ROS_VERSION"], values["ROS_PYTHON_VERSION"]) == ("jazzy", "2", "3")
+    assert values["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
+def test_pip_install_puts_executables_where_ros2_run_looks(tmp_path):
+    """`ros2 run proxmap_ros <node>` lists <prefix>/lib/proxmap_ros/; the editable install wrote
+    only <prefix>/bin, so setup_env.sh links them (scripts/link_executables.py)."""
+    assert "scripts/link_executables.py .venv" in (REPO / "scripts" / "setup_env.sh").read_text()
+    prefix = tmp_path / "prefix"
+    marker = prefix / "share" / "ament_index" / "resource_index" / "packages" / "proxmap_ros"
+    marker.parent.mkdir(parents=True)
+    marker.touch()
+    bin_dir = Path(sys.executable).parent
+    for _ in range(2):  # idempotent: the second run replaces its own links
+        run = subprocess.run([sys.executable, str(REPO / "scripts" / "link_executables.py"), str(prefix),
+                              "--bin", str(bin_dir)], capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0, run.stderr
+    # the lookup ros2run does: the package's prefix from the ament index, then lib/<package>/
+    from ament_index_python.packages import get_package_prefix
+    env_backup = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ["AMENT_PREFIX_PATH"] = str(prefix)
+    try:
+        lib = Path(get_package_prefix("proxmap_ros")) / "lib" / "proxmap_ros"
+    finally:
+        if env_backup is None:
+            del os.environ["AMENT_PREFIX_PATH"]
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = env_backup
+    found = sorted(p.name for p in lib.iterdir() if p.is_file() and os.access(p, os.X_OK))
+    assert found == sorted(NODES + ("proxmap",))
+    ok = subprocess.run([str(lib / "proxmap"), "--help"], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and "replay" in ok.stdout
