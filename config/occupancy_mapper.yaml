@@ -5,6 +5,7 @@ occupancy_mapper:
   ros__parameters:
     input: depth               # depth (Image + CameraInfo) | scan (LaserScan)
     frame_id: base_link        # frame of the published grid
+    use_tf_static: true        # sensor mount from /tf_static (frame_id -> the message's frame) where known
     grid:                      # the paper's grid; the shipped models are trained on it
       size: 256                # cells per side
       extent: 5.0              # m per side

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import Reader, ReaderError, WriterError
 from rosbags.typesys import Stores, get_typestore
+
+from .mcap_storage import CheckedWriter, check_summary_crc
 
 __all__ = ["BagError", "BagMessage", "TopicInfo", "BagReader", "BagWriter", "has_header",
            "header_stamp_ns", "normalise_topic", "typestore"]
@@ -87,6 +89,14 @@ def header_stamp_ns(data: bytes | memoryview) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+def _describe(err: BaseException) -> str:
+    """One line for an error from inside rosbags: its message, or its type where it has none."""
+    if isinstance(err, (ReaderError, OSError, BagError)) or type(err) is ValueError:
+        return str(err)
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    return f"{type(err).__name__}{': ' + text if text else ''} (the file is corrupt or truncated)"
+
+
 def _bag_dir(path: Path) -> Path:
     """A rosbag2 directory; a path to its .mcap or metadata.yaml is accepted for convenience."""
     if path.is_file() and (path.suffix == ".mcap" or path.name == "metadata.yaml"):
@@ -107,11 +117,13 @@ class BagReader:
 
     def open(self) -> "BagReader":
         try:
+            for mcap in sorted(self.path.glob("*.mcap")):
+                check_summary_crc(mcap)
             self._reader = Reader(self.path)
             self._reader.open()
-        except (ReaderError, OSError, KeyError, ValueError) as err:
+        except Exception as err:  # noqa: BLE001 - rosbags lets struct/zstd/overflow errors out on garbage
             self._reader = None
-            raise BagError(f"cannot read bag '{self.path}': {err}") from err
+            raise BagError(f"cannot read bag '{self.path}': {_describe(err)}") from err
         return self
 
     def close(self) -> None:
@@ -167,15 +179,30 @@ class BagReader:
             connections = [c for c in reader.connections if c.topic in wanted]
         else:
             connections = list(reader.connections)
+        expected = {c.topic: 0 for c in connections}
+        for c in connections:
+            expected[c.topic] += c.msgcount
+        read = dict.fromkeys(expected, 0)
         try:
             for conn, timestamp, data in reader.messages(connections=connections):
+                read[conn.topic] += 1
                 yield BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
-        except ReaderError as err:
-            raise BagError(f"bag '{self.path}' is damaged: {err}") from err
+        except Exception as err:  # noqa: BLE001 - see open(): any failure inside rosbags is a damaged file
+            raise BagError(f"bag '{self.path}' is damaged: {_describe(err)}") from err
+        # a chunk whose header is garbage is skipped by the reader without a word; the counts in
+        # the bag's summary are the only witness
+        short = [f"{t} {read[t]} of {n}" for t, n in sorted(expected.items()) if read[t] < n]
+        if short:
+            raise BagError(f"bag '{self.path}' is damaged: fewer messages than its index lists "
+                           f"({', '.join(short)}); the file is corrupt or truncated")
 
 
 class BagWriter:
     """Context manager writing a new rosbag2 MCAP directory; never overwrites an existing path.
+
+    Chunks are zstd-compressed and carry CRCs, as do the data section and the summary
+    (``mcap_storage``). A block that ends in an exception removes the partial bag, so a failed
+    recording never leaves a directory that looks like a complete one.
 
     Topics are registered with ``add_topic`` (or implicitly by the first ``write``) and need a
     type the Jazzy typestore knows, or an explicit ``msgdef``, because MCAP stores a schema per
@@ -188,13 +215,13 @@ class BagWriter:
             raise BagError(f"output '{self.path}' already exists; choose another path or delete it")
         if not self.path.parent.exists():
             raise BagError(f"cannot write bag '{self.path}': folder '{self.path.parent}' does not exist")
-        self._writer: Writer | None = None
+        self._writer: CheckedWriter | None = None
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
 
     def open(self) -> "BagWriter":
         try:
-            self._writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
+            self._writer = CheckedWriter(self.path, version=ROSBAG2_VERSION)
             self._writer.open()
         except (WriterError, OSError) as err:
             self._writer = None
@@ -206,11 +233,22 @@ class BagWriter:
             self._writer.close()
             self._writer = None
 
+    def abort(self) -> None:
+        """Drop the bag being written: close the file and remove the directory."""
+        import shutil
+        writer, self._writer = self._writer, None
+        if writer is not None and writer.storage is not None:
+            writer.storage.abort()
+        shutil.rmtree(self.path, ignore_errors=True)
+
     def __enter__(self) -> "BagWriter":
         return self.open()
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+        else:
+            self.close()
 
     def add_topic(self, topic: str, msgtype: str, msgdef: str | None = None) -> None:
         if self._writer is None:
@@ -235,7 +273,8 @@ class BagWriter:
         topic = normalise_topic(topic)
         if topic not in self._connections:
             self.add_topic(topic, msgtype)
-        assert self._writer is not None
+        if self._writer is None:
+            raise BagError(f"bag '{self.path}' is closed")
         self._writer.write(self._connections[topic], int(timestamp_ns), bytes(data))
         self.counts[topic] += 1
 

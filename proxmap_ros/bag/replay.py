@@ -18,6 +18,16 @@ Start and end
     output arrived, or the outputs were quiet for ``settle_s``, at the latest ``settle_timeout_s``
     after the last input.
 
+Types that are not installed
+    A topic whose message type cannot be imported here (``tf2_msgs/msg/TFMessage`` has no pip
+    wheel, and every real bag has ``/tf``) cannot be published; it is left out and named in
+    ``left_out`` (one line for the user), and the replay goes on. Tools that need such a topic
+    read it from the bag file, where rosbags' typestore decodes it (``proxmap_ros.bag.frames``).
+
+Loop
+    ``loop`` plays the bag that many times (0 = until interrupted, as ``ros2 bag play --loop``);
+    ``/clock`` keeps running forward across passes, the stored messages replay unchanged.
+
 Clock
     No ``/clock`` is published by default: the mapper and predictor work on header stamps, which
     replay unchanged. With ``clock=True`` the bag's log time is published on ``/clock`` before
@@ -65,6 +75,7 @@ class ReplayOptions:
     settle_timeout_s: float = 10.0
     clock: bool = False  # publish the bag's log time on /clock
     publish_depth: int = 10
+    loop: int = 1  # passes over the bag; 0 = until interrupted (Ctrl-C ends the replay cleanly)
 
 
 @dataclass
@@ -78,6 +89,8 @@ class ReplayResult:
     wall_s: float
     settled: str  # why the replay ended
     out: Path | None
+    left_out: dict[str, str] = field(default_factory=dict)  # bag topic -> type that is not installed
+    passes: int = 1
 
     def expected_missing(self) -> int:
         if not self.pace_input or not self.pace_output:
@@ -101,13 +114,30 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 @contextlib.contextmanager
 def spinning(executor) -> Iterator[None]:
     """Spin ``executor`` in a background thread for the duration of the block."""
-    thread = threading.Thread(target=executor.spin, name="proxmap-spin", daemon=True)
+    errors: list[BaseException] = []
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except BaseException as err:  # noqa: BLE001 - handed to the caller's thread below
+            errors.append(err)
+
+    thread = threading.Thread(target=spin, name="proxmap-spin", daemon=True)
     thread.start()
+    failed = True
     try:
         yield
+        failed = False
     finally:
-        executor.shutdown(timeout_sec=5.0)
-        thread.join(timeout=5.0)
+        # an error in the block is what the user must see: a failure while stopping, or a
+        # callback that tripped over the block's error, must not bury it under another traceback
+        try:
+            executor.shutdown(timeout_sec=5.0)
+            thread.join(timeout=5.0)
+        except RuntimeError:
+            pass
+    if errors and not failed:
+        raise errors[0]
 
 
 class BagReplayer:
@@ -139,7 +169,15 @@ class BagReplayer:
             if missing:
                 raise BagError(f"bag '{self.bag}' has no topic {', '.join(missing)} "
                                f"(it has {', '.join(sorted(self.bag_topics))})")
-        self.total = sum(self.bag_topics[t].count for t in self.play)
+        self.left_out = self._not_importable(self.play)
+        if self.options.pace_input and normalise_topic(self.options.pace_input) in self.left_out:
+            topic = normalise_topic(self.options.pace_input)
+            raise BagError(f"pace input '{topic}' has type {self.left_out[topic]}, which is not installed here")
+        self.play = [t for t in self.play if t not in self.left_out]
+        if self.options.loop < 0:
+            raise BagError(f"loop must be >= 0 (0 = until interrupted), got {self.options.loop}")
+        self.passes = self.options.loop
+        self.total = sum(self.bag_topics[t].count for t in self.play) * max(1, self.passes)
         self.record = [normalise_topic(t) for t in self.options.record]
         self.pace_input = self._choose_pace_input()
         self.pace_output = (normalise_topic(self.options.pace_output) if self.options.pace_output
@@ -156,17 +194,41 @@ class BagReplayer:
         self._publishers: dict[str, object] = {}
         self._subscriptions: dict[str, object] = {}
         self._clock_pub = None
+        self._passes_done = 0
 
     # --- set-up ----------------------------------------------------------------------------
 
     def live(self, bag_topic: str) -> str:
         return self.remap.get(bag_topic, bag_topic)
 
+    def _not_importable(self, topics: Sequence[str]) -> dict[str, str]:
+        """Topics whose message type cannot be imported here, with the type."""
+        out: dict[str, str] = {}
+        for topic in topics:
+            msgtype = self.bag_topics[topic].msgtype
+            try:
+                message_class(msgtype)
+            except BagError:
+                out[topic] = msgtype
+        return out
+
+    def left_out_line(self) -> str | None:
+        """One line naming the topics left out of live publishing, or None."""
+        if not self.left_out:
+            return None
+        by_type: dict[str, list[str]] = {}
+        for topic, msgtype in sorted(self.left_out.items()):
+            by_type.setdefault(msgtype, []).append(topic)
+        parts = "; ".join(f"{', '.join(t)} ({m})" for m, t in by_type.items())
+        return (f"not published (message type not installed here): {parts}; "
+                "tools that need them read them from the bag file")
+
     def _choose_pace_input(self) -> str | None:
         if self.options.pace_input:
             topic = normalise_topic(self.options.pace_input)
             if topic not in self.play:
-                raise BagError(f"pace input '{topic}' is not among the replayed topics")
+                raise BagError(f"pace input '{topic}' is not among the replayed topics "
+                               f"({', '.join(self.play) or 'none'})")
             return topic
         for msgtype in SENSOR_TYPES:
             for t in self.play:
@@ -280,11 +342,13 @@ class BagReplayer:
                 self._writer = stack.enter_context(BagWriter(self.out))
                 for topic in self.record:
                     self._writer.add_topic(topic, types[topic])
-            published, timeouts = self._publish_all(progress)
-            settled = self._settle(published)
-            with self._lock:
-                self._closed = True  # late callbacks must not touch a closed bag
-                self._writer = None
+            try:
+                published, timeouts = self._publish_all(progress)
+                settled = self._settle(published)
+            finally:
+                with self._lock:
+                    self._closed = True  # late callbacks must not touch a closed (or removed) bag
+                    self._writer = None
         for sub in self._subscriptions.values():
             self.node.destroy_subscription(sub)
         self._subscriptions.clear()
@@ -294,43 +358,62 @@ class BagReplayer:
         return ReplayResult(published=published, recorded=recorded,
                             pace_input=self.live(self.pace_input) if self.pace_input else None,
                             pace_output=self.pace_output, pace_timeouts=timeouts, latencies_s=latencies,
-                            wall_s=time.monotonic() - start, settled=settled, out=self.out)
+                            wall_s=time.monotonic() - start, settled=settled, out=self.out,
+                            left_out=dict(self.left_out), passes=self._passes_done)
 
     def _publish_all(self, progress) -> tuple[dict[str, int], int]:
-        opts = self.options
         published = {self.live(t): 0 for t in self.play}
-        lock_step = opts.rate == 0 and self.pace_input is not None and self.pace_output is not None
+        lock_step = self.options.rate == 0 and self.pace_input is not None and self.pace_output is not None
         pace_stamped = self.pace_input is not None and has_header(self.bag_topics[self.pace_input].msgtype)
-        timeouts = 0
-        lost = 0
-        first_ns = None
+        state = {"timeouts": 0, "lost": 0}
+        self._passes_done = 0
+        first_ns: int | None = None
+        offset_ns = 0  # bag time added per pass, so /clock and the pacing keep running forward
         t0 = time.monotonic()
-        with BagReader(self.bag) as reader:
-            for msg in reader.messages(self.play):
-                if first_ns is None:
-                    first_ns = msg.timestamp_ns
-                is_pace = msg.topic == self.pace_input
-                if opts.rate > 0:
-                    target = t0 + (msg.timestamp_ns - first_ns) / 1e9 / opts.rate
-                    delay = target - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)  # the bag's own spacing, not a wait for the graph
-                elif lock_step and is_pace:
-                    sent = published[self.live(msg.topic)]
-                    if not self._wait_answers(sent - lost - opts.pace_window + 1, opts.pace_timeout_s):
-                        timeouts += 1
-                        lost += 1
-                self._publish(msg, is_pace and pace_stamped)
-                published[self.live(msg.topic)] += 1
-                if progress is not None:
-                    progress(1)
-        return published, timeouts
+        try:
+            while self.passes == 0 or self._passes_done < self.passes:
+                last_ns = None
+                with BagReader(self.bag) as reader:
+                    for msg in reader.messages(self.play):
+                        if first_ns is None:
+                            first_ns = msg.timestamp_ns
+                        last_ns = msg.timestamp_ns
+                        self._publish_one(msg, offset_ns, msg.timestamp_ns + offset_ns - first_ns, t0,
+                                          lock_step, pace_stamped, published, state)
+                        if progress is not None:
+                            progress(1)
+                self._passes_done += 1
+                if last_ns is None or first_ns is None:
+                    break  # nothing to play: looping would spin
+                # 1 ms between passes keeps /clock strictly increasing
+                offset_ns += last_ns - first_ns + 1_000_000
+        except KeyboardInterrupt:
+            if self.passes != 0:
+                raise
+            # looping until interrupted: Ctrl-C is the normal end; settle and keep the recording
+        return published, state["timeouts"]
 
-    def _publish(self, msg: BagMessage, remember_stamp: bool) -> None:
+    def _publish_one(self, msg: BagMessage, offset_ns: int, elapsed_ns: int, t0: float, lock_step: bool,
+                     pace_stamped: bool, published: dict[str, int], state: dict[str, int]) -> None:
+        opts = self.options
+        is_pace = msg.topic == self.pace_input
+        if opts.rate > 0:
+            delay = t0 + elapsed_ns / 1e9 / opts.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)  # the bag's own spacing, not a wait for the graph
+        elif lock_step and is_pace:
+            sent = published[self.live(msg.topic)]
+            if not self._wait_answers(sent - state["lost"] - opts.pace_window + 1, opts.pace_timeout_s):
+                state["timeouts"] += 1
+                state["lost"] += 1
+        self._publish(msg, is_pace and pace_stamped, clock_ns=msg.timestamp_ns + offset_ns)
+        published[self.live(msg.topic)] += 1
+
+    def _publish(self, msg: BagMessage, remember_stamp: bool, clock_ns: int) -> None:
         if self._clock_pub is not None:
             from rosgraph_msgs.msg import Clock
             clock = Clock()
-            clock.clock.sec, clock.clock.nanosec = divmod(msg.timestamp_ns, 1_000_000_000)
+            clock.clock.sec, clock.clock.nanosec = divmod(clock_ns, 1_000_000_000)
             self._clock_pub.publish(clock)
         if remember_stamp:
             with self._lock:

@@ -19,7 +19,10 @@ from . import CliError
 HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
 
 OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
-SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}
+SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}  # the mapper's (and the sample bags') names
+CAMERA_INFO_TOPIC = "/depth/camera_info"
+SENSOR_TYPE = {"scan": "sensor_msgs/msg/LaserScan", "depth": "sensor_msgs/msg/Image"}
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 # the simulator's drive through a living test room (proxmap bags make), and the model trained on
 # the same kind of map: depth maps (free space from floor points) and laser maps (free space by
 # ray traversal) look different, so each input has its own model
@@ -49,6 +52,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "other nodes on the same ROS domain)")
     parser.add_argument("--param", nargs="+", default=[], metavar="NODE:NAME:=VALUE",
                         help="parameter overrides, e.g. occupancy_mapper:laser.fov:=1.5708")
+    parser.add_argument("--input-topic", metavar="TOPIC",
+                        help="the bag's sensor topic (default /scan or /depth/image_raw, else the bag's first "
+                             "LaserScan or Image topic)")
+    parser.add_argument("--camera-info-topic", metavar="TOPIC",
+                        help="the bag's CameraInfo topic for --input depth (default: beside the image topic, "
+                             "else the bag's first CameraInfo topic)")
+    parser.add_argument("--play-topics", nargs="+", metavar="TOPIC",
+                        help="bag topics to publish (default: all whose message types are installed)")
+    parser.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW",
+                        help="publish bag topic OLD as NEW (applied after the input topics are mapped onto "
+                             "the mapper's), e.g. /cmd_vel:=/cmd_vel_in")
 
 
 def _namespace(text: str) -> str:
@@ -86,6 +100,45 @@ def _parameters(args) -> dict[str, dict]:
             raise CliError(f"--param '{item}' is not of the form NODE:NAME:=VALUE")
         params.setdefault(node, {})[name] = _parse_value(value)
     return params
+
+
+def input_topics(topics: dict, kind: str, sensor: str | None = None, info: str | None = None) -> dict[str, str]:
+    """Bag topic -> mapper topic for the sensor (and CameraInfo): the named ones, else the usual
+    names, else the bag's first topic of the right type. Raises CliError naming what the bag has."""
+    from ..bag.io import normalise_topic
+
+    def pick(named, default, msgtype, what, near=None):
+        if named:
+            t = normalise_topic(named)
+            if t not in topics:
+                raise CliError(f"{what} '{t}' is not in the bag (it has {_listing(topics)})")
+            if topics[t].msgtype != msgtype:
+                raise CliError(f"{what} '{t}' is a {topics[t].msgtype}, not a {msgtype}")
+            return t
+        if default in topics and topics[default].msgtype == msgtype:
+            return default
+        if near and near.rsplit("/", 1)[0] + "/camera_info" in topics:
+            return near.rsplit("/", 1)[0] + "/camera_info"
+        found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
+        if not found:
+            raise CliError(f"the bag has no {msgtype} topic for --input {kind} (it has {_listing(topics)})")
+        return found[0]
+
+    out = {pick(sensor, SENSOR_TOPIC[kind], SENSOR_TYPE[kind], "--input-topic"): SENSOR_TOPIC[kind]}
+    if kind == "depth":
+        image = next(iter(out))
+        out[pick(info, CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, "--camera-info-topic", near=image)] = CAMERA_INFO_TOPIC
+    return out
+
+
+def _listing(topics: dict) -> str:
+    return ", ".join(f"{t} ({i.msgtype.rsplit('/', 1)[-1]})" for t, i in sorted(topics.items())) or "no topics"
+
+
+def static_transforms_of(bag: Path):
+    """The bag's /tf_static as StaticTransforms (read from the file: tf2_msgs has no pip wheel)."""
+    from ..bag.frames import static_tree
+    return static_tree(bag).transforms()
 
 
 def _prepare_out(out: Path) -> None:
@@ -204,21 +257,35 @@ def main(args: argparse.Namespace) -> int:
         grid_outputs = [s.grid_output for s, _ in built if s.grid_output]
         record = [ns + t for s, _ in built for t in s.outputs]
         from ..bag.io import BagReader
+        from ..bag.replay import parse_remaps
         with BagReader(bag) as reader:
-            remap = {t: ns + t for t in reader.topics}
+            topics = reader.topics
+        inputs = input_topics(topics, args.input, args.input_topic, args.camera_info_topic)
+        sensor_topic = next(iter(inputs))
+        remap = {t: ns + t for t in topics}
+        remap.update({t: ns + live for t, live in inputs.items()})
         if "speed_governor" in names:
             remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"  # the planner's command is what the governor scales
-        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=SENSOR_TOPIC[args.input],
-                                pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0,
-                                clock=True)
+        remap.update({k: ns + v for k, v in parse_remaps(args.remap).items()})
+        play = list(args.play_topics) if args.play_topics else None
+        if play is not None:
+            play += [t for t in inputs if t not in play]  # the chain cannot run without its input
+        mapper = next(n for s, n in built if s.name == "occupancy_mapper")
+        mapper.add_static_transforms(static_transforms_of(bag))
+        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=sensor_topic,
+                                play_topics=play, pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0,
+                                settle_s=2.0, clock=True)
         from rclpy.node import Node
         replay_node = Node("proxmap_demo_replay")
         built.append((None, replay_node))
         replayer = BagReplayer(replay_node, bag, out / "grids", options)
+        if replayer.left_out_line():
+            print(replayer.left_out_line())
         executor = make_executor([n for _, n in built])
         with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
             result = replayer.run(bar.update)
         figures = {stage.name: _node_figures(node) for stage, node in built if stage is not None}
+        mount = mapper.mount_source
     finally:
         for _, node in built:
             node.destroy_node()
@@ -226,10 +293,12 @@ def main(args: argparse.Namespace) -> int:
 
     grids, scales = _read_outputs(out / "grids", ns)
     frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
+    print(f"mount:   {mount}")
     summary = {
         "bag": str(bag), "input": args.input, "rate": args.rate, "out": str(out),
         "chain": names, "left_out": {s.name: r for s, r in skipped},
-        "frames_in": frames_in, "sensor_topic": SENSOR_TOPIC[args.input],
+        "frames_in": frames_in, "sensor_topic": sensor_topic, "mount": mount,
+        "not_published": result.left_out,
         "namespace": ns or "/",
         "outputs": {t[len(ns):]: n for t, n in sorted(result.recorded.items())},
         "latency_from_sensor": {t[len(ns):]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},

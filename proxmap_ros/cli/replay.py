@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="live topics that need N (default 1) matched subscribers before publishing "
                              "(default: the pace input)")
     parser.add_argument("--clock", action="store_true", help="publish the bag's time on /clock")
+    parser.add_argument("--loop", type=int, nargs="?", const=0, default=1, metavar="N",
+                        help="play the bag N times; --loop alone repeats until Ctrl-C (the recording is kept)")
     parser.add_argument("--timeout", type=float, default=20.0,
                         help="seconds to wait for subscribers and publishers to match (default 20)")
     parser.add_argument("--settle", type=float, default=1.0,
@@ -66,13 +68,16 @@ def options_from_args(args: argparse.Namespace):
     from ..bag.replay import ReplayOptions, parse_remaps
     if args.rate < 0:
         raise CliError(f"--rate must be >= 0 (0 = lock-step), got {args.rate}")
+    if args.loop < 0:
+        raise CliError(f"--loop must be >= 0 (alone or 0 = until Ctrl-C), got {args.loop}")
     if args.out is not None and not args.topics:
         raise CliError("--out needs --topics: which live topics should be recorded?")
     wait = _wait_spec(args.wait)
     return ReplayOptions(rate=args.rate, play_topics=args.play_topics, remap=parse_remaps(args.remap),
                          record=list(args.topics), pace_input=args.pace_input,
                          wait_subscribers={normalise_topic(k): v for k, v in wait.items()} if wait else wait,
-                         discovery_timeout_s=args.timeout, settle_s=args.settle, clock=args.clock)
+                         discovery_timeout_s=args.timeout, settle_s=args.settle, clock=args.clock,
+                         loop=args.loop)
 
 
 def format_result(result) -> str:
@@ -86,6 +91,8 @@ def format_result(result) -> str:
     if result.pace_output:
         lines.append(f"unanswered {result.pace_input}: {result.expected_missing()}"
                      + (f" ({result.pace_timeouts} lock-step timeouts)" if result.pace_timeouts else ""))
+    if result.passes != 1:
+        lines.append(f"passes: {result.passes}")
     lines.append(f"ended: {result.settled}, after {result.wall_s:.1f} s")
     if result.out is not None:
         lines.append(f"output bag: {result.out}")
@@ -106,6 +113,8 @@ def main(args: argparse.Namespace) -> int:
         node = Node("proxmap_replay")
         try:
             replayer = BagReplayer(node, args.bag, args.out, options)
+            if replayer.left_out_line():
+                print(replayer.left_out_line())
             executor = SingleThreadedExecutor()
             executor.add_node(node)
             with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:

@@ -295,7 +295,9 @@ class PerNodeExecutors:
         for executor in self._executors:
             executor.shutdown(timeout_sec=timeout_sec)
         for thread in self._threads:
-            if thread is not threading.current_thread():
+            # spin() may be stopped before it started every thread (an error right at start-up):
+            # joining one that never started would raise and hide that error
+            if thread is not threading.current_thread() and thread.ident is not None:
                 thread.join(timeout=timeout_sec)
 
 

@@ -7,8 +7,13 @@
 (``base_link``): the grid is the sensor's view at the moment it was taken, nothing is fused over
 time here, so no odometry or tf is needed.
 
-Sensor poses are parameters rather than tf lookups: a pip install has no tf2, and a mapper that
-waits for transforms is one more thing that silently stops. Bad input never stops the node: each
+Sensor mounts follow the message's ``frame_id``: the transform grid frame -> sensor frame from
+``/tf_static`` (composed through the static tree by ``core.tf_tree``) where it is known, else the
+mount parameters. The live node subscribes to ``/tf_static`` where tf2_msgs is importable (a full
+ROS install); the bag tools read it from the bag file and hand it over (``add_static_transforms``).
+Only static transforms: a mapper that waits for dynamic tf is one more thing that silently stops.
+A frame with no transform while the mount parameters are the defaults is said once (throttled)
+and on ``/diagnostics`` (``mount``), never guessed silently. Bad input never stops the node: each
 refused message is counted by reason on ``/diagnostics`` with a throttled warning, and the next
 good message is processed as usual.
 
@@ -38,6 +43,7 @@ from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
 from ..core.laser import LaserModel, scan_to_counts
+from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
 from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, geometry_parameters,
                      grid_msg, refuse_runtime_changes, run_node)
 
@@ -101,7 +107,11 @@ class OccupancyMapperNode(Node):
                                 "otherwise the newest CameraInfo is used", min_value=0.0, max_value=10.0)
             self.camera_infos = CameraInfoMatcher(tolerance)
             self._waiting_image: Image | None = None  # the newest image that came before any CameraInfo
-        refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance"])
+        use_tf_static = declare(self, "use_tf_static", True,
+                                "take the sensor mount from /tf_static (frame_id -> the message's frame) where "
+                                "known, else from the mount parameters", read_only=True)
+        refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance", "use_tf_static"])
+        self.mounts = self._mount_resolver()
 
         observed_qos = declare_qos(self, "observed", "reliable", 1)
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
@@ -118,9 +128,47 @@ class OccupancyMapperNode(Node):
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
             source = f"'{self.sub.topic_name}' + '{self.sub_info.topic_name}'"
         self.diag.values["input"] = self.input
+        self.mount_source = "none yet"
+        self.diag.values["mount"] = lambda: self.mount_source
+        self.diag.values["tf_static"] = self._subscribe_tf_static() if use_tf_static else "off (use_tf_static false)"
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for {self.input} input")
         self.get_logger().info(f"mapping {source} -> '{self.pub.topic_name}' in '{self.frame_id}', "
                                f"{self.geometry.size}x{self.geometry.size} cells of {self.geometry.resolution:.4f} m")
+
+    # -- mounts --
+
+    def _mount_resolver(self) -> MountResolver:
+        if self.input == "scan":
+            d, model, names = LaserModel(), self.laser, ("x", "y", "yaw")
+        else:
+            d, model, names = DepthCameraModel(), self.camera, ("x", "y", "z", "roll", "pitch", "yaw")
+        defaults = all(getattr(model, n) == getattr(d, n) for n in names)
+        return MountResolver(self.frame_id, model, "laser" if self.input == "scan" else "camera", defaults)
+
+    def _subscribe_tf_static(self) -> str:
+        """Subscribe to /tf_static where its type exists; the diagnostics value says which."""
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            return "not subscribed (tf2_msgs not installed: mount parameters, or bag tools' /tf_static)"
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)  # tf2's static QoS
+        self.sub_tf_static = self.create_subscription(
+            TFMessage, "/tf_static", lambda msg: self.add_static_transforms(transforms_from_msg(msg)), qos)
+        return "subscribed"
+
+    def add_static_transforms(self, transforms) -> None:
+        """Static transforms (``core.tf_tree.StaticTransform``) the mounts are looked up in."""
+        self.mounts.add(transforms)
+
+    def _mount(self, frame_id: str):
+        mount = self.mounts.resolve(frame_id)
+        self.mount_source = mount.source
+        if mount.problem:
+            self.diag.warn_throttled("mount", mount.problem)
+            self.mount_source = f"{mount.source}: {mount.problem}"
+        return mount
 
     # -- parameters --
 
@@ -182,8 +230,12 @@ class OccupancyMapperNode(Node):
     # -- callbacks --
 
     def _on_scan(self, msg: LaserScan) -> None:
-        self._process(msg, lambda: scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
-                                                  msg.range_min, msg.range_max, self.laser))
+        mount = self._mount(msg.header.frame_id)
+        ranges, angle_min, angle_max = msg.ranges, msg.angle_min, msg.angle_max
+        if mount.flipped:
+            ranges, angle_min, angle_max = flip_scan(ranges, angle_min, msg.angle_increment)
+        self._process(msg, lambda: scan_to_counts(ranges, angle_min, angle_max, msg.angle_increment,
+                                                  msg.range_min, msg.range_max, mount.model))
 
     def _on_camera_info(self, info: CameraInfo) -> None:
         self.camera_infos.add(info)
@@ -216,7 +268,7 @@ class OccupancyMapperNode(Node):
             fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, msg.width, msg.height)
             depth = decode_depth_image(msg.data, msg.encoding, msg.height, msg.width, msg.step,
                                        bool(msg.is_bigendian))
-            return depth_to_counts(depth, fx, fy, cx, cy, self.camera)
+            return depth_to_counts(depth, fx, fy, cx, cy, self._mount(msg.header.frame_id).model)
         self._process(msg, counts)
 
     def _process(self, msg, make_counts) -> None:
