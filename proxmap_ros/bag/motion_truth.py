@@ -1,0 +1,181 @@
+"""Ground truth from the robot's own motion: the paper's self-supervision on a real drive. No rclpy.
+
+The paper's target for a frame fuses (Eq. 1, ``core.grid.fuse_views``) the centre camera with two
+more views of the same patch (0.3 m to the side, turned 30 degrees). A robot that drove on has
+such views already: the frames it took a little further along the drive, and the frames taken
+close to this pose (when it turned on the spot, or passed again). For each frame this module
+fuses the counts of
+
+- the frames taken after it within ``ahead_m`` metres of driving (the floor it was about to see),
+- and the *lateral* views: other frames, within ``window_s`` seconds, whose pose lies within
+  ``lateral_m`` of this one and whose heading differs by at most ``lateral_yaw`` (the paper's
+  side cameras are 0.3 m and 30 degrees away; the defaults admit those),
+
+each resampled into this frame's ``base_link`` grid through the poses (odometry or ``/tf``), with
+this frame's own full-sensor counts. The input stays the single frame as the mapper makes it
+(with its field of view); only the target gets the other views.
+
+Resampling maps each cell centre of the target grid into the other frame and takes the count of
+the cell it lands in (nearest cell, no holes); cells that fall outside the other grid get nothing
+from it. A frame whose pose is unknown (outside the odometry's span, or across a gap) gets no
+ground truth and is not used as a view.
+
+Why a window in time for lateral views: a drive that passes the same spot minutes later sees it
+through accumulated odometry drift and maybe moved furniture; neighbours in time are consistent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..core import grid as g
+from ..core.grid import PROXIMAL_GRID, GridGeometry, fuse_views
+
+__all__ = ["MotionTruthSettings", "MotionTruth", "relative_pose", "resample_counts", "select_views",
+           "motion_truth", "truth_coverage"]
+
+
+@dataclass(frozen=True)
+class MotionTruthSettings:
+    ahead_m: float = 2.0  # later frames within this much driving count as views
+    ahead_spacing_m: float = 0.2  # at least this much driving between two ahead views
+    lateral_m: float = 0.45  # other frames this close to the pose ...
+    lateral_yaw: float = math.radians(45.0)  # ... and heading count as lateral views
+    window_s: float = 30.0  # lateral views only from this close in time
+    max_views: int = 12  # nearest first (in path distance, then in time)
+    min_new_fraction: float = 0.01  # usable: the truth knows at least this share of the grid beyond the input
+
+    def __post_init__(self) -> None:
+        for name in ("ahead_m", "ahead_spacing_m", "lateral_m", "lateral_yaw", "window_s", "min_new_fraction"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        if self.max_views < 0:
+            raise ValueError(f"max_views must be >= 0, got {self.max_views}")
+
+
+@dataclass
+class MotionTruth:
+    targets: np.ndarray  # (N, H, W) int8 fused counts (the frame's own counts where no view helped)
+    views: list[list[int]]  # indices of the frames fused into each target
+    usable: np.ndarray  # (N,) bool: pose known, at least one view, and min_new_fraction reached
+    settings: MotionTruthSettings
+
+    def summary(self, inputs: np.ndarray | None = None) -> dict:
+        n = len(self.targets)
+        out = {"frames": n, "usable": int(self.usable.sum()), "settings": asdict(self.settings),
+               "views_per_frame": _stats([len(v) for v, u in zip(self.views, self.usable) if u])}
+        known = (g.counts_to_class(self.targets[self.usable]) != g.UNKNOWN).mean(axis=(1, 2)) \
+            if self.usable.any() else np.zeros(0)
+        out["truth_known_fraction"] = _stats(known)
+        if inputs is not None and self.usable.any():
+            inp = g.counts_to_class(inputs[self.usable]) != g.UNKNOWN
+            tgt = g.counts_to_class(self.targets[self.usable]) != g.UNKNOWN
+            out["input_known_fraction"] = _stats(inp.mean(axis=(1, 2)))
+            out["evaluation_fraction"] = _stats((tgt & ~inp).mean(axis=(1, 2)))
+        return out
+
+
+def _stats(values) -> dict:
+    v = np.asarray(values, dtype=np.float64)
+    if not len(v):
+        return {"n": 0}
+    return {"n": int(len(v)), "mean": round(float(v.mean()), 4), "p10": round(float(np.percentile(v, 10)), 4),
+            "p50": round(float(np.percentile(v, 50)), 4), "p90": round(float(np.percentile(v, 90)), 4)}
+
+
+def relative_pose(pose_a, pose_b) -> tuple[float, float, float]:
+    """Pose of frame b in frame a (both planar poses x, y, yaw in one world frame)."""
+    ax, ay, ayaw = (float(v) for v in pose_a)
+    bx, by, byaw = (float(v) for v in pose_b)
+    c, s = math.cos(ayaw), math.sin(ayaw)
+    dx, dy = bx - ax, by - ay
+    return c * dx + s * dy, -s * dx + c * dy, math.atan2(math.sin(byaw - ayaw), math.cos(byaw - ayaw))
+
+
+def resample_counts(counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXIMAL_GRID) -> np.ndarray:
+    """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest cell."""
+    xs, ys = geometry.cell_centers()
+    bx, by, byaw = b_in_a
+    c, s = math.cos(byaw), math.sin(byaw)
+    dx, dy = xs - bx, ys - by
+    xb, yb = c * dx + s * dy, -s * dx + c * dy  # a's cell centres in b's frame
+    i, j, inside = geometry.world_to_cell(xb, yb)
+    out = np.zeros(geometry.shape, dtype=g.COUNT_DTYPE)
+    out[inside] = np.asarray(counts_b)[i[inside], j[inside]]
+    return out
+
+
+def select_views(poses: np.ndarray, stamps_ns: np.ndarray, known: np.ndarray, k: int,
+                 settings: MotionTruthSettings) -> list[int]:
+    """Indices of the frames fused into frame ``k``'s target (module doc), nearest first."""
+    if not known[k]:
+        return []
+    step = np.zeros(len(poses))
+    step[1:] = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    step[~known] = 0.0
+    path = np.cumsum(step)
+    # ahead: later frames up to ahead_m of driving, spaced by ahead_spacing_m (at 10 Hz a 2 m
+    # stretch holds dozens of nearly identical frames; spacing keeps max_views spread over it)
+    chosen: list[int] = []
+    last = path[k]
+    for j in range(k + 1, len(poses)):
+        if path[j] - path[k] > settings.ahead_m + 1e-9:
+            break
+        if known[j] and path[j] - last >= settings.ahead_spacing_m - 1e-9:
+            chosen.append(j)
+            last = path[j]
+    t = stamps_ns / 1e9
+    near = []
+    for j in np.flatnonzero(known & (np.abs(t - t[k]) <= settings.window_s)):
+        if j == k or j in chosen:
+            continue
+        d = math.hypot(*(poses[j, :2] - poses[k, :2]))
+        dyaw = abs(math.atan2(math.sin(poses[j, 2] - poses[k, 2]), math.cos(poses[j, 2] - poses[k, 2])))
+        if d <= settings.lateral_m and dyaw <= settings.lateral_yaw:
+            near.append((abs(t[j] - t[k]), int(j)))
+    chosen += [j for _, j in sorted(near)]
+    return chosen[:settings.max_views]
+
+
+def motion_truth(view_counts: np.ndarray, poses: np.ndarray, stamps_ns: Sequence[int], known: np.ndarray,
+                 settings: MotionTruthSettings = MotionTruthSettings(), inputs: np.ndarray | None = None,
+                 geometry: GridGeometry = PROXIMAL_GRID, progress=None) -> MotionTruth:
+    """Targets for every frame: fuse_views of its own ``view_counts`` and those of its views.
+
+    ``view_counts`` (N, H, W): each frame's counts as the views see (usually the full sensor);
+    ``poses`` (N, 3) planar poses in the odometry frame, ``known`` (N,) whether each pose is
+    known; ``inputs`` (the single-frame inputs) decide which targets are usable.
+    """
+    view_counts = np.asarray(view_counts)
+    poses = np.asarray(poses, dtype=np.float64)
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    known = np.asarray(known, dtype=bool)
+    n = len(view_counts)
+    targets = np.array(view_counts, dtype=g.COUNT_DTYPE, copy=True)
+    views: list[list[int]] = []
+    usable = np.zeros(n, dtype=bool)
+    cells = geometry.size * geometry.size
+    for k in range(n):
+        chosen = select_views(poses, stamps, known, k, settings)
+        views.append(chosen)
+        if chosen:
+            others = [resample_counts(view_counts[j], relative_pose(poses[k], poses[j]), geometry) for j in chosen]
+            targets[k] = fuse_views(view_counts[k], *others)
+            base = inputs[k] if inputs is not None else view_counts[k]
+            new = (g.counts_to_class(targets[k]) != g.UNKNOWN) & (g.counts_to_class(base) == g.UNKNOWN)
+            usable[k] = new.sum() >= settings.min_new_fraction * cells
+        if progress is not None:
+            progress(1)
+    return MotionTruth(targets=targets, views=views, usable=usable, settings=settings)
+
+
+def truth_coverage(truth: MotionTruth) -> float:
+    """Mean share of the grid the usable targets know (free or occupied)."""
+    if not truth.usable.any():
+        return 0.0
+    return float((g.counts_to_class(truth.targets[truth.usable]) != g.UNKNOWN).mean())

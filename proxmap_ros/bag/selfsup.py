@@ -1,0 +1,154 @@
+"""A laser bag as self-supervised pairs: each scan's input grid and its motion ground truth. No rclpy.
+
+``bag_pairs(bag)`` reads the bag file (scans decoded with rosbags' typestore), turns every scan
+into counts with ``core.laser`` exactly as the occupancy_mapper does (the mount from the bag's
+``/tf_static`` through the static tree, the same ``MountResolver``), takes each scan's pose from
+the bag's odometry (or ``/tf``) and fuses the motion ground truth (``motion_truth``). Two counts
+per scan: the *input* with the mapper's field of view (what the predictor sees live; the shipped
+laser model is trained on 90 degrees), and the *view* with every beam (what the scan contributes
+to other frames' targets and its own: the robot did see it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.grid import COUNT_DTYPE, PROXIMAL_GRID, GridGeometry
+from ..core.laser import LaserModel, scan_to_counts
+from ..core.errors import InputRejected
+from ..core.tf_tree import MountResolver, flip_scan
+from .frames import Trajectory, poses, static_tree
+from .io import BagError, BagReader, typestore
+from .motion_truth import MotionTruth, MotionTruthSettings, motion_truth
+
+__all__ = ["BagPairs", "bag_pairs", "bag_digest", "DEFAULT_FOV", "SCAN_TYPE"]
+
+SCAN_TYPE = "sensor_msgs/msg/LaserScan"
+#: the field of view the shipped laser model is trained on (the paper's robot), as ``proxmap demo``
+DEFAULT_FOV = math.pi / 2
+
+
+@dataclass
+class BagPairs:
+    bag: Path
+    topic: str
+    stamps_ns: np.ndarray  # (N,) header stamps of the scans used
+    inputs: np.ndarray  # (N, H, W) int8, the mapper's grid
+    views: np.ndarray  # (N, H, W) int8, every beam
+    poses: np.ndarray  # (N, 3) odometry pose at each stamp (NaN where unknown)
+    known: np.ndarray  # (N,) bool, pose known
+    truth: MotionTruth
+    mount: str
+    trajectory_source: str
+    dropped: dict[str, int] = field(default_factory=dict)  # scans refused by reason (as the mapper)
+
+    @property
+    def usable(self) -> np.ndarray:
+        return self.truth.usable
+
+
+def bag_digest(bag: str | Path) -> str:
+    """sha256 over the bag's storage files (names and bytes): names a bag by content."""
+    from .io import _bag_dir
+    directory = _bag_dir(Path(bag))
+    h = hashlib.sha256()
+    for f in sorted(p for p in directory.iterdir() if p.is_file() and p.name != "metadata.yaml"):
+        h.update(f.name.encode())
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def _scan_topic(topics: dict, topic: str | None, path) -> str:
+    scans = sorted(t for t, i in topics.items() if i.msgtype == SCAN_TYPE)
+    if topic:
+        from .io import normalise_topic
+        topic = normalise_topic(topic)
+        if topic not in topics or topics[topic].msgtype != SCAN_TYPE:
+            raise BagError(f"bag '{path}' has no {SCAN_TYPE} topic '{topic}' (it has "
+                           f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})")
+        return topic
+    if not scans:
+        raise BagError(f"bag '{path}' has no {SCAN_TYPE} topic (it has "
+                       f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))}); "
+                       "motion ground truth is built from laser scans")
+    return "/scan" if "/scan" in scans else scans[0]
+
+
+def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEFAULT_FOV,
+              laser: LaserModel = LaserModel(), settings: MotionTruthSettings = MotionTruthSettings(),
+              geometry: GridGeometry = PROXIMAL_GRID, base_frame: str = "base_link", progress=None,
+              limit: int | None = None) -> BagPairs:
+    """Inputs, views, poses and motion ground truth of every scan of a laser bag (module doc).
+
+    ``progress(n)`` is called per scan read and per target fused (2 N calls in all).
+    Raises ``BagError`` when the bag has no scans, no odometry/``/tf``, or odometry that covers
+    none of the scan stamps (naming both spans).
+    """
+    bag = Path(bag)
+    with BagReader(bag) as reader:
+        topics = reader.topics
+    topic = _scan_topic(topics, topic, bag)
+    trajectory: Trajectory = poses(bag, base_frame=base_frame)
+    tree = static_tree(bag)
+    base_model = LaserModel(x=laser.x, y=laser.y, yaw=laser.yaw, fov=None, inf_clears=laser.inf_clears,
+                            mode=laser.mode, polygon_max_gap=laser.polygon_max_gap, geometry=geometry)
+    defaults = (laser.x, laser.y, laser.yaw) == (0.0, 0.0, 0.0)
+    resolver = MountResolver(base_frame, base_model, "laser", defaults)
+    resolver.add(tree.transforms())
+    store = typestore()
+    stamps, inputs, views, dropped = [], [], [], {}
+    mount_text = "none"
+    with BagReader(bag) as reader:
+        for m in reader.messages([topic]):
+            if limit is not None and len(stamps) >= limit:
+                break
+            msg = store.deserialize_cdr(m.data, SCAN_TYPE)
+            mount = resolver.resolve(msg.header.frame_id)
+            mount_text = mount.source + (f" ({mount.problem})" if mount.problem else "")
+            ranges, a0, a1 = np.asarray(msg.ranges), msg.angle_min, msg.angle_max
+            if mount.flipped:
+                ranges, a0, a1 = flip_scan(ranges, a0, msg.angle_increment)
+            args = (ranges, a0, a1, msg.angle_increment, msg.range_min, msg.range_max)
+            try:
+                view = scan_to_counts(*args, mount.model)
+                inp = scan_to_counts(*args, _with_fov(mount.model, fov))
+            except InputRejected as err:
+                dropped[err.reason] = dropped.get(err.reason, 0) + 1
+                continue
+            finally:
+                if progress is not None:
+                    progress(1)
+            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            inputs.append(view if fov is None else inp)
+            views.append(view)
+    if not stamps:
+        raise BagError(f"bag '{bag}': no usable scan on {topic}" + (f" (refused: {dropped})" if dropped else ""))
+    st = np.asarray(stamps, dtype=np.int64)
+    p = np.full((len(st), 3), np.nan)
+    for k, s in enumerate(st):
+        pose = trajectory.at(int(s))
+        if pose is not None:
+            p[k] = pose
+    known = np.isfinite(p).all(axis=1)
+    if not known.any():
+        span = (f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
+                if len(trajectory) else "empty")
+        raise BagError(f"bag '{bag}': the {trajectory.source} poses ({span}) cover none of the "
+                       f"{len(st)} scan stamps on {topic} ({st[0] / 1e9:.3f}-{st[-1] / 1e9:.3f} s)")
+    ins, vs = np.stack(inputs).astype(COUNT_DTYPE), np.stack(views).astype(COUNT_DTYPE)
+    truth = motion_truth(vs, np.nan_to_num(p), st, known, settings, inputs=ins, geometry=geometry,
+                         progress=progress)
+    return BagPairs(bag=bag, topic=topic, stamps_ns=st, inputs=ins, views=vs, poses=p, known=known, truth=truth,
+                    mount=mount_text, trajectory_source=trajectory.source, dropped=dropped)
+
+
+def _with_fov(model: LaserModel, fov: float | None) -> LaserModel:
+    import dataclasses
+    return dataclasses.replace(model, fov=fov)
