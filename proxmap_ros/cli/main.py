@@ -18,6 +18,8 @@ VERBS = {
     "train": "train",        # train a model variant
     "evaluate": "evaluate",  # Table I/II metrics
     "export-onnx": "export_onnx",  # ONNX file for the predictor's onnxruntime backend
+    "bag-dataset": "bag_dataset",  # training pairs from your own laser bags (motion ground truth)
+    "bag-eval": "bag_eval",  # score the chain on your own bag against its motion ground truth
 }
 
 

@@ -22,7 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variant", choices=VARIANT_NAMES, default="proxmap",
                         help="model variant (default: proxmap = 3-class UNet with cross-entropy)")
     parser.add_argument("--data", required=True, type=Path, help="training dataset directory")
-    parser.add_argument("--val", required=True, type=Path, help="validation dataset directory")
+    parser.add_argument("--val", type=Path, help="validation dataset directory (default DATA/val when --data is "
+                                                 "a proxmap bag-dataset folder holding train/ and val/)")
+    parser.add_argument("--init", type=Path, help="fine-tune: start from this model file's weights (its variant, "
+                                                  "width and pool are used)")
     parser.add_argument("--out", required=True, type=Path,
                         help="run directory: last.pt (resume), best.pt (model file), log.csv, loss.png")
     parser.add_argument("--epochs", type=int, default=300, help="maximum epochs (default: 300, the paper's)")
@@ -52,6 +55,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from ..learning.training import TrainSettings, train
 
+    if args.val is None:
+        if (args.data / "train" / "manifest.json").is_file() and (args.data / "val" / "manifest.json").is_file():
+            args.data, args.val = args.data / "train", args.data / "val"
+        else:
+            raise CliError(f"--val is needed: {args.data} is not a bag-dataset folder with train/ and val/")
+    if args.init is not None:
+        from ..learning.checkpoint import read_checkpoint
+        if not args.init.is_file():
+            raise CliError(f"--init '{args.init}' does not exist")
+        network = read_checkpoint(args.init)["config"].get("network", {})
+        args.width, args.pool = int(network.get("width", args.width)), int(network.get("pool", args.pool))
+
     for flag in ("epochs", "width"):
         if getattr(args, flag) < 1:
             raise CliError(f"--{flag} must be at least 1")
@@ -66,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
                              val_pairs=args.val_pairs,
                              time_budget_s=None if args.time_budget is None else 60.0 * args.time_budget,
                              threads=args.threads, device=args.device, name=args.name,
-                             progress=not args.quiet)
+                             progress=not args.quiet, init=str(args.init) if args.init else None)
     result = train(settings, args.data, args.val, args.out, resume=args.resume)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun only rank 0 reports and exports

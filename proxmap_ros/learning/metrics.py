@@ -163,3 +163,24 @@ def markdown_confusion(cm: np.ndarray) -> str:
     for t, name in enumerate(names):
         lines.append(f"| {name} | " + " | ".join(str(int(v)) for v in cm[t]) + " |")
     return "\n".join(lines)
+
+
+# --- both protocols in one place ----------------------------------------------------------------
+
+def protocol_scores(cms: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Per-class F1 (and accuracy) under both protocols, from ``confusions``' matrices.
+
+    ``evaluation``: free / occupied F1 on evaluation cells (unknown in the input, known in the
+    target; a cell left unknown is a miss), unknown F1 on inpainting cells, and the share of
+    evaluation cells left unknown, as ``table_row``. ``all``: the paper's all-cells protocol,
+    per-class F1 over every cell of the grid (observed cells included), and all-cells accuracy.
+    One function, so that every report that prints both computes them the same way.
+    """
+    row = table_row(cms)
+    a = cms["all"]
+    return {"evaluation": {"free_f1": row["free"]["f1"], "occupied_f1": row["occupied"]["f1"],
+                           "unknown_f1": row["unknown"]["f1"], "accuracy": row["accuracy"],
+                           "left_unknown": row["left_unknown"], "cells": row["cells"]["evaluation"]},
+            "all": {"free_f1": class_scores(a, g.FREE)["f1"], "occupied_f1": class_scores(a, g.OCCUPIED)["f1"],
+                    "unknown_f1": class_scores(a, g.UNKNOWN)["f1"], "accuracy": row["all_cells_accuracy"],
+                    "cells": row["cells"]["all"]}}

@@ -67,6 +67,7 @@ class TrainSettings:
     name: str | None = None
     progress: bool = True
     extra_config: dict[str, Any] = field(default_factory=dict)
+    init: str | None = None  # start from this model file's weights (fine-tuning); same network
 
 
 class GANLoss(nn.Module):
@@ -296,6 +297,16 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
             disc.load_state_dict(extra["discriminator"])
             opt_d.load_state_dict(extra["optimizer_d"])
         state = json.loads(extra["state_json"])
+    elif settings.init:
+        # fine-tuning: the weights of a trained model, fresh optimiser and schedule
+        payload = read_checkpoint(settings.init)
+        saved = payload["config"]
+        if saved.get("network") != config["network"] or saved.get("variant") != spec.name:
+            raise CheckpointError(f"--init {settings.init} is a {saved.get('variant')} {saved.get('network')}, "
+                                  f"not the {spec.name} {config['network']} being trained")
+        model.load_state_dict(payload["state_dict"])
+        config["training"]["init"] = {"path": str(settings.init), "name": saved.get("name"),
+                                      "data": saved.get("training", {}).get("data")}
 
     net = model
     if distributed:

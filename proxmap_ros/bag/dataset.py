@@ -1,0 +1,112 @@
+"""Training pairs from a user's own laser bags, split by time with no overlap in space. No rclpy.
+
+``write_bag_dataset(bags, out)`` writes three datasets in the one dataset format
+(``data.shards``): ``out/train``, ``out/val`` and ``out/test``, each pair being a scan's input
+grid (the mapper's, at ``fov``) and its motion ground truth (``bag.motion_truth``). Only frames
+with usable ground truth become pairs.
+
+Split, per bag, by time (the drive's order): the first ``train_fraction`` of the frames is for
+training, of which the last ``val_fraction`` is held out for validation (early stopping and
+learning-rate schedule only), and the rest of the drive is the test part. A drive revisits
+places; a test frame whose pose lies within ``exclusion_m`` of any training or validation pose
+(same bag) is dropped, so the test grids show places the model was not trained on (their 5 m
+patches may still overlap at the edges: ``exclusion_m`` trades test size for independence, and
+the manifest records how many frames it removed). Nothing here looks at the test part to choose
+anything.
+
+The manifest names each bag by the sha256 of its files, with the frame counts, the ground-truth
+settings and the split rule, so a dataset can be traced back to the drive it came from.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..core import grid as g
+from ..data.shards import ShardWriter
+from .motion_truth import MotionTruthSettings
+from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, bag_pairs
+
+__all__ = ["SplitSettings", "split_by_time", "write_bag_dataset", "GENERATOR"]
+
+GENERATOR = "proxmap_ros.bag.dataset"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class SplitSettings:
+    train_fraction: float = 0.7
+    val_fraction: float = 0.15  # of the training part, its last frames
+    exclusion_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.train_fraction < 1.0:
+            raise ValueError(f"train fraction must be in (0, 1), got {self.train_fraction}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val fraction must be in [0, 1), got {self.val_fraction}")
+        if not (math.isfinite(self.exclusion_m) and self.exclusion_m >= 0):
+            raise ValueError(f"exclusion must be a distance >= 0 m, got {self.exclusion_m}")
+
+
+def split_by_time(poses: np.ndarray, usable: np.ndarray, split: SplitSettings) -> dict[str, np.ndarray]:
+    """Frame indices of train / val / test (module doc) and of the test frames excluded."""
+    n = len(poses)
+    cut = int(round(split.train_fraction * n))
+    val_cut = cut - int(round(split.val_fraction * cut))
+    idx = np.arange(n)
+    train = idx[:val_cut][usable[:val_cut]]
+    val = idx[val_cut:cut][usable[val_cut:cut]]
+    test = idx[cut:][usable[cut:]]
+    seen = poses[np.concatenate([train, val])][:, :2]
+    if len(test) and len(seen) and split.exclusion_m > 0:
+        d2 = ((poses[test][:, None, :2] - seen[None]) ** 2).sum(-1).min(axis=1)
+        close = d2 <= split.exclusion_m ** 2
+    else:
+        close = np.zeros(len(test), bool)
+    return {"train": train, "val": val, "test": test[~close], "excluded": test[close]}
+
+
+def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str | None = None,
+                      fov: float | None = DEFAULT_FOV, split: SplitSettings = SplitSettings(),
+                      truth: MotionTruthSettings = MotionTruthSettings(), overwrite: bool = False,
+                      progress=None, command: str | None = None) -> dict:
+    """Pairs from ``bags`` into ``out/{train,val,test}``; returns the summary written to each manifest."""
+    out = Path(out)
+    t0 = time.monotonic()
+    per_bag: list[tuple[BagPairs, dict[str, np.ndarray]]] = []
+    records = []
+    for k, bag in enumerate(bags):
+        pairs = bag_pairs(bag, topic=topic, fov=fov, settings=truth, progress=progress)
+        parts = split_by_time(pairs.poses, pairs.usable, split)
+        per_bag.append((pairs, parts))
+        records.append({"path": str(bag), "sha256": bag_digest(bag), "index": k, "topic": pairs.topic,
+                        "scans": int(len(pairs.stamps_ns)), "usable": int(pairs.usable.sum()),
+                        "dropped_scans": pairs.dropped, "mount": pairs.mount,
+                        "poses": pairs.trajectory_source,
+                        "pairs": {name: int(len(v)) for name, v in parts.items()},
+                        "truth": pairs.truth.summary(pairs.inputs)})
+    summary = {"generator": GENERATOR, "version": VERSION, "bags": records,
+               "split_rule": {**asdict(split), "how": "per bag by time: first train_fraction of the frames "
+                              "(its last val_fraction = val), the rest = test, minus test frames within "
+                              "exclusion_m of any train/val pose"},
+               "motion_truth": asdict(truth), "input_fov": fov, "protocol": "laser",
+               "geometry": asdict(g.PROXIMAL_GRID), "command": command,
+               "seconds": None}
+    for name in ("train", "val", "test"):
+        manifest = {**summary, "split": name, "domain": "bags"}
+        with ShardWriter(out / name, manifest, overwrite=overwrite) as writer:
+            for k, (pairs, parts) in enumerate(per_bag):
+                for i in parts[name]:
+                    writer.add(pairs.inputs[i], pairs.truth.targets[i], room_id=np.int32(k),
+                               pose=pairs.poses[i].astype(np.float32), pose_index=np.int32(i),
+                               stamp_ns=np.int64(pairs.stamps_ns[i]),
+                               occupied_fraction=np.float32((g.counts_to_class(pairs.truth.targets[i])
+                                                             == g.OCCUPIED).mean()))
+    summary["seconds"] = round(time.monotonic() - t0, 1)
+    return summary
