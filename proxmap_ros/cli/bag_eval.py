@@ -23,6 +23,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
 from . import CliError
 
 HELP = "replay your laser bag through the nodes and score them against the motion ground truth"
@@ -35,8 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "predictor node, all are scored")
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag>_eval)")
     parser.add_argument("--input-topic", metavar="TOPIC", help="the bag's LaserScan topic (default /scan)")
-    parser.add_argument("--fov", type=float, default=90.0,
-                        help="mapper field of view in degrees (laser.fov; default 90, the shipped model's)")
+    parser.add_argument("--fov", type=float, default=LASER_TRAINING_FOV_DEG,
+                        help="mapper field of view in degrees (laser.fov; default "
+                             f"{LASER_TRAINING_FOV_DEG:g}, the shipped model's: proxmap_ros/inputs.py)")
     parser.add_argument("--start-fraction", type=float, default=0.0, metavar="F",
                         help="score only the frames after this fraction of the drive (0.7 = the last 30%%, "
                              "the test part of proxmap bag-dataset's split)")
@@ -71,7 +73,6 @@ def main(args: argparse.Namespace) -> int:
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor
     from ..nodes.common import grid_from_msg
-    from ..resources import model_path
     from . import demo
 
     if not 0.0 <= args.start_fraction < 1.0:
@@ -81,7 +82,7 @@ def main(args: argparse.Namespace) -> int:
     for m in args.model:
         if not m.is_file():
             raise CliError(f"--model '{m}' does not exist")
-    models = list(args.model) or [model_path(demo.DEFAULT_MODEL["scan"])]
+    models = list(args.model) or [PROFILES["scan"].model_path()]
     out = args.out or Path("out") / f"{args.bag.name}_eval"
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
