@@ -19,16 +19,13 @@ from typing import Iterable, Iterator
 from rosbags.rosbag2 import Reader, ReaderError, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from .errors import BagError  # re-exported; defined apart so it imports cheaply
 from .mcap_storage import CheckedWriter, check_summary_crc
 
 __all__ = ["BagError", "BagMessage", "TopicInfo", "BagReader", "BagWriter", "has_header",
            "header_stamp_ns", "normalise_topic", "typestore"]
 
 ROSBAG2_VERSION = 9  # what rosbag2 on Jazzy writes
-
-
-class BagError(Exception):
-    """A bag cannot be read or written: missing, not rosbag2/MCAP, existing output, unknown type."""
 
 
 @dataclass(frozen=True)

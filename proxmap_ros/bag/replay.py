@@ -113,7 +113,7 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 
 @contextlib.contextmanager
 def spinning(executor) -> Iterator[None]:
-"""Spin ``executor`` in a background thread for the duration of the block.
+    """Spin ``executor`` in a background thread for the duration of the block.
 
     The context ending under it (a signal, another thread's shutdown) ends the thread quietly;
     the block's own code notices and unwinds. Any other error is raised here once the block

@@ -29,17 +29,17 @@ def _load(verb: str):
 
 
 def _domain_errors() -> tuple[type[BaseException], ...]:
-    """Library error types that mean 'bad input', reported in one line rather than a traceback."""
+    """Library error types that mean 'bad input', reported in one line rather than a traceback.
+
+    Evaluated only when an error reaches ``main`` (an ``except`` clause's expression), so the
+    imports cost nothing on success; each layer's errors module imports without torch.
+    """
+    from ..bag.errors import BagError
     from ..core.errors import InputRejected
     from ..data.shards import DatasetError
-    errors: list[type[BaseException]] = [CliError, InputRejected, DatasetError, FileNotFoundError,
-                                         PermissionError, IsADirectoryError, NotADirectoryError]
-    for mod, name in (("proxmap_ros.bag.io", "BagError"), ("proxmap_ros.learning.checkpoint", "CheckpointError")):
-        try:
-            errors.append(getattr(importlib.import_module(mod), name))
-        except (ImportError, AttributeError):
-            pass
-    return tuple(errors)
+    from ..learning.errors import CheckpointError
+    return (CliError, InputRejected, DatasetError, BagError, CheckpointError, FileNotFoundError,
+            PermissionError, IsADirectoryError, NotADirectoryError)
 
 
 def build_parser() -> argparse.ArgumentParser:

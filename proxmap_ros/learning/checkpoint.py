@@ -20,14 +20,11 @@ from typing import Any
 import torch
 from torch import nn
 
+from .errors import CheckpointError  # re-exported; defined apart so it imports cheaply
 from .unet import build_network
 
 FORMAT = "proxmap_ros.checkpoint"
 FORMAT_VERSION = 1
-
-
-class CheckpointError(Exception):
-    """A model file is missing, truncated, not a checkpoint, or does not fit its own config."""
 
 
 def save_checkpoint(path, model: nn.Module, config: dict[str, Any], extra: dict[str, Any] | None = None) -> Path:

@@ -4,8 +4,9 @@ rclpy's form of composition: several nodes in one process, each spun by its own 
 executor on its own thread (``common.PerNodeExecutors``, which says why not one
 ``MultiThreadedExecutor``). It is how the
 pip install runs the chain without a launch system, and how ``proxmap demo`` replays a bag
-through it. ``CHAIN`` lists the stages in order; a stage whose module is not part of this build is
-left out, so the list can name nodes before they exist. Adding a node is one ``Stage`` line.
+through it. ``CHAIN`` lists the stages in order, each naming its node class explicitly
+(``"module:Class"``, as an entry point does); a stage whose module is not part of this build is
+left out. Adding a node is one ``Stage`` line.
 
 Every node class is built as ``cls(node_name, context=..., parameter_overrides={...})``, the
 convention the package's nodes follow so they can be composed into any rclpy context.
@@ -32,16 +33,21 @@ __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "m
 @dataclass(frozen=True)
 class Stage:
     name: str  # node name and console script
-    module: str  # module holding the node class
+    node_class: str  # "module:Class" of the node, registered here rather than guessed from the name
     outputs: tuple[str, ...]  # topics worth recording, in chain order
     grid_output: str | None = None  # the grid this stage answers each sensor frame with
 
+    @property
+    def module(self) -> str:
+        return self.node_class.partition(":")[0]
+
 
 CHAIN: tuple[Stage, ...] = (
-    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper", ("/proxmap/observed",), "/proxmap/observed"),
-    Stage("predictor", "proxmap_ros.nodes.predictor", ("/proxmap/predicted", "/proxmap/free_confidence"),
-          "/proxmap/predicted"),
-    Stage("speed_governor", "proxmap_ros.nodes.speed_governor", ("/proxmap/speed_scale", "/cmd_vel")),
+    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper:OccupancyMapperNode", ("/proxmap/observed",),
+          "/proxmap/observed"),
+    Stage("predictor", "proxmap_ros.nodes.predictor:PredictorNode",
+          ("/proxmap/predicted", "/proxmap/free_confidence"), "/proxmap/predicted"),
+    Stage("speed_governor", "proxmap_ros.nodes.speed_governor:SpeedGovernor", ("/proxmap/speed_scale", "/cmd_vel")),
 )
 
 
@@ -50,27 +56,18 @@ class CompositionError(StartupError):
 
 
 def node_class(stage: Stage) -> type[Node] | None:
-    """The stage's Node subclass, or None when its module is not part of this build.
-
-    The class is the module's ``<CamelName>Node`` (``OccupancyMapperNode``) or, failing that, its
-    only Node subclass.
-    """
+    """The stage's registered Node subclass, or None when its module is not part of this build."""
+    module_name, _, class_name = stage.node_class.partition(":")
     try:
-        module = importlib.import_module(stage.module)
+        module = importlib.import_module(module_name)
     except ModuleNotFoundError as err:
-        if err.name == stage.module:
+        if err.name == module_name:
             return None
         raise
-    camel = "".join(part.capitalize() for part in stage.name.split("_"))
-    for name in (camel + "Node", camel):
-        cls = getattr(module, name, None)
-        if inspect.isclass(cls) and issubclass(cls, Node):
-            return cls
-    own = [c for c in vars(module).values()
-           if inspect.isclass(c) and issubclass(c, Node) and c.__module__ == module.__name__]
-    if len(own) == 1:
-        return own[0]
-    raise CompositionError(f"module {stage.module} has no single node class for '{stage.name}'")
+    cls = getattr(module, class_name, None)
+    if not (inspect.isclass(cls) and issubclass(cls, Node)):
+        raise CompositionError(f"stage '{stage.name}' names {stage.node_class}, which is not a Node class")
+    return cls
 
 
 def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None,
