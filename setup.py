@@ -22,6 +22,7 @@ def bag_data_files():
         entries.append((f"share/{PACKAGE}/bags", extras))
     return entries
 
+
 setup(
     name=PACKAGE,
     version="0.1.0",

@@ -48,7 +48,8 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=0.0, help="also generate living train+test at this scale")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    model = [l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")]
+    model = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+             if line.startswith("model name")]
     print(f"cpu: {model[0] if model else platform.machine()}")
     poses = default_pose_count("living", "train") + default_pose_count("living", "test")
     print(f"default living train+test: {poses} poses considered")

@@ -214,8 +214,12 @@ def main(argv=None) -> int:
     parser.add_argument("--fresh", action="store_true",
                         help="time an untrained network of the default architecture instead of a trained model")
     parser.add_argument("--cores", type=int, default=2, help="CPUs the nodes are pinned to (default 2)")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="the predictor's threads parameter (default 1: on 2 shared cores more threads only contend)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="the predictor's threads parameter (default 1: on 2 shared cores more threads only contend)",
+    )
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     parser.add_argument("--backend", default="torch", choices=("torch", "onnxruntime"),
                         help="the predictor's backend parameter")
@@ -289,8 +293,11 @@ def main(argv=None) -> int:
     print(f"{'rate Hz':>8} {'sent':>6} {'out':>6} {'skipped':>8} {'lost':>5} {'p50 ms':>8} {'p95 ms':>8}")
     for rate, phase in rows:
         p50, p95 = percentiles_ms(phase["latencies"])
-        print(f"{rate:8g} {phase['sent']:6d} {phase['received']:6d} {phase['skipped']:8d} {phase['lost'] - phase['skipped']:5d} "
-              f"{p50:8.1f} {p95:8.1f}")
+        print(
+            f"{rate:8g} {phase['sent']:6d} {phase['received']:6d} {phase['skipped']:8d} "
+            f"{phase['lost'] - phase['skipped']:5d} "
+            f"{p50:8.1f} {p95:8.1f}"
+        )
     p50, p95 = percentiles_ms(main_phase["latencies"])
     print(f"\nat {args.rate:g} Hz for {args.duration:g} s: p50 {p50:.1f} ms (target <= {P50_TARGET_MS:g}), "
           f"p95 {p95:.1f} ms (target <= {P95_TARGET_MS:g}), skipped {main_phase['skipped']}, "

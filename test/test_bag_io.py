@@ -119,7 +119,7 @@ def test_header_stamp_is_read_without_deserialising():
 def test_topic_names_and_remaps_are_normalised():
     assert normalise_topic("scan") == "/scan" and normalise_topic("/a/b") == "/a/b"
     assert parse_remaps(["scan:=/front/scan", "/odom:=wheel_odom"]) == {"/scan": "/front/scan",
-                                                                       "/odom": "/wheel_odom"}
+                                                                        "/odom": "/wheel_odom"}
     for bad in ("scan", "scan:=", ":=x"):
         with pytest.raises(BagError):
             parse_remaps([bad])

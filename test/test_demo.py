@@ -8,13 +8,11 @@ import subprocess
 
 import pytest
 
+from conftest import REPO, executable, flatten
 from proxmap_ros.bag.io import BagReader, header_stamp_ns
 from proxmap_ros.cli.demo import SAMPLE_BAG
 
 DEPTH_BAG, SCAN_BAG = SAMPLE_BAG["depth"], SAMPLE_BAG["scan"]
-
-from conftest import REPO, executable, flatten
-
 
 # a namespace of its own: another test run on this machine may share the ROS domain
 NS = f"/demo_test_{os.getpid()}"
@@ -103,8 +101,8 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
     try:
         for stage in CHAIN[1:]:
             cls = node_class(stage)
-            shipped = flatten(yaml.safe_load((REPO / "config" / f"{stage.name}.yaml").read_text())
-                               [stage.name]["ros__parameters"])
+            text = (REPO / "config" / f"{stage.name}.yaml").read_text()
+            shipped = flatten(yaml.safe_load(text)[stage.name]["ros__parameters"])
             overrides = {"model": str(untrained_model)} if stage.name == "predictor" else None
             try:
                 node = instantiate(cls, stage.name, None, overrides)
@@ -117,7 +115,10 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
             unknown = set(shipped) - set(declared)
             assert not unknown, f"config/{stage.name}.yaml names parameters the node lacks: {sorted(unknown)}"
             for name, value in shipped.items():
-                assert value == pytest.approx(declared[name]) if isinstance(value, float) else value == declared[name], \
-                    f"config/{stage.name}.yaml: {name} is {value!r}, the node's default {declared[name]!r}"
+                assert (
+                    value == pytest.approx(declared[name])
+                    if isinstance(value, float)
+                    else value == declared[name]
+                ), f"config/{stage.name}.yaml: {name} is {value!r}, the node's default {declared[name]!r}"
     finally:
         rclpy.try_shutdown()

@@ -213,7 +213,7 @@ def _seen_floor(fx, cx, cy, far_margin=None, wall_x=WALL_X):
 
 
 @pytest.mark.parametrize("height, width, fx, min_dense", [(240, 320, 300.0, 1000), (480, 640, 525.0, 1000),
-                                                      (97, 131, 80.0, 0)])
+                                                          (97, 131, 80.0, 0)])
 @pytest.mark.parametrize("floor_fill", [False, True])
 def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_dense, floor_fill):
     cx, cy = (width - 1) / 2, (height - 1) / 2

@@ -189,7 +189,7 @@ def test_decode_prob_marks_unknown():
 
 # --- three-view fusion (paper Eq. 1) ----------------------------------------------------------
 
-@pytest.mark.parametrize("c, l, r, fused", [
+@pytest.mark.parametrize("center, left, right, fused", [
     (3, -2, 0, 3),  # strongest evidence, sign of the total
     (-5, 2, 2, -5),
     (2, 2, -5, -5),
@@ -199,8 +199,8 @@ def test_decode_prob_marks_unknown():
     (0, -7, 0, -7),  # a cell seen by one side camera only
     (10, 10, 10, 10),
 ])
-def test_fusion_rule(c, l, r, fused):
-    out = fuse_views(np.array([[c]]), np.array([[l]]), np.array([[r]]))
+def test_fusion_rule(center, left, right, fused):
+    out = fuse_views(np.array([[center]]), np.array([[left]]), np.array([[right]]))
     assert out.dtype == np.int8
     assert int(out[0, 0]) == fused
 
@@ -210,5 +210,7 @@ def test_fusion_matches_the_formula_on_random_grids():
     views = rng.integers(COUNT_MIN, COUNT_MAX + 1, size=(3, 64, 64)).astype(np.int8)
     expected = np.abs(views.astype(int)).max(axis=0) * np.sign(views.astype(int).sum(axis=0))
     np.testing.assert_array_equal(fuse_views(*views), expected)
-    np.testing.assert_array_equal(fuse_views(views[0], views[1]),
-                                  np.abs(views[:2].astype(int)).max(axis=0) * np.sign(views[:2].astype(int).sum(axis=0)))
+    np.testing.assert_array_equal(
+        fuse_views(views[0], views[1]),
+        np.abs(views[:2].astype(int)).max(axis=0) * np.sign(views[:2].astype(int).sum(axis=0)),
+    )

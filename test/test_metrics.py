@@ -16,7 +16,7 @@ from proxmap_ros.learning import metrics as M
 from proxmap_ros.learning.checkpoint import save_checkpoint
 from proxmap_ros.learning.variants import build_model
 
-F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED
+F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED  # noqa: E741 - the paper's free/unknown/occupied
 
 
 def test_confusion_counts_target_rows_and_predicted_columns():

@@ -350,8 +350,8 @@ def test_bad_parameters_stop_the_node_with_one_line(start_node):
 def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
     import yaml
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
-    shipped = flatten(yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
-                       ["occupancy_mapper"]["ros__parameters"])
+    text = (REPO / "config" / "occupancy_mapper.yaml").read_text()
+    shipped = flatten(yaml.safe_load(text)["occupancy_mapper"]["ros__parameters"])
     declared = {}
     for mode in ("depth", "scan"):
         node = OccupancyMapperNode(context=context, input=mode)

@@ -53,8 +53,8 @@ def _string_bag(path, n=3000):
     cls = ts.types["std_msgs/msg/String"]
     with BagWriter(path) as w:
         for i in range(n):
-            w.write("/s", "std_msgs/msg/String", 1000 + i, ts.serialize_cdr(cls(data=f"grid {i % 7} " * 20),
-                                                                          "std_msgs/msg/String"))
+            data = ts.serialize_cdr(cls(data=f"grid {i % 7} " * 20), "std_msgs/msg/String")
+            w.write("/s", "std_msgs/msg/String", 1000 + i, data)
     return path, next(path.glob("*.mcap"))
 
 

@@ -63,8 +63,8 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
     out = tmp_path / "out"
     echo = Echo(context)
     try:
-        result = replay_bag(SCAN_BAG, out, ReplayOptions(rate=0, remap={"/scan": SCAN},
-                                                            record=[ECHO]), nodes=[echo], context=context)
+        options = ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[ECHO])
+        result = replay_bag(SCAN_BAG, out, options, nodes=[echo], context=context)
     finally:
         echo.destroy_node()
     with BagReader(SCAN_BAG) as bag:

@@ -23,18 +23,34 @@ writes DIR/train, DIR/val and DIR/test in the dataset format (data.shards), then
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = EPILOG
-    parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 directories with a LaserScan topic and odometry or /tf")
+    parser.add_argument(
+        "bags",
+        nargs="+",
+        type=Path,
+        help="rosbag2 directories with a LaserScan topic and odometry or /tf",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder (train/, val/, test/)")
     parser.add_argument("--topic", help="LaserScan topic (default /scan, else the bag's first LaserScan topic)")
     parser.add_argument("--fov", type=float, default=math.degrees(math.pi / 2),
                         help="input field of view in degrees, as the mapper's laser.fov (default 90, what the "
                              "shipped laser model is trained on; 0 = every beam)")
-    parser.add_argument("--train-fraction", type=float, default=0.7, help="first part of each drive for training (default 0.7)")
+    parser.add_argument(
+        "--train-fraction",
+        type=float,
+        default=0.7,
+        help="first part of each drive for training (default 0.7)",
+    )
     parser.add_argument("--val-fraction", type=float, default=0.15,
                         help="last part of the training part held out for validation (default 0.15)")
     parser.add_argument("--exclusion", type=float, default=1.0, metavar="M",
                         help="drop test frames within M metres of any training/validation pose (default 1.0)")
-    parser.add_argument("--ahead", type=float, default=2.0, metavar="M", help="ground truth: frames up to M m ahead (default 2)")
+    parser.add_argument(
+        "--ahead",
+        type=float,
+        default=2.0,
+        metavar="M",
+        help="ground truth: frames up to M m ahead (default 2)",
+    )
     parser.add_argument("--lateral", type=float, default=0.45, metavar="M",
                         help="ground truth: frames within M m and 45 degrees of the pose (default 0.45)")
     parser.add_argument("--force", action="store_true", help="replace a dataset already in --out")

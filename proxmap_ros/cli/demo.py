@@ -29,8 +29,12 @@ SAMPLE_BAG = {name: p.sample_bag for name, p in PROFILES.items()}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--input", choices=INPUTS, default="depth",
-                        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)")
+    parser.add_argument(
+        "--input",
+        choices=INPUTS,
+        default="depth",
+        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)",
+    )
     parser.add_argument("--bag", type=Path, help="another rosbag2 bag instead of the bundled sample")
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag name>; a previous demo's "
                                                  "files there are replaced)")
@@ -345,7 +349,10 @@ def format_summary(s: dict) -> str:
                      f"p95 {p['inference_p95_ms']} ms")
     dropped = s["dropped_by_mapper"]
     reasons = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in dropped.items() if "." in k)
-    lines.append(f"dropped: {dropped.get('dropped_total', 0)} by occupancy_mapper" + (f" ({reasons})" if reasons else ""))
+    lines.append(
+        f"dropped: {dropped.get('dropped_total', 0)} by occupancy_mapper"
+        + (f" ({reasons})" if reasons else "")
+    )
     if s["skipped_by_predictor"] is not None:
         lines.append(f"skipped: {s['skipped_by_predictor']} grids by predictor")
     lines.append(f"unanswered: {s['unanswered_frames']} of {s['frames_in']} frames")

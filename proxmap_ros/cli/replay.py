@@ -82,7 +82,7 @@ def options_from_args(args: argparse.Namespace):
 
 def format_result(result) -> str:
     import numpy as np
-    lines = [f"published: " + ", ".join(f"{t} {n}" for t, n in sorted(result.published.items()))]
+    lines = ["published: " + ", ".join(f"{t} {n}" for t, n in sorted(result.published.items()))]
     if result.recorded:
         lines.append("recorded:  " + ", ".join(f"{t} {n}" for t, n in sorted(result.recorded.items())))
     for topic, lat in sorted(result.latencies_s.items()):

@@ -87,6 +87,7 @@ class DecisionRule:
     def to_config(self) -> dict[str, Any]:
         if self.is_argmax:
             return {"rule": ARGMAX}
+        assert self.occupied_min_p is not None and self.free_min_p is not None  # not argmax: both set
         return {"rule": THRESHOLDS, "occupied_min_p": float(self.occupied_min_p),
                 "free_min_p": float(self.free_min_p)}
 

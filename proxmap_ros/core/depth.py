@@ -228,12 +228,13 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
     fill_lo = np.maximum(floor_lo.astype(np.float32)[fill_corners], below)
     fill_hi = np.minimum(floor_hi.astype(np.float32)[fill_corners], above)
     f32 = np.float32
-    return _frozen(_PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32), ray_z=rays[2].astype(f32),
-                      col_rate=col_rate.astype(f32), row_rate=row_rate.astype(f32), col0=col0, row0=row0,
-                      keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
-                      floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32),
-                      fill_cells=fill_cells, fill_corners=fill_corners, fill_lo=fill_lo, fill_hi=fill_hi,
-                      fill_depth=fill_depth, fill_weights=fill_weights))
+    return _frozen(_PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32),
+                              ray_z=rays[2].astype(f32),
+                              col_rate=col_rate.astype(f32), row_rate=row_rate.astype(f32), col0=col0, row0=row0,
+                              keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
+                              floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32),
+                              fill_cells=fill_cells, fill_corners=fill_corners, fill_lo=fill_lo, fill_hi=fill_hi,
+                              fill_depth=fill_depth, fill_weights=fill_weights))
 
 
 def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width: int,

@@ -197,8 +197,9 @@ class Governor:
         odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
                 else "and no odometry has arrived to relate it")
         via = "tf has no transform" if lookup is not None else "tf2 is not available"
-        return None, speed_law.NO_TRANSFORM, (f"cannot relate plan frame '{frame}' to '{s.base_frame}': it is not "
-                                        f"'{s.base_frame}' {odom}, and {via}")
+        return None, speed_law.NO_TRANSFORM, (f"cannot relate plan frame '{frame}' to "
+                                              f"'{s.base_frame}': it is not '{s.base_frame}' {odom}, "
+                                              f"and {via}")
 
     def decide(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None
                ) -> tuple[float, str, bool, str]:
@@ -214,7 +215,12 @@ class Governor:
             return (1.0 if s.no_plan_behavior == "unscaled" else s.law.min_scale), speed_law.NO_PATH, False, ""
         plan_age = self.age("plan", now)
         if s.plan_timeout > 0 and plan_age > s.plan_timeout:
-            return s.fallback_scale, speed_law.STALE, True, f"the plan is {plan_age:.2f} s old (plan_timeout {s.plan_timeout} s)"
+            return (
+                s.fallback_scale,
+                speed_law.STALE,
+                True,
+                f"the plan is {plan_age:.2f} s old (plan_timeout {s.plan_timeout} s)",
+            )
         path, why, detail = self._path_in_base(now, lookup)
         if path is None:
             return s.fallback_scale, why, True, detail

@@ -134,8 +134,8 @@ def _beam_tables(angle_min: float, angle_increment: float, n_beams: int, model: 
     fan_cells = np.flatnonzero(in_fan).astype(np.int32)
     fan_far = (np.hypot(dx, dy) + res * math.sqrt(0.5))[in_fan].astype(np.float32)
     tables = _BeamTables(cells=cells, t_exit=t_exit, col_min_exit=col_min_exit, reach=reach,
-                       dir_x=dir_x, dir_y=dir_y, in_fov=in_fov, fan_cells=fan_cells,
-                       fan_wedge=wedge[in_fan].astype(np.int32), fan_far=fan_far)
+                         dir_x=dir_x, dir_y=dir_y, in_fov=in_fov, fan_cells=fan_cells,
+                         fan_wedge=wedge[in_fan].astype(np.int32), fan_far=fan_far)
     for value in vars(tables).values():  # shared by every caller: read-only
         if isinstance(value, np.ndarray):
             value.flags.writeable = False

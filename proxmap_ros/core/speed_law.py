@@ -203,7 +203,9 @@ def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> C
         n_fan = np.ceil(np.abs(turn) * half / step).astype(np.int64)
         if n_fan.sum() > 0:
             owner = np.repeat(np.arange(len(turn)), n_fan)
-            frac = (np.arange(n_fan.sum()) - np.repeat(np.cumsum(n_fan) - n_fan, n_fan) + 1) / np.repeat(n_fan + 1, n_fan)
+            frac = (
+                np.arange(n_fan.sum()) - np.repeat(np.cumsum(n_fan) - n_fan, n_fan) + 1
+            ) / np.repeat(n_fan + 1, n_fan)
             centres = np.vstack([centres, poly[owner + 1]])
             s = np.concatenate([s, cum[owner + 1]])
             heading = np.concatenate([heading, seg_heading[owner] + frac * turn[owner]])

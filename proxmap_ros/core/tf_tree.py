@@ -23,8 +23,20 @@ import numpy as np
 
 from .transforms import OPTICAL_FROM_BODY
 
-__all__ = ["StaticTransform", "StaticTree", "LaserMount", "Mount", "MountResolver", "matrix_from_tq", "rpy_from_matrix", "laser_mount",
-           "camera_mount", "transforms_from_msg", "flip_scan", "LEVEL_TOLERANCE"]
+__all__ = [
+    "StaticTransform",
+    "StaticTree",
+    "LaserMount",
+    "Mount",
+    "MountResolver",
+    "matrix_from_tq",
+    "rpy_from_matrix",
+    "laser_mount",
+    "camera_mount",
+    "transforms_from_msg",
+    "flip_scan",
+    "LEVEL_TOLERANCE",
+]
 
 #: a laser whose scan plane is tilted more than this (rad) from base_link's x-y plane is not a
 #: 2D floor scanner: the mount is still used, but the caller is told

@@ -56,7 +56,8 @@ def training_summary(config: dict[str, Any]) -> list[str]:
     lines = [
         f"- variant: `{config.get('variant')}` ({config.get('title')}), task {config.get('task')}",
         f"- network: UNet, 5 encoder + 5 decoder blocks, base width {net.get('width')}, "
-        f"{'2x2-pooled input (UNet at 128 x 128, mapped back to 256 x 256)' if net.get('pool') == 2 else 'full resolution'}",
+        + ("2x2-pooled input (UNet at 128 x 128, mapped back to 256 x 256)" if net.get("pool") == 2
+           else "full resolution"),
         f"- training data: `{data.get('path')}` ({data.get('pairs')} pairs), validation "
         f"`{t.get('val', {}).get('path')}` ({t.get('val', {}).get('pairs')} pairs)",
         f"- budget: {t.get('epochs_trained')} epochs, {t.get('seconds', 0) / 60:.1f} min wall time on "

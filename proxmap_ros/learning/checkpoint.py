@@ -37,7 +37,7 @@ def save_checkpoint(path, model: nn.Module, config: dict[str, Any], extra: dict[
         raise CheckpointError(f"{path}: config is not JSON-serialisable: {err}") from err
     if "network" not in config:
         raise CheckpointError(f"{path}: config lacks 'network' (how to rebuild the model)")
-    module = model.module if hasattr(model, "module") else model  # DistributedDataParallel
+    module: nn.Module = getattr(model, "module", model)  # DistributedDataParallel
     payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "config_json": config_json,
                "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
                "extra": extra or {}}

@@ -68,7 +68,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
         inputs, targets = inputs[:limit], targets[:limit]
     geometry = dataset_geometry(manifest, inputs.shape[1])
 
-    models = {}
+    models: dict[str, Any] = {}
     for path in map(Path, model_paths):
         model, config = load_checkpoint(path)
         if not geometry_from_config(config).matches(geometry):
@@ -109,7 +109,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
             seconds[name] += time.perf_counter() - t0
             for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
                 cms[name][cell_set] += cm
-        for k in idx:
+        for k in map(int, idx):
             if k in sheet:
                 j = k - start
                 sheet[k] = {"input": in_cls[j], "target": tg_cls[j], **{m: p[j] for m, p in preds.items()}}

@@ -55,9 +55,10 @@ class GridPredictor:
         model, config = load_checkpoint(self.path)
         self.config = config
         self.name = str(config.get("name") or self.path.stem)
-        self.task = config.get("task")
-        if self.task not in ("classification", "regression"):
-            raise CheckpointError(f"{self.path}: config has no valid task ({self.task!r})")
+        task = config.get("task")
+        if task not in ("classification", "regression"):
+            raise CheckpointError(f"{self.path}: config has no valid task ({task!r})")
+        self.task: str = task
         self.geometry = geometry_from_config(config)
         try:
             self.rule = DecisionRule.from_config(config)

@@ -135,7 +135,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
 
 # --- formatting --------------------------------------------------------------------------------
 
-def pct(x: float) -> str:
+def pct(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.2f}%"
 
 

@@ -48,7 +48,7 @@ def export_onnx_bytes(predictor, checkpoint: Path) -> bytes:
     model = predictor.model.to("cpu").eval()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer warnings about shape checks that are constant here
-        torch.onnx.export(model, (example,), buffer, dynamo=False, opset_version=17,
+        torch.onnx.export(model, (example,), buffer, dynamo=False, opset_version=17,  # type: ignore[arg-type]
                           input_names=["inputs"], output_names=["outputs"])
     proto = onnx.load_from_string(buffer.getvalue())
     entry = proto.metadata_props.add()

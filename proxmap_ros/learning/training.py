@@ -73,6 +73,9 @@ class TrainSettings:
 class GANLoss(nn.Module):
     """BCE against real/fake labels kept as buffers, so they follow ``.to(device)`` (pix2pix)."""
 
+    real_label: torch.Tensor  # buffers, so that they follow .to(device)
+    fake_label: torch.Tensor
+
     def __init__(self):
         super().__init__()
         self.register_buffer("real_label", torch.tensor(1.0))
@@ -221,7 +224,7 @@ def validate(model, inputs, targets, spec, batch, device) -> dict[str, float]:
         tg_cls = torch.as_tensor(M.count_classes_np(targets[idx].numpy()))
         mask = M.cell_masks(in_cls, tg_cls)["evaluation"]
         cm_e += M.confusion(tg_cls, pred.cpu(), mask)
-    tot = _all_sum([loss_sum, cells] + cm_e.ravel().tolist(), device)
+    tot = _all_sum([loss_sum, cells, *cm_e.ravel().tolist()], device)
     cm = tot[2:].reshape(3, 3)
     occupied, free = M.class_scores(cm, g.OCCUPIED), M.class_scores(cm, g.FREE)
     model.train()
@@ -268,7 +271,9 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
     model, config = build_model(spec.name, width=settings.width, pool=settings.pool, geometry=geometry,
                                 name=settings.name or spec.name, training=training_info)
     model.to(device)
-    disc = gan_loss = opt_d = None
+    disc: PatchDiscriminator | None = None
+    gan_loss: GANLoss | None = None
+    opt_d: torch.optim.Adam | None = None
     if spec.gan:
         # as wide as the generator: at width 8 the 70x70 PatchGAN already costs more than the
         # pooled generator per map on a CPU
@@ -280,8 +285,8 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=settings.lr_factor,
                                                        patience=settings.lr_patience)
 
-    state = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "bad_epochs": 0, "history": [],
-             "seconds": 0.0}
+    state: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "bad_epochs": 0,
+                             "history": [], "seconds": 0.0}
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
     if resume and last_path.exists():
         payload = read_checkpoint(last_path)
@@ -293,7 +298,7 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         extra = payload["extra"]
         opt.load_state_dict(extra["optimizer"])
         sched.load_state_dict(extra["scheduler"])
-        if disc is not None:
+        if disc is not None and opt_d is not None:
             disc.load_state_dict(extra["discriminator"])
             opt_d.load_state_dict(extra["optimizer_d"])
         state = json.loads(extra["state_json"])
@@ -330,6 +335,7 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
             x, y, _ = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
             out = net(x)
             if spec.gan:
+                assert disc is not None and gan_loss is not None and opt_d is not None  # made with spec.gan
                 probs = output_probs(out, spec.task)
                 real = y if spec.task != CLASSIFICATION else F.one_hot(y, 3).permute(0, 3, 1, 2).float()
                 opt_d.zero_grad(set_to_none=True)
@@ -373,15 +379,22 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         else:
             state["bad_epochs"] += 1
         if main_rank:
-            config["training"].update(epochs_trained=epoch, best_epoch=state["best_epoch"],
-                                      best_val_loss=state["best_val"], seconds=round(state["seconds"], 1),
-                                      best_val_figures={k: v for k, v in state["history"][state["best_epoch"] - 1].items()
-                                                        if k.startswith("val_")})
+            config["training"].update(
+                epochs_trained=epoch,
+                best_epoch=state["best_epoch"],
+                best_val_loss=state["best_val"],
+                seconds=round(state["seconds"], 1),
+                best_val_figures={
+                    k: v
+                    for k, v in state["history"][state["best_epoch"] - 1].items()
+                    if k.startswith("val_")
+                },
+            )
             if improved:
                 save_checkpoint(best_path, model, config, extra={"epoch": epoch})
             extra = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                      "state_json": json.dumps(state)}
-            if disc is not None:
+            if disc is not None and opt_d is not None:
                 extra["discriminator"] = disc.state_dict()
                 extra["optimizer_d"] = opt_d.state_dict()
             save_checkpoint(last_path, model, config, extra=extra)

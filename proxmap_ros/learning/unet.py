@@ -112,7 +112,7 @@ class UNet(nn.Module):
         self.head = OutConv(ch[0], out_channels)
         if pool > 1:
             # full-resolution head: upsampled outputs + the unpooled input -> outputs
-            self.refine = nn.Sequential(
+            self.refine: nn.Sequential | None = nn.Sequential(
                 nn.Conv2d(out_channels + in_channels, ch[0], 3, padding=1),
                 nn.ReLU(inplace=True),
                 nn.Conv2d(ch[0], out_channels, 1),

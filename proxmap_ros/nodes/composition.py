@@ -121,8 +121,9 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
                 skipped.append((stage, reason))
                 continue
             try:
-                built.append((stage, instantiate(cls, stage.name, context, parameters.get(stage.name),
-                                                      defaults.get(stage.name))))
+                node = instantiate(cls, stage.name, context, parameters.get(stage.name),
+                                   defaults.get(stage.name))
+                built.append((stage, node))
             except StartupError as err:
                 if stage.name in required:
                     raise StartupError(f"{stage.name}: {err}") from err

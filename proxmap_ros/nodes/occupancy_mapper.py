@@ -92,8 +92,14 @@ class OccupancyMapperNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
-        self.input = declare(self, "input", "depth", "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
-                             choices=INPUTS, read_only=True)
+        self.input = declare(
+            self,
+            "input",
+            "depth",
+            "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
+            choices=INPUTS,
+            read_only=True,
+        )
         self.frame_id = declare(self, "frame_id", "base_link",
                                 "frame of the published grid (the robot frame the sensor poses are given in)",
                                 read_only=True)
@@ -176,7 +182,14 @@ class OccupancyMapperNode(Node):
         d = LaserModel()
         x = declare(self, "laser.x", d.x, "laser origin in base_link, x [m]", min_value=-10.0, max_value=10.0)
         y = declare(self, "laser.y", d.y, "laser origin in base_link, y [m]", min_value=-10.0, max_value=10.0)
-        yaw = declare(self, "laser.yaw", d.yaw, "laser heading in base_link [rad]", min_value=-math.pi, max_value=math.pi)
+        yaw = declare(
+            self,
+            "laser.yaw",
+            d.yaw,
+            "laser heading in base_link [rad]",
+            min_value=-math.pi,
+            max_value=math.pi,
+        )
         fov = declare(self, "laser.fov", 0.0, "use only beams within this field of view, centred on the laser's "
                       "+x [rad]; 0 = every beam (the paper's robot: 1.5708)", min_value=0.0, max_value=2 * math.pi)
         mode = declare(self, "laser.mode", d.mode, "free space: 'polygon' (visibility polygon, no gaps at range) or "

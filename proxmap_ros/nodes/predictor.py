@@ -52,6 +52,7 @@ from .common import (NodeDiagnostics, StartupError, as_parameters, declare, decl
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
+
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
     from ..resources import model_path
@@ -189,7 +190,7 @@ class PredictorNode(Node):
         # the model runs on a thread of its own, woken through the mailbox.
         self._stopping = False
         self.inference_thread = threading.Thread(target=self._inference_loop, daemon=True,
-                                                  name=f"{node_name}-inference")
+                                                 name=f"{node_name}-inference")
         self.inference_thread.start()
         self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos)
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")

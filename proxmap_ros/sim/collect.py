@@ -225,7 +225,7 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
         spec = params.laser()
         # LaserScan carries float32 angles and limits: use what a node would receive
         scan_geometry = [float(np.float32(v)) for v in (spec.angle_min, spec.angle_max, spec.angle_increment,
-                                                         spec.range_min, spec.range_max)]
+                                                        spec.range_min, spec.range_max)]
         views = []
         for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
             ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
@@ -264,7 +264,7 @@ def collect_room_yaw(domain: str, room_id: int, yaw_index: int, params: Collecti
     yaw = float(ctx.yaws[yaw_index])
     stats = {"poses": 0, "sides_blocked": 0, "too_occupied": 0, "rejected": 0, "kept": 0}
     rows: dict[str, list] = {k: [] for k in ("inputs", "targets", "room_id", "pose", "pose_index",
-                                            "occupied_fraction")}
+                                             "occupied_fraction")}
     if params.keep_views:
         rows["views"] = []
     left, right = params.side_poses()

@@ -63,8 +63,8 @@ class SimBagSettings:
 
 def plan_path(free: FreeSpaceMap, clearance: float) -> np.ndarray:
     """A long collision-free drive between two cells far apart along the floor (the ends of a
-    double sweep from the roomiest cell), shortest on the cells with at least ``clearance`` (or the most the room offers),
-    then smoothed. Returns (N, 2) world points."""
+    double sweep from the roomiest cell), shortest on the cells with at least ``clearance`` (or
+    the most the room offers), then smoothed. Returns (N, 2) world points."""
     clear = free.clearance
     need = clearance
     while True:
@@ -258,7 +258,10 @@ def world_from_description(description: dict) -> World:
 
 # --- the recording ------------------------------------------------------------------------------
 
-def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None, force: bool = False) -> dict[str, Path]:
+
+def make_sim_bags(
+    out_dir, settings: SimBagSettings | None = None, progress=None, force: bool = False
+) -> dict[str, Path]:
     """Write the depth bag, the scan bag, the truth .npz and the world .json into ``out_dir``.
 
     Existing outputs are refused (``BagError``) unless ``force``.
