@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -362,13 +364,17 @@ def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
         finally:
             node.destroy_node()
     assert shipped.pop("input") == "depth"
+    # left out on purpose: the launch file takes it from the input's model (proxmap_ros/inputs.py)
+    declared.pop("laser.fov")
     assert set(shipped) == set(declared)
     for name, value in declared.items():
         assert shipped[name] == pytest.approx(value) if isinstance(value, float) else shipped[name] == value, name
 
 
 def test_launch_file_compiles():
+    from proxmap_ros.launch_plan import chain_nodes
     source = (REPO / "launch" / "proxmap.launch.py").read_text()
     compile(source, "proxmap.launch.py", "exec")
-    for executable in ("occupancy_mapper", "predictor", "speed_governor"):
-        assert f'executable="{executable}"' in source
+    assert "chain_nodes(" in source and "executable=spec.executable" in source  # what it starts: the plan's
+    for spec in chain_nodes({}):
+        assert (Path(sys.executable).parent / spec.executable).exists(), spec.executable
