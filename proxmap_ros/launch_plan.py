@@ -34,16 +34,23 @@ ARGUMENTS: dict[str, tuple[str, str]] = {
     "speed_governor": ("true", "start the speed governor"),
     "use_sim_time": ("false", "run the nodes on /clock (e.g. `ros2 bag play --clock`); the grids carry their "
                               "sensor's header stamps either way"),
+    "managed": ("true", "start lifecycle nodes unconfigured and bring them to active from launch (configure, "
+                        "then activate); false: the nodes configure and activate themselves (autostart)"),
 }
 
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """One node of the chain: its console script, node name and parameter sources in order."""
+    """One node of the chain: its console script, node name and parameter sources in order.
+
+    ``managed``: launch starts it as a lifecycle node with ``autostart:=false`` and drives it
+    through configure and activate itself (launch_ros ``LifecycleNode`` and state events).
+    """
 
     executable: str
     name: str
     parameters: list[ParameterSource] = field(default_factory=list)
+    managed: bool = False
 
 
 def flag(text: str) -> bool:
@@ -74,12 +81,14 @@ def chain_nodes(arguments: dict[str, str], config_dir: str | None = None) -> lis
         raise ValueError(f"input '{args['input']}' is not one of {', '.join(INPUTS)}")
     chosen = profile(args["input"])
     defaults = chosen.chain_defaults()
-    common: dict[str, Any] = {"use_sim_time": flag(args["use_sim_time"])}
+    is_managed = flag(args["managed"])
+    # autostart is the nodes' own start-up (read-only); launch owns it, so it comes last
+    common: dict[str, Any] = {"use_sim_time": flag(args["use_sim_time"]), "autostart": not is_managed}
 
     def spec(name: str, explicit: dict[str, Any]) -> NodeSpec:
         implied = defaults.get(name, {})
         return NodeSpec(name, name, ([dict(implied)] if implied else []) + _params_file(config_dir, name)
-                        + [dict(common, **explicit)])
+                        + [dict(common, **explicit)], managed=is_managed)
 
     nodes = [spec("occupancy_mapper", {"input": chosen.input})]
     if flag(args["predictor"]):

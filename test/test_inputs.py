@@ -52,13 +52,23 @@ def test_launch_plan_explicit_arguments_win_and_bad_ones_are_refused():
                                              "use_sim_time": "true"})}
     assert list(nodes) == ["occupancy_mapper", "predictor"]
     assert nodes["predictor"].parameters[0]["model"].endswith("models/proxmap.pt")
-    assert nodes["predictor"].parameters[-1] == {"model": "/m.pt", "use_sim_time": True}
+    assert nodes["predictor"].parameters[-1] == {"model": "/m.pt", "use_sim_time": True, "autostart": False}
     assert "laser.fov" not in nodes["occupancy_mapper"].parameters[0]
     with pytest.raises(ValueError, match="not a boolean"):
         chain_nodes({"predictor": "maybe"})
     with pytest.raises(ValueError, match="unknown launch arguments: inptu"):
         chain_nodes({"inptu": "scan"})
     assert flag(" On ") and not flag("0")
+
+
+def test_launch_plan_manages_the_nodes_unless_told_not_to():
+    """managed (default): lifecycle nodes that wait for launch's transitions; else they start themselves."""
+    managed = chain_nodes({})
+    assert all(n.managed and n.parameters[-1]["autostart"] is False for n in managed)
+    plain = chain_nodes({"managed": "false"})
+    assert not any(n.managed for n in plain) and all(n.parameters[-1]["autostart"] for n in plain)
+    source = (REPO / "launch" / "proxmap.launch.py").read_text()
+    assert "LifecycleNode(" in source and "TRANSITION_CONFIGURE" in source and "TRANSITION_ACTIVATE" in source
 
 
 def test_launch_file_compiles_and_declares_the_plans_arguments(tmp_path):

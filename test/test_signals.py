@@ -159,7 +159,7 @@ def test_proxmap_verbs_end_cleanly_on_sigint_and_sigterm(tmp_path):
                                                 "--remap", "/scan:=/front/scan"], r"replay:",
          ((TERM, True), (TERM, True)), INTERRUPTED, None),
         ("demo mid-bag, INT to group, INT", [proxmap, "demo", "--input", "scan", "--skip", "predictor",
-                                             "--rate", "0.5", "--namespace", f"sig_{os.getpid()}",
+                                             "--rate", "0.1", "--namespace", f"sig_{os.getpid()}",
                                              "--out", str(tmp_path / "demo")],
          r"replay: +[1-9]", ((INT, True), (INT, False)), INTERRUPTED, None),
         ("dataset generate INT to group", generate + ["--out", str(tmp_path / "d1")], r"room-yaw",

@@ -93,7 +93,10 @@ def declare(node: Node, name: str, default: Any, description: str, *, min_value=
                 from_value=float(min_value if min_value is not None else -1e300),
                 to_value=float(max_value if max_value is not None else 1e300), step=0.0)]
     try:
-        value = node.declare_parameter(name, default, desc).value
+        if node.has_parameter(name):  # a managed node configured again after cleanup
+            value = node.get_parameter(name).value
+        else:
+            value = node.declare_parameter(name, default, desc).value
     except Exception as err:  # rclpy raises several types for out-of-range / wrong-type overrides
         raise StartupError(f"parameter '{name}': {err}") from err
     if choices is not None:
@@ -402,6 +405,176 @@ def report_callback_error(node: Node, err: BaseException) -> None:
         node.get_logger().error(text, throttle_duration_sec=5.0)
 
 
+# --- lifecycle (managed nodes) ---------------------------------------------------------------
+
+class ManagedNode:
+    """Turns one of the package's nodes into a lifecycle (managed) node, as a thin layer.
+
+    Each node class does all of its set-up in ``setup()`` (its constructor only calls it), so
+    ``managed(cls)`` puts this mixin in front of ``cls`` and ``rclpy.lifecycle.LifecycleNode``
+    behind it: the constructor then makes a node in ``unconfigured`` that offers the lifecycle
+    services (``<node>/change_state``, ``<node>/get_state``, ...), and the transitions do what a
+    managed node should:
+
+    - configure: ``setup()`` (parameters, the model, publishers, subscriptions, timers), so a
+      bad parameter or model fails the transition (and, under autostart, stops the process with
+      one line and exit 2, as before);
+    - activate: input is processed and published; while not active every subscription created in
+      ``setup()`` drops its messages, counted, except that the node's ``on_inactive_message``
+      sees them (the governor answers each cmd_vel_in with a zero: it passes zero);
+    - deactivate: back to dropping; ``on_deactivated()`` runs (the governor sends one zero now);
+    - cleanup / shutdown: every publisher, subscription, timer, service, client and parameter
+      callback that ``setup()`` created is destroyed, and ``teardown()`` stops the node's own
+      threads; parameters stay declared with their values (rclpy cannot undeclare read-only
+      ones), so a new configure reads them again.
+
+    Parameter ``autostart`` (read-only, default true) configures and activates the node inside
+    its constructor, so console scripts, the composition and every test behave as unmanaged
+    nodes did; ``autostart:=false`` leaves it unconfigured for launch or nav2's
+    lifecycle_manager (README, "Managed nodes").
+    """
+
+    _ENTITIES = (("publishers", "destroy_publisher"), ("subscriptions", "destroy_subscription"),
+                 ("timers", "destroy_timer"), ("services", "destroy_service"), ("clients", "destroy_client"),
+                 ("guards", "destroy_guard_condition"))
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        self._configuring = False  # setup() runs only inside on_configure
+        self._active = False
+        self._created: list[tuple[str, Any]] = []
+        self._created_callbacks: list[Callable] = []
+        self.configure_error: BaseException | None = None
+        self.inactive_messages = 0
+        super().__init__(*args, **kwargs)  # the node class's constructor; its setup() call waits
+        self.autostart = declare(self, "autostart", True,  # type: ignore[arg-type]
+                                 "configure and activate at start-up (false: wait for a lifecycle manager)",
+                                 read_only=True)
+        if self.autostart:
+            self.start()
+        else:
+            self.get_logger().info("unconfigured: waiting for a lifecycle manager (autostart is false)")
+
+    @property
+    def lifecycle_state(self) -> str:
+        """'unconfigured', 'inactive', 'active' or 'finalized' (a transition's name in between)."""
+        return self._state_machine.current_state[1]  # type: ignore[attr-defined]
+
+    def start(self) -> None:
+        """Configure and activate now; the configure error is raised (StartupError: exit 2)."""
+        from rclpy.lifecycle import TransitionCallbackReturn
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:  # type: ignore[attr-defined]
+            raise self.configure_error or StartupError("configure failed")
+        self.trigger_activate()  # type: ignore[attr-defined]
+
+    def setup(self) -> None:
+        if self._configuring:
+            super().setup()  # type: ignore[misc]
+
+    def create_subscription(self, msg_type, topic, callback, *args: Any, **kwargs: Any):
+        if self._configuring:  # the node's own inputs; rclpy's (/clock, parameter events) stay open
+            inner = callback
+
+            def callback(msg, _topic=topic):
+                if self._active:
+                    return inner(msg)
+                self.inactive_messages += 1
+                hook = getattr(self, "on_inactive_message", None)
+                if hook is not None:
+                    hook(_topic, msg)
+        return super().create_subscription(msg_type, topic, callback, *args, **kwargs)  # type: ignore[misc]
+
+    # -- transitions --
+
+    def on_configure(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        before = {attr: set(getattr(self, attr)) for attr, _ in self._ENTITIES}
+        callbacks = list(self._on_set_parameters_callbacks)  # type: ignore[attr-defined]
+        self.configure_error = None
+        self._configuring = True
+        try:
+            self.setup()
+        except Exception as err:  # noqa: BLE001 - the transition fails; autostart re-raises it
+            self.configure_error = err
+            ok = False
+        else:
+            ok = True
+        finally:
+            self._configuring = False
+            self._created = [(destroy, entity) for attr, destroy in self._ENTITIES
+                             for entity in getattr(self, attr) if entity not in before[attr]]
+            self._created_callbacks = [c for c in self._on_set_parameters_callbacks  # type: ignore[attr-defined]
+                                       if c not in callbacks]
+        if ok:
+            if isinstance(getattr(self, "diag", None), NodeDiagnostics):
+                self.diag.values["lifecycle"] = lambda: self.lifecycle_state
+                self.diag.values["inactive_messages"] = lambda: self.inactive_messages
+            return TransitionCallbackReturn.SUCCESS
+        if not getattr(self, "autostart", False):  # under autostart the caller reports it, once
+            self.get_logger().error(f"configure failed: {self.configure_error}")
+        self._release()
+        return TransitionCallbackReturn.FAILURE
+
+    def on_activate(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self._active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self._active = False
+        hook = getattr(self, "on_deactivated", None)
+        if hook is not None:
+            hook()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        if self._active:
+            self.on_deactivate(state)
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self._active = False
+        self._release()
+        return TransitionCallbackReturn.SUCCESS  # back to unconfigured, ready to configure again
+
+    def _release(self) -> None:
+        """Undo what setup() created (see the class doc)."""
+        self._active = False
+        teardown = getattr(self, "teardown", None)
+        if teardown is not None:
+            teardown()
+        for destroy, entity in reversed(self._created):
+            getattr(self, destroy)(entity)
+        for callback in self._created_callbacks:
+            self.remove_on_set_parameters_callback(callback)  # type: ignore[attr-defined]
+        self._created, self._created_callbacks = [], []
+        if hasattr(self, "_proxmap_choices"):
+            del self._proxmap_choices  # its callback was one of those just removed
+
+
+_MANAGED: dict[type, type] = {}
+
+
+def managed(cls: type[Node]) -> type[Node]:
+    """The lifecycle-node version of one of the package's node classes (see ``ManagedNode``)."""
+    if issubclass(cls, ManagedNode):
+        return cls
+    if cls not in _MANAGED:
+        from rclpy.lifecycle import LifecycleNode
+        _MANAGED[cls] = type(cls.__name__, (ManagedNode, cls, LifecycleNode),
+                             {"__module__": cls.__module__, "__qualname__": cls.__qualname__,
+                              "__doc__": f"{cls.__doc__}\n\nManaged: see ``common.ManagedNode``."})
+    return _MANAGED[cls]
+
+
 # --- main ------------------------------------------------------------------------------------
 
 def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) -> int:
@@ -422,6 +595,8 @@ def _run_node(make_node: Callable[[], Node], args, executor_factory) -> int:
     try:
         if shutdown.requested():  # stopped before rclpy could notice
             return 0
+        if isinstance(make_node, type) and hasattr(make_node, "setup"):
+            make_node = managed(make_node)  # a lifecycle node; it configures itself under autostart
         node = make_node()
         if shutdown.requested():  # stopped while the node was being built (a model loading)
             return 0

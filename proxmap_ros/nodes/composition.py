@@ -25,7 +25,7 @@ from typing import Any, Sequence
 from rclpy.node import Node
 
 from .. import shutdown
-from .common import PerNodeExecutors, StartupError, parameter_defaults
+from .common import PerNodeExecutors, StartupError, managed, parameter_defaults
 
 __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
 
@@ -89,6 +89,8 @@ def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, 
             raise CompositionError(f"{cls.__name__}() takes no 'parameter_overrides'; cannot set "
                                    f"{', '.join(sorted(parameters))}")
         kwargs["parameter_overrides"] = dict(parameters)
+    if hasattr(cls, "setup"):
+        cls = managed(cls)  # a lifecycle node that configures and activates itself (autostart)
     with parameter_defaults(defaults):
         if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
             return cls(name, **kwargs)

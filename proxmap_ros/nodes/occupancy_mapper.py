@@ -92,6 +92,13 @@ class OccupancyMapperNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the sensor model, the publisher and subscriptions.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
         self.input = declare(
             self,
             "input",

@@ -117,6 +117,13 @@ class PredictorNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the model, publishers, the inference thread and the subscription.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
         default_model = default_model_path()
         model = declare(self, "model", str(default_model),
                         "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
@@ -190,7 +197,7 @@ class PredictorNode(Node):
         # the model runs on a thread of its own, woken through the mailbox.
         self._stopping = False
         self.inference_thread = threading.Thread(target=self._inference_loop, daemon=True,
-                                                 name=f"{node_name}-inference")
+                                                 name=f"{self.get_name()}-inference")
         self.inference_thread.start()
         self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos)
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
@@ -258,10 +265,17 @@ class PredictorNode(Node):
                     return  # shutting down: publishing fails, and that is no news
                 self.diag.drop("inference_error", f"prediction failed, grid dropped: {err!r}")
 
-    def destroy_node(self) -> None:
+    def teardown(self) -> None:
+        """Stop the inference thread: on destroy_node, and on a managed node's cleanup."""
+        thread = getattr(self, "inference_thread", None)
+        if thread is None:  # a managed node never configured
+            return
         self._stopping = True
         self.mailbox.wake()
-        self.inference_thread.join(timeout=10.0)
+        thread.join(timeout=10.0)
+
+    def destroy_node(self) -> None:
+        self.teardown()
         super().destroy_node()
 
     def _predict_and_publish(self, msg: OccupancyGrid, received: float) -> None:

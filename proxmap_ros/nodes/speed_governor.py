@@ -66,6 +66,13 @@ class SpeedGovernor(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the speed policy, publishers, subscriptions and the stop timer.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
         self.diag = NodeDiagnostics(self)
         self._declare_parameters()
         self.msg_type = CMD_VEL_TYPES[self.cmd_vel_type]
@@ -369,6 +376,18 @@ class SpeedGovernor(Node):
         self.cmd_pub.publish(out)
         self.scale_pub.publish(Float32(data=float(scale)))
         self.diag.output_rate.tick()
+
+    # --- managed (lifecycle) node: common.ManagedNode calls these while it is not active -----
+
+    def on_inactive_message(self, topic: str, msg) -> None:
+        """Not active: each command in is answered with a zero (the governor passes zero)."""
+        if isinstance(msg, self.msg_type):
+            self._publish(self._zero(msg), 0.0)
+
+    def on_deactivated(self) -> None:
+        """Deactivated: stop the robot now rather than at the next command."""
+        self._publish(self._zero(), 0.0)
+        self.diag.set_status(DiagnosticStatus.WARN, "inactive: passing zero")
 
     def check_input_stopped(self) -> None:
         """The input went quiet: stop the robot once, never repeat an old command."""
