@@ -24,6 +24,7 @@ occupancy_mapper:
       max_range: 10.0          # m
       floor_fill: true         # free the floor between neighbouring floor pixels; false = points only (paper)
       camera_info_tolerance: 0.05  # s; else the newest CameraInfo is used
+      max_pixels: 921600       # larger images (width x height) are refused: 1280x720
     laser:
       x: 0.0
       y: 0.0
@@ -32,6 +33,11 @@ occupancy_mapper:
       mode: polygon            # polygon (visibility polygon) | beams
       polygon_max_gap: 0.2     # m
       inf_clears: true         # REP-117 +inf clears up to range_max
+      min_returns: 1           # scans with fewer finite returns are refused (a blinded laser); 0 = off
+      max_beams: 8192          # scans with more beams are refused
+    cache:                     # per-geometry tables (scan angles, camera K and image size)
+      max_bytes: 134217728     # 128 MiB; least recently used tables are evicted beyond it
+      max_rebuilds_per_s: 1.0  # new geometries per second (bursts of 4); more are refused
     qos:
       scan: {reliability: best_effort, depth: 5, durability: volatile}
       depth_image: {reliability: best_effort, depth: 5, durability: volatile}

@@ -380,3 +380,12 @@ def test_floor_fill_does_not_open_the_floor_behind_a_slanted_wall(angle_deg):
     beyond = x * math.cos(theta) + y * math.sin(theta) - distance  # > 0 behind the wall's face
     assert (c[beyond < -0.3] < 0).sum() > 2000  # the floor in front is filled ...
     assert not (c[beyond > 0.5 * RES] < 0).any()  # ... and nothing behind the face
+
+
+@pytest.mark.parametrize("f", [1e-30, 0.5, 2e6, float("nan")])
+def test_camera_info_with_an_absurd_focal_length_is_refused(f):
+    from proxmap_ros.core.depth import check_intrinsics
+    with pytest.raises(InputRejected) as err:
+        check_intrinsics([f, 0.0, 79.5, 0.0, 80.0, 79.5, 0.0, 0.0, 1.0])
+    assert err.value.reason == "camera_info"
+    assert check_intrinsics([1.0, 0.0, 79.5, 0.0, 1e6, 79.5, 0.0, 0.0, 1.0]) == (1.0, 1e6, 79.5, 79.5)

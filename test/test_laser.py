@@ -338,3 +338,64 @@ def test_bad_model_settings_are_refused():
         LaserModel(polygon_max_gap=-0.1)
     with pytest.raises(ValueError):
         LaserModel(fov=0.0)
+
+
+# --- a blinded laser is not a free room (issue 10, item 6) --------------------------------------
+
+def _blinded_chain(min_returns: int):
+    """An all-+inf 270 degree scan (the bundled bag's laser) through the mapper's model and the
+    predictor's completion (with a model that knows nothing), then the governor's policy with a
+    straight plan: what the robot would do if the grid were published."""
+    from proxmap_ros.core.completion import complete
+    from proxmap_ros.core.governor import Governor, GovernorSettings
+    from proxmap_ros.core.grid import encode_counts
+    n = 1081
+    amin, amax, inc, _ = fan(n, 270.0)
+    model = LaserModel(min_returns=min_returns)
+    counts = scan_to_counts(np.full(n, np.inf, np.float32), amin, amax, inc, 0.05, 10.0, model)
+    unknown = np.full(PROXIMAL_GRID.shape, -1, np.int8)
+    _, confidence = complete(encode_counts(counts), unknown, unknown)
+    gov = Governor(GovernorSettings())
+    gov.grid(10.0, 0, confidence, PROXIMAL_GRID)
+    gov.plan(10.0, "base_link", np.stack([np.linspace(0.0, 3.0, 31), np.zeros(31)], axis=1))
+    return gov.decide(10.0, 0)[0]
+
+
+def test_a_scan_without_a_single_return_is_refused_not_a_free_room():
+    # REP-117 literally (the simulator's exact laser): +inf frees the whole field of view, and the
+    # governor would drive at its corridor-free speed
+    assert _blinded_chain(min_returns=0) >= 0.7
+    # the deployed default refuses it: no grid, so the governor's grid goes stale and it stops
+    from proxmap_ros.core.laser import DEPLOYED_MIN_RETURNS
+    assert DEPLOYED_MIN_RETURNS >= 1
+    with pytest.raises(InputRejected) as err:
+        _blinded_chain(min_returns=DEPLOYED_MIN_RETURNS)
+    assert err.value.reason == "no_returns" and "laser.min_returns" in err.value.detail
+
+
+def test_min_returns_counts_finite_returns_in_range_and_in_the_fov():
+    amin, amax, inc, _ = fan(5, 90.0)
+    three = LaserModel(min_returns=3)
+    ranges = [np.inf, 2.0, 2.0, 2.0, np.inf]
+    assert scan_to_counts(ranges, amin, amax, inc, 0.05, 10.0, three).min() == -1  # +inf clears as usual
+    for fewer in ([np.inf, 2.0, 2.0, 31.0, np.inf],  # one out of range
+                  [np.inf, 2.0, 2.0, np.nan, np.inf]):
+        with pytest.raises(InputRejected) as err:
+            scan_to_counts(fewer, amin, amax, inc, 0.05, 10.0, three)
+        assert err.value.reason == "no_returns"
+    narrow = LaserModel(min_returns=3, fov=math.radians(30.0))  # only the middle beam is in view
+    with pytest.raises(InputRejected):
+        scan_to_counts(ranges, amin, amax, inc, 0.05, 10.0, narrow)
+    with pytest.raises(ValueError):
+        LaserModel(min_returns=-1)
+
+
+def test_scans_with_more_beams_than_allowed_are_refused_before_any_work():
+    from proxmap_ros.core.cache import GeometryCache
+    cache = GeometryCache()
+    amin, amax, inc, _ = fan(101, 90.0)
+    with pytest.raises(InputRejected) as err:
+        scan_to_counts(np.full(101, 2.0), amin, amax, inc, 0.05, 10.0, POLYGON, cache=cache, max_beams=100)
+    assert err.value.reason == "too_many_beams" and cache.builds == 0
+    scan_to_counts(np.full(101, 2.0), amin, amax, inc, 0.05, 10.0, POLYGON, cache=cache, max_beams=101)
+    assert cache.builds == 1 and len(cache) == 1 and cache.nbytes > 0

@@ -241,7 +241,9 @@ def test_bad_scans_are_dropped_counted_and_the_next_scan_works(start_node, ros_n
     send = probe.pubs["scan"].publish
     bad_cases = [("angle_increment", _scan(11, increment=0.0)),
                  ("ranges_length", _scan(12, n=181)),  # filled below with the wrong count
-                 ("all_invalid", _scan(13, value=float("nan")))]
+                 ("all_invalid", _scan(13, value=float("nan"))),
+                 ("no_returns", _scan(14, value=float("inf"))),  # a blinded laser, not a free room
+                 ("too_many_beams", _scan(15, n=8193))]
     bad_cases[1][1].ranges = [2.0] * 90
     send(_scan(1))
     assert probe.expect_grid(1), mapper.stop()
@@ -253,10 +255,11 @@ def test_bad_scans_are_dropped_counted_and_the_next_scan_works(start_node, ros_n
         send(bad)
         send(_scan(2 + k))
         assert probe.expect_grid(2 + k), f"no grid after the '{reason}' scan"
-    assert probe.expect_drops({"angle_increment": 1, "ranges_length": 1, "all_invalid": 1}), probe.diagnostics
-    assert not {11, 12, 13} & set(probe.grids)
-    assert probe.diagnostics["dropped_total"] == "3"
-    assert int(probe.diagnostics["messages_out"]) == 4
+    assert probe.expect_drops({"angle_increment": 1, "ranges_length": 1, "all_invalid": 1, "no_returns": 1,
+                               "too_many_beams": 1}), probe.diagnostics
+    assert not {11, 12, 13, 14, 15} & set(probe.grids)
+    assert probe.diagnostics["dropped_total"] == "5"
+    assert int(probe.diagnostics["messages_out"]) == 6
     assert float(probe.diagnostics["processing_p50_ms"]) > 0
     output = mapper.stop()
     assert "dropped a message" in output and "angle_increment" in output
@@ -306,15 +309,19 @@ def test_bad_depth_input_is_dropped_counted_and_the_next_image_works(start_node,
              ("size_mismatch", lambda s: image(_image(s, width=120, height=90))),
              ("image_size", lambda s: image(_image(s, short=True))),
              ("all_invalid", lambda s: image(_image(s, encoding="32FC1", depth_m=float("nan")))),
-             ("camera_info", lambda s: (info(_info(s, f=0.0)), image(_image(s))))]
+             ("image_too_large", lambda s: image(_image(s, width=1281, height=720))),
+             # a garbage K is refused on arrival; the image is mapped with the last good one
+             ("camera_info", lambda s: (info(_info(s, f=0.0)), image(_image(s)))),
+             ("camera_info", lambda s: (info(_info(s, f=1e-30)), image(_image(s))))]
     for k, (reason, send_bad) in enumerate(cases):
         send_bad(20 + k)
         info(_info(2 + k))
         image(_image(2 + k))
         assert probe.expect_grid(2 + k), f"no grid after the '{reason}' image"
     assert probe.expect_drops({"camera_info_missing": 2, "encoding": 1, "size_mismatch": 1, "image_size": 1,
-                               "all_invalid": 1, "camera_info": 1}), probe.diagnostics
+                               "all_invalid": 1, "image_too_large": 1, "camera_info": 2}), probe.diagnostics
     assert not set(range(20, 25)) & set(probe.grids) and not {9, 10} & set(probe.grids)
+    assert {25, 26} <= set(probe.grids)
     # a wall 1.5 m ahead at 0.5 m camera height: occupied cells at x = 1.5 m
     wire, geometry = grid_from_msg(probe.grids[1])
     classes = g.prob_to_class(g.decode_prob(wire))

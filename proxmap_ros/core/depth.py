@@ -38,7 +38,9 @@ level forward-looking camera has roll = pitch = yaw = 0.
 Per frame the cost is a handful of float32 array operations per pixel: the ray of every pixel,
 already rotated into ``base_link`` and scaled to grid cells, and the depth interval in which its
 point is kept (in range, under the height limit, inside the grid) or counts as floor, are cached
-per (K, image size, model); about 13 MB per cached 640x480 camera, up to 8 cameras. The binning is
+per (K, image size, model) in a ``core.cache.GeometryCache`` (bounded in bytes; the node passes
+its own, with a rebuild budget): about 13 MB and 80-180 ms to build per 640x480 camera, and both
+grow with the pixel count, which the node therefore limits. The binning is
 ``core.grid.accumulate``'s rule (sum per cell, then clip) done with one unweighted ``bincount``
 over ``2 * cell + is_obstacle``, which is several times faster than a weighted bincount of 300k
 points; a test checks the two agree.
@@ -46,12 +48,12 @@ points; a test checks the two agree.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .cache import MIB, GeometryCache
 from .errors import InputRejected
 from .grid import PROXIMAL_GRID, GridGeometry, clip_counts
 from .transforms import BODY_FROM_OPTICAL, pose_matrix
@@ -96,6 +98,17 @@ def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
     return depth
 
 
+#: focal lengths a real camera can have, in pixels. Below 1 px a pixel spans more than 45 degrees
+#: (fx = 1e-30 sends every ray off to infinity: an all-unknown grid without a word); above 1e6 px
+#: a 640-pixel image would see less than 0.04 degrees. Outside this, K is garbage, not a lens.
+FOCAL_LENGTH_RANGE_PX = (1.0, 1e6)
+
+
+def check_intrinsics(k) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) of a CameraInfo K, or InputRejected('camera_info') if no camera has it."""
+    return check_camera_info(k, 0, 0, 0, 0)
+
+
 def check_camera_info(k, width: int, height: int, image_width: int, image_height: int):
     """(fx, fy, cx, cy) from CameraInfo K (row-major 3x3), checked against the image it serves.
 
@@ -108,6 +121,11 @@ def check_camera_info(k, width: int, height: int, image_width: int, image_height
     if fx <= 0.0 or fy <= 0.0:
         raise InputRejected("camera_info", f"focal lengths fx={fx}, fy={fy} must be positive "
                                            "(an all-zero K means the camera is uncalibrated)")
+    if not (FOCAL_LENGTH_RANGE_PX[0] <= fx <= FOCAL_LENGTH_RANGE_PX[1]
+            and FOCAL_LENGTH_RANGE_PX[0] <= fy <= FOCAL_LENGTH_RANGE_PX[1]):
+        raise InputRejected("camera_info", f"focal lengths fx={fx:g}, fy={fy:g} px are outside "
+                                           f"[{FOCAL_LENGTH_RANGE_PX[0]:g}, {FOCAL_LENGTH_RANGE_PX[1]:g}] px: "
+                                           "no real camera has them (K is garbage)")
     if (int(width), int(height)) != (0, 0) and (int(width), int(height)) != (int(image_width), int(image_height)):
         raise InputRejected("size_mismatch", f"CameraInfo is for {width}x{height} but the image is "
                                              f"{image_width}x{image_height}")
@@ -196,7 +214,17 @@ _FILL_DEPTH_SLACK = 0.005
 _EDGE_MARGIN = 1e-3
 
 
-@functools.lru_cache(maxsize=8)
+#: callers that pass no cache of their own (the simulator, tools) share this one
+DEFAULT_CACHE = GeometryCache(max_bytes=256 * MIB, what="camera geometry")
+
+
+def check_image_size(width: int, height: int, max_pixels: int | None) -> None:
+    """Refuse an image whose per-geometry tables and per-frame work would stall the node."""
+    if max_pixels is not None and int(width) * int(height) > max_pixels:
+        raise InputRejected("image_too_large", f"image is {width}x{height} = {int(width) * int(height)} pixels, "
+                                               f"more than the {max_pixels} allowed (depth.max_pixels)")
+
+
 def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: int,
                 model: DepthCameraModel) -> _PixelRays:
     u = np.arange(width, dtype=np.float64)
@@ -277,25 +305,27 @@ def _frozen(tables):
     return tables
 
 
-def _checked_depth(depth_m, fx, fy, cx, cy, model: DepthCameraModel):
+def _checked_depth(depth_m, fx, fy, cx, cy, model: DepthCameraModel, cache: GeometryCache | None = None):
     depth = np.asarray(depth_m, dtype=np.float32)
     if depth.ndim != 2:
         raise InputRejected("image_size", f"depth must be a 2-D image, got shape {depth.shape}")
     if not (fx > 0.0 and fy > 0.0 and math.isfinite(fx) and math.isfinite(fy)
             and math.isfinite(cx) and math.isfinite(cy)):
         raise InputRejected("camera_info", f"bad intrinsics fx={fx} fy={fy} cx={cx} cy={cy}")
-    rays = _pixel_rays(float(fx), float(fy), float(cx), float(cy), depth.shape[0], depth.shape[1], model)
+    key = (float(fx), float(fy), float(cx), float(cy), depth.shape[0], depth.shape[1], model)
+    rays = (cache if cache is not None else DEFAULT_CACHE).get(key, lambda: _pixel_rays(*key))
     return depth.ravel(), rays
 
 
 def depth_to_points(depth_m, fx: float, fy: float, cx: float, cy: float,
-                    model: DepthCameraModel = DepthCameraModel()) -> np.ndarray:
+                    model: DepthCameraModel = DepthCameraModel(), *, cache: GeometryCache | None = None
+                    ) -> np.ndarray:
     """(N, 3) float32 base_link points of the pixels with a depth inside the range limits.
 
     Pixels are taken row by row; invalid and out-of-range pixels are left out (the height limit
     and the grid are not applied: these are all the points the camera measured).
     """
-    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model)
+    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model, cache)
     in_range = (flat >= model.min_range) & (flat <= model.max_range)  # NaN is never in range
     d = flat[in_range]
     return np.stack([np.float32(model.x) + d * rays.ray_x[in_range],
@@ -304,13 +334,15 @@ def depth_to_points(depth_m, fx: float, fy: float, cx: float, cy: float,
 
 
 def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
-                    model: DepthCameraModel = DepthCameraModel()) -> np.ndarray:
+                    model: DepthCameraModel = DepthCameraModel(), *, cache: GeometryCache | None = None
+                    ) -> np.ndarray:
     """(size, size) int8 evidence counts of one depth image in metres (NaN = invalid).
 
     Raises ``InputRejected('all_invalid')`` when no pixel has a finite depth at all (a blind or
     disconnected sensor); pixels that are merely out of range or outside the grid just add nothing.
+    ``cache`` may also refuse a new camera geometry (``'geometry_churn'``).
     """
-    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model)
+    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model, cache)
     keep = flat >= rays.keep_lo  # NaN compares false: invalid pixels drop out here
     keep &= flat <= rays.keep_hi
     if not keep.any() and not np.isfinite(flat).any():

@@ -8,6 +8,16 @@ beam up to ``range_max`` without a hit (unless ``inf_clears`` is off, then it is
 beams outside the optional field-of-view limit. Beam ``b`` points at ``angle_min + b *
 angle_increment`` in the laser frame, whose pose in ``base_link`` is the model's (x, y, yaw).
 
+A blinded laser is not an empty room (``LaserModel.min_returns``). By REP-117 a scan of nothing
+but ``+inf`` clears its whole field of view, so a laser that is covered, dirty or failing (no return
+at all) would make the robot's surroundings look like the freest place it has ever been, and the
+speed governor would drive at its corridor-free speed. A scan with fewer than ``min_returns``
+finite returns inside the range limits (and the field of view) is therefore refused as
+``'no_returns'``: no grid is published for it, so downstream the grid goes stale and the robot
+stops, which is the safe reading of "the sensor sees nothing". The deployed node uses
+``DEPLOYED_MIN_RETURNS`` (1); the model's own default is 0 (REP-117 literally) because the
+simulator's ray-cast laser is exact, and there a scan without a return really is open space.
+
 Two ways to turn free space into cells (``LaserModel.mode``):
 
 - ``'beams'``: only the cells a beam crosses are free, -1 per beam that crosses them. Exact per
@@ -35,16 +45,19 @@ function with the same default, so training and deployment agree.
 
 All per-geometry work (the exact traversal of every beam through the grid, each cell's wedge and
 distance) is done once per scan geometry and cached; a scan then costs a few array comparisons.
+The cache is a ``core.cache.GeometryCache`` (bounded in bytes; the node passes its own, with a
+rebuild budget, and a limit on the beam count, since the tables grow with it: about 0.14 ms and
+2.5 kB per beam on the paper's grid).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .cache import MIB, GeometryCache
 from .errors import InputRejected
 from .grid import PROXIMAL_GRID, GridGeometry, clip_counts
 from .raycast import traverse_segments
@@ -54,6 +67,10 @@ MODES = ("polygon", "beams")
 #: drivers disagree whether angle_max is the last beam's angle or one step past it (and rounding of
 #: float32 angles moves the quotient by one), so a ranges array one longer or shorter is accepted.
 RANGES_LENGTH_TOLERANCE = 1
+
+#: the occupancy_mapper's default ``laser.min_returns``: a scan without a single finite return is
+#: more likely a blinded or failed laser than a room with nothing within range_max (module doc)
+DEPLOYED_MIN_RETURNS = 1
 
 
 @dataclass(frozen=True)
@@ -67,6 +84,7 @@ class LaserModel:
     inf_clears: bool = True  # REP-117 +inf = free up to range_max
     mode: str = "polygon"  # 'polygon' | 'beams', see the module docstring
     polygon_max_gap: float = 0.2  # m; adjacent beams closer than this bound a free wedge
+    min_returns: int = 0  # scans with fewer finite returns are refused ('no_returns'); module doc
     geometry: GridGeometry = field(default=PROXIMAL_GRID)
 
     def __post_init__(self) -> None:
@@ -78,6 +96,8 @@ class LaserModel:
             raise ValueError(f"fov must be in (0, 2 pi] rad or None, got {self.fov}")
         if not all(math.isfinite(v) for v in (self.x, self.y, self.yaw)):
             raise ValueError("laser pose must be finite")
+        if self.min_returns < 0:
+            raise ValueError(f"min_returns must be >= 0, got {self.min_returns}")
 
 
 @dataclass(frozen=True)
@@ -96,7 +116,10 @@ class _BeamTables:
     fan_far: np.ndarray  # (K,) float32 m from the laser to the cell's farthest point (bound)
 
 
-@functools.lru_cache(maxsize=8)
+#: callers that pass no cache of their own (the simulator, tools) share this one
+DEFAULT_CACHE = GeometryCache(max_bytes=256 * MIB, what="scan geometry")
+
+
 def _beam_tables(angle_min: float, angle_increment: float, n_beams: int, model: LaserModel) -> _BeamTables:
     geo = model.geometry
     res = geo.resolution
@@ -158,14 +181,20 @@ def _check_scan(n: int, angle_min: float, angle_max: float, angle_increment: flo
 
 
 def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: float,
-                   range_min: float, range_max: float, model: LaserModel = LaserModel()) -> np.ndarray:
+                   range_min: float, range_max: float, model: LaserModel = LaserModel(), *,
+                   cache: GeometryCache | None = None, max_beams: int | None = None) -> np.ndarray:
     """(size, size) int8 evidence counts of one LaserScan, clipped to the count range.
 
     Raises ``InputRejected``: ``'angle_increment'`` (zero or non-finite, or non-finite angle
     limits), ``'range_limits'`` (NaN, negative or empty range interval), ``'ranges_length'`` (more
-    than one off the length the angles imply) and ``'all_invalid'`` (no beam gives evidence).
+    than one off the length the angles imply), ``'all_invalid'`` (no beam gives evidence) and
+    ``'no_returns'`` (fewer than ``model.min_returns`` finite returns: a blinded laser),
+    ``'too_many_beams'`` (more than ``max_beams``) and, from ``cache``, ``'geometry_churn'``.
     """
     r = np.asarray(ranges, dtype=np.float32).ravel()
+    if max_beams is not None and r.size > max_beams:
+        raise InputRejected("too_many_beams", f"scan has {r.size} beams, more than the {max_beams} allowed "
+                                              "(laser.max_beams); its tables would stall the node")
     angle_min, angle_max, angle_increment = float(angle_min), float(angle_max), float(angle_increment)
     range_min, range_max = float(range_min), float(range_max)
     _check_scan(r.size, angle_min, angle_max, angle_increment, range_min, range_max)
@@ -173,7 +202,8 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
         angle_min = angle_min + (r.size - 1) * angle_increment
         angle_increment = -angle_increment
         r = r[::-1]
-    tables = _beam_tables(angle_min, angle_increment, r.size, model)
+    key = (angle_min, angle_increment, r.size, model)
+    tables = (cache if cache is not None else DEFAULT_CACHE).get(key, lambda: _beam_tables(*key))
 
     finite = np.isfinite(r)
     hit = finite & (r >= range_min) & (r <= range_max) & tables.in_fov
@@ -183,6 +213,12 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
     if not usable.any():
         raise InputRejected("all_invalid", f"none of the {r.size} beams has a usable reading "
                                            f"(NaN/-inf, outside [{range_min}, {range_max}] or outside the fov)")
+    returns = int(hit.sum())
+    if returns < model.min_returns:
+        raise InputRejected("no_returns", f"{returns} of the {r.size} beams returned (at least {model.min_returns} "
+                                          "needed, laser.min_returns): a laser that sees nothing at all is more "
+                                          "likely blinded than in an empty room, so its +inf readings do not "
+                                          "clear the grid")
     clear_to = np.float32(min(range_max, tables.reach))
     # free-space length per beam; -1 gives nothing (every t_exit is >= 0)
     length = np.where(hit, r, np.where(usable, clear_to, np.float32(-1.0))).astype(np.float32)

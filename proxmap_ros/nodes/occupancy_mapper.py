@@ -33,15 +33,30 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
-from ..core.depth import DepthCameraModel, check_camera_info, decode_depth_image, depth_to_counts
+from ..core.cache import GeometryCache
+from ..core.depth import (DepthCameraModel, check_camera_info, check_image_size, check_intrinsics,
+                          decode_depth_image, depth_to_counts)
 from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
-from ..core.laser import LaserModel, scan_to_counts
+from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
 from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, geometry_parameters,
                      grid_msg, refuse_runtime_changes, run_node)
 
 INPUTS = ("scan", "depth")
+
+# Bounded work (issue 10, item 7). The per-geometry tables grow with the beam / pixel count
+# (about 3 kB per beam, 40 B per pixel on the paper's grid) and so does the work per message.
+#: 8192 beams: every 2D laser on the market (a 0.05 degree, 360 degree scan has 7200)
+MAX_BEAMS = 8192
+#: 1280x720: the largest depth mode of common robot depth cameras (RealSense D4xx, Orbbec)
+MAX_PIXELS = 1280 * 720
+#: 128 MiB: several of the largest allowed geometries (about 25-45 MB each) at once
+CACHE_MAX_BYTES = 128 << 20
+#: a new geometry costs 80-180 ms (640x480) and up to about a second at the limits above; one a
+#: second on average (bursts of four: start-up, a second camera) keeps a churning publisher from
+#: taking more than a fraction of a core, and its other messages are refused and counted
+MAX_REBUILDS_PER_S = 1.0
 
 
 def _stamp_ns(stamp) -> int:
@@ -102,6 +117,16 @@ class OccupancyMapperNode(Node):
             self.camera_infos = CameraInfoMatcher(tolerance)
             self._waiting_image: Image | None = None  # the newest image that came before any CameraInfo
         refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance"])
+        self.tables = GeometryCache(
+            max_bytes=declare(self, "cache.max_bytes", CACHE_MAX_BYTES,
+                              "memory for the cached per-geometry tables (scan angles or camera K and image "
+                              "size) [bytes]; least recently used ones are evicted beyond it",
+                              min_value=0, max_value=1 << 40, read_only=True),
+            rebuilds_per_s=declare(self, "cache.max_rebuilds_per_s", MAX_REBUILDS_PER_S,
+                                   "new sensor geometries built per second on average (bursts of 4); messages "
+                                   "needing more are refused as geometry_churn [1/s]",
+                                   min_value=0.001, max_value=1e6, read_only=True),
+            what="scan geometry" if self.input == "scan" else "camera geometry")
 
         observed_qos = declare_qos(self, "observed", "reliable", 1)
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
@@ -118,6 +143,7 @@ class OccupancyMapperNode(Node):
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
             source = f"'{self.sub.topic_name}' + '{self.sub_info.topic_name}'"
         self.diag.values["input"] = self.input
+        self.diag.values.update(self.tables.figures("geometry_cache"))
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for {self.input} input")
         self.get_logger().info(f"mapping {source} -> '{self.pub.topic_name}' in '{self.frame_id}', "
                                f"{self.geometry.size}x{self.geometry.size} cells of {self.geometry.resolution:.4f} m")
@@ -138,11 +164,21 @@ class OccupancyMapperNode(Node):
                       min_value=0.0, max_value=100.0)
         inf_clears = declare(self, "laser.inf_clears", d.inf_clears,
                              "REP-117: a +inf reading (no return) clears the beam up to range_max")
+        min_returns = declare(self, "laser.min_returns", DEPLOYED_MIN_RETURNS,
+                              "scans with fewer finite returns (in range, in the fov) are refused as "
+                              "'no_returns' instead of clearing the grid with their +inf readings: a laser "
+                              "that sees nothing is more likely blinded than in an empty room; 0 = REP-117 "
+                              "literally (an all-+inf scan frees the whole field of view)",
+                              min_value=0, max_value=100000)
+        self.max_beams = declare(self, "laser.max_beams", MAX_BEAMS,
+                                 "scans with more beams are refused (too_many_beams): their tables and work "
+                                 "grow with the beam count", min_value=2, max_value=10**7, read_only=True)
         refuse_runtime_changes(self, ["laser.x", "laser.y", "laser.yaw", "laser.fov", "laser.mode",
-                                      "laser.polygon_max_gap", "laser.inf_clears"])
+                                      "laser.polygon_max_gap", "laser.inf_clears", "laser.min_returns"])
         try:
             return LaserModel(x=x, y=y, yaw=yaw, fov=fov if fov > 0.0 else None, inf_clears=inf_clears,
-                              mode=mode, polygon_max_gap=gap, geometry=self.geometry)
+                              mode=mode, polygon_max_gap=gap, min_returns=min_returns,
+                              geometry=self.geometry)
         except ValueError as err:
             raise StartupError(f"laser parameters: {err}") from err
 
@@ -169,6 +205,10 @@ class OccupancyMapperNode(Node):
         fill = declare(self, "depth.floor_fill", d.floor_fill,
                        "also free the floor between neighbouring floor pixels (the image samples the floor "
                        "in rows that land several cells apart at range); false = floor points only, as the paper")
+        self.max_pixels = declare(self, "depth.max_pixels", MAX_PIXELS,
+                                  "images with more pixels (width x height) are refused (image_too_large): "
+                                  "their tables and work grow with the pixel count", min_value=1,
+                                  max_value=10**9, read_only=True)
         names = [f"camera.{k}" for k in pose] + ["depth.floor_tolerance", "depth.max_obstacle_height",
                                                  "depth.min_range", "depth.max_range", "depth.floor_fill"]
         refuse_runtime_changes(self, names)
@@ -183,9 +223,17 @@ class OccupancyMapperNode(Node):
 
     def _on_scan(self, msg: LaserScan) -> None:
         self._process(msg, lambda: scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
-                                                  msg.range_min, msg.range_max, self.laser))
+                                                  msg.range_min, msg.range_max, self.laser, cache=self.tables,
+                                                  max_beams=self.max_beams))
 
     def _on_camera_info(self, info: CameraInfo) -> None:
+        try:  # a garbage K would give an all-unknown grid per image without a word: refuse it here
+            check_intrinsics(info.k)
+        except InputRejected as err:
+            self.diag.input_rate.tick()
+            self.diag.reject(InputRejected(err.reason, f"CameraInfo refused: {err.detail}"))
+            self.diag.set_status(DiagnosticStatus.WARN, f"dropping input: {err.reason}")
+            return
         self.camera_infos.add(info)
         waiting, self._waiting_image = self._waiting_image, None
         if waiting is None:
@@ -212,11 +260,12 @@ class OccupancyMapperNode(Node):
             return
 
         def counts():
+            check_image_size(msg.width, msg.height, self.max_pixels)
             info = self.camera_infos.match(msg.header.stamp)
             fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, msg.width, msg.height)
             depth = decode_depth_image(msg.data, msg.encoding, msg.height, msg.width, msg.step,
                                        bool(msg.is_bigendian))
-            return depth_to_counts(depth, fx, fy, cx, cy, self.camera)
+            return depth_to_counts(depth, fx, fy, cx, cy, self.camera, cache=self.tables)
         self._process(msg, counts)
 
     def _process(self, msg, make_counts) -> None:
