@@ -9,6 +9,10 @@ predictor:
     publish_confidence: true   # also publish proxmap/free_confidence
     resample_mismatched: true  # resample grids of another geometry onto the model's grid and back
     frame_id: base_link
+    max_grid_cells: 1048576    # larger grids (width x height) are refused: 1024x1024
+    resample:                  # resampler tables, one per grid geometry
+      cache_max_bytes: 67108864  # 64 MiB; least recently used ones are evicted beyond it
+      max_rebuilds_per_s: 1.0  # new geometries per second (bursts of 4); more are refused
     grid: {size: 256, extent: 5.0, origin_x: 0.0, origin_y: -2.5}
     qos:
       input: {reliability: reliable, depth: 5, durability: volatile}

@@ -16,7 +16,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
 from std_msgs.msg import Header
 
@@ -213,3 +213,41 @@ def test_a_grid_configuration_the_model_cannot_serve_is_refused_at_start(model_p
         with running_predictor(names, model=str(model_path), device="cpu", resample_mismatched=False,
                                parameter_overrides={"grid.size": 128}):
             pass
+
+
+def test_a_grid_geometry_that_changes_every_message_is_bounded_counted_and_warned(ros_node, grids, model_path,
+                                                                                   names):
+    """Issue 10, items 5, 7 and 12: a publisher whose origin drifts with every grid costs a
+    resampler build at most at the budget's rate (no rebuild and no INFO line per grid), the cache
+    stays within its bytes, the rest is refused as geometry_churn, oversized grids are refused
+    before any work, and the node says WARN while it drops them."""
+    pub, predicted, _ = grids
+    diagnostics = Collector(ros_node, "/diagnostics", DiagnosticArray)
+    half = GridGeometry.from_extent(128, PROXIMAL_GRID.extent)
+    with running_predictor(names, model=str(model_path), device="cpu", threads=1, max_grid_cells=256 * 256,
+                           parameter_overrides={"resample.max_rebuilds_per_s": 0.01,
+                                                "resample.cache_max_bytes": 2 << 20}) as node:
+        assert wait_for_subscribers(ros_node, pub)
+        empty = encode_counts(np.zeros((128, 128), np.int8))
+        for k in range(10):
+            drifting = GridGeometry(size=128, resolution=half.resolution, origin_x=0.001 * k, origin_y=-2.5)
+            before = len(predicted.msgs) + sum(node.diag.dropped.values())
+            pub.publish(grid_msg(empty, drifting, header(k)))
+            assert spin_until(ros_node, lambda: len(predicted.msgs) + sum(node.diag.dropped.values()) > before)
+        big = GridGeometry.from_extent(257, PROXIMAL_GRID.extent)
+        pub.publish(grid_msg(encode_counts(np.zeros((257, 257), np.int8)), big, header(20)))
+        assert spin_until(ros_node, lambda: node.diag.dropped["grid_too_large"] == 1)
+        cache = node._resamplers
+        assert cache.builds == 4 and node.diag.dropped["geometry_churn"] == 6  # the burst, then refused
+        assert cache.nbytes <= 2 << 20 and len(predicted.msgs) == 4
+
+        def warned():
+            for array in diagnostics.msgs:
+                for status in array.status:
+                    if status.name == names[1] and "geometry_churn" in status.message:
+                        return status
+            return None
+        assert spin_until(ros_node, lambda: warned() is not None, 10)
+        assert warned().level == DiagnosticStatus.WARN
+        values = {kv.key: kv.value for kv in warned().values}
+        assert int(values["resampler_cache.builds"]) == 4

@@ -119,7 +119,9 @@ class NodeDiagnostics:
 
     ``drop(reason, detail)`` is the single path for refused input: it counts the reason (a
     diagnostics key ``dropped.<reason>``) and logs the sentence at most once per ``throttle_s``
-    per reason, so a sensor that sends garbage at 30 Hz does not flood the log.
+    per reason, so a sensor that sends garbage at 30 Hz does not flood the log. While anything was
+    dropped in the last ``throttle_s`` the status is at least WARN, naming the reasons: a node
+    whose good messages still get through is not silently OK while it loses the others.
     """
 
     def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0, throttle_s: float = 5.0):
@@ -128,6 +130,7 @@ class NodeDiagnostics:
         self._hardware_id = hardware_id
         self._throttle_s = throttle_s
         self._last_log: dict[str, float] = {}
+        self._last_drop: dict[str, float] = {}
         self.dropped: collections.Counter[str] = collections.Counter()
         self.input_rate = RateMeter()
         self.output_rate = RateMeter()
@@ -139,7 +142,14 @@ class NodeDiagnostics:
 
     def drop(self, reason: str, detail: str) -> None:
         self.dropped[reason] += 1
+        self._last_drop[reason] = time.monotonic()
         self.warn_throttled(reason, f"dropped a message: {detail}")
+
+    def recent_drops(self, window_s: float | None = None) -> list[str]:
+        """Reasons something was dropped for in the last ``window_s`` (default: the log throttle)."""
+        window = self._throttle_s if window_s is None else window_s
+        now = time.monotonic()
+        return sorted(r for r, t in self._last_drop.items() if now - t <= window)
 
     def reject(self, err: InputRejected) -> None:
         self.drop(err.reason, err.detail)
@@ -175,6 +185,11 @@ class NodeDiagnostics:
         for k, v in self.values.items():
             kv[k] = str(v() if callable(v) else v)
         level, message = self.level, self.message
+        recent = self.recent_drops()
+        if recent and level == DiagnosticStatus.OK:
+            # a node that drops input is not OK, even if the message after each bad one works
+            level = DiagnosticStatus.WARN
+            message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
         return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
                                 hardware_id=self._hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
@@ -340,6 +355,7 @@ def report_callback_error(node: Node, err: BaseException) -> None:
         f" at {os.path.basename(where.filename)}:{where.lineno}" if where else "")
     if isinstance(diag, NodeDiagnostics):
         diag.dropped["callback_error"] += 1
+        diag._last_drop["callback_error"] = time.monotonic()
         diag.warn_throttled("callback_error", text, error=True)
     else:
         node.get_logger().error(text, throttle_duration_sec=5.0)

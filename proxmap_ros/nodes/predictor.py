@@ -43,6 +43,7 @@ from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
 
+from ..core.cache import GeometryCache
 from ..core.completion import ConfidenceMapping, GridResampler, complete, model_wire
 from ..core.errors import InputRejected
 from ..core.grid import GridGeometry, decode_counts
@@ -51,6 +52,15 @@ from .common import (NodeDiagnostics, StartupError, as_parameters, declare, decl
                      geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
+
+#: grids with more cells are refused (grid_too_large) before any work: 1024 x 1024, four times the
+#: paper's grid per side. The resampler's tables take about 25 B per cell (26 MB at the limit).
+MAX_GRID_CELLS = 1024 * 1024
+#: 64 MiB of resampler tables: two of the largest allowed geometries, dozens of ordinary ones
+RESAMPLE_CACHE_BYTES = 64 << 20
+#: a new geometry costs a resampler build (tens of ms, about 0.3 s at the cell limit): one a second
+#: on average, bursts of four; a publisher whose geometry changes every grid gets the rest refused
+RESAMPLE_REBUILDS_PER_S = 1.0
 
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
@@ -138,6 +148,19 @@ class PredictorNode(Node):
                                 "predicted (the model is ego-centric) but must have the mapper's geometry",
                                 read_only=True)
         self.mapper_geometry = geometry_parameters(self)
+        self.max_grid_cells = declare(self, "max_grid_cells", MAX_GRID_CELLS,
+                                      "grids with more cells (width x height) are refused as grid_too_large "
+                                      "before any work", min_value=64, max_value=1 << 26, read_only=True)
+        self._resamplers = GeometryCache(
+            max_bytes=declare(self, "resample.cache_max_bytes", RESAMPLE_CACHE_BYTES,
+                              "memory for cached resampler tables (one per grid geometry) [bytes]; least "
+                              "recently used ones are evicted beyond it", min_value=0, max_value=1 << 40,
+                              read_only=True),
+            rebuilds_per_s=declare(self, "resample.max_rebuilds_per_s", RESAMPLE_REBUILDS_PER_S,
+                                   "resamplers for new grid geometries built per second on average (bursts "
+                                   "of 4); grids needing more are refused as geometry_churn [1/s]",
+                                   min_value=0.001, max_value=1e6, read_only=True),
+            what="grid geometry")
         defaults = ConfidenceMapping()
         try:
             self.mapping = ConfidenceMapping(
@@ -170,7 +193,7 @@ class PredictorNode(Node):
         self.skip_rate = RateMeter()
         self.mailbox = LatestGrid()
         self.resampled = 0
-        self._resamplers: dict[GridGeometry, GridResampler] = {}
+        self.diag.values.update(self._resamplers.figures("resampler_cache"))
         self.diag.values.update({
             "model": self.predictor.name,
             "model_path": str(self.model_path),
@@ -284,6 +307,10 @@ class PredictorNode(Node):
 
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
         """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
+        cells = int(msg.info.width) * int(msg.info.height)
+        if cells > self.max_grid_cells:
+            raise InputRejected("grid_too_large", f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
+                                f"more than the {self.max_grid_cells} allowed (max_grid_cells)")
         observed, geometry = grid_from_msg(msg)
         if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):
             raise InputRejected(
@@ -311,14 +338,15 @@ class PredictorNode(Node):
         return predicted, free_confidence, geometry
 
     def _resampler(self, geometry: GridGeometry) -> GridResampler:
-        resampler = self._resamplers.get(geometry)
-        if resampler is None:
+        """The cached resampler of a geometry. Built at most ``resample.max_rebuilds_per_s`` times
+        a second and kept within ``resample.cache_max_bytes``: a publisher whose geometry changes
+        with every grid must neither cost a rebuild per grid nor grow the cache."""
+        def build() -> GridResampler:
+            # at most one line per 5 s, however many geometries come (was one INFO line per grid)
             self.get_logger().info(f"resampling grids of {describe(geometry)} to the model's "
-                                   f"{describe(self.model_geometry)} and back")
-            if len(self._resamplers) >= 8:  # a misbehaving publisher must not grow this forever
-                self._resamplers.clear()
-            resampler = self._resamplers[geometry] = GridResampler(geometry, self.model_geometry)
-        return resampler
+                                   f"{describe(self.model_geometry)} and back", throttle_duration_sec=5.0)
+            return GridResampler(geometry, self.model_geometry)
+        return self._resamplers.get(geometry, build)
 
 
 def main(args=None) -> int:
