@@ -152,3 +152,21 @@ def test_grid_messages_with_values_or_origins_out_of_range_are_refused():
         with pytest.raises(InputRejected) as err:
             grid_from_msg(msg)
         assert err.value.reason == "grid_origin"
+
+
+def test_a_100k_pose_plan_in_the_odometry_frame_is_windowed_to_the_same_decision():
+    """Only the part of a long plan near the robot is transformed and swept; the decision is the
+    one the whole plan gives."""
+    n = 100_000
+    plan = np.stack([np.arange(n) * 0.05, 0.3 * np.sin(np.arange(n) * 0.01)], axis=1)  # 5 km in odom
+    wire = free_grid()
+    x, y = G.cell_centers()
+    wire[(np.abs(x - 0.7) < 0.05) & (np.abs(y) < 0.3)] = 0  # an obstacle 0.7 m ahead
+    gov = Governor(FAST)
+    pose = (2000.0, 0.3 * math.sin(400.0), 0.0)  # 2 km along
+    gov.odom(T0, ROS0, "odom", pose)
+    gov.grid(T0, ROS0, wire, G)
+    gov.plan(T0, "odom", plan)
+    target, reason, _, _ = gov.decide(T0 + 0.01, ROS0)
+    whole = law.evaluate(wire, G, plan - pose[:2], FAST.law)  # yaw 0: base_link is odom shifted
+    assert (target, reason) == (whole.target, whole.reason) and target < 0.7

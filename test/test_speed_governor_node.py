@@ -430,3 +430,69 @@ def test_grids_stamped_long_ago_or_in_the_future_stop_the_robot(start_node, ros_
                          and "stamped" in rig.diagnostics[-1]["why"])
     rig.grid_stamp_offset_s = -0.2  # a slightly late grid, within grid_timeout, is fine
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)
+
+
+# --- bounded work: very long plans (issue 10, item 8) ----------------------------------------
+
+def long_plan_bytes(n: int, frame: str = "base_link", spacing: float = 0.05) -> bytes:
+    """A serialized nav_msgs/Path of ``n`` poses straight ahead, made with numpy (building 100,000
+    PoseStamped objects in Python would take the test seconds): rclpy's own bytes for the header
+    and first pose, then fixed-stride records for the others."""
+    from rclpy.serialization import serialize_message
+    assert frame == "base_link"  # the record layout below is for a 10-byte frame_id
+    head = Path()
+    head.header.frame_id = frame
+    first = PoseStamped()
+    first.header.frame_id = frame
+    first.pose.orientation.w = 1.0
+    head.poses.append(first)
+    data = bytearray(serialize_message(head))
+    data[4 + 24:4 + 28] = np.uint32(n).tobytes()  # the pose count, after "base_link\0" padded to 24
+    record = np.dtype([("sec", "<i4"), ("nanosec", "<u4"), ("len", "<u4"), ("frame", "S10"), ("pad", "S2"),
+                       ("pose", "<f8", 7)])
+    assert record.itemsize == 80
+    rest = np.zeros(n - 1, dtype=record)
+    rest["len"], rest["frame"] = 10, frame.encode()
+    rest["pose"][:, 0] = spacing * np.arange(1, n)
+    rest["pose"][:, 6] = 1.0
+    return bytes(data) + rest.tobytes()
+
+
+def test_very_long_plans_do_not_stall_cmd_vel_and_too_long_ones_are_refused(start_node, ros_node):
+    """20,000-100,000 poses held the governor's thread 0.6-3 s per plan (rclpy built every pose as
+    a Python object) and no command came out meanwhile; now the plan is read from its bytes."""
+    import time
+    from rclpy.serialization import deserialize_message
+    assert [(p.pose.position.x, p.pose.position.y) for p in deserialize_message(long_plan_bytes(4), Path).poses] \
+        == [(0.05 * k, 0.0) for k in range(4)]
+    start_node("speed_governor", params={**FAST, "max_plan_poses": 150_000})
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire = block_ahead(0.7)  # an obstacle 0.7 m ahead: the plan must be read to slow for it
+    expected = law.evaluate(rig.wire, G, straight(), law.SpeedLawParams()).target
+    assert expected < 0.5
+    rig.plan_pub.publish(long_plan_bytes(100_000))  # 5 km, 8 MB: read and used
+    assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1] * expected)), rig.out[-3:]
+    # Fast DDS's default transport moves an 8 MB message slowly, so the stream below uses 20,000
+    # poses (1.6 MB; 0.62 s of rclpy deserialisation each, before)
+    plan = long_plan_bytes(20_000)
+    arrivals: list[float] = []
+    rig.node.create_subscription(Twist, "cmd_vel", lambda _: arrivals.append(time.monotonic()), 10)
+    sent, commands = len(rig.out), 60
+    started = time.monotonic()
+    for k in range(commands):  # 20 Hz commands, a 20,000-pose plan at 2 Hz
+        rig.feed()
+        if k % 10 == 0:
+            rig.plan_pub.publish(plan)
+        spin_until(ros_node, lambda: time.monotonic() >= started + 0.05 * (k + 1), timeout=1.0)
+    rig.cmd = None
+    spin_until(ros_node, lambda: len(rig.out) - sent >= commands, timeout=10.0)
+    answered = len(rig.out) - sent
+    gaps = np.diff(arrivals) if len(arrivals) > 1 else np.zeros(1)
+    print(f"20,000-pose plans at 2 Hz: {answered} of {commands} commands answered, "
+          f"largest cmd_vel gap {gaps.max():.3f} s")
+    # a stalled callback loses commands in the governor's queue of 5; every one is answered here
+    assert answered >= commands - 5
+    assert all(abs(m.linear.x - CMD[0] * expected) < 1e-4 for m in rig.out[sent:sent + answered - 1])
+    rig.plan_pub.publish(long_plan_bytes(150_001))
+    assert rig.run_until(lambda: dropped(rig, "plan_too_long") >= 1)

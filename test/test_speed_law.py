@@ -234,3 +234,30 @@ def test_grid_memory_spans_its_horizon_at_any_grid_rate():
     assert 30 <= len(memory) <= 31
     # 2.4 s after the last known grid (at 2.49 s) it is still recalled; the unknown newer ones add nothing
     assert memory.recall([1.0], [0.0], (0.0, 0.0, 0.0), 4_990_000_000)[0] == pytest.approx(0.9)
+
+
+# --- long plans (issue 10, item 8) ---------------------------------------------------------------
+
+def test_a_plan_index_window_prunes_exactly_as_the_whole_plan_does():
+    """The window a PlanIndex hands out gives prune_path's result for the whole plan, wherever the
+    robot stands: on it, beside it, far off it, on plans that loop back past the robot."""
+    rng = np.random.default_rng(0)
+    for trial in range(120):
+        n = int(rng.integers(600, 4000))
+        if trial % 3 == 0:  # circles: the plan passes the robot again and again
+            steps = 0.05 * np.stack([np.cos(np.arange(n) / 100), np.sin(np.arange(n) / 100)], axis=1)
+        else:
+            steps = rng.normal(size=(n, 2)) * 0.05 + (0.03, 0.0)
+        xy = np.cumsum(steps, axis=0) + rng.normal(size=2) * 3
+        if trial % 5 == 0:
+            xy[rng.integers(0, n, 10)] = xy[rng.integers(0, n, 10)]  # repeated poses
+        index = law.PlanIndex(xy)
+        for robot in (np.zeros(2), xy[rng.integers(0, n)] + rng.normal(size=2) * 0.3, rng.normal(size=2) * 20):
+            lookahead = float(rng.uniform(0.5, 5.0))
+            window = index.window(robot, lookahead)
+            assert len(window) < n
+            np.testing.assert_array_equal(law.prune_path(window - robot, lookahead),
+                                          law.prune_path(xy - robot, lookahead))
+    short = np.stack([np.linspace(0, 3, 50), np.zeros(50)], axis=1)
+    assert law.PlanIndex(short).window((1.0, 0.0), 2.0) is not None
+    np.testing.assert_array_equal(law.PlanIndex(short).window((1.0, 0.0), 2.0), short)  # small: whole

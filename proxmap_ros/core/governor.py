@@ -124,6 +124,7 @@ class Governor:
         self.grid_geometry: GridGeometry | None = None
         self.grid_stamp_ns = 0
         self.plan_xy: np.ndarray | None = None
+        self.plan_index: speed_law.PlanIndex | None = None
         self.plan_frame = ""
         self.received: dict[str, float] = {}  # input -> arrival time on the ``now`` clock
         self.last_step: float | None = None
@@ -145,6 +146,8 @@ class Governor:
 
     def plan(self, now: float, frame: str, xy: np.ndarray) -> None:
         self.plan_xy, self.plan_frame = np.asarray(xy, dtype=np.float64).reshape(-1, 2), frame
+        # indexed once per plan, so that each command's work does not grow with the plan's length
+        self.plan_index = speed_law.PlanIndex(self.plan_xy)
         self.received["plan"] = now
 
     def odom(self, now: float, stamp_ns: int, frame: str, pose: tuple[float, float, float]) -> None:
@@ -183,17 +186,22 @@ class Governor:
     def _path_in_base(self, now: float, lookup: FrameLookup | None) -> tuple[np.ndarray | None, str, str]:
         """(plan in base_link at the grid's stamp, reason, detail); None when it cannot be had."""
         s, frame = self.settings, self.plan_frame
+        assert self.plan_index is not None
+        lookahead = s.law.lookahead
         if frame == s.base_frame:
-            return self.plan_xy, speed_law.OK, ""
+            return self.plan_index.window((0.0, 0.0), lookahead), speed_law.OK, ""
         if len(self.odometry) and frame == self.odometry.frame_id:
             age = self.age("odom", now)
             if age > s.odom_timeout:
                 return None, speed_law.STALE, f"odometry is {age:.2f} s old (odom_timeout {s.odom_timeout} s)"
-            return se2_inverse_apply(self.odometry.pose_at(self.grid_stamp_ns), self.plan_xy), speed_law.OK, ""
+            pose = self.odometry.pose_at(self.grid_stamp_ns)
+            window = self.plan_index.window(pose[:2], lookahead)
+            return se2_inverse_apply(pose, window), speed_law.OK, ""
         if lookup is not None and frame:
             pose = lookup(frame, self.grid_stamp_ns)
-            if pose is not None:
-                return se2_apply(pose, self.plan_xy), speed_law.OK, ""
+            if pose is not None:  # the pose of the plan's frame in base_link: the robot is at -R^T t there
+                robot = se2_inverse_apply(pose, np.zeros((1, 2)))[0]
+                return se2_apply(pose, self.plan_index.window(robot, lookahead)), speed_law.OK, ""
         odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
                 else "and no odometry has arrived to relate it")
         via = "tf has no transform" if lookup is not None else "tf2 is not available"

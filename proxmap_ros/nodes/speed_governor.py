@@ -26,6 +26,7 @@ from std_msgs.msg import Float32
 from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
+from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
 from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, grid_from_msg,
                      refuse_runtime_changes, run_node)
@@ -36,6 +37,9 @@ except ImportError:  # pragma: no cover - depends on the installation
     tf2_ros = None
 
 CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
+#: 200,000 poses: 10 km of plan at nav2's 5 cm spacing, a 16 MB message; read in milliseconds
+#: (benchmarks/bench_plan.py), where rclpy's own deserialisation took 3 s for 100,000
+MAX_PLAN_POSES = 200_000
 QOS_ENDPOINTS = ("cmd_vel_in", "plan", "free_confidence", "odom", "cmd_vel", "speed_scale")
 
 # ROS parameter -> SpeedLawParams field (metres, P(free) in [0, 1])
@@ -95,7 +99,8 @@ class SpeedGovernor(Node):
         self.cmd_pub = self.create_publisher(self.msg_type, "cmd_vel", qos_cmd_out)
         self.scale_pub = self.create_publisher(Float32, "proxmap/speed_scale", qos_scale)
         self.create_subscription(self.msg_type, "cmd_vel_in", self.on_cmd_vel, qos_cmd_in)
-        self.create_subscription(Path, "plan", self.on_plan, qos_plan)
+        # raw: the pose count is read from the bytes and limited before any pose is (core.path_cdr)
+        self.create_subscription(Path, "plan", self.on_plan, qos_plan, raw=True)
         self.create_subscription(OccupancyGrid, "proxmap/free_confidence", self.on_grid, qos_grid)
         self.create_subscription(Odometry, "odom", self.on_odom, qos_odom)
         self.create_timer(0.05, self.check_input_stopped)
@@ -131,6 +136,10 @@ class SpeedGovernor(Node):
                                   read_only=True)
         self.use_tf = declare(self, "use_tf", True,
                               "relate other path frames with tf2 where tf2_ros is installed", read_only=True)
+        self.max_plan_poses = declare(self, "max_plan_poses", MAX_PLAN_POSES,
+                                      "plans with more poses are refused (plan_too_long), counted from the "
+                                      "message bytes before any pose is read", min_value=1, max_value=10**8,
+                                      read_only=True)
         values = {
             "lookahead_dist": declare(self, "lookahead_dist", d.lookahead,
                                       "path length ahead of the robot that is checked [m]",
@@ -275,12 +284,17 @@ class SpeedGovernor(Node):
         self.governor.grid(self._now(), Time.from_msg(msg.header.stamp).nanoseconds, wire, geometry)
         self._touch()
 
-    def on_plan(self, msg: Path) -> None:
-        xy = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], dtype=np.float64).reshape(-1, 2)
-        if not np.isfinite(xy).all():
+    def on_plan(self, data: bytes) -> None:
+        """A serialized nav_msgs/Path (the subscription is raw): only its positions are read."""
+        try:
+            plan = read_path(data, self.max_plan_poses)
+        except InputRejected as err:
+            self.diag.reject(err)
+            return
+        if not np.isfinite(plan.xy).all():
             self.diag.drop("plan_nonfinite", "plan has NaN or infinite positions")
             return
-        self.governor.plan(self._now(), msg.header.frame_id, xy)
+        self.governor.plan(self._now(), plan.frame_id, plan.xy)
         self._touch()
 
     def on_odom(self, msg: Odometry) -> None:
