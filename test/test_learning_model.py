@@ -3,6 +3,8 @@ GridPredictor."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -176,3 +178,45 @@ def test_grid_predictor_matches_unfused_model(tmp_path):
 def test_build_model_refuses_a_grid_too_small_for_the_encoder():
     with pytest.raises(ValueError, match="smaller"):
         build_model("proxmap", pool=2, geometry=g.GridGeometry.from_extent(32, 1.0))
+
+
+# --- model files that ask for too much (issue 10, item 9) ---------------------------------------
+
+def test_parameter_estimates_match_the_built_networks():
+    from proxmap_ros.learning.unet import estimated_parameters
+    for net in (UNet(3, 3, width=4, pool=2), UNet(3, 3, width=16), UNet(3, 1, width=8, blocks=3, pool=4),
+                PatchDiscriminator(4, width=16), PatchDiscriminator(6, width=32, layers=4)):
+        built = sum(p.numel() for p in net.parameters())
+        assert abs(estimated_parameters(net.describe()) - built) <= 0.001 * built + 20
+
+
+@pytest.mark.parametrize("change, fragment", [
+    ({"width": 4096, "blocks": 8}, "integer in [1, 256]"),  # the issue's file: tens of GB
+    ({"width": 256}, "million parameters is larger than"),
+    ({"blocks": 0}, "blocks is 0"),
+    ({"width": 2.5}, "width is 2.5"),
+    ({"width": True}, "width is True"),
+    ({"heads": 3}, "no argument 'heads'"),
+    ({"arch": "transformer"}, "unknown network architecture"),
+])
+def test_an_oversized_or_odd_architecture_is_refused_before_it_is_built(tmp_path, change, fragment):
+    path = save_checkpoint(tmp_path / "m.pt", UNet(3, 3, width=4), {"network": UNet(3, 3, width=4).describe()})
+    payload = torch.load(path, weights_only=True)
+    config = json.loads(payload["config_json"])
+    config["network"].update(change)
+    payload["config_json"] = json.dumps(config)
+    torch.save(payload, path)
+    with pytest.raises(CheckpointError) as err:
+        load_checkpoint(path)
+    assert fragment in str(err.value) and str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_pickled_model_or_a_directory_is_named_for_what_it_is(tmp_path):
+    whole = tmp_path / "whole.pt"
+    torch.save(UNet(3, 3, width=2), whole)  # torch.save(model): pickled classes
+    with pytest.raises(CheckpointError) as err:
+        read_checkpoint(whole)
+    text = str(err.value)
+    assert "pickled Python objects" in text and "weights_only" not in text and "\n" not in text
+    with pytest.raises(CheckpointError, match="is a directory"):
+        read_checkpoint(tmp_path)

@@ -90,3 +90,16 @@ def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_mod
     assert received[0].header.stamp.sec == 7 and received[0].header.frame_id == "base_link"
     output = proc.stop()
     assert "Traceback" not in output
+
+
+def test_an_oversized_architecture_is_one_line_before_any_allocation(start_node, tmp_path, good_model):
+    """A JSON-valid config asking for width 4096 with 8 blocks used to give a 52-line traceback or
+    try to allocate several GB; it is checked against sane bounds before anything is built."""
+    payload = torch.load(good_model, weights_only=True)
+    config = json.loads(payload["config_json"])
+    config["network"].update(width=4096, blocks=8)
+    payload["config_json"] = json.dumps(config)
+    huge = tmp_path / "huge.pt"
+    torch.save(payload, huge)
+    assert_one_line_error(start_node, huge, str(huge), "width is 4096")
+    assert_one_line_error(start_node, tmp_path, str(tmp_path), "is a directory")

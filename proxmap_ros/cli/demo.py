@@ -68,6 +68,8 @@ def _parse_value(text: str):
 def _parameters(args) -> dict[str, dict]:
     params: dict[str, dict] = {"occupancy_mapper": {"input": args.input, **DEFAULT_MAPPER_PARAMS[args.input]}}
     if args.model is not None:
+        if args.model.is_dir():
+            raise CliError(f"--model '{args.model}' is a directory, not a model file")
         if not args.model.is_file():
             raise CliError(f"--model '{args.model}' does not exist")
         params["predictor"] = {"model": str(args.model.resolve()), "device": "cpu"}

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -51,16 +52,30 @@ def save_checkpoint(path, model: nn.Module, config: dict[str, Any], extra: dict[
     return path
 
 
+def _first_line(err: BaseException) -> str:
+    """The first line of an error, without any advice to disable weights_only."""
+    line = str(err).splitlines()[0] if str(err) else "no detail"
+    return "no detail" if "weights_only" in line else line
+
+
 def read_checkpoint(path) -> dict[str, Any]:
     """The raw payload with ``config`` decoded; for trainers that resume (they need ``extra``)."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"model file {path} is a directory, not a model file")
     if not path.is_file():
         raise CheckpointError(f"model file {path} does not exist")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # truncated zip, pickled classes, not a torch file at all
+    except pickle.UnpicklingError as err:
+        # torch's own text advises loading with weights_only=False, which would run whatever code
+        # the file carries: not advice to pass on about a file of unknown origin
+        raise CheckpointError(f"{path} is not a proxmap checkpoint: it holds pickled Python objects, not only "
+                              "tensors and plain values (a whole model saved with torch.save, or another tool's "
+                              "file); refused, since unpickling them could run code") from err
+    except Exception as err:  # truncated zip, not a torch file at all
         raise CheckpointError(f"{path} is not a readable proxmap checkpoint ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0] if str(err) else 'no detail'})") from err
+                              f"{_first_line(err)})") from err
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is a torch file but not a proxmap checkpoint")
     if payload.get("format_version") != FORMAT_VERSION:
@@ -77,8 +92,8 @@ def read_checkpoint(path) -> dict[str, Any]:
 
 def build_from_config(path, network: dict[str, Any], state_dict: dict[str, torch.Tensor]) -> nn.Module:
     try:
-        model = build_network(network)
-    except (TypeError, ValueError) as err:
+        model = build_network(network)  # checks the architecture against sane bounds first
+    except (TypeError, ValueError, KeyError) as err:
         raise CheckpointError(f"{path}: cannot build network {network}: {err}") from err
     try:
         model.load_state_dict(state_dict, strict=True)

@@ -176,8 +176,74 @@ class PatchDiscriminator(nn.Module):
                 "layers": self.layers}
 
 
+# Sane bounds on an architecture read from a model file, checked before anything is allocated: a
+# JSON-valid config may ask for any size (width 4096 with 8 blocks wants tens of GB), and building
+# it first would mean minutes of allocation, an out-of-memory kill or a 52-line traceback instead
+# of one line. The shipped models are width 4-32 with 5 blocks; the paper's is width 64.
+ARCH_LIMITS = {
+    "unet": {"in_channels": (1, 16), "out_channels": (1, 16), "width": (1, 256), "pool": (1, 4),
+             "blocks": (1, 7)},
+    "patchgan": {"in_channels": (1, 16), "width": (1, 256), "layers": (1, 6)},
+}
+#: 100 million parameters (400 MB of float32): three times the paper's width-64 UNet
+MAX_PARAMETERS = 100_000_000
+
+
+def _conv_parameters(c_in: int, c_out: int, k: int = 3) -> int:
+    return k * k * c_in * c_out + 2 * c_out  # weights, plus a BatchNorm's scale and shift (or a bias)
+
+
+def estimated_parameters(arch: dict[str, Any]) -> int:
+    """Parameter count of a described network, from its arguments alone (nothing is built)."""
+    if arch.get("arch") == "patchgan":
+        width, layers, total, mult = int(arch.get("width", 16)), int(arch.get("layers", 3)), 0, 1
+        total = _conv_parameters(int(arch["in_channels"]), width, 4)
+        for n in range(1, layers + 1):
+            prev, mult = mult, min(2 ** n, 8)
+            total += _conv_parameters(width * prev, width * mult, 4)
+        return total + _conv_parameters(width * mult, 1, 4)
+    c_in, c_out = int(arch["in_channels"]), int(arch["out_channels"])
+    ch = block_channels(int(arch.get("width", 16)), int(arch.get("blocks", ENCODER_BLOCKS)))
+
+    def double(a: int, b: int) -> int:
+        return _conv_parameters(a, b) + _conv_parameters(b, b)
+    total = double(c_in, ch[0]) + sum(double(ch[k], ch[k + 1]) for k in range(len(ch) - 1))
+    total += sum(double(ch[k + 1] + ch[k], ch[k]) for k in range(len(ch) - 1))
+    total += ch[0] * c_out + c_out
+    if int(arch.get("pool", 1)) > 1:
+        total += _conv_parameters(c_out + c_in, ch[0]) + ch[0] * c_out + c_out
+    return total
+
+
+def check_architecture(arch: dict[str, Any]) -> None:
+    """Refuse (ValueError, one sentence) an architecture outside ``ARCH_LIMITS`` or larger than
+    ``MAX_PARAMETERS``, before anything is built."""
+    kind = arch.get("arch")
+    limits = ARCH_LIMITS.get(kind)
+    if limits is None:
+        raise ValueError(f"unknown network architecture {kind!r}")
+    unknown = sorted(set(arch) - set(limits) - {"arch"})
+    if unknown:
+        raise ValueError(f"{kind} has no argument {', '.join(map(repr, unknown))}")
+    wrong = []
+    for name, (low, high) in limits.items():
+        value = arch.get(name, low)
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            wrong.append(f"{name} is {value!r} (a sane model has an integer in [{low}, {high}])")
+    if wrong:
+        raise ValueError(f"{kind} {', '.join(wrong)}")
+    n = estimated_parameters(arch)
+    if n > MAX_PARAMETERS:
+        raise ValueError(f"{kind} of {n / 1e6:.0f} million parameters is larger than the {MAX_PARAMETERS / 1e6:.0f} "
+                         "million allowed; refused before allocating it")
+
+
 def build_network(arch: dict[str, Any]) -> nn.Module:
-    """A network from its ``describe()`` dict (what the checkpoint config stores)."""
+    """A network from its ``describe()`` dict (what the checkpoint config stores), checked against
+    sane bounds first (``check_architecture``)."""
+    if not isinstance(arch, dict):
+        raise ValueError(f"a network description must be a mapping, got {type(arch).__name__}")
+    check_architecture(arch)
     kind = arch.get("arch")
     args = {k: v for k, v in arch.items() if k != "arch"}
     if kind == "unet":

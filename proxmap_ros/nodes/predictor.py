@@ -237,6 +237,8 @@ class PredictorNode(Node):
             raise StartupError("device 'cuda' requested but torch sees no CUDA device; use device:=cpu or auto")
         self.device = device
         self.backend = backend
+        if path.is_dir():
+            raise StartupError(f"model file '{path}' is a directory, not a model file")
         if not path.is_file():
             raise StartupError(f"model file '{path}' does not exist"
                                + (" (the packaged default; train one with `proxmap train` or set the "
