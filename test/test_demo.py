@@ -56,6 +56,12 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     assert summary["outputs"]["/proxmap/predicted"] == frames  # lock-step paces on the predictor: none skipped
     assert summary["skipped_by_predictor"] == 0
     assert summary["dropped_by_mapper"]["dropped_total"] == 0
+    # lock-step and reliable: everything published was recorded, and the summary says so
+    delivery = summary["delivery"]
+    assert delivery["sensor_frames"] == {"published": frames, "received_by_mapper": frames, "lost_by_stamps": 0}
+    assert delivery["topics"]["/proxmap/observed"] == {"published": frames, "recorded": frames, "missing": 0}
+    assert delivery["topics"]["/cmd_vel"]["published"] == summary["outputs"]["/cmd_vel"] > 0
+    assert delivery["missing_total"] == 0
     latency = summary["latency_from_sensor"]["/proxmap/predicted"]
     assert latency["n"] == frames and 0 < latency["p50_ms"] <= latency["p95_ms"]
     # the recorded bag: one observed and one predicted grid per image, stamps preserved
@@ -64,6 +70,7 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     assert (out / "sheet.png").stat().st_size > 10_000
     text = (out / "summary.txt").read_text()
     assert f"{frames} frames" in text and "p50" in text and "skipped: 0" in text
+    assert f"recorded: mapper got {frames} of {frames} frames, /proxmap/observed {frames} of {frames}," in text
     assert text.strip() in run.stdout
 
 

@@ -251,3 +251,21 @@ def test_a_grid_geometry_that_changes_every_message_is_bounded_counted_and_warne
         assert warned().level == DiagnosticStatus.WARN
         values = {kv.key: kv.value for kv in warned().values}
         assert int(values["resampler_cache.builds"]) == 4
+
+
+def test_grids_lost_in_transport_are_counted_from_their_stamps(ros_node, grids, model_path, names):
+    """Issue 10, item 11: a stalled predictor's input queue overflows and the grids it never sees
+    were not counted anywhere (the mailbox only counts what arrived); the gaps in the input's
+    stamps say how many were lost."""
+    pub, predicted, _ = grids
+    with running_predictor(names, model=str(model_path), device="cpu", threads=1) as node:
+        assert wait_for_subscribers(ros_node, pub)
+        empty = encode_counts(np.zeros((256, 256), np.int8))
+        sent = [k for k in range(30) if not 12 <= k < 19]  # 10 Hz stamps, 7 of them lost
+        for k in sent:
+            pub.publish(grid_msg(empty, PROXIMAL_GRID, header(k)))
+            spin_for(ros_node, time.monotonic() + 0.02)
+        assert spin_until(ros_node, lambda: node.diag.input_rate.total == len(sent))
+        values = {kv.key: kv.value for kv in node.diag.status().values}
+    assert values["topic.observed.lost"] == "7" and values["topic.observed.period_ms"] == "100.0"
+    assert float(values["topic.observed.rate_hz"]) > 0 and "topic.observed.stamp_age_max_ms" in values

@@ -221,6 +221,7 @@ def main(args: argparse.Namespace) -> int:
         with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
             result = replayer.run(bar.update)
         figures = {stage.name: _node_figures(node) for stage, node in built if stage is not None}
+        stage_outputs = {stage.name: stage.outputs for stage, _ in built if stage is not None}
     finally:
         for _, node in built:
             node.destroy_node()
@@ -243,6 +244,8 @@ def main(args: argparse.Namespace) -> int:
                                  if k.startswith("processing_")},
         "speed_scale": ({"min": min(scales), "mean": sum(scales) / len(scales), "max": max(scales),
                          "n": len(scales)} if scales else None),
+        "delivery": delivery(figures, stage_outputs, {t[len(ns):]: n for t, n in result.recorded.items()},
+                             frames_in, SENSOR_TYPES_IN.get(args.input)),
         "ended": result.settled, "wall_s": round(result.wall_s, 2),
     }
     if "predictor" in figures:
@@ -264,6 +267,30 @@ def main(args: argparse.Namespace) -> int:
         print(f"proxmap demo: error: no {grid_outputs[-1]} came out of the chain")
         return 1
     return 0
+
+
+SENSOR_TYPES_IN = {"scan": "scan", "depth": "depth_image"}  # the mapper's input monitor of each input
+
+
+def delivery(figures: dict[str, dict[str, str]], outputs: dict[str, tuple[str, ...]], recorded: dict[str, int],
+             frames_in: int, mapper_topic: str | None) -> dict:
+    """What each node published against what the recorder got, and what the mapper received of
+    the frames the replay published: loss that no queue reports (issue 10, item 11; one demo at
+    ``--rate 5`` recorded 197 of 200 cmd_vel and said nothing)."""
+    topics = {}
+    for name, names in outputs.items():
+        published = figures.get(name, {}).get("messages_out")
+        for topic in names:
+            if published is not None and topic in recorded:
+                topics[topic] = {"published": int(published), "recorded": int(recorded[topic]),
+                                 "missing": max(0, int(published) - int(recorded[topic]))}
+    mapper = figures.get("occupancy_mapper", {})
+    received = mapper.get("messages_in")
+    return {"topics": topics,
+            "sensor_frames": {"published": frames_in, "received_by_mapper": int(received) if received else None,
+                              "lost_by_stamps": int(mapper.get(f"topic.{mapper_topic}.lost", 0))},
+            "missing_total": (sum(t["missing"] for t in topics.values())
+                              + (max(0, frames_in - int(received)) if received is not None else 0))}
 
 
 def format_summary(s: dict) -> str:
@@ -290,6 +317,16 @@ def format_summary(s: dict) -> str:
     if s["skipped_by_predictor"] is not None:
         lines.append(f"skipped: {s['skipped_by_predictor']} grids by predictor")
     lines.append(f"unanswered: {s['unanswered_frames']} of {s['frames_in']} frames")
+    d = s.get("delivery")
+    if d:
+        frames = d["sensor_frames"]
+        parts = [f"{t} {v['recorded']} of {v['published']}" + (f" ({v['missing']} lost)" if v["missing"] else "")
+                 for t, v in d["topics"].items()]
+        if frames["received_by_mapper"] is not None:
+            lost = frames["published"] - frames["received_by_mapper"]
+            parts.insert(0, f"mapper got {frames['received_by_mapper']} of {frames['published']} frames"
+                         + (f" ({lost} lost)" if lost > 0 else ""))
+        lines.append("recorded: " + ", ".join(parts))
     if s["speed_scale"]:
         v = s["speed_scale"]
         lines.append(f"speed:   scale min {v['min']:.2f}, mean {v['mean']:.2f}, max {v['max']:.2f} (n={v['n']})")

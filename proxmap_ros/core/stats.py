@@ -54,3 +54,77 @@ class RateMeter:
         self._trim(now)
         span = min(self._window, now - self._start)
         return len(self._times) / span if span > 0 else 0.0
+
+
+class StampGaps:
+    """Messages lost in transport, counted from the gaps between header stamps.
+
+    Best-effort transport drops messages without a word, and a reliable queue that overflows
+    replaces them; either way the receiver sees only a longer gap between stamps. The expected
+    period is learnt (the median of the last ``window`` gaps, once ``min_samples`` are in), and
+    a gap of k periods (k >= 2, at least ``tolerance`` periods) means k - 1 messages never came.
+    A gap of more than ``max_periods`` periods is an interruption (a sensor restart, a bag
+    paused), counted as such and not as loss; a stamp that goes back restarts the estimate.
+    """
+
+    def __init__(self, window: int = 50, min_samples: int = 5, tolerance: float = 1.5, max_periods: int = 100):
+        self._deltas: collections.deque[int] = collections.deque(maxlen=window)
+        self._min_samples = min_samples
+        self._tolerance = tolerance
+        self._max_periods = max_periods
+        self._last: int | None = None
+        self.lost = 0  # messages estimated lost
+        self.gaps = 0  # gaps that lost at least one
+        self.interruptions = 0
+        self.out_of_order = 0  # stamps not after the previous one (duplicates, reordering, time going back)
+
+    def period_ns(self) -> float | None:
+        if len(self._deltas) < self._min_samples:
+            return None
+        return float(np.median(np.fromiter(self._deltas, dtype=np.int64)))
+
+    def add(self, stamp_ns: int) -> int:
+        """Record one message's stamp; returns how many messages were lost just before it."""
+        stamp_ns = int(stamp_ns)
+        last, self._last = self._last, stamp_ns
+        if last is None:
+            return 0
+        delta = stamp_ns - last
+        if delta <= 0:
+            self.out_of_order += 1
+            if delta < 0:
+                self._deltas.clear()  # time went back (a bag loop, a simulator reset)
+            return 0
+        period = self.period_ns()
+        if period is None or period <= 0 or delta < self._tolerance * period:
+            self._deltas.append(delta)
+            return 0
+        periods = int(round(delta / period))
+        if periods > self._max_periods:
+            self.interruptions += 1
+            return 0
+        missed = max(0, periods - 1)
+        self.lost += missed
+        self.gaps += missed > 0
+        self._deltas.append(int(delta / max(1, periods)))  # the period, not the gap, informs the estimate
+        return missed
+
+
+class StampAges:
+    """How old messages are when they arrive (receive time minus header stamp) over a window: the
+    figures of diagnostic_updater's TimeStampStatus. Negative ages are stamps from the future."""
+
+    def __init__(self, window: int = 100):
+        self._ages: collections.deque[float] = collections.deque(maxlen=window)
+
+    def add(self, age_s: float) -> None:
+        self._ages.append(float(age_s))
+
+    def __len__(self) -> int:
+        return len(self._ages)
+
+    def summary(self) -> dict[str, float]:
+        if not self._ages:
+            return {}
+        ages = np.fromiter(self._ages, dtype=np.float64)
+        return {"min": float(ages.min()), "p50": float(np.median(ages)), "max": float(ages.max())}

@@ -26,7 +26,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 from ..core.errors import InputRejected
 from ..core.grid import WIRE_UNKNOWN, GridGeometry
-from ..core.stats import LatencyStats, RateMeter
+from ..core.stats import LatencyStats, RateMeter, StampAges, StampGaps
 
 
 class StartupError(Exception):
@@ -199,6 +199,44 @@ class NodeDiagnostics:
         msg.header.stamp = self._node.get_clock().now().to_msg()
         msg.status = [self.status()]
         self._pub.publish(msg)
+
+
+class TopicMonitor:
+    """Rate, stamp ages and transport loss of one input topic, on the node's ``/diagnostics``.
+
+    What diagnostic_updater's FrequencyStatus and TimeStampStatus report, plus what neither
+    can see: messages the transport lost (best effort drops, a reliable queue that overflowed,
+    a stalled publisher's backlog overwritten), estimated from the gaps between header stamps
+    (``core.stats.StampGaps``). Keys ``topic.<name>.{rate_hz, period_ms, lost, stamp_age_*_ms}``.
+    Ages are measured on the node's clock (ROS time, so simulated time under use_sim_time).
+    """
+
+    def __init__(self, node: Node, diag: NodeDiagnostics, name: str):
+        self._node = node
+        self.rate = RateMeter()
+        self.gaps = StampGaps()
+        self.ages = StampAges()
+        prefix = f"topic.{name}"
+
+        def age(which: str) -> str:
+            s = self.ages.summary()
+            return f"{1e3 * s[which]:.1f}" if s else "n/a"
+
+        def period() -> str:
+            p = self.gaps.period_ns()
+            return f"{p / 1e6:.1f}" if p else "n/a"
+        diag.values.update({f"{prefix}.rate_hz": lambda: f"{self.rate.rate():.2f}",
+                            f"{prefix}.period_ms": period,
+                            f"{prefix}.lost": lambda: str(self.gaps.lost),
+                            f"{prefix}.stamp_age_p50_ms": lambda: age("p50"),
+                            f"{prefix}.stamp_age_max_ms": lambda: age("max")})
+
+    def on_message(self, stamp) -> int:
+        """Record one message by its header stamp; returns how many were lost just before it."""
+        stamp_ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        self.rate.tick()
+        self.ages.add((self._node.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+        return self.gaps.add(stamp_ns)
 
 
 # --- grid messages ---------------------------------------------------------------------------

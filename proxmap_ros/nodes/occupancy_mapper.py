@@ -40,8 +40,8 @@ from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
 from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, geometry_parameters,
-                     grid_msg, refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
+                     geometry_parameters, grid_msg, refuse_runtime_changes, run_node)
 
 INPUTS = ("scan", "depth")
 
@@ -132,10 +132,13 @@ class OccupancyMapperNode(Node):
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
         self.pub = self.create_publisher(OccupancyGrid, "proxmap/observed", observed_qos)
         if self.input == "scan":
+            self.monitor = TopicMonitor(self, self.diag, "scan")
             scan_qos = declare_qos(self, "scan", "best_effort", 5)
             self.sub = self.create_subscription(LaserScan, "scan", self._on_scan, scan_qos)
             source = f"'{self.sub.topic_name}'"
         else:
+            self.monitor = TopicMonitor(self, self.diag, "depth_image")
+            self.info_monitor = TopicMonitor(self, self.diag, "camera_info")
             image_qos = declare_qos(self, "depth_image", "best_effort", 5)
             info_qos = declare_qos(self, "camera_info", "best_effort", 5)
             self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self._on_camera_info, info_qos)
@@ -222,11 +225,13 @@ class OccupancyMapperNode(Node):
     # -- callbacks --
 
     def _on_scan(self, msg: LaserScan) -> None:
+        self.monitor.on_message(msg.header.stamp)
         self._process(msg, lambda: scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
                                                   msg.range_min, msg.range_max, self.laser, cache=self.tables,
                                                   max_beams=self.max_beams))
 
     def _on_camera_info(self, info: CameraInfo) -> None:
+        self.info_monitor.on_message(info.header.stamp)
         try:  # a garbage K would give an all-unknown grid per image without a word: refuse it here
             check_intrinsics(info.k)
         except InputRejected as err:
@@ -239,7 +244,7 @@ class OccupancyMapperNode(Node):
         if waiting is None:
             return
         if abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp)) <= self.camera_infos.tolerance_ns:
-            self._on_image(waiting)
+            self._on_image(waiting, replayed=True)
         else:
             self._refuse_waiting(waiting, "the first CameraInfo is not the image's")
 
@@ -250,7 +255,9 @@ class OccupancyMapperNode(Node):
                                        "it cannot be back-projected"))
         self.diag.set_status(DiagnosticStatus.WARN, "dropping input: camera_info_missing")
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image, replayed: bool = False) -> None:
+        if not replayed:
+            self.monitor.on_message(msg.header.stamp)
         if not len(self.camera_infos):
             # The two topics are not ordered with respect to each other: at start-up an image can
             # overtake its CameraInfo. Hold the newest one until the first CameraInfo arrives.

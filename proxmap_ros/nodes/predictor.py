@@ -48,7 +48,7 @@ from ..core.completion import ConfidenceMapping, GridResampler, complete, model_
 from ..core.errors import InputRejected
 from ..core.grid import GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos,
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
                      geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
@@ -194,6 +194,7 @@ class PredictorNode(Node):
         self.mailbox = LatestGrid()
         self.resampled = 0
         self.diag.values.update(self._resamplers.figures("resampler_cache"))
+        self.monitor = TopicMonitor(self, self.diag, "observed")
         self.diag.values.update({
             "model": self.predictor.name,
             "model_path": str(self.model_path),
@@ -267,6 +268,9 @@ class PredictorNode(Node):
 
     def _on_grid(self, msg: OccupancyGrid) -> None:
         self.diag.input_rate.tick()
+        # grids lost in transport (a stalled node's backlog, a full queue), which the mailbox's
+        # skipped count cannot see
+        self.monitor.on_message(msg.header.stamp)
         if self.mailbox.put(msg, time.monotonic()):
             self.skip_rate.tick()
 

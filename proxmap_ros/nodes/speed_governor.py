@@ -28,8 +28,8 @@ from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
 from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, grid_from_msg,
-                     refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
+                     grid_from_msg, refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -71,6 +71,7 @@ class SpeedGovernor(Node):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
         self.diag = NodeDiagnostics(self)
+        self.monitors = {name: TopicMonitor(self, self.diag, name) for name in ("free_confidence", "odom")}
         self._declare_parameters()
         self.msg_type = CMD_VEL_TYPES[self.cmd_vel_type]
 
@@ -272,6 +273,7 @@ class SpeedGovernor(Node):
         return self.governor.decision
 
     def on_grid(self, msg: OccupancyGrid) -> None:
+        self.monitors["free_confidence"].on_message(msg.header.stamp)
         if msg.header.frame_id != self.base_frame:
             self.diag.drop("grid_frame", f"free-confidence grid is in '{msg.header.frame_id}', expected "
                            f"'{self.base_frame}' (base_frame_id)")
@@ -298,6 +300,7 @@ class SpeedGovernor(Node):
         self._touch()
 
     def on_odom(self, msg: Odometry) -> None:
+        self.monitors["odom"].on_message(msg.header.stamp)
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y)):
             self.diag.drop("odom_nonfinite", "odometry pose has NaN or infinite values")
