@@ -369,6 +369,8 @@ def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
         finally:
             node.destroy_node()
     assert shipped.pop("input") == "depth"
+    # laser.fov is left out of the file on purpose: it comes with the input's model (inputs.py)
+    assert "laser.fov" not in shipped and declared.pop("laser.fov") == 0.0
     assert set(shipped) == set(declared)
     for name, value in declared.items():
         assert shipped[name] == pytest.approx(value) if isinstance(value, float) else shipped[name] == value, name
@@ -377,5 +379,7 @@ def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
 def test_launch_file_compiles():
     source = (REPO / "launch" / "proxmap.launch.py").read_text()
     compile(source, "proxmap.launch.py", "exec")
-    for executable in ("occupancy_mapper", "predictor", "speed_governor"):
-        assert f'executable="{executable}"' in source
+    # the file only turns launch_plan's node specs into launch_ros Nodes (test_inputs checks the plan)
+    from proxmap_ros.launch_plan import chain_nodes
+    assert "chain_nodes" in source and "executable=spec.executable" in source
+    assert [n.executable for n in chain_nodes({})] == ["occupancy_mapper", "predictor", "speed_governor"]
