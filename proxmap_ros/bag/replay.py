@@ -113,12 +113,20 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 
 @contextlib.contextmanager
 def spinning(executor) -> Iterator[None]:
-    """Spin ``executor`` in a background thread for the duration of the block."""
+    """Spin ``executor`` in a background thread for the duration of the block.
+
+    The context ending under it (a signal, another thread's shutdown) ends the thread quietly;
+    the block's own code notices and unwinds. Any other error is raised here once the block
+    has ended without one of its own.
+    """
+    from rclpy.executors import ExternalShutdownException, ShutdownException
     errors: list[BaseException] = []
 
     def spin() -> None:
         try:
             executor.spin()
+        except (ExternalShutdownException, ShutdownException):
+            pass
         except BaseException as err:  # noqa: BLE001 - handed to the caller's thread below
             errors.append(err)
 

@@ -7,6 +7,7 @@ import argparse
 import importlib
 import sys
 
+from .. import shutdown
 from . import CliError
 
 # verb -> module under proxmap_ros.cli
@@ -28,17 +29,17 @@ def _load(verb: str):
 
 
 def _domain_errors() -> tuple[type[BaseException], ...]:
-    """Library error types that mean 'bad input', reported in one line rather than a traceback."""
+    """Library error types that mean 'bad input', reported in one line rather than a traceback.
+
+    Evaluated only when an error reaches ``main`` (an ``except`` clause's expression), so the
+    imports cost nothing on success; each layer's errors module imports without torch.
+    """
+    from ..bag.errors import BagError
     from ..core.errors import InputRejected
     from ..data.shards import DatasetError
-    errors: list[type[BaseException]] = [CliError, InputRejected, DatasetError, FileNotFoundError,
-                                         PermissionError, IsADirectoryError, NotADirectoryError]
-    for mod, name in (("proxmap_ros.bag.io", "BagError"), ("proxmap_ros.learning.checkpoint", "CheckpointError")):
-        try:
-            errors.append(getattr(importlib.import_module(mod), name))
-        except (ImportError, AttributeError):
-            pass
-    return tuple(errors)
+    from ..learning.errors import CheckpointError
+    return (CliError, InputRejected, DatasetError, BagError, CheckpointError, FileNotFoundError,
+            PermissionError, IsADirectoryError, NotADirectoryError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,19 +59,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "verb", None):
-        parser.print_help()
-        return 2
+    """Parse, run the verb; bad input is one line and exit 2, SIGINT or SIGTERM exit 130.
+
+    The first SIGINT or SIGTERM (to the process or its whole group, repeated or not) raises
+    ``KeyboardInterrupt`` in the main thread, once: every verb unwinds through its ``finally``
+    blocks, later signals cannot interrupt that, and verbs that use rclpy (``replay``, ``demo``)
+    init it without its own handlers (``ros_init``), so no context dies under running code.
+    """
+    with shutdown.handling(shutdown.interrupt):
+        return _dispatch(argv)
+
+
+def _dispatch(argv) -> int:
+    verb = "?"
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "verb", None):
+            parser.print_help()
+            return 2
+        verb = args._verb
         return int(args._main(args) or 0)
     except _domain_errors() as err:
-        print(f"proxmap {args._verb}: error: {err}", file=sys.stderr)
+        print(f"proxmap {verb}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"proxmap {args._verb}: interrupted", file=sys.stderr)
-        return 130
+        print(f"proxmap {verb}: interrupted", file=sys.stderr)
+        return shutdown.EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

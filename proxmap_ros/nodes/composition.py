@@ -4,8 +4,9 @@ rclpy's form of composition: several nodes in one process, each spun by its own 
 executor on its own thread (``common.PerNodeExecutors``, which says why not one
 ``MultiThreadedExecutor``). It is how the
 pip install runs the chain without a launch system, and how ``proxmap demo`` replays a bag
-through it. ``CHAIN`` lists the stages in order; a stage whose module is not part of this build is
-left out, so the list can name nodes before they exist. Adding a node is one ``Stage`` line.
+through it. ``CHAIN`` lists the stages in order, each naming its node class explicitly
+(``"module:Class"``, as an entry point does); a stage whose module is not part of this build is
+left out. Adding a node is one ``Stage`` line.
 
 Every node class is built as ``cls(node_name, context=..., parameter_overrides={...})``, the
 convention the package's nodes follow so they can be composed into any rclpy context.
@@ -23,6 +24,7 @@ from typing import Any, Sequence
 
 from rclpy.node import Node
 
+from .. import shutdown
 from .common import PerNodeExecutors, StartupError, parameter_defaults
 
 __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
@@ -31,16 +33,21 @@ __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "m
 @dataclass(frozen=True)
 class Stage:
     name: str  # node name and console script
-    module: str  # module holding the node class
+    node_class: str  # "module:Class" of the node, registered here rather than guessed from the name
     outputs: tuple[str, ...]  # topics worth recording, in chain order
     grid_output: str | None = None  # the grid this stage answers each sensor frame with
 
+    @property
+    def module(self) -> str:
+        return self.node_class.partition(":")[0]
+
 
 CHAIN: tuple[Stage, ...] = (
-    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper", ("/proxmap/observed",), "/proxmap/observed"),
-    Stage("predictor", "proxmap_ros.nodes.predictor", ("/proxmap/predicted", "/proxmap/free_confidence"),
-          "/proxmap/predicted"),
-    Stage("speed_governor", "proxmap_ros.nodes.speed_governor", ("/proxmap/speed_scale", "/cmd_vel")),
+    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper:OccupancyMapperNode", ("/proxmap/observed",),
+          "/proxmap/observed"),
+    Stage("predictor", "proxmap_ros.nodes.predictor:PredictorNode",
+          ("/proxmap/predicted", "/proxmap/free_confidence"), "/proxmap/predicted"),
+    Stage("speed_governor", "proxmap_ros.nodes.speed_governor:SpeedGovernor", ("/proxmap/speed_scale", "/cmd_vel")),
 )
 
 
@@ -49,27 +56,18 @@ class CompositionError(StartupError):
 
 
 def node_class(stage: Stage) -> type[Node] | None:
-    """The stage's Node subclass, or None when its module is not part of this build.
-
-    The class is the module's ``<CamelName>Node`` (``OccupancyMapperNode``) or, failing that, its
-    only Node subclass.
-    """
+    """The stage's registered Node subclass, or None when its module is not part of this build."""
+    module_name, _, class_name = stage.node_class.partition(":")
     try:
-        module = importlib.import_module(stage.module)
+        module = importlib.import_module(module_name)
     except ModuleNotFoundError as err:
-        if err.name == stage.module:
+        if err.name == module_name:
             return None
         raise
-    camel = "".join(part.capitalize() for part in stage.name.split("_"))
-    for name in (camel + "Node", camel):
-        cls = getattr(module, name, None)
-        if inspect.isclass(cls) and issubclass(cls, Node):
-            return cls
-    own = [c for c in vars(module).values()
-           if inspect.isclass(c) and issubclass(c, Node) and c.__module__ == module.__name__]
-    if len(own) == 1:
-        return own[0]
-    raise CompositionError(f"module {stage.module} has no single node class for '{stage.name}'")
+    cls = getattr(module, class_name, None)
+    if not (inspect.isclass(cls) and issubclass(cls, Node)):
+        raise CompositionError(f"stage '{stage.name}' names {stage.node_class}, which is not a Node class")
+    return cls
 
 
 def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None,
@@ -165,10 +163,7 @@ def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
 
 def main(argv=None) -> int:
     """``python -m proxmap_ros.nodes.composition --input depth``: the live chain in one process."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from ..inputs import INPUTS, profile
+    from ..inputs import INPUTS
 
     parser = argparse.ArgumentParser(description="run the proxmap chain in one process; --ros-args after "
                                                  "the options apply to every node")
@@ -187,18 +182,37 @@ def main(argv=None) -> int:
             return 2
         parameters["predictor"] = {"model": os.path.abspath(args.model)}
     stages = [s for s in CHAIN if args.only is None or s.name in args.only]
+    # as common.run_node: SIGINT/SIGTERM end it with 0, no traceback
+    with shutdown.handling(shutdown.ignore):
+        return _run_chain(stages, parameters, args.input, ros_args)
+
+
+def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from ..inputs import profile
+
     rclpy.init(args=ros_args)
     built: list[tuple[Stage, Node]] = []
     try:
-        built, skipped = build_chain(stages, parameters, defaults=profile(args.input).chain_defaults())
+        if shutdown.requested():
+            return 0
+        built, skipped = build_chain(stages, parameters, defaults=profile(input_name).chain_defaults())
         for stage, reason in skipped:
             print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
-        make_executor([n for _, n in built]).spin()
+        if not shutdown.requested():
+            make_executor([n for _, n in built]).spin()
     except StartupError as err:
+        if shutdown.requested():  # a stage failed because the context went away under it
+            return 0
         print(f"[composition] error: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not shutdown.requested():
+            raise
     finally:
         for _, node in built:
             node.destroy_node()
