@@ -78,6 +78,8 @@ def _parameters(args) -> dict[str, dict]:
     """Per node, the overrides of this run; what --input implies comes as defaults (``inputs``)."""
     params: dict[str, dict] = {"occupancy_mapper": {"input": args.input}, "predictor": {"device": "cpu"}}
     if args.model is not None:
+        if args.model.is_dir():
+            raise CliError(f"--model '{args.model}' is a directory, not a model file")
         if not args.model.is_file():
             raise CliError(f"--model '{args.model}' does not exist")
         params["predictor"]["model"] = str(args.model.resolve())
