@@ -45,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     gen.add_argument("--no-floor-fill", action="store_true",
                      help="depth/wei: count floor points only, as the paper does (striped floor at range); "
                           "default: also free the floor between neighbouring floor pixels, as the node does")
+    gen.add_argument("--grid-step", type=float, default=0.5,
+                     help="pose grid spacing in metres (default 0.5, the paper's; cluttered rooms keep "
+                          "fewer poses, a finer grid gives back the pairs)")
+    gen.add_argument("--world-version", type=int, default=None,
+                     help="simulator generator version to build the worlds with (default: the newest)")
     gen.add_argument("--keep-views", action="store_true", help="also store the side views' counts")
     gen.add_argument("--from-manifest", default=None, metavar="DIR",
                      help="regenerate exactly the dataset described by DIR/manifest.json")
@@ -87,7 +92,7 @@ def main(args) -> int:
 def _generate(args) -> int:
     from ..sim.collect import CollectionParams, default_scale
     from ..sim.dataset import generate, regenerate
-    from ..sim.world import WorldError, split_rooms
+    from ..sim.world import SUPPORTED_VERSIONS, WorldError, split_rooms
 
     if args.workers < 1:
         raise CliError("--workers must be at least 1")
@@ -100,11 +105,15 @@ def _generate(args) -> int:
             if not 0.0 < args.scale <= 1.0:
                 raise CliError(f"--scale must be in (0, 1], got {args.scale}")
             scale = default_scale(args.domain, args.split) * args.scale
+            if args.world_version is not None and args.world_version not in SUPPORTED_VERSIONS:
+                raise CliError(f"--world-version must be one of {', '.join(map(str, SUPPORTED_VERSIONS))}")
+            version = {} if args.world_version is None else {"world_version": args.world_version}
             params = CollectionParams(sensor=args.sensor, seed=args.seed, scale=scale,
                                       occupied_basis=args.occupied_basis,
                                       side_yaw_deg=args.side_yaw, side_outward=not args.side_inward,
                                       max_occupied_fraction=args.max_occupied, noise=args.noise,
-                                      keep_views=args.keep_views, depth_floor_fill=not args.no_floor_fill)
+                                      keep_views=args.keep_views, depth_floor_fill=not args.no_floor_fill,
+                                      grid_step=args.grid_step, **version)
         except (WorldError, ValueError) as err:
             raise CliError(str(err)) from err
         rooms = None

@@ -45,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", default=None, help="model name stored in the file (default: the variant)")
     parser.add_argument("--export", type=Path, default=None,
                         help="copy the best model file here when training ends (e.g. models/proxmap.pt)")
+    parser.add_argument("--class-weights", type=float, default=0.0, metavar="POWER",
+                        help="class-balanced loss: weights (1/frequency)^POWER from the training targets, "
+                             "free = 1 (0: plain loss, the default; 0.5: inverse square root; 1: inverse)")
+    parser.add_argument("--focal", type=float, default=0.0, metavar="GAMMA",
+                        help="focal loss with this gamma instead of cross-entropy (default 0: cross-entropy)")
+    parser.add_argument("--inpaint-weight", type=float, default=1.0,
+                        help="weight of input-unknown cells relative to observed ones (default 1)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -57,6 +64,11 @@ def main(args: argparse.Namespace) -> int:
             raise CliError(f"--{flag} must be at least 1")
     if args.batch is not None and args.batch < 1:
         raise CliError("--batch must be at least 1")
+    if args.class_weights < 0 or args.focal < 0 or args.inpaint_weight <= 0:
+        raise CliError("--class-weights and --focal must be at least 0, --inpaint-weight positive")
+    for flag in ("data", "val"):
+        if not (getattr(args, flag) / "manifest.json").is_file():
+            raise CliError(f"--{flag} {getattr(args, flag)} is not a dataset directory (no manifest.json)")
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(f"{args.out} already holds a training run: pass --resume to continue it "
                        f"or choose another --out")
@@ -66,7 +78,8 @@ def main(args: argparse.Namespace) -> int:
                              val_pairs=args.val_pairs,
                              time_budget_s=None if args.time_budget is None else 60.0 * args.time_budget,
                              threads=args.threads, device=args.device, name=args.name,
-                             progress=not args.quiet)
+                             progress=not args.quiet, class_weight_power=args.class_weights,
+                             focal_gamma=args.focal, inpaint_weight=args.inpaint_weight)
     result = train(settings, args.data, args.val, args.out, resume=args.resume)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun only rank 0 reports and exports

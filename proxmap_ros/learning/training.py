@@ -67,6 +67,109 @@ class TrainSettings:
     name: str | None = None
     progress: bool = True
     extra_config: dict[str, Any] = field(default_factory=dict)
+    # class balance (classification variants only; module doc of ``LossSpec``)
+    class_weight_power: float = 0.0  # 0: plain loss; 0.5: inverse square-root frequency; 1: inverse
+    focal_gamma: float = 0.0  # 0: cross-entropy; > 0: focal loss (1 - p_t)^gamma
+    inpaint_weight: float = 1.0  # weight of input-unknown cells relative to observed ones
+
+
+@dataclass(frozen=True)
+class LossSpec:
+    """How a classification loss weighs its cells, recorded in the checkpoint config.
+
+    The targets are ~1% occupied over all cells (3% of the known ones), so a plain
+    cross-entropy learns that "occupied" almost never pays and its argmax says "unknown" on most
+    obstacles. Three levers, each 1 / 0 by default:
+
+    - ``class_weights`` (free, unknown, occupied): ``(1 / f_c) ** power`` from the training
+      targets' class frequencies ``f_c`` over all cells, normalised so that free = 1. ``power``
+      0.5 (inverse square-root frequency) gave free 1, unknown 0.72, occupied 5.77 on session 2's
+      data; 1 is plain inverse frequency.
+    - ``focal_gamma``: focal loss ``-(1 - p_t)^gamma log p_t`` (Lin et al. 2017), which spends the
+      gradient on the cells the model still gets wrong.
+    - ``inpaint_weight``: cells unknown in the input count this much more than observed cells (the
+      official code's ``ce_inpaint``): observed cells are copied through and teach little.
+
+    The loss is the weighted mean ``sum(w l) / sum(w)``, as ``F.cross_entropy(weight=...)``.
+    """
+
+    class_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    focal_gamma: float = 0.0
+    inpaint_weight: float = 1.0
+    power: float = 0.0
+    class_frequencies: tuple[float, float, float] | None = None
+
+    @property
+    def plain(self) -> bool:
+        return self.class_weights == (1.0, 1.0, 1.0) and self.focal_gamma == 0.0 and self.inpaint_weight == 1.0
+
+    def to_config(self) -> dict[str, Any]:
+        return {"class_weights": list(self.class_weights), "focal_gamma": self.focal_gamma,
+                "inpaint_weight": self.inpaint_weight, "class_weight_power": self.power,
+                "class_frequencies": None if self.class_frequencies is None else list(self.class_frequencies)}
+
+    @classmethod
+    def from_config(cls, d: dict[str, Any] | None) -> "LossSpec":
+        if not d:
+            return cls()
+        freq = d.get("class_frequencies")
+        return cls(tuple(float(w) for w in d["class_weights"]), float(d.get("focal_gamma", 0.0)),
+                   float(d.get("inpaint_weight", 1.0)), float(d.get("class_weight_power", 0.0)),
+                   None if freq is None else tuple(float(f) for f in freq))
+
+
+def class_frequencies(targets) -> tuple[float, float, float]:
+    """Share of free, unknown and occupied cells over all cells of int8 target counts
+    (class by the sign of the count, which is ``core.grid``'s 0.495 / 0.505 rule on integers)."""
+    t = torch.as_tensor(targets)
+    total = t.numel()
+    if total == 0:
+        raise ValueError("no target cells to count classes on")
+    free = 0
+    occupied = 0
+    for k in range(0, len(t), 256):  # chunks: a 6000-pair set is 400 M cells
+        chunk = t[k:k + 256]
+        free += int((chunk < 0).sum())
+        occupied += int((chunk > 0).sum())
+    out = [0.0] * g.NUM_CLASSES
+    out[g.FREE], out[g.OCCUPIED] = free / total, occupied / total
+    out[g.UNKNOWN] = (total - free - occupied) / total
+    return tuple(out)
+
+
+def class_weights(frequencies, power: float) -> tuple[float, float, float]:
+    """``(1 / f_c) ** power`` normalised to free = 1 (see ``LossSpec``); a class that never
+    occurs gets the largest weight of the others rather than infinity."""
+    f = np.asarray(frequencies, dtype=np.float64)
+    if power == 0.0:
+        return (1.0, 1.0, 1.0)
+    present = f > 0
+    w = np.zeros_like(f)
+    w[present] = (1.0 / f[present]) ** power
+    w[~present] = w[present].max() if present.any() else 1.0
+    w = w / w[g.FREE]
+    return tuple(round(float(x), 6) for x in w)
+
+
+def weighted_classification_loss(outputs: torch.Tensor, targets: torch.Tensor, unknown_in: torch.Tensor | None,
+                                 spec: LossSpec, loss: str = "ce") -> torch.Tensor:
+    """``loss`` ("ce" or "l1", the pix2pix term) of 3-class logits, cells weighted by ``spec``."""
+    w = torch.as_tensor(spec.class_weights, dtype=outputs.dtype, device=outputs.device)[targets]
+    if spec.inpaint_weight != 1.0 and unknown_in is not None:
+        w = w * (1.0 + (spec.inpaint_weight - 1.0) * unknown_in.to(outputs.dtype))
+    if loss == "ce":
+        logp = F.log_softmax(outputs, dim=1)
+        logp_t = logp.gather(1, targets.unsqueeze(1)).squeeze(1)
+        per_cell = -logp_t
+        if spec.focal_gamma > 0:
+            per_cell = per_cell * (1.0 - logp_t.exp()).clamp(min=0.0) ** spec.focal_gamma
+    elif loss == "l1":
+        probs = output_probs(outputs, CLASSIFICATION)
+        onehot = F.one_hot(targets, g.NUM_CLASSES).permute(0, 3, 1, 2).to(probs.dtype)
+        per_cell = (probs - onehot).abs().mean(dim=1)
+    else:
+        raise ValueError(f"loss {loss!r} cannot be class-weighted")
+    return (w * per_cell).sum() / w.sum().clamp(min=1e-12)
 
 
 class GANLoss(nn.Module):
@@ -82,8 +185,12 @@ class GANLoss(nn.Module):
         return F.binary_cross_entropy_with_logits(logits, target)
 
 
-def reconstruction_loss(outputs: torch.Tensor, targets: torch.Tensor, loss: str, task: str) -> torch.Tensor:
-    """The discriminative loss (or pix2pix's L1 term) of raw outputs against encoded targets."""
+def reconstruction_loss(outputs: torch.Tensor, targets: torch.Tensor, loss: str, task: str,
+                        weighting: LossSpec | None = None, unknown_in: torch.Tensor | None = None) -> torch.Tensor:
+    """The discriminative loss (or pix2pix's L1 term) of raw outputs against encoded targets;
+    classification losses are weighted by ``weighting`` when it is not plain."""
+    if weighting is not None and not weighting.plain and task == CLASSIFICATION and loss in ("ce", "l1"):
+        return weighted_classification_loss(outputs, targets, unknown_in, weighting, loss)
     if loss == "ce":
         return F.cross_entropy(outputs, targets)
     if loss == "bce":
@@ -201,7 +308,7 @@ def _device(settings: TrainSettings) -> torch.device:
 
 
 @torch.inference_mode()
-def validate(model, inputs, targets, spec, batch, device) -> dict[str, float]:
+def validate(model, inputs, targets, spec, batch, device, weighting: LossSpec | None = None) -> dict[str, float]:
     """Validation loss (the discriminative / L1 term) and the table figures on this rank's share."""
     model.eval()
     n = len(inputs)
@@ -213,7 +320,8 @@ def validate(model, inputs, targets, spec, batch, device) -> dict[str, float]:
         idx = idx_all[k:k + batch]
         x, y, raw = make_batch(inputs, targets, idx, spec.task, False, None, device)
         out = model(x)
-        loss_sum += float(reconstruction_loss(out, y, spec.loss if not spec.gan else "l1", spec.task)) * len(idx)
+        loss_sum += float(reconstruction_loss(out, y, spec.loss if not spec.gan else "l1", spec.task,
+                                              weighting, raw == 0)) * len(idx)
         cells += len(idx)
         pred, _, _ = decode_outputs(out, spec.task)
         in_cls = torch.as_tensor(M.count_classes_np(raw.cpu().numpy()))
@@ -258,8 +366,20 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
     if not va_summary.pop("geometry").matches(geometry):
         raise DatasetError(f"{val_dir} has another grid geometry than {train_dir}")
 
+    weighting = LossSpec()
+    if spec.task == CLASSIFICATION and (settings.class_weight_power or settings.focal_gamma
+                                        or settings.inpaint_weight != 1.0):
+        freq = class_frequencies(tr_tg)
+        weighting = LossSpec(class_weights(freq, settings.class_weight_power), float(settings.focal_gamma),
+                             float(settings.inpaint_weight), float(settings.class_weight_power),
+                             tuple(round(f, 6) for f in freq))
+        if main_rank:
+            print(f"class frequencies free/unknown/occupied {', '.join(f'{100 * f:.2f}%' for f in freq)}; "
+                  f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
+                  f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}", flush=True)
+
     torch.manual_seed(settings.seed)
-    training_info = {"variant": spec.name, "data": tr_summary, "val": va_summary, "batch": batch,
+    training_info = {"loss": weighting.to_config(),"variant": spec.name, "data": tr_summary, "val": va_summary, "batch": batch,
                      "lr": lr, "seed": settings.seed, "augment": settings.augment,
                      "device": device.type, "world_size": world,
                      "threads": settings.threads or torch.get_num_threads(), "machine": _machine(),
@@ -316,7 +436,8 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                        unit="map", dynamic_ncols=True, leave=False,
                        mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets few lines
         for idx in batches:
-            x, y, _ = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
+            x, y, raw = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
+            unknown_in = raw == 0
             out = net(x)
             if spec.gan:
                 probs = output_probs(out, spec.task)
@@ -328,13 +449,13 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                 average_gradients(disc)  # the discriminator is not DDP-wrapped: it runs 3x a step
                 opt_d.step()
                 opt.zero_grad(set_to_none=True)
-                l1 = reconstruction_loss(out, y, "l1", spec.task)
+                l1 = reconstruction_loss(out, y, "l1", spec.task, weighting, unknown_in)
                 loss = gan_loss(disc(torch.cat([x, probs], 1)), True) + GAN_L1_WEIGHT * l1
                 loss.backward()
                 opt.step()
                 reported = float(l1.detach())
             else:
-                loss = reconstruction_loss(out, y, spec.loss, spec.task)
+                loss = reconstruction_loss(out, y, spec.loss, spec.task, weighting, unknown_in)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -348,7 +469,7 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         if bar is not None:
             bar.close()
         train_loss = float(_all_sum([loss_sum, seen], device)[0] / max(_all_sum([seen], device)[0], 1))
-        val = validate(model, va_in, va_tg, spec, max(batch, 8), device)
+        val = validate(model, va_in, va_tg, spec, max(batch, 8), device, weighting)
         sched.step(val["val_loss"])
         dt = time.monotonic() - t0
         state["seconds"] = time.monotonic() - started

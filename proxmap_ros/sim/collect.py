@@ -32,7 +32,7 @@ from ..core.laser import LaserModel, scan_to_counts
 from ..core.transforms import se2_apply
 from .freespace import FreeSpaceMap, free_space_map
 from .render import NO_NOISE, CameraSpec, LaserSpec, Renderer, SensorNoise
-from .world import World, make_world
+from .world import GENERATOR_VERSION, World, make_world
 
 SENSORS = ("depth", "laser", "wei")
 
@@ -53,6 +53,7 @@ class CollectionParams:
 
     sensor: str = "depth"
     seed: int = 0  # world family and pose randomness
+    world_version: int = GENERATOR_VERSION  # which generator version builds the worlds (world.py)
     scale: float = 1.0  # keep this fraction of the poses (seeded per pose): quick small sets
     # poses (paper: 0.5 m grid, 45 degree steps)
     grid_step: float = 0.5
@@ -126,9 +127,10 @@ class CollectionParams:
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"unknown collection parameters {sorted(unknown)}")
-        # manifests written before depth floor fill existed were made without it; they must
-        # still regenerate bit for bit
-        return cls(**{"depth_floor_fill": False, **d})
+        # manifests written before depth floor fill existed were made without it, and those
+        # written before world_version existed with version 1's worlds; they must still
+        # regenerate bit for bit
+        return cls(**{"depth_floor_fill": False, "world_version": 1, **d})
 
     # -- derived sensor objects -----------------------------------------------------------
     def camera(self) -> CameraSpec:
@@ -175,7 +177,7 @@ _DOMAIN_CODE = {"living": 1, "apartment": 2}
 
 
 def room_context(domain: str, room_id: int, params: CollectionParams, world: World | None = None) -> RoomContext:
-    world = make_world(domain, room_id, params.seed) if world is None else world
+    world = make_world(domain, room_id, params.seed, params.world_version) if world is None else world
     free = free_space_map(world, params.robot_radius, params.free_map_resolution, params.max_obstacle_height,
                           params.floor_tolerance)
     bx0, by0, bx1, by1 = world.bounds

@@ -12,6 +12,7 @@ shards do not depend on it either.
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import shutil
@@ -25,7 +26,7 @@ from .. import __version__
 from ..core.grid import PROXIMAL_GRID
 from ..data.shards import MANIFEST, DatasetError, ShardWriter, read_manifest
 from .collect import CollectionParams, collect_room_yaw
-from .world import GENERATOR_VERSION, make_world, split_rooms
+from .world import SUPPORTED_VERSIONS, make_world, split_rooms
 
 GENERATOR = "proxmap_ros.sim"
 SHARD_SIZE = 500
@@ -39,7 +40,7 @@ def _work(task):
 def build_manifest(domain: str, split: str, params: CollectionParams, rooms) -> dict[str, Any]:
     return {
         "generator": GENERATOR,
-        "generator_version": GENERATOR_VERSION,
+        "generator_version": params.world_version,
         "package_version": __version__,
         "domain": domain,
         "split": split,
@@ -54,7 +55,7 @@ def build_manifest(domain: str, split: str, params: CollectionParams, rooms) -> 
                    "pose_index": "(N,) int32 position * yaw steps + yaw step, within the room",
                    "occupied_fraction": "(N,) float32 of the target, on params.occupied_basis",
                    "views": "(N, V, H, W) int8 the other views' counts (only with keep_views)"},
-        "world_digests": {str(r): make_world(domain, r, params.seed).digest() for r in rooms},
+        "world_digests": {str(r): make_world(domain, r, params.seed, params.world_version).digest() for r in rooms},
     }
 
 
@@ -147,13 +148,16 @@ def regenerate(manifest_source, out_dir, workers: int = 2, progress: bool = True
     manifest = read_manifest(directory)
     if manifest.get("generator") != GENERATOR:
         raise DatasetError(f"{directory} was not made by the simulator (generator {manifest.get('generator')!r})")
-    if manifest.get("generator_version") != GENERATOR_VERSION:
-        raise DatasetError(f"{directory} was made by simulator version {manifest.get('generator_version')}, "
-                           f"this is version {GENERATOR_VERSION}: the worlds differ, it cannot be rebuilt")
+    version = manifest.get("generator_version")
+    if version not in SUPPORTED_VERSIONS:
+        raise DatasetError(f"{directory} was made by simulator version {version}, this build makes "
+                           f"{', '.join(map(str, SUPPORTED_VERSIONS))}: the worlds differ, it cannot be rebuilt")
     try:
         params = CollectionParams.from_dict(manifest["params"])
     except (KeyError, TypeError, ValueError) as err:
         raise DatasetError(f"{directory}: bad parameters in the manifest: {err}") from err
+    if params.world_version != version:  # an old manifest's params lack it: from_dict said 1
+        params = dataclasses.replace(params, world_version=version)
     return generate(out_dir, manifest["domain"], manifest["split"], params, workers, progress, overwrite,
                     rooms=manifest["rooms"])
 

@@ -36,7 +36,7 @@ from ..core.transforms import quaternion_from_yaw
 from .collect import CollectionParams
 from .freespace import FreeSpaceMap, free_space_map
 from .render import CameraSpec, LaserSpec, Renderer
-from .world import GENERATOR_VERSION, World, make_world
+from .world import World, make_world
 
 EPOCH_NS = 1_700_000_000 * 1_000_000_000  # fixed start: every run writes the same bytes
 
@@ -46,6 +46,9 @@ class SimBagSettings:
     domain: str = "living"
     room: int = 21  # a test room: never seen in training
     seed: int = 0
+    # the bundled bags were recorded in version 1's room 21; pinned, so that a newer generator
+    # does not change them (make_world keeps every supported version)
+    world_version: int = 1
     duration_s: float = 10.0
     speed: float = 0.4  # m/s along the path
     sensor_rate_hz: float = 10.0
@@ -228,14 +231,14 @@ def depth_to_mm(depth: np.ndarray, max_m: float = 10.0) -> np.ndarray:
     return mm.astype(np.uint16)
 
 
-def world_description(world: World) -> dict:
+def world_description(world: World, world_version: int = 1) -> dict:
     """Obstacle footprints (oriented boxes and circles, in odom) a robot at floor level hits."""
     boxes = [{"kind": k, "cx": b[0], "cy": b[1], "yaw": b[2], "hx": b[3], "hy": b[4], "z0": b[5], "z1": b[6]}
              for b, k in zip(world.boxes.tolist(), world.box_kinds)]
     cyls = [{"kind": k, "cx": c[0], "cy": c[1], "r": c[2], "z0": c[3], "z1": c[4]}
             for c, k in zip(world.cylinders.tolist(), world.cylinder_kinds)]
     return {"kind": "sim_world", "frame": "odom", "domain": world.domain, "room_id": world.room_id,
-            "generator_version": GENERATOR_VERSION, "digest": world.digest(), "ceiling": world.ceiling,
+            "generator_version": world_version, "digest": world.digest(), "ceiling": world.ceiling,
             "floor_rects": world.floor_rects.tolist(), "boxes": boxes, "cylinders": cyls}
 
 
@@ -280,7 +283,7 @@ def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None
             shutil.rmtree(p) if p.is_dir() else p.unlink()
 
     params = CollectionParams()
-    world = make_world(st.domain, st.room, st.seed)
+    world = make_world(st.domain, st.room, st.seed, st.world_version)
     renderer = Renderer(world)
     free = free_space_map(world, params.robot_radius, params.free_map_resolution, params.max_obstacle_height,
                           params.floor_tolerance)
@@ -356,7 +359,7 @@ def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None
                         laser_input=np.stack(truth["laser_input"]), laser_target=np.stack(truth["laser_target"]),
                         **{f"free_{k}": v for k, v in fm.items()})
     description = {
-        "world": world_description(world),
+        "world": world_description(world, st.world_version),
         "settings": asdict(st),
         "sensors": {"camera": asdict(cam), "camera_z": params.camera_z, "camera_frame": "camera_depth_optical_frame",
                     "laser": asdict(laser), "laser_frame": "laser",

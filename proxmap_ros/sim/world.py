@@ -26,7 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 #: Bumped whenever a change alters any generated world; stored in dataset manifests.
-GENERATOR_VERSION = 1
+#: 2: cluttered living rooms (more and smaller furniture, stools, floor clutter, partitions,
+#: narrower walkways), so that targets carry >= 5% occupied cells as AI2THOR's do (v1: ~1%).
+#: The apartment domain is the same in both versions.
+GENERATOR_VERSION = 2
+#: every version ``make_world`` still builds, so a manifest of any of them regenerates bit for bit
+SUPPORTED_VERSIONS = (1, 2)
 
 CEILING_HEIGHT = 2.5
 DOMAINS = ("living", "apartment")
@@ -463,8 +468,10 @@ class _Room:
         self.names.append(piece.name)
         return len(self.footprints) - 1
 
-    def against_wall(self, piece: _Piece, tries: int = 40, gap: tuple[float, float] = (0.0, 0.05)):
+    def against_wall(self, piece: _Piece, tries: int = 40, gap: tuple[float, float] = (0.0, 0.05),
+                     walkway: float | None = None):
         """Back to a wall, front (+y of the piece) facing into the room."""
+        walkway = self.walkway if walkway is None else walkway
         edges = self.space.edges
         lengths = np.array([math.dist(p0, p1) for p0, p1 in edges])
         ok = lengths > 2 * piece.hx + 0.1
@@ -483,7 +490,7 @@ class _Room:
             cx, cy = x0 + ux * t + nx * off, y0 + uy * t + ny * off
             yaw = math.atan2(ny, nx) - math.pi / 2  # piece +y along the inward normal
             fp = (cx, cy, _wrap(yaw), piece.hx, piece.hy)
-            if self._fits(fp, 0.0, self.walkway):
+            if self._fits(fp, 0.0, walkway):
                 return self._commit(piece, fp)
         return None
 
@@ -500,8 +507,12 @@ class _Room:
                 return self._commit(piece, fp)
         return self.against_wall(piece, tries)
 
-    def in_open(self, piece: _Piece, tries: int = 40, wall_margin: float | None = None):
+    def in_open(self, piece: _Piece, tries: int = 40, wall_margin: float | None = None,
+                walkway: float | None = None):
+        """Anywhere on the floor, ``wall_margin`` from the walls and ``walkway`` (default: the
+        room's) from other pieces; clutter passes a smaller walkway than furniture."""
         wall_margin = self.walkway if wall_margin is None else wall_margin
+        walkway = self.walkway if walkway is None else walkway
         for _ in range(tries):
             r = self.space.rects[int(self.rng.integers(len(self.space.rects)))]
             lo_x, hi_x = r[0] + wall_margin, r[2] - wall_margin
@@ -514,7 +525,7 @@ class _Room:
             if self.rng.random() < 0.3:
                 yaw += self.rng.uniform(-0.6, 0.6)
             fp = (cx, cy, _wrap(yaw), piece.hx, piece.hy)
-            if self._fits(fp, wall_margin, self.walkway):
+            if self._fits(fp, wall_margin, walkway):
                 return self._commit(piece, fp)
         return None
 
@@ -692,7 +703,112 @@ def _furnish_apartment_room(rng, room: _Room, kind: str, area: float):
         room.against_wall(_low_item(rng))
 
 
-def _build_living(rng, room_id: int) -> World:
+def _stool(rng) -> _Piece:
+    """A bar or foot stool: a small seat on three or four thin legs (a low sensor sees dots)."""
+    r = rng.uniform(0.15, 0.22)
+    p = _Piece("stool", r, r)
+    h = rng.uniform(0.4, 0.75)
+    p.cyl(0, 0, r, h - 0.04, h, "stool_seat")
+    n = 3 + int(rng.random() < 0.5)
+    thick = rng.uniform(0.015, 0.03)
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        p.cyl(0.75 * r * math.cos(a), 0.75 * r * math.sin(a), thick, 0.0, h - 0.04, "leg")
+    return p
+
+
+def _clutter(rng) -> _Piece:
+    """Floor clutter a robot has to go around: boxes, baskets, toys, shoes, bags, cushions."""
+    kind = int(rng.integers(6))
+    if kind == 0:  # a storage / moving box
+        return _solid("box", "box", rng.uniform(0.25, 0.6), rng.uniform(0.25, 0.5), 0.0, rng.uniform(0.2, 0.45))
+    if kind == 1:  # a basket or bin
+        r = rng.uniform(0.15, 0.25)
+        p = _Piece("basket", r, r)
+        p.cyl(0, 0, r, 0.0, rng.uniform(0.25, 0.5), "basket")
+        return p
+    if kind == 2:  # a pile of toys / small things
+        p = _Piece("toys", 0.3, 0.3)
+        for _ in range(int(rng.integers(3, 7))):
+            x, y = rng.uniform(-0.22, 0.22, size=2)
+            if rng.random() < 0.5:
+                p.cyl(x, y, rng.uniform(0.04, 0.09), 0.0, rng.uniform(0.05, 0.3), "toy")
+            else:
+                p.box(x, y, rng.uniform(-math.pi, math.pi), rng.uniform(0.03, 0.08), rng.uniform(0.03, 0.08),
+                      0.0, rng.uniform(0.05, 0.25), "toy")
+        return p
+    if kind == 3:  # shoes / a bag
+        p = _Piece("shoes", 0.2, 0.2)
+        for sx in (-1, 1):
+            p.box(sx * 0.06, rng.uniform(-0.05, 0.05), rng.uniform(-0.3, 0.3), 0.045, 0.13, 0.0,
+                  rng.uniform(0.08, 0.14), "shoe")
+        return p
+    if kind == 4:  # a floor cushion / pouffe
+        r = rng.uniform(0.25, 0.35)
+        p = _Piece("pouffe", r, r)
+        p.cyl(0, 0, r, 0.0, rng.uniform(0.15, 0.4), "pouffe")
+        return p
+    # a stack of two boxes
+    w, d = rng.uniform(0.3, 0.5), rng.uniform(0.3, 0.45)
+    p = _solid("box_stack", "box", w, d, 0.0, rng.uniform(0.25, 0.4))
+    top = float(p.boxes[0][6])
+    p.box(rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(-0.3, 0.3), w * 0.4, d * 0.4,
+          top, top + rng.uniform(0.2, 0.35), "box")
+    return p
+
+
+def _partition(rng) -> _Piece:
+    """A partial wall, half wall or room divider standing out from a wall into the room: the
+    piece's depth (+y, into the room) is the partition's length."""
+    length = rng.uniform(0.8, 2.2)
+    t = rng.uniform(0.08, 0.15)
+    h = CEILING_HEIGHT if rng.random() < 0.6 else rng.uniform(0.9, 1.3)
+    p = _Piece("partition", t / 2, length / 2)
+    p.box(0, 0, 0, t / 2, length / 2, 0.0, h, "partial_wall")
+    return p
+
+
+def _bench(rng) -> _Piece:
+    w = rng.uniform(0.8, 1.5)
+    d = rng.uniform(0.3, 0.45)
+    if rng.random() < 0.5:
+        return _table(rng, "bench", w, d, rng.uniform(0.4, 0.48))
+    return _solid("bench", "bench", w, d, 0.0, rng.uniform(0.4, 0.48))
+
+
+def _furnish_living_v2(rng, room: _Room, area: float):
+    """Version 2's living room: the v1 mix plus partial walls, loose chairs and stools, more
+    plants, benches, boxes and floor clutter. Furniture keeps the room's walkway; clutter may
+    stand close to walls and furniture (``tight``), as it does in lived-in rooms, and loose
+    chairs and stools keep a ``narrow`` gap (0.42-0.55 m, still passable by the 0.2 m-radius
+    robot), so passages get narrow. Counts grow with the floor area (20 m^2 is typical)."""
+    per = max(area / 20.0, 0.6)
+    for _ in range(int(rng.integers(0, 3))):
+        room.against_wall(_partition(rng), gap=(0.0, 0.01), walkway=0.6)
+    _furnish_living(rng, room, area)
+    narrow = float(rng.uniform(0.42, 0.55))
+    tight = float(rng.uniform(0.08, 0.2))
+    for _ in range(int(round(per * rng.uniform(1, 4)))):
+        room.in_open(_chair(rng), wall_margin=0.3, walkway=narrow)
+    for _ in range(int(round(per * rng.uniform(1, 4)))):
+        room.in_open(_stool(rng), wall_margin=0.3, walkway=narrow)
+    for _ in range(int(round(per * rng.uniform(1, 4)))):
+        room.against_wall(_plant(rng), walkway=tight) if rng.random() < 0.6 else room.in_open(
+            _plant(rng), wall_margin=0.1, walkway=narrow)
+    for _ in range(int(round(per * rng.uniform(1, 3)))):
+        room.against_wall(_bench(rng), walkway=tight)
+    for _ in range(int(round(per * rng.uniform(1, 3)))):  # low open shelves, toy racks
+        room.against_wall(_shelf(rng, tall=False), walkway=tight)
+    for _ in range(int(round(per * rng.uniform(2, 5)))):  # small tables: tops seen from below
+        room.in_open(_table(rng, "side_table", rng.uniform(0.4, 0.8), rng.uniform(0.4, 0.6),
+                            rng.uniform(0.5, 0.75)), wall_margin=0.1, walkway=narrow)
+    for _ in range(int(round(per * rng.uniform(3, 8)))):
+        room.against_wall(_clutter(rng), walkway=tight, gap=(0.0, 0.3))
+    for _ in range(int(round(per * rng.uniform(6, 14)))):
+        room.in_open(_clutter(rng), wall_margin=0.1, walkway=tight if rng.random() < 0.5 else narrow)
+
+
+def _build_living(rng, room_id: int, version: int = GENERATOR_VERSION) -> World:
     b = _Builder()
     space, gaps = _living_space(rng)
     _walls(b, space, gaps, 0.15, CEILING_HEIGHT)
@@ -701,9 +817,12 @@ def _build_living(rng, room_id: int) -> World:
     bounds = (rects[:, 0].min(), rects[:, 1].min(), rects[:, 2].max(), rects[:, 3].max())
     _shell(b, bounds, 1.6, CEILING_HEIGHT)
     area = float(((rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1])).sum())
-    room = _Room(rng, space, b, walkway=float(rng.uniform(0.5, 0.7)))
-    _furnish_living(rng, room, area)
-    return _finish(b, "living", room_id, rects, False, room.names)
+    room = _Room(rng, space, b, walkway=float(rng.uniform(0.5, 0.7) if version < 2 else rng.uniform(0.45, 0.6)))
+    if version >= 2:
+        _furnish_living_v2(rng, room, area)
+    else:
+        _furnish_living(rng, room, area)
+    return _finish(b, "living", room_id, rects, False, room.names, version)
 
 
 def _build_apartment(rng, room_id: int) -> World:
@@ -775,31 +894,37 @@ def _build_apartment(rng, room_id: int) -> World:
         else:
             _furnish_apartment_room(rng, room, sp.kind, area)
         names += room.names
-    return _finish(b, "apartment", room_id, np.array(floor_rects), True, names)
+    return _finish(b, "apartment", room_id, np.array(floor_rects), True, names, 1)
 
 
-def _finish(b: _Builder, domain, room_id, rects, noisy, names) -> World:
-    return World(domain=domain, room_id=room_id, seed=stable_seed(domain, room_id, GENERATOR_VERSION),
+def _finish(b: _Builder, domain, room_id, rects, noisy, names, version) -> World:
+    return World(domain=domain, room_id=room_id, seed=stable_seed(domain, room_id, version),
                  boxes=np.array(b.boxes, dtype=np.float64).reshape(-1, 7), box_kinds=list(b.box_kinds),
                  cylinders=np.array(b.cyls, dtype=np.float64).reshape(-1, 5), cylinder_kinds=list(b.cyl_kinds),
                  floor_rects=np.asarray(rects, dtype=np.float64).reshape(-1, 4), noisy=noisy,
                  furniture=list(names))
 
 
-def make_world(domain: str, room_id: int, seed: int = 0) -> World:
+def make_world(domain: str, room_id: int, seed: int = 0, version: int = GENERATOR_VERSION) -> World:
     """The world of a domain and room id; the same arguments give the same world everywhere.
 
     ``seed`` selects another family of worlds (the manifests record it); 0 is the default set.
+    ``version`` is the generator version to build (``SUPPORTED_VERSIONS``): old manifests and the
+    bundled bags name theirs, so they keep their worlds when the generator moves on.
     """
+    if version not in SUPPORTED_VERSIONS:
+        raise WorldError(f"generator version {version} is not one this build makes "
+                         f"({', '.join(map(str, SUPPORTED_VERSIONS))})")
     if domain == "living":
         if not 0 <= room_id < LIVING_ROOMS:
             raise WorldError(f"living room ids are 0-{LIVING_ROOMS - 1}, got {room_id}")
-        rng = np.random.default_rng(stable_seed("world", domain, room_id, seed, GENERATOR_VERSION))
-        return _build_living(rng, room_id)
+        rng = np.random.default_rng(stable_seed("world", domain, room_id, seed, version))
+        return _build_living(rng, room_id, version)
     if domain == "apartment":
+        # the apartment did not change in version 2: every version builds version 1's flats
         if not 0 <= room_id < APARTMENT_ROOMS:
             raise WorldError(f"apartment ids are 0-{APARTMENT_ROOMS - 1}, got {room_id}")
-        rng = np.random.default_rng(stable_seed("world", domain, room_id, seed, GENERATOR_VERSION))
+        rng = np.random.default_rng(stable_seed("world", domain, room_id, seed, 1))
         return _build_apartment(rng, room_id)
     raise WorldError(f"unknown domain {domain!r} (choose from {', '.join(DOMAINS)})")
 
