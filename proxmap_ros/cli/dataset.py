@@ -50,6 +50,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           "fewer poses, a finer grid gives back the pairs)")
     gen.add_argument("--world-version", type=int, default=None,
                      help="simulator generator version to build the worlds with (default: the newest)")
+    gen.add_argument("--laser-fov", type=float, default=90.0,
+                     help="laser field of view, degrees (default 90, the paper's robot)")
+    gen.add_argument("--laser-step", type=float, default=0.25, help="laser angular step, degrees (default 0.25)")
+    gen.add_argument("--laser-range-max", type=float, default=10.0, help="laser maximum range, m (default 10)")
+    gen.add_argument("--laser-randomize", action="store_true",
+                     help="draw the laser per pair: FoV 90-360 deg, step 0.25-1 deg, range 3.5-12 m, noise, "
+                          "dropouts and spurious returns (the input only; the target views stay clean)")
     gen.add_argument("--keep-views", action="store_true", help="also store the side views' counts")
     gen.add_argument("--from-manifest", default=None, metavar="DIR",
                      help="regenerate exactly the dataset described by DIR/manifest.json")
@@ -107,13 +114,18 @@ def _generate(args) -> int:
             scale = default_scale(args.domain, args.split) * args.scale
             if args.world_version is not None and args.world_version not in SUPPORTED_VERSIONS:
                 raise CliError(f"--world-version must be one of {', '.join(map(str, SUPPORTED_VERSIONS))}")
+            if not (0.0 < args.laser_fov <= 360.0 and args.laser_step > 0 and args.laser_range_max > 0.05):
+                raise CliError("--laser-fov must be in (0, 360], --laser-step and --laser-range-max positive")
+            laser_beams = int(round(args.laser_fov / args.laser_step)) + 1
             version = {} if args.world_version is None else {"world_version": args.world_version}
             params = CollectionParams(sensor=args.sensor, seed=args.seed, scale=scale,
                                       occupied_basis=args.occupied_basis,
                                       side_yaw_deg=args.side_yaw, side_outward=not args.side_inward,
                                       max_occupied_fraction=args.max_occupied, noise=args.noise,
                                       keep_views=args.keep_views, depth_floor_fill=not args.no_floor_fill,
-                                      grid_step=args.grid_step, **version)
+                                      grid_step=args.grid_step, laser_fov_deg=args.laser_fov,
+                                      laser_beams=laser_beams, laser_range_max=args.laser_range_max,
+                                      laser_randomize=args.laser_randomize, **version)
         except (WorldError, ValueError) as err:
             raise CliError(str(err)) from err
         rooms = None

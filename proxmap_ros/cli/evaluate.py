@@ -26,12 +26,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-baselines", action="store_true", help="leave out the non-learned rows")
     parser.add_argument("--forced", action="store_true",
                         help="also score each model forced to choose free or occupied everywhere (diagnostic)")
+    parser.add_argument("--argmax", action="store_true",
+                        help="also score each model with stored thresholds by the argmax (diagnostic)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def main(args: argparse.Namespace) -> int:
     from ..learning.evaluation import evaluate
-    from ..learning.metrics import markdown_table
+    from ..learning.metrics import markdown_paper_table, markdown_table
 
     if args.stride < 1 or args.batch < 1 or (args.limit is not None and args.limit < 1) or args.examples < 0:
         raise CliError("--stride, --batch and --limit must be at least 1, --examples at least 0")
@@ -40,7 +42,11 @@ def main(args: argparse.Namespace) -> int:
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["evaluate"] else None
     result = evaluate(args.data, args.models, args.out, examples=args.examples, batch=args.batch,
                       limit=args.limit, threads=args.threads, baselines=not args.no_baselines,
-                      progress=not args.quiet, command=command, forced=args.forced, stride=args.stride)
+                      progress=not args.quiet, command=command, forced=args.forced, stride=args.stride,
+                      argmax=args.argmax)
+    print("(a) paper's protocol (all cells, per-map normalised confusion averaged over maps)")
+    print(markdown_paper_table({m: v["paper"] for m, v in result["methods"].items()}))
+    print("(b) evaluation cells")
     print(markdown_table({m: v["row"] for m, v in result["methods"].items()}))
     print(f"written: {args.out / 'results.md'}, {args.out / 'results.json'}"
           + (f", {args.out / 'sheet.png'}" if args.examples else ""))

@@ -52,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="focal loss with this gamma instead of cross-entropy (default 0: cross-entropy)")
     parser.add_argument("--inpaint-weight", type=float, default=1.0,
                         help="weight of input-unknown cells relative to observed ones (default 1)")
+    parser.add_argument("--no-calibrate", action="store_true",
+                        help="keep the argmax: do not choose decision thresholds on --val after training "
+                             "(proxmap_ros.learning.calibration; classification variants only)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -84,6 +87,15 @@ def main(args: argparse.Namespace) -> int:
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun only rank 0 reports and exports
     best = Path(result["best_path"])
+    if best.exists() and not args.no_calibrate and args.variant in ("proxmap", "class-gan"):
+        from ..learning.calibration import calibrate
+        decision = calibrate(best, args.val, png=args.out / "reliability.png", progress=not args.quiet)
+        v = decision["validation"]
+        print(f"decision rule on {args.val}: {decision['chosen']} "
+              + (f"(occupied if P(occ) >= {decision['occupied_min_p']:.2f}, free if P(free) >= "
+                 f"{decision['free_min_p']:.2f}) " if decision["chosen"] == "thresholds" else "")
+              + f"validation free F1 {100 * v['free_f1']:.1f}%, occupied F1 {100 * v['occupied_f1']:.1f}%, "
+              f"left unknown {100 * v['left_unknown']:.1f}%")
     print(f"stopped after epoch {len(result['history'])} ({result['stop_reason']}), "
           f"{result['seconds'] / 60:.1f} min; best epoch {result['best_epoch']} "
           f"(validation loss {result['best_val_loss']:.4f}) -> {best}")

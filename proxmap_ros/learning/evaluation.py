@@ -44,6 +44,7 @@ def _model_label(config: dict[str, Any], path: Path, taken: set[str]) -> str:
 
 
 FORCED = " (forced free/occupied)"
+ARGMAX = " (argmax)"
 
 
 def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
@@ -55,7 +56,13 @@ def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
 
 def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
              threads: int | None = None, baselines: bool = True, progress: bool = True,
-             command: str | None = None, forced: bool = False, stride: int = 1) -> dict[str, Any]:
+             command: str | None = None, forced: bool = False, stride: int = 1,
+             argmax: bool = False) -> dict[str, Any]:
+    """Score every model (with the decision rule its checkpoint carries) and the non-learned
+    fills under both protocols (``metrics``): (a) the paper's per-map normalised confusion over
+    all cells, (b) the evaluation cells with "left unknown", and occupied F1 by distance band.
+    ``forced`` / ``argmax`` add diagnostic rows: each model forced to free/occupied, or read by
+    the argmax instead of its stored thresholds."""
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if threads:
         torch.set_num_threads(threads)
@@ -80,7 +87,12 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     methods = (list(BASELINES) if baselines else []) + list(models)
     if forced:
         methods += [m + FORCED for m in models]
+    if argmax:
+        methods += [m + ARGMAX for m in models if not DecisionRule.from_config(models[m][1]).is_argmax]
     cms = {m: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for m in methods}
+    paper_sum = {m: np.zeros((3, 3), np.float64) for m in methods}
+    dist_masks = M.distance_masks(geometry)
+    band_cms = {m: {b: np.zeros((3, 3), np.int64) for b in dist_masks} for m in methods}
     seconds = {m: 0.0 for m in methods}
     n = len(inputs)
     picks = set(np.linspace(0, n - 1, min(examples, n)).round().astype(int).tolist()) if examples else set()
@@ -102,6 +114,10 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
             elif name.endswith(FORCED):
                 model, config, _ = models[name[:-len(FORCED)]]
                 preds[name] = forced_choice(model, torch.from_numpy(in_counts), config["task"])
+            elif name.endswith(ARGMAX):
+                model, config, _ = models[name[:-len(ARGMAX)]]
+                preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
+                                            DecisionRule())[0].numpy()
             else:
                 model, config, _ = models[name]
                 preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
@@ -109,6 +125,9 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
             seconds[name] += time.perf_counter() - t0
             for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
                 cms[name][cell_set] += cm
+            paper_sum[name] += M.per_map_confusion(tg_cls, preds[name]).sum(axis=0)
+            for band, cm in M.band_confusions(in_cls, tg_cls, preds[name], dist_masks).items():
+                band_cms[name][band] += cm
         for k in idx:
             if k in sheet:
                 j = k - start
@@ -118,7 +137,9 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     if bar is not None:
         bar.close()
 
-    rows = {m: M.table_row(cms[m]) for m in methods}
+    rows = {m: M.evaluation_cell_protocol(cms[m]) for m in methods}
+    paper_rows = {m: M.paper_protocol(paper_sum[m], n) for m in methods}
+    band_rows = {m: M.occupied_f1_by_distance(band_cms[m]) for m in methods}
     result = {
         "dataset": {"path": str(data_dir), "pairs": int(n), "stride": stride, "generator": manifest.get("generator"),
                     "split": manifest.get("split"), "manifest_keys": sorted(manifest)},
@@ -126,32 +147,48 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                                     "(free/occupied P/R/F1, accuracy, left unknown)",
                       "inpainting": "unknown in the input (unknown-class P/R/F1)",
                       "all": "every cell (confusion matrix only)"},
-        "methods": {m: {"row": rows[m], "confusion": {s: cms[m][s].tolist() for s in M.CELL_SETS},
+        "protocols": {"paper": "per map: confusion over all cells / cells (sklearn normalize='all'), averaged "
+                               "over maps (the official test_classification.py)",
+                      "evaluation_cells": "confusion counts summed over the evaluation cells (free/occupied, "
+                                          "accuracy, left unknown) and inpainting cells (unknown)",
+                      "distance": "occupied F1 on evaluation cells by distance from the robot"},
+        "methods": {m: {"row": rows[m], "paper": paper_rows[m], "occupied_by_distance": band_rows[m],
+                        "decision": (DecisionRule().to_config() if m.endswith(ARGMAX) else
+                                     DecisionRule.from_config(models[m][1]).to_config() if m in models else None),
+                        "confusion": {s: cms[m][s].tolist() for s in M.CELL_SETS},
                         "ms_per_grid": 1e3 * seconds[m] / max(n, 1),
                         **({"model": str(models[m][2]), "config": models[m][1]} if m in models else {}),
                         **({"model": str(models[m[:-len(FORCED)]][2]), "diagnostic": True}
-                           if m.endswith(FORCED) else {})}
+                           if m.endswith(FORCED) else {}),
+                        **({"model": str(models[m[:-len(ARGMAX)]][2]), "diagnostic": True}
+                           if m.endswith(ARGMAX) else {})}
                     for m in methods},
         "command": command,
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
-    (out_dir / "results.md").write_text(markdown_report(result, rows, cms) + "\n")
+    (out_dir / "results.md").write_text(markdown_report(result, rows, cms, paper_rows, band_rows) + "\n")
     if sheet:
         write_sheet(out_dir / "sheet.png", sheet, methods)
     return result
 
 
-def markdown_report(result: dict[str, Any], rows, cms) -> str:
+def markdown_report(result: dict[str, Any], rows, cms, paper_rows=None, band_rows=None) -> str:
     ds = result["dataset"]
     every = f", every {ds['stride']}th pair" if ds.get("stride", 1) > 1 else ""
     parts = [f"# Evaluation on `{ds['path']}` ({ds['pairs']} pairs{every})", ""]
     if result.get("command"):
         parts += ["```", result["command"], "```", ""]
-    parts += [M.markdown_table(rows), "",
+    if paper_rows:
+        parts += ["## (a) The paper's protocol: all cells, per-map normalised confusion averaged over maps", "",
+                  M.markdown_paper_table(paper_rows), ""]
+    parts += ["## (b) Evaluation cells", "", M.markdown_table(rows), "",
               "Free / occupied figures and accuracy: evaluation cells (unknown in the input, known in "
               "the target; a cell left unknown is a miss). Unknown figures: inpainting cells (unknown in "
               "the input). Left unknown: share of evaluation cells a method did not fill.", ""]
+    if band_rows:
+        parts += ["## Occupied F1 by distance from the robot (evaluation cells)", "",
+                  M.markdown_distance_table(band_rows), ""]
     first = next(iter(rows.values()))["cells"]
     parts += [f"Cells: {first['evaluation']} evaluation, {first['inpainting']} inpainting, {first['all']} in all.",
               "", "## All-cells confusion matrices", ""]
@@ -163,7 +200,7 @@ def markdown_report(result: dict[str, Any], rows, cms) -> str:
 def write_sheet(path: Path, sheet: dict[int, dict[str, np.ndarray]], methods: list[str]) -> Path:
     from ..viz import classes_rgb, save_sheet
 
-    columns = ["input", "target"] + [m for m in methods if m != NO_PREDICTION and not m.endswith(FORCED)]
+    columns = ["input", "target"] + [m for m in methods if m != NO_PREDICTION and not m.endswith((FORCED, ARGMAX))]
     rows = [[classes_rgb(sheet[k][c]) for c in columns] for k in sorted(sheet)]
     titles = [c if len(c) < 22 else c[:20] + ".." for c in columns]
     return save_sheet(rows, path, titles=titles, row_labels=[f"pair {k}" for k in sorted(sheet)],

@@ -163,3 +163,115 @@ def markdown_confusion(cm: np.ndarray) -> str:
     for t, name in enumerate(names):
         lines.append(f"| {name} | " + " | ".join(str(int(v)) for v in cm[t]) + " |")
     return "\n".join(lines)
+
+
+# --- the two protocols as reusable functions ---------------------------------------------------
+#
+# (a) the paper's protocol, as the official ProxMaP code scores (test_classification.py): per map,
+#     sklearn's confusion_matrix over all H x W cells with normalize='all' (so every map weighs
+#     the same, whatever its number of known cells), averaged over the maps; P / R / F1 and
+#     accuracy from the averaged matrix. Observed cells are included, so "no prediction" already
+#     scores high here: this protocol compares with the paper, not what prediction adds.
+# (b) the evaluation-cell protocol: confusion counts summed over the cells unknown in the input and
+#     known in the target (``cell_masks``), with "left unknown"; the unknown class on the
+#     inpainting cells (``table_row``).
+
+#: occupied F1 by distance from the robot (base_link origin), metres: [lo, hi)
+DISTANCE_BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.5), (3.5, 5.0))
+
+
+def band_name(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g} m"
+
+
+def per_map_confusion(target_classes, predicted_classes) -> np.ndarray:
+    """(N, 3, 3) float64: each map's confusion ``[target, predicted]`` over all its cells,
+    divided by its cell count (sklearn's ``normalize='all'``). One (H, W) map gives (1, 3, 3)."""
+    t = np.asarray(target_classes, dtype=np.int64)
+    p = np.asarray(predicted_classes, dtype=np.int64)
+    if t.shape != p.shape:
+        raise ValueError(f"target {t.shape} and prediction {p.shape} differ in shape")
+    if t.ndim == 2:
+        t, p = t[None], p[None]
+    n = t.shape[0]
+    flat = (t * g.NUM_CLASSES + p).reshape(n, -1) + (np.arange(n) * g.NUM_CLASSES ** 2)[:, None]
+    counts = np.bincount(flat.ravel(), minlength=n * g.NUM_CLASSES ** 2).reshape(n, g.NUM_CLASSES, g.NUM_CLASSES)
+    cells = t[0].size
+    return counts.astype(np.float64) / float(cells)
+
+
+def paper_protocol(per_map_confusions, maps: int | None = None) -> dict[str, Any]:
+    """Protocol (a) from per-map normalised confusions: either the (N, 3, 3) stack of
+    ``per_map_confusion`` or its sum over N maps together with ``maps`` = N. Returns
+    ``{"free"|"unknown"|"occupied": {precision, recall, f1}, "accuracy", "confusion", "maps"}``
+    with ``confusion`` the averaged matrix (it sums to 1)."""
+    cms = np.asarray(per_map_confusions, dtype=np.float64)
+    if cms.ndim == 3:
+        maps = cms.shape[0] if maps is None else maps
+        cms = cms.sum(axis=0)
+    if not maps:
+        raise ValueError("paper_protocol needs at least one map")
+    mean = cms / maps
+    row: dict[str, Any] = {}
+    for c, name in enumerate(g.CLASS_NAMES):
+        s = class_scores(mean, c)
+        s.pop("support")
+        row[name] = s
+    row["accuracy"] = float(np.trace(mean))
+    row["confusion"] = mean.tolist()
+    row["maps"] = int(maps)
+    return row
+
+
+def evaluation_cell_protocol(cms: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Protocol (b) from summed confusion counts per cell set (``confusions``): free / occupied
+    on the evaluation cells, unknown on the inpainting cells, accuracy and "left unknown"."""
+    return table_row(cms)
+
+
+def distance_masks(geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS) -> dict[str, np.ndarray]:
+    """Boolean (H, W) masks of the cells whose centre lies in each distance band from the robot."""
+    x, y = geometry.cell_centers()
+    d = np.hypot(x, y)
+    return {band_name(lo, hi): (d >= lo) & (d < hi) for lo, hi in bands}
+
+
+def band_confusions(input_classes, target_classes, predicted_classes, masks: dict[str, np.ndarray]
+                    ) -> dict[str, np.ndarray]:
+    """Evaluation-cell confusion counts within each distance band (``distance_masks``)."""
+    ev = cell_masks(np.asarray(input_classes), np.asarray(target_classes))["evaluation"]
+    return {name: confusion(target_classes, predicted_classes, ev & np.broadcast_to(m, ev.shape))
+            for name, m in masks.items()}
+
+
+def occupied_f1_by_distance(band_cms: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Occupied P / R / F1 and support per distance band (evaluation cells)."""
+    return {name: class_scores(cm, g.OCCUPIED) for name, cm in band_cms.items()}
+
+
+PAPER_COLUMNS = ("F1 free", "F1 unknown", "F1 occupied", "P free", "P unknown", "P occupied",
+                 "R free", "R unknown", "R occupied", "Accuracy")
+
+
+def markdown_paper_table(rows: dict[str, dict[str, Any]], paper: dict[str, tuple[float, ...]] | None = None) -> str:
+    """Protocol (a) rows in the paper's column order; ``paper`` rows (percent tuples in the
+    same order) are put beside them, marked as the paper's."""
+    lines = ["| Method | " + " | ".join(PAPER_COLUMNS) + " |", "| --- |" + " ---: |" * len(PAPER_COLUMNS)]
+    for name, row in rows.items():
+        vals = []
+        for metric in ("f1", "precision", "recall"):
+            vals += [pct(row[c][metric]) for c in g.CLASS_NAMES]
+        vals.append(pct(row["accuracy"]))
+        lines.append(f"| {name} | " + " | ".join(vals) + " |")
+    for name, vals in (paper or {}).items():
+        lines.append(f"| *paper: {name}* | " + " | ".join(f"*{v:.2f}%*" for v in vals) + " |")
+    return "\n".join(lines)
+
+
+def markdown_distance_table(rows: dict[str, dict[str, dict[str, float]]]) -> str:
+    """Occupied F1 per distance band (evaluation cells), one row per method."""
+    bands = list(next(iter(rows.values())).keys()) if rows else []
+    lines = ["| Method | " + " | ".join(f"occ. F1 {b}" for b in bands) + " |", "| --- |" + " ---: |" * len(bands)]
+    for name, per in rows.items():
+        lines.append(f"| {name} | " + " | ".join(pct(per[b]["f1"]) for b in bands) + " |")
+    return "\n".join(lines)

@@ -89,6 +89,14 @@ class CollectionParams:
     laser_height: float = 0.3
     laser_mode: str = "polygon"
     laser_polygon_max_gap: float = 0.2
+    # laser drawn per pair (``draw_laser``): one model for a 90 degree SICK and a 360 degree LDS
+    laser_randomize: bool = False
+    laser_fov_range_deg: tuple[float, float] = (90.0, 360.0)
+    laser_step_range_deg: tuple[float, float] = (0.25, 1.0)
+    laser_range_max_range: tuple[float, float] = (3.5, 12.0)
+    laser_sigma_max: float = 0.03  # range noise sigma drawn in [0, this] m
+    laser_dropout_max: float = 0.05  # share of beams with no reading (NaN), drawn in [0, this]
+    laser_spurious_max: float = 0.01  # share of beams with a spurious short return, drawn in [0, this]
     # Wei et al. (the authors' baseline code: 1.5 m / 30 degrees and 2.0 m / 38 degrees down)
     wei_low_z: float = 1.5
     wei_low_pitch_deg: float = 30.0
@@ -130,6 +138,7 @@ class CollectionParams:
         # manifests written before depth floor fill existed were made without it, and those
         # written before world_version existed with version 1's worlds; they must still
         # regenerate bit for bit
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # JSON lists back to tuples
         return cls(**{"depth_floor_fill": False, "world_version": 1, **d})
 
     # -- derived sensor objects -----------------------------------------------------------
@@ -225,12 +234,22 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
         return views[0], views
     if params.sensor == "laser":
         spec = params.laser()
+        draw = None
+        if params.laser_randomize:
+            draw = draw_laser(params, rng)
+            spec = draw.spec
         # LaserScan carries float32 angles and limits: use what a node would receive
         scan_geometry = [float(np.float32(v)) for v in (spec.angle_min, spec.angle_max, spec.angle_increment,
                                                          spec.range_min, spec.range_max)]
         views = []
-        for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
-            ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
+        for k, (x, y, yaw) in enumerate(((0.0, 0.0, 0.0),) + params.side_poses()):
+            if draw is None:
+                ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
+            elif k == 0:  # the input: the drawn sensor's noise, dropouts and spurious returns
+                ranges = spurious_returns(local.laser_scan(pose, (x, y, yaw), spec, draw.noise, rng),
+                                          spec, draw.spurious, rng)
+            else:  # the target's views: the same sensor, clean, so the target stays ground truth
+                ranges = local.laser_scan(pose, (x, y, yaw), spec, NO_NOISE, rng)
             views.append(scan_to_counts(ranges, *scan_geometry, params.laser_model(x, y, yaw)))
         return views[0], views
     # Wei et al.: the same pose, a lower and a higher camera tilted down
@@ -242,6 +261,40 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
         depth = local.depth_image(pose, (0.0, 0.0, z, 0.0, pitch, 0.0), spec, noise, rng)
         views.append(depth_to_counts(depth, fx, fy, cx, cy, params.depth_model(z=z, pitch=pitch)))
     return views[0], views
+
+
+@dataclass(frozen=True)
+class LaserDraw:
+    spec: LaserSpec
+    noise: SensorNoise
+    spurious: float  # share of beams with a spurious return
+
+
+def draw_laser(params: CollectionParams, rng: np.random.Generator) -> LaserDraw:
+    """One pair's laser: field of view (a fifth each exactly at the range's ends, 90 and 360
+    degrees by default, the rest uniform between), angular step, maximum range, range noise,
+    dropouts and spurious returns, each uniform in its ``CollectionParams`` range."""
+    lo, hi = params.laser_fov_range_deg
+    u = rng.random()
+    fov = lo if u < 0.2 else hi if u < 0.4 else float(rng.uniform(lo, hi))
+    step = float(rng.uniform(*params.laser_step_range_deg))
+    beams = max(2, int(math.floor(fov / step)) + 1)
+    range_max = float(rng.uniform(*params.laser_range_max_range))
+    spec = LaserSpec(fov, beams, params.laser_range_min, range_max, params.laser_height)
+    noise = SensorNoise(laser_sigma=float(rng.uniform(0.0, params.laser_sigma_max)),
+                        laser_dropout=float(rng.uniform(0.0, params.laser_dropout_max)))
+    return LaserDraw(spec, noise, float(rng.uniform(0.0, params.laser_spurious_max)))
+
+
+def spurious_returns(ranges: np.ndarray, spec: LaserSpec, share: float, rng: np.random.Generator) -> np.ndarray:
+    """Replace ``share`` of the beams by a return short of the true one (dust, glass, a cable):
+    uniform between range_min and the true range (or range_max where there was none)."""
+    out = np.array(ranges, dtype=np.float32, copy=True)
+    pick = rng.random(out.shape) < share
+    if pick.any():
+        true = np.where(np.isfinite(out), out, spec.range_max)
+        out[pick] = rng.uniform(spec.range_min, np.maximum(true[pick], spec.range_min + 1e-3)).astype(np.float32)
+    return out
 
 
 def occupied_fraction(counts, basis: str = "known") -> float:
