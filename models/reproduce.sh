@@ -1,27 +1,26 @@
 #!/usr/bin/env bash
-# Regenerate the datasets, retrain and re-evaluate every model file in models/, as docs/results.md
-# reports them (short runs on a 2-core CPU; see the budget table there).
-# Usage: bash models/reproduce.sh [data|train|evaluate|all]   (from the repository root)
+# Regenerate the datasets, retrain and re-evaluate every model file in models/, and rewrite the
+# model cards and docs/results.md from the outputs (short runs on a 2-core CPU; budgets there).
+# Usage: bash models/reproduce.sh [data|train|evaluate|cards|all]   (from the repository root)
 # Runs go to runs/<name>/ and are resumable (the script adds --resume when runs/<name>/last.pt exists).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PX=".venv/bin/python -m proxmap_ros.cli.main"
+PY=".venv/bin/python"
 WHAT="${1:-all}"
-# laser sets (0.25 scale, models/datasets/<name>): the laser model's training and test data
-D=data/quarter
-# depth and Wei sets made with depth floor fill (models/datasets/fill/<name>): full-size living
-# train/val for the shipped depth model, 0.25-scale q_* sets for the Table I variants, 0.25-scale tests
+# generator version 2 sets (models/datasets/v2/<name>): the shipped models' training, validation and test data
+V=data/v2
+# version 1 sets of session 2 (models/datasets/fill/<name>): what the Table I variants were trained on
 F=data/fill
 
 if [[ $WHAT == data || $WHAT == all ]]; then
-  # exactly the sets used, from their manifests
-  for m in models/datasets/*/; do
-    n=$(basename "$m"); [ "$n" = fill ] && continue
-    [ -f "$D/$n/manifest.json" ] || $PX dataset generate --from-manifest "$m" --out "$D/$n"
-  done
-  for m in models/datasets/fill/*/; do
+  # exactly the sets used, from their manifests (bit for bit, whatever the worker count)
+  for m in models/datasets/v2/*/; do
     n=$(basename "$m")
-    [ -f "$F/$n/manifest.json" ] || $PX dataset generate --from-manifest "$m" --out "$F/$n"
+    [ -f "$V/$n/manifest.json" ] || $PX dataset generate --from-manifest "$m" --out "$V/$n"
+  done
+  for n in q_living_depth_train q_living_depth_val; do
+    [ -f "$F/$n/manifest.json" ] || $PX dataset generate --from-manifest "models/datasets/fill/$n" --out "$F/$n"
   done
 fi
 
@@ -32,28 +31,37 @@ train() {  # name variant train-dir val-dir extra-args...
 }
 
 if [[ $WHAT == train || $WHAT == all ]]; then
-  # shipped models: depth on the full-size floor-fill set for 40 minutes, laser (session 1) by its budget
-  train proxmap proxmap $F/living_depth_train $F/living_depth_val --threads 2 --time-budget 40 --val-pairs 400 \
-    && cp runs/proxmap/best.pt models/proxmap.pt
-  train proxmap_laser proxmap $D/living_laser_train $D/living_laser_val --threads 1 --time-budget 28 \
-    && cp runs/proxmap_laser/best.pt models/proxmap_laser.pt
-  # Table I comparison: the same 4 epochs on the 0.25-scale floor-fill set for every depth variant
+  # shipped models: class-weighted cross-entropy ((1/frequency)^1, chosen on validation), 45 min
+  # each on one thread; train calibrates the decision rule on the full validation set at the end
+  train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --time-budget 45 --val-pairs 200 \
+      --class-weights 1.0 && cp runs/proxmap/best.pt models/proxmap.pt
+  train proxmap_laser proxmap $V/living_laser_train $V/living_laser_val --threads 1 --time-budget 45 --val-pairs 200 \
+      --class-weights 1.0 && cp runs/proxmap_laser/best.pt models/proxmap_laser.pt
+  # Table I variants (session 2, version 1 data, plain losses, 4 epochs each; not retrained since)
   mkdir -p models/variants
   for v in proxmap reg-mse reg-bce class-gan reg-gan; do
     f=$v; [ $v = proxmap ] && f=proxmap-4ep
-    train "f4_$v" "$v" $F/q_living_depth_train $F/q_living_depth_val --threads 2 --epochs 4 \
+    train "f4_$v" "$v" $F/q_living_depth_train $F/q_living_depth_val --threads 2 --epochs 4 --no-calibrate \
       && cp "runs/f4_$v/best.pt" "models/variants/$f.pt"
   done
-  train f3_wei wei $F/q_living_wei_train $F/q_living_wei_val --threads 2 --epochs 3 && cp runs/f3_wei/best.pt models/variants/wei.pt
 fi
 
 if [[ $WHAT == evaluate || $WHAT == all ]]; then
   depth=(models/proxmap.pt models/variants/{proxmap-4ep,reg-mse,reg-bce,reg-gan,class-gan}.pt)
   E=models/eval
-  $PX evaluate --data $F/living_depth_test    --models "${depth[@]}" --out $E/table1_living_depth    --threads 2 --quiet --forced
-  $PX evaluate --data $F/apartment_depth_test --models "${depth[@]}" --out $E/table2_apartment_depth --threads 2 --quiet --forced
-  $PX evaluate --data $F/living_depth_test    --models models/variants/wei.pt --out $E/wei_living_depth --threads 2 --quiet --forced --no-baselines
-  $PX evaluate --data $F/apartment_depth_test --models models/variants/wei.pt --out $E/wei_apartment_depth --threads 2 --quiet --forced --no-baselines
-  $PX evaluate --data $D/living_laser_test    --models models/proxmap_laser.pt --out $E/table1_living_laser --threads 2 --quiet --forced
-  $PX evaluate --data $D/apartment_laser_test --models models/proxmap_laser.pt --out $E/table2_apartment_laser --threads 2 --quiet --forced --stride 4
+  $PX evaluate --data $V/living_depth_test    --models "${depth[@]}" --out $E/table1_living_depth    --threads 2 --quiet --argmax
+  $PX evaluate --data $V/apartment_depth_test --models "${depth[@]}" --out $E/table2_apartment_depth --threads 2 --quiet --argmax --stride 2
+  for fov in 90 180 360; do
+    $PX evaluate --data $V/living_laser_test_$fov --models models/proxmap_laser.pt --out $E/laser_living_$fov --threads 2 --quiet --argmax
+  done
+  for fov in 90 360; do
+    $PX evaluate --data $V/apartment_laser_test_$fov --models models/proxmap_laser.pt --out $E/laser_apartment_$fov --threads 2 --quiet --argmax --stride 2
+  done
+  $PY -m proxmap_ros.learning.cards classmix $V/living_depth_train $V/living_depth_test $V/v1_living_depth_test \
+      $V/apartment_depth_test $V/living_laser_train --out $E/class_mix.json
+  $PY benchmarks/bench_inference.py --threads 2 > $E/latency.txt
+fi
+
+if [[ $WHAT == cards || $WHAT == all ]]; then
+  bash models/cards.sh
 fi

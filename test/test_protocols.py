@@ -85,7 +85,7 @@ def test_threshold_choice_finds_obstacles_the_argmax_hides():
     stats = _stats(p_free, p_occ, targets)
     argmax_classes = DecisionRule().classify(p_free, p_occ)
     assert (argmax_classes[:n_occ] == U).all()
-    argmax = {"free_f1": 1.0, "occupied_f1": 0.0, "left_unknown": n_occ / (n_occ + n_free)}
+    argmax = {"free_f1": 1.0, "occupied_f1": 0.0, "unknown_f1": 0.0, "left_unknown": n_occ / (n_occ + n_free)}
     rule, info = C.choose_thresholds(stats, argmax)
     assert not rule.is_argmax and 0.05 < rule.occupied_min_p <= 0.3 and rule.free_min_p <= 0.8
     classes = rule.classify(p_free, p_occ)
@@ -111,3 +111,40 @@ def test_reliability_bins_match_the_observed_rate():
     rel = C.reliability(_stats(1 - p_occ, p_occ, targets))["occupied"]
     assert rel["cells"][2] == 100 and rel["observed"][2] == pytest.approx(0.25)
     assert rel["mean_p"][7] == pytest.approx(0.75) and rel["observed"][7] == pytest.approx(0.75)
+
+
+def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
+    """calibrate() stores thresholds; GridPredictor and proxmap evaluate then classify with them,
+    and evaluate's paper-protocol and evaluation-cell figures are those of GridPredictor's classes."""
+    import json
+
+    import torch
+
+    from learning_data import TINY, write_rooms
+    from proxmap_ros.cli.main import main as proxmap
+    from proxmap_ros.data.shards import load_dataset
+    from proxmap_ros.learning.checkpoint import read_checkpoint, save_checkpoint
+    from proxmap_ros.learning.inference import GridPredictor
+    from proxmap_ros.learning.variants import build_model
+
+    torch.manual_seed(0)
+    val = write_rooms(tmp_path / "val", 8, seed=4)
+    test = write_rooms(tmp_path / "test", 6, seed=5)
+    model, config = build_model("proxmap", width=4, pool=1, geometry=TINY, name="tiny")
+    path = save_checkpoint(tmp_path / "m.pt", model.eval(), config)
+    decision = C.calibrate(path, val, progress=False)
+    stored = read_checkpoint(path)["config"]["decision"]
+    assert stored["chosen_on"] == str(val) and "reliability" in stored
+    predictor = GridPredictor(path, threads=1)
+    assert predictor.rule == DecisionRule.from_config(read_checkpoint(path)["config"])
+    assert predictor.rule.to_config()["rule"] == decision["rule"]
+    data = load_dataset(test)
+    classes = np.stack([predictor.predict(x).classes for x in data["inputs"]])
+    in_cls, tg_cls = g.counts_to_class(data["inputs"]), g.counts_to_class(data["targets"])
+    out = tmp_path / "eval"
+    assert proxmap(["evaluate", "--data", str(test), "--models", str(path), "--out", str(out), "--examples", "0",
+                    "--quiet", "--threads", "1"]) == 0
+    result = json.loads((out / "results.json").read_text())["methods"]["ProxMaP"]
+    np.testing.assert_array_equal(result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"])
+    assert result["paper"]["accuracy"] == pytest.approx(M.paper_protocol(M.per_map_confusion(tg_cls, classes))["accuracy"])
+    assert result["decision"] == predictor.rule.to_config()

@@ -160,7 +160,9 @@ OBJECTIVES = {
 
 def _objective(scores: dict[str, float], objective: str) -> float:
     keys = OBJECTIVES[objective][1]
-    return float(np.mean([scores[k] for k in keys]))
+    vals = [scores.get(k, float("nan")) for k in keys]
+    # a class absent from both target and prediction has no F1 (NaN): it is left out of the mean
+    return float(np.nanmean(vals)) if not all(np.isnan(vals)) else float("-inf")
 
 
 def choose_thresholds(stats: ValidationStats, argmax: dict[str, float], free_f1_tolerance: float = 0.0,

@@ -130,7 +130,8 @@ class OccupancyMapperNode(Node):
         y = declare(self, "laser.y", d.y, "laser origin in base_link, y [m]", min_value=-10.0, max_value=10.0)
         yaw = declare(self, "laser.yaw", d.yaw, "laser heading in base_link [rad]", min_value=-math.pi, max_value=math.pi)
         fov = declare(self, "laser.fov", 0.0, "use only beams within this field of view, centred on the laser's "
-                      "+x [rad]; 0 = every beam (the paper's robot: 1.5708)", min_value=0.0, max_value=2 * math.pi)
+                      "+x [rad]; 0 = every beam (models/proxmap_laser.pt is trained on 90-360 degree scans; "
+                      "the paper's robot: 1.5708)", min_value=0.0, max_value=2 * math.pi)
         mode = declare(self, "laser.mode", d.mode, "free space: 'polygon' (visibility polygon, no gaps at range) or "
                        "'beams' (only the cells the beams cross)", choices=LASER_MODES)
         gap = declare(self, "laser.polygon_max_gap", d.polygon_max_gap,
