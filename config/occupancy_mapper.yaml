@@ -5,6 +5,7 @@ occupancy_mapper:
   ros__parameters:
     input: depth               # depth (Image + CameraInfo) | scan (LaserScan)
     frame_id: base_link        # frame of the published grid
+    use_tf_static: true        # sensor mount from /tf_static (frame_id -> the message's frame) where known
     grid:                      # the paper's grid; the shipped models are trained on it
       size: 256                # cells per side
       extent: 5.0              # m per side
@@ -29,7 +30,9 @@ occupancy_mapper:
       x: 0.0
       y: 0.0
       yaw: 0.0
-      fov: 0.0                 # rad, centred on the laser's +x; 0 = all beams (paper's robot: 1.5708)
+      # fov: rad, centred on the laser's +x; 0 = all beams. Left out on purpose: the launch file
+      # sets it from the input's model (proxmap_ros/inputs.py: 1.5708, the 90 degrees the laser
+      # model was trained on); set it here only for a model trained on another field of view.
       mode: polygon            # polygon (visibility polygon) | beams
       polygon_max_gap: 0.2     # m
       inf_clears: true         # REP-117 +inf clears up to range_max

@@ -22,7 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variant", choices=VARIANT_NAMES, default="proxmap",
                         help="model variant (default: proxmap = 3-class UNet with cross-entropy)")
     parser.add_argument("--data", required=True, type=Path, help="training dataset directory")
-    parser.add_argument("--val", required=True, type=Path, help="validation dataset directory")
+    parser.add_argument("--val", type=Path, help="validation dataset directory (default DATA/val when --data is "
+                                                 "a proxmap bag-dataset folder holding train/ and val/)")
+    parser.add_argument("--init", type=Path, help="fine-tune: start from this model file's weights (its variant, "
+                                                  "width and pool are used)")
     parser.add_argument("--out", required=True, type=Path,
                         help="run directory: last.pt (resume), best.pt (model file), log.csv, loss.png")
     parser.add_argument("--epochs", type=int, default=300, help="maximum epochs (default: 300, the paper's)")
@@ -45,6 +48,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", default=None, help="model name stored in the file (default: the variant)")
     parser.add_argument("--export", type=Path, default=None,
                         help="copy the best model file here when training ends (e.g. models/proxmap.pt)")
+    parser.add_argument("--class-weights", type=float, default=0.0, metavar="POWER",
+                        help="class-balanced loss: weights (1/frequency)^POWER from the training targets, "
+                             "free = 1 (0: plain loss, the default; 0.5: inverse square root; 1: inverse)")
+    parser.add_argument("--focal", type=float, default=0.0, metavar="GAMMA",
+                        help="focal loss with this gamma instead of cross-entropy (default 0: cross-entropy)")
+    parser.add_argument("--inpaint-weight", type=float, default=1.0,
+                        help="weight of input-unknown cells relative to observed ones (default 1)")
+    parser.add_argument("--no-calibrate", action="store_true",
+                        help="keep the argmax: do not choose decision thresholds on --val after training "
+                             "(proxmap_ros.learning.calibration; classification variants only)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -52,11 +65,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from ..learning.training import TrainSettings, train
 
+    if args.val is None:
+        if (args.data / "train" / "manifest.json").is_file() and (args.data / "val" / "manifest.json").is_file():
+            args.data, args.val = args.data / "train", args.data / "val"
+        else:
+            raise CliError(f"--val is needed: {args.data} is not a bag-dataset folder with train/ and val/")
+    if args.init is not None:
+        from ..learning.checkpoint import read_checkpoint
+        if not args.init.is_file():
+            raise CliError(f"--init '{args.init}' does not exist")
+        network = read_checkpoint(args.init)["config"].get("network", {})
+        args.width, args.pool = int(network.get("width", args.width)), int(network.get("pool", args.pool))
+
     for flag in ("epochs", "width"):
         if getattr(args, flag) < 1:
             raise CliError(f"--{flag} must be at least 1")
     if args.batch is not None and args.batch < 1:
         raise CliError("--batch must be at least 1")
+    if args.class_weights < 0 or args.focal < 0 or args.inpaint_weight <= 0:
+        raise CliError("--class-weights and --focal must be at least 0, --inpaint-weight positive")
+    for flag in ("data", "val"):
+        if not (getattr(args, flag) / "manifest.json").is_file():
+            raise CliError(f"--{flag} {getattr(args, flag)} is not a dataset directory (no manifest.json)")
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(f"{args.out} already holds a training run: pass --resume to continue it "
                        f"or choose another --out")
@@ -66,11 +96,22 @@ def main(args: argparse.Namespace) -> int:
                              val_pairs=args.val_pairs,
                              time_budget_s=None if args.time_budget is None else 60.0 * args.time_budget,
                              threads=args.threads, device=args.device, name=args.name,
-                             progress=not args.quiet)
+                             progress=not args.quiet, init=str(args.init) if args.init else None,
+                             class_weight_power=args.class_weights, focal_gamma=args.focal,
+                             inpaint_weight=args.inpaint_weight)
     result = train(settings, args.data, args.val, args.out, resume=args.resume)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun only rank 0 reports and exports
     best = Path(result["best_path"])
+    if best.exists() and not args.no_calibrate and args.variant in ("proxmap", "class-gan"):
+        from ..learning.calibration import calibrate
+        decision = calibrate(best, args.val, png=args.out / "reliability.png", progress=not args.quiet)
+        v = decision["validation"]
+        print(f"decision rule on {args.val}: {decision['chosen']} "
+              + (f"(occupied if P(occ) >= {decision['occupied_min_p']:.2f}, free if P(free) >= "
+                 f"{decision['free_min_p']:.2f}) " if decision["chosen"] == "thresholds" else "")
+              + f"validation free F1 {100 * v['free_f1']:.1f}%, occupied F1 {100 * v['occupied_f1']:.1f}%, "
+              f"left unknown {100 * v['left_unknown']:.1f}%")
     print(f"stopped after epoch {len(result['history'])} ({result['stop_reason']}), "
           f"{result['seconds'] / 60:.1f} min; best epoch {result['best_epoch']} "
           f"(validation loss {result['best_val_loss']:.4f}) -> {best}")

@@ -7,12 +7,15 @@ every node needs in the same way lives here once.
 from __future__ import annotations
 
 import collections
+import contextlib
+import copy
+import contextvars
 import os
 import sys
 import threading
 import time
 import traceback
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import rclpy
@@ -24,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
+from .. import shutdown
 from ..core.errors import InputRejected
 from ..core.grid import WIRE_UNKNOWN, GridGeometry
 from ..core.stats import LatencyStats, RateMeter, StampAges, StampGaps
@@ -44,13 +48,35 @@ def as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[P
     return list(values)
 
 
+_DEFAULTS: contextvars.ContextVar[Mapping[str, Any]] = contextvars.ContextVar("proxmap_parameter_defaults",
+                                                                              default={})
+
+
+@contextlib.contextmanager
+def parameter_defaults(values: Mapping[str, Any] | None) -> Iterator[None]:
+    """Nodes built inside this block take ``values`` as their parameter defaults.
+
+    This is how a chain launcher (composition, the demo) applies what an input implies
+    (``inputs.PROFILES``: the laser model's field of view, its model file) without taking the
+    last word from the user: unlike ``parameter_overrides``, which rclpy ranks above the command
+    line, a default here still loses to ``--ros-args -p`` and ``--params-file``.
+    """
+    token = _DEFAULTS.set(dict(values or {}))
+    try:
+        yield
+    finally:
+        _DEFAULTS.reset(token)
+
+
 def declare(node: Node, name: str, default: Any, description: str, *, min_value=None, max_value=None,
             choices: Iterable[str] | None = None, read_only: bool = False) -> Any:
     """Declare a parameter with a descriptor (shown by ``ros2 param describe``) and return its value.
 
     Numeric ranges go into the descriptor, so rclpy itself refuses out-of-range values at start-up
-    and at every later set. ``choices`` are checked here and named in the error.
+    and at every later set. ``choices`` are checked here and named in the error. A default given
+    by ``parameter_defaults`` replaces ``default``.
     """
+    default = _DEFAULTS.get().get(name, default)
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices is not None:
         choices = list(choices)
@@ -70,23 +96,52 @@ def declare(node: Node, name: str, default: Any, description: str, *, min_value=
         value = node.declare_parameter(name, default, desc).value
     except Exception as err:  # rclpy raises several types for out-of-range / wrong-type overrides
         raise StartupError(f"parameter '{name}': {err}") from err
-    if choices is not None and value not in choices:
-        raise StartupError(f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}")
+    if choices is not None:
+        if value not in choices:
+            raise StartupError(f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}")
+        _choices_of(node)[name] = tuple(choices)
     return value
 
 
+def _choices_of(node: Node) -> dict[str, tuple[str, ...]]:
+    """The node's choice parameters, checked by one on-set callback at every later set.
+
+    rclpy's descriptors know ranges but not choices: without this, ``ros2 param set /speed_governor
+    no_plan_behavior bogus`` would succeed at run time although the same value is refused at
+    start-up.
+    """
+    choices = getattr(node, "_proxmap_choices", None)
+    if choices is None:
+        choices = node._proxmap_choices = {}
+
+        def check(params) -> SetParametersResult:
+            for p in params:
+                allowed = choices.get(p.name)
+                if allowed is not None and p.value not in allowed:
+                    return SetParametersResult(successful=False, reason=f"'{p.name}' is {p.value!r}; it "
+                                               f"must be one of {', '.join(allowed)}")
+            return SetParametersResult(successful=True)
+
+        node.add_on_set_parameters_callback(check)
+    return choices
+
+
 def refuse_runtime_changes(node: Node, names: Iterable[str]) -> None:
-    """Parameters that size buffers or pick topics are fixed once the node runs."""
-    fixed = set(names)
+    """Parameters that size buffers, shape sensor models or pick topics are fixed once the node runs.
 
-    def check(params) -> SetParametersResult:
-        for p in params:
-            if p.name in fixed:
-                return SetParametersResult(successful=False,
-                                           reason=f"'{p.name}' can only be set at start-up")
-        return SetParametersResult(successful=True)
-
-    node.add_on_set_parameters_callback(check)
+    They are marked read-only in their descriptors, so ``ros2 param describe`` says so and rclpy
+    itself refuses every later set ("Trying to set a read-only parameter"). Names the node did
+    not declare (the other input's parameters) and names already read-only are skipped.
+    """
+    for name in names:
+        if not node.has_parameter(name):
+            continue
+        desc = node.describe_parameter(name)
+        if desc.read_only:
+            continue
+        fixed = copy.deepcopy(desc)
+        fixed.read_only = True
+        node.set_descriptor(name, fixed)
 
 
 # --- QoS -------------------------------------------------------------------------------------
@@ -96,18 +151,18 @@ _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": Durabil
 
 
 def declare_qos(node: Node, name: str, reliability: str, depth: int, durability: str = "volatile") -> QoSProfile:
-    """QoS of one endpoint from parameters ``qos.<name>.{reliability,depth,durability}``.
+    """QoS of one endpoint from read-only parameters ``qos.<name>.{reliability,depth,durability}``.
 
     Defaults follow INTERFACES.md (sensors best effort depth 5; grids reliable depth 1); users who
     hit a QoS mismatch with their driver or RViz change the parameter, not the code.
     """
     rel = declare(node, f"qos.{name}.reliability", reliability,
-                  f"QoS reliability of '{name}'", choices=_RELIABILITY)
+                  f"QoS reliability of '{name}'", choices=_RELIABILITY, read_only=True)
     dep = declare(node, f"qos.{name}.depth", depth, f"QoS history depth of '{name}'",
-                  min_value=1, max_value=1000)
+                  min_value=1, max_value=1000, read_only=True)
     dur = declare(node, f"qos.{name}.durability", durability,
                   f"QoS durability of '{name}' (transient_local lets late subscribers get the last message)",
-                  choices=_DURABILITY)
+                  choices=_DURABILITY, read_only=True)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=dep,
                       reliability=_RELIABILITY[rel], durability=_DURABILITY[dur])
 
@@ -381,7 +436,9 @@ class PerNodeExecutors:
         for executor in self._executors:
             executor.shutdown(timeout_sec=timeout_sec)
         for thread in self._threads:
-            if thread is not threading.current_thread():
+            # spin() may be stopped before it started every thread (an error right at start-up):
+            # joining one that never started would raise and hide that error
+            if thread is not threading.current_thread() and thread.ident is not None:
                 thread.join(timeout=timeout_sec)
 
 
@@ -402,11 +459,26 @@ def report_callback_error(node: Node, err: BaseException) -> None:
 # --- main ------------------------------------------------------------------------------------
 
 def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) -> int:
-    """rclpy.init -> build -> spin -> clean shutdown; a StartupError is one line and exit 2."""
+    """rclpy.init -> build -> spin -> clean shutdown; a StartupError is one line and exit 2.
+
+    SIGINT and SIGTERM, once or repeatedly, to the process or its group (launch, systemd), end
+    it with exit code 0 and no traceback: rclpy's handler shuts the context down, which ends the
+    spin, and ``shutdown.handling`` keeps Python from raising ``KeyboardInterrupt`` in the middle
+    of the clean-up.
+    """
+    with shutdown.handling(shutdown.ignore):  # before rclpy.init, so that rclpy's handler chains to it
+        return _run_node(make_node, args, executor_factory)
+
+
+def _run_node(make_node: Callable[[], Node], args, executor_factory) -> int:
     rclpy.init(args=args)
     node = None
     try:
+        if shutdown.requested():  # stopped before rclpy could notice
+            return 0
         node = make_node()
+        if shutdown.requested():  # stopped while the node was being built (a model loading)
+            return 0
         if executor_factory is not None:
             executor = executor_factory()
             executor.add_node(node)
@@ -420,6 +492,10 @@ def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) ->
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not shutdown.requested():
+            raise
+        # the context was shut down under a constructor that was still creating endpoints
     finally:
         if node is not None:
             node.destroy_node()
