@@ -322,14 +322,15 @@ def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
         raise InputRejected("grid_shape", f"grid data has {len(msg.data)} cells, header says "
                             f"{info.width}x{info.height}")
     q = info.origin.orientation
+    origin = info.origin.position
+    # finiteness first: NaN compares false, so a NaN orientation would pass the rotation test
+    if not all(np.isfinite(v) for v in (origin.x, origin.y, origin.z, q.x, q.y, q.z, q.w)):
+        raise InputRejected("grid_origin", f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its "
+                            "orientation is not finite")
     if abs(q.x) > 1e-6 or abs(q.y) > 1e-6 or abs(q.z) > 1e-6:
         raise InputRejected("grid_rotated", "grid origin is rotated; only axis-aligned grids are supported")
     if not (info.resolution > 0 and np.isfinite(info.resolution)):
         raise InputRejected("grid_resolution", f"grid resolution {info.resolution} is not positive")
-    origin = info.origin.position
-    if not all(np.isfinite(v) for v in (origin.x, origin.y, origin.z, q.w)):
-        raise InputRejected("grid_origin", f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its "
-                            "orientation is not finite")
     geometry = GridGeometry(size=int(info.width), resolution=float(info.resolution),
                             origin_x=float(origin.x), origin_y=float(origin.y))
     wire = np.frombuffer(np.asarray(msg.data, dtype=np.int8).tobytes(), dtype=np.int8)
