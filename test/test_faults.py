@@ -96,9 +96,9 @@ def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_
     predictor_args = dict(params={"device": "cpu", "threads": 1},
                           remaps={"__ns": ns, "__node": f"predictor_{pid}"})
     predictor = start_node("predictor", **predictor_args)
-    start_node("speed_governor", params={"grid_timeout": GRID_TIMEOUT, "max_scale_increase_rate": 1000.0,
-                                         "max_scale_decrease_rate": 1000.0},
-               remaps={"__ns": ns, "__node": f"speed_governor_{pid}"})
+    governor = start_node("speed_governor", params={"grid_timeout": GRID_TIMEOUT, "max_scale_increase_rate": 1000.0,
+                                                    "max_scale_decrease_rate": 1000.0},
+                          remaps={"__ns": ns, "__node": f"speed_governor_{pid}"})
     drive = Drive(ros_node, ns)
     assert wait_for_subscribers(ros_node, drive.cmd_pub, timeout=60.0)
     assert wait_for_subscribers(ros_node, drive.grid_pub, timeout=60.0), predictor.stop()
@@ -150,3 +150,6 @@ def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_
         print(f"  {key}: {value:.2f} s" if isinstance(value, float) else f"  {key}: {value}")
     for key in ("SIGSTOP: time to zero", "SIGKILL: time to zero"):
         assert figures[key] <= GRID_TIMEOUT + MARGIN_S, figures
+    # the governor said why it stopped, once per 5 s, not only on /diagnostics (issue 10, item 12)
+    log = governor.stop()
+    assert "(stale): the last free-confidence grid arrived" in log and "Traceback" not in log, log[-2000:]

@@ -72,7 +72,7 @@ def test_big_endian_and_unknown_encapsulations():
     body = struct.pack(">iII2s", 1, 2, 2, b"m\0") + b"\0\0" + struct.pack(">I", 2)
     for x, y in ((1.0, 2.0), (3.0, 4.0)):
         body += struct.pack(">iII2s", 0, 0, 2, b"m\0")
-        body += b"\0" * (-len(body) % 8)  # doubles align to 8 (6 bytes after the first pose's frame, 2 after the second's)
+        body += b"\0" * (-len(body) % 8)  # doubles align to 8: 6 bytes of padding, then 2
         body += struct.pack(">7d", x, y, 0.0, 0.0, 0.0, 0.0, 1.0)
     got = read_path(b"\x00\x00\x00\x00" + body, max_poses=10)
     assert got.frame_id == "m" and got.stamp_ns == 10**9 + 2
