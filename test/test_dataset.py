@@ -15,7 +15,8 @@ from proxmap_ros.sim.collect import CollectionParams
 from proxmap_ros.sim.dataset import dataset_digest, generate, regenerate
 from proxmap_ros.sim.world import GENERATOR_VERSION, LIVING_TEST_ROOMS
 
-SMALL = CollectionParams(scale=0.04, keep_views=True)
+# generator v2 rooms are more cluttered, so fewer poses survive: 0.08 keeps a dozen or more per room
+SMALL = CollectionParams(scale=0.08, keep_views=True)
 
 
 def file_hashes(directory):
@@ -119,7 +120,7 @@ def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_
     assert CollectionParams.from_dict(old).depth_floor_fill is False
     # the fill only adds free cells: the same poses without it have the same obstacles, less free
     plain = generate(tmp_path / "plain", "living", "test",
-                     CollectionParams(scale=0.04, keep_views=True, depth_floor_fill=False),
+                     CollectionParams(scale=SMALL.scale, keep_views=True, depth_floor_fill=False),
                      workers=1, progress=False, rooms=[20])
     filled, points_only = load_dataset(out), load_dataset(tmp_path / "plain")
     assert plain["params"]["depth_floor_fill"] is False
@@ -127,6 +128,10 @@ def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_
     row_of_pose = {int(filled["pose_index"][i]): int(i) for i in in_room}
     both = [(row_of_pose[int(p)], k) for k, p in enumerate(points_only["pose_index"]) if int(p) in row_of_pose]
     assert len(both) >= 3
+    free_filled = free_points = 0
     for a, b in ((filled["inputs"][i], points_only["inputs"][k]) for i, k in both):
         np.testing.assert_array_equal(a > 0, b > 0)
-        assert (a < 0).sum() > 1.5 * (b < 0).sum()
+        assert (a < 0).sum() >= (b < 0).sum()
+        free_filled, free_points = free_filled + (a < 0).sum(), free_points + (b < 0).sum()
+    # over the poses (one facing a close obstacle sees little floor either way)
+    assert free_filled > 1.5 * free_points

@@ -69,6 +69,7 @@ def main(args: argparse.Namespace) -> int:
     from ..bag.motion_truth import MotionTruthSettings
     from ..bag.selfsup import bag_pairs
     from ..core import grid as g
+    from ..core.completion import completed_classes
     from ..learning import metrics as M
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor
@@ -134,7 +135,7 @@ def main(args: argparse.Namespace) -> int:
         preds = {n: f(in_cls) for n, f in BASELINES.items()}
         preds[names[len(BASELINES)]] = g.prob_to_class(g.decode_prob(grid_from_msg(predicted[stamp])[0]))
         for p, name in zip(offline, names[len(BASELINES) + 1:]):
-            preds[name] = p.predict(counts, keep_observed=True).classes
+            preds[name] = completed_classes(counts, p.predict(counts).classes)
         for name, pred in preds.items():
             for cell_set, cm in M.confusions(in_cls, tg_cls, pred).items():
                 cms[name][cell_set] += cm
