@@ -83,6 +83,14 @@ def test_big_endian_and_unknown_encapsulations():
 
 
 def test_a_100k_pose_plan_is_read_exactly():
-    """(How fast: benchmarks/bench_plan.py.)"""
-    xy = np.stack([np.arange(100_000) * 0.05, np.sin(np.arange(100_000))], axis=1)
-    np.testing.assert_array_equal(read_path(serialize_message(make_path(xy)), max_poses=200_000).xy, xy)
+    """(How fast: benchmarks/bench_plan.py.) The bytes: rclpy's for a one-pose path, then 99,999
+    fixed-stride poses made with numpy (building 100,000 PoseStamped in Python takes seconds)."""
+    n = 100_000
+    xy = np.stack([np.arange(n) * 0.05, np.sin(np.arange(n))], axis=1)
+    data = bytearray(serialize_message(make_path(xy[:1], "odom")))
+    offset = 4 + 12 + 8  # encapsulation, stamp, length, "odom\0" padded to 8
+    struct.pack_into("<I", data, offset, n)
+    record = np.dtype([("stamp", "<u4", 2), ("len", "<u4"), ("frame", "S5"), ("pad", "S7"), ("pose", "<f8", 7)])
+    rest = np.zeros(n - 1, dtype=record)
+    rest["len"], rest["frame"], rest["pose"][:, :2] = 5, b"odom", xy[1:]
+    np.testing.assert_array_equal(read_path(bytes(data) + rest.tobytes(), max_poses=n).xy, xy)

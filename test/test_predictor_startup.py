@@ -102,4 +102,10 @@ def test_an_oversized_architecture_is_one_line_before_any_allocation(start_node,
     huge = tmp_path / "huge.pt"
     torch.save(payload, huge)
     assert_one_line_error(start_node, huge, str(huge), "width is 4096")
-    assert_one_line_error(start_node, tmp_path, str(tmp_path), "is a directory")
+
+
+def test_a_directory_as_the_model_is_named_a_directory(context, tmp_path):
+    from proxmap_ros.nodes.common import StartupError
+    from proxmap_ros.nodes.predictor import PredictorNode
+    with pytest.raises(StartupError, match="is a directory, not a model file"):
+        PredictorNode(f"predictor_dir_{id(tmp_path)}", context=context, model=str(tmp_path), device="cpu")
