@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -357,8 +359,8 @@ def test_bad_parameters_stop_the_node_with_one_line(start_node):
 def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
     import yaml
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
-    shipped = flatten(yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
-                       ["occupancy_mapper"]["ros__parameters"])
+    text = (REPO / "config" / "occupancy_mapper.yaml").read_text()
+    shipped = flatten(yaml.safe_load(text)["occupancy_mapper"]["ros__parameters"])
     declared = {}
     for mode in ("depth", "scan"):
         node = OccupancyMapperNode(context=context, input=mode)
@@ -377,9 +379,9 @@ def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
 
 
 def test_launch_file_compiles():
+    from proxmap_ros.launch_plan import chain_nodes
     source = (REPO / "launch" / "proxmap.launch.py").read_text()
     compile(source, "proxmap.launch.py", "exec")
-    # the file only turns launch_plan's node specs into launch_ros Nodes (test_inputs checks the plan)
-    from proxmap_ros.launch_plan import chain_nodes
-    assert "chain_nodes" in source and "executable=spec.executable" in source
-    assert [n.executable for n in chain_nodes({})] == ["occupancy_mapper", "predictor", "speed_governor"]
+    assert "chain_nodes(" in source and "executable=spec.executable" in source  # what it starts: the plan's
+    for spec in chain_nodes({}):
+        assert (Path(sys.executable).parent / spec.executable).exists(), spec.executable

@@ -75,7 +75,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
         inputs, targets = inputs[:limit], targets[:limit]
     geometry = dataset_geometry(manifest, inputs.shape[1])
 
-    models = {}
+    models: dict[str, Any] = {}
     for path in map(Path, model_paths):
         model, config = load_checkpoint(path)
         if not geometry_from_config(config).matches(geometry):
@@ -128,7 +128,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
             paper_sum[name] += M.per_map_confusion(tg_cls, preds[name]).sum(axis=0)
             for band, cm in M.band_confusions(in_cls, tg_cls, preds[name], dist_masks).items():
                 band_cms[name][band] += cm
-        for k in idx:
+        for k in map(int, idx):
             if k in sheet:
                 j = k - start
                 sheet[k] = {"input": in_cls[j], "target": tg_cls[j], **{m: p[j] for m, p in preds.items()}}
