@@ -813,3 +813,52 @@ def world_from_primitives(boxes=(), cylinders=(), floor_rects=((-5.0, -5.0, 5.0,
     return World(domain=domain, room_id=room_id, seed=0, boxes=boxes, box_kinds=["box"] * len(boxes),
                  cylinders=cylinders, cylinder_kinds=["cylinder"] * len(cylinders),
                  floor_rects=np.asarray(floor_rects, dtype=np.float64).reshape(-1, 4), noisy=noisy)
+
+
+# --------------------------------------------------------------------------------------------
+# the navigation experiments' larger cluttered room (the paper's modified FloorPlan227)
+
+CLUTTERED_ROOMS = 1
+
+
+def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
+    """One larger living room, 9 m x 7.5 m, with furniture in the open as well as along the
+    walls, so that most goals can be reached by several routes (the paper's second navigation
+    setting: "a modified version of the living room FloorPlan227 due to its larger size and higher
+    number of obstacles, and therefore, more possible paths"). Built from the living domain's
+    furniture so that the models trained on living rooms apply; a function of its own, so the
+    living rooms' generation is untouched. Walkways of 0.7-0.9 m keep every island passable."""
+    rng = np.random.default_rng(stable_seed("world", "cluttered", room_id, seed, GENERATOR_VERSION))
+    b = _Builder()
+    W, D = 9.0, 7.5
+    verts = [(0.0, 0.0), (W, 0.0), (W, D), (0.0, D)]
+    edges = [(verts[k], verts[(k + 1) % 4]) for k in range(4)]
+    door_w = 1.0
+    gaps = [(2.0, -0.15, 2.0 + door_w, 0.0)]
+    space = _Space("living", [(0.0, 0.0, W, D)], edges, [(2.0, 0.0, 2.0 + door_w, 0.9)])
+    _walls(b, space, gaps, 0.15, CEILING_HEIGHT)
+    _door_lintels(b, gaps, CEILING_HEIGHT)
+    _shell(b, (0.0, 0.0, W, D), 1.6, CEILING_HEIGHT)
+    room = _Room(rng, space, b, walkway=float(rng.uniform(0.7, 0.9)))
+    sofa = room.against_wall(_sofa(rng, l_shaped=False), gap=(0.02, 0.1))
+    if sofa is not None:
+        room.in_front_of(sofa, _table(rng, "coffee_table", 1.1, 0.6, 0.42), (0.3, 0.5))
+    room.against_wall(_tv_stand(rng))
+    for _ in range(2):
+        room.against_wall(_shelf(rng, tall=True))
+    room.against_wall(_cabinet(rng, "sideboard"))
+    # the islands that make several routes: a dining set, armchairs, tables and plants in the open
+    room.in_open(_dining_set(rng))
+    for _ in range(3):
+        room.in_open(_armchair(rng))
+    for _ in range(3):
+        room.in_open(_table(rng, "side_table", rng.uniform(0.4, 0.6), rng.uniform(0.4, 0.6),
+                            rng.uniform(0.5, 0.65)), wall_margin=0.8)
+    for _ in range(3):
+        room.in_open(_plant(rng), wall_margin=0.8)
+    for _ in range(3):
+        room.in_open(_low_item(rng), wall_margin=0.8)
+    for _ in range(3):
+        room.in_corner(_plant(rng))
+    room.in_corner(_floor_lamp(rng))
+    return _finish(b, "cluttered", room_id, np.array(space.rects), False, room.names)
