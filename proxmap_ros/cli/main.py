@@ -18,6 +18,7 @@ VERBS = {
     "train": "train",        # train a model variant
     "evaluate": "evaluate",  # Table I/II metrics
     "export-onnx": "export_onnx",  # ONNX file for the predictor's onnxruntime backend
+    "navigate": "navigate",  # closed-loop episodes, Table III
 }
 
 

@@ -26,10 +26,7 @@ from ..sim.freespace import obstacle_clearance
 from ..sim.render import Renderer, SensorNoise
 from ..sim.world import World
 
-try:  # the one home of the mapping, on main from the lead's 'decision rule: one home' commit
-    from ..core.completion import ConfidenceMapping, complete_counts
-except ImportError:  # pragma: no cover - until main is merged
-    from ._completion_provisional import ConfidenceMapping, complete_counts
+from ..core.completion import ConfidenceMapping, complete_counts
 
 SENSORS = ("depth", "laser", "three", "wei")
 FILLS = ("none", "model", "nearest", "oracle")
