@@ -171,7 +171,15 @@ def room_nav(domain: str, room: int, params: NavParams = NavParams()) -> RoomNav
 @lru_cache(maxsize=4)
 def _room_nav(domain: str, room: int, robot_radius: float, inflation: float, cell: float,
               map_resolution: float) -> RoomNav:
-    world = world_of(domain, room)
+    return room_nav_of(world_of(domain, room), NavParams(cell=cell, map_resolution=map_resolution,
+                                                          robot_radius=robot_radius,
+                                                          weights=CostWeights(inflation=inflation)))
+
+
+def room_nav_of(world: World, params: NavParams = NavParams()) -> RoomNav:
+    """A RoomNav for any world (tests use hand-made ones)."""
+    robot_radius, inflation = params.robot_radius, params.weights.inflation
+    cell, map_resolution = params.cell, params.map_resolution
     collect = CollectionParams()
     truth_free = free_space_map(world, robot_radius, 0.05, collect.max_obstacle_height, collect.floor_tolerance)
     reachable = free_space_map(world, robot_radius + inflation, 0.05, collect.max_obstacle_height,
@@ -251,10 +259,21 @@ def _path_world(frame: MapFrame, path, wp_index: int, position) -> np.ndarray:
     return np.vstack([np.asarray(position, dtype=np.float64)[None, :], np.stack([xs, ys], axis=1)])
 
 
-def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), keep_trajectory: bool = True) -> Result:
+def first_contact(points: np.ndarray, gap: np.ndarray) -> tuple[float, float] | None:
+    """The first sample point of a move where the robot's disc overlaps an obstacle of the true
+    world (``gap`` = clearance - radius < 0), or None."""
+    hit = np.asarray(gap) < 0.0
+    if not hit.any():
+        return None
+    k = int(np.argmax(hit))
+    return (float(points[k, 0]), float(points[k, 1]))
+
+
+def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), keep_trajectory: bool = True,
+                room: RoomNav | None = None) -> Result:
     """Drive one episode with one method; deterministic in (method, episode, params)."""
     m = M.method(method_name)
-    room = room_nav(ep.domain, ep.room, params)
+    room = room_nav(ep.domain, ep.room, params) if room is None else room
     frame = room.frame
     memory_map = MemoryMap(frame)
     grid_memory = speed_law.GridMemory(horizon_s=params.memory_time)
@@ -311,9 +330,8 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
             continue
         points, length = motion.move_plan(target)
         gap = room.clearance(points[:, 0], points[:, 1]) - params.robot_radius
-        if (gap < 0.0).any():
-            k = int(np.argmax(gap < 0.0))
-            collision_at = (float(points[k, 0]), float(points[k, 1]))
+        collision_at = first_contact(points, gap)
+        if collision_at is not None:
             motion.steps += 1
             break
         dt = motion.move(length, limiter, decision.target, immediate)
@@ -332,7 +350,8 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
                   collision_at=collision_at, trajectory=trajectory if keep_trajectory else [])
 
 
-def reference_run(room: RoomNav, start, yaw: float, goal, params: NavParams) -> tuple[bool, float, float, int]:
+def reference_run(room: RoomNav, start, yaw: float, goal, params: NavParams = NavParams()
+                  ) -> tuple[bool, float, float, int]:
     """(reached, time, length, steps) of the paper's l_i: the same planner and motion rules on
     the map of all reachable positions, at full speed, sensing nothing."""
     frame = room.frame
