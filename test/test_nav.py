@@ -249,3 +249,23 @@ def test_a_sensed_free_cell_is_never_less_trusted_than_a_predicted_one(name):
         w2, c2 = complete_counts(observed, g.counts_to_class(observed),
                                  *M.one_hot_probabilities(g.counts_to_class(observed)), ConfidenceMapping())
         assert np.array_equal(w2, wire) and np.array_equal(c2, conf)
+
+
+def test_memory_of_sensed_free_beats_a_current_guess_only_when_asked():
+    """speed_law.sensed_memory_confidence: a cell sensed free a moment ago keeps its trust when the
+    current grid only predicts it (the proposed fix); occupied cells of the current grid win."""
+    from proxmap_ros.core import speed_law as law
+    geo = g.GridGeometry(size=64, resolution=0.05, origin_x=0.0, origin_y=-1.6)
+    path = np.array([[0.0, 0.0], [2.0, 0.0]])
+    memory = law.GridMemory(horizon_s=10.0)
+    memory.add(0, (0.0, 0.0, 0.0), np.full(geo.shape, 100, dtype=np.int8), geo)  # all sensed free
+    guess = np.full(geo.shape, 60, dtype=np.int8)  # now: everything only predicted, P(free) 0.6
+    recall = lambda x, y, **kw: memory.recall(x, y, (0.0, 0.0, 0.0), int(1e9), **kw)  # noqa: E731
+    off = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4), recall=recall)
+    on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
+                      recall=recall)
+    assert off.target == pytest.approx(60 / 90, abs=1e-6) and on.target == 1.0
+    guess[32, 10] = 30  # an obstacle 0.5 m ahead in the current grid
+    on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
+                      recall=recall)
+    assert on.reason == law.OBSTACLE and on.target < 0.5

@@ -75,6 +75,12 @@ class SpeedLawParams:
     occupied_confidence: float = OCCUPIED_CONFIDENCE
     obstacle_min_cells: int = 1
     sample_step: float = 0.0  # metres between samples; 0 = half the grid resolution
+    # A cell the current grid only predicts free (occupied_confidence < c < this) takes what the
+    # memory remembers for it if that is at least this: a cell sensed free moments ago is not
+    # demoted by a guess (a 90 degree laser never sees beside the robot, the model fills those
+    # cells with P(free) ~ 0.6, and without this the laser chain drove slower with prediction
+    # than without, docs/navigation.md). 0 = off; SENSED_FREE_CONFIDENCE = the sensed-free band.
+    sensed_memory_confidence: float = 0.0
 
     def __post_init__(self) -> None:
         if self.aggregation not in AGGREGATIONS:
@@ -97,6 +103,10 @@ class SpeedLawParams:
                              f"slowdown_distance ({self.slowdown_distance}) <= lookahead ({self.lookahead})")
         if self.obstacle_min_cells < 1:
             raise ValueError("obstacle_min_cells must be at least 1")
+        if not (self.sensed_memory_confidence == 0.0
+                or self.occupied_confidence < self.sensed_memory_confidence <= 1.0):
+            raise ValueError(f"sensed_memory_confidence {self.sensed_memory_confidence} must be 0 (off) or in "
+                             f"(occupied_confidence={self.occupied_confidence}, 1]")
         if self.sample_step < 0.0:
             raise ValueError("sample_step must be >= 0")
 
@@ -281,9 +291,11 @@ class GridMemory:
         while stamp_ns - self._grids[0][0] > self.horizon_ns:
             self._grids.popleft()
 
-    def recall(self, x, y, pose, stamp_ns: int) -> np.ndarray:
+    def recall(self, x, y, pose, stamp_ns: int, at_least: float | None = None) -> np.ndarray:
         """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
-        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does."""
+        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does.
+        With ``at_least``, only values of at least that count as known (the newest grid that
+        sensed the cell free, say, rather than the newest that guessed it)."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         out = np.full(x.shape, np.nan)
@@ -301,6 +313,8 @@ class GridMemory:
             values = np.full(i.shape, -1, dtype=np.int16)
             values[inside] = wire[i[inside], j[inside]]
             known = values >= 0
+            if at_least is not None:
+                known &= values >= int(math.ceil(100.0 * at_least - 1e-9))
             idx = np.flatnonzero(todo)[known]
             out[idx] = np.minimum(values[known], 100) / 100.0
         return out
@@ -310,8 +324,9 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
              recall=None) -> SpeedDecision:
     """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2).
 
-    ``recall(x, y)``, if given, supplies P(free) (NaN = unknown) for corridor cells the grid does
-    not know, e.g. ``GridMemory.recall`` bound to the robot's pose.
+    ``recall(x, y, at_least=None)``, if given, supplies P(free) (NaN = unknown) for corridor cells
+    the grid does not know, e.g. ``GridMemory.recall`` bound to the robot's pose; with
+    ``sensed_memory_confidence`` also for the cells it only predicts free.
     """
     corridor = corridor_cells(path_xy, geometry, params)
     if corridor.i.size == 0:
@@ -321,6 +336,11 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
     unknown = np.isnan(c)
     if recall is not None and unknown.any():
         c[unknown] = recall(x[unknown], y[unknown])
+    if recall is not None and params.sensed_memory_confidence > 0.0:
+        guessed = ~np.isnan(c) & (c > params.occupied_confidence + 1e-9) & (c < params.sensed_memory_confidence - 1e-9)
+        if guessed.any():
+            seen = recall(x[guessed], y[guessed], at_least=params.sensed_memory_confidence)
+            c[guessed] = np.where(np.isnan(seen), c[guessed], np.maximum(c[guessed], seen))
     known = ~np.isnan(c)
     # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them
     # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt

@@ -320,7 +320,7 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
         plan[1] = target
         local_plan = se2_inverse_apply(pose, plan)
         decision = speed_law.evaluate(confidence, PROXIMAL_GRID, local_plan, params.law,
-                                recall=lambda x, y: grid_memory.recall(x, y, pose, stamp))
+                                recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw))
         immediate = decision.reason == speed_law.OBSTACLE and decision.target == 0.0
         if decision.target <= 0.0:
             limiter.step(0.0, params.stall_time, True)

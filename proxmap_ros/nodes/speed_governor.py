@@ -53,6 +53,7 @@ _LAW_PARAMETERS = {
     "slowdown_dist": "slowdown_distance",
     "occupied_confidence": "occupied_confidence",
     "obstacle_min_cells": "obstacle_min_cells",
+    "sensed_memory_confidence": "sensed_memory_confidence",
 }
 _RATE_PARAMETERS = {"max_scale_increase_rate": "increase_rate", "max_scale_decrease_rate": "decrease_rate"}
 
@@ -200,6 +201,10 @@ class SpeedGovernor(Node):
             "occupied_confidence": declare(self, "occupied_confidence", float(d.occupied_confidence),
                                            "P(free) at or below which a cell is an obstacle (default: the "
                                            "paper's occupied class)", min_value=0.0, max_value=1.0),
+            "sensed_memory_confidence": declare(self, "sensed_memory_confidence", float(d.sensed_memory_confidence),
+                                                "a corridor cell only predicted free takes a remembered value of "
+                                                "at least this (sensed free moments ago); 0 = off",
+                                                min_value=0.0, max_value=1.0),
             "obstacle_min_cells": declare(self, "obstacle_min_cells", d.obstacle_min_cells,
                                           "occupied corridor cells needed before they count as an obstacle",
                                           min_value=1, max_value=100000),
@@ -382,7 +387,7 @@ class SpeedGovernor(Node):
         recall = None
         if len(self.memory) and self._age("odom") <= v["odom_timeout"]:
             pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
-            recall = lambda x, y: self.memory.recall(x, y, pose, stamp)  # noqa: E731
+            recall = lambda x, y, **kw: self.memory.recall(x, y, pose, stamp, **kw)  # noqa: E731
         self.decision = law.evaluate(wire, geometry, path, self.law, recall=recall)
         d = self.decision
         return d.target, d.reason, d.reason == law.OBSTACLE and d.target == 0.0
