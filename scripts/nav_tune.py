@@ -20,20 +20,20 @@ from proxmap_ros.nav.episode import NavParams, with_params
 from proxmap_ros.nav.experiment import machine, run_experiment
 
 CONFIGS = {
-    "node defaults (memory_time 3 s)": {},
-    "memory_time 10 s": {"memory_time": 10.0},
+    "base: NavParams() (memory_time 10 s, sensed_memory_confidence 0.9, lead's mapping 90/89, full speed 0.9)": {},
+    "sensed_memory_confidence 0 (the governor today)": {"law.sensed_memory_confidence": 0.0},
+    "memory_time 3 s (the governor today)": {"memory_time": 3.0},
     "memory_time 20 s": {"memory_time": 20.0},
-    "memory 10, full_speed_confidence 0.8": {"memory_time": 10.0, "law.full_speed_confidence": 0.8},
-    "memory 10, full_speed_confidence 0.7": {"memory_time": 10.0, "law.full_speed_confidence": 0.7},
-    "memory 10, predicted_free_max 75": {"memory_time": 10.0, "mapping.predicted_free_max": 75},
-    "memory 10, sensed_free_min 75, predicted_free_max 74, full speed 0.75":
-        {"memory_time": 10.0, "mapping.sensed_free_min": 75, "mapping.predicted_free_max": 74,
-         "law.full_speed_confidence": 0.75},
-    "memory 10, percentile 10": {"memory_time": 10.0, "law.aggregation": "percentile", "law.percentile": 10.0},
-    "memory 10, weights unknown 2.0": {"memory_time": 10.0, "weights.unknown": 2.0},
-    "memory 10, weights unknown 1.25 (= predicted free)": {"memory_time": 10.0, "weights.unknown": 1.25},
-    "memory 10, weights predicted free 1.0": {"memory_time": 10.0, "weights.predicted_free": 1.0},
-    "memory 10, predicted occupied blocked": {"memory_time": 10.0, "weights.predicted_occupied": math.inf},
+    "full_speed_confidence 0.8": {"law.full_speed_confidence": 0.8},
+    "predicted_free_max 75": {"mapping.predicted_free_max": 75},
+    "sensed_free_min 75, predicted_free_max 74, full speed 0.75":
+        {"mapping.sensed_free_min": 75, "mapping.predicted_free_max": 74, "law.full_speed_confidence": 0.75,
+         "law.sensed_memory_confidence": 0.75},
+    "percentile 10 aggregation": {"law.aggregation": "percentile", "law.percentile": 10.0},
+    "weights: unknown 2.0": {"weights.unknown": 2.0},
+    "weights: unknown 1.25 (= predicted free)": {"weights.unknown": 1.25},
+    "weights: predicted free 1.0 (= sensed free)": {"weights.predicted_free": 1.0},
+    "weights: predicted occupied blocked": {"weights.predicted_occupied": math.inf},
 }
 
 

@@ -1,0 +1,109 @@
+"""Episodes through the real nodes: sim_robot -> occupancy_mapper -> predictor -> speed_governor.
+
+All four nodes run in one process, each on its own executor thread (``PerNodeExecutors``, as
+``proxmap demo`` and ``nodes/composition.py`` run the chain), in a private rclpy context so that
+episodes do not see each other's messages. The governor runs on the sim robot's ``/clock`` and
+the sim robot waits for the chain (lock-step), so the run is as slow as the CPU needs but the
+robot's time is simulated. The SCT uses the episode's l_i from the offline reference run.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+from .episode import Episode, NavParams
+from .methods import method as method_of
+
+ROS_METHODS = ("proxmap", "proxmap-laser")
+
+
+@dataclass
+class RosResult:
+    method: str
+    episode: int
+    success: bool
+    collision: bool
+    time: float
+    distance: float
+    sct: float
+    reference_time: float
+    wall_s: float
+    state: str
+    min_gap: float
+    timeouts: int
+
+
+def node_parameters(m, ep: Episode, params: NavParams, world_file: str | None = None) -> dict[str, dict]:
+    from ..resources import model_path
+    scan = m.sensor == "laser"
+    law = params.law
+    return {
+        "occupancy_mapper": {"input": "scan" if scan else "depth", **({"laser.fov": math.pi / 2} if scan else {})},
+        "predictor": {"model": str(model_path(m.model)), "device": "cpu", "threads": 1},
+        "speed_governor": {"use_sim_time": True, "robot_width": law.robot_width, "lookahead_dist": law.lookahead,
+                           "min_scale": law.min_scale, "full_speed_confidence": law.full_speed_confidence,
+                           "stop_dist": law.stop_distance, "slowdown_dist": law.slowdown_distance,
+                           "memory_time": params.memory_time,
+                           "sensed_memory_confidence": law.sensed_memory_confidence,
+                           "max_scale_increase_rate": params.rates.increase_rate,
+                           "max_scale_decrease_rate": params.rates.decrease_rate},
+        "sim_robot": {"domain": ep.domain, "room": ep.room, "world_file": world_file or "",
+                      "start_x": ep.start[0], "start_y": ep.start[1], "start_yaw": ep.yaw,
+                      "goal_x": ep.goal[0], "goal_y": ep.goal[1], "input": "scan" if scan else "depth",
+                      "command_topic": "cmd_vel_in",  # straight into the governor (no launch remapping here)
+                      "max_speed": params.max_speed, "max_angular_speed": params.rotation_speed,
+                      "time_limit": 2.5 * params.s_max * params.step / params.max_speed},
+    }
+
+
+def run_ros_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), wall_timeout: float = 600.0,
+                    domain_id: int | None = None, world_file: str | None = None,
+                    overrides: dict[str, dict] | None = None) -> RosResult:
+    """Drive one episode through the real nodes; blocks until the sim robot is done."""
+    import rclpy
+    from rclpy.context import Context
+
+    from ..nodes.common import PerNodeExecutors
+    from ..nodes.occupancy_mapper import OccupancyMapperNode
+    from ..nodes.predictor import PredictorNode
+    from ..nodes.sim_robot import SimRobotNode
+    from ..nodes.speed_governor import SpeedGovernor
+
+    m = method_of(method_name)
+    if m.name not in ROS_METHODS:
+        raise ValueError(f"--ros runs {', '.join(ROS_METHODS)} (the chain needs a model), not {method_name!r}")
+    p = node_parameters(m, ep, params, world_file)
+    for node, values in (overrides or {}).items():
+        p.setdefault(node, {}).update(values)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(context=context)
+    nodes = []
+    started = time.monotonic()
+    try:
+        robot = SimRobotNode(context=context, parameter_overrides=p["sim_robot"], nav_params=params)
+        nodes.append(robot)
+        nodes.append(OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"]))
+        nodes.append(PredictorNode(context=context, parameter_overrides=p["predictor"]))
+        nodes.append(SpeedGovernor(context=context, parameter_overrides=p["speed_governor"]))
+        executors = PerNodeExecutors(nodes, context=context)
+        thread = threading.Thread(target=executors.spin, daemon=True, name="nav-ros-spin")
+        thread.start()
+        while not robot.done and time.monotonic() - started < wall_timeout and thread.is_alive():
+            time.sleep(0.05)
+        executors.shutdown()
+        thread.join(timeout=10.0)
+        s = dict(robot.status)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+    wall = time.monotonic() - started
+    success = bool(s["success"])
+    t = float(s["time"])
+    sct = ep.reference_time / max(t, ep.reference_time) if success else 0.0
+    return RosResult(method_name, ep.index, success, bool(s["collision"]), t, float(s["distance"]), float(sct),
+                     ep.reference_time, wall, str(s["state"] if robot.done else "wall_timeout"),
+                     float(s["min_gap"]), int(s["timeouts"]))

@@ -1,0 +1,304 @@
+"""sim_robot: a simulated robot in a simulator world, for closed-loop runs of the three nodes.
+
+It publishes what a TurtleBot-like robot would: ``depth/image_raw`` + ``depth/camera_info`` (or
+``scan``), ``odom`` (odom -> base_link; odom is the world frame, odometry is perfect), ``/clock``
+(simulated time), ``plan`` (nav_msgs/Path in odom, from its own planner) and ``cmd_vel_nav`` (its
+controller's command, meant for the speed governor's ``cmd_vel_in``). It integrates the ``cmd_vel``
+it receives (Twist or TwistStamped, unicycle, acceleration limits) and reports progress and any
+collision with the true world on ``proxmap/sim_status`` (std_msgs/String, JSON).
+
+Its planner is the offline runner's (``nav.closed_loop.Navigator``): a memory map fed by
+``proxmap/observed`` and ``proxmap/predicted`` as the chain publishes them, Dijkstra on the 0.2 m
+cost map, the paper's turn-then-drive rule. Time is simulated: with ``lock_step`` (default) the
+robot waits, for each sensor frame, until ``proxmap/free_confidence`` for that frame has arrived,
+and for each command until the governor has answered, so a slow CPU changes the wall time of a
+run but not its outcome (only the order of callbacks can).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import Any, Iterable
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, LaserScan
+from std_msgs.msg import String
+
+from ..core.transforms import quaternion_from_yaw
+from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
+from ..nav.episode import NavParams, room_nav, room_nav_of
+from ..sim.render import CameraSpec, LaserSpec
+from ..sim.simbags import _camera_info, _image, _odometry, _scan, _stamp, depth_to_mm, world_from_description
+from .common import StartupError, as_parameters, declare, grid_from_msg, run_node
+
+CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
+
+
+class SimRobotNode(Node):
+    """World + sensor + planner + controller + base. Built in-process like the package's nodes:
+    ``SimRobotNode(parameter_overrides={'domain': 'living', 'room': 21, ...}, context=ctx)``."""
+
+    def __init__(self, node_name: str = "sim_robot", *, namespace: str | None = None, context=None,
+                 parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
+                 nav_params: NavParams | None = None, **parameters: Any):
+        super().__init__(node_name, namespace=namespace, context=context,
+                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        p = self._declare()
+        self.params = nav_params or NavParams()
+        try:
+            if p["world_file"]:
+                with open(p["world_file"]) as f:
+                    room = room_nav_of(world_from_description(json.load(f)), self.params)
+            else:
+                room = room_nav(p["domain"], p["room"], self.params)
+        except (OSError, ValueError, KeyError) as err:
+            raise StartupError(f"sim_robot: cannot build the world: {err}") from err
+        self.room = room
+        start = (p["start_x"], p["start_y"], p["start_yaw"])
+        goal = (p["goal_x"], p["goal_y"])
+        if not room.truth_free.is_free(np.array([start[0]]), np.array([start[1]]))[0]:
+            raise StartupError(f"sim_robot: start ({start[0]}, {start[1]}) is not a free position in the world")
+        self.base = UnicycleBase(start, BaseLimits(p["max_speed"], p["max_angular_speed"], p["max_linear_accel"],
+                                                   p["max_angular_accel"]))
+        nav = NavParams(**{**{f: getattr(self.params, f) for f in self.params.__dataclass_fields__},
+                           "max_speed": p["max_speed"], "rotation_speed": p["max_angular_speed"]})
+        self.navigator = Navigator(room, goal, nav)
+        self.p = p
+        self.input = p["input"]
+        self.camera = CameraSpec()
+        self.laser = LaserSpec()
+        self.noise = room.collect.sensor_noise(room.world)
+        self.msg_type = CMD_VEL_TYPES[p["cmd_vel_type"]]
+
+        self.t_ns = 0
+        self.dt_ns = int(round(1e9 / p["control_rate"]))
+        self.sensor_period_ns = int(round(1e9 / p["sensor_rate"]))
+        self.replan_period_ns = int(round(1e9 * p["replan_period"]))
+        self.next_sensor_ns = 0
+        self.next_replan_ns = 0
+        self.waiting_grid: int | None = None
+        self.waiting_cmd = False
+        self.wait_started = 0.0
+        self.cmd: tuple[float, float] | None = None
+        self.poses: dict[int, tuple[float, float, float]] = {}
+        self.observed: dict[int, np.ndarray] = {}
+        self.predicted: dict[int, np.ndarray] = {}
+        self.confidence_stamps: set[int] = set()
+        self.done = False
+        self.status: dict[str, Any] = {"state": "running", "success": False, "collision": False, "time": 0.0,
+                                       "distance": 0.0, "collision_at": None, "min_gap": math.inf,
+                                       "governor_answers": 0, "timeouts": 0, "scale_sum": 0.0}
+
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.odom_pub = self.create_publisher(Odometry, "odom", 10)
+        self.plan_pub = self.create_publisher(Path, "plan", 1)
+        self.cmd_pub = self.create_publisher(self.msg_type, p["command_topic"], 5)
+        self.status_pub = self.create_publisher(String, "proxmap/sim_status", 1)
+        if self.input == "scan":
+            self.scan_pub = self.create_publisher(LaserScan, "scan", 5)
+        else:
+            self.image_pub = self.create_publisher(Image, "depth/image_raw", 5)
+            self.info_pub = self.create_publisher(CameraInfo, "depth/camera_info", 5)
+        self.create_subscription(self.msg_type, "cmd_vel", self.on_cmd_vel, 5)
+        self.create_subscription(OccupancyGrid, "proxmap/observed", self.on_observed, 5)
+        self.create_subscription(OccupancyGrid, "proxmap/predicted", self.on_predicted, 5)
+        self.create_subscription(OccupancyGrid, "proxmap/free_confidence", self.on_confidence, 5)
+        self.create_timer(0.002, self.tick)
+        self.create_timer(1.0, self.publish_status)
+        self._publish_clock_and_odom()
+        self.get_logger().info(f"sim robot in {room.world.domain} {room.world.room_id}: start {start}, goal {goal}, "
+                               f"input {self.input}, {'lock-step' if p['lock_step'] else 'free-running'}")
+
+    def _declare(self) -> dict[str, Any]:
+        d = BaseLimits()
+        spec = {
+            "domain": ("living", "world domain (living, apartment, cluttered)"),
+            "room": (21, "room id in the domain"),
+            "world_file": ("", "a world JSON (proxmap bags make's sim_living_world.json) instead of domain/room"),
+            "start_x": (0.0, "start x in the world [m]"), "start_y": (0.0, "start y [m]"),
+            "start_yaw": (0.0, "start heading [rad]"),
+            "goal_x": (0.0, "goal x [m]"), "goal_y": (0.0, "goal y [m]"),
+            "input": ("depth", "sensor to publish: depth or scan"),
+            "cmd_vel_type": ("twist", "type of cmd_vel_nav and cmd_vel: twist or twist_stamped"),
+            "command_topic": ("cmd_vel_nav", "where the controller's command goes (the governor's cmd_vel_in)"),
+            "sensor_rate": (10.0, "sensor frames per simulated second [Hz]"),
+            "control_rate": (20.0, "control steps per simulated second [Hz]"),
+            "replan_period": (0.5, "simulated seconds between plans [s]"),
+            "max_speed": (d.max_speed, "linear speed of the controller's command [m/s]"),
+            "max_angular_speed": (d.max_angular_speed, "turn rate [rad/s]"),
+            "max_linear_accel": (d.max_linear_accel, "base acceleration limit [m/s^2]"),
+            "max_angular_accel": (d.max_angular_accel, "base angular acceleration limit [rad/s^2]"),
+            "time_limit": (120.0, "simulated seconds before the run counts as failed [s]"),
+            "lock_step": (True, "wait for the chain's grid of each frame and the governor's answer to each command"),
+            "wait_timeout": (5.0, "wall seconds to wait in lock-step before going on regardless [s]"),
+        }
+        out = {}
+        for name, (default, text) in spec.items():
+            choices = {"input": ("depth", "scan"), "cmd_vel_type": tuple(CMD_VEL_TYPES)}.get(name)
+            out[name] = declare(self, name, default, text, choices=choices, read_only=True)
+        for name in ("sensor_rate", "control_rate", "max_speed", "max_angular_speed", "max_linear_accel",
+                     "max_angular_accel", "replan_period", "time_limit"):
+            if not out[name] > 0.0:
+                raise StartupError(f"sim_robot: {name} must be positive, got {out[name]}")
+        return out
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _ns(stamp) -> int:
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    def on_cmd_vel(self, msg) -> None:
+        twist = msg.twist if isinstance(msg, TwistStamped) else msg
+        self.cmd = (float(twist.linear.x), float(twist.angular.z))
+
+    def on_observed(self, msg: OccupancyGrid) -> None:
+        self.observed[self._ns(msg.header.stamp)] = grid_from_msg(msg)[0]
+
+    def on_predicted(self, msg: OccupancyGrid) -> None:
+        self.predicted[self._ns(msg.header.stamp)] = grid_from_msg(msg)[0]
+
+    def on_confidence(self, msg: OccupancyGrid) -> None:
+        self.confidence_stamps.add(self._ns(msg.header.stamp))
+
+    # --- outputs --------------------------------------------------------------------------
+
+    def _publish_clock_and_odom(self) -> None:
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(self.t_ns, 1_000_000_000)
+        self.clock_pub.publish(clock)
+        self.odom_pub.publish(_odometry(self.t_ns, self.base.pose, (self.base.v, self.base.w)))
+
+    def _publish_sensor(self) -> None:
+        pose = self.base.pose
+        rng = np.random.default_rng([self.p["room"], self.t_ns // 1_000_000])
+        self.poses[self.t_ns] = pose
+        if self.input == "scan":
+            ranges = self.room.renderer.laser_scan(pose, (0.0, 0.0, 0.0), self.laser, self.noise, rng)
+            self.scan_pub.publish(_scan(self.t_ns, ranges, self.laser, self.p["sensor_rate"]))
+        else:
+            depth = self.room.renderer.depth_image(pose, (0.0, 0.0, self.room.collect.camera_z, 0.0, 0.0, 0.0),
+                                                   self.camera, self.noise, rng)
+            self.info_pub.publish(_camera_info(self.t_ns, self.camera))
+            self.image_pub.publish(_image(self.t_ns, depth_to_mm(depth)))
+
+    def _publish_plan(self, path_world) -> None:
+        msg = Path()
+        _stamp(msg.header, self.t_ns, "odom")
+        for x, y in (path_world if path_world is not None else []):
+            ps = PoseStamped()
+            ps.header = msg.header
+            ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+            q = quaternion_from_yaw(0.0)
+            ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w = q
+            msg.poses.append(ps)
+        self.plan_pub.publish(msg)
+
+    def _command(self, v: float, w: float):
+        out = self.msg_type()
+        if isinstance(out, TwistStamped):
+            _stamp(out.header, self.t_ns, "base_link")
+            t = out.twist
+        else:
+            t = out
+        t.linear.x, t.angular.z = float(v), float(w)
+        return out
+
+    def publish_status(self) -> None:
+        self.status["time"] = self.t_ns / 1e9
+        self.status["distance"] = self.base.distance
+        self.status_pub.publish(String(data=json.dumps(self.status, default=float)))
+
+    # --- the loop -------------------------------------------------------------------------
+
+    def _finish(self, state: str) -> None:
+        self.status["state"] = state
+        self.status["success"] = state == "success"
+        self.done = True
+        self.cmd_pub.publish(self._command(0.0, 0.0))
+        self.publish_status()
+
+    def _waited_too_long(self) -> bool:
+        if time.monotonic() - self.wait_started > self.p["wait_timeout"]:
+            self.status["timeouts"] += 1
+            return True
+        return False
+
+    def _use_grids(self) -> None:
+        """Feed every frame whose observed (and, if any, predicted) grid has arrived to the planner."""
+        for stamp in sorted(self.observed):
+            pose = self.poses.get(stamp)
+            if pose is None:
+                continue
+            if stamp not in self.predicted and stamp in self.confidence_stamps:
+                continue  # the predicted grid of this frame is still on its way
+            self.navigator.add_grids(pose, self.observed.pop(stamp), self.predicted.pop(stamp, None))
+        for stamp in [s for s in self.poses if s < self.t_ns - 5_000_000_000]:
+            self.poses.pop(stamp, None)
+
+    def tick(self) -> None:
+        if self.done:
+            return
+        if self.waiting_grid is not None:
+            if self.waiting_grid not in self.confidence_stamps and not self._waited_too_long():
+                return
+            self.waiting_grid = None
+        if self.waiting_cmd:
+            if self.cmd is None and not self._waited_too_long():
+                return
+            self.waiting_cmd = False
+            self._advance(*(self.cmd or (0.0, 0.0)))
+            return
+        if self.navigator.reached(self.base.pose):
+            self._finish("success")
+            return
+        if self.t_ns >= self.p["time_limit"] * 1e9:
+            self._finish("timeout")
+            return
+        if self.t_ns >= self.next_sensor_ns:
+            self._publish_sensor()
+            self.next_sensor_ns += self.sensor_period_ns
+            if self.p["lock_step"]:
+                self.waiting_grid = self.t_ns
+                self.wait_started = time.monotonic()
+                return
+        if self.t_ns >= self.next_replan_ns:
+            self._use_grids()
+            self._publish_plan(self.navigator.replan(self.base.pose))
+            self.next_replan_ns += self.replan_period_ns
+        v, w = self.navigator.command(self.base.pose)
+        self.cmd = None
+        self.cmd_pub.publish(self._command(v, w))
+        if self.p["lock_step"]:
+            self.waiting_cmd = True
+            self.wait_started = time.monotonic()
+        else:
+            self._advance(*(self.cmd or (0.0, 0.0)))
+
+    def _advance(self, v: float, w: float) -> None:
+        points = self.base.step(v, w, self.dt_ns / 1e9)
+        self.status["governor_answers"] += 1
+        self.status["scale_sum"] += min(1.0, abs(v) / self.p["max_speed"]) if v else 0.0
+        hit, gap = collision(self.room, points, self.params.robot_radius)
+        self.status["min_gap"] = min(self.status["min_gap"], gap)
+        self.t_ns += self.dt_ns
+        self._publish_clock_and_odom()
+        if hit is not None:
+            self.status["collision"] = True
+            self.status["collision_at"] = hit
+            self._finish("collision")
+
+
+def main(args=None) -> int:
+    return run_node(lambda: SimRobotNode(), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
