@@ -46,6 +46,7 @@ setup(
             "occupancy_mapper = proxmap_ros.nodes.occupancy_mapper:main",
             "predictor = proxmap_ros.nodes.predictor:main",
             "speed_governor = proxmap_ros.nodes.speed_governor:main",
+            "sim_robot = proxmap_ros.nodes.sim_robot:main",
             "proxmap = proxmap_ros.cli.main:main",
         ],
     },

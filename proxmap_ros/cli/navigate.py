@@ -27,6 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="override a navigation parameter, e.g. memory_time=10, weights.unknown=2, "
                              "mapping.predicted_free_max=80, law.full_speed_confidence=0.9 (repeatable)")
+    parser.add_argument("--ros", action="store_true",
+                        help="drive the episodes through the real nodes (sim_robot, occupancy_mapper, predictor, "
+                             "speed_governor in one process) and compare with the offline runner on the same episodes; "
+                             "methods proxmap and proxmap-laser; keep --episodes small (about 20-60 s each)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -73,8 +77,65 @@ def main(args: argparse.Namespace) -> int:
     params = parse_overrides(args.set)
     methods = list(dict.fromkeys(args.methods))
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["navigate"] else None
+    if args.ros:
+        return _ros(args, methods, params, command)
     doc = run_experiment(methods, args.setting, args.episodes, args.out, args.seed, args.workers, params,
                          progress=not args.quiet, figures=args.figures, command=command)
     print((args.out / "results.md").read_text(), end="")
     print(f"written: {args.out / 'results.md'}, {args.out / 'results.json'}")
+    return 0
+
+
+def _ros(args, methods, params, command) -> int:
+    import json
+    import os
+
+    from ..nav.episode import make_episodes, run_episode
+    from ..nav.experiment import machine
+    from ..nav.ros_runner import ROS_METHODS, run_ros_episode
+
+    bad = [m for m in methods if m not in ROS_METHODS]
+    if bad:
+        raise CliError(f"--ros drives {', '.join(ROS_METHODS)} through the chain; not {', '.join(bad)}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    episodes = make_episodes(args.setting, args.episodes, args.seed, params)
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    rows = []
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+        bar = tqdm(total=len(episodes) * len(methods), desc="ROS episodes", unit="run", dynamic_ncols=True)
+    for ep in episodes:
+        for m in methods:
+            ros = run_ros_episode(m, ep, params, domain_id=domain)
+            off = run_episode(m, ep, params, keep_trajectory=False)
+            rows.append({"method": m, "episode": ep.index, "room": ep.room, "reference_time": ep.reference_time,
+                         "ros": ros.__dict__, "offline": {k: getattr(off, k) for k in
+                                                          ("success", "collision", "time", "sct", "length")}})
+            if bar:
+                bar.update()
+    if bar:
+        bar.close()
+    lines = [f"### Closed loop through the real nodes vs the offline runner: setting {args.setting}, "
+             f"{len(episodes)} episodes", "",
+             "| method | episode | room | l_i (s) | ROS: time (s), SCT, state | offline: time (s), SCT | SCT difference |",
+             "| --- | ---: | ---: | ---: | --- | --- | ---: |"]
+    for r in rows:
+        ros, off = r["ros"], r["offline"]
+        lines.append(f"| {r['method']} | {r['episode']} | {r['room']} | {r['reference_time']:.1f} | "
+                     f"{ros['time']:.1f}, {ros['sct']:.3f}, {ros['state']} | {off['time']:.1f}, {off['sct']:.3f} | "
+                     f"{ros['sct'] - off['sct']:+.3f} |")
+    for m in methods:
+        sel = [r for r in rows if r["method"] == m]
+        ros_sct = sum(r["ros"]["sct"] for r in sel) / len(sel)
+        off_sct = sum(r["offline"]["sct"] for r in sel) / len(sel)
+        lines.append(f"\n{m}: SCT through the nodes {ros_sct:.3f}, offline {off_sct:.3f} "
+                     f"(wall {sum(r['ros']['wall_s'] for r in sel):.0f} s on {machine()})")
+    if command:
+        lines.append(f"\nCommand: `{command}`")
+    text = "\n".join(lines) + "\n"
+    (args.out / "ros.md").write_text(text)
+    (args.out / "ros.json").write_text(json.dumps({"command": command, "machine": machine(), "rows": rows},
+                                                  indent=1, default=float))
+    print(text, end="")
     return 0
