@@ -20,7 +20,8 @@ from proxmap_ros.nav.episode import NavParams, with_params
 from proxmap_ros.nav.experiment import machine, run_experiment
 
 CONFIGS = {
-    "base: NavParams() (memory_time 10 s, sensed_memory_confidence 0.9, lead's mapping 90/89, full speed 0.9)": {},
+    "base: memory_time 10 s, sensed_memory_confidence 0.9, lead's mapping 90/89, full speed 0.9, weights 1/1.25/1.5":
+        {"weights.unknown": 1.5},
     "sensed_memory_confidence 0 (the governor today)": {"law.sensed_memory_confidence": 0.0},
     "memory_time 3 s (the governor today)": {"memory_time": 3.0},
     "memory_time 20 s": {"memory_time": 20.0},
@@ -34,6 +35,8 @@ CONFIGS = {
     "weights: unknown 1.25 (= predicted free)": {"weights.unknown": 1.25},
     "weights: predicted free 1.0 (= sensed free)": {"weights.predicted_free": 1.0},
     "weights: predicted occupied blocked": {"weights.predicted_occupied": math.inf},
+    "weights: unknown 3.0": {"weights.unknown": 3.0},
+    "weights: unknown 2.0, predicted free 1.5": {"weights.unknown": 2.0, "weights.predicted_free": 1.5},
 }
 
 
@@ -55,7 +58,7 @@ def main() -> int:
         if name in done and done[name]["n"] == args.episodes and done[name]["methods"] == args.methods:
             rows.append((name, done[name]))
             continue
-        params = with_params(NavParams(), **changes)
+        params = with_params(NavParams(), **{"weights.unknown": 1.5, **changes})
         started = time.perf_counter()
         doc = run_experiment(args.methods, "living-train", args.episodes, args.out / "runs" / str(len(done)),
                              params=params, workers=args.workers, progress=False, figures=0)

@@ -44,7 +44,7 @@ class CostWeights:
 
     sensed_free: float = 1.0
     predicted_free: float = 1.25
-    unknown: float = 1.5
+    unknown: float = 2.0
     predicted_occupied: float = 20.0
     inflation: float = 0.05
 
