@@ -9,7 +9,7 @@ OUT=${1:-runs/nav}
 PROXMAP=${PROXMAP:-.venv/bin/proxmap}
 ALL="baseline wei reg-mse class-gan nearest proxmap three-cameras oracle baseline-laser proxmap-laser"
 FEW="baseline proxmap three-cameras nearest oracle baseline-laser proxmap-laser"
-nice -n 10 "$PROXMAP" navigate --setting living --episodes 100 --workers 2 --methods $ALL --out "$OUT/living"
-nice -n 10 "$PROXMAP" navigate --setting cluttered --episodes 100 --workers 2 --methods $FEW --out "$OUT/cluttered"
-nice -n 10 "$PROXMAP" navigate --setting apartment --episodes 100 --workers 2 --methods $FEW --out "$OUT/apartment"
-nice -n 10 "$PROXMAP" navigate --ros --setting living --episodes 3 --methods proxmap --out "$OUT/ros"
+nice -n 10 "$PROXMAP" navigate --models models --setting living --episodes 100 --workers 2 --methods $ALL --out "$OUT/living"
+nice -n 10 "$PROXMAP" navigate --models models --setting cluttered --episodes 100 --workers 2 --methods $FEW --out "$OUT/cluttered"
+nice -n 10 "$PROXMAP" navigate --models models --setting apartment --episodes 100 --workers 2 --methods $FEW --out "$OUT/apartment"
+nice -n 10 "$PROXMAP" navigate --models models --ros --setting living --episodes 3 --methods proxmap --out "$OUT/ros"

@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="override a navigation parameter, e.g. memory_time=10, weights.unknown=2, "
                              "mapping.predicted_free_max=80, law.full_speed_confidence=0.9 (repeatable)")
+    parser.add_argument("--models", type=Path, default=None,
+                        help="folder holding the methods' model files (proxmap.pt, variants/wei.pt, ...); "
+                             "default: the package's models/")
     parser.add_argument("--ros", action="store_true",
                         help="drive the episodes through the real nodes (sim_robot, occupancy_mapper, predictor, "
                              "speed_governor in one process) and compare with the offline runner on the same episodes; "
@@ -75,6 +78,15 @@ def main(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.workers < 1 or args.figures < 0:
         raise CliError("--episodes and --workers must be at least 1, --figures at least 0")
     params = parse_overrides(args.set)
+    if args.models is not None:
+        if not args.models.is_dir():
+            raise CliError(f"--models '{args.models}' is not a folder")
+        from ..nav.episode import with_params
+        params = with_params(params, models_dir=str(args.models.resolve()))
+        missing = [METHODS[m].model for m in args.methods if m in METHODS and METHODS[m].model
+                   and not (args.models / METHODS[m].model).is_file()]
+        if missing:
+            raise CliError(f"--models '{args.models}' lacks {', '.join(missing)}")
     methods = list(dict.fromkeys(args.methods))
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["navigate"] else None
     if args.ros:

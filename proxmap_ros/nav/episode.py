@@ -78,6 +78,7 @@ class NavParams:
     law: speed_law.SpeedLawParams = field(default_factory=default_law)
     rates: speed_law.RateLimits = field(default_factory=speed_law.RateLimits)
     mapping: M.ConfidenceMapping = field(default_factory=M.ConfidenceMapping)
+    models_dir: str = ""  # where the methods' model files are; "" = the package's models/
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -303,7 +304,7 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
         rng = np.random.default_rng([ep.seed, motion.steps])
         pose = motion.pose
         observed = M.sense(room.renderer, pose, m.sensor, room.collect, noise, rng)
-        predicted_wire, confidence = M.complete(m, observed, params.mapping, pose, truth)
+        predicted_wire, confidence = M.complete(m, observed, params.mapping, pose, truth, params.models_dir)
         memory_map.update(pose, observed, M.predicted_counts(observed, predicted_wire) if m.fill != "none" else None)
         stamp = int(round(motion.time * 1e9))
         grid_memory.add(stamp, pose, confidence, PROXIMAL_GRID)

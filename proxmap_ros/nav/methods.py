@@ -124,11 +124,18 @@ class TruthRaster:
         return out
 
 
-@lru_cache(maxsize=8)
-def _predictor(model: str):
-    from ..learning.inference import GridPredictor
+def model_file(model: str, models_dir: str = ""):
+    """A method's model: under ``models_dir`` if given, else the package's models/ (share directory)."""
+    from pathlib import Path
+
     from ..resources import model_path
-    return GridPredictor(model_path(model), threads=1)
+    return Path(models_dir) / model if models_dir else model_path(model)
+
+
+@lru_cache(maxsize=8)
+def _predictor(path: str):
+    from ..learning.inference import GridPredictor
+    return GridPredictor(path, threads=1)
 
 
 def one_hot_probabilities(classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,11 +143,11 @@ def one_hot_probabilities(classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def complete(m: Method, observed: np.ndarray, mapping: ConfidenceMapping, pose=None,
-             truth: TruthRaster | None = None) -> tuple[np.ndarray, np.ndarray]:
+             truth: TruthRaster | None = None, models_dir: str = "") -> tuple[np.ndarray, np.ndarray]:
     """(predicted wire, free-confidence wire) of method ``m`` for one observed count grid."""
     observed = np.asarray(observed)
     if m.fill == "model":
-        p = _predictor(m.model).predict(observed)
+        p = _predictor(str(model_file(m.model, models_dir))).predict(observed)
         classes, p_free, p_occ = p.classes, p.p_free, p.p_occupied
     else:
         if m.fill == "none":

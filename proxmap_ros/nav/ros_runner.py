@@ -37,12 +37,12 @@ class RosResult:
 
 
 def node_parameters(m, ep: Episode, params: NavParams, world_file: str | None = None) -> dict[str, dict]:
-    from ..resources import model_path
+    from .methods import model_file
     scan = m.sensor == "laser"
     law = params.law
     return {
         "occupancy_mapper": {"input": "scan" if scan else "depth", **({"laser.fov": math.pi / 2} if scan else {})},
-        "predictor": {"model": str(model_path(m.model)), "device": "cpu", "threads": 1},
+        "predictor": {"model": str(model_file(m.model, params.models_dir)), "device": "cpu", "threads": 1},
         "speed_governor": {"use_sim_time": True, "robot_width": law.robot_width, "lookahead_dist": law.lookahead,
                            "min_scale": law.min_scale, "full_speed_confidence": law.full_speed_confidence,
                            "stop_dist": law.stop_distance, "slowdown_dist": law.slowdown_distance,
