@@ -49,7 +49,12 @@ def node_parameters(m, ep: Episode, params: NavParams, world_file: str | None = 
                            "memory_time": params.memory_time,
                            "sensed_memory_confidence": law.sensed_memory_confidence,
                            "max_scale_increase_rate": params.rates.increase_rate,
-                           "max_scale_decrease_rate": params.rates.decrease_rate},
+                           "max_scale_decrease_rate": params.rates.decrease_rate,
+                           # the offline runner turns on the spot at full rate (rotation time is its own
+                           # parameter); the node's default scale_angular=true slows a turn towards
+                           # min_scale, because the plan behind a turning robot lies in unknown cells
+                           # (measured: SCT 0.445 with it against 0.570 offline on 3 episodes, 0.630 without)
+                           "scale_angular": False},
         "sim_robot": {"domain": ep.domain, "room": ep.room, "world_file": world_file or "",
                       "start_x": ep.start[0], "start_y": ep.start[1], "start_yaw": ep.yaw,
                       "goal_x": ep.goal[0], "goal_y": ep.goal[1], "input": "scan" if scan else "depth",
