@@ -235,7 +235,7 @@ class Governor:
         recall = None
         if len(self.memory) and self.age("odom", now) <= s.odom_timeout:
             pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
-            recall = lambda x, y: self.memory.recall(x, y, pose, stamp)  # noqa: E731
+            recall = lambda x, y, **kw: self.memory.recall(x, y, pose, stamp, **kw)  # noqa: E731
         assert self.grid_wire is not None and self.grid_geometry is not None
         self.decision = speed_law.evaluate(self.grid_wire, self.grid_geometry, path, s.law, recall=recall)
         d = self.decision

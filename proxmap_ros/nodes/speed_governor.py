@@ -55,6 +55,7 @@ _LAW_PARAMETERS = {
     "slowdown_dist": "slowdown_distance",
     "occupied_confidence": "occupied_confidence",
     "obstacle_min_cells": "obstacle_min_cells",
+    "sensed_memory_confidence": "sensed_memory_confidence",
 }
 _RATE_PARAMETERS = {"max_scale_increase_rate": "increase_rate", "max_scale_decrease_rate": "decrease_rate"}
 # ROS parameter -> GovernorSettings field (same names)
@@ -172,6 +173,10 @@ class SpeedGovernor(Node):
             "occupied_confidence": declare(self, "occupied_confidence", float(d.occupied_confidence),
                                            "P(free) at or below which a cell is an obstacle (default: the "
                                            "paper's occupied class)", min_value=0.0, max_value=1.0),
+            "sensed_memory_confidence": declare(self, "sensed_memory_confidence", float(d.sensed_memory_confidence),
+                                                "a corridor cell only predicted free takes a remembered value of "
+                                                "at least this (sensed free moments ago); 0 = off",
+                                                min_value=0.0, max_value=1.0),
             "obstacle_min_cells": declare(self, "obstacle_min_cells", d.obstacle_min_cells,
                                           "occupied corridor cells needed before they count as an obstacle",
                                           min_value=1, max_value=100000),
