@@ -56,8 +56,11 @@ def test_bag_dataset_then_a_fine_tune_then_bag_eval_on_a_real_drive(tmp_path):
     assert report["frames_scored"] >= 50 and report["input_mismatches"] == 0
     assert report["mount"] == "tf_static base_link -> laser"
     assert set(report["scores"]) >= {"No prediction (input)", "Nearest known cell", "proxmap_laser (predictor node)"}
-    for s in report["scores"].values():
-        assert set(s) == {"evaluation", "all"}
-    assert report["scores"]["Unknown -> free"]["evaluation"]["left_unknown"] == 0.0
-    assert (tmp_path / "eval" / "report.md").read_text().count("| Nearest known cell |") == 2
+    for s in report["scores"].values():  # both protocols of proxmap evaluate, from the same functions
+        assert {"paper", "evaluation_cells", "occupied_by_distance"} <= set(s)
+        assert s["paper"]["maps"] == report["frames_scored"]
+        assert sum(map(sum, s["paper"]["confusion"])) == pytest.approx(1.0)
+    assert report["scores"]["Unknown -> free"]["evaluation_cells"]["left_unknown"] == 0.0
+    assert report["scores"]["No prediction (input)"]["evaluation_cells"]["left_unknown"] == 1.0
+    assert (tmp_path / "eval" / "report.md").read_text().count("| Nearest known cell |") == 3
     assert (tmp_path / "eval" / "sheet.png").stat().st_size > 1000

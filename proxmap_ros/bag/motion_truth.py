@@ -26,6 +26,7 @@ through accumulated odometry drift and maybe moved furniture; neighbours in time
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import Sequence
@@ -69,12 +70,10 @@ class MotionTruth:
         n = len(self.targets)
         out = {"frames": n, "usable": int(self.usable.sum()), "settings": asdict(self.settings),
                "views_per_frame": _stats([len(v) for v, u in zip(self.views, self.usable) if u])}
-        known = (g.counts_to_class(self.targets[self.usable]) != g.UNKNOWN).mean(axis=(1, 2)) \
-            if self.usable.any() else np.zeros(0)
-        out["truth_known_fraction"] = _stats(known)
+        tgt = g.counts_to_class(self.targets[self.usable]) != g.UNKNOWN
+        out["truth_known_fraction"] = _stats(tgt.mean(axis=(1, 2)) if self.usable.any() else np.zeros(0))
         if inputs is not None and self.usable.any():
             inp = g.counts_to_class(inputs[self.usable]) != g.UNKNOWN
-            tgt = g.counts_to_class(self.targets[self.usable]) != g.UNKNOWN
             out["input_known_fraction"] = _stats(inp.mean(axis=(1, 2)))
             out["evaluation_fraction"] = _stats((tgt & ~inp).mean(axis=(1, 2)))
         return out
@@ -97,9 +96,18 @@ def relative_pose(pose_a, pose_b) -> tuple[float, float, float]:
     return c * dx + s * dy, -s * dx + c * dy, math.atan2(math.sin(byaw - ayaw), math.cos(byaw - ayaw))
 
 
+@functools.lru_cache(maxsize=8)
+def _cell_centers(geometry: GridGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Cell centres, made once per geometry: a drive resamples ~10 views per frame."""
+    xs, ys = geometry.cell_centers()
+    xs.setflags(write=False)
+    ys.setflags(write=False)
+    return xs, ys
+
+
 def resample_counts(counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXIMAL_GRID) -> np.ndarray:
     """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest cell."""
-    xs, ys = geometry.cell_centers()
+    xs, ys = _cell_centers(geometry)
     bx, by, byaw = b_in_a
     c, s = math.cos(byaw), math.sin(byaw)
     dx, dy = xs - bx, ys - by

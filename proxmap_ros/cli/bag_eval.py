@@ -8,7 +8,9 @@ ground truth of the robot's own motion.
 3. Every recorded ``proxmap/observed`` grid with usable ground truth is scored: no prediction,
    unknown -> free, nearest known cell, and each model (the first as the predictor node published
    it; others run offline on the same observed grids, with the node's rule that sensed cells keep
-   their value), under both protocols (``learning.metrics.protocol_scores``).
+   their value), under both protocols of ``proxmap evaluate`` (``learning.metrics.ProtocolAccumulator``:
+   the paper's per-map normalised all-cells confusion, the evaluation cells with "left unknown",
+   occupied F1 by distance).
 
 Writes ``OUT/report.md``, ``OUT/report.json`` and ``OUT/sheet.png``.
 """
@@ -70,8 +72,9 @@ def main(args: argparse.Namespace) -> int:
     from ..bag.selfsup import bag_pairs
     from ..core import grid as g
     from ..learning import metrics as M
+    from ..core.completion import completed_classes
     from ..learning.evaluation import BASELINES, write_sheet
-    from ..learning.inference import GridPredictor
+    from ..learning.inference import GridPredictor, predict_batch
     from ..nodes.common import grid_from_msg
     from . import demo
 
@@ -105,89 +108,123 @@ def main(args: argparse.Namespace) -> int:
     with tqdm(total=2 * n_scans, desc="motion truth", unit="frame") as bar:
         pairs = bag_pairs(args.bag, topic=topic, fov=math.radians(args.fov) if args.fov > 0 else None,
                           settings=MotionTruthSettings(ahead_m=args.ahead), progress=bar.update)
+    t_truth = time.monotonic() - t0 - t_chain
     first = int(round(args.start_fraction * len(pairs.stamps_ns)))
     frames = [k for k in range(first, len(pairs.stamps_ns)) if pairs.usable[k]]
 
-    # 3. scores. One torch thread: these are many small ops on 256 x 256 grids, where a second
-    # thread on a loaded 2-core machine made each call 5x slower (0.08 -> 0.48 s per fill)
+    # 3. scores, in batches. One torch thread: small ops on 256 x 256 grids, where a second thread
+    # on a loaded 2-core machine made each call up to 5x slower
     import torch
     torch.set_num_threads(1)
     observed = grids.get("/proxmap/observed", {})
     predicted = grids.get("/proxmap/predicted", {})
     offline = [GridPredictor(p) for p in models[1:]]
-    names = list(BASELINES) + [f"{Path(models[0]).stem} (predictor node)"] + [f"{p.name} (offline)" for p in offline]
-    cms = {n: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for n in names}
-    mismatched = missing = 0
-    sheet_keys = set(np.linspace(0, len(frames) - 1, min(args.frames, len(frames))).round().astype(int).tolist()) \
-        if frames else set()
+    node_name = f"{Path(models[0]).stem} (predictor node)"
+    names = list(BASELINES) + [node_name] + [f"{p.name} (offline)" for p in offline]
+    scored = [k for k in frames if int(pairs.stamps_ns[k]) in observed and int(pairs.stamps_ns[k]) in predicted]
+    missing = len(frames) - len(scored)
+    acc = {n: M.ProtocolAccumulator() for n in names}
+    seconds = {n: 0.0 for n in names}
+    mismatched = 0
+    sheet_keys = set(np.linspace(0, len(scored) - 1, min(args.frames, len(scored))).round().astype(int).tolist()) \
+        if scored else set()
     sheet = {}
-    for n_frame, k in enumerate(tqdm(frames, desc="score", unit="frame")):
-        stamp = int(pairs.stamps_ns[k])
-        if stamp not in observed or stamp not in predicted:
-            missing += 1
-            continue
-        counts = g.decode_counts(grid_from_msg(observed[stamp])[0])
-        if not np.array_equal(counts, pairs.inputs[k]):
-            mismatched += 1  # the node and the offline path disagree: counted, reported
-        in_cls = g.counts_to_class(counts)
-        tg_cls = g.counts_to_class(pairs.truth.targets[k])
-        preds = {n: f(in_cls) for n, f in BASELINES.items()}
-        preds[names[len(BASELINES)]] = g.prob_to_class(g.decode_prob(grid_from_msg(predicted[stamp])[0]))
-        for p, name in zip(offline, names[len(BASELINES) + 1:]):
-            preds[name] = p.predict(counts, keep_observed=True).classes
-        for name, pred in preds.items():
-            for cell_set, cm in M.confusions(in_cls, tg_cls, pred).items():
-                cms[name][cell_set] += cm
-        if n_frame in sheet_keys:
-            sheet[k] = {"input": in_cls, "target": tg_cls, **preds}
-    scores = {n: M.protocol_scores(cms[n]) for n in names}
-    rows = {n: M.table_row(cms[n]) for n in names}
+    batch = 16
+    with tqdm(total=len(scored), desc="score", unit="frame") as bar:
+        for b0 in range(0, len(scored), batch):
+            ks = scored[b0:b0 + batch]
+            counts = np.stack([g.decode_counts(grid_from_msg(observed[int(pairs.stamps_ns[k])])[0]) for k in ks])
+            mismatched += int(sum(not np.array_equal(c, pairs.inputs[k]) for c, k in zip(counts, ks)))
+            in_cls = g.counts_to_class(counts)
+            tg_cls = g.counts_to_class(pairs.truth.targets[ks])
+            preds = {}
+            for name in names:
+                t1 = time.perf_counter()
+                if name in BASELINES:
+                    preds[name] = BASELINES[name](in_cls)
+                elif name == node_name:  # what the node published (sensed cells already kept)
+                    preds[name] = np.stack([g.prob_to_class(g.decode_prob(grid_from_msg(predicted[int(
+                        pairs.stamps_ns[k])])[0])) for k in ks])
+                else:  # the node's rule: the model's classes, sensed cells keep theirs
+                    p = offline[names.index(name) - len(BASELINES) - 1]
+                    classes = predict_batch(p.model, torch.from_numpy(counts), p.task, p.rule)[0].numpy()
+                    preds[name] = completed_classes(counts, classes)
+                seconds[name] += time.perf_counter() - t1
+                acc[name].add(in_cls, tg_cls, preds[name])
+            for j, k in enumerate(ks):
+                if b0 + j in sheet_keys:
+                    sheet[k] = {"input": in_cls[j], "target": tg_cls[j], **{n: v[j] for n, v in preds.items()}}
+            bar.update(len(ks))
+    results = {n: acc[n].result() for n in names} if scored else {}
     report = {
-        "bag": str(args.bag), "models": [str(m) for m in models], "frames_scored": len(frames) - missing,
+        "bag": str(args.bag), "models": [str(m) for m in models], "frames_scored": len(scored),
         "frames_in_bag": int(len(pairs.stamps_ns)), "usable_truth": int(pairs.usable.sum()),
         "start_fraction": args.start_fraction, "frames_without_output": missing,
         "input_mismatches": mismatched, "truth": pairs.truth.summary(pairs.inputs), "mount": pairs.mount,
-        "poses": pairs.trajectory_source, "scores": scores,
-        "confusion": {n: {s: cms[n][s].tolist() for s in M.CELL_SETS} for n in names},
+        "poses": pairs.trajectory_source,
+        "protocols": {"paper": "all cells, per-map confusion normalised by its cell count, averaged over maps "
+                               "(learning.metrics.paper_protocol, as proxmap evaluate)",
+                      "evaluation_cells": "unknown in the input, known in the motion truth; unknown class on the "
+                                          "input-unknown cells (learning.metrics.evaluation_cell_protocol)",
+                      "distance": "occupied F1 on evaluation cells by distance from the robot"},
+        "scores": {n: {"paper": r["paper"], "evaluation_cells": r["row"],
+                       "occupied_by_distance": r["occupied_by_distance"], "confusion": r["confusion"],
+                       "ms_per_grid": round(1e3 * seconds[n] / max(len(scored), 1), 2)}
+                   for n, r in results.items()},
         "chain": {k: chain.get(k) for k in ("latency_from_sensor", "mapper_processing_ms", "predictor_inference_ms",
                                             "skipped_by_predictor", "unanswered_frames", "dropped_by_mapper",
                                             "speed_scale", "not_published", "wall_s")},
-        "seconds": {"chain": round(t_chain, 1), "total": round(time.monotonic() - t0, 1)},
+        "seconds": {"chain": round(t_chain, 1), "truth": round(t_truth, 1),
+                    "total": round(time.monotonic() - t0, 1)},
+        "machine": _machine(),
         "command": " ".join(shlex.quote(a) for a in ["proxmap", *sys.argv[1:]]),
     }
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
-    (out / "report.md").write_text(_markdown(report, rows, scores) + "\n")
+    (out / "report.md").write_text(_markdown(report) + "\n")
     if sheet:
         write_sheet(out / "sheet.png", sheet, names)
-    print(_summary_lines(report, scores))
+    report["seconds"]["total"] = round(time.monotonic() - t0, 1)  # with the sheet
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    print(_summary_lines(report))
     print(f"report:  {out / 'report.md'}")
     return 0
+
+
+def _machine() -> str:
+    import os
+    import platform
+    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cpus, no GPU used".replace("  ", " ")
 
 
 def _pct(x) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
 
 
-def _summary_lines(report, scores) -> str:
+def _summary_lines(report) -> str:
     lines = [f"bag-eval: {report['bag']}: {report['frames_scored']} frames scored "
              f"({report['usable_truth']} of {report['frames_in_bag']} with usable motion ground truth)"]
-    for name, s in scores.items():
-        e, a = s["evaluation"], s["all"]
-        lines.append(f"  {name:38s} evaluation cells: F1 free {_pct(e['free_f1'])}, occupied {_pct(e['occupied_f1'])}, "
-                     f"left unknown {_pct(e['left_unknown'])} | all cells: F1 free {_pct(a['free_f1'])}, "
-                     f"occupied {_pct(a['occupied_f1'])}")
+    for name, s in report["scores"].items():
+        e, a = s["evaluation_cells"], s["paper"]
+        lines.append(f"  {name:38s} evaluation cells: F1 free {_pct(e['free']['f1'])}, occupied "
+                     f"{_pct(e['occupied']['f1'])}, left unknown {_pct(e['left_unknown'])} | paper (all cells): "
+                     f"F1 free {_pct(a['free']['f1'])}, occupied {_pct(a['occupied']['f1'])}")
     c = report["chain"]
     lat = (c.get("latency_from_sensor") or {}).get("/proxmap/predicted") or {}
     if lat:
         lines.append(f"  latency sensor -> predicted: p50 {lat['p50_ms']} ms, p95 {lat['p95_ms']} ms; "
                      f"skipped by predictor {c.get('skipped_by_predictor')}")
-    lines.append(f"  took {report['seconds']['total']:.0f} s (chain {report['seconds']['chain']:.0f} s)")
+    if c.get("speed_scale"):
+        sc = c["speed_scale"]
+        lines.append(f"  speed scale: min {sc['min']:.2f}, mean {sc['mean']:.2f}, max {sc['max']:.2f} ({sc['n']})")
+    sec = report["seconds"]
+    lines.append(f"  took {sec['total']:.0f} s (chain {sec['chain']:.0f} s, motion truth {sec['truth']:.0f} s)")
     return "\n".join(lines)
 
 
-def _markdown(report, rows, scores) -> str:
+def _markdown(report) -> str:
     from ..learning import metrics as M
     t = report["truth"]
+    scores = report["scores"]
     parts = [f"# bag-eval: `{report['bag']}`", "", "```", report["command"], "```", "",
              f"Mount: {report['mount']}; poses: {report['poses']}. {report['usable_truth']} of "
              f"{report['frames_in_bag']} frames have usable motion ground truth (it knows "
@@ -195,14 +232,15 @@ def _markdown(report, rows, scores) -> str:
              f"{_pct(t.get('input_known_fraction', {}).get('mean'))}); scored: {report['frames_scored']} frames"
              + (f" after {100 * report['start_fraction']:.0f}% of the drive" if report["start_fraction"] else "")
              + (f"; {report['input_mismatches']} recorded grids differ from the offline mapper" if
-                report["input_mismatches"] else "") + ".", "",
-             "## Evaluation cells (unknown in the input, known in the motion truth)", "", M.markdown_table(rows), "",
-             "## All cells (the paper's protocol: per-class F1 over every cell)", "",
-             "| Method | F1 free | F1 unknown | F1 occupied | Accuracy |", "| --- | ---: | ---: | ---: | ---: |"]
-    for name, s in scores.items():
-        a = s["all"]
-        parts.append(f"| {name} | {_pct(a['free_f1'])} | {_pct(a['unknown_f1'])} | {_pct(a['occupied_f1'])} | "
-                     f"{_pct(a['accuracy'])} |")
+                report["input_mismatches"] else "") + f". Machine: {report['machine']}; "
+             f"took {report['seconds']['total']:.0f} s.", "",
+             "Models are scored as the predictor publishes them: sensed cells keep their class.", "",
+             "## (a) The paper's protocol: all cells, per-map normalised confusion averaged over maps", "",
+             M.markdown_paper_table({n: s["paper"] for n, s in scores.items()}), "",
+             "## (b) Evaluation cells (unknown in the input, known in the motion truth)", "",
+             M.markdown_table({n: s["evaluation_cells"] for n, s in scores.items()}), "",
+             "## Occupied F1 by distance from the robot (evaluation cells)", "",
+             M.markdown_distance_table({n: s["occupied_by_distance"] for n, s in scores.items()})]
     c = report["chain"]
     parts += ["", "## The chain", "", "```", json.dumps(c, indent=1, default=float), "```"]
     return "\n".join(parts)

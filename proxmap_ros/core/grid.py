@@ -172,7 +172,19 @@ def prob_to_class(prob) -> np.ndarray:
 
 
 def counts_to_class(counts) -> np.ndarray:
+    """FREE / UNKNOWN / OCCUPIED per cell of evidence counts (int64).
+
+    int8 counts (the dtype everything stores) go through a 256-entry table made from this same
+    rule at import, so classifying a stack of a thousand grids costs one gather, not a sigmoid per
+    cell (the bag tools and the metrics classify every grid several times)."""
+    counts = np.asarray(counts)
+    if counts.dtype == np.int8:
+        return _CLASS_OF_INT8[counts.view(np.uint8)]
     return prob_to_class(counts_to_prob(counts))
+
+
+#: counts_to_class of every int8 value, indexed by its byte (uint8 view), by the slow path itself
+_CLASS_OF_INT8 = prob_to_class(counts_to_prob(np.arange(256, dtype=np.uint8).view(np.int8)))
 
 
 def one_hot(classes) -> np.ndarray:

@@ -89,10 +89,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
         methods += [m + FORCED for m in models]
     if argmax:
         methods += [m + ARGMAX for m in models if not DecisionRule.from_config(models[m][1]).is_argmax]
-    cms = {m: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for m in methods}
-    paper_sum = {m: np.zeros((3, 3), np.float64) for m in methods}
-    dist_masks = M.distance_masks(geometry)
-    band_cms = {m: {b: np.zeros((3, 3), np.int64) for b in dist_masks} for m in methods}
+    scores = {m: M.ProtocolAccumulator(geometry) for m in methods}
     seconds = {m: 0.0 for m in methods}
     n = len(inputs)
     picks = set(np.linspace(0, n - 1, min(examples, n)).round().astype(int).tolist()) if examples else set()
@@ -123,11 +120,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                 preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
                                             DecisionRule.from_config(config))[0].numpy()
             seconds[name] += time.perf_counter() - t0
-            for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
-                cms[name][cell_set] += cm
-            paper_sum[name] += M.per_map_confusion(tg_cls, preds[name]).sum(axis=0)
-            for band, cm in M.band_confusions(in_cls, tg_cls, preds[name], dist_masks).items():
-                band_cms[name][band] += cm
+            scores[name].add(in_cls, tg_cls, preds[name])
         for k in idx:
             if k in sheet:
                 j = k - start
@@ -137,9 +130,11 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     if bar is not None:
         bar.close()
 
-    rows = {m: M.evaluation_cell_protocol(cms[m]) for m in methods}
-    paper_rows = {m: M.paper_protocol(paper_sum[m], n) for m in methods}
-    band_rows = {m: M.occupied_f1_by_distance(band_cms[m]) for m in methods}
+    results = {m: scores[m].result() for m in methods}
+    cms = {m: scores[m].cms for m in methods}
+    rows = {m: results[m]["row"] for m in methods}
+    paper_rows = {m: results[m]["paper"] for m in methods}
+    band_rows = {m: results[m]["occupied_by_distance"] for m in methods}
     result = {
         "dataset": {"path": str(data_dir), "pairs": int(n), "stride": stride, "generator": manifest.get("generator"),
                     "split": manifest.get("split"), "manifest_keys": sorted(manifest)},
