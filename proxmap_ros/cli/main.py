@@ -21,6 +21,7 @@ VERBS = {
     "export-onnx": "export_onnx",  # ONNX file for the predictor's onnxruntime backend
     "bag-dataset": "bag_dataset",  # training pairs from your own laser bags (motion ground truth)
     "bag-eval": "bag_eval",  # score the chain on your own bag against its motion ground truth
+    "calibrate-depth": "calibrate_depth",  # depth camera height, pitch, roll from the floor in a bag
 }
 
 

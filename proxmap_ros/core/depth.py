@@ -371,3 +371,65 @@ def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
         untouched = cells[(tally[cells, 0] == 0) & (tally[cells, 1] == 0)]
         net[untouched] = -1
     return clip_counts(net.reshape(model.geometry.shape))
+
+
+# --- the mount check: a floor that lands as obstacle ---------------------------------------------
+
+#: the image rows the check looks at: the lowest quarter, which on any forward-looking camera
+#: mounted as configured sees mostly floor
+FLOOR_CHECK_ROWS = 0.25
+#: warn when, averaged over FLOOR_CHECK_FRAMES frames, more than this share of those rows' kept
+#: pixels count as obstacle. On the bundled simulator drive (correct mount) the mean over 10
+#: frames is at most 0.08 (one frame 0.12); frames from a camera 1.35 m up and 15 degrees down (real
+#: hand-held frames) read with the defaults give 0.93 (test/test_calibrate_depth.py checks both)
+FLOOR_CHECK_SHARE = 0.6
+FLOOR_CHECK_FRAMES = 10
+
+
+def lower_image_obstacle_share(depth_m, fx: float, fy: float, cx: float, cy: float,
+                               model: DepthCameraModel = DepthCameraModel(), *,
+                               cache: GeometryCache | None = None, rows: float = FLOOR_CHECK_ROWS
+                               ) -> tuple[float, int]:
+    """(share, pixels): of the pixels in the lowest ``rows`` of the image that ``depth_to_counts``
+    keeps, the share it counts as obstacle (outside the floor band). A floor read through a wrong
+    mount lies above or below the grid's floor plane and lands here as obstacle: the sign of a
+    wrong ``camera.*`` or ``/tf_static`` mount. Uses the same cached rays as the counting."""
+    flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model, cache)
+    height, width = np.shape(depth_m)
+    start = int(round(height * (1.0 - rows))) * width
+    d = flat[start:]
+    keep = (d >= rays.keep_lo[start:]) & (d <= rays.keep_hi[start:])
+    kept = int(keep.sum())
+    if not kept:
+        return 0.0, 0
+    obstacle = keep & ((d <= rays.floor_lo[start:]) | (d >= rays.floor_hi[start:]))
+    return float(obstacle.sum()) / kept, kept
+
+
+class FloorCheck:
+    """The mapper's mount check over a window of frames (constants above); pure, no ROS."""
+
+    def __init__(self, frames: int = FLOOR_CHECK_FRAMES, share: float = FLOOR_CHECK_SHARE):
+        from collections import deque
+        self.share = share
+        self.recent: "deque[float]" = deque(maxlen=frames)
+
+    def add(self, share: float, pixels: int) -> str | None:
+        """Record one frame; the problem, worded for a warning, while the window's mean is over the bar."""
+        if pixels:
+            self.recent.append(share)
+        if len(self.recent) < self.recent.maxlen:
+            return None
+        mean = sum(self.recent) / len(self.recent)
+        if mean <= self.share:
+            return None
+        return (f"{100 * mean:.0f}% of the lowest {100 * FLOOR_CHECK_ROWS:.0f}% of the depth image lands as "
+                f"obstacle over the last {len(self.recent)} frames: the floor is not where the camera mount "
+                "(camera.z/pitch/roll or /tf_static) puts it; run 'proxmap calibrate-depth' on a bag of this camera")
+
+    def status(self) -> str:
+        if not self.recent:
+            return "no frames yet"
+        mean = sum(self.recent) / len(self.recent)
+        return (f"{100 * mean:.0f}% of the lower image is obstacle (last {len(self.recent)} frames; warns above "
+                f"{100 * self.share:.0f}%)")

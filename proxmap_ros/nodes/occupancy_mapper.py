@@ -13,7 +13,11 @@ mount parameters. The live node subscribes to ``/tf_static`` where tf2_msgs is i
 ROS install); the bag tools read it from the bag file and hand it over (``add_static_transforms``).
 Only static transforms: a mapper that waits for dynamic tf is one more thing that silently stops.
 A frame with no transform while the mount parameters are the defaults is said once (throttled)
-and on ``/diagnostics`` (``mount``), never guessed silently. Bad input never stops the node: each
+and on ``/diagnostics`` (``mount``), never guessed silently. A depth mount that is wrong although
+known (a camera 1.35 m up read as the default 0.5 m, level) turns the floor into obstacles; the
+node watches the share of the lowest image rows that lands as obstacle (``core.depth.FloorCheck``)
+and warns, throttled and under ``floor_check`` on ``/diagnostics``, when most of it does.
+Bad input never stops the node: each
 refused message is counted by reason on ``/diagnostics`` with a throttled warning, and the next
 good message is processed as usual.
 
@@ -39,8 +43,8 @@ from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
 from ..core.cache import GeometryCache
-from ..core.depth import (DepthCameraModel, check_camera_info, check_image_size, check_intrinsics,
-                          decode_depth_image, depth_to_counts)
+from ..core.depth import (DepthCameraModel, FloorCheck, check_camera_info, check_image_size, check_intrinsics,
+                          decode_depth_image, depth_to_counts, lower_image_obstacle_share)
 from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
@@ -151,6 +155,9 @@ class OccupancyMapperNode(Node):
             self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self._on_camera_info, info_qos)
             self.sub = self.create_subscription(Image, "depth/image_raw", self._on_image, image_qos)
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
+            # a wrong mount turns the floor into obstacles silently: watched, warned (throttled)
+            self.floor_check = FloorCheck()
+            self.diag.values["floor_check"] = lambda: self.floor_check.status()
             source = f"'{self.sub.topic_name}' + '{self.sub_info.topic_name}'"
         self.diag.values["input"] = self.input
         self.mount_source = "none yet"
@@ -318,8 +325,13 @@ class OccupancyMapperNode(Node):
             fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, msg.width, msg.height)
             depth = decode_depth_image(msg.data, msg.encoding, msg.height, msg.width, msg.step,
                                        bool(msg.is_bigendian))
-            return depth_to_counts(depth, fx, fy, cx, cy, self._mount(msg.header.frame_id).model,
-                                   cache=self.tables)
+            model = self._mount(msg.header.frame_id).model
+            counts = depth_to_counts(depth, fx, fy, cx, cy, model, cache=self.tables)
+            problem = self.floor_check.add(*lower_image_obstacle_share(depth, fx, fy, cx, cy, model,
+                                                                       cache=self.tables))
+            if problem:
+                self.diag.warn_throttled("floor_check", problem)
+            return counts
         self._process(msg, counts)
 
     def _process(self, msg, make_counts) -> None:
