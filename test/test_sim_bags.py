@@ -36,6 +36,27 @@ def test_bags_hold_the_sensor_topics_at_their_rates(sim_bags):
     assert np.isfinite(np.asarray(scans[0].ranges)).mean() > 0.9  # a closed room: nearly every beam hits
 
 
+def test_bags_carry_the_sensor_mounts_on_tf_static_as_the_mapper_defaults(sim_bags):
+    from proxmap_ros.bag.frames import static_tree
+    from proxmap_ros.core.depth import DepthCameraModel
+    from proxmap_ros.core.laser import LaserModel
+    from proxmap_ros.core.tf_tree import MountResolver, laser_mount
+    _, paths = sim_bags
+    with BagReader(paths["depth"]) as bag:
+        assert bag.topics["/tf_static"].count == 1 and bag.topics["/tf_static"].msgtype == "tf2_msgs/msg/TFMessage"
+    optical = static_tree(paths["depth"]).lookup("base_link", "camera_depth_optical_frame")
+    np.testing.assert_allclose(optical, DepthCameraModel().base_from_optical(), atol=1e-12)
+    laser = laser_mount(static_tree(paths["scan"]).lookup("base_link", "laser"))
+    assert (laser.x, laser.y, laser.yaw, laser.upside_down) == (0.0, 0.0, 0.0, False)
+    # the mapper's lookup finds both frames: no "no transform" warning, the same models as the defaults
+    for kind, model, frame in (("depth", DepthCameraModel(), "camera_depth_optical_frame"),
+                               ("scan", LaserModel(), "laser")):
+        resolver = MountResolver("base_link", model, "laser" if kind == "scan" else "camera", True)
+        resolver.add(static_tree(paths[kind]).transforms())
+        mount = resolver.resolve(frame)
+        assert mount.problem is None and "tf_static" in mount.source
+
+
 def test_depth_messages_decode_to_the_truth_inputs(sim_bags):
     _, paths = sim_bags
     truth = np.load(paths["truth"])

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 9950000000
-    message_count: 510
+    message_count: 511
     path: sim_living_scan.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 510
+  message_count: 511
   relative_file_paths:
   - sim_living_scan.mcap
   ros_distro: rosbags
@@ -19,6 +19,14 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
   topics_with_message_count:
+  - message_count: 1
+    topic_metadata:
+      name: /tf_static
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: tf2_msgs/msg/TFMessage
+      type_description_hash: 
+        RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
   - message_count: 200
     topic_metadata:
       name: /odom

@@ -55,6 +55,27 @@ def matrix_from_tq(translation, quaternion_xyzw) -> np.ndarray:
     return t
 
 
+def quaternion_from_matrix(rotation) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a 3x3 rotation, ``w >= 0`` (the inverse of ``matrix_from_tq``)."""
+    r = np.asarray(rotation, dtype=np.float64)
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s)
+    else:
+        k = int(np.argmax(np.diag(r)))
+        i, j = (k + 1) % 3, (k + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + r[k, k] - r[i, i] - r[j, j])
+        v = [0.0, 0.0, 0.0]
+        v[k] = 0.25 * s
+        v[i] = (r[i, k] + r[k, i]) / s
+        v[j] = (r[j, k] + r[k, j]) / s
+        q = (v[0], v[1], v[2], (r[j, i] - r[i, j]) / s)
+    if q[3] < 0:
+        q = tuple(-c for c in q)
+    return tuple(float(c) for c in q)
+
+
 def rpy_from_matrix(rotation) -> tuple[float, float, float]:
     """(roll, pitch, yaw) with R = Rz(yaw) Ry(pitch) Rx(roll), the inverse of ``rotation_rpy``."""
     r = np.asarray(rotation, dtype=np.float64)

@@ -4,9 +4,10 @@
 
 - ``<name>_depth``: ``/depth/image_raw`` (16UC1 mm) + ``/depth/camera_info`` (the dataset's
   160 x 160, 90 degree camera, 0.5 m up at base_link's origin, frame
-  ``camera_depth_optical_frame``), ``/odom``, ``/cmd_vel_nav``, ``/plan``;
+  ``camera_depth_optical_frame``), ``/odom``, ``/cmd_vel_nav``, ``/plan``, and ``/tf_static``
+  (base_link -> camera_depth_optical_frame, with the REP-103 optical rotation);
 - ``<name>_scan``: ``/scan`` (270 degrees, 1081 beams, 0.3 m up at base_link's origin, frame
-  ``laser``) and the same odometry, command and plan topics;
+  ``laser``), the same odometry, command and plan topics, and ``/tf_static`` (base_link -> laser);
 - ``<name>_truth.npz``: per sensor frame the stamp, the robot's pose in ``odom``, the input
   counts the occupancy_mapper should produce (depth defaults; laser with ``laser.fov`` = 90
   degrees, as the laser dataset) and the paper's fused three-view targets for the same pose
@@ -14,7 +15,10 @@
 - ``<name>_world.json``: the world (oriented obstacle footprints in ``odom``) and the settings.
 
 ``odom`` is the world frame. Sensor mounting matches the occupancy_mapper's defaults, so the
-bags replay through a default mapper (``input:=depth`` for the depth bag). This is the one
+bags replay through a default mapper (``input:=depth`` for the depth bag), and ``/tf_static``
+says the same, as a real robot's bag does: a mapper that looks the sensor frame up finds it
+(without it, it warns that the frame has no transform). ``/tf_static`` is one TFMessage at the
+first stamp, serialised with rosbags' typestore (tf2_msgs has no pip wheel). This is the one
 module of ``sim`` that imports rclpy (for the message classes and their serialiser).
 """
 
@@ -165,6 +169,39 @@ def _odometry(t_ns, pose, twist):
     return msg
 
 
+def _tf_static(t_ns: int, mounts) -> bytes:
+    """CDR bytes of a tf2_msgs/TFMessage of ``(parent, child, 4x4 child -> parent)`` mounts,
+    through rosbags' typestore (tf2_msgs has no pip wheel, so rclpy cannot make one here)."""
+    from ..bag.io import typestore
+    from ..core.tf_tree import quaternion_from_matrix
+    ts = typestore()
+    T = ts.types
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    transforms = []
+    for parent, child, m in mounts:
+        x, y, z = (float(v) for v in m[:3, 3])
+        qx, qy, qz, qw = quaternion_from_matrix(m[:3, :3])
+        transforms.append(T["geometry_msgs/msg/TransformStamped"](
+            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                            frame_id=parent),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))))
+    msg = T["tf2_msgs/msg/TFMessage"](transforms=transforms)
+    return bytes(ts.serialize_cdr(msg, "tf2_msgs/msg/TFMessage"))
+
+
+def sensor_mounts(camera_z: float, laser_z: float) -> dict[str, tuple[str, str, np.ndarray]]:
+    """The bags' static transforms: the camera's optical frame and the laser at base_link's
+    origin, ``camera_z`` / ``laser_z`` up (what the truth and the mapper's defaults assume)."""
+    from ..core.transforms import BODY_FROM_OPTICAL, pose_matrix
+    optical = pose_matrix(0.0, 0.0, camera_z)
+    optical[:3, :3] = optical[:3, :3] @ BODY_FROM_OPTICAL
+    return {"depth": ("base_link", "camera_depth_optical_frame", optical),
+            "scan": ("base_link", "laser", pose_matrix(0.0, 0.0, laser_z))}
+
+
 def _twist(twist):
     from geometry_msgs.msg import Twist
     msg = Twist()
@@ -304,7 +341,10 @@ def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None
     events.sort(key=lambda e: (e[0], order[e[1]]))
 
     truth = {k: [] for k in ("stamp_ns", "pose", "depth_input", "depth_target", "laser_input", "laser_target")}
+    mounts = sensor_mounts(params.camera_z, params.laser_height)
     with BagWriter(paths["depth"]) as depth_bag, BagWriter(paths["scan"]) as scan_bag:
+        for bag, kind in ((depth_bag, "depth"), (scan_bag, "scan")):
+            bag.write("/tf_static", "tf2_msgs/msg/TFMessage", EPOCH_NS, _tf_static(EPOCH_NS, [mounts[kind]]))
         for offset, what in events:
             t_ns = EPOCH_NS + offset
             t = offset / 1e9
@@ -367,8 +407,9 @@ def make_sim_bags(out_dir, settings: SimBagSettings | None = None, progress=None
                              f"{st.truth_laser_fov_deg} deg; targets fuse Cam_Center and Cam_Left/Right "
                              "(0.3 m, 30 deg outward) as the datasets do"},
         "path": {"length_m": drive.length, "duration_s": duration, "speed": st.speed},
-        "bags": {paths["depth"].name: ["/depth/image_raw", "/depth/camera_info", "/odom", "/cmd_vel_nav", "/plan"],
-                 paths["scan"].name: ["/scan", "/odom", "/cmd_vel_nav", "/plan"]},
+        "bags": {paths["depth"].name: ["/depth/image_raw", "/depth/camera_info", "/odom", "/cmd_vel_nav", "/plan",
+                                       "/tf_static"],
+                 paths["scan"].name: ["/scan", "/odom", "/cmd_vel_nav", "/plan", "/tf_static"]},
         "note": "odom is the world frame; made by proxmap_ros.sim.simbags.make_sim_bags",
     }
     paths["world"].write_text(json.dumps(description, indent=1) + "\n")
