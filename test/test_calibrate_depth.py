@@ -11,7 +11,7 @@ import pytest
 
 from proxmap_ros.core.depth import (FLOOR_CHECK_FRAMES, DepthCameraModel, FloorCheck, check_camera_info,
                                     decode_depth_image, lower_image_obstacle_share)
-from proxmap_ros.core.floor_plane import fit_floor, mount_from_floor, optical_points
+from proxmap_ros.core.floor_plane import fit_floor, mount_from_floor
 from proxmap_ros.core.transforms import OPTICAL_FROM_BODY, rotation_rpy
 
 from bag_world import DEPTH_BAG, world

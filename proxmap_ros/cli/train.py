@@ -55,11 +55,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="focal loss with this gamma instead of cross-entropy (default 0: cross-entropy)")
     parser.add_argument("--inpaint-weight", type=float, default=1.0,
                         help="weight of input-unknown cells relative to observed ones (default 1)")
+    parser.add_argument("--unknown-target-weight", type=float, default=None, metavar="W",
+                        help="weight of cells the target does not know (0: left out of the loss). Default: 0 "
+                             "on a proxmap bag-dataset (its motion ground truth leaves unknown what the drive "
+                             "did not pass, not what cannot be seen), else 1 (classification variants)")
     parser.add_argument("--no-calibrate", action="store_true",
                         help="keep the argmax: do not choose decision thresholds on --val after training "
                              "(proxmap_ros.learning.calibration; classification variants only)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def default_unknown_target_weight(data: Path, variant: str) -> float:
+    """0 for a classification variant on a ``proxmap bag-dataset`` (``LossSpec`` says why), else 1."""
+    from ..bag.dataset import GENERATOR
+    from ..data.shards import read_manifest
+    from ..learning.variants import CLASSIFICATION, get_variant
+    if get_variant(variant).task != CLASSIFICATION:
+        return 1.0
+    return 0.0 if read_manifest(data).get("generator") == GENERATOR else 1.0
 
 
 def main(args: argparse.Namespace) -> int:
@@ -84,9 +98,16 @@ def main(args: argparse.Namespace) -> int:
         raise CliError("--batch must be at least 1")
     if args.class_weights < 0 or args.focal < 0 or args.inpaint_weight <= 0:
         raise CliError("--class-weights and --focal must be at least 0, --inpaint-weight positive")
+    if args.unknown_target_weight is not None and not 0 <= args.unknown_target_weight <= 1e6:
+        raise CliError(f"--unknown-target-weight must be at least 0, got {args.unknown_target_weight}")
     for flag in ("data", "val"):
         if not (getattr(args, flag) / "manifest.json").is_file():
             raise CliError(f"--{flag} {getattr(args, flag)} is not a dataset directory (no manifest.json)")
+    if args.unknown_target_weight is None:
+        args.unknown_target_weight = default_unknown_target_weight(args.data, args.variant)
+        if args.unknown_target_weight != 1.0:
+            print(f"{args.data} is motion ground truth from bags: cells it does not know are left out of the "
+                  f"loss (--unknown-target-weight {args.unknown_target_weight:g}; pass 1 to keep them)")
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(f"{args.out} already holds a training run: pass --resume to continue it "
                        f"or choose another --out")
@@ -98,14 +119,19 @@ def main(args: argparse.Namespace) -> int:
                              threads=args.threads, device=args.device, name=args.name,
                              progress=not args.quiet, init=str(args.init) if args.init else None,
                              class_weight_power=args.class_weights, focal_gamma=args.focal,
-                             inpaint_weight=args.inpaint_weight)
+                             inpaint_weight=args.inpaint_weight,
+                             unknown_target_weight=args.unknown_target_weight)
     result = train(settings, args.data, args.val, args.out, resume=args.resume)
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # under torchrun only rank 0 reports and exports
     best = Path(result["best_path"])
     if best.exists() and not args.no_calibrate and args.variant in ("proxmap", "class-gan"):
         from ..learning.calibration import calibrate
-        decision = calibrate(best, args.val, png=args.out / "reliability.png", progress=not args.quiet)
+        # a loss that ignores what the target does not know cannot learn "unknown": its rule is
+        # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well
+        objective = "free_occupied" if args.unknown_target_weight == 0 else "macro"
+        decision = calibrate(best, args.val, png=args.out / "reliability.png", progress=not args.quiet,
+                             objective=objective)
         v = decision["validation"]
         print(f"decision rule on {args.val}: {decision['chosen']} "
               + (f"(occupied if P(occ) >= {decision['occupied_min_p']:.2f}, free if P(free) >= "

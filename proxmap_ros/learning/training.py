@@ -71,6 +71,7 @@ class TrainSettings:
     class_weight_power: float = 0.0  # 0: plain loss; 0.5: inverse square-root frequency; 1: inverse
     focal_gamma: float = 0.0  # 0: cross-entropy; > 0: focal loss (1 - p_t)^gamma
     inpaint_weight: float = 1.0  # weight of input-unknown cells relative to observed ones
+    unknown_target_weight: float = 1.0  # weight of cells the target does not know (0: ignored)
 
     init: str | None = None  # start from this model file's weights (fine-tuning); same network
 
@@ -91,6 +92,12 @@ class LossSpec:
       gradient on the cells the model still gets wrong.
     - ``inpaint_weight``: cells unknown in the input count this much more than observed cells (the
       official code's ``ce_inpaint``): observed cells are copied through and teach little.
+    - ``unknown_target_weight``: cells the target does not know count this much (0 = left out of
+      the loss). The simulator's three views leave unknown what nobody could see, a thing worth
+      learning; a real robot's motion ground truth (``bag.motion_truth``) leaves unknown whatever
+      the drive happened not to pass, ~54% of each Intel Lab grid, and a model fine-tuned on it
+      learns to leave that unknown (27.5% of the evaluation cells on the Intel test part, against
+      a 15% target). Leaving those cells out teaches only what the truth knows.
 
     The loss is the weighted mean ``sum(w l) / sum(w)``, as ``F.cross_entropy(weight=...)``.
     """
@@ -100,15 +107,18 @@ class LossSpec:
     inpaint_weight: float = 1.0
     power: float = 0.0
     class_frequencies: tuple[float, float, float] | None = None
+    unknown_target_weight: float = 1.0
 
     @property
     def plain(self) -> bool:
-        return self.class_weights == (1.0, 1.0, 1.0) and self.focal_gamma == 0.0 and self.inpaint_weight == 1.0
+        return (self.class_weights == (1.0, 1.0, 1.0) and self.focal_gamma == 0.0 and self.inpaint_weight == 1.0
+                and self.unknown_target_weight == 1.0)
 
     def to_config(self) -> dict[str, Any]:
         return {"class_weights": list(self.class_weights), "focal_gamma": self.focal_gamma,
                 "inpaint_weight": self.inpaint_weight, "class_weight_power": self.power,
-                "class_frequencies": None if self.class_frequencies is None else list(self.class_frequencies)}
+                "class_frequencies": None if self.class_frequencies is None else list(self.class_frequencies),
+                "unknown_target_weight": self.unknown_target_weight}
 
     @classmethod
     def from_config(cls, d: dict[str, Any] | None) -> "LossSpec":
@@ -117,7 +127,8 @@ class LossSpec:
         freq = d.get("class_frequencies")
         return cls(tuple(float(w) for w in d["class_weights"]), float(d.get("focal_gamma", 0.0)),
                    float(d.get("inpaint_weight", 1.0)), float(d.get("class_weight_power", 0.0)),
-                   None if freq is None else tuple(float(f) for f in freq))
+                   None if freq is None else tuple(float(f) for f in freq),
+                   float(d.get("unknown_target_weight", 1.0)))
 
 
 def class_frequencies(targets) -> tuple[float, float, float]:
@@ -159,6 +170,8 @@ def weighted_classification_loss(outputs: torch.Tensor, targets: torch.Tensor, u
     w = torch.as_tensor(spec.class_weights, dtype=outputs.dtype, device=outputs.device)[targets]
     if spec.inpaint_weight != 1.0 and unknown_in is not None:
         w = w * (1.0 + (spec.inpaint_weight - 1.0) * unknown_in.to(outputs.dtype))
+    if spec.unknown_target_weight != 1.0:
+        w = torch.where(targets == g.UNKNOWN, w * spec.unknown_target_weight, w)
     if loss == "ce":
         logp = F.log_softmax(outputs, dim=1)
         logp_t = logp.gather(1, targets.unsqueeze(1)).squeeze(1)
@@ -370,15 +383,16 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
 
     weighting = LossSpec()
     if spec.task == CLASSIFICATION and (settings.class_weight_power or settings.focal_gamma
-                                        or settings.inpaint_weight != 1.0):
+                                        or settings.inpaint_weight != 1.0 or settings.unknown_target_weight != 1.0):
         freq = class_frequencies(tr_tg)
         weighting = LossSpec(class_weights(freq, settings.class_weight_power), float(settings.focal_gamma),
                              float(settings.inpaint_weight), float(settings.class_weight_power),
-                             tuple(round(f, 6) for f in freq))
+                             tuple(round(f, 6) for f in freq), float(settings.unknown_target_weight))
         if main_rank:
             print(f"class frequencies free/unknown/occupied {', '.join(f'{100 * f:.2f}%' for f in freq)}; "
                   f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
-                  f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}", flush=True)
+                  f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}; target-unknown "
+                  f"weight {weighting.unknown_target_weight:g}", flush=True)
 
     torch.manual_seed(settings.seed)
     training_info = {"loss": weighting.to_config(),"variant": spec.name, "data": tr_summary, "val": va_summary, "batch": batch,
