@@ -31,7 +31,7 @@ import numpy as np
 from ..core import grid as g
 from ..data.shards import ShardWriter
 from .motion_truth import MotionTruthSettings
-from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, bag_pairs
+from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, bag_pairs, preflight
 
 __all__ = ["SplitSettings", "split_by_time", "write_bag_dataset", "GENERATOR"]
 
@@ -79,6 +79,8 @@ def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str
     """Pairs from ``bags`` into ``out/{train,val,test}``; returns the summary written to each manifest."""
     out = Path(out)
     t0 = time.monotonic()
+    for bag in bags:  # a bad bag is named before the good ones before it are processed
+        preflight(bag, topic)
     per_bag: list[tuple[BagPairs, dict[str, np.ndarray]]] = []
     records = []
     for k, bag in enumerate(bags):

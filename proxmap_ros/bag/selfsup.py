@@ -81,6 +81,35 @@ def _scan_topic(topics: dict, topic: str | None, path) -> str:
     return "/scan" if "/scan" in scans else scans[0]
 
 
+def preflight(bag: str | Path, topic: str | None = None, base_frame: str = "base_link") -> tuple[str, Trajectory]:
+    """The scan topic and the trajectory of ``bag``, checked before any work is spent on it.
+
+    Reads only the header stamps of the scans (no decoding), so tools that replay the bag first
+    (``proxmap bag-eval``) fail in a second, not after the chain. Raises ``BagError`` naming what
+    is missing and what the bag has: no LaserScan topic, no odometry or ``/tf``, or poses that
+    cover none of the scan stamps (both spans named).
+    """
+    from .io import header_stamp_ns
+    bag = Path(bag)
+    with BagReader(bag) as reader:
+        topics = reader.topics
+        topic = _scan_topic(topics, topic, bag)
+        trajectory = poses(bag, base_frame=base_frame)
+        stamps = np.array([header_stamp_ns(m.data) for m in reader.messages([topic])], dtype=np.int64)
+    if not len(stamps):
+        raise BagError(f"bag '{bag}': {topic} has no messages")
+    if not any(trajectory.at(int(s)) is not None for s in stamps):
+        raise BagError(_coverage_error(bag, trajectory, stamps, topic))
+    return topic, trajectory
+
+
+def _coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str) -> str:
+    span = (f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
+            if len(trajectory) else "empty")
+    return (f"bag '{bag}': the {trajectory.source} poses ({span}) cover none of the "
+            f"{len(stamps)} scan stamps on {topic} ({stamps.min() / 1e9:.3f}-{stamps.max() / 1e9:.3f} s)")
+
+
 def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEFAULT_FOV,
               laser: LaserModel = LaserModel(), settings: MotionTruthSettings = MotionTruthSettings(),
               geometry: GridGeometry = PROXIMAL_GRID, base_frame: str = "base_link", progress=None,
@@ -138,10 +167,7 @@ def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEF
             p[k] = pose
     known = np.isfinite(p).all(axis=1)
     if not known.any():
-        span = (f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
-                if len(trajectory) else "empty")
-        raise BagError(f"bag '{bag}': the {trajectory.source} poses ({span}) cover none of the "
-                       f"{len(st)} scan stamps on {topic} ({st[0] / 1e9:.3f}-{st[-1] / 1e9:.3f} s)")
+        raise BagError(_coverage_error(bag, trajectory, st, topic))
     ins, vs = np.stack(inputs).astype(COUNT_DTYPE), np.stack(views).astype(COUNT_DTYPE)
     truth = motion_truth(vs, np.nan_to_num(p), st, known, settings, inputs=ins, geometry=geometry,
                          progress=progress)

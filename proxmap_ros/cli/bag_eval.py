@@ -69,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
 
     from ..bag.io import BagReader
     from ..bag.motion_truth import MotionTruthSettings
-    from ..bag.selfsup import bag_pairs
+    from ..bag.selfsup import bag_pairs, preflight
     from ..core import grid as g
     from ..learning import metrics as M
     from ..core.completion import completed_classes
@@ -93,6 +93,7 @@ def main(args: argparse.Namespace) -> int:
         topics = reader.topics
     sensor = demo.input_topics(topics, "scan", args.input_topic)
     topic = next(iter(sensor))
+    preflight(args.bag, topic)  # no odometry, or odometry beside the scans: say so before the replay
 
     # 1. the real nodes, lock-step, as the demo runs them
     rc = demo.main(_demo_args(args, out / "demo"))
