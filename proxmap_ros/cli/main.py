@@ -22,6 +22,7 @@ VERBS = {
     "bag-dataset": "bag_dataset",  # training pairs from your own laser bags (motion ground truth)
     "bag-eval": "bag_eval",  # score the chain on your own bag against its motion ground truth
     "navigate": "navigate",  # closed-loop episodes, Table III
+    "calibrate-depth": "calibrate_depth",  # depth camera height, pitch, roll from the floor in a bag
 }
 
 
