@@ -15,7 +15,9 @@ from proxmap_ros.sim.collect import CollectionParams
 from proxmap_ros.sim.dataset import dataset_digest, generate, regenerate
 from proxmap_ros.sim.world import GENERATOR_VERSION, LIVING_TEST_ROOMS
 
-SMALL = CollectionParams(scale=0.04, keep_views=True)
+# the dataset machinery on version 1's rooms (version 2's clutter keeps fewer poses at this scale;
+# its worlds are tested in test_sim_v2.py)
+SMALL = CollectionParams(scale=0.04, keep_views=True, world_version=1)
 
 
 def file_hashes(directory):
@@ -43,7 +45,7 @@ def test_dataset_holds_pairs_of_counts_with_metadata(small_set):
         np.testing.assert_array_equal(data["targets"][k], g.fuse_views(data["inputs"][k], *data["views"][k]))
     assert ((data["targets"] != 0).sum() > (data["inputs"] != 0).sum())
     assert (data["occupied_fraction"] <= SMALL.max_occupied_fraction).all()
-    assert manifest["generator_version"] == GENERATOR_VERSION
+    assert manifest["generator_version"] == SMALL.world_version == 1 and GENERATOR_VERSION == 2
     assert manifest["params"]["side_offset"] == 0.3 and manifest["sensor"] == "depth"
     s = manifest["stats"]
     assert s["kept"] == n == s["poses"] - s["sides_blocked"] - s["too_occupied"] - s["rejected"]
@@ -119,7 +121,7 @@ def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_
     assert CollectionParams.from_dict(old).depth_floor_fill is False
     # the fill only adds free cells: the same poses without it have the same obstacles, less free
     plain = generate(tmp_path / "plain", "living", "test",
-                     CollectionParams(scale=0.04, keep_views=True, depth_floor_fill=False),
+                     CollectionParams(scale=0.04, keep_views=True, depth_floor_fill=False, world_version=1),
                      workers=1, progress=False, rooms=[20])
     filled, points_only = load_dataset(out), load_dataset(tmp_path / "plain")
     assert plain["params"]["depth_floor_fill"] is False

@@ -146,5 +146,8 @@ def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
                     "--quiet", "--threads", "1"]) == 0
     result = json.loads((out / "results.json").read_text())["methods"]["ProxMaP"]
     np.testing.assert_array_equal(result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"])
-    assert result["paper"]["accuracy"] == pytest.approx(M.paper_protocol(M.per_map_confusion(tg_cls, classes))["accuracy"])
+    # evaluate scores the completed grid (sensed cells win, as the predictor publishes)
+    from proxmap_ros.learning.evaluation import sensed_over
+    completed = sensed_over(in_cls, classes)
+    assert result["paper"]["accuracy"] == pytest.approx(M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"])
     assert result["decision"] == predictor.rule.to_config()

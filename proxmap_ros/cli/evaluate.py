@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also score each model forced to choose free or occupied everywhere (diagnostic)")
     parser.add_argument("--argmax", action="store_true",
                         help="also score each model with stored thresholds by the argmax (diagnostic)")
+    parser.add_argument("--raw", action="store_true",
+                        help="score the network's classes on observed cells too, instead of the completed grid "
+                             "(sensed cells win, as the predictor publishes)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -43,7 +46,7 @@ def main(args: argparse.Namespace) -> int:
     result = evaluate(args.data, args.models, args.out, examples=args.examples, batch=args.batch,
                       limit=args.limit, threads=args.threads, baselines=not args.no_baselines,
                       progress=not args.quiet, command=command, forced=args.forced, stride=args.stride,
-                      argmax=args.argmax)
+                      argmax=args.argmax, raw=args.raw)
     print("(a) paper's protocol (all cells, per-map normalised confusion averaged over maps)")
     print(markdown_paper_table({m: v["paper"] for m, v in result["methods"].items()}))
     print("(b) evaluation cells")

@@ -155,12 +155,20 @@ def main(argv=None) -> int:
     res.add_argument("--models-dir", type=Path, default=Path("models"))
     res.add_argument("--machine", default="a 2-core x86-64 CPU shared with other jobs, no GPU")
     res.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    sw = sub.add_parser("sweep", help="summarise calibrated loss-sweep checkpoints (validation only) as JSON")
+    sw.add_argument("models", nargs="+", type=Path)
+    sw.add_argument("--out", type=Path, required=True)
     mix = sub.add_parser("classmix", help="write the target class mix of datasets as JSON")
     mix.add_argument("directories", nargs="+", type=Path)
     mix.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     if args.what == "results":
         args.out.write_text(results_page(args.eval_dir, args.models_dir, args.machine))
+        print(f"wrote {args.out}")
+        return 0
+    if args.what == "sweep":
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(loss_sweep(args.models), indent=1) + "\n")
         print(f"wrote {args.out}")
         return 0
     if args.what == "classmix":
@@ -173,9 +181,6 @@ def main(argv=None) -> int:
         print(f"wrote {args.out}")
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 # --- docs/results.md, written from evaluation JSON and checkpoint configs ----------------------
@@ -200,6 +205,21 @@ def class_mix(directories) -> dict[str, Any]:
                        "occupied_evaluation": float(((t > 0) & ev).sum() / max(int(ev.sum()), 1)),
                        "dropped": m.get("stats", {}).get("too_occupied"), "poses": m.get("stats", {}).get("poses")}
     return out
+
+
+def loss_sweep(models) -> list[dict[str, Any]]:
+    """Per sweep checkpoint: its loss, budget and validation figures (argmax and its calibrated rule)."""
+    rows = []
+    for m in map(Path, models):
+        c = read_checkpoint(m)["config"]
+        t = c.get("training", {})
+        d = c.get("decision") or {}
+        rows.append({"model": str(m), "name": c.get("name"), "loss": t.get("loss"), "pairs": t.get("data", {}).get("pairs"),
+                     "epochs": t.get("epochs_trained"), "minutes": round(t.get("seconds", 0) / 60, 1),
+                     "threads": t.get("threads"), "val": d.get("chosen_on"), "val_pairs": d.get("val_pairs"),
+                     "argmax": d.get("argmax"), "rule": {k: d.get(k) for k in ("rule", "occupied_min_p", "free_min_p")},
+                     "with_rule": d.get("validation")})
+    return rows
 
 
 def _load(path) -> dict[str, Any] | None:
@@ -259,6 +279,26 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str) -> str:
                   "the share of the *known* cells (the evaluation's denominator) is above 5%.", ""]
 
     P1, P2 = PAPER_TABLE_I, PAPER_TABLE_II
+    sweep = _load(E / "loss_sweep.json")
+    if sweep:
+        parts += ["## The loss, chosen on validation", "",
+                  "Four short ProxMaP runs on the first 1200 training pairs (all four at once, one thread each, "
+                  "the same wall-clock budget), each calibrated on the first 200 validation pairs; "
+                  "the objective is the decision rule's (mean of free, occupied and unknown F1, see "
+                  "`learning/calibration.py`). Validation rooms only:", "",
+                  "| run | class weights free/unknown/occupied | focal gamma | input-unknown weight | epochs | "
+                  "argmax: free / occupied / unknown F1, left unknown | with its rule: free / occupied / unknown F1, "
+                  "left unknown | mean of the three F1 (rule) |", "| --- | --- | ---: | ---: | ---: | --- | --- | ---: |"]
+        for r in sweep:
+            lo = r.get("loss") or {}
+            a, v = r.get("argmax") or {}, r.get("with_rule") or {}
+            fmt = lambda x: " / ".join(pct(x.get(k)) for k in ("free_f1", "occupied_f1", "unknown_f1")) + f", {pct(x.get('left_unknown'))}"
+            mean = sum(v.get(k, 0) for k in ("free_f1", "occupied_f1", "unknown_f1")) / 3 if v else float("nan")
+            w = lo.get("class_weights") or [1, 1, 1]
+            parts.append(f"| {r['name']} | {' / '.join(f'{x:.3g}' for x in w)} | {lo.get('focal_gamma', 0):g} | "
+                         f"{lo.get('inpaint_weight', 1):g} | {r['epochs']} | {fmt(a)} | {fmt(v)} | {pct(mean)} |")
+        parts += ["", "Inverse-frequency weights (power 1) scored best and train the shipped models; the focal + "
+                  "input-unknown run was within noise of it.", ""]
 
     def section(title, key, paper, note=""):
         r = _load(E / key / "results.json")
@@ -366,3 +406,7 @@ def targets_section(E: Path) -> list[str]:
             add(f"laser living {fov} deg: left unknown <= 10%", pct(left), left <= 0.10)
     out.append("")
     return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

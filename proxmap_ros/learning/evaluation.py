@@ -54,15 +54,24 @@ def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
     return torch.where(p_occ > p_free, g.OCCUPIED, g.FREE).numpy()
 
 
+def sensed_over(input_classes: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    """The classes of the completed grid: every cell the input knows keeps the input's class,
+    the rest the model's (``core.completion.complete``: sensed cells win)."""
+    return np.where(np.asarray(input_classes) != g.UNKNOWN, input_classes, predicted)
+
+
 def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
              threads: int | None = None, baselines: bool = True, progress: bool = True,
              command: str | None = None, forced: bool = False, stride: int = 1,
-             argmax: bool = False) -> dict[str, Any]:
+             argmax: bool = False, raw: bool = False) -> dict[str, Any]:
     """Score every model (with the decision rule its checkpoint carries) and the non-learned
     fills under both protocols (``metrics``): (a) the paper's per-map normalised confusion over
     all cells, (b) the evaluation cells with "left unknown", and occupied F1 by distance band.
     ``forced`` / ``argmax`` add diagnostic rows: each model forced to free/occupied, or read by
-    the argmax instead of its stored thresholds."""
+    the argmax instead of its stored thresholds. Model rows are scored as the predictor
+    publishes them, sensed cells laid over the model's (``sensed_over``); ``raw`` scores the
+    network's own classes everywhere instead (only the paper's protocol can differ: the
+    evaluation cells are unknown in the input)."""
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if threads:
         torch.set_num_threads(threads)
@@ -88,7 +97,8 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     if forced:
         methods += [m + FORCED for m in models]
     if argmax:
-        methods += [m + ARGMAX for m in models if not DecisionRule.from_config(models[m][1]).is_argmax]
+        methods += [m + ARGMAX for m in models if models[m][1].get("task") == "classification"
+                    and not DecisionRule.from_config(models[m][1]).is_argmax]
     cms = {m: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for m in methods}
     paper_sum = {m: np.zeros((3, 3), np.float64) for m in methods}
     dist_masks = M.distance_masks(geometry)
@@ -122,6 +132,8 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                 model, config, _ = models[name]
                 preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
                                             DecisionRule.from_config(config))[0].numpy()
+            if name not in BASELINES and not raw:
+                preds[name] = sensed_over(in_cls, preds[name])
             seconds[name] += time.perf_counter() - t0
             for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
                 cms[name][cell_set] += cm
@@ -164,6 +176,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                            if m.endswith(ARGMAX) else {})}
                     for m in methods},
         "command": command,
+        "models_scored": "raw network classes" if raw else "completed grid (sensed cells laid over the model's)",
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
