@@ -15,8 +15,9 @@ from proxmap_ros.sim.collect import CollectionParams
 from proxmap_ros.sim.dataset import dataset_digest, generate, regenerate
 from proxmap_ros.sim.world import GENERATOR_VERSION, LIVING_TEST_ROOMS
 
-# generator v2 rooms are more cluttered, so fewer poses survive: 0.08 keeps a dozen or more per room
-SMALL = CollectionParams(scale=0.08, keep_views=True)
+# the dataset machinery on version 1's rooms (version 2's clutter keeps fewer poses at this scale;
+# its worlds are tested in test_sim_v2.py)
+SMALL = CollectionParams(scale=0.04, keep_views=True, world_version=1)
 
 
 def file_hashes(directory):
@@ -44,7 +45,7 @@ def test_dataset_holds_pairs_of_counts_with_metadata(small_set):
         np.testing.assert_array_equal(data["targets"][k], g.fuse_views(data["inputs"][k], *data["views"][k]))
     assert ((data["targets"] != 0).sum() > (data["inputs"] != 0).sum())
     assert (data["occupied_fraction"] <= SMALL.max_occupied_fraction).all()
-    assert manifest["generator_version"] == GENERATOR_VERSION
+    assert manifest["generator_version"] == SMALL.world_version == 1 and GENERATOR_VERSION == 2
     assert manifest["params"]["side_offset"] == 0.3 and manifest["sensor"] == "depth"
     s = manifest["stats"]
     assert s["kept"] == n == s["poses"] - s["sides_blocked"] - s["too_occupied"] - s["rejected"]
@@ -120,7 +121,7 @@ def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_
     assert CollectionParams.from_dict(old).depth_floor_fill is False
     # the fill only adds free cells: the same poses without it have the same obstacles, less free
     plain = generate(tmp_path / "plain", "living", "test",
-                     CollectionParams(scale=SMALL.scale, keep_views=True, depth_floor_fill=False),
+                     CollectionParams(scale=0.04, keep_views=True, depth_floor_fill=False, world_version=1),
                      workers=1, progress=False, rooms=[20])
     filled, points_only = load_dataset(out), load_dataset(tmp_path / "plain")
     assert plain["params"]["depth_floor_fill"] is False
@@ -128,10 +129,6 @@ def test_floor_fill_is_recorded_and_manifests_from_before_it_regenerate_without_
     row_of_pose = {int(filled["pose_index"][i]): int(i) for i in in_room}
     both = [(row_of_pose[int(p)], k) for k, p in enumerate(points_only["pose_index"]) if int(p) in row_of_pose]
     assert len(both) >= 3
-    free_filled = free_points = 0
     for a, b in ((filled["inputs"][i], points_only["inputs"][k]) for i, k in both):
         np.testing.assert_array_equal(a > 0, b > 0)
-        assert (a < 0).sum() >= (b < 0).sum()
-        free_filled, free_points = free_filled + (a < 0).sum(), free_points + (b < 0).sum()
-    # over the poses (one facing a close obstacle sees little floor either way)
-    assert free_filled > 1.5 * free_points
+        assert (a < 0).sum() > 1.5 * (b < 0).sum()
