@@ -30,7 +30,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from .. import shutdown
 from ..core.errors import InputRejected
 from ..core.grid import WIRE_UNKNOWN, GridGeometry
-from ..core.stats import LatencyStats, RateMeter
+from ..core.stats import LatencyStats, RateMeter, StampAges, StampGaps
 
 
 class StartupError(Exception):
@@ -177,7 +177,9 @@ class NodeDiagnostics:
 
     ``drop(reason, detail)`` is the single path for refused input: it counts the reason (a
     diagnostics key ``dropped.<reason>``) and logs the sentence at most once per ``throttle_s``
-    per reason, so a sensor that sends garbage at 30 Hz does not flood the log.
+    per reason, so a sensor that sends garbage at 30 Hz does not flood the log. While anything was
+    dropped in the last ``throttle_s`` the status is at least WARN, naming the reasons: a node
+    whose good messages still get through is not silently OK while it loses the others.
     """
 
     def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0, throttle_s: float = 5.0):
@@ -186,6 +188,7 @@ class NodeDiagnostics:
         self._hardware_id = hardware_id
         self._throttle_s = throttle_s
         self._last_log: dict[str, float] = {}
+        self._last_drop: dict[str, float] = {}
         self.dropped: collections.Counter[str] = collections.Counter()
         self.input_rate = RateMeter()
         self.output_rate = RateMeter()
@@ -197,7 +200,14 @@ class NodeDiagnostics:
 
     def drop(self, reason: str, detail: str) -> None:
         self.dropped[reason] += 1
+        self._last_drop[reason] = time.monotonic()
         self.warn_throttled(reason, f"dropped a message: {detail}")
+
+    def recent_drops(self, window_s: float | None = None) -> list[str]:
+        """Reasons something was dropped for in the last ``window_s`` (default: the log throttle)."""
+        window = self._throttle_s if window_s is None else window_s
+        now = time.monotonic()
+        return sorted(r for r, t in self._last_drop.items() if now - t <= window)
 
     def reject(self, err: InputRejected) -> None:
         self.drop(err.reason, err.detail)
@@ -233,6 +243,11 @@ class NodeDiagnostics:
         for k, v in self.values.items():
             kv[k] = str(v() if callable(v) else v)
         level, message = self.level, self.message
+        recent = self.recent_drops()
+        if recent and level == DiagnosticStatus.OK:
+            # a node that drops input is not OK, even if the message after each bad one works
+            level = DiagnosticStatus.WARN
+            message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
         return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
                                 hardware_id=self._hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
@@ -242,6 +257,44 @@ class NodeDiagnostics:
         msg.header.stamp = self._node.get_clock().now().to_msg()
         msg.status = [self.status()]
         self._pub.publish(msg)
+
+
+class TopicMonitor:
+    """Rate, stamp ages and transport loss of one input topic, on the node's ``/diagnostics``.
+
+    What diagnostic_updater's FrequencyStatus and TimeStampStatus report, plus what neither
+    can see: messages the transport lost (best effort drops, a reliable queue that overflowed,
+    a stalled publisher's backlog overwritten), estimated from the gaps between header stamps
+    (``core.stats.StampGaps``). Keys ``topic.<name>.{rate_hz, period_ms, lost, stamp_age_*_ms}``.
+    Ages are measured on the node's clock (ROS time, so simulated time under use_sim_time).
+    """
+
+    def __init__(self, node: Node, diag: NodeDiagnostics, name: str):
+        self._node = node
+        self.rate = RateMeter()
+        self.gaps = StampGaps()
+        self.ages = StampAges()
+        prefix = f"topic.{name}"
+
+        def age(which: str) -> str:
+            s = self.ages.summary()
+            return f"{1e3 * s[which]:.1f}" if s else "n/a"
+
+        def period() -> str:
+            p = self.gaps.period_ns()
+            return f"{p / 1e6:.1f}" if p else "n/a"
+        diag.values.update({f"{prefix}.rate_hz": lambda: f"{self.rate.rate():.2f}",
+                            f"{prefix}.period_ms": period,
+                            f"{prefix}.lost": lambda: str(self.gaps.lost),
+                            f"{prefix}.stamp_age_p50_ms": lambda: age("p50"),
+                            f"{prefix}.stamp_age_max_ms": lambda: age("max")})
+
+    def on_message(self, stamp) -> int:
+        """Record one message by its header stamp; returns how many were lost just before it."""
+        stamp_ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        self.rate.tick()
+        self.ages.add((self._node.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+        return self.gaps.add(stamp_ns)
 
 
 # --- grid messages ---------------------------------------------------------------------------
@@ -272,14 +325,15 @@ def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
         raise InputRejected("grid_shape", f"grid data has {len(msg.data)} cells, header says "
                             f"{info.width}x{info.height}")
     q = info.origin.orientation
+    origin = info.origin.position
+    # finiteness first: NaN compares false, so a NaN orientation would pass the rotation test
+    if not all(np.isfinite(v) for v in (origin.x, origin.y, origin.z, q.x, q.y, q.z, q.w)):
+        raise InputRejected("grid_origin", f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its "
+                            "orientation is not finite")
     if abs(q.x) > 1e-6 or abs(q.y) > 1e-6 or abs(q.z) > 1e-6:
         raise InputRejected("grid_rotated", "grid origin is rotated; only axis-aligned grids are supported")
     if not (info.resolution > 0 and np.isfinite(info.resolution)):
         raise InputRejected("grid_resolution", f"grid resolution {info.resolution} is not positive")
-    origin = info.origin.position
-    if not all(np.isfinite(v) for v in (origin.x, origin.y, origin.z, q.w)):
-        raise InputRejected("grid_origin", f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its "
-                            "orientation is not finite")
     geometry = GridGeometry(size=int(info.width), resolution=float(info.resolution),
                             origin_x=float(origin.x), origin_y=float(origin.y))
     wire = np.frombuffer(np.asarray(msg.data, dtype=np.int8).tobytes(), dtype=np.int8)
@@ -400,6 +454,7 @@ def report_callback_error(node: Node, err: BaseException) -> None:
         f" at {os.path.basename(where.filename)}:{where.lineno}" if where else "")
     if isinstance(diag, NodeDiagnostics):
         diag.dropped["callback_error"] += 1
+        diag._last_drop["callback_error"] = time.monotonic()
         diag.warn_throttled("callback_error", text, error=True)
     else:
         node.get_logger().error(text, throttle_duration_sec=5.0)

@@ -26,9 +26,10 @@ from std_msgs.msg import Float32
 from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
+from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, grid_from_msg,
-                     refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
+                     grid_from_msg, refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -36,6 +37,9 @@ except ImportError:  # pragma: no cover - depends on the installation
     tf2_ros = None
 
 CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
+#: 200,000 poses: 10 km of plan at nav2's 5 cm spacing, a 16 MB message; read in milliseconds
+#: (benchmarks/bench_plan.py), where rclpy's own deserialisation took 3 s for 100,000
+MAX_PLAN_POSES = 200_000
 QOS_ENDPOINTS = ("cmd_vel_in", "plan", "free_confidence", "odom", "cmd_vel", "speed_scale")
 
 # ROS parameter -> SpeedLawParams field (metres, P(free) in [0, 1])
@@ -51,6 +55,7 @@ _LAW_PARAMETERS = {
     "slowdown_dist": "slowdown_distance",
     "occupied_confidence": "occupied_confidence",
     "obstacle_min_cells": "obstacle_min_cells",
+    "sensed_memory_confidence": "sensed_memory_confidence",
 }
 _RATE_PARAMETERS = {"max_scale_increase_rate": "increase_rate", "max_scale_decrease_rate": "decrease_rate"}
 # ROS parameter -> GovernorSettings field (same names)
@@ -74,6 +79,7 @@ class SpeedGovernor(Node):
         Run by the constructor, or on configure where the node is managed (``common.managed``).
         """
         self.diag = NodeDiagnostics(self)
+        self.monitors = {name: TopicMonitor(self, self.diag, name) for name in ("free_confidence", "odom")}
         self._declare_parameters()
         self.msg_type = CMD_VEL_TYPES[self.cmd_vel_type]
 
@@ -102,7 +108,8 @@ class SpeedGovernor(Node):
         self.cmd_pub = self.create_publisher(self.msg_type, "cmd_vel", qos_cmd_out)
         self.scale_pub = self.create_publisher(Float32, "proxmap/speed_scale", qos_scale)
         self.create_subscription(self.msg_type, "cmd_vel_in", self.on_cmd_vel, qos_cmd_in)
-        self.create_subscription(Path, "plan", self.on_plan, qos_plan)
+        # raw: the pose count is read from the bytes and limited before any pose is (core.path_cdr)
+        self.create_subscription(Path, "plan", self.on_plan, qos_plan, raw=True)
         self.create_subscription(OccupancyGrid, "proxmap/free_confidence", self.on_grid, qos_grid)
         self.create_subscription(Odometry, "odom", self.on_odom, qos_odom)
         self.create_timer(0.05, self.check_input_stopped)
@@ -138,6 +145,10 @@ class SpeedGovernor(Node):
                                   read_only=True)
         self.use_tf = declare(self, "use_tf", True,
                               "relate other path frames with tf2 where tf2_ros is installed", read_only=True)
+        self.max_plan_poses = declare(self, "max_plan_poses", MAX_PLAN_POSES,
+                                      "plans with more poses are refused (plan_too_long), counted from the "
+                                      "message bytes before any pose is read", min_value=1, max_value=10**8,
+                                      read_only=True)
         values = {
             "lookahead_dist": declare(self, "lookahead_dist", d.lookahead,
                                       "path length ahead of the robot that is checked [m]",
@@ -169,6 +180,10 @@ class SpeedGovernor(Node):
             "occupied_confidence": declare(self, "occupied_confidence", float(d.occupied_confidence),
                                            "P(free) at or below which a cell is an obstacle (default: the "
                                            "paper's occupied class)", min_value=0.0, max_value=1.0),
+            "sensed_memory_confidence": declare(self, "sensed_memory_confidence", float(d.sensed_memory_confidence),
+                                                "a corridor cell only predicted free takes a remembered value of "
+                                                "at least this (sensed free moments ago); 0 = off",
+                                                min_value=0.0, max_value=1.0),
             "obstacle_min_cells": declare(self, "obstacle_min_cells", d.obstacle_min_cells,
                                           "occupied corridor cells needed before they count as an obstacle",
                                           min_value=1, max_value=100000),
@@ -270,6 +285,7 @@ class SpeedGovernor(Node):
         return self.governor.decision
 
     def on_grid(self, msg: OccupancyGrid) -> None:
+        self.monitors["free_confidence"].on_message(msg.header.stamp)
         if msg.header.frame_id != self.base_frame:
             self.diag.drop("grid_frame", f"free-confidence grid is in '{msg.header.frame_id}', expected "
                            f"'{self.base_frame}' (base_frame_id)")
@@ -282,15 +298,21 @@ class SpeedGovernor(Node):
         self.governor.grid(self._now(), Time.from_msg(msg.header.stamp).nanoseconds, wire, geometry)
         self._touch()
 
-    def on_plan(self, msg: Path) -> None:
-        xy = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], dtype=np.float64).reshape(-1, 2)
-        if not np.isfinite(xy).all():
+    def on_plan(self, data: bytes) -> None:
+        """A serialized nav_msgs/Path (the subscription is raw): only its positions are read."""
+        try:
+            plan = read_path(data, self.max_plan_poses)
+        except InputRejected as err:
+            self.diag.reject(err)
+            return
+        if not np.isfinite(plan.xy).all():
             self.diag.drop("plan_nonfinite", "plan has NaN or infinite positions")
             return
-        self.governor.plan(self._now(), msg.header.frame_id, xy)
+        self.governor.plan(self._now(), plan.frame_id, plan.xy)
         self._touch()
 
     def on_odom(self, msg: Odometry) -> None:
+        self.monitors["odom"].on_message(msg.header.stamp)
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y)):
             self.diag.drop("odom_nonfinite", "odometry pose has NaN or infinite values")
