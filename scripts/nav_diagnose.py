@@ -46,15 +46,18 @@ def main() -> int:
 
     E.speed_law.evaluate = recording
     episodes = E.make_episodes(args.setting, args.episodes)
-    print(f"| method | moves | mean target | moves with unknown near cells | ... all in the blind strip | "
-          f"moves with doubtful known near cells | SCT |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| method | moves | mean target | moves with unknown near cells | ... all in the blind strip | "
+          "moves with doubtful known near cells | SCT |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for m in args.methods:
         rows.clear()
         results = [E.run_episode(m, e) for e in episodes]
         a = np.array(rows, dtype=np.float64)
         unknown, blind, low = a[:, 1] > 0, (a[:, 1] > 0) & (a[:, 1] == a[:, 2]), a[:, 3] > 0
-        print(f"| {m} | {len(a)} | {a[:, 0].mean():.2f} | {unknown.mean():.0%} | {blind.mean():.0%} | {low.mean():.0%} | "
-              f"{np.mean([r.sct for r in results]):.3f} |", flush=True)
+        print(
+            f"| {m} | {len(a)} | {a[:, 0].mean():.2f} | {unknown.mean():.0%} | {blind.mean():.0%} | {low.mean():.0%} | "
+            f"{np.mean([r.sct for r in results]):.3f} |",
+            flush=True,
+        )
     return 0
 
 

@@ -5,7 +5,6 @@ sim robot's /clock. The offline runner drives the same episode; both must reach 
 from __future__ import annotations
 
 import json
-import math
 import os
 
 import pytest

@@ -11,7 +11,7 @@ from proxmap_ros.core.completion import DecisionRule
 from proxmap_ros.learning import calibration as C
 from proxmap_ros.learning import metrics as M
 
-F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED
+F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED  # noqa: E741 - the paper's free/unknown/occupied
 
 
 def test_paper_protocol_normalises_each_map_before_averaging():
@@ -145,9 +145,13 @@ def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
     assert proxmap(["evaluate", "--data", str(test), "--models", str(path), "--out", str(out), "--examples", "0",
                     "--quiet", "--threads", "1"]) == 0
     result = json.loads((out / "results.json").read_text())["methods"]["ProxMaP"]
-    np.testing.assert_array_equal(result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"])
+    np.testing.assert_array_equal(
+        result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"]
+    )
     # evaluate scores the completed grid (sensed cells win, as the predictor publishes)
     from proxmap_ros.learning.evaluation import sensed_over
     completed = sensed_over(in_cls, classes)
-    assert result["paper"]["accuracy"] == pytest.approx(M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"])
+    assert result["paper"]["accuracy"] == pytest.approx(
+        M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"]
+    )
     assert result["decision"] == predictor.rule.to_config()

@@ -137,8 +137,8 @@ def test_the_bundled_world_file_gives_back_the_simulator_world():
     description = json.loads(WORLD_FILE.read_text())
     world = world_from_description(description)
     st = description["settings"]
-    assert world.digest() == description["world"]["digest"] == make_world(st["domain"], st["room"], st["seed"],
-                                                                                   st.get("world_version", 1)).digest()
+    rebuilt = make_world(st["domain"], st["room"], st["seed"], st.get("world_version", 1))
+    assert world.digest() == description["world"]["digest"] == rebuilt.digest()
     assert world.box_kinds.count("lintel") >= 1 and world.ceiling == description["world"]["ceiling"]
 
 

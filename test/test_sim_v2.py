@@ -5,13 +5,11 @@ laser's field of view, step, range and noise are drawn inside their ranges."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from proxmap_ros.core import grid as g
 from proxmap_ros.sim.collect import CollectionParams, collect_room_yaw, draw_laser, spurious_returns
 from proxmap_ros.sim.render import LaserSpec
 from proxmap_ros.sim.world import GENERATOR_VERSION, SUPPORTED_VERSIONS, WorldError, make_world
@@ -22,7 +20,10 @@ MODELS = Path(__file__).resolve().parents[1] / "models" / "datasets"
 def test_version_1_manifests_still_name_their_worlds():
     """Every bundled version-1 manifest's world digests come back from make_world(version=1),
     and its parameters (which predate world_version) read as version 1."""
-    manifests = [MODELS / "fill" / "living_depth_test" / "manifest.json", MODELS / "living_laser_train" / "manifest.json"]
+    manifests = [
+        MODELS / "fill" / "living_depth_test" / "manifest.json",
+        MODELS / "living_laser_train" / "manifest.json",
+    ]
     for path in manifests:
         m = json.loads(path.read_text())
         assert m["generator_version"] == 1

@@ -16,8 +16,13 @@ HELP = "drive point-goal episodes with each method in the loop; SCT table (the p
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ..nav.episode import SETTINGS
     from ..nav.methods import METHODS
-    parser.add_argument("--methods", nargs="+", default=["baseline", "proxmap"], metavar="METHOD",
-                        help=f"methods to compare on the same episodes: {', '.join(METHODS)} (default: baseline proxmap)")
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=["baseline", "proxmap"],
+        metavar="METHOD",
+        help=f"methods to compare on the same episodes: {', '.join(METHODS)} (default: baseline proxmap)",
+    )
     parser.add_argument("--setting", default="living", help=f"{' | '.join(SETTINGS)} (default: living, the test rooms)")
     parser.add_argument("--episodes", type=int, default=100, help="number of episodes (default: 100)")
     parser.add_argument("--seed", type=int, default=0, help="episode family (default: 0)")
@@ -91,8 +96,8 @@ def main(args: argparse.Namespace) -> int:
     command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["navigate"] else None
     if args.ros:
         return _ros(args, methods, params, command)
-    doc = run_experiment(methods, args.setting, args.episodes, args.out, args.seed, args.workers, params,
-                         progress=not args.quiet, figures=args.figures, command=command)
+    run_experiment(methods, args.setting, args.episodes, args.out, args.seed, args.workers, params,
+                   progress=not args.quiet, figures=args.figures, command=command)
     print((args.out / "results.md").read_text(), end="")
     print(f"written: {args.out / 'results.md'}, {args.out / 'results.json'}")
     return 0
@@ -128,10 +133,13 @@ def _ros(args, methods, params, command) -> int:
                 bar.update()
     if bar:
         bar.close()
-    lines = [f"### Closed loop through the real nodes vs the offline runner: setting {args.setting}, "
-             f"{len(episodes)} episodes", "",
-             "| method | episode | room | l_i (s) | ROS: time (s), SCT, state | offline: time (s), SCT | SCT difference |",
-             "| --- | ---: | ---: | ---: | --- | --- | ---: |"]
+    lines = [
+        f"### Closed loop through the real nodes vs the offline runner: setting {args.setting}, "
+        f"{len(episodes)} episodes",
+        "",
+        "| method | episode | room | l_i (s) | ROS: time (s), SCT, state | offline: time (s), SCT | SCT difference |",
+        "| --- | ---: | ---: | ---: | --- | --- | ---: |",
+    ]
     for r in rows:
         ros, off = r["ros"], r["offline"]
         lines.append(f"| {r['method']} | {r['episode']} | {r['room']} | {r['reference_time']:.1f} | "

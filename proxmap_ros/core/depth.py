@@ -419,7 +419,7 @@ class FloorCheck:
         """Record one frame; the problem, worded for a warning, while the window's mean is over the bar."""
         if pixels:
             self.recent.append(share)
-        if len(self.recent) < self.recent.maxlen:
+        if len(self.recent) < (self.recent.maxlen or 0):
             return None
         mean = sum(self.recent) / len(self.recent)
         if mean <= self.share:

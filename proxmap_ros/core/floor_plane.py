@@ -52,8 +52,8 @@ def optical_points(depth_m, fx: float, fy: float, cx: float, cy: float, min_rang
     """(N, 3) float64 optical-frame points of every ``stride``-th pixel (rows and columns) with a
     depth in range; a 640x480 frame at stride 4 gives at most 19200 points."""
     depth = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
-    v, u = np.indices(depth.shape, dtype=np.float64)
-    u, v = u * stride, v * stride
+    pixel = np.indices(depth.shape, dtype=np.float64) * stride  # (row, column) of each pixel kept
+    v, u = pixel[0], pixel[1]
     ok = np.isfinite(depth) & (depth >= min_range) & (depth <= max_range)
     z = depth[ok]
     return np.stack([(u[ok] - cx) / fx * z, (v[ok] - cy) / fy * z, z], axis=1)
@@ -108,8 +108,8 @@ def fit_floor(points: np.ndarray, rng: np.random.Generator, iterations: int = 20
         return None
     count = int((np.abs(pts @ normal + height) <= inlier_m).sum())
     h, pitch, roll = mount_from_floor(normal, height)
-    return FloorFit(normal=tuple(float(x) for x in normal), height=h, pitch=pitch, roll=roll, inliers=count,
-                    points=n)
+    return FloorFit(normal=(float(normal[0]), float(normal[1]), float(normal[2])), height=h, pitch=pitch,
+                    roll=roll, inliers=count, points=n)
 
 
 def combine_fits(fits: list[FloorFit], min_inlier_fraction: float = 0.2) -> dict:
@@ -117,7 +117,7 @@ def combine_fits(fits: list[FloorFit], min_inlier_fraction: float = 0.2) -> dict
     holds at least ``min_inlier_fraction`` of their points (a frame looking at a wall close up has
     little floor), with the spread (median absolute deviation) of each."""
     used = [f for f in fits if f.inlier_fraction >= min_inlier_fraction]
-    out = {"frames_fitted": len(fits), "frames_used": len(used)}
+    out: dict[str, float] = {"frames_fitted": len(fits), "frames_used": len(used)}
     if not used:
         return out
     for name in ("height", "pitch", "roll"):

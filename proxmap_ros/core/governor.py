@@ -198,10 +198,10 @@ class Governor:
             window = self.plan_index.window(pose[:2], lookahead)
             return se2_inverse_apply(pose, window), speed_law.OK, ""
         if lookup is not None and frame:
-            pose = lookup(frame, self.grid_stamp_ns)
-            if pose is not None:  # the pose of the plan's frame in base_link: the robot is at -R^T t there
-                robot = se2_inverse_apply(pose, np.zeros((1, 2)))[0]
-                return se2_apply(pose, self.plan_index.window(robot, lookahead)), speed_law.OK, ""
+            frame_pose = lookup(frame, self.grid_stamp_ns)
+            if frame_pose is not None:  # the pose of the plan's frame in base_link: the robot is at -R^T t there
+                robot = se2_inverse_apply(frame_pose, np.zeros((1, 2)))[0]
+                return se2_apply(frame_pose, self.plan_index.window(robot, lookahead)), speed_law.OK, ""
         odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
                 else "and no odometry has arrived to relate it")
         via = "tf has no transform" if lookup is not None else "tf2 is not available"

@@ -83,9 +83,8 @@ def quaternion_from_matrix(rotation) -> tuple[float, float, float, float]:
         v[i] = (r[i, k] + r[k, i]) / s
         v[j] = (r[j, k] + r[k, j]) / s
         q = (v[0], v[1], v[2], (r[j, i] - r[i, j]) / s)
-    if q[3] < 0:
-        q = tuple(-c for c in q)
-    return tuple(float(c) for c in q)
+    sign = -1.0 if q[3] < 0 else 1.0
+    return (sign * float(q[0]), sign * float(q[1]), sign * float(q[2]), sign * float(q[3]))
 
 
 def rpy_from_matrix(rotation) -> tuple[float, float, float]:

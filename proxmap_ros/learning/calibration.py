@@ -171,26 +171,27 @@ def choose_thresholds(stats: ValidationStats, argmax: dict[str, float], free_f1_
     >= argmax free F1 - ``free_f1_tolerance``. ``argmax`` is the argmax rule's ``{"free_f1",
     "occupied_f1", "unknown_f1", "left_unknown"}`` on the same cells, measured exactly; it wins
     ties and whenever no threshold pair meets the constraint."""
-    to, tf = np.meshgrid(THRESHOLD_GRID, THRESHOLD_GRID, indexing="ij")
-    to, tf = to.ravel(), tf.ravel()
+    grid_occ, grid_free = np.meshgrid(THRESHOLD_GRID, THRESHOLD_GRID, indexing="ij")
+    to, tf = grid_occ.ravel(), grid_free.ravel()
     # pairs with t_occ + t_free <= 1 let a cell pass both tests: occupied wins, as in classify
     scores = _scores(stats, to, tf)
     floor = argmax["free_f1"] - free_f1_tolerance
-    best, best_obj = None, _objective(argmax, objective)
+    best: tuple[float, float, Any] | None = None
+    best_obj = float(_objective(argmax, objective))
     for a, b, s in zip(to, tf, scores):
         if not (s["free_f1"] >= floor):
             continue
         obj = _objective(s, objective)
         if obj > best_obj + 1e-9:
-            best, best_obj = (float(a), float(b), s), obj
+            best, best_obj = (float(a), float(b), s), float(obj)
     info = {"objective": f"max {OBJECTIVES[objective][0]}, free F1 >= argmax free F1 - {free_f1_tolerance:g}",
             "argmax": argmax}
     if best is None:
         info.update(chosen="argmax", validation=argmax)
         return DecisionRule(), info
-    a, b, s = best
+    t_occ, t_free, s = best
     info.update(chosen="thresholds", validation=s)
-    return DecisionRule(occupied_min_p=a, free_min_p=b), info
+    return DecisionRule(occupied_min_p=t_occ, free_min_p=t_free), info
 
 
 def exact_scores(model, inputs, targets, task: str, rule: DecisionRule, batch: int = 16) -> dict[str, float]:
@@ -235,6 +236,7 @@ def plot_reliability(path, rel: dict[str, Any], title: str, rule: DecisionRule |
     for name, r in rel.items():
         ax.plot(r["mean_p"], r["observed"], marker="o", ms=3, color=colours.get(name), label=f"P({name})")
     if rule is not None and not rule.is_argmax:
+        assert rule.occupied_min_p is not None and rule.free_min_p is not None  # not argmax: both set
         ax.axvline(rule.occupied_min_p, color="red", lw=0.8, ls=":", label=f"t_occ {rule.occupied_min_p:.2f}")
         ax.axvline(rule.free_min_p, color="blue", lw=0.8, ls=":", label=f"t_free {rule.free_min_p:.2f}")
     ax.set_xlim(0, 1)

@@ -71,11 +71,21 @@ def training_summary(config: dict[str, Any]) -> list[str]:
         w = loss.get("class_weights") or [1, 1, 1]
         freq = loss.get("class_frequencies")
         lines.append(
-            f"- loss: {'focal (gamma ' + format(loss.get('focal_gamma'), 'g') + ')' if loss.get('focal_gamma') else 'cross-entropy'}"
-            f", class weights free/unknown/occupied {w[0]:.3g} / {w[1]:.3g} / {w[2]:.3g}"
-            + (f" ((1 / frequency)^{loss.get('class_weight_power'):g}, training-set class mix "
-               f"{' / '.join(pct(f) for f in freq)})" if freq else " (plain)")
-            + (f", input-unknown cells x{loss.get('inpaint_weight'):g}" if loss.get("inpaint_weight", 1) != 1 else ""))
+            "- loss: " + ("focal (gamma " + format(loss.get("focal_gamma"), "g") + ")"
+                          if loss.get("focal_gamma") else "cross-entropy")
+            + f", class weights free/unknown/occupied {w[0]:.3g} / {w[1]:.3g} / {w[2]:.3g}"
+            + (
+                f" ((1 / frequency)^{loss.get('class_weight_power'):g}, training-set class mix "
+                f"{' / '.join(pct(f) for f in freq)})"
+                if freq
+                else " (plain)"
+            )
+            + (
+                f", input-unknown cells x{loss.get('inpaint_weight'):g}"
+                if loss.get("inpaint_weight", 1) != 1
+                else ""
+            )
+        )
     figs = t.get("best_val_figures") or {}
     if figs:
         lines.append(f"- validation at the best epoch: occupied F1 {pct(figs.get('val_occupied_f1'))}, "
@@ -183,13 +193,11 @@ def main(argv=None) -> int:
     return 0
 
 
-
 # --- docs/results.md, written from evaluation JSON and checkpoint configs ----------------------
 
 def class_mix(directories) -> dict[str, Any]:
     """Target class mix of datasets: occupied share of all cells, of known cells, and of the
     evaluation cells (unknown in the input, known in the target)."""
-    import numpy as np
 
     from ..data.shards import load_dataset, read_manifest
     out = {}
@@ -215,15 +223,27 @@ def loss_sweep(models) -> list[dict[str, Any]]:
         c = read_checkpoint(m)["config"]
         t = c.get("training", {})
         d = c.get("decision") or {}
-        rows.append({"model": str(m), "name": c.get("name"), "loss": t.get("loss"), "pairs": t.get("data", {}).get("pairs"),
-                     "epochs": t.get("epochs_trained"), "minutes": round(t.get("seconds", 0) / 60, 1),
-                     "threads": t.get("threads"), "val": d.get("chosen_on"), "val_pairs": d.get("val_pairs"),
-                     "argmax": d.get("argmax"), "rule": {k: d.get(k) for k in ("rule", "occupied_min_p", "free_min_p")},
-                     "with_rule": d.get("validation")})
+        rows.append(
+            {
+                "model": str(m),
+                "name": c.get("name"),
+                "loss": t.get("loss"),
+                "pairs": t.get("data", {}).get("pairs"),
+                "epochs": t.get("epochs_trained"),
+                "minutes": round(t.get("seconds", 0) / 60, 1),
+                "threads": t.get("threads"),
+                "val": d.get("chosen_on"),
+                "val_pairs": d.get("val_pairs"),
+                "argmax": d.get("argmax"),
+                "rule": {k: d.get(k) for k in ("rule", "occupied_min_p", "free_min_p")},
+                "with_rule": d.get("validation"),
+            }
+        )
     return rows
 
 
-def _load(path) -> dict[str, Any] | None:
+def _load(path) -> Any:
+    """The JSON in ``path`` (an object or a list), or None when there is no such file."""
     p = Path(path)
     return json.loads(p.read_text()) if p.is_file() else None
 
@@ -282,18 +302,28 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str) -> str:
     P1, P2 = PAPER_TABLE_I, PAPER_TABLE_II
     sweep = _load(E / "loss_sweep.json")
     if sweep:
-        parts += ["## The loss, chosen on validation", "",
-                  "Four short ProxMaP runs on the first 1200 training pairs (all four at once, one thread each, "
-                  "the same wall-clock budget), each calibrated on the first 200 validation pairs; "
-                  "the objective is the decision rule's (mean of free, occupied and unknown F1, see "
-                  "`learning/calibration.py`). Validation rooms only:", "",
-                  "| run | class weights free/unknown/occupied | focal gamma | input-unknown weight | epochs | "
-                  "argmax: free / occupied / unknown F1, left unknown | with its rule: free / occupied / unknown F1, "
-                  "left unknown | mean of the three F1 (rule) |", "| --- | --- | ---: | ---: | ---: | --- | --- | ---: |"]
+        parts += [
+            "## The loss, chosen on validation",
+            "",
+            "Four short ProxMaP runs on the first 1200 training pairs (all four at once, one thread each, "
+            "the same wall-clock budget), each calibrated on the first 200 validation pairs; "
+            "the objective is the decision rule's (mean of free, occupied and unknown F1, see "
+            "`learning/calibration.py`). Validation rooms only:",
+            "",
+            "| run | class weights free/unknown/occupied | focal gamma | input-unknown weight | epochs | "
+            "argmax: free / occupied / unknown F1, left unknown | with its rule: free / occupied / unknown F1, "
+            "left unknown | mean of the three F1 (rule) |",
+            "| --- | --- | ---: | ---: | ---: | --- | --- | ---: |",
+        ]
         for r in sweep:
             lo = r.get("loss") or {}
             a, v = r.get("argmax") or {}, r.get("with_rule") or {}
-            fmt = lambda x: " / ".join(pct(x.get(k)) for k in ("free_f1", "occupied_f1", "unknown_f1")) + f", {pct(x.get('left_unknown'))}"
+            fmt = (
+                lambda x: " / ".join(
+                    pct(x.get(k)) for k in ("free_f1", "occupied_f1", "unknown_f1")
+                )
+                + f", {pct(x.get('left_unknown'))}"
+            )
             mean = sum(v.get(k, 0) for k in ("free_f1", "occupied_f1", "unknown_f1")) / 3 if v else float("nan")
             w = lo.get("class_weights") or [1, 1, 1]
             parts.append(f"| {r['name']} | {' / '.join(f'{x:.3g}' for x in w)} | {lo.get('focal_gamma', 0):g} | "
@@ -311,13 +341,24 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str) -> str:
         if r.get("command"):
             out += ["```", r["command"], "```", ""]
         methods = {m: v for m, v in r["methods"].items() if not m.endswith("(forced free/occupied)")}
-        out += ["(a) The paper's protocol (all cells, per-map normalised, averaged over maps); the paper's "
-                "own rows in italics:", "", markdown_paper_table({m: v["paper"] for m, v in methods.items()}, paper), "",
-                "(b) Evaluation cells:", "", markdown_table({m: v["row"] for m, v in methods.items()}), "",
-                "Occupied F1 by distance from the robot (evaluation cells):", "",
-                markdown_distance_table({m: v["occupied_by_distance"] for m, v in methods.items()}), "",
-                f"Sheet: [{E / key / 'sheet.png'}](../{E / key / 'sheet.png'}); all-cells confusion matrices: "
-                f"[{E / key / 'results.md'}](../{E / key / 'results.md'}).", ""]
+        out += [
+            "(a) The paper's protocol (all cells, per-map normalised, averaged over maps); the paper's "
+            "own rows in italics:",
+            "",
+            markdown_paper_table({m: v["paper"] for m, v in methods.items()}, paper),
+            "",
+            "(b) Evaluation cells:",
+            "",
+            markdown_table({m: v["row"] for m, v in methods.items()}),
+            "",
+            "Occupied F1 by distance from the robot (evaluation cells):",
+            "",
+            markdown_distance_table({m: v["occupied_by_distance"] for m, v in methods.items()}),
+            "",
+            f"Sheet: [{E / key / 'sheet.png'}](../{E / key / 'sheet.png'}); all-cells confusion matrices: "
+            f"[{E / key / 'results.md'}](../{E / key / 'results.md'}).",
+            "",
+        ]
         return out
 
     parts += section("Table I: living test rooms, depth camera", "table1_living_depth", P1,
@@ -343,8 +384,11 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str) -> str:
         lname = ("focal " if loss.get("focal_gamma") else "") + (
             f"weighted ({'/'.join(f'{x:.3g}' for x in w)})" if w and w != [1, 1, 1] else "plain")
         d = c.get("decision") or {}
-        rule = (f"P(occ) >= {d['occupied_min_p']:.2f}, P(free) >= {d['free_min_p']:.2f}" if d.get("rule") == "thresholds"
-                else "argmax" if c.get("task") == "classification" else "0.495 / 0.505")
+        rule = (
+            f"P(occ) >= {d['occupied_min_p']:.2f}, P(free) >= {d['free_min_p']:.2f}"
+            if d.get("rule") == "thresholds"
+            else "argmax" if c.get("task") == "classification" else "0.495 / 0.505"
+        )
         parts.append(f"| `{f.relative_to(Path(models_dir).parent)}` | {c.get('variant')} | "
                      f"`{t.get('data', {}).get('path')}` ({t.get('data', {}).get('pairs')}) | {lname} | "
                      f"{t.get('epochs_trained')} / {t.get('best_epoch')} | {t.get('seconds', 0) / 60:.1f} min | "
@@ -383,11 +427,15 @@ def targets_section(E: Path) -> list[str]:
         others = {m: v["row"]["occupied"]["f1"] for m, v in t1["methods"].items()
                   if "model" in v and m != "ProxMaP" and not v.get("diagnostic")}
         if others:
-            best = max(others, key=others.get)
+            best = max(others, key=lambda m: others[m])
             add("... above every variant on occupied F1", f"best variant {best} {pct(others[best])}",
                 occ > others[best])
         pa = pm["paper"]
-        add("living depth, paper's protocol: occupied F1 >= 76.1%", pct(pa["occupied"]["f1"]), pa["occupied"]["f1"] >= 0.761)
+        add(
+            "living depth, paper's protocol: occupied F1 >= 76.1%",
+            pct(pa["occupied"]["f1"]),
+            pa["occupied"]["f1"] >= 0.761,
+        )
         add("living depth, paper's protocol: accuracy >= 92.4%", pct(pa["accuracy"]), pa["accuracy"] >= 0.924)
     pm2, nk2 = _row(t2, "ProxMaP"), _row(t2, "Nearest known cell")
     if pm2 and nk2:
@@ -396,7 +444,14 @@ def targets_section(E: Path) -> list[str]:
             pm2["row"]["occupied"]["f1"] > nk2["row"]["occupied"]["f1"])
     for fov in (90, 360):
         r = _load(E / f"laser_living_{fov}" / "results.json")
-        lm = next((v for m, v in (r or {}).get("methods", {}).items() if "model" in v and not v.get("diagnostic")), None)
+        lm = next(
+            (
+                v
+                for m, v in (r or {}).get("methods", {}).items()
+                if "model" in v and not v.get("diagnostic")
+            ),
+            None,
+        )
         nk = _row(r, "Nearest known cell")
         if lm and nk:
             occ, free, left = lm["row"]["occupied"]["f1"], lm["row"]["free"]["f1"], lm["row"]["left_unknown"]

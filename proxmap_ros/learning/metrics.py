@@ -265,8 +265,8 @@ def markdown_paper_table(rows: dict[str, dict[str, Any]], paper: dict[str, tuple
             vals += [pct(row[c][metric]) for c in g.CLASS_NAMES]
         vals.append(pct(row["accuracy"]))
         lines.append(f"| {name} | " + " | ".join(vals) + " |")
-    for name, vals in (paper or {}).items():
-        lines.append(f"| *paper: {name}* | " + " | ".join(f"*{v:.2f}%*" for v in vals) + " |")
+    for name, paper_vals in (paper or {}).items():
+        lines.append(f"| *paper: {name}* | " + " | ".join(f"*{v:.2f}%*" for v in paper_vals) + " |")
     return "\n".join(lines)
 
 

@@ -125,10 +125,16 @@ class LossSpec:
         if not d:
             return cls()
         freq = d.get("class_frequencies")
-        return cls(tuple(float(w) for w in d["class_weights"]), float(d.get("focal_gamma", 0.0)),
+        return cls(_triple(d["class_weights"]), float(d.get("focal_gamma", 0.0)),
                    float(d.get("inpaint_weight", 1.0)), float(d.get("class_weight_power", 0.0)),
-                   None if freq is None else tuple(float(f) for f in freq),
+                   None if freq is None else _triple(freq),
                    float(d.get("unknown_target_weight", 1.0)))
+
+
+def _triple(values) -> tuple[float, float, float]:
+    """Three floats, one per class (free, unknown, occupied), typed as such."""
+    a, b, c = (float(v) for v in values)
+    return a, b, c
 
 
 def class_frequencies(targets) -> tuple[float, float, float]:
@@ -147,7 +153,7 @@ def class_frequencies(targets) -> tuple[float, float, float]:
     out = [0.0] * g.NUM_CLASSES
     out[g.FREE], out[g.OCCUPIED] = free / total, occupied / total
     out[g.UNKNOWN] = (total - free - occupied) / total
-    return tuple(out)
+    return _triple(out)
 
 
 def class_weights(frequencies, power: float) -> tuple[float, float, float]:
@@ -161,7 +167,7 @@ def class_weights(frequencies, power: float) -> tuple[float, float, float]:
     w[present] = (1.0 / f[present]) ** power
     w[~present] = w[present].max() if present.any() else 1.0
     w = w / w[g.FREE]
-    return tuple(round(float(x), 6) for x in w)
+    return _triple(round(float(x), 6) for x in w)
 
 
 def weighted_classification_loss(outputs: torch.Tensor, targets: torch.Tensor, unknown_in: torch.Tensor | None,
@@ -390,7 +396,7 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         freq = class_frequencies(tr_tg)
         weighting = LossSpec(class_weights(freq, settings.class_weight_power), float(settings.focal_gamma),
                              float(settings.inpaint_weight), float(settings.class_weight_power),
-                             tuple(round(f, 6) for f in freq), float(settings.unknown_target_weight))
+                             _triple(round(f, 6) for f in freq), float(settings.unknown_target_weight))
         if main_rank:
             print(f"class frequencies free/unknown/occupied {', '.join(f'{100 * f:.2f}%' for f in freq)}; "
                   f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
@@ -398,11 +404,21 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                   f"weight {weighting.unknown_target_weight:g}", flush=True)
 
     torch.manual_seed(settings.seed)
-    training_info = {"loss": weighting.to_config(),"variant": spec.name, "data": tr_summary, "val": va_summary, "batch": batch,
-                     "lr": lr, "seed": settings.seed, "augment": settings.augment,
-                     "device": device.type, "world_size": world,
-                     "threads": settings.threads or torch.get_num_threads(), "machine": _machine(),
-                     **settings.extra_config}
+    training_info = {
+        "loss": weighting.to_config(),
+        "variant": spec.name,
+        "data": tr_summary,
+        "val": va_summary,
+        "batch": batch,
+        "lr": lr,
+        "seed": settings.seed,
+        "augment": settings.augment,
+        "device": device.type,
+        "world_size": world,
+        "threads": settings.threads or torch.get_num_threads(),
+        "machine": _machine(),
+        **settings.extra_config,
+    }
     model, config = build_model(spec.name, width=settings.width, pool=settings.pool, geometry=geometry,
                                 name=settings.name or spec.name, training=training_info)
     model.to(device)

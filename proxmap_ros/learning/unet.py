@@ -219,7 +219,7 @@ def check_architecture(arch: dict[str, Any]) -> None:
     """Refuse (ValueError, one sentence) an architecture outside ``ARCH_LIMITS`` or larger than
     ``MAX_PARAMETERS``, before anything is built."""
     kind = arch.get("arch")
-    limits = ARCH_LIMITS.get(kind)
+    limits = ARCH_LIMITS.get(str(kind))
     if limits is None:
         raise ValueError(f"unknown network architecture {kind!r}")
     unknown = sorted(set(arch) - set(limits) - {"arch"})

@@ -181,8 +181,8 @@ def room_nav(domain: str, room: int, params: NavParams = NavParams()) -> RoomNav
 def _room_nav(domain: str, room: int, robot_radius: float, inflation: float, cell: float,
               map_resolution: float) -> RoomNav:
     return room_nav_of(world_of(domain, room), NavParams(cell=cell, map_resolution=map_resolution,
-                                                          robot_radius=robot_radius,
-                                                          weights=CostWeights(inflation=inflation)))
+                                                         robot_radius=robot_radius,
+                                                         weights=CostWeights(inflation=inflation)))
 
 
 def room_nav_of(world: World, params: NavParams = NavParams()) -> RoomNav:
@@ -329,7 +329,7 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
         plan[1] = target
         local_plan = se2_inverse_apply(pose, plan)
         decision = speed_law.evaluate(confidence, PROXIMAL_GRID, local_plan, params.law,
-                                recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw))
+                                      recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw))
         immediate = decision.reason == speed_law.OBSTACLE and decision.target == 0.0
         if decision.target <= 0.0:
             limiter.step(0.0, params.stall_time, True)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .episode import Episode, NavParams, Result, make_episodes, room_nav, run_episode
+from .episode import Episode, NavParams, make_episodes, room_nav, run_episode
 from .methods import METHODS
 
 BASELINE = "baseline"
@@ -148,11 +148,19 @@ def summarise(results: list[dict], methods: list[str]) -> dict[str, dict]:
 
 
 def markdown(table: dict[str, dict], title: str) -> str:
-    lines = [f"### {title}", "",
-             "| Method | N | SCT | gain over Baseline [95% CI] | success | collisions | mean / min clearance (m) | mean speed (m/s) | stalls |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = [
+        f"### {title}",
+        "",
+        "| Method | N | SCT | gain over Baseline [95% CI] | success | collisions | "
+        "mean / min clearance (m) | mean speed (m/s) | stalls |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for m, r in table.items():
-        gain = "-" if "gain" not in r else f"{100 * r['gain']:+.1f}% [{100 * r['gain_lo']:+.1f}, {100 * r['gain_hi']:+.1f}]"
+        gain = (
+            "-"
+            if "gain" not in r
+            else f"{100 * r['gain']:+.1f}% [{100 * r['gain_lo']:+.1f}, {100 * r['gain_hi']:+.1f}]"
+        )
         lines.append(f"| {r['label']} | {r['n']} | {r['sct']:.3f} | {gain} | {100 * r['success']:.0f}% | "
                      f"{r['collisions']} | {r['mean_clearance']:.2f} / {r['min_clearance']:.2f} | "
                      f"{r['mean_speed']:.3f} | {r['stalls']} |")

@@ -476,7 +476,8 @@ class ManagedNode:
       one line and exit 2, as before);
     - activate: input is processed and published; while not active every subscription created in
       ``setup()`` drops its messages, counted, except that the node's ``on_inactive_message``
-      sees them (the governor answers each cmd_vel_in with a zero: it passes zero);
+      sees them (the governor answers each cmd_vel_in with a zero: it passes zero); tf and the
+      node's ``LIFECYCLE_OPEN_TOPICS`` (state such as the governor's plan) stay open;
     - deactivate: back to dropping; ``on_deactivated()`` runs (the governor sends one zero now);
     - cleanup / shutdown: every publisher, subscription, timer, service, client and parameter
       callback that ``setup()`` created is destroyed, and ``teardown()`` stops the node's own
@@ -526,7 +527,11 @@ class ManagedNode:
             super().setup()  # type: ignore[misc]
 
     def create_subscription(self, msg_type, topic, callback, *args: Any, **kwargs: Any):
-        if self._configuring:  # the node's own inputs; rclpy's (/clock, parameter events) stay open
+        # the node's own inputs; rclpy's (/clock, parameter events) stay open, and so do the
+        # topics that carry state rather than work (tf, a node's LIFECYCLE_OPEN_TOPICS): a latched
+        # /tf_static or a plan sent once while inactive must not be lost by the time of activation
+        open_topics = ("/tf", "/tf_static", "tf", "tf_static") + tuple(getattr(self, "LIFECYCLE_OPEN_TOPICS", ()))
+        if self._configuring and topic not in open_topics:
             inner = callback
 
             def callback(msg, _topic=topic):

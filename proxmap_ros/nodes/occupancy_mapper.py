@@ -107,6 +107,9 @@ class OccupancyMapperNode(Node):
     ``OccupancyMapperNode(parameter_overrides={'laser.fov': 1.57}, context=ctx)``.
     """
 
+    # intrinsics are state (the matcher keeps the recent ones), kept while a managed node is inactive
+    LIFECYCLE_OPEN_TOPICS = ("depth/camera_info",)
+
     def __init__(self, node_name: str = "occupancy_mapper", *, namespace: str | None = None, context=None,
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,

@@ -67,6 +67,9 @@ class SpeedGovernor(Node):
     """cmd_vel_in x speed law -> cmd_vel. Constructible in-process for composition like every node
     of the package: ``SpeedGovernor(parameter_overrides={'min_scale': 0.3}, context=ctx)``."""
 
+    # state kept current while a managed governor is inactive, so that it is right on activation
+    LIFECYCLE_OPEN_TOPICS = ("plan", "proxmap/free_confidence", "odom")
+
     def __init__(self, node_name: str = "speed_governor", *, namespace: str | None = None, context=None,
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
