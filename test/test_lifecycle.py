@@ -126,3 +126,36 @@ def test_predictor_loads_its_model_on_configure_and_publishes_only_when_active(c
         spinner.join(timeout=10.0)
         predictor.destroy_node()
         mapper.destroy_node()
+
+
+def test_an_inactive_governor_keeps_its_state_inputs_and_drops_only_commands(context, ros_node):
+    """A plan sent once (some planners do) while the governor waits inactive must be there on
+    activation; cmd_vel_in meanwhile is answered with zero, not processed."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+
+    from proxmap_ros.nodes.common import PerNodeExecutors, managed
+    from proxmap_ros.nodes.speed_governor import SpeedGovernor
+    governor = managed(SpeedGovernor)(context=context, autostart=False)
+    executors = PerNodeExecutors([governor], context=context)
+    spinner = threading.Thread(target=executors.spin, daemon=True)
+    spinner.start()
+    try:
+        assert governor.trigger_configure().name == "SUCCESS" and governor.lifecycle_state == "inactive"
+        plan = ros_node.create_publisher(Path, "plan", RELIABLE)
+        cmd = ros_node.create_publisher(Twist, "cmd_vel_in", RELIABLE)
+        assert wait_for_subscribers(ros_node, plan) and wait_for_subscribers(ros_node, cmd)
+        path = Path(header=Header(frame_id="base_link"))
+        path.poses = [PoseStamped(header=path.header) for _ in range(3)]
+        for k, pose in enumerate(path.poses):
+            pose.pose.position.x = 0.5 * k
+        plan.publish(path)
+        policy = governor.governor
+        assert spin_until(ros_node, lambda: policy.plan_xy is not None and len(policy.plan_xy) == 3)
+        cmd.publish(Twist())
+        assert spin_until(ros_node, lambda: governor.inactive_messages >= 1, timeout=10.0)
+        assert governor.inactive_messages == 1  # the plan was taken in, only the command was held back
+    finally:
+        executors.shutdown()
+        spinner.join(timeout=10.0)
+        governor.destroy_node()
