@@ -15,7 +15,8 @@ from rclpy.parameter import Parameter
 from conftest import spin_until
 from proxmap_ros.inputs import profile
 
-# what may change while the governor runs (README: law, rate, timeout and behaviour parameters)
+# what may change while the governor runs (README: law, rate, timeout and behaviour parameters;
+# other branches add more, which the test takes from the node's own list)
 GOVERNOR_RUNTIME = {"lookahead_dist", "robot_width", "min_scale", "full_speed_confidence", "unknown_confidence",
                     "confidence_aggregation", "confidence_percentile", "stop_dist", "slowdown_dist",
                     "occupied_confidence", "obstacle_min_cells", "max_scale_increase_rate",
@@ -62,7 +63,8 @@ def test_governor_refuses_bad_choices_and_read_only_parameters_through_the_servi
     spinner = threading.Thread(target=executors.spin, daemon=True)
     spinner.start()
     try:
-        assert _writable(governor) == GOVERNOR_RUNTIME
+        # writable: exactly what the node applies at run time (and at least the README's list)
+        assert _writable(governor) == set(governor.values) >= GOVERNOR_RUNTIME
         assert governor.describe_parameter("qos.cmd_vel.depth").read_only
         client = AsyncParameterClient(ros_node, "speed_governor")
         assert client.wait_for_services(timeout_sec=10.0)
