@@ -18,10 +18,10 @@ in one process: ``python -m proxmap_ros.nodes.composition`` (live) or ``proxmap 
 
 import os
 
-import launch.events
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
 from launch_ros.event_handlers import OnStateTransition
@@ -33,16 +33,17 @@ from proxmap_ros.launch_plan import ARGUMENTS, PACKAGE, chain_nodes
 
 
 def _transition(node, transition_id):
-    return EmitEvent(event=ChangeState(lifecycle_node_matcher=launch.events.matches_action(node),
+    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
                                        transition_id=transition_id))
 
 
 def _managed(spec):
-    """A lifecycle node that launch configures at once and activates once it is inactive."""
+    """A lifecycle node that launch configures at once and activates once configured (only then:
+    a later deactivate by a manager or a user must stick)."""
     node = LifecycleNode(package=PACKAGE, executable=spec.executable, name=spec.name, namespace="",
                          output="screen", parameters=spec.parameters)
     activate = RegisterEventHandler(OnStateTransition(
-        target_lifecycle_node=node, goal_state="inactive",
+        target_lifecycle_node=node, start_state="configuring", goal_state="inactive",
         entities=[_transition(node, Transition.TRANSITION_ACTIVATE)]))
     return [activate, node, _transition(node, Transition.TRANSITION_CONFIGURE)]
 
