@@ -24,6 +24,7 @@ This module imports no rclpy.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 from typing import Callable, Iterator
 
@@ -83,11 +84,18 @@ def signals_received() -> tuple[int, ...]:
 
 
 def worker_init() -> None:
-    """Initializer of worker processes: SIGINT to the process group is the parent's to handle.
+    """Initializer of pool workers: a stop signal to the process group is the parent's to handle.
 
-    Forked workers inherit the parent's handler and would each raise ``KeyboardInterrupt`` with a
-    traceback; they ignore SIGINT instead and keep SIGTERM's default, which is how the parent's
-    pool ends them (``Pool.terminate``) once its own ``KeyboardInterrupt`` unwinds.
+    Each worker leaves the parent's process group, so that SIGINT or SIGTERM to the group (a
+    terminal's Ctrl-C, launch, ``kill -- -PGID``) reaches the parent alone: it unwinds once and
+    its ``Pool.terminate`` ends the workers with SIGTERM, whose default they keep. Why not let
+    them take the group's signal: forked workers inherit the parent's handler and would each
+    print a ``KeyboardInterrupt`` traceback, and a worker killed while it holds the pool's
+    task-queue lock (an idle worker waits holding it) deadlocks ``Pool.terminate`` for good
+    (seen: ``dataset generate`` hung on SIGTERM to its group). A parent killed outright still
+    ends them: their task pipe closes. (systemd's default KillMode signals every process of the
+    unit, not a group; there the deadlock remains possible.)
     """
+    os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)

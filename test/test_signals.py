@@ -87,11 +87,22 @@ def _run_cases(cases, ready_timeout: float = 120.0) -> None:
     started = [(case, Program(case[1], cwd=REPO)) for case in cases]
     failures = []
     try:
-        for (label, _, ready, _, _, _), prog in started:
-            if not prog.wait_for(ready, ready_timeout):
-                failures.append(f"{label}: never became ready ({ready!r}); output:\n{prog.output[-2000:]}")
-        for (label, _, _, signals, _, _), prog in started:
-            prog.send(signals)
+        # each is signalled as soon as it is at work: a short job must not end while others start
+        waiting = list(started)
+        deadline = time.monotonic() + ready_timeout
+        while waiting and time.monotonic() < deadline:
+            for item in list(waiting):
+                (label, _, ready, signals, _, _), prog = item
+                if prog.wait_for(ready, 0.0):
+                    prog.send(signals)
+                    waiting.remove(item)
+                elif prog.proc.poll() is not None:
+                    waiting.remove(item)
+                    failures.append(f"{label}: ended before it was ready ({ready!r}); output:\n"
+                                    f"{prog.output[-2000:]}")
+            time.sleep(0.05)
+        for (label, _, ready, _, _, _), prog in waiting:
+            failures.append(f"{label}: never became ready ({ready!r}); output:\n{prog.output[-2000:]}")
         for (label, _, _, _, codes, extra), prog in started:
             code = prog.finish()
             out = prog.output
@@ -146,8 +157,10 @@ def test_model_loading_chains_end_cleanly_on_sigint_and_sigterm():
 
 
 def test_proxmap_verbs_end_cleanly_on_sigint_and_sigterm(tmp_path):
-    """replay while it waits for subscribers (the reported RCLError), the demo mid-bag, and a
-    dataset generation with worker processes (each would print its own traceback)."""
+    """replay while it waits for subscribers (the reported RCLError), the demo mid-bag, a dataset
+    generation with worker processes (each would print its own traceback), bag making, training."""
+    from learning_data import write_rooms
+    rooms = write_rooms(tmp_path / "rooms", 32, seed=0)
     proxmap = executable("proxmap")
     bag = str(REPO / "bags" / "sim_living_scan")
     generate = [proxmap, "dataset", "generate", "--domain", "living", "--split", "train", "--sensor", "laser",
@@ -162,9 +175,14 @@ def test_proxmap_verbs_end_cleanly_on_sigint_and_sigterm(tmp_path):
                                              "--rate", "0.1", "--namespace", f"sig_{os.getpid()}",
                                              "--out", str(tmp_path / "demo")],
          r"replay: +[1-9]", ((INT, True), (INT, False)), INTERRUPTED, None),
-        ("dataset generate INT to group", generate + ["--out", str(tmp_path / "d1")], r"room-yaw",
+        ("dataset generate INT to group", generate + ["--out", str(tmp_path / "d1")], r"\| +[1-9][0-9]*/[0-9]+ \[",
          ((INT, True),), INTERRUPTED, None),
-        ("dataset generate TERM to group", generate + ["--out", str(tmp_path / "d2")], r"room-yaw",
+        ("dataset generate TERM to group", generate + ["--out", str(tmp_path / "d2")], r"\| +[1-9][0-9]*/[0-9]+ \[",
          ((TERM, True),), INTERRUPTED, None),
+        ("bags make INT to group", [proxmap, "bags", "make", "--duration", "60", "--out", str(tmp_path / "bags")],
+         r"rendering: +[0-9]+%", ((INT, True),), INTERRUPTED, None),
+        ("train TERM, TERM", [proxmap, "train", "--data", str(rooms), "--val", str(rooms), "--epochs", "300",
+                              "--width", "4", "--threads", "1", "--out", str(tmp_path / "train")],
+         r"epoch", ((TERM, False), (TERM, False)), INTERRUPTED, None),
     ])
     assert not (tmp_path / "d1").exists() and not (tmp_path / "d2").exists()  # no half-made dataset

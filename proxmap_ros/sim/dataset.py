@@ -128,8 +128,8 @@ def _run(tasks, workers: int):
             yield _work(t)
         return
     # fork shares the imported modules; results come back in task order (imap)
-    # workers leave SIGINT to the parent (shutdown.worker_init): Ctrl-C to the process group
-    # must unwind the parent once, not print a traceback per worker
+    # workers leave stop signals to the parent (shutdown.worker_init): a signal to the process
+    # group must unwind the parent once, not print a traceback per worker or hang the pool
     from ..shutdown import worker_init
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(workers, initializer=worker_init) as pool:
