@@ -266,6 +266,8 @@ def test_grids_lost_in_transport_are_counted_from_their_stamps(ros_node, grids, 
             pub.publish(grid_msg(empty, PROXIMAL_GRID, header(k)))
             spin_for(ros_node, time.monotonic() + 0.02)
         assert spin_until(ros_node, lambda: node.diag.input_rate.total == len(sent))
-        values = {kv.key: kv.value for kv in node.diag.status().values}
+        status = node.diag.status()
+        values = {kv.key: kv.value for kv in status.values}
     assert values["topic.observed.lost"] == "7" and values["topic.observed.period_ms"] == "100.0"
+    assert status.level == DiagnosticStatus.WARN and "lost in transport on observed" in status.message
     assert float(values["topic.observed.rate_hz"]) > 0 and "topic.observed.stamp_age_max_ms" in values

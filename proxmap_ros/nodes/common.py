@@ -186,6 +186,7 @@ class NodeDiagnostics:
         self._throttle_s = throttle_s
         self._last_log: dict[str, float] = {}
         self._last_drop: dict[str, float] = {}
+        self._last_loss: dict[str, float] = {}
         self.dropped: collections.Counter[str] = collections.Counter()
         self.input_rate = RateMeter()
         self.output_rate = RateMeter()
@@ -199,6 +200,12 @@ class NodeDiagnostics:
         self.dropped[reason] += 1
         self._last_drop[reason] = time.monotonic()
         self.warn_throttled(reason, f"dropped a message: {detail}")
+
+    def note_loss(self, topic: str, missed: int, total: int) -> None:
+        """``missed`` messages of ``topic`` never arrived (seen in its stamps, ``TopicMonitor``)."""
+        self._last_loss[topic] = time.monotonic()
+        self.warn_throttled(f"lost.{topic}", f"{missed} message(s) on '{topic}' never arrived (a gap in the "
+                                             f"header stamps; {total} so far): the transport lost them")
 
     def recent_drops(self, window_s: float | None = None) -> list[str]:
         """Reasons something was dropped for in the last ``window_s`` (default: the log throttle)."""
@@ -241,10 +248,16 @@ class NodeDiagnostics:
             kv[k] = str(v() if callable(v) else v)
         level, message = self.level, self.message
         recent = self.recent_drops()
-        if recent and level == DiagnosticStatus.OK:
-            # a node that drops input is not OK, even if the message after each bad one works
-            level = DiagnosticStatus.WARN
-            message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
+        now = time.monotonic()
+        losing = sorted(t for t, at in self._last_loss.items() if now - at <= self._throttle_s)
+        if recent or losing:
+            # a node that drops or loses input is not OK, even if the messages it gets work
+            if level == DiagnosticStatus.OK:
+                level = DiagnosticStatus.WARN
+            if recent:
+                message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
+            if losing:
+                message = f"{message}; input lost in transport on {', '.join(losing)} in the last {self._throttle_s:g} s"
         return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
                                 hardware_id=self._hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
@@ -268,6 +281,8 @@ class TopicMonitor:
 
     def __init__(self, node: Node, diag: NodeDiagnostics, name: str):
         self._node = node
+        self._diag = diag
+        self.name = name
         self.rate = RateMeter()
         self.gaps = StampGaps()
         self.ages = StampAges()
@@ -287,11 +302,17 @@ class TopicMonitor:
                             f"{prefix}.stamp_age_max_ms": lambda: age("max")})
 
     def on_message(self, stamp) -> int:
-        """Record one message by its header stamp; returns how many were lost just before it."""
+        """Record one message by its header stamp; returns how many were lost just before it.
+
+        A loss is logged (throttled) and makes the node's status WARN for a while, like a drop:
+        a node that silently misses 43% of its images is not OK."""
         stamp_ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         self.rate.tick()
         self.ages.add((self._node.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
-        return self.gaps.add(stamp_ns)
+        missed = self.gaps.add(stamp_ns)
+        if missed:
+            self._diag.note_loss(self.name, missed, self.gaps.lost)
+        return missed
 
 
 # --- grid messages ---------------------------------------------------------------------------
