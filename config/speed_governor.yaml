@@ -4,6 +4,7 @@ speed_governor:
     cmd_vel_type: twist        # twist | twist_stamped
     base_frame_id: base_link
     use_tf: true               # use tf2 where installed, else odometry only
+    max_grid_cells: 1048576    # larger free-confidence grids (width x height) are refused: 1024x1024
     max_plan_poses: 200000     # longer plans are refused (counted from the bytes before any pose is read)
     lookahead_dist: 2.0        # m
     robot_width: 0.6           # m

@@ -122,6 +122,11 @@ class GridGeometry:
 #: The paper's grid. Everything defaults to it.
 PROXIMAL_GRID = GridGeometry()
 
+#: the largest grid a node accepts on the wire (width x height; 1024 x 1024, four times the paper's
+#: grid per side): the predictor's resampler tables take about 25 B per cell and the governor keeps
+#: up to 31 grids of memory, so a publisher of huge grids must be refused before any work
+MAX_GRID_CELLS = 1024 * 1024
+
 
 def empty_counts(geometry: GridGeometry = PROXIMAL_GRID) -> np.ndarray:
     return np.zeros(geometry.shape, dtype=COUNT_DTYPE)

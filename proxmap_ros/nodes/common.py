@@ -334,6 +334,14 @@ def grid_msg(wire: np.ndarray, geometry: GridGeometry, header) -> OccupancyGrid:
     return msg
 
 
+def check_grid_cells(msg: OccupancyGrid, max_cells: int) -> None:
+    """Refuse a grid larger than ``max_cells`` (``grid_too_large``) before any of its data is read."""
+    cells = int(msg.info.width) * int(msg.info.height)
+    if cells > max_cells:
+        raise InputRejected("grid_too_large", f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
+                            f"more than the {max_cells} allowed (max_grid_cells)")
+
+
 def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
     """(wire values (H, W) int8, geometry) of a square, axis-aligned grid, else InputRejected."""
     info = msg.info

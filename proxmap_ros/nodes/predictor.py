@@ -46,16 +46,13 @@ from nav_msgs.msg import OccupancyGrid
 from ..core.cache import GeometryCache
 from ..core.completion import ConfidenceMapping, GridResampler, complete, model_wire
 from ..core.errors import InputRejected
-from ..core.grid import GridGeometry, decode_counts
+from ..core.grid import MAX_GRID_CELLS, GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
-                     geometry_parameters, grid_from_msg, grid_msg, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
+                     declare_qos, geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
-#: grids with more cells are refused (grid_too_large) before any work: 1024 x 1024, four times the
-#: paper's grid per side. The resampler's tables take about 25 B per cell (26 MB at the limit).
-MAX_GRID_CELLS = 1024 * 1024
 #: 64 MiB of resampler tables: two of the largest allowed geometries, dozens of ordinary ones
 RESAMPLE_CACHE_BYTES = 64 << 20
 #: a new geometry costs a resampler build (tens of ms, about 0.3 s at the cell limit): one a second
@@ -313,10 +310,7 @@ class PredictorNode(Node):
 
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
         """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
-        cells = int(msg.info.width) * int(msg.info.height)
-        if cells > self.max_grid_cells:
-            raise InputRejected("grid_too_large", f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
-                                f"more than the {self.max_grid_cells} allowed (max_grid_cells)")
+        check_grid_cells(msg, self.max_grid_cells)
         observed, geometry = grid_from_msg(msg)
         if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):
             raise InputRejected(

@@ -26,10 +26,11 @@ from std_msgs.msg import Float32
 from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
+from ..core.grid import MAX_GRID_CELLS
 from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
-                     grid_from_msg, refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
+                     declare_qos, grid_from_msg, refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -137,6 +138,10 @@ class SpeedGovernor(Node):
                                   read_only=True)
         self.use_tf = declare(self, "use_tf", True,
                               "relate other path frames with tf2 where tf2_ros is installed", read_only=True)
+        self.max_grid_cells = declare(self, "max_grid_cells", MAX_GRID_CELLS,
+                                      "free-confidence grids with more cells (width x height) are refused as "
+                                      "grid_too_large before any work (the grid memory keeps up to 31 of them)",
+                                      min_value=64, max_value=1 << 26, read_only=True)
         self.max_plan_poses = declare(self, "max_plan_poses", MAX_PLAN_POSES,
                                       "plans with more poses are refused (plan_too_long), counted from the "
                                       "message bytes before any pose is read", min_value=1, max_value=10**8,
@@ -279,6 +284,7 @@ class SpeedGovernor(Node):
                            f"'{self.base_frame}' (base_frame_id)")
             return
         try:
+            check_grid_cells(msg, self.max_grid_cells)
             wire, geometry = grid_from_msg(msg)
         except InputRejected as err:
             self.diag.reject(err)
