@@ -54,15 +54,24 @@ def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
     return torch.where(p_occ > p_free, g.OCCUPIED, g.FREE).numpy()
 
 
+def sensed_over(input_classes: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    """The classes of the completed grid: every cell the input knows keeps the input's class,
+    the rest the model's (``core.completion.complete``: sensed cells win)."""
+    return np.where(np.asarray(input_classes) != g.UNKNOWN, input_classes, predicted)
+
+
 def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
              threads: int | None = None, baselines: bool = True, progress: bool = True,
              command: str | None = None, forced: bool = False, stride: int = 1,
-             argmax: bool = False) -> dict[str, Any]:
+             argmax: bool = False, raw: bool = False) -> dict[str, Any]:
     """Score every model (with the decision rule its checkpoint carries) and the non-learned
     fills under both protocols (``metrics``): (a) the paper's per-map normalised confusion over
     all cells, (b) the evaluation cells with "left unknown", and occupied F1 by distance band.
     ``forced`` / ``argmax`` add diagnostic rows: each model forced to free/occupied, or read by
-    the argmax instead of its stored thresholds."""
+    the argmax instead of its stored thresholds. Model rows are scored as the predictor
+    publishes them, sensed cells laid over the model's (``sensed_over``); ``raw`` scores the
+    network's own classes everywhere instead (only the paper's protocol can differ: the
+    evaluation cells are unknown in the input)."""
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     if threads:
         torch.set_num_threads(threads)
@@ -75,7 +84,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
         inputs, targets = inputs[:limit], targets[:limit]
     geometry = dataset_geometry(manifest, inputs.shape[1])
 
-    models = {}
+    models: dict[str, Any] = {}
     for path in map(Path, model_paths):
         model, config = load_checkpoint(path)
         if not geometry_from_config(config).matches(geometry):
@@ -88,11 +97,9 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     if forced:
         methods += [m + FORCED for m in models]
     if argmax:
-        methods += [m + ARGMAX for m in models if not DecisionRule.from_config(models[m][1]).is_argmax]
-    cms = {m: {s: np.zeros((3, 3), np.int64) for s in M.CELL_SETS} for m in methods}
-    paper_sum = {m: np.zeros((3, 3), np.float64) for m in methods}
-    dist_masks = M.distance_masks(geometry)
-    band_cms = {m: {b: np.zeros((3, 3), np.int64) for b in dist_masks} for m in methods}
+        methods += [m + ARGMAX for m in models if models[m][1].get("task") == "classification"
+                    and not DecisionRule.from_config(models[m][1]).is_argmax]
+    scores = {m: M.ProtocolAccumulator(geometry) for m in methods}
     seconds = {m: 0.0 for m in methods}
     n = len(inputs)
     picks = set(np.linspace(0, n - 1, min(examples, n)).round().astype(int).tolist()) if examples else set()
@@ -122,13 +129,11 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                 model, config, _ = models[name]
                 preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
                                             DecisionRule.from_config(config))[0].numpy()
+            if name not in BASELINES and not raw:
+                preds[name] = sensed_over(in_cls, preds[name])
             seconds[name] += time.perf_counter() - t0
-            for cell_set, cm in M.confusions(in_cls, tg_cls, preds[name]).items():
-                cms[name][cell_set] += cm
-            paper_sum[name] += M.per_map_confusion(tg_cls, preds[name]).sum(axis=0)
-            for band, cm in M.band_confusions(in_cls, tg_cls, preds[name], dist_masks).items():
-                band_cms[name][band] += cm
-        for k in idx:
+            scores[name].add(in_cls, tg_cls, preds[name])
+        for k in map(int, idx):
             if k in sheet:
                 j = k - start
                 sheet[k] = {"input": in_cls[j], "target": tg_cls[j], **{m: p[j] for m, p in preds.items()}}
@@ -137,9 +142,11 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     if bar is not None:
         bar.close()
 
-    rows = {m: M.evaluation_cell_protocol(cms[m]) for m in methods}
-    paper_rows = {m: M.paper_protocol(paper_sum[m], n) for m in methods}
-    band_rows = {m: M.occupied_f1_by_distance(band_cms[m]) for m in methods}
+    results = {m: scores[m].result() for m in methods}
+    cms = {m: scores[m].cms for m in methods}
+    rows = {m: results[m]["row"] for m in methods}
+    paper_rows = {m: results[m]["paper"] for m in methods}
+    band_rows = {m: results[m]["occupied_by_distance"] for m in methods}
     result = {
         "dataset": {"path": str(data_dir), "pairs": int(n), "stride": stride, "generator": manifest.get("generator"),
                     "split": manifest.get("split"), "manifest_keys": sorted(manifest)},
@@ -164,6 +171,7 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
                            if m.endswith(ARGMAX) else {})}
                     for m in methods},
         "command": command,
+        "models_scored": "raw network classes" if raw else "completed grid (sensed cells laid over the model's)",
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
