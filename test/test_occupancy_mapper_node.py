@@ -261,7 +261,8 @@ def test_bad_scans_are_dropped_counted_and_the_next_scan_works(start_node, ros_n
                                "too_many_beams": 1}), probe.diagnostics
     assert not {11, 12, 13, 14, 15} & set(probe.grids)
     assert probe.diagnostics["dropped_total"] == "5"
-    assert int(probe.diagnostics["messages_out"]) == 6
+    # a status published just before the last grid may arrive after it: wait for the one after
+    assert spin_until(ros_node, lambda: probe.diagnostics.get("messages_out") == "6"), probe.diagnostics
     assert float(probe.diagnostics["processing_p50_ms"]) > 0
     output = mapper.stop()
     assert "dropped a message" in output and "angle_increment" in output

@@ -215,8 +215,8 @@ def test_a_grid_configuration_the_model_cannot_serve_is_refused_at_start(model_p
             pass
 
 
-def test_a_grid_geometry_that_changes_every_message_is_bounded_counted_and_warned(ros_node, grids, model_path,
-                                                                                   names):
+def test_a_grid_geometry_that_changes_every_message_is_bounded_counted_and_warned(
+        ros_node, grids, model_path, names):
     """Issue 10, items 5, 7 and 12: a publisher whose origin drifts with every grid costs a
     resampler build at most at the budget's rate (no rebuild and no INFO line per grid), the cache
     stays within its bytes, the rest is refused as geometry_churn, oversized grids are refused

@@ -194,14 +194,14 @@ class Governor:
             age = self.age("odom", now)
             if age > s.odom_timeout:
                 return None, speed_law.STALE, f"odometry is {age:.2f} s old (odom_timeout {s.odom_timeout} s)"
-            pose = self.odometry.pose_at(self.grid_stamp_ns)
-            window = self.plan_index.window(pose[:2], lookahead)
-            return se2_inverse_apply(pose, window), speed_law.OK, ""
+            robot_in_odom = self.odometry.pose_at(self.grid_stamp_ns)
+            window = self.plan_index.window(robot_in_odom[:2], lookahead)
+            return se2_inverse_apply(robot_in_odom, window), speed_law.OK, ""
         if lookup is not None and frame:
-            pose = lookup(frame, self.grid_stamp_ns)
-            if pose is not None:  # the pose of the plan's frame in base_link: the robot is at -R^T t there
-                robot = se2_inverse_apply(pose, np.zeros((1, 2)))[0]
-                return se2_apply(pose, self.plan_index.window(robot, lookahead)), speed_law.OK, ""
+            frame_in_base = lookup(frame, self.grid_stamp_ns)
+            if frame_in_base is not None:  # the plan frame's pose in base_link: the robot is at -R^T t there
+                robot = se2_inverse_apply(frame_in_base, np.zeros((1, 2)))[0]
+                return se2_apply(frame_in_base, self.plan_index.window(robot, lookahead)), speed_law.OK, ""
         odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
                 else "and no odometry has arrived to relate it")
         via = "tf has no transform" if lookup is not None else "tf2 is not available"

@@ -218,7 +218,7 @@ def estimated_parameters(arch: dict[str, Any]) -> int:
 def check_architecture(arch: dict[str, Any]) -> None:
     """Refuse (ValueError, one sentence) an architecture outside ``ARCH_LIMITS`` or larger than
     ``MAX_PARAMETERS``, before anything is built."""
-    kind = arch.get("arch")
+    kind = str(arch.get("arch"))
     limits = ARCH_LIMITS.get(kind)
     if limits is None:
         raise ValueError(f"unknown network architecture {kind!r}")

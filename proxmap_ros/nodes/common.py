@@ -257,7 +257,8 @@ class NodeDiagnostics:
             if recent:
                 message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
             if losing:
-                message = f"{message}; input lost in transport on {', '.join(losing)} in the last {self._throttle_s:g} s"
+                message = (f"{message}; input lost in transport on {', '.join(losing)} in the last "
+                           f"{self._throttle_s:g} s")
         return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
                                 hardware_id=self._hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])

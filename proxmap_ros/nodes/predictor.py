@@ -59,6 +59,7 @@ RESAMPLE_CACHE_BYTES = 64 << 20
 #: on average, bursts of four; a publisher whose geometry changes every grid gets the rest refused
 RESAMPLE_REBUILDS_PER_S = 1.0
 
+
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
     from ..resources import model_path
