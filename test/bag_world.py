@@ -30,10 +30,11 @@ WORLD_FILE = BAGS / f"{NAME}_world.json"
 TRUTH_FILE = BAGS / f"{NAME}_truth.npz"
 
 SCAN_TOPICS = {"/scan": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
-               "/cmd_vel_nav": "geometry_msgs/msg/Twist", "/plan": "nav_msgs/msg/Path"}
+               "/cmd_vel_nav": "geometry_msgs/msg/Twist", "/plan": "nav_msgs/msg/Path",
+               "/tf_static": "tf2_msgs/msg/TFMessage"}
 DEPTH_TOPICS = {"/depth/image_raw": "sensor_msgs/msg/Image", "/depth/camera_info": "sensor_msgs/msg/CameraInfo",
                 "/odom": "nav_msgs/msg/Odometry", "/cmd_vel_nav": "geometry_msgs/msg/Twist",
-                "/plan": "nav_msgs/msg/Path"}
+                "/plan": "nav_msgs/msg/Path", "/tf_static": "tf2_msgs/msg/TFMessage"}
 
 
 @functools.cache
