@@ -261,7 +261,8 @@ def test_memory_of_sensed_free_beats_a_current_guess_only_when_asked():
     memory.add(0, (0.0, 0.0, 0.0), np.full(geo.shape, 100, dtype=np.int8), geo)  # all sensed free
     guess = np.full(geo.shape, 60, dtype=np.int8)  # now: everything only predicted, P(free) 0.6
     recall = lambda x, y, **kw: memory.recall(x, y, (0.0, 0.0, 0.0), int(1e9), **kw)  # noqa: E731
-    off = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4), recall=recall)
+    off = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.0),
+                       recall=recall)
     on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
                       recall=recall)
     assert off.target == pytest.approx(60 / 90, abs=1e-6) and on.target == 1.0

@@ -57,6 +57,10 @@ OCCUPIED_CONFIDENCE = 1.0 - OCCUPIED_MIN_P
 SENSED_FREE_CONFIDENCE = SENSED_FREE_CONFIDENCE_MIN / 100.0
 
 AGGREGATIONS = ("min", "percentile")
+#: seconds of past grids the governor recalls unknown corridor cells from. Long enough for a
+#: 0.5 m high, 90 degree camera's 0.5 m blind floor at min_scale speed (0.5 m / (0.2 x 0.5 m/s)
+#: = 5 s): with 3 s the depth robot never left min_scale in closed loop (docs/navigation.md)
+MEMORY_TIME_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -80,7 +84,7 @@ class SpeedLawParams:
     # demoted by a guess (a 90 degree laser never sees beside the robot, the model fills those
     # cells with P(free) ~ 0.6, and without this the laser chain drove slower with prediction
     # than without, docs/navigation.md). 0 = off; SENSED_FREE_CONFIDENCE = the sensed-free band.
-    sensed_memory_confidence: float = 0.0
+    sensed_memory_confidence: float = SENSED_FREE_CONFIDENCE
 
     def __post_init__(self) -> None:
         if self.aggregation not in AGGREGATIONS:
@@ -270,7 +274,7 @@ class GridMemory:
     are recalled.
     """
 
-    def __init__(self, horizon_s: float = 3.0, spacing_s: float = 0.1):
+    def __init__(self, horizon_s: float = MEMORY_TIME_S, spacing_s: float = 0.1):
         self.horizon_ns = int(horizon_s * 1e9)
         # Kept grids are at least spacing_s apart, and only those within the horizon are kept, so
         # the memory spans its whole horizon at any grid rate (a fixed count of grids would span

@@ -43,19 +43,15 @@ SETTINGS = {"living": ("living", "test"), "living-train": ("living", "train"),
 ROBOT_RADIUS = CollectionParams.robot_radius
 
 
-#: what the training rooms chose (scripts/nav_tune.py, docs/navigation.md), where it differs from
-#: the speed governor's own defaults: remembered sensed-free cells are not demoted by guesses
-SENSED_MEMORY_CONFIDENCE = speed_law.SENSED_FREE_CONFIDENCE
-#: ... and a memory long enough to bridge a 0.5 m high camera's 0.5 m blind floor at min_scale
-#: speed (0.5 m / (0.2 x 0.5 m/s) = 5 s; the node's 3 s never lets the depth robot leave min_scale)
-MEMORY_TIME_S = 10.0
+#: the governor's memory (core.speed_law, chosen on the training rooms: docs/navigation.md)
+MEMORY_TIME_S = speed_law.MEMORY_TIME_S
 
 
 def default_law() -> speed_law.SpeedLawParams:
     """The node's law with the corridor as wide as this robot (0.4 m, the simulator's robot):
     the node's 0.6 m default would see the furniture beside every 0.5 m walkway as an obstacle
     on the plan and stop."""
-    return speed_law.SpeedLawParams(robot_width=2 * ROBOT_RADIUS, sensed_memory_confidence=SENSED_MEMORY_CONFIDENCE)
+    return speed_law.SpeedLawParams(robot_width=2 * ROBOT_RADIUS)
 
 
 @dataclass(frozen=True)

@@ -231,7 +231,7 @@ class SpeedGovernor(Node):
             "odom_timeout": declare(self, "odom_timeout", 0.5,
                                     "odometry older than this is stale when it relates the plan [s]",
                                     min_value=0.01, max_value=3600.0),
-            "memory_time": declare(self, "memory_time", 3.0,
+            "memory_time": declare(self, "memory_time", law.MEMORY_TIME_S,
                                    "unknown corridor cells take the newest known value from the grids of the "
                                    "last memory_time seconds, moved by odometry (the floor just ahead of a "
                                    "forward camera is seen only while the robot approaches it) [s]; 0 = off",
