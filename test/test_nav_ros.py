@@ -43,3 +43,16 @@ def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
     assert offline.success and not offline.collision
     assert ros.timeouts == 0  # lock-step never had to give up waiting for the chain
     assert abs(ros.sct - offline.sct) < 0.35
+
+
+@pytest.mark.parametrize("args, says", [(["-p", "control_rate:=-1.0"], "control_rate must be positive"),
+                                         (["-p", "start_x:=-50.0"], "is not a free position")])
+def test_sim_robot_refuses_bad_parameters_in_one_line(args, says):
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-m", "proxmap_ros.nodes.sim_robot", "--ros-args",
+                           "-p", "domain:=living", "-p", "room:=21", *args],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and says in lines[0], proc.stderr
