@@ -270,3 +270,15 @@ def test_memory_of_sensed_free_beats_a_current_guess_only_when_asked():
     on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
                       recall=recall)
     assert on.reason == law.OBSTACLE and on.target < 0.5
+
+
+def test_a_doorway_is_not_a_collision_but_its_jambs_are():
+    """Off the room's floor rectangles (a door opening in the wall band) clearance comes from the
+    footprints themselves: the opening is free, the wall beside it is not."""
+    walls = [(1.0, -0.1, 0.0, 0.45, 0.1, 0.0, 2.5), (3.5, -0.1, 0.0, 1.05, 0.1, 0.0, 2.5)]  # gap x 1.45..2.45
+    world = world_from_primitives(boxes=walls, floor_rects=[(0.0, 0.0, 4.5, 2.0)])
+    room = room_nav_of(world)
+    gap = room.clearance(np.array([1.95, 1.95, 1.5]), np.array([-0.1, 1.0, -0.1])) - 0.2
+    assert gap[0] > 0.0  # in the doorway, 0.5 m from either jamb
+    assert gap[1] == pytest.approx(0.8, abs=0.02)
+    assert gap[2] < 0.0  # against the jamb

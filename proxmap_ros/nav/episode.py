@@ -29,7 +29,7 @@ from ..core import speed_law
 from ..core.grid import PROXIMAL_GRID
 from ..core.transforms import se2_inverse_apply
 from ..sim.collect import CollectionParams
-from ..sim.freespace import FreeSpaceMap, free_space_map
+from ..sim.freespace import FreeSpaceMap, free_space_map, obstacle_clearance
 from ..sim.render import Renderer
 from ..sim.world import World, make_cluttered_world, make_world, split_rooms, stable_seed
 from . import methods as M
@@ -165,8 +165,17 @@ class RoomNav:
         d = f.clearance.astype(np.float64)
         out = ((1 - tx) * (1 - ty) * d[r0, c0] + tx * (1 - ty) * d[r0, c0 + 1]
                + (1 - tx) * ty * d[r0 + 1, c0] + tx * ty * d[r0 + 1, c0 + 1])
-        inside = self.world.inside_floor(x, y)
-        return np.where(inside, out, 0.0)
+        # off the room's floor (a doorway, the hall beyond) the map says nothing: measure the
+        # footprints there directly (walls are boxes, so a wall still counts)
+        off = ~self.world.inside_floor(x, y) | (gx < 0) | (gy < 0) | (gx > cols - 1) | (gy > rows - 1)
+        if np.any(off):
+            out = np.array(out, dtype=np.float64, copy=True)
+            xs, ys = np.broadcast_to(x, out.shape), np.broadcast_to(y, out.shape)
+            for k in zip(*np.nonzero(off)) if out.ndim else [()]:
+                out[k] = obstacle_clearance(self.world, np.array([[xs[k]]]), np.array([[ys[k]]]),
+                                            self.collect.max_obstacle_height, self.collect.floor_tolerance,
+                                            cap=float(d.max()))[0, 0]
+        return out
 
 
 def room_nav(domain: str, room: int, params: NavParams = NavParams()) -> RoomNav:
