@@ -282,3 +282,14 @@ def test_a_doorway_is_not_a_collision_but_its_jambs_are():
     assert gap[0] > 0.0  # in the doorway, 0.5 m from either jamb
     assert gap[1] == pytest.approx(0.8, abs=0.02)
     assert gap[2] < 0.0  # against the jamb
+
+
+def test_keep_turn_target_breaks_the_turn_back_and_forth_livelock():
+    """Living test episode 14: without the rule the robot turns between two headings until S_max
+    (Eq. 1 over time flips a cell between occupied and unknown as the view alternates)."""
+    from proxmap_ros.nav.episode import with_params
+    ep = make_episodes("living", 15)[14]
+    stuck = run_episode("baseline", ep, NavParams(), keep_trajectory=False)
+    assert not stuck.success and stuck.rotations > 90
+    fixed = run_episode("baseline", ep, with_params(NavParams(), keep_turn_target=True), keep_trajectory=False)
+    assert fixed.success and fixed.rotations < 20

@@ -33,7 +33,7 @@ from ..sim.freespace import FreeSpaceMap, free_space_map, obstacle_clearance
 from ..sim.render import Renderer
 from ..sim.world import World, make_cluttered_world, make_world, split_rooms, stable_seed
 from . import methods as M
-from .planner import CostWeights, MapFrame, MemoryMap, shortest_path, truth_cost_map, waypoint
+from .planner import CostWeights, MapFrame, MemoryMap, segment_clear, shortest_path, truth_cost_map, waypoint
 
 #: setting -> (domain, split) of its rooms; "cluttered" is the one larger room of world.py
 SETTINGS = {"living": ("living", "test"), "living-train": ("living", "train"),
@@ -75,6 +75,13 @@ class NavParams:
     rates: speed_law.RateLimits = field(default_factory=speed_law.RateLimits)
     mapping: M.ConfidenceMapping = field(default_factory=M.ConfidenceMapping)
     models_dir: str = ""  # where the methods' model files are; "" = the package's models/
+    # After a turn, drive to the waypoint the robot turned to while the straight way there is
+    # still clear, rather than re-choosing it from the new view. Off in the tables of
+    # docs/navigation.md (made before it existed): there 3-4 of 100 living episodes ended in a
+    # turn-back-and-forth livelock for every method, because Eq. 1 applied over time flips a cell
+    # seen occupied from one heading and free from the other between occupied and unknown
+    # (max |c| x sign of a zero sum), and with it the path. Recommended on for the next run.
+    keep_turn_target: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -305,6 +312,9 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
     def done() -> bool:
         return math.hypot(motion.x - goal[0], motion.y - goal[1]) <= params.goal_tolerance + 1e-9
 
+    tolerance = math.radians(params.heading_tolerance_deg)
+    turned_to = None
+
     while not done() and motion.steps < params.s_max:
         rng = np.random.default_rng([ep.seed, motion.steps])
         pose = motion.pose
@@ -325,9 +335,15 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
             wp_index, target = 0, goal
         else:
             wp_index, target = waypoint(cost_map, path, (motion.x, motion.y))
+        if (params.keep_turn_target and turned_to is not None and abs(motion.heading_error(turned_to)) <= tolerance
+                and segment_clear(cost_map, (motion.x, motion.y), turned_to, math.inf)):
+            target = turned_to
+            wp_index = min(range(len(path)), key=lambda k: math.dist(frame.centre(*path[k]), turned_to))
+        turned_to = None
         error = motion.heading_error(target)
-        if abs(error) > math.radians(params.heading_tolerance_deg):
+        if abs(error) > tolerance:
             motion.rotate(error)
+            turned_to = np.asarray(target, dtype=np.float64)
             trajectory.append((motion.x, motion.y, motion.yaw, 0.0))
             continue
         plan = _path_world(frame, path, wp_index, (motion.x, motion.y))
