@@ -261,7 +261,8 @@ def test_memory_of_sensed_free_beats_a_current_guess_only_when_asked():
     memory.add(0, (0.0, 0.0, 0.0), np.full(geo.shape, 100, dtype=np.int8), geo)  # all sensed free
     guess = np.full(geo.shape, 60, dtype=np.int8)  # now: everything only predicted, P(free) 0.6
     recall = lambda x, y, **kw: memory.recall(x, y, (0.0, 0.0, 0.0), int(1e9), **kw)  # noqa: E731
-    off = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4), recall=recall)
+    off = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.0),
+                       recall=recall)
     on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
                       recall=recall)
     assert off.target == pytest.approx(60 / 90, abs=1e-6) and on.target == 1.0
@@ -269,3 +270,26 @@ def test_memory_of_sensed_free_beats_a_current_guess_only_when_asked():
     on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
                       recall=recall)
     assert on.reason == law.OBSTACLE and on.target < 0.5
+
+
+def test_a_doorway_is_not_a_collision_but_its_jambs_are():
+    """Off the room's floor rectangles (a door opening in the wall band) clearance comes from the
+    footprints themselves: the opening is free, the wall beside it is not."""
+    walls = [(1.0, -0.1, 0.0, 0.45, 0.1, 0.0, 2.5), (3.5, -0.1, 0.0, 1.05, 0.1, 0.0, 2.5)]  # gap x 1.45..2.45
+    world = world_from_primitives(boxes=walls, floor_rects=[(0.0, 0.0, 4.5, 2.0)])
+    room = room_nav_of(world)
+    gap = room.clearance(np.array([1.95, 1.95, 1.5]), np.array([-0.1, 1.0, -0.1])) - 0.2
+    assert gap[0] > 0.0  # in the doorway, 0.5 m from either jamb
+    assert gap[1] == pytest.approx(0.8, abs=0.02)
+    assert gap[2] < 0.0  # against the jamb
+
+
+def test_keep_turn_target_breaks_the_turn_back_and_forth_livelock():
+    """Living test episode 14: without the rule the robot turns between two headings until S_max
+    (Eq. 1 over time flips a cell between occupied and unknown as the view alternates)."""
+    from proxmap_ros.nav.episode import with_params
+    ep = make_episodes("living", 15)[14]
+    stuck = run_episode("baseline", ep, NavParams(), keep_trajectory=False)
+    assert not stuck.success and stuck.rotations > 90
+    fixed = run_episode("baseline", ep, with_params(NavParams(), keep_turn_target=True), keep_trajectory=False)
+    assert fixed.success and fixed.rotations < 20

@@ -29,11 +29,11 @@ from ..core import speed_law
 from ..core.grid import PROXIMAL_GRID
 from ..core.transforms import se2_inverse_apply
 from ..sim.collect import CollectionParams
-from ..sim.freespace import FreeSpaceMap, free_space_map
+from ..sim.freespace import FreeSpaceMap, free_space_map, obstacle_clearance
 from ..sim.render import Renderer
 from ..sim.world import World, make_cluttered_world, make_world, split_rooms, stable_seed
 from . import methods as M
-from .planner import CostWeights, MapFrame, MemoryMap, shortest_path, truth_cost_map, waypoint
+from .planner import CostWeights, MapFrame, MemoryMap, segment_clear, shortest_path, truth_cost_map, waypoint
 
 #: setting -> (domain, split) of its rooms; "cluttered" is the one larger room of world.py
 SETTINGS = {"living": ("living", "test"), "living-train": ("living", "train"),
@@ -43,19 +43,15 @@ SETTINGS = {"living": ("living", "test"), "living-train": ("living", "train"),
 ROBOT_RADIUS = CollectionParams.robot_radius
 
 
-#: what the training rooms chose (scripts/nav_tune.py, docs/navigation.md), where it differs from
-#: the speed governor's own defaults: remembered sensed-free cells are not demoted by guesses
-SENSED_MEMORY_CONFIDENCE = speed_law.SENSED_FREE_CONFIDENCE
-#: ... and a memory long enough to bridge a 0.5 m high camera's 0.5 m blind floor at min_scale
-#: speed (0.5 m / (0.2 x 0.5 m/s) = 5 s; the node's 3 s never lets the depth robot leave min_scale)
-MEMORY_TIME_S = 10.0
+#: the governor's memory (core.speed_law, chosen on the training rooms: docs/navigation.md)
+MEMORY_TIME_S = speed_law.MEMORY_TIME_S
 
 
 def default_law() -> speed_law.SpeedLawParams:
     """The node's law with the corridor as wide as this robot (0.4 m, the simulator's robot):
     the node's 0.6 m default would see the furniture beside every 0.5 m walkway as an obstacle
     on the plan and stop."""
-    return speed_law.SpeedLawParams(robot_width=2 * ROBOT_RADIUS, sensed_memory_confidence=SENSED_MEMORY_CONFIDENCE)
+    return speed_law.SpeedLawParams(robot_width=2 * ROBOT_RADIUS)
 
 
 @dataclass(frozen=True)
@@ -79,6 +75,13 @@ class NavParams:
     rates: speed_law.RateLimits = field(default_factory=speed_law.RateLimits)
     mapping: M.ConfidenceMapping = field(default_factory=M.ConfidenceMapping)
     models_dir: str = ""  # where the methods' model files are; "" = the package's models/
+    # After a turn, drive to the waypoint the robot turned to while the straight way there is
+    # still clear, rather than re-choosing it from the new view. Off in the tables of
+    # docs/navigation.md (made before it existed): there 3-4 of 100 living episodes ended in a
+    # turn-back-and-forth livelock for every method, because Eq. 1 applied over time flips a cell
+    # seen occupied from one heading and free from the other between occupied and unknown
+    # (max |c| x sign of a zero sum), and with it the path. Recommended on for the next run.
+    keep_turn_target: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -169,8 +172,17 @@ class RoomNav:
         d = f.clearance.astype(np.float64)
         out = ((1 - tx) * (1 - ty) * d[r0, c0] + tx * (1 - ty) * d[r0, c0 + 1]
                + (1 - tx) * ty * d[r0 + 1, c0] + tx * ty * d[r0 + 1, c0 + 1])
-        inside = self.world.inside_floor(x, y)
-        return np.where(inside, out, 0.0)
+        # off the room's floor (a doorway, the hall beyond) the map says nothing: measure the
+        # footprints there directly (walls are boxes, so a wall still counts)
+        off = ~self.world.inside_floor(x, y) | (gx < 0) | (gy < 0) | (gx > cols - 1) | (gy > rows - 1)
+        if np.any(off):
+            out = np.array(out, dtype=np.float64, copy=True)
+            xs, ys = np.broadcast_to(x, out.shape), np.broadcast_to(y, out.shape)
+            for k in zip(*np.nonzero(off)) if out.ndim else [()]:
+                out[k] = obstacle_clearance(self.world, np.array([[xs[k]]]), np.array([[ys[k]]]),
+                                            self.collect.max_obstacle_height, self.collect.floor_tolerance,
+                                            cap=float(d.max()))[0, 0]
+        return out
 
 
 def room_nav(domain: str, room: int, params: NavParams = NavParams()) -> RoomNav:
@@ -300,6 +312,9 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
     def done() -> bool:
         return math.hypot(motion.x - goal[0], motion.y - goal[1]) <= params.goal_tolerance + 1e-9
 
+    tolerance = math.radians(params.heading_tolerance_deg)
+    turned_to = None
+
     while not done() and motion.steps < params.s_max:
         rng = np.random.default_rng([ep.seed, motion.steps])
         pose = motion.pose
@@ -320,9 +335,15 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
             wp_index, target = 0, goal
         else:
             wp_index, target = waypoint(cost_map, path, (motion.x, motion.y))
+        if (params.keep_turn_target and turned_to is not None and abs(motion.heading_error(turned_to)) <= tolerance
+                and segment_clear(cost_map, (motion.x, motion.y), turned_to, math.inf)):
+            target = turned_to
+            wp_index = min(range(len(path)), key=lambda k: math.dist(frame.centre(*path[k]), turned_to))
+        turned_to = None
         error = motion.heading_error(target)
-        if abs(error) > math.radians(params.heading_tolerance_deg):
+        if abs(error) > tolerance:
             motion.rotate(error)
+            turned_to = np.asarray(target, dtype=np.float64)
             trajectory.append((motion.x, motion.y, motion.yaw, 0.0))
             continue
         plan = _path_world(frame, path, wp_index, (motion.x, motion.y))
