@@ -24,6 +24,24 @@ def test_the_time_split_drops_test_frames_where_the_drive_revisits_training_plac
     assert set(parts["excluded"]) == {14, 15, 16, 17} and set(parts["test"]) == {18, 19}
 
 
+def test_training_frames_are_thinned_by_motion_and_the_test_part_is_not():
+    n = 100
+    poses = np.zeros((n, 3))
+    poses[:60, 0] = np.arange(60) * 0.04  # 10 Hz at 0.4 m/s
+    poses[60:70, 0] = poses[59, 0]
+    poses[60:70, 2] = np.linspace(0.1, 1.0, 10)  # turning on the spot: kept by the turn
+    poses[70:, 0] = 20.0 + np.arange(30) * 0.04  # the test part, far away
+    parts = split_by_time(poses, np.ones(n, bool), SplitSettings(0.7, 0.2, 1.0, spacing_m=0.2,
+                                                                 turn=np.radians(15)))
+    kept = np.concatenate([parts["train"], parts["val"]])
+    steps = np.hypot(*np.diff(poses[kept, :2], axis=0).T)
+    turns = np.abs(np.diff(poses[kept, 2]))
+    assert ((steps >= 0.2 - 1e-9) | (turns >= np.radians(15) - 1e-9)).all()
+    assert 10 <= len(kept) <= 20 and len(parts["thinned"]) == 70 - len(kept)
+    assert any(60 <= k < 70 for k in kept)  # the turn on the spot is kept
+    assert list(parts["test"]) == list(range(70, 100))  # every test frame: nothing chosen on it
+
+
 @needs_intel
 def test_bag_dataset_then_a_fine_tune_then_bag_eval_on_a_real_drive(tmp_path):
     bag = intel_slice(tmp_path / "intel", 60)

@@ -14,6 +14,12 @@ patches may still overlap at the edges: ``exclusion_m`` trades test size for ind
 the manifest records how many frames it removed). Nothing here looks at the test part to choose
 anything.
 
+Training and validation frames are thinned by motion: a frame is kept when the robot has moved
+``spacing_m`` or turned ``turn`` since the last kept one. At 10 Hz and 0.4 m/s consecutive scans
+are 4 cm apart and nearly the same grid; without thinning a 10-minute drive would be 4000 pairs
+that cost an hour of CPU training per epoch and teach what 1000 would. The Intel Lab drive (a
+scan every ~0.7 m or ~20 degrees) loses 4 of 910 frames to it. The test part keeps every frame.
+
 The manifest names each bag by the sha256 of its files, with the frame counts, the ground-truth
 settings and the split rule, so a dataset can be traced back to the drive it came from.
 """
@@ -44,6 +50,8 @@ class SplitSettings:
     train_fraction: float = 0.7
     val_fraction: float = 0.15  # of the training part, its last frames
     exclusion_m: float = 1.0
+    spacing_m: float = 0.2  # train/val frames: kept after this much motion ...
+    turn: float = math.radians(15.0)  # ... or this much turning since the last kept one
 
     def __post_init__(self) -> None:
         if not 0.0 < self.train_fraction < 1.0:
@@ -52,6 +60,9 @@ class SplitSettings:
             raise ValueError(f"val fraction must be in [0, 1), got {self.val_fraction}")
         if not (math.isfinite(self.exclusion_m) and self.exclusion_m >= 0):
             raise ValueError(f"exclusion must be a distance >= 0 m, got {self.exclusion_m}")
+        if not (math.isfinite(self.spacing_m) and self.spacing_m >= 0 and math.isfinite(self.turn)
+                and self.turn >= 0):
+            raise ValueError(f"spacing ({self.spacing_m} m) and turn ({self.turn} rad) must be >= 0")
 
 
 def split_by_time(poses: np.ndarray, usable: np.ndarray, split: SplitSettings) -> dict[str, np.ndarray]:
@@ -60,8 +71,9 @@ def split_by_time(poses: np.ndarray, usable: np.ndarray, split: SplitSettings) -
     cut = int(round(split.train_fraction * n))
     val_cut = cut - int(round(split.val_fraction * cut))
     idx = np.arange(n)
-    train = idx[:val_cut][usable[:val_cut]]
-    val = idx[val_cut:cut][usable[val_cut:cut]]
+    train = thin_by_motion(poses, idx[:val_cut][usable[:val_cut]], split.spacing_m, split.turn)
+    val = thin_by_motion(poses, idx[val_cut:cut][usable[val_cut:cut]], split.spacing_m, split.turn)
+    thinned = np.setdiff1d(idx[:cut][usable[:cut]], np.concatenate([train, val]))
     test = idx[cut:][usable[cut:]]
     seen = poses[np.concatenate([train, val])][:, :2]
     if len(test) and len(seen) and split.exclusion_m > 0:
@@ -69,7 +81,23 @@ def split_by_time(poses: np.ndarray, usable: np.ndarray, split: SplitSettings) -
         close = d2 <= split.exclusion_m ** 2
     else:
         close = np.zeros(len(test), bool)
-    return {"train": train, "val": val, "test": test[~close], "excluded": test[close]}
+    return {"train": train, "val": val, "test": test[~close], "excluded": test[close],
+            "thinned": thinned}
+
+
+def thin_by_motion(poses: np.ndarray, frames: np.ndarray, spacing_m: float, turn: float) -> np.ndarray:
+    """The frames (in drive order) at least ``spacing_m`` of travel or ``turn`` of heading from
+    the last kept one; the first is always kept (module doc)."""
+    kept: list[int] = []
+    for k in frames:
+        if kept:
+            j = kept[-1]
+            moved = math.hypot(poses[k, 0] - poses[j, 0], poses[k, 1] - poses[j, 1])
+            turned = abs(math.atan2(math.sin(poses[k, 2] - poses[j, 2]), math.cos(poses[k, 2] - poses[j, 2])))
+            if moved < spacing_m and turned < turn:
+                continue
+        kept.append(int(k))
+    return np.asarray(kept, dtype=np.int64)
 
 
 def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str | None = None,
@@ -84,8 +112,16 @@ def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str
     per_bag: list[tuple[BagPairs, dict[str, np.ndarray]]] = []
     records = []
     for k, bag in enumerate(bags):
-        pairs = bag_pairs(bag, topic=topic, fov=fov, settings=truth, progress=progress)
+        # the split on known poses first: only the frames it keeps get a ground truth fused (a
+        # 10 Hz drive thinned to 0.2 m keeps a fraction of its training frames)
+        pre: dict[str, np.ndarray] = {}
+
+        def needed(poses, known):
+            pre.update(split_by_time(poses, known, split))
+            return np.concatenate([pre["train"], pre["val"], pre["test"]])
+        pairs = bag_pairs(bag, topic=topic, fov=fov, settings=truth, progress=progress, truth_frames=needed)
         parts = split_by_time(pairs.poses, pairs.usable, split)
+        parts["thinned"], parts["excluded"] = pre["thinned"], pre["excluded"]
         per_bag.append((pairs, parts))
         records.append({"path": str(bag), "sha256": bag_digest(bag), "index": k, "topic": pairs.topic,
                         "scans": int(len(pairs.stamps_ns)), "usable": int(pairs.usable.sum()),
@@ -96,7 +132,8 @@ def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str
     summary = {"generator": GENERATOR, "version": VERSION, "bags": records,
                "split_rule": {**asdict(split), "how": "per bag by time: first train_fraction of the frames "
                               "(its last val_fraction = val), the rest = test, minus test frames within "
-                              "exclusion_m of any train/val pose"},
+                              "exclusion_m of any train/val pose; train/val frames thinned to spacing_m of "
+                              "travel or turn (rad) of heading apart"},
                "motion_truth": asdict(truth), "input_fov": fov, "protocol": "laser",
                "geometry": asdict(g.PROXIMAL_GRID), "command": command,
                "seconds": None}

@@ -36,7 +36,7 @@ import numpy as np
 from ..core import grid as g
 from ..core.grid import PROXIMAL_GRID, GridGeometry, fuse_views
 
-__all__ = ["MotionTruthSettings", "MotionTruth", "relative_pose", "resample_counts", "select_views",
+__all__ = ["MotionTruthSettings", "MotionTruth", "relative_pose", "resample_counts", "select_views", "path_length",
            "motion_truth", "truth_coverage"]
 
 
@@ -97,36 +97,52 @@ def relative_pose(pose_a, pose_b) -> tuple[float, float, float]:
 
 
 @functools.lru_cache(maxsize=8)
-def _cell_centers(geometry: GridGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """Cell centres, made once per geometry: a drive resamples ~10 views per frame."""
-    xs, ys = geometry.cell_centers()
-    xs.setflags(write=False)
-    ys.setflags(write=False)
-    return xs, ys
+def _axes(geometry: GridGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Cell-centre coordinates along the columns (x) and the rows (y), made once per geometry."""
+    x = geometry.origin_x + (np.arange(geometry.size) + 0.5) * geometry.resolution
+    y = geometry.origin_y + (np.arange(geometry.size) + 0.5) * geometry.resolution
+    x.setflags(write=False)
+    y.setflags(write=False)
+    return x, y
 
 
 def resample_counts(counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXIMAL_GRID) -> np.ndarray:
-    """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest cell."""
-    xs, ys = _cell_centers(geometry)
+    """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest cell.
+
+    The map from a's cells into b's grid is affine and separable: b's column index of a's cell
+    (i, j) is u[j] + v[i] for two 256-vectors, so a frame costs two outer sums, a floor and a
+    gather (a drive of 6000 scans at 10 Hz resamples ~70000 views).
+    """
+    x, y = _axes(geometry)
     bx, by, byaw = b_in_a
     c, s = math.cos(byaw), math.sin(byaw)
-    dx, dy = xs - bx, ys - by
-    xb, yb = c * dx + s * dy, -s * dx + c * dy  # a's cell centres in b's frame
-    i, j, inside = geometry.world_to_cell(xb, yb)
-    out = np.zeros(geometry.shape, dtype=g.COUNT_DTYPE)
-    out[inside] = np.asarray(counts_b)[i[inside], j[inside]]
-    return out
+    res, size = geometry.resolution, geometry.size
+    # a's cell centres in b's frame, in b's cell units: xb = c dx + s dy, yb = -s dx + c dy
+    col = np.floor(((c * (x - bx) - geometry.origin_x) / res)[None, :] + (s * (y - by) / res)[:, None])
+    row = np.floor(((-s * (x - bx)) / res)[None, :] + ((c * (y - by) - geometry.origin_y) / res)[:, None])
+    inside = (row >= 0) & (row < size) & (col >= 0) & (col < size)
+    flat = np.where(inside, row * size + col, size * size).astype(np.int64)
+    padded = np.zeros(size * size + 1, dtype=g.COUNT_DTYPE)
+    padded[:-1] = np.asarray(counts_b, dtype=g.COUNT_DTYPE).ravel()
+    return padded[flat]
 
 
-def select_views(poses: np.ndarray, stamps_ns: np.ndarray, known: np.ndarray, k: int,
-                 settings: MotionTruthSettings) -> list[int]:
-    """Indices of the frames fused into frame ``k``'s target (module doc), nearest first."""
-    if not known[k]:
-        return []
+def path_length(poses: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """Distance driven up to each frame (steps into or out of an unknown pose count 0)."""
     step = np.zeros(len(poses))
     step[1:] = np.hypot(*np.diff(poses[:, :2], axis=0).T)
     step[~known] = 0.0
-    path = np.cumsum(step)
+    return np.cumsum(step)
+
+
+def select_views(poses: np.ndarray, stamps_ns: np.ndarray, known: np.ndarray, k: int,
+                 settings: MotionTruthSettings, path: np.ndarray | None = None) -> list[int]:
+    """Indices of the frames fused into frame ``k``'s target (module doc), nearest first.
+    ``path`` (``path_length``) may be passed in by callers that select for every frame."""
+    if not known[k]:
+        return []
+    if path is None:
+        path = path_length(poses, known)
     # ahead: later frames up to ahead_m of driving, spaced by ahead_spacing_m (at 10 Hz a 2 m
     # stretch holds dozens of nearly identical frames; spacing keeps max_views spread over it)
     chosen: list[int] = []
@@ -137,27 +153,30 @@ def select_views(poses: np.ndarray, stamps_ns: np.ndarray, known: np.ndarray, k:
         if known[j] and path[j] - last >= settings.ahead_spacing_m - 1e-9:
             chosen.append(j)
             last = path[j]
+    # lateral: close in pose and in time, nearest in time first (vectorised: at 10 Hz the
+    # window holds ~600 frames)
     t = stamps_ns / 1e9
-    near = []
-    for j in np.flatnonzero(known & (np.abs(t - t[k]) <= settings.window_s)):
-        if j == k or j in chosen:
-            continue
-        d = math.hypot(*(poses[j, :2] - poses[k, :2]))
-        dyaw = abs(math.atan2(math.sin(poses[j, 2] - poses[k, 2]), math.cos(poses[j, 2] - poses[k, 2])))
-        if d <= settings.lateral_m and dyaw <= settings.lateral_yaw:
-            near.append((abs(t[j] - t[k]), int(j)))
-    chosen += [j for _, j in sorted(near)]
+    cand = np.flatnonzero(known & (np.abs(t - t[k]) <= settings.window_s))
+    cand = cand[(cand != k) & ~np.isin(cand, chosen)]
+    d = np.hypot(poses[cand, 0] - poses[k, 0], poses[cand, 1] - poses[k, 1])
+    dyaw = np.abs(np.arctan2(np.sin(poses[cand, 2] - poses[k, 2]), np.cos(poses[cand, 2] - poses[k, 2])))
+    near = cand[(d <= settings.lateral_m) & (dyaw <= settings.lateral_yaw)]
+    near = near[np.lexsort((near, np.abs(t[near] - t[k])))]
+    chosen += [int(j) for j in near]
     return chosen[:settings.max_views]
 
 
 def motion_truth(view_counts: np.ndarray, poses: np.ndarray, stamps_ns: Sequence[int], known: np.ndarray,
                  settings: MotionTruthSettings = MotionTruthSettings(), inputs: np.ndarray | None = None,
-                 geometry: GridGeometry = PROXIMAL_GRID, progress=None) -> MotionTruth:
+                 geometry: GridGeometry = PROXIMAL_GRID, progress=None, frames=None) -> MotionTruth:
     """Targets for every frame: fuse_views of its own ``view_counts`` and those of its views.
 
     ``view_counts`` (N, H, W): each frame's counts as the views see (usually the full sensor);
     ``poses`` (N, 3) planar poses in the odometry frame, ``known`` (N,) whether each pose is
-    known; ``inputs`` (the single-frame inputs) decide which targets are usable.
+    known; ``inputs`` (the single-frame inputs) decide which targets are usable. ``frames``
+    (indices): fuse only these targets (the rest keep their own counts and are not usable), for
+    callers that will use only some (a thinned training split, the scored part of a drive); every
+    frame still serves as a view. ``progress(1)`` is called once per frame either way.
     """
     view_counts = np.asarray(view_counts)
     poses = np.asarray(poses, dtype=np.float64)
@@ -168,8 +187,10 @@ def motion_truth(view_counts: np.ndarray, poses: np.ndarray, stamps_ns: Sequence
     views: list[list[int]] = []
     usable = np.zeros(n, dtype=bool)
     cells = geometry.size * geometry.size
+    path = path_length(poses, known)
+    wanted = np.ones(n, bool) if frames is None else np.isin(np.arange(n), np.asarray(frames, dtype=np.int64))
     for k in range(n):
-        chosen = select_views(poses, stamps, known, k, settings)
+        chosen = select_views(poses, stamps, known, k, settings, path) if wanted[k] else []
         views.append(chosen)
         if chosen:
             others = [resample_counts(view_counts[j], relative_pose(poses[k], poses[j]), geometry) for j in chosen]

@@ -113,8 +113,11 @@ def _coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str)
 def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEFAULT_FOV,
               laser: LaserModel = LaserModel(), settings: MotionTruthSettings = MotionTruthSettings(),
               geometry: GridGeometry = PROXIMAL_GRID, base_frame: str = "base_link", progress=None,
-              limit: int | None = None) -> BagPairs:
+              limit: int | None = None, truth_frames=None) -> BagPairs:
     """Inputs, views, poses and motion ground truth of every scan of a laser bag (module doc).
+
+    ``truth_frames(poses, known)`` -> indices: fuse the ground truth of these scans only (the
+    others are not usable), e.g. the frames a thinned split will keep.
 
     ``progress(n)`` is called per scan read and per target fused (2 N calls in all).
     Raises ``BagError`` when the bag has no scans, no odometry/``/tf``, or odometry that covers
@@ -170,7 +173,7 @@ def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEF
         raise BagError(_coverage_error(bag, trajectory, st, topic))
     ins, vs = np.stack(inputs).astype(COUNT_DTYPE), np.stack(views).astype(COUNT_DTYPE)
     truth = motion_truth(vs, np.nan_to_num(p), st, known, settings, inputs=ins, geometry=geometry,
-                         progress=progress)
+                         progress=progress, frames=None if truth_frames is None else truth_frames(p, known))
     return BagPairs(bag=bag, topic=topic, stamps_ns=st, inputs=ins, views=vs, poses=p, known=known, truth=truth,
                     mount=mount_text, trajectory_source=trajectory.source, dropped=dropped)
 

@@ -34,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="last part of the training part held out for validation (default 0.15)")
     parser.add_argument("--exclusion", type=float, default=1.0, metavar="M",
                         help="drop test frames within M metres of any training/validation pose (default 1.0)")
+    parser.add_argument("--spacing", type=float, default=0.2, metavar="M",
+                        help="keep a training/validation frame after M metres of travel (default 0.2) ...")
+    parser.add_argument("--turn", type=float, default=15.0, metavar="DEG",
+                        help="... or DEG degrees of turning since the last kept one (default 15; 0 and 0: keep all)")
     parser.add_argument("--ahead", type=float, default=2.0, metavar="M", help="ground truth: frames up to M m ahead (default 2)")
     parser.add_argument("--lateral", type=float, default=0.45, metavar="M",
                         help="ground truth: frames within M m and 45 degrees of the pose (default 0.45)")
@@ -50,7 +54,8 @@ def main(args: argparse.Namespace) -> int:
     if any((args.out / s / "manifest.json").exists() for s in ("train", "val", "test")) and not args.force:
         raise CliError(f"{args.out} already holds a bag dataset; pass --force to replace it")
     try:
-        split = SplitSettings(args.train_fraction, args.val_fraction, args.exclusion)
+        split = SplitSettings(args.train_fraction, args.val_fraction, args.exclusion, args.spacing,
+                              math.radians(args.turn))
         truth = MotionTruthSettings(ahead_m=args.ahead, lateral_m=args.lateral)
     except ValueError as err:
         raise CliError(str(err)) from err
@@ -75,6 +80,7 @@ def main(args: argparse.Namespace) -> int:
               f"{t['views_per_frame'].get('mean', 0):.1f} views per frame")
         p = rec["pairs"]
         print(f"  pairs: train {p['train']}, val {p['val']}, test {p['test']} "
-              f"({p['excluded']} test frames within {args.exclusion:g} m of a training pose dropped)")
+              f"({p['excluded']} test frames within {args.exclusion:g} m of a training pose dropped; "
+              f"{p['thinned']} train/val frames within {args.spacing:g} m and {args.turn:g} deg of the last kept)")
     print(f"wrote {args.out}/train, val, test in {summary['seconds']:.0f} s")
     return 0

@@ -108,7 +108,8 @@ def main(args: argparse.Namespace) -> int:
     n_scans = topics[topic].count
     with tqdm(total=2 * n_scans, desc="motion truth", unit="frame") as bar:
         pairs = bag_pairs(args.bag, topic=topic, fov=math.radians(args.fov) if args.fov > 0 else None,
-                          settings=MotionTruthSettings(ahead_m=args.ahead), progress=bar.update)
+                          settings=MotionTruthSettings(ahead_m=args.ahead), progress=bar.update,
+                          truth_frames=lambda p, known: np.arange(int(round(args.start_fraction * len(p))), len(p)))
     t_truth = time.monotonic() - t0 - t_chain
     first = int(round(args.start_fraction * len(pairs.stamps_ns)))
     frames = [k for k in range(first, len(pairs.stamps_ns)) if pairs.usable[k]]
@@ -160,6 +161,7 @@ def main(args: argparse.Namespace) -> int:
     report = {
         "bag": str(args.bag), "models": [str(m) for m in models], "frames_scored": len(scored),
         "frames_in_bag": int(len(pairs.stamps_ns)), "usable_truth": int(pairs.usable.sum()),
+        "frames_with_truth_fused": int(len(pairs.stamps_ns) - first),
         "start_fraction": args.start_fraction, "frames_without_output": missing,
         "input_mismatches": mismatched, "truth": pairs.truth.summary(pairs.inputs), "mount": pairs.mount,
         "poses": pairs.trajectory_source,
@@ -203,7 +205,8 @@ def _pct(x) -> str:
 
 def _summary_lines(report) -> str:
     lines = [f"bag-eval: {report['bag']}: {report['frames_scored']} frames scored "
-             f"({report['usable_truth']} of {report['frames_in_bag']} with usable motion ground truth)"]
+             f"({report['usable_truth']} of the {report['frames_with_truth_fused']} fused with usable motion ground "
+             "truth)"]
     for name, s in report["scores"].items():
         e, a = s["evaluation_cells"], s["paper"]
         lines.append(f"  {name:38s} evaluation cells: F1 free {_pct(e['free']['f1'])}, occupied "
@@ -227,8 +230,9 @@ def _markdown(report) -> str:
     t = report["truth"]
     scores = report["scores"]
     parts = [f"# bag-eval: `{report['bag']}`", "", "```", report["command"], "```", "",
-             f"Mount: {report['mount']}; poses: {report['poses']}. {report['usable_truth']} of "
-             f"{report['frames_in_bag']} frames have usable motion ground truth (it knows "
+             f"Mount: {report['mount']}; poses: {report['poses']}. {report['usable_truth']} of the "
+             f"{report['frames_with_truth_fused']} frames fused (of {report['frames_in_bag']}) have usable motion "
+             "ground truth (it knows "
              f"{_pct(t['truth_known_fraction'].get('mean'))} of the grid on average, the input "
              f"{_pct(t.get('input_known_fraction', {}).get('mean'))}); scored: {report['frames_scored']} frames"
              + (f" after {100 * report['start_fraction']:.0f}% of the drive" if report["start_fraction"] else "")

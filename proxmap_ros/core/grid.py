@@ -275,5 +275,12 @@ def fuse_views(*views) -> np.ndarray:
     O* = max(|O_1|, ..., |O_n|) * sign(O_1 + ... + O_n): the strongest evidence any view has,
     with the sign the views agree on in total (a tie of opposite evidence gives unknown).
     """
-    stack = np.stack([np.asarray(v, dtype=np.int32) for v in views])
-    return clip_counts(np.abs(stack).max(axis=0) * np.sign(stack.sum(axis=0)))
+    # running sum and strongest |count|, view by view: the same numbers as stacking them all, without
+    # a (views, H, W) int32 copy (the motion ground truth fuses ~12 views per frame of a drive)
+    total = np.array(views[0], dtype=np.int32)
+    strongest = np.abs(total)
+    for v in views[1:]:
+        v = np.asarray(v, dtype=np.int32)
+        total += v
+        np.maximum(strongest, np.abs(v), out=strongest)
+    return clip_counts(strongest * np.sign(total))
