@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The whole real-bag flow on the Intel Research Lab drive, and the page that reports it:
+# bag-dataset (first 70% train/val, last 30% test) -> fine-tune the shipped laser model
+# (cells the motion truth does not know left out; decision rule chosen on the validation split)
+# -> proxmap evaluate on the test part (both protocols) -> proxmap bag-eval (the chain)
+# -> docs/real_bags.md. Cheap to rerun after the shipped model changes.
+#
+#   bash scripts/intel_finetune.sh                     # defaults below
+#   MINUTES=10 OUT=runs/intel bash scripts/intel_finetune.sh
+#   TIMING_SCANS=6000 bash scripts/intel_finetune.sh   # also time bag-dataset + train on a 6000-scan
+#                                                      # stand-in (scripts/dense_timing_bag.py)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ -x .venv/bin/proxmap ] || bash scripts/setup_env.sh
+source scripts/ros_env.sh
+BAG=${BAG:-../shared/data/intel_lab/intel}
+OUT=${OUT:-runs/intel}
+MODEL=${MODEL:-models/proxmap_laser.pt}
+MINUTES=${MINUTES:-6}          # fine-tune time budget (stops after the epoch that passes it)
+THREADS=${THREADS:-2}
+CLASS_WEIGHTS=${CLASS_WEIGHTS:-0.5}
+PAGE=${PAGE:-docs/real_bags.md}
+P=.venv/bin/proxmap
+machine="$(nproc)-core $(uname -m) CPU ($(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')), no GPU, load average $(cut -d' ' -f1 /proc/loadavg) at the start"
+mkdir -p "$OUT"
+rm -rf "$OUT/run" "$OUT/eval" "$OUT/bag_eval"
+now() { date +%s.%N; }
+cmd_dataset="proxmap bag-dataset $BAG --out $OUT/ds --force"
+cmd_train="proxmap train --init $MODEL --data $OUT/ds --out $OUT/run --lr 1e-3 --class-weights $CLASS_WEIGHTS --time-budget $MINUTES --threads $THREADS --name proxmap_laser_intel --export $OUT/proxmap_laser_intel.pt"
+cmd_eval="proxmap evaluate --data $OUT/ds/test --models $MODEL $OUT/proxmap_laser_intel.pt --out $OUT/eval --threads 1"
+cmd_bag_eval="proxmap bag-eval $BAG --model $MODEL $OUT/proxmap_laser_intel.pt --start-fraction 0.7 --out $OUT/bag_eval"
+t0=$(now); $P ${cmd_dataset#proxmap }
+t1=$(now); $P ${cmd_train#proxmap }
+t2=$(now); $P ${cmd_eval#proxmap } --quiet
+t3=$(now); $P ${cmd_bag_eval#proxmap }
+t4=$(now)
+timing_json="null"
+if [ -n "${TIMING_SCANS:-}" ]; then
+  .venv/bin/python scripts/dense_timing_bag.py "$BAG" --out "$OUT/dense_bag" --scans "$TIMING_SCANS" >/dev/null
+  d0=$(now); $P bag-dataset "$OUT/dense_bag" --out "$OUT/dense_ds" --force
+  d1=$(now); rm -rf "$OUT/dense_run"
+  $P train --init "$MODEL" --data "$OUT/dense_ds" --out "$OUT/dense_run" --lr 1e-3 --class-weights "$CLASS_WEIGHTS" \
+      --time-budget "$MINUTES" --threads "$THREADS" --quiet
+  d2=$(now)
+  timing_json=$(python3 -c "import json;print(json.dumps({'scans':$TIMING_SCANS,'bag_dataset_s':$d1-$d0,'train_s':$d2-$d1}))")
+fi
+python3 - "$OUT/times.json" <<EOF
+import json, sys, hashlib
+sha = hashlib.sha256(open("$MODEL", "rb").read()).hexdigest()
+json.dump({"machine": "$machine", "shipped_model": "$MODEL", "shipped_sha256": sha,
+           "time_budget_min": float("$MINUTES"), "bag_dataset_s": $t1 - $t0, "train_s": $t2 - $t1,
+           "evaluate_s": $t3 - $t2, "bag_eval_s": $t4 - $t3, "dense": $timing_json,
+           "commands": ["$cmd_dataset", "$cmd_train", "$cmd_eval", "$cmd_bag_eval"]},
+          open(sys.argv[1], "w"), indent=1)
+EOF
+.venv/bin/python scripts/real_bags_page.py "$OUT" --out "$PAGE"

@@ -1,0 +1,186 @@
+"""Write docs/real_bags.md from the outputs of scripts/intel_finetune.sh (nothing is typed in by hand).
+
+    python scripts/real_bags_page.py RUN_DIR --out docs/real_bags.md
+
+RUN_DIR holds ds/summary.json (bag-dataset), run/ (the fine-tune: best.pt, log.csv), eval/results.json
+(proxmap evaluate on ds/test), bag_eval/report.json (proxmap bag-eval) and times.json (wall seconds
+of each step, written by the script).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from proxmap_ros.learning import metrics as M  # noqa: E402
+from proxmap_ros.learning.checkpoint import read_checkpoint  # noqa: E402
+
+TARGET_LEFT_UNKNOWN = 0.15
+TARGET_SCANS = 6000
+TARGET_MINUTES = 20.0
+
+
+def pct(x) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--out", type=Path, default=Path("docs/real_bags.md"))
+    ap.add_argument("--machine", default="")
+    args = ap.parse_args(argv)
+    run = args.run
+    ds = json.loads((run / "ds" / "summary.json").read_text())
+    ev = json.loads((run / "eval" / "results.json").read_text())
+    be = json.loads((run / "bag_eval" / "report.json").read_text())
+    times = json.loads((run / "times.json").read_text())
+    tuned_cfg = read_checkpoint(run / "proxmap_laser_intel.pt")["config"]
+    tr = tuned_cfg["training"]
+    bag = ds["bags"][0]
+    methods = ev["methods"]
+    names = list(methods)
+    shipped = next(n for n in names if methods[n].get("model", "").endswith(times["shipped_model"].split("/")[-1]))
+    tuned = next(n for n in names if methods[n].get("model", "").endswith("proxmap_laser_intel.pt"))
+    near = "Nearest known cell"
+    row = {n: methods[n]["row"] for n in names}
+
+    def f1(n, c):
+        return row[n][c]["f1"]
+
+    checks = [
+        ("fine-tuned occupied F1 > shipped", f1(tuned, "occupied") > f1(shipped, "occupied"),
+         f"{pct(f1(tuned, 'occupied'))} vs {pct(f1(shipped, 'occupied'))}"),
+        ("fine-tuned occupied F1 > nearest known", f1(tuned, "occupied") > f1(near, "occupied"),
+         f"{pct(f1(tuned, 'occupied'))} vs {pct(f1(near, 'occupied'))}"),
+        ("fine-tuned free F1 > shipped", f1(tuned, "free") > f1(shipped, "free"),
+         f"{pct(f1(tuned, 'free'))} vs {pct(f1(shipped, 'free'))}"),
+        ("fine-tuned free F1 > nearest known", f1(tuned, "free") > f1(near, "free"),
+         f"{pct(f1(tuned, 'free'))} vs {pct(f1(near, 'free'))}"),
+        (f"fine-tuned left unknown <= {pct(TARGET_LEFT_UNKNOWN)}", row[tuned]["left_unknown"] <= TARGET_LEFT_UNKNOWN,
+         pct(row[tuned]["left_unknown"])),
+    ]
+    scans = bag["scans"]
+    ds_s, train_s = times["bag_dataset_s"], times["train_s"]
+    # bag-dataset grows with scans x views fused (the Intel drive has ~3 views a frame, a 10 Hz drive
+    # up to max_views = 12); the fine-tune is bounded by its time budget, calibration by the val pairs
+    views = bag["truth"]["views_per_frame"].get("mean", 1.0)
+    max_views = ds["motion_truth"]["max_views"]
+    ds_scaled = ds_s * TARGET_SCANS / scans * (1 + max_views) / (1 + views)
+    budget_s = 60.0 * times["time_budget_min"]
+    calib_s = max(train_s - tr.get("seconds", train_s), 0.0)
+    val_scaled = calib_s * TARGET_SCANS / scans
+    total_scaled = ds_scaled + min(train_s - calib_s, budget_s + 120) + val_scaled
+    dense = times.get("dense")
+    if dense:  # measured on the 6000-scan stand-in (scripts/dense_timing_bag.py)
+        total = (dense["bag_dataset_s"] + dense["train_s"]) / 60
+        checks.append((f"bag-dataset + train for {dense['scans']} scans <= {TARGET_MINUTES:g} min (measured on the "
+                       "stand-in)", total <= TARGET_MINUTES,
+                       f"{total:.1f} min (bag-dataset {dense['bag_dataset_s'] / 60:.1f}, train {dense['train_s'] / 60:.1f})"))
+    else:
+        checks.append((f"bag-dataset + train for {TARGET_SCANS} scans <= {TARGET_MINUTES:g} min (scaled)",
+                       total_scaled / 60 <= TARGET_MINUTES, f"{total_scaled / 60:.1f} min"))
+    checks.append(("bag-eval on the Intel bag <= 3 min", be["seconds"]["total"] <= 180,
+                   f"{be['seconds']['total']:.0f} s"))
+
+    dec = tuned_cfg.get("decision", {})
+    lines = [
+        "# ProxMaP on a real robot's bag: the Intel Research Lab drive",
+        "",
+        "Written by `bash scripts/intel_finetune.sh` (which ran every command below and then "
+        "`python scripts/real_bags_page.py`); rerun it to refresh every number here.",
+        "",
+        f"Machine: {args.machine or times.get('machine')}. No GPU.",
+        "",
+        f"Bag: `{bag['path']}` (sha256 `{bag['sha256'][:16]}...`), {scans} scans on {bag['topic']} "
+        f"(180 degrees, one every ~0.7 m of driving); mount {bag['mount']}; poses from {bag['poses']}. "
+        f"Shipped model: `{times['shipped_model']}` (sha256 `{times['shipped_sha256'][:16]}...`).",
+        "",
+        "## Targets",
+        "",
+        "| target | met | measured |", "| --- | --- | --- |",
+        *[f"| {name} | {'yes' if ok else '**no**'} | {value} |" for name, ok, value in checks],
+        "",
+        "## Commands",
+        "",
+        "```",
+        *times["commands"],
+        "```",
+        "",
+        "## Data: motion ground truth and the split",
+        "",
+        f"The truth knows {pct(bag['truth']['truth_known_fraction'].get('mean'))} of each grid on average, the "
+        f"90-degree input {pct(bag['truth'].get('input_known_fraction', {}).get('mean'))}; "
+        f"{bag['truth']['views_per_frame'].get('mean', 0):.1f} views fused per frame. Pairs: train "
+        f"{bag['pairs']['train']}, validation {bag['pairs']['val']}, test {bag['pairs']['test']} "
+        f"({bag['pairs']['excluded']} test frames within {ds['split_rule']['exclusion_m']:g} m of a training or "
+        "validation pose dropped). The first 70% of the drive trains (its last 15% validates), the last 30% "
+        "tests.",
+        "",
+        "## Fine-tuning",
+        "",
+        f"From the shipped laser model, lr {tr.get('lr')}, batch {tr.get('batch')}, {tr.get('epochs_trained')} epochs "
+        f"(best {tr.get('best_epoch')}) in {tr.get('seconds', 0) / 60:.1f} min of training, "
+        f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: cells the motion truth does not "
+        "know are left out (`--unknown-target-weight 0`, the default on a bag dataset). Decision rule chosen on "
+        f"the validation split ({dec.get('val_pairs')} pairs, objective: {dec.get('objective')}): {dec.get('chosen')}"
+        + (f", occupied if P(occ) >= {dec.get('occupied_min_p')}, free if P(free) >= {dec.get('free_min_p')}"
+           if dec.get("chosen") == "thresholds" else "") + ".",
+        "",
+        f"Wall time on this machine: bag-dataset {ds_s:.0f} s, train (with the validation-split calibration) "
+        f"{train_s / 60:.1f} min. Scaled to a {TARGET_SCANS}-scan drive (10 Hz, 10 minutes): bag-dataset "
+        f"{ds_scaled / 60:.1f} min (scans x (1 + views), {max_views} views a frame at most), the fine-tune its "
+        f"{times['time_budget_min']:g}-minute budget (it stops after the epoch that passes it), calibration "
+        f"{val_scaled / 60:.1f} min: about {total_scaled / 60:.1f} min in all."
+        + (f" Measured on a {dense['scans']}-scan stand-in (`scripts/dense_timing_bag.py`: the Intel scans repeated "
+           "along the interpolated odometry, ~0.1 m apart, as a 10 Hz drive; for timing only): bag-dataset "
+           f"{dense['bag_dataset_s'] / 60:.1f} min, train {dense['train_s'] / 60:.1f} min." if dense else ""),
+        "",
+        f"## Test part ({ev['dataset']['pairs']} pairs): `proxmap evaluate --data ds/test`",
+        "",
+        "(a) The paper's protocol: all cells, per-map normalised confusion averaged over maps.",
+        "",
+        M.markdown_paper_table({n: methods[n]["paper"] for n in names}),
+        "",
+        "(b) Evaluation cells (unknown in the input, known in the motion truth); left unknown = share of them "
+        "a method did not fill.",
+        "",
+        M.markdown_table(row),
+        "",
+        "Occupied F1 by distance from the robot (evaluation cells):",
+        "",
+        M.markdown_distance_table({n: methods[n]["occupied_by_distance"] for n in names}),
+        "",
+        f"## The chain on the bag: `proxmap bag-eval` (frames after 70% of the drive: {be['frames_scored']})",
+        "",
+        "Scored as the predictor publishes (sensed cells kept); these frames include the revisits the test "
+        "split drops, so they differ from the table above.",
+        "",
+        "| Method | F1 free (eval.) | F1 occupied (eval.) | left unknown | F1 free (paper) | F1 occupied (paper) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for n, s in be["scores"].items():
+        e, a = s["evaluation_cells"], s["paper"]
+        lines.append(f"| {n} | {pct(e['free']['f1'])} | {pct(e['occupied']['f1'])} | {pct(e['left_unknown'])} | "
+                     f"{pct(a['free']['f1'])} | {pct(a['occupied']['f1'])} |")
+    c = be["chain"]
+    lat = (c.get("latency_from_sensor") or {}).get("/proxmap/predicted") or {}
+    lines += ["", f"Latency sensor -> predicted p50 {lat.get('p50_ms')} ms, p95 {lat.get('p95_ms')} ms; skipped by "
+              f"the predictor {c.get('skipped_by_predictor')}; unanswered frames {c.get('unanswered_frames')}; "
+              f"speed scale {c.get('speed_scale') or 'none (the bag has no plan or velocity command)'}. "
+              f"bag-eval took {be['seconds']['total']:.0f} s (chain {be['seconds']['chain']:.0f} s, motion truth "
+              f"{be['seconds']['truth']:.0f} s, the rest scoring and sheets).", ""]
+    args.out.write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out}")
+    for name, ok, value in checks:
+        print(f"  {'met   ' if ok else 'MISSED'} {name}: {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
