@@ -71,8 +71,8 @@ def main(args: argparse.Namespace) -> int:
     from ..bag.motion_truth import MotionTruthSettings
     from ..bag.selfsup import bag_pairs, preflight
     from ..core import grid as g
-    from ..learning import metrics as M
     from ..core.completion import completed_classes
+    from ..learning import metrics as M
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor, predict_batch
     from ..nodes.common import grid_from_msg

@@ -50,8 +50,8 @@ from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
 from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
 from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, geometry_parameters,
-                     grid_msg, refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
+                     geometry_parameters, grid_msg, refuse_runtime_changes, run_node)
 
 INPUTS = ("scan", "depth")
 
@@ -111,8 +111,14 @@ class OccupancyMapperNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
-        self.input = declare(self, "input", "depth", "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
-                             choices=INPUTS, read_only=True)
+        self.input = declare(
+            self,
+            "input",
+            "depth",
+            "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
+            choices=INPUTS,
+            read_only=True,
+        )
         self.frame_id = declare(self, "frame_id", "base_link",
                                 "frame of the published grid (the robot frame the sensor poses are given in)",
                                 read_only=True)
@@ -146,10 +152,13 @@ class OccupancyMapperNode(Node):
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
         self.pub = self.create_publisher(OccupancyGrid, "proxmap/observed", observed_qos)
         if self.input == "scan":
+            self.monitor = TopicMonitor(self, self.diag, "scan")
             scan_qos = declare_qos(self, "scan", "best_effort", 5)
             self.sub = self.create_subscription(LaserScan, "scan", self._on_scan, scan_qos)
             source = f"'{self.sub.topic_name}'"
         else:
+            self.monitor = TopicMonitor(self, self.diag, "depth_image")
+            self.info_monitor = TopicMonitor(self, self.diag, "camera_info")
             image_qos = declare_qos(self, "depth_image", "best_effort", 5)
             info_qos = declare_qos(self, "camera_info", "best_effort", 5)
             self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self._on_camera_info, info_qos)
@@ -209,7 +218,14 @@ class OccupancyMapperNode(Node):
         d = LaserModel()
         x = declare(self, "laser.x", d.x, "laser origin in base_link, x [m]", min_value=-10.0, max_value=10.0)
         y = declare(self, "laser.y", d.y, "laser origin in base_link, y [m]", min_value=-10.0, max_value=10.0)
-        yaw = declare(self, "laser.yaw", d.yaw, "laser heading in base_link [rad]", min_value=-math.pi, max_value=math.pi)
+        yaw = declare(
+            self,
+            "laser.yaw",
+            d.yaw,
+            "laser heading in base_link [rad]",
+            min_value=-math.pi,
+            max_value=math.pi,
+        )
         fov = declare(self, "laser.fov", 0.0, "use only beams within this field of view, centred on the laser's "
                       "+x [rad]; 0 = every beam (models/proxmap_laser.pt is trained on 90-360 degree scans; "
                       "the paper's robot: 1.5708)", min_value=0.0, max_value=2 * math.pi)
@@ -278,6 +294,7 @@ class OccupancyMapperNode(Node):
     # -- callbacks --
 
     def _on_scan(self, msg: LaserScan) -> None:
+        self.monitor.on_message(msg.header.stamp)
         mount = self._mount(msg.header.frame_id)
         ranges, angle_min, angle_max = msg.ranges, msg.angle_min, msg.angle_max
         if mount.flipped:
@@ -287,6 +304,7 @@ class OccupancyMapperNode(Node):
                                                   max_beams=self.max_beams))
 
     def _on_camera_info(self, info: CameraInfo) -> None:
+        self.info_monitor.on_message(info.header.stamp)
         try:  # a garbage K would give an all-unknown grid per image without a word: refuse it here
             check_intrinsics(info.k)
         except InputRejected as err:
@@ -299,7 +317,7 @@ class OccupancyMapperNode(Node):
         if waiting is None:
             return
         if abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp)) <= self.camera_infos.tolerance_ns:
-            self._on_image(waiting)
+            self._on_image(waiting, replayed=True)
         else:
             self._refuse_waiting(waiting, "the first CameraInfo is not the image's")
 
@@ -310,7 +328,9 @@ class OccupancyMapperNode(Node):
                                        "it cannot be back-projected"))
         self.diag.set_status(DiagnosticStatus.WARN, "dropping input: camera_info_missing")
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image, replayed: bool = False) -> None:
+        if not replayed:
+            self.monitor.on_message(msg.header.stamp)
         if not len(self.camera_infos):
             # The two topics are not ordered with respect to each other: at start-up an image can
             # overtake its CameraInfo. Hold the newest one until the first CameraInfo arrives.

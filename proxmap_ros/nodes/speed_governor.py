@@ -28,8 +28,8 @@ from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
 from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, grid_from_msg,
-                     refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
+                     grid_from_msg, refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -55,6 +55,7 @@ _LAW_PARAMETERS = {
     "slowdown_dist": "slowdown_distance",
     "occupied_confidence": "occupied_confidence",
     "obstacle_min_cells": "obstacle_min_cells",
+    "sensed_memory_confidence": "sensed_memory_confidence",
 }
 _RATE_PARAMETERS = {"max_scale_increase_rate": "increase_rate", "max_scale_decrease_rate": "decrease_rate"}
 # ROS parameter -> GovernorSettings field (same names)
@@ -71,6 +72,7 @@ class SpeedGovernor(Node):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
         self.diag = NodeDiagnostics(self)
+        self.monitors = {name: TopicMonitor(self, self.diag, name) for name in ("free_confidence", "odom")}
         self._declare_parameters()
         self.msg_type = CMD_VEL_TYPES[self.cmd_vel_type]
 
@@ -171,6 +173,10 @@ class SpeedGovernor(Node):
             "occupied_confidence": declare(self, "occupied_confidence", float(d.occupied_confidence),
                                            "P(free) at or below which a cell is an obstacle (default: the "
                                            "paper's occupied class)", min_value=0.0, max_value=1.0),
+            "sensed_memory_confidence": declare(self, "sensed_memory_confidence", float(d.sensed_memory_confidence),
+                                                "a corridor cell only predicted free takes a remembered value of "
+                                                "at least this (sensed free moments ago); 0 = off",
+                                                min_value=0.0, max_value=1.0),
             "obstacle_min_cells": declare(self, "obstacle_min_cells", d.obstacle_min_cells,
                                           "occupied corridor cells needed before they count as an obstacle",
                                           min_value=1, max_value=100000),
@@ -272,6 +278,7 @@ class SpeedGovernor(Node):
         return self.governor.decision
 
     def on_grid(self, msg: OccupancyGrid) -> None:
+        self.monitors["free_confidence"].on_message(msg.header.stamp)
         if msg.header.frame_id != self.base_frame:
             self.diag.drop("grid_frame", f"free-confidence grid is in '{msg.header.frame_id}', expected "
                            f"'{self.base_frame}' (base_frame_id)")
@@ -298,6 +305,7 @@ class SpeedGovernor(Node):
         self._touch()
 
     def on_odom(self, msg: Odometry) -> None:
+        self.monitors["odom"].on_message(msg.header.stamp)
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y)):
             self.diag.drop("odom_nonfinite", "odometry pose has NaN or infinite values")
