@@ -119,3 +119,21 @@ def test_a_bag_without_a_depth_image_names_what_it_has(tmp_path):
     rc, _, err = _proxmap("calibrate-depth", bag)
     assert rc == 2 and "no sensor_msgs/msg/Image topic" in err and "/s (String)" in err, err
     assert "Traceback" not in err
+
+
+def test_the_mapper_node_warns_on_diagnostics_when_the_floor_lands_as_obstacle(start_node, ros_node):
+    """Live: a camera whose lower image never meets the floor the mount puts it on (a flat surface
+    1.5 m ahead, read from the default 0.5 m level mount, lies 0.1-0.6 m under the floor plane)."""
+    from sensor_msgs.msg import CameraInfo, Image
+    from test_occupancy_mapper_node import Probe, _image, _info, _isolated_mapper
+    mapper, ns, name = _isolated_mapper(start_node, {"input": "depth"})
+    probe = Probe(ros_node, {"depth/image_raw": Image, "depth/camera_info": CameraInfo}, ns, name)
+    probe.wait_ready()
+    probe.pubs["depth/camera_info"].publish(_info(1))
+    for sec in range(1, FLOOR_CHECK_FRAMES + 2):
+        probe.pubs["depth/image_raw"].publish(_image(sec))
+        assert probe.expect_grid(sec), mapper.stop()
+    from conftest import spin_until
+    assert spin_until(ros_node, lambda: probe.diagnostics.get("floor_check", "").startswith("100%")), \
+        probe.diagnostics.get("floor_check")
+    assert "calibrate-depth" in mapper.stop()
