@@ -26,7 +26,7 @@ mkdir -p "$OUT"
 rm -rf "$OUT/run" "$OUT/eval" "$OUT/bag_eval"
 now() { date +%s.%N; }
 cmd_dataset="proxmap bag-dataset $BAG --out $OUT/ds --force"
-cmd_train="proxmap train --init $MODEL --data $OUT/ds --out $OUT/run --lr 1e-3 --class-weights $CLASS_WEIGHTS --time-budget $MINUTES --threads $THREADS --name proxmap_laser_intel --export $OUT/proxmap_laser_intel.pt"
+cmd_train="proxmap train --init $MODEL --data $OUT/ds --out $OUT/run --lr 1e-3 --class-weights $CLASS_WEIGHTS --time-budget $MINUTES --strict-budget --threads $THREADS --name proxmap_laser_intel --export $OUT/proxmap_laser_intel.pt"
 cmd_eval="proxmap evaluate --data $OUT/ds/test --models $MODEL $OUT/proxmap_laser_intel.pt --out $OUT/eval --threads 1"
 cmd_bag_eval="proxmap bag-eval $BAG --model $MODEL $OUT/proxmap_laser_intel.pt --start-fraction 0.7 --out $OUT/bag_eval"
 t0=$(now); $P ${cmd_dataset#proxmap }
@@ -34,13 +34,13 @@ t1=$(now); $P ${cmd_train#proxmap }
 t2=$(now); $P ${cmd_eval#proxmap } --quiet
 t3=$(now); $P ${cmd_bag_eval#proxmap }
 t4=$(now)
-timing_json="null"
+timing_json="None"
 if [ -n "${TIMING_SCANS:-}" ]; then
   .venv/bin/python scripts/dense_timing_bag.py "$BAG" --out "$OUT/dense_bag" --scans "$TIMING_SCANS" >/dev/null
   d0=$(now); $P bag-dataset "$OUT/dense_bag" --out "$OUT/dense_ds" --force
   d1=$(now); rm -rf "$OUT/dense_run"
   $P train --init "$MODEL" --data "$OUT/dense_ds" --out "$OUT/dense_run" --lr 1e-3 --class-weights "$CLASS_WEIGHTS" \
-      --time-budget "$MINUTES" --threads "$THREADS" --quiet
+      --time-budget "$MINUTES" --strict-budget --threads "$THREADS" --quiet
   d2=$(now)
   timing_json=$(python3 -c "import json;print(json.dumps({'scans':$TIMING_SCANS,'bag_dataset_s':$d1-$d0,'train_s':$d2-$d1}))")
 fi

@@ -59,3 +59,22 @@ def test_train_leaves_truth_unknown_cells_out_by_itself_on_a_bag_dataset(tmp_pat
     assert default_unknown_target_weight(bag_ds, "class-gan") == 0.0
     assert default_unknown_target_weight(bag_ds, "reg-mse") == 1.0  # regression: no class to leave out
     assert default_unknown_target_weight(sim, "proxmap") == 1.0
+
+
+def test_a_strict_time_budget_cuts_the_epoch_and_keeps_what_it_trained(tmp_path, monkeypatch):
+    import proxmap_ros.learning.training as T
+    tr = write_rooms(tmp_path / "train", 64, seed=1)
+    va = write_rooms(tmp_path / "val", 8, seed=2)
+    batches = []
+    make_batch = T.make_batch
+    monkeypatch.setattr(T, "make_batch", lambda *a, **k: (batches.append(1), make_batch(*a, **k))[1])
+    for strict in (False, True):
+        batches.clear()
+        settings = TrainSettings(epochs=3, width=4, pool=1, batch=4, threads=1, progress=False,
+                                 time_budget_s=1e-6, strict_budget=strict)
+        result = train(settings, tr, va, tmp_path / f"run{strict}")
+        assert result["stop_reason"] == "time budget" and len(result["history"]) == 1
+        assert np.isfinite(result["history"][0]["val_loss"])
+        assert read_checkpoint(result["best_path"])["config"]["training"]["epochs_trained"] == 1
+        # 16 training batches of 4 and one validation batch; strict: the first batch, then validation
+        assert len(batches) == (2 if strict else 17), (strict, len(batches))

@@ -194,9 +194,8 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _machine() -> str:
-    import os
-    import platform
-    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cpus, no GPU used".replace("  ", " ")
+    from ..learning.training import _machine as machine
+    return machine() + " (bag-eval runs on the CPU)"
 
 
 def _pct(x) -> str:

@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--val-pairs", type=int, default=None, help="use only the first N validation pairs")
     parser.add_argument("--time-budget", type=float, default=None, metavar="MIN",
                         help="stop after the epoch that passes MIN minutes of training (resumable)")
+    parser.add_argument("--strict-budget", action="store_true",
+                        help="with --time-budget: also cut the epoch that runs out of time (what it trained so far is "
+                             "validated and kept); for fine-tunes on a big drive or a loaded CPU")
     parser.add_argument("--no-augment", action="store_true", help="no left/right mirror augmentation")
     parser.add_argument("--name", default=None, help="model name stored in the file (default: the variant)")
     parser.add_argument("--export", type=Path, default=None,
@@ -116,6 +119,7 @@ def main(args: argparse.Namespace) -> int:
                              augment=not args.no_augment, max_pairs=args.max_pairs,
                              val_pairs=args.val_pairs,
                              time_budget_s=None if args.time_budget is None else 60.0 * args.time_budget,
+                             strict_budget=args.strict_budget,
                              threads=args.threads, device=args.device, name=args.name,
                              progress=not args.quiet, init=str(args.init) if args.init else None,
                              class_weight_power=args.class_weights, focal_gamma=args.focal,

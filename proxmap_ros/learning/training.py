@@ -62,6 +62,10 @@ class TrainSettings:
     max_pairs: int | None = None  # use the first N training pairs (CPU budgets)
     val_pairs: int | None = None
     time_budget_s: float | None = None  # stop after the epoch that passes this wall time
+    # also end the epoch itself when the budget runs out (its batches so far count, then it is
+    # validated and saved as usual): a fine-tune on a big drive or a loaded CPU, where one epoch
+    # can take longer than the budget; single process only
+    strict_budget: bool = False
     threads: int | None = None
     device: str | None = None  # None: cuda if available, else cpu
     name: str | None = None
@@ -498,6 +502,9 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                 bar.update(len(idx) * world)
                 bar.set_postfix(loss=f"{loss_sum / seen:.4f}",
                                 maps_s=f"{seen * world / max(time.monotonic() - t0, 1e-9):.1f}")
+            if (settings.strict_budget and world == 1 and settings.time_budget_s is not None
+                    and time.monotonic() - started >= settings.time_budget_s):
+                break
         if bar is not None:
             bar.close()
         train_loss = float(_all_sum([loss_sum, seen], device)[0] / max(_all_sum([seen], device)[0], 1))
