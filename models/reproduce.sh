@@ -31,6 +31,18 @@ train() {  # name variant train-dir val-dir extra-args...
 }
 
 if [[ $WHAT == train || $WHAT == all ]]; then
+  # the loss sweep (validation only; runs/sweep/*, summarised by 'cards sweep'): four losses at once,
+  # one thread each, on the first 1200 pairs, each calibrated on the first 200 validation pairs
+  for cfg in "plain 0 0 1" "w05 0.5 0 1" "w10 1.0 0 1" "w05f2i2 0.5 2 2"; do
+    set -- $cfg
+    $PX train --variant proxmap --data $V/living_depth_train --val $V/living_depth_val --out runs/sweep/$1 \
+      --threads 1 --max-pairs 1200 --val-pairs 200 --time-budget 6 --class-weights $2 --focal $3 \
+      --inpaint-weight $4 --name sweep_$1 --quiet --no-calibrate $( [ -f runs/sweep/$1/last.pt ] && echo --resume ) &
+  done
+  wait
+  for r in plain w05 w05f2i2 w10; do
+    $PY -m proxmap_ros.learning.calibration runs/sweep/$r/best.pt --val $V/living_depth_val --limit 200 --threads 1
+  done
   # shipped models: class-weighted cross-entropy ((1/frequency)^1, chosen on validation), 45 min
   # each on one thread; train calibrates the decision rule on the full validation set at the end
   train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --time-budget 45 --val-pairs 200 \
@@ -47,16 +59,29 @@ if [[ $WHAT == train || $WHAT == all ]]; then
 fi
 
 if [[ $WHAT == evaluate || $WHAT == all ]]; then
-  depth=(models/proxmap.pt models/variants/{proxmap-4ep,reg-mse,reg-bce,reg-gan,class-gan}.pt)
-  E=models/eval
-  $PX evaluate --data $V/living_depth_test    --models "${depth[@]}" --out $E/table1_living_depth    --threads 2 --quiet --argmax
-  $PX evaluate --data $V/apartment_depth_test --models "${depth[@]}" --out $E/table2_apartment_depth --threads 2 --quiet --argmax --stride 2
+  # the fills and the fixed session-2 variants are scored once (runs/eval/*_fixed), each shipped
+  # model on its own, and the two merged into one table (python -m proxmap_ros.learning.evaluation merge)
+  E=models/eval; R=runs/eval
+  variants=(models/variants/{proxmap-4ep,reg-mse,reg-bce,reg-gan,class-gan}.pt)
+  ev() { $PX evaluate --threads 1 --quiet "$@"; }
+  merge() { $PY -m proxmap_ros.learning.evaluation merge "$@"; }
+  ev --data $V/living_depth_test --models "${variants[@]}" --out $R/t1_fixed --examples 0
+  ev --data $V/living_depth_test --models models/proxmap.pt --no-baselines --argmax --out $R/t1_proxmap
+  merge $R/t1_fixed $R/t1_proxmap --out $E/table1_living_depth
+  ev --data $V/apartment_depth_test --stride 4 --models "${variants[@]}" --out $R/t2_fixed --examples 0
+  ev --data $V/apartment_depth_test --stride 4 --models models/proxmap.pt --no-baselines --argmax --out $R/t2_proxmap
+  merge $R/t2_fixed $R/t2_proxmap --out $E/table2_apartment_depth
   for fov in 90 180 360; do
-    $PX evaluate --data $V/living_laser_test_$fov --models models/proxmap_laser.pt --out $E/laser_living_$fov --threads 2 --quiet --argmax
+    ev --data $V/living_laser_test_$fov --out $R/l${fov}_fills --examples 0
+    ev --data $V/living_laser_test_$fov --models models/proxmap_laser.pt --no-baselines --argmax --out $R/l${fov}_model
+    merge $R/l${fov}_fills $R/l${fov}_model --out $E/laser_living_$fov
   done
   for fov in 90 360; do
-    $PX evaluate --data $V/apartment_laser_test_$fov --models models/proxmap_laser.pt --out $E/laser_apartment_$fov --threads 2 --quiet --argmax --stride 2
+    ev --data $V/apartment_laser_test_$fov --stride 4 --out $R/a${fov}_fills --examples 0
+    ev --data $V/apartment_laser_test_$fov --stride 4 --models models/proxmap_laser.pt --no-baselines --argmax --out $R/a${fov}_model
+    merge $R/a${fov}_fills $R/a${fov}_model --out $E/laser_apartment_$fov
   done
+  $PY -m proxmap_ros.learning.cards sweep runs/sweep/{plain,w05,w05f2i2,w10}/best.pt --out $E/loss_sweep.json || true
   $PY -m proxmap_ros.learning.cards classmix $V/living_depth_train $V/living_depth_test $V/v1_living_depth_test \
       $V/apartment_depth_test $V/living_laser_train --out $E/class_mix.json
   $PY benchmarks/bench_inference.py --threads 2 > $E/latency.txt

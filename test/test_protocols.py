@@ -151,3 +151,27 @@ def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
     completed = sensed_over(in_cls, classes)
     assert result["paper"]["accuracy"] == pytest.approx(M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"])
     assert result["decision"] == predictor.rule.to_config()
+
+
+def test_merged_evaluations_are_one_table(tmp_path):
+    import json
+
+    from learning_data import TINY, write_rooms
+    from proxmap_ros.cli.main import main as proxmap
+    from proxmap_ros.learning.checkpoint import save_checkpoint
+    from proxmap_ros.learning.evaluation import merge_results
+    from proxmap_ros.learning.variants import build_model
+
+    data = write_rooms(tmp_path / "test", 4, seed=6)
+    path = save_checkpoint(tmp_path / "m.pt", *build_model("proxmap", width=4, pool=1, geometry=TINY, name="tiny"))
+    common = ["--data", str(data), "--quiet", "--threads", "1", "--examples", "0"]
+    assert proxmap(["evaluate", *common, "--out", str(tmp_path / "fills")]) == 0
+    assert proxmap(["evaluate", *common, "--models", str(path), "--no-baselines", "--out", str(tmp_path / "model")]) == 0
+    merged = merge_results([tmp_path / "fills", tmp_path / "model"], tmp_path / "table")
+    assert list(merged["methods"]) == ["No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP"]
+    assert json.loads((tmp_path / "table" / "results.json").read_text())["methods"].keys() == merged["methods"].keys()
+    other = write_rooms(tmp_path / "other", 3, seed=7)
+    assert proxmap(["evaluate", "--data", str(other), "--quiet", "--threads", "1", "--examples", "0",
+                    "--out", str(tmp_path / "o")]) == 0
+    with pytest.raises(ValueError, match="another dataset"):
+        merge_results([tmp_path / "fills", tmp_path / "o"], tmp_path / "bad")

@@ -70,12 +70,17 @@ class ValidationStats:
         self.rel_sum = np.zeros((g.NUM_CLASSES, RELIABILITY_BINS))
         self.rel_hit = np.zeros((g.NUM_CLASSES, RELIABILITY_BINS), np.int64)
         self.rel_n = np.zeros((g.NUM_CLASSES, RELIABILITY_BINS), np.int64)
+        #: [target, input class] over the observed cells: what the completed grid shows there
+        self.observed = np.zeros((g.NUM_CLASSES, g.NUM_CLASSES), np.int64)
         self.pairs = 0
 
     def add(self, input_classes, target_classes, p_free, p_occupied) -> None:
         in_cls, tg_cls = np.asarray(input_classes), np.asarray(target_classes)
         p_free, p_occ = np.asarray(p_free, np.float64), np.asarray(p_occupied, np.float64)
         inpaint = in_cls == g.UNKNOWN
+        seen = ~inpaint
+        flat = tg_cls[seen].astype(np.int64) * g.NUM_CLASSES + in_cls[seen].astype(np.int64)
+        self.observed += np.bincount(flat, minlength=g.NUM_CLASSES ** 2).reshape(g.NUM_CLASSES, g.NUM_CLASSES)
         for c in self.hist:
             m = inpaint & (tg_cls == c)
             flat = _bin(p_free[m]) * BINS + _bin(p_occ[m])
@@ -145,9 +150,20 @@ def _scores(stats: ValidationStats, t_occ: np.ndarray, t_free: np.ndarray) -> li
         # unknown on the inpainting cells: kept unknown where the target is unknown (TP), left
         # unknown where it is known (FP), filled where it is unknown (FN)
         tp_u = total[U_] - occ[U_] - free[U_]
+        # the paper's protocol: all cells of the completed grid (observed cells keep the input's
+        # class); every map has the same cell count, so its per-map normalised mean is this
+        # pooled matrix divided by the cell total
+        allc = stats.observed.astype(np.float64).copy()
+        for c in (F_, U_, O_):
+            allc[c, F_] += free[c]
+            allc[c, O_] += occ[c]
+            allc[c, U_] += total[c] - free[c] - occ[c]
+        paper = {f"paper_{name}_f1": float(_f1(allc[k, k], allc[:, k].sum() - allc[k, k], allc[k, :].sum() - allc[k, k]))
+                 for k, name in enumerate(g.CLASS_NAMES)}
         out.append({"occupied_f1": float(_f1(tp_o, fp_o, fn_o)), "free_f1": float(_f1(tp_f, fp_f, fn_f)),
                     "unknown_f1": float(_f1(tp_u, left, total[U_] - tp_u)),
-                    "left_unknown": left / cells if cells else float("nan")})
+                    "left_unknown": left / cells if cells else float("nan"), **paper,
+                    "paper_accuracy": float(np.trace(allc) / allc.sum()) if allc.sum() else float("nan")})
     return out
 
 
@@ -155,6 +171,9 @@ OBJECTIVES = {
     "macro": ("mean(free F1, occupied F1 on validation evaluation cells, unknown F1 on inpainting cells)",
               ("free_f1", "occupied_f1", "unknown_f1")),
     "free_occupied": ("mean(free F1, occupied F1) on validation evaluation cells", ("free_f1", "occupied_f1")),
+    "both": ("mean of the six F1 of both protocols on validation: free, occupied (evaluation cells) and unknown "
+             "(inpainting cells) F1, and free, unknown, occupied F1 over all cells of the completed grid",
+             ("free_f1", "occupied_f1", "unknown_f1", "paper_free_f1", "paper_unknown_f1", "paper_occupied_f1")),
 }
 
 
@@ -199,6 +218,7 @@ def exact_scores(model, inputs, targets, task: str, rule: DecisionRule, batch: i
     from . import metrics as M
     cm = np.zeros((3, 3), np.int64)
     cm_i = np.zeros((3, 3), np.int64)
+    cm_a = np.zeros((3, 3), np.float64)
     for k in range(0, len(inputs), batch):
         x = torch.as_tensor(np.asarray(inputs[k:k + batch]))
         pred = predict_batch(model, x, task, rule)[0].numpy()
@@ -206,9 +226,14 @@ def exact_scores(model, inputs, targets, task: str, rule: DecisionRule, batch: i
         masks = M.cell_masks(in_cls, tg_cls)
         cm += M.confusion(tg_cls, pred, masks["evaluation"])
         cm_i += M.confusion(tg_cls, pred, masks["inpainting"])
+        completed = np.where(in_cls != g.UNKNOWN, in_cls, pred)  # as evaluation.sensed_over
+        cm_a += M.confusion(tg_cls, completed) / completed[0].size
     row = M.table_row({"evaluation": cm, "inpainting": cm_i, "all": cm})
+    paper = M.paper_protocol(cm_a, maps=len(inputs))
     return {"free_f1": row["free"]["f1"], "occupied_f1": row["occupied"]["f1"], "unknown_f1": row["unknown"]["f1"],
-            "left_unknown": row["left_unknown"]}
+            "left_unknown": row["left_unknown"], "paper_free_f1": paper["free"]["f1"],
+            "paper_unknown_f1": paper["unknown"]["f1"], "paper_occupied_f1": paper["occupied"]["f1"],
+            "paper_accuracy": paper["accuracy"]}
 
 
 def reliability(stats: ValidationStats) -> dict[str, Any]:

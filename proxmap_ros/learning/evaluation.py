@@ -218,3 +218,56 @@ def write_sheet(path: Path, sheet: dict[int, dict[str, np.ndarray]], methods: li
     titles = [c if len(c) < 22 else c[:20] + ".." for c in columns]
     return save_sheet(rows, path, titles=titles, row_labels=[f"pair {k}" for k in sorted(sheet)],
                       footer="free blue, unknown green, occupied red; robot at the bottom, looking up")
+
+
+def merge_results(result_dirs, out_dir) -> dict[str, Any]:
+    """One table from ``evaluate`` runs on the same dataset (e.g. the fills and fixed variants
+    scored once, a retrained model scored later with ``baselines=False``): methods in the order
+    given, ``results.json`` and ``results.md`` rewritten; the runs' commands are all kept."""
+    results = [json.loads((Path(d) / "results.json").read_text()) for d in result_dirs]
+    first = results[0]
+    for r, d in zip(results[1:], result_dirs[1:]):
+        if (r["dataset"]["path"], r["dataset"]["pairs"], r["dataset"].get("stride")) != (
+                first["dataset"]["path"], first["dataset"]["pairs"], first["dataset"].get("stride")):
+            raise ValueError(f"{d} scored another dataset ({r['dataset']['path']}, {r['dataset']['pairs']} pairs) "
+                             f"than {result_dirs[0]}")
+    merged = dict(first)
+    merged["methods"] = {}
+    for r in results:
+        merged["methods"].update(r["methods"])
+    merged["command"] = "\n".join(r["command"] for r in results if r.get("command"))
+    rows = {m: v["row"] for m, v in merged["methods"].items()}
+    cms = {m: {s: np.array(c) for s, c in v["confusion"].items()} for m, v in merged["methods"].items()}
+    paper = {m: v["paper"] for m, v in merged["methods"].items()}
+    bands = {m: v["occupied_by_distance"] for m, v in merged["methods"].items()}
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps(merged, indent=2, default=float) + "\n")
+    (out_dir / "results.md").write_text(markdown_report(merged, rows, cms, paper, bands) + "\n")
+    import shutil
+    for d in result_dirs:  # the qualitative sheet of the run that drew one (the model's)
+        if (Path(d) / "sheet.png").is_file() and Path(d).resolve() != out_dir.resolve():
+            shutil.copyfile(Path(d) / "sheet.png", out_dir / "sheet.png")
+    return merged
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+    parser = argparse.ArgumentParser(prog="python -m proxmap_ros.learning.evaluation")
+    sub = parser.add_subparsers(dest="what", required=True)
+    m = sub.add_parser("merge", help="merge evaluate outputs on the same dataset into one table")
+    m.add_argument("dirs", nargs="+", type=Path)
+    m.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    try:
+        merge_results(args.dirs, args.out)
+    except (OSError, ValueError, KeyError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
