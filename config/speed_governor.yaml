@@ -17,6 +17,7 @@ speed_governor:
     slowdown_dist: 1.0         # m
     occupied_confidence: 0.495
     obstacle_min_cells: 1
+    sensed_memory_confidence: 0.9  # a cell only predicted free takes a remembered sensed-free value; 0 = off
     max_scale_increase_rate: 0.5   # 1/s
     max_scale_decrease_rate: 2.0   # 1/s
     scale_angular: true
@@ -26,7 +27,7 @@ speed_governor:
     plan_timeout: 5.0          # s
     odom_timeout: 0.5          # s
     cmd_vel_timeout: 0.5       # s
-    memory_time: 3.0           # s; recall unknown corridor cells from recent grids via odometry; 0 = off
+    memory_time: 10.0          # s; recall unknown corridor cells from recent grids via odometry; 0 = off
     qos:
       cmd_vel_in: {reliability: reliable, depth: 5, durability: volatile}
       plan: {reliability: reliable, depth: 1, durability: volatile}

@@ -69,8 +69,10 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
         echo.destroy_node()
     with BagReader(SCAN_BAG) as bag:
         scans = [m.data for m in bag.messages(["/scan"])]
-        others = {t: i.count for t, i in bag.topics.items() if t != "/scan"}
+        others = {t: i.count for t, i in bag.topics.items() if t != "/scan" and t not in result.left_out}
     assert result.published == {SCAN: len(scans), **others}
+    # /tf_static (tf2_msgs has no pip wheel) is named as left out, not published, where it is missing
+    assert set(result.left_out) <= {"/tf_static"}
     assert result.recorded == {ECHO: len(scans)}
     assert result.pace_input == SCAN and result.pace_output == ECHO
     assert result.pace_timeouts == 0 and result.expected_missing() == 0

@@ -52,7 +52,7 @@ class GovernorSettings:
     plan_timeout: float = 5.0  # 0 = a plan never goes stale
     odom_timeout: float = 0.5
     cmd_vel_timeout: float = 0.5
-    memory_time: float = 3.0
+    memory_time: float = speed_law.MEMORY_TIME_S
     stamp_tolerance: float = 0.25  # clock offset allowed between the grid's stamp and our clock
 
     def __post_init__(self) -> None:

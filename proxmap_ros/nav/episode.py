@@ -126,10 +126,16 @@ class Result:
 # --- worlds -------------------------------------------------------------------------------------
 
 
+#: Navigation runs in the version-1 living rooms, the ones its tables were measured in: version 2's
+#: denser clutter (more obstacles for the prediction datasets) leaves many rooms without a start
+#: and goal that the episode rules accept (0.3 m clear of furniture, 2 m apart, connected).
+NAV_WORLD_VERSION = 1
+
+
 def world_of(domain: str, room: int) -> World:
     if domain == "cluttered":
         return make_cluttered_world(room)
-    return make_world(domain, room)
+    return make_world(domain, room, version=NAV_WORLD_VERSION)
 
 
 def setting_rooms(setting: str) -> tuple[str, tuple[int, ...]]:

@@ -944,6 +944,8 @@ def world_from_primitives(boxes=(), cylinders=(), floor_rects=((-5.0, -5.0, 5.0,
 # the navigation experiments' larger cluttered room (the paper's modified FloorPlan227)
 
 CLUTTERED_ROOMS = 1
+#: the generator version the cluttered room is built at (its navigation tables name this room)
+CLUTTERED_VERSION = 1
 
 
 def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
@@ -953,7 +955,7 @@ def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
     number of obstacles, and therefore, more possible paths"). Built from the living domain's
     furniture so that the models trained on living rooms apply; a function of its own, so the
     living rooms' generation is untouched. Walkways of 0.7-0.9 m keep every island passable."""
-    rng = np.random.default_rng(stable_seed("world", "cluttered", room_id, seed, GENERATOR_VERSION))
+    rng = np.random.default_rng(stable_seed("world", "cluttered", room_id, seed, CLUTTERED_VERSION))
     b = _Builder()
     W, D = 9.0, 7.5
     verts = [(0.0, 0.0), (W, 0.0), (W, D), (0.0, D)]
@@ -986,4 +988,4 @@ def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
     for _ in range(3):
         room.in_corner(_plant(rng))
     room.in_corner(_floor_lamp(rng))
-    return _finish(b, "cluttered", room_id, np.array(space.rects), False, room.names)
+    return _finish(b, "cluttered", room_id, np.array(space.rects), False, room.names, CLUTTERED_VERSION)
