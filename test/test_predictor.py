@@ -215,8 +215,8 @@ def test_a_grid_configuration_the_model_cannot_serve_is_refused_at_start(model_p
             pass
 
 
-def test_a_grid_geometry_that_changes_every_message_is_bounded_counted_and_warned(ros_node, grids, model_path,
-                                                                                  names):
+def test_a_grid_geometry_that_changes_every_message_is_bounded_counted_and_warned(
+        ros_node, grids, model_path, names):
     """Issue 10, items 5, 7 and 12: a publisher whose origin drifts with every grid costs a
     resampler build at most at the budget's rate (no rebuild and no INFO line per grid), the cache
     stays within its bytes, the rest is refused as geometry_churn, oversized grids are refused
@@ -266,6 +266,8 @@ def test_grids_lost_in_transport_are_counted_from_their_stamps(ros_node, grids, 
             pub.publish(grid_msg(empty, PROXIMAL_GRID, header(k)))
             spin_for(ros_node, time.monotonic() + 0.02)
         assert spin_until(ros_node, lambda: node.diag.input_rate.total == len(sent))
-        values = {kv.key: kv.value for kv in node.diag.status().values}
+        status = node.diag.status()
+        values = {kv.key: kv.value for kv in status.values}
     assert values["topic.observed.lost"] == "7" and values["topic.observed.period_ms"] == "100.0"
+    assert status.level == DiagnosticStatus.WARN and "lost in transport on observed" in status.message
     assert float(values["topic.observed.rate_hz"]) > 0 and "topic.observed.stamp_age_max_ms" in values

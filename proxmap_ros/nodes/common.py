@@ -189,6 +189,7 @@ class NodeDiagnostics:
         self._throttle_s = throttle_s
         self._last_log: dict[str, float] = {}
         self._last_drop: dict[str, float] = {}
+        self._last_loss: dict[str, float] = {}
         self.dropped: collections.Counter[str] = collections.Counter()
         self.input_rate = RateMeter()
         self.output_rate = RateMeter()
@@ -202,6 +203,12 @@ class NodeDiagnostics:
         self.dropped[reason] += 1
         self._last_drop[reason] = time.monotonic()
         self.warn_throttled(reason, f"dropped a message: {detail}")
+
+    def note_loss(self, topic: str, missed: int, total: int) -> None:
+        """``missed`` messages of ``topic`` never arrived (seen in its stamps, ``TopicMonitor``)."""
+        self._last_loss[topic] = time.monotonic()
+        self.warn_throttled(f"lost.{topic}", f"{missed} message(s) on '{topic}' never arrived (a gap in the "
+                                             f"header stamps; {total} so far): the transport lost them")
 
     def recent_drops(self, window_s: float | None = None) -> list[str]:
         """Reasons something was dropped for in the last ``window_s`` (default: the log throttle)."""
@@ -244,10 +251,17 @@ class NodeDiagnostics:
             kv[k] = str(v() if callable(v) else v)
         level, message = self.level, self.message
         recent = self.recent_drops()
-        if recent and level == DiagnosticStatus.OK:
-            # a node that drops input is not OK, even if the message after each bad one works
-            level = DiagnosticStatus.WARN
-            message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
+        now = time.monotonic()
+        losing = sorted(t for t, at in self._last_loss.items() if now - at <= self._throttle_s)
+        if recent or losing:
+            # a node that drops or loses input is not OK, even if the messages it gets work
+            if level == DiagnosticStatus.OK:
+                level = DiagnosticStatus.WARN
+            if recent:
+                message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
+            if losing:
+                message = (f"{message}; input lost in transport on {', '.join(losing)} in the last "
+                           f"{self._throttle_s:g} s")
         return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
                                 hardware_id=self._hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
@@ -271,6 +285,8 @@ class TopicMonitor:
 
     def __init__(self, node: Node, diag: NodeDiagnostics, name: str):
         self._node = node
+        self._diag = diag
+        self.name = name
         self.rate = RateMeter()
         self.gaps = StampGaps()
         self.ages = StampAges()
@@ -290,11 +306,17 @@ class TopicMonitor:
                             f"{prefix}.stamp_age_max_ms": lambda: age("max")})
 
     def on_message(self, stamp) -> int:
-        """Record one message by its header stamp; returns how many were lost just before it."""
+        """Record one message by its header stamp; returns how many were lost just before it.
+
+        A loss is logged (throttled) and makes the node's status WARN for a while, like a drop:
+        a node that silently misses 43% of its images is not OK."""
         stamp_ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         self.rate.tick()
         self.ages.add((self._node.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
-        return self.gaps.add(stamp_ns)
+        missed = self.gaps.add(stamp_ns)
+        if missed:
+            self._diag.note_loss(self.name, missed, self.gaps.lost)
+        return missed
 
 
 # --- grid messages ---------------------------------------------------------------------------
@@ -314,6 +336,14 @@ def grid_msg(wire: np.ndarray, geometry: GridGeometry, header) -> OccupancyGrid:
     import array
     msg.data = array.array("b", np.ascontiguousarray(wire, dtype=np.int8).tobytes())
     return msg
+
+
+def check_grid_cells(msg: OccupancyGrid, max_cells: int) -> None:
+    """Refuse a grid larger than ``max_cells`` (``grid_too_large``) before any of its data is read."""
+    cells = int(msg.info.width) * int(msg.info.height)
+    if cells > max_cells:
+        raise InputRejected("grid_too_large", f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
+                            f"more than the {max_cells} allowed (max_grid_cells)")
 
 
 def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:

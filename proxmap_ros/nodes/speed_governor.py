@@ -26,10 +26,11 @@ from std_msgs.msg import Float32
 from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
+from ..core.grid import MAX_GRID_CELLS
 from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
-                     grid_from_msg, refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
+                     declare_qos, grid_from_msg, refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -148,6 +149,10 @@ class SpeedGovernor(Node):
                                   read_only=True)
         self.use_tf = declare(self, "use_tf", True,
                               "relate other path frames with tf2 where tf2_ros is installed", read_only=True)
+        self.max_grid_cells = declare(self, "max_grid_cells", MAX_GRID_CELLS,
+                                      "free-confidence grids with more cells (width x height) are refused as "
+                                      "grid_too_large before any work (the grid memory keeps up to 31 of them)",
+                                      min_value=64, max_value=1 << 26, read_only=True)
         self.max_plan_poses = declare(self, "max_plan_poses", MAX_PLAN_POSES,
                                       "plans with more poses are refused (plan_too_long), counted from the "
                                       "message bytes before any pose is read", min_value=1, max_value=10**8,
@@ -213,7 +218,7 @@ class SpeedGovernor(Node):
             "odom_timeout": declare(self, "odom_timeout", 0.5,
                                     "odometry older than this is stale when it relates the plan [s]",
                                     min_value=0.01, max_value=3600.0),
-            "memory_time": declare(self, "memory_time", 3.0,
+            "memory_time": declare(self, "memory_time", law.MEMORY_TIME_S,
                                    "unknown corridor cells take the newest known value from the grids of the "
                                    "last memory_time seconds, moved by odometry (the floor just ahead of a "
                                    "forward camera is seen only while the robot approaches it) [s]; 0 = off",
@@ -294,6 +299,7 @@ class SpeedGovernor(Node):
                            f"'{self.base_frame}' (base_frame_id)")
             return
         try:
+            check_grid_cells(msg, self.max_grid_cells)
             wire, geometry = grid_from_msg(msg)
         except InputRejected as err:
             self.diag.reject(err)
