@@ -81,7 +81,8 @@ def main(argv=None) -> int:
         total = (dense["bag_dataset_s"] + dense["train_s"]) / 60
         checks.append((f"bag-dataset + train for {dense['scans']} scans <= {TARGET_MINUTES:g} min (measured on the "
                        "stand-in)", total <= TARGET_MINUTES,
-                       f"{total:.1f} min (bag-dataset {dense['bag_dataset_s'] / 60:.1f}, train {dense['train_s'] / 60:.1f})"))
+                       f"{total:.1f} min (bag-dataset {dense['bag_dataset_s'] / 60:.1f}, "
+                       f"train {dense['train_s'] / 60:.1f})"))
     else:
         checks.append((f"bag-dataset + train for {TARGET_SCANS} scans <= {TARGET_MINUTES:g} min (scaled)",
                        total_scaled / 60 <= TARGET_MINUTES, f"{total_scaled / 60:.1f} min"))

@@ -45,7 +45,7 @@ def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
 
 
 @pytest.mark.parametrize("args, says", [(["-p", "control_rate:=-1.0"], "control_rate must be positive"),
-                                         (["-p", "start_x:=-50.0"], "is not a free position")])
+                                        (["-p", "start_x:=-50.0"], "is not a free position")])
 def test_sim_robot_refuses_bad_parameters_in_one_line(args, says):
     import subprocess
     import sys

@@ -170,7 +170,8 @@ def test_merged_evaluations_are_one_table(tmp_path):
     path = save_checkpoint(tmp_path / "m.pt", *build_model("proxmap", width=4, pool=1, geometry=TINY, name="tiny"))
     common = ["--data", str(data), "--quiet", "--threads", "1", "--examples", "0"]
     assert proxmap(["evaluate", *common, "--out", str(tmp_path / "fills")]) == 0
-    assert proxmap(["evaluate", *common, "--models", str(path), "--no-baselines", "--out", str(tmp_path / "model")]) == 0
+    assert proxmap(["evaluate", *common, "--models", str(path), "--no-baselines",
+                    "--out", str(tmp_path / "model")]) == 0
     merged = merge_results([tmp_path / "fills", tmp_path / "model"], tmp_path / "table")
     assert list(merged["methods"]) == ["No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP"]
     assert json.loads((tmp_path / "table" / "results.json").read_text())["methods"].keys() == merged["methods"].keys()

@@ -158,7 +158,8 @@ def _scores(stats: ValidationStats, t_occ: np.ndarray, t_free: np.ndarray) -> li
             allc[c, F_] += free[c]
             allc[c, O_] += occ[c]
             allc[c, U_] += total[c] - free[c] - occ[c]
-        paper = {f"paper_{name}_f1": float(_f1(allc[k, k], allc[:, k].sum() - allc[k, k], allc[k, :].sum() - allc[k, k]))
+        paper = {f"paper_{name}_f1": float(_f1(allc[k, k], allc[:, k].sum() - allc[k, k],
+                                               allc[k, :].sum() - allc[k, k]))
                  for k, name in enumerate(g.CLASS_NAMES)}
         out.append({"occupied_f1": float(_f1(tp_o, fp_o, fn_o)), "free_f1": float(_f1(tp_f, fp_f, fn_f)),
                     "unknown_f1": float(_f1(tp_u, left, total[U_] - tp_u)),
