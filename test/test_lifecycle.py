@@ -81,6 +81,9 @@ def test_governor_process_transitions_and_passes_zero_unless_active(start_node, 
     assert manager.state() == State.PRIMARY_STATE_UNCONFIGURED
     assert spin_until(ros_node, lambda: ros_node.count_publishers("/cmd_vel") == 0, timeout=10.0)
     assert manager.transition(Transition.TRANSITION_CONFIGURE)  # configured again after cleanup
+    # a transition the state lacks is refused, and answered (rclpy alone never answered it)
+    assert manager.transition(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN) is False
+    assert manager.state() == State.PRIMARY_STATE_INACTIVE
     assert manager.transition(Transition.TRANSITION_INACTIVE_SHUTDOWN)
     assert manager.state() == State.PRIMARY_STATE_FINALIZED
 

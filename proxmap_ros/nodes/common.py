@@ -532,6 +532,7 @@ class ManagedNode:
         self.configure_error: BaseException | None = None
         self.inactive_messages = 0
         super().__init__(*args, **kwargs)  # the node class's constructor; its setup() call waits
+        self._answer_invalid_transitions()
         self.autostart = declare(self, "autostart", True,  # type: ignore[arg-type]
                                  "configure and activate at start-up (false: wait for a lifecycle manager)",
                                  read_only=True)
@@ -539,6 +540,25 @@ class ManagedNode:
             self.start()
         else:
             self.get_logger().info("unconfigured: waiting for a lifecycle manager (autostart is false)")
+
+    def _answer_invalid_transitions(self) -> None:
+        """A ChangeState request for a transition the current state lacks gets success=false.
+
+        rclpy 7.1 raises inside the service callback instead, so the caller (a lifecycle manager,
+        a script) waited for an answer that never came, and the executor counted a callback error.
+        """
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        service = self._service_change_state  # type: ignore[attr-defined]
+        original = service.callback
+
+        def change_state(request, response):
+            try:
+                return original(request, response)
+            except _rclpy.RCLError:
+                response.success = False
+                return response
+
+        service.callback = change_state
 
     @property
     def lifecycle_state(self) -> str:
