@@ -155,6 +155,7 @@ def main(argv=None) -> int:
     res.add_argument("--models-dir", type=Path, default=Path("models"))
     res.add_argument("--machine", default="a 2-core x86-64 CPU shared with other jobs, no GPU")
     res.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    res.add_argument("--note", action="append", default=[])
     sw = sub.add_parser("sweep", help="summarise calibrated loss-sweep checkpoints (validation only) as JSON")
     sw.add_argument("models", nargs="+", type=Path)
     sw.add_argument("--out", type=Path, required=True)
@@ -163,7 +164,7 @@ def main(argv=None) -> int:
     mix.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     if args.what == "results":
-        args.out.write_text(results_page(args.eval_dir, args.models_dir, args.machine))
+        args.out.write_text(results_page(args.eval_dir, args.models_dir, args.machine, args.note))
         print(f"wrote {args.out}")
         return 0
     if args.what == "sweep":
@@ -231,7 +232,7 @@ def _f(x) -> float:
     return float("nan") if x is None else float(x)
 
 
-def results_page(eval_dir: Path, models_dir: Path, machine: str) -> str:
+def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str] | None = None) -> str:
     """docs/results.md: every table from ``models/eval/*/results.json`` (both protocols, the
     fills beside every model, the paper's rows beside protocol (a)), the class mix, the training
     budgets from the checkpoints, the latency run, and the issue's targets checked."""
@@ -355,6 +356,8 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str) -> str:
                   "probability grids out), pre- and post-processing included, against the paper-size UNet in "
                   "the same run:", "", "```", lat.read_text().strip(), "```", ""]
     parts += targets_section(E)
+    if notes:
+        parts += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(parts) + "\n"
 
 

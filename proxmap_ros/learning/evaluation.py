@@ -234,7 +234,11 @@ def merge_results(result_dirs, out_dir) -> dict[str, Any]:
     merged = dict(first)
     merged["methods"] = {}
     for r in results:
-        merged["methods"].update(r["methods"])
+        for name, v in r["methods"].items():
+            if name in merged["methods"]:  # e.g. two ProxMaP files: the earlier one takes its file name
+                old = merged["methods"].pop(name)
+                merged["methods"][f"{name} [{Path(old.get('model', 'earlier')).stem}]"] = old
+            merged["methods"][name] = v
     merged["command"] = "\n".join(r["command"] for r in results if r.get("command"))
     rows = {m: v["row"] for m, v in merged["methods"].items()}
     cms = {m: {s: np.array(c) for s, c in v["confusion"].items()} for m, v in merged["methods"].items()}
