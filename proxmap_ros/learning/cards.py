@@ -240,7 +240,7 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str
     parts = ["# Results: ProxMaP, its variants and the non-learned fills on the simulator's datasets", "",
              "Written by `python -m proxmap_ros.learning.cards results` from the evaluation outputs in "
              "`models/eval/` and the model files' configs; `bash models/reproduce.sh` reruns every command. "
-             f"Machine: {machine}. No GPU was used. The paper trained 64-wide UNets to early stopping on a "
+             f"Machine: {machine}. The paper trained 64-wide UNets to early stopping on a "
              "GPU; every model here is a short CPU run whose budget is in the table at the end.", "",
              "## How the cells are scored: two protocols", "",
              "- **(a) the paper's protocol**, as the official ProxMaP code scores (test_classification.py): for "
@@ -332,7 +332,7 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str
         parts += section(f"Laser, apartment test flats, {fov} degree field of view", f"laser_apartment_{fov}", None,
                          "Apartment laser noise: 15 mm, 1% dropouts.")
 
-    parts += ["## Training budgets (every model in the tables)", "",
+    parts += ["## Training budgets (every model file in models/)", "",
               "| model file | variant | train set (pairs) | loss | epochs run / best | wall time | threads | "
               "decision rule |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for f in sorted(Path(models_dir).glob("*.pt")) + sorted((Path(models_dir) / "variants").glob("*.pt")):
