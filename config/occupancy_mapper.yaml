@@ -5,6 +5,7 @@ occupancy_mapper:
   ros__parameters:
     input: depth               # depth (Image + CameraInfo) | scan (LaserScan)
     frame_id: base_link        # frame of the published grid
+    use_tf_static: true        # sensor mount from /tf_static (frame_id -> the message's frame) where known
     grid:                      # the paper's grid; the shipped models are trained on it
       size: 256                # cells per side
       extent: 5.0              # m per side
@@ -24,14 +25,22 @@ occupancy_mapper:
       max_range: 10.0          # m
       floor_fill: true         # free the floor between neighbouring floor pixels; false = points only (paper)
       camera_info_tolerance: 0.05  # s; else the newest CameraInfo is used
+      max_pixels: 921600       # larger images (width x height) are refused: 1280x720
     laser:
       x: 0.0
       y: 0.0
       yaw: 0.0
-      fov: 0.0                 # rad, centred on the laser's +x; 0 = all beams (paper's robot: 1.5708)
+      # fov: rad, centred on the laser's +x; 0 = all beams. Left out on purpose: the launch file
+      # sets it from the input's model (proxmap_ros/inputs.py: 1.5708, the 90 degrees the laser
+      # model was trained on); set it here only for a model trained on another field of view.
       mode: polygon            # polygon (visibility polygon) | beams
       polygon_max_gap: 0.2     # m
       inf_clears: true         # REP-117 +inf clears up to range_max
+      min_returns: 1           # scans with fewer finite returns are refused (a blinded laser); 0 = off
+      max_beams: 8192          # scans with more beams are refused
+    cache:                     # per-geometry tables (scan angles, camera K and image size)
+      max_bytes: 134217728     # 128 MiB; least recently used tables are evicted beyond it
+      max_rebuilds_per_s: 1.0  # new geometries per second (bursts of 4); more are refused
     qos:
       scan: {reliability: best_effort, depth: 5, durability: volatile}
       depth_image: {reliability: best_effort, depth: 5, durability: volatile}

@@ -8,13 +8,11 @@ import subprocess
 
 import pytest
 
+from conftest import REPO, executable, flatten
 from proxmap_ros.bag.io import BagReader, header_stamp_ns
 from proxmap_ros.cli.demo import SAMPLE_BAG
 
 DEPTH_BAG, SCAN_BAG = SAMPLE_BAG["depth"], SAMPLE_BAG["scan"]
-
-from conftest import REPO, executable, flatten
-
 
 # a namespace of its own: another test run on this machine may share the ROS domain
 NS = f"/demo_test_{os.getpid()}"
@@ -56,6 +54,12 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     assert summary["outputs"]["/proxmap/predicted"] == frames  # lock-step paces on the predictor: none skipped
     assert summary["skipped_by_predictor"] == 0
     assert summary["dropped_by_mapper"]["dropped_total"] == 0
+    # lock-step and reliable: everything published was recorded, and the summary says so
+    delivery = summary["delivery"]
+    assert delivery["sensor_frames"] == {"published": frames, "received_by_mapper": frames, "lost_by_stamps": 0}
+    assert delivery["topics"]["/proxmap/observed"] == {"published": frames, "recorded": frames, "missing": 0}
+    assert delivery["topics"]["/cmd_vel"]["published"] == summary["outputs"]["/cmd_vel"] > 0
+    assert delivery["missing_total"] == 0
     latency = summary["latency_from_sensor"]["/proxmap/predicted"]
     assert latency["n"] == frames and 0 < latency["p50_ms"] <= latency["p95_ms"]
     # the recorded bag: one observed and one predicted grid per image, stamps preserved
@@ -64,6 +68,7 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     assert (out / "sheet.png").stat().st_size > 10_000
     text = (out / "summary.txt").read_text()
     assert f"{frames} frames" in text and "p50" in text and "skipped: 0" in text
+    assert f"recorded: mapper got {frames} of {frames} frames, /proxmap/observed {frames} of {frames}," in text
     assert text.strip() in run.stdout
 
 
@@ -103,8 +108,8 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
     try:
         for stage in CHAIN[1:]:
             cls = node_class(stage)
-            shipped = flatten(yaml.safe_load((REPO / "config" / f"{stage.name}.yaml").read_text())
-                               [stage.name]["ros__parameters"])
+            text = (REPO / "config" / f"{stage.name}.yaml").read_text()
+            shipped = flatten(yaml.safe_load(text)[stage.name]["ros__parameters"])
             overrides = {"model": str(untrained_model)} if stage.name == "predictor" else None
             try:
                 node = instantiate(cls, stage.name, None, overrides)
@@ -117,7 +122,10 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
             unknown = set(shipped) - set(declared)
             assert not unknown, f"config/{stage.name}.yaml names parameters the node lacks: {sorted(unknown)}"
             for name, value in shipped.items():
-                assert value == pytest.approx(declared[name]) if isinstance(value, float) else value == declared[name], \
-                    f"config/{stage.name}.yaml: {name} is {value!r}, the node's default {declared[name]!r}"
+                assert (
+                    value == pytest.approx(declared[name])
+                    if isinstance(value, float)
+                    else value == declared[name]
+                ), f"config/{stage.name}.yaml: {name} is {value!r}, the node's default {declared[name]!r}"
     finally:
         rclpy.try_shutdown()

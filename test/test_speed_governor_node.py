@@ -13,7 +13,9 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from std_msgs.msg import Float32, Header
 
 from conftest import spin_until, wait_for_publishers, wait_for_subscribers
@@ -50,6 +52,8 @@ class Rig:
         self.odom_pose: tuple[float, float, float] | None = None
         self.cmd: tuple[float, float] | None = CMD
         self.frame = "base_link"
+        self.quaternion: tuple[float, float, float, float] | None = None  # odometry's, if not from the yaw
+        self.grid_stamp_offset_s = 0.0  # grids stamped this far from now (a stalled or skewed predictor)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
@@ -71,12 +75,16 @@ class Rig:
             odom = Odometry(header=self.header("odom"), child_frame_id="base_link")
             x, y, yaw = self.odom_pose
             odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
-            q = quaternion_from_yaw(yaw)
+            q = self.quaternion or quaternion_from_yaw(yaw)
             o = odom.pose.pose.orientation
             o.x, o.y, o.z, o.w = q
             self.odom_pub.publish(odom)
         if self.wire is not None:
-            self.grid_pub.publish(grid_msg(self.wire, G, self.header("base_link")))
+            header = self.header("base_link")
+            if self.grid_stamp_offset_s:
+                header.stamp = (Time.from_msg(header.stamp)
+                                + Duration(nanoseconds=int(self.grid_stamp_offset_s * 1e9))).to_msg()
+            self.grid_pub.publish(grid_msg(self.wire, G, header))
         if self.plan is not None:
             frame, xy = self.plan
             path = Path(header=self.header(frame))
@@ -189,6 +197,9 @@ def test_under_use_sim_time_inputs_age_on_the_bag_clock(start_node, ros_node):
         clock_pub.publish(clock)
         feed()
     rig.feed = feed_with_clock
+    # the publishers stamp their headers with the bag's clock too, as a replayed bag's do
+    rig.header = lambda frame: Header(stamp=Clock(clock=Time(nanoseconds=bag_time["ns"]).to_msg()).clock,
+                                      frame_id=frame)
     rig.wait_ready()
     assert wait_for_subscribers(ros_node, clock_pub, timeout=10.0), "use_sim_time did not subscribe /clock"
     rig.wire, rig.plan = uniform(100), ("base_link", straight())
@@ -328,3 +339,160 @@ def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ro
     else:
         assert rig.run_until(lambda: len(rig.out) > 40)
         assert abs(rig.last()[0] - CMD[0] * 0.2) < 1e-4
+
+
+# --- the governor fails towards zero (issue 10, items 1-4) -------------------------------------
+
+def dropped(rig: Rig, reason: str) -> int:
+    return int(rig.diagnostics[-1].get(f"dropped.{reason}", "0")) if rig.diagnostics else 0
+
+
+def test_a_warning_and_an_error_from_one_log_site_do_not_crash_it(start_node, ros_node):
+    """rclpy fixes each log call site's severity; a dropped-input warning and an unrelatable plan
+    frame's error used to share one and raised, killing the node with the last command moving."""
+    proc = start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.cmd = (math.nan, 0.4)  # a warning ...
+    assert rig.run_until(lambda: dropped(rig, "nonfinite_cmd_vel") >= 1)
+    rig.cmd, rig.plan = CMD, ("map", straight())  # ... then an error, without tf2
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM)
+    rig.cmd = (math.nan, 0.4)  # and a warning again
+    n = len(rig.out)
+    assert rig.run_until(lambda: dropped(rig, "nonfinite_cmd_vel") >= 3 and len(rig.out) > n + 5)
+    assert proc.proc.poll() is None, "the governor died"
+    assert all((m.linear.x, m.angular.z) == (0.0, 0.0) for m in rig.out[n:])
+    out = proc.stop()
+    print(out)
+    assert "cannot relate plan frame 'map'" in out and "Traceback" not in out
+
+
+def block_ahead(distance: float = 0.7) -> np.ndarray:
+    """Free everywhere, with an obstacle 0.3 m wide ``distance`` ahead of the robot."""
+    wire = uniform(100)
+    x, y = G.cell_centers()
+    wire[(np.abs(x - distance) < 0.05) & (np.abs(y) < 0.15)] = 0
+    return wire
+
+
+@pytest.mark.parametrize("quaternion, usable", [
+    ((0.0, 0.0, 0.72, 0.72), True),  # 2% long: normalised, read as the 90 degrees it means
+    ((0.0, 0.0, 0.5, 0.5), False),  # 29% short: not a rotation a driver meant; refused
+    ((0.0, 0.0, 2.0, 2.0), False),
+    ((0.0, 0.0, 0.0, 0.0), False),
+], ids=["slightly-off", "short", "long", "zero"])
+def test_odometry_quaternions_are_normalised_or_refused(start_node, ros_node, quaternion, usable):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    pose = (2.0, 1.0, math.radians(90.0))
+    rig.wire, rig.odom_pose, rig.quaternion = block_ahead(), pose, quaternion
+    rig.plan = ("odom", se2_apply(pose, straight()))
+    expected = law.evaluate(rig.wire, G, straight(), law.SpeedLawParams()).target
+    assert expected < 0.5  # the obstacle 0.7 m ahead slows the robot (a wrong heading misses it)
+    if usable:
+        assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1] * expected)), rig.out[-3:]
+    else:
+        assert rig.run_until(lambda: dropped(rig, "odom_quaternion") >= 5)
+        assert rig.run_until(settled_at(rig, 0.0, 0.0))
+        assert all(abs(m.linear.x) <= CMD[0] * expected + 1e-9 for m in rig.out)
+
+
+@pytest.mark.parametrize("value", [102, 127, -2, -27])
+def test_grid_values_outside_the_occupancy_range_are_refused(start_node, ros_node, value):
+    start_node("speed_governor", params=FAST)
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    bad = uniform(100)
+    bad[100:110, 0:50] = value
+    rig.wire = bad
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+    assert rig.run_until(lambda: dropped(rig, "grid_values") >= 3 and rig.diagnostics[-1]["reason"] == law.STALE)
+    assert rig.last() == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("offset_s", [-30.0, -1.5, 3600.0, 1.0])
+def test_grids_stamped_long_ago_or_in_the_future_stop_the_robot(start_node, ros_node, offset_s):
+    """A grid is as old as its sensor data: a predictor that stalled (SIGSTOP) and then sends its
+    backlog, or a machine whose clock is off, must not drive the robot."""
+    start_node("speed_governor", params=FAST)  # grid_timeout 0.6 s, stamp_tolerance 0.25 s
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire, rig.plan = uniform(100), ("base_link", straight())
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
+    rig.grid_stamp_offset_s = offset_s
+    assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
+    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.STALE
+                         and "stamped" in rig.diagnostics[-1]["why"])
+    rig.grid_stamp_offset_s = -0.2  # a slightly late grid, within grid_timeout, is fine
+    assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)
+
+
+# --- bounded work: very long plans (issue 10, item 8) ----------------------------------------
+
+def long_plan_bytes(n: int, frame: str = "base_link", spacing: float = 0.05) -> bytes:
+    """A serialized nav_msgs/Path of ``n`` poses straight ahead, made with numpy (building 100,000
+    PoseStamped objects in Python would take the test seconds): rclpy's own bytes for the header
+    and first pose, then fixed-stride records for the others."""
+    from rclpy.serialization import serialize_message
+    assert frame == "base_link"  # the record layout below is for a 10-byte frame_id
+    head = Path()
+    head.header.frame_id = frame
+    first = PoseStamped()
+    first.header.frame_id = frame
+    first.pose.orientation.w = 1.0
+    head.poses.append(first)
+    data = bytearray(serialize_message(head))
+    data[4 + 24:4 + 28] = np.uint32(n).tobytes()  # the pose count, after "base_link\0" padded to 24
+    record = np.dtype([("sec", "<i4"), ("nanosec", "<u4"), ("len", "<u4"), ("frame", "S10"), ("pad", "S2"),
+                       ("pose", "<f8", 7)])
+    assert record.itemsize == 80
+    rest = np.zeros(n - 1, dtype=record)
+    rest["len"], rest["frame"] = 10, frame.encode()
+    rest["pose"][:, 0] = spacing * np.arange(1, n)
+    rest["pose"][:, 6] = 1.0
+    return bytes(data) + rest.tobytes()
+
+
+def test_very_long_plans_do_not_stall_cmd_vel_and_too_long_ones_are_refused(start_node, ros_node):
+    """20,000-100,000 poses held the governor's thread 0.6-3 s per plan (rclpy built every pose as
+    a Python object) and no command came out meanwhile; now the plan is read from its bytes."""
+    import time
+    from rclpy.serialization import deserialize_message
+    assert [(p.pose.position.x, p.pose.position.y) for p in deserialize_message(long_plan_bytes(4), Path).poses] \
+        == [(0.05 * k, 0.0) for k in range(4)]
+    start_node("speed_governor", params={**FAST, "max_plan_poses": 150_000})
+    rig = Rig(ros_node)
+    rig.wait_ready()
+    rig.wire = block_ahead(0.7)  # an obstacle 0.7 m ahead: the plan must be read to slow for it
+    expected = law.evaluate(rig.wire, G, straight(), law.SpeedLawParams()).target
+    assert expected < 0.5
+    rig.plan_pub.publish(long_plan_bytes(100_000))  # 5 km, 8 MB: read and used
+    assert rig.run_until(settled_at(rig, CMD[0] * expected, CMD[1] * expected)), rig.out[-3:]
+    # Fast DDS's default transport moves an 8 MB message slowly, so the stream below uses 20,000
+    # poses (1.6 MB; 0.62 s of rclpy deserialisation each, before)
+    plan = long_plan_bytes(20_000)
+    arrivals: list[float] = []
+    rig.node.create_subscription(Twist, "cmd_vel", lambda _: arrivals.append(time.monotonic()), 10)
+    sent, commands = len(rig.out), 60
+    started = time.monotonic()
+    for k in range(commands):  # 20 Hz commands, a 20,000-pose plan at 2 Hz
+        rig.feed()
+        if k % 10 == 0:
+            rig.plan_pub.publish(plan)
+        spin_until(ros_node, lambda: time.monotonic() >= started + 0.05 * (k + 1), timeout=1.0)
+    rig.cmd = None
+    spin_until(ros_node, lambda: len(rig.out) - sent >= commands, timeout=10.0)
+    answered = len(rig.out) - sent
+    gaps = np.diff(arrivals) if len(arrivals) > 1 else np.zeros(1)
+    print(f"20,000-pose plans at 2 Hz: {answered} of {commands} commands answered, "
+          f"largest cmd_vel gap {gaps.max():.3f} s")
+    # a stalled callback loses commands in the governor's queue of 5; every one is answered here
+    assert answered >= commands - 5
+    assert all(abs(m.linear.x - CMD[0] * expected) < 1e-4 for m in rig.out[sent:sent + answered - 1])
+    rig.plan_pub.publish(long_plan_bytes(150_001))
+    assert rig.run_until(lambda: dropped(rig, "plan_too_long") >= 1)

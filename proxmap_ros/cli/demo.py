@@ -11,28 +11,30 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
-from . import CliError
+from ..inputs import INPUTS, PROFILES
+from . import CliError, ros_init
 
 HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
 
 OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
-SENSOR_TOPIC = {"scan": "/scan", "depth": "/depth/image_raw"}
-# the simulator's drive through a living test room (proxmap bags make), and the model trained on
-# the same kind of map: depth maps (free space from floor points) and laser maps (free space by
-# ray traversal) look different, so each input has its own model
-SAMPLE_BAG = {"scan": "sim_living_scan", "depth": "sim_living_depth"}
-DEFAULT_MODEL = {"scan": "proxmap_laser.pt", "depth": "proxmap.pt"}
-# the laser model was trained with the paper's real-robot field of view (90 degrees), exactly as
-# the simulator crops it (1.5708 would keep one more edge beam than the training data had)
-DEFAULT_MAPPER_PARAMS = {"scan": {"laser.fov": math.pi / 2}, "depth": {}}
+# which bag, model, sensor topic and mapper settings go with --input: proxmap_ros/inputs.py, the
+# table that the launch file and the composition read too
+SENSOR_TOPIC = {name: p.sensor_topic for name, p in PROFILES.items()}  # the mapper's (and the sample bags') names
+CAMERA_INFO_TOPIC = "/depth/camera_info"
+SENSOR_TYPE = {"scan": "sensor_msgs/msg/LaserScan", "depth": "sensor_msgs/msg/Image"}
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+SAMPLE_BAG = {name: p.sample_bag for name, p in PROFILES.items()}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--input", choices=("depth", "scan"), default="depth",
-                        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)")
+    parser.add_argument(
+        "--input",
+        choices=INPUTS,
+        default="depth",
+        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)",
+    )
     parser.add_argument("--bag", type=Path, help="another rosbag2 bag instead of the bundled sample")
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag name>; a previous demo's "
                                                  "files there are replaced)")
@@ -49,6 +51,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "other nodes on the same ROS domain)")
     parser.add_argument("--param", nargs="+", default=[], metavar="NODE:NAME:=VALUE",
                         help="parameter overrides, e.g. occupancy_mapper:laser.fov:=1.5708")
+    parser.add_argument("--input-topic", metavar="TOPIC",
+                        help="the bag's sensor topic (default /scan or /depth/image_raw, else the bag's first "
+                             "LaserScan or Image topic)")
+    parser.add_argument("--camera-info-topic", metavar="TOPIC",
+                        help="the bag's CameraInfo topic for --input depth (default: beside the image topic, "
+                             "else the bag's first CameraInfo topic)")
+    parser.add_argument("--play-topics", nargs="+", metavar="TOPIC",
+                        help="bag topics to publish (default: all whose message types are installed)")
+    parser.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW",
+                        help="publish bag topic OLD as NEW (applied after the input topics are mapped onto "
+                             "the mapper's), e.g. /cmd_vel:=/cmd_vel_in")
 
 
 def _namespace(text: str) -> str:
@@ -66,16 +79,14 @@ def _parse_value(text: str):
 
 
 def _parameters(args) -> dict[str, dict]:
-    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input, **DEFAULT_MAPPER_PARAMS[args.input]}}
+    """Per node, the overrides of this run; what --input implies comes as defaults (``inputs``)."""
+    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input}, "predictor": {"device": "cpu"}}
     if args.model is not None:
+        if args.model.is_dir():
+            raise CliError(f"--model '{args.model}' is a directory, not a model file")
         if not args.model.is_file():
             raise CliError(f"--model '{args.model}' does not exist")
-        params["predictor"] = {"model": str(args.model.resolve()), "device": "cpu"}
-    else:
-        from ..resources import model_path
-        default = model_path(DEFAULT_MODEL[args.input])
-        if default.is_file():
-            params["predictor"] = {"model": str(default), "device": "cpu"}
+        params["predictor"]["model"] = str(args.model.resolve())
     # the replay publishes the bag's time on /clock: the governor's timeouts and ramp then run on
     # bag time, so a lock-step replay (faster than the drive) governs as the robot would have
     params["speed_governor"] = {"use_sim_time": True}
@@ -86,6 +97,45 @@ def _parameters(args) -> dict[str, dict]:
             raise CliError(f"--param '{item}' is not of the form NODE:NAME:=VALUE")
         params.setdefault(node, {})[name] = _parse_value(value)
     return params
+
+
+def input_topics(topics: dict, kind: str, sensor: str | None = None, info: str | None = None) -> dict[str, str]:
+    """Bag topic -> mapper topic for the sensor (and CameraInfo): the named ones, else the usual
+    names, else the bag's first topic of the right type. Raises CliError naming what the bag has."""
+    from ..bag.io import normalise_topic
+
+    def pick(named, default, msgtype, what, near=None):
+        if named:
+            t = normalise_topic(named)
+            if t not in topics:
+                raise CliError(f"{what} '{t}' is not in the bag (it has {_listing(topics)})")
+            if topics[t].msgtype != msgtype:
+                raise CliError(f"{what} '{t}' is a {topics[t].msgtype}, not a {msgtype}")
+            return t
+        if default in topics and topics[default].msgtype == msgtype:
+            return default
+        if near and near.rsplit("/", 1)[0] + "/camera_info" in topics:
+            return near.rsplit("/", 1)[0] + "/camera_info"
+        found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
+        if not found:
+            raise CliError(f"the bag has no {msgtype} topic for --input {kind} (it has {_listing(topics)})")
+        return found[0]
+
+    out = {pick(sensor, SENSOR_TOPIC[kind], SENSOR_TYPE[kind], "--input-topic"): SENSOR_TOPIC[kind]}
+    if kind == "depth":
+        image = next(iter(out))
+        out[pick(info, CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, "--camera-info-topic", near=image)] = CAMERA_INFO_TOPIC
+    return out
+
+
+def _listing(topics: dict) -> str:
+    return ", ".join(f"{t} ({i.msgtype.rsplit('/', 1)[-1]})" for t, i in sorted(topics.items())) or "no topics"
+
+
+def static_transforms_of(bag: Path):
+    """The bag's /tf_static as StaticTransforms (read from the file: tf2_msgs has no pip wheel)."""
+    from ..bag.frames import static_tree
+    return static_tree(bag).transforms()
 
 
 def _prepare_out(out: Path) -> None:
@@ -175,7 +225,8 @@ def main(args: argparse.Namespace) -> int:
     unknown = set(args.skip) - set(optional)
     if unknown:
         raise CliError(f"--skip: unknown stage {', '.join(sorted(unknown))} (choose from {', '.join(optional)})")
-    bag = args.bag or bag_path(SAMPLE_BAG[args.input])
+    chosen = PROFILES[args.input]
+    bag = args.bag or bag_path(chosen.sample_bag)
     if not bag.exists():
         raise CliError(f"bag '{bag}' does not exist" + ("" if args.bag else "; make it with 'proxmap bags make'"))
     out = args.out or Path("out") / bag.name
@@ -190,11 +241,11 @@ def main(args: argparse.Namespace) -> int:
     from ..nodes.composition import CHAIN, build_chain, make_executor
 
     stages = [s for s in CHAIN if s.name not in args.skip]
-    rclpy.init(args=["--ros-args", "-r", f"__ns:={ns}"] if ns else None)
+    ros_init(["--ros-args", "-r", f"__ns:={ns}"] if ns else [])
     built = []
     try:
         try:
-            built, skipped = build_chain(stages, parameters)
+            built, skipped = build_chain(stages, parameters, defaults=chosen.chain_defaults())
         except StartupError as err:
             raise CliError(str(err)) from err
         names = [stage.name for stage, _ in built]
@@ -204,21 +255,36 @@ def main(args: argparse.Namespace) -> int:
         grid_outputs = [s.grid_output for s, _ in built if s.grid_output]
         record = [ns + t for s, _ in built for t in s.outputs]
         from ..bag.io import BagReader
+        from ..bag.replay import parse_remaps
         with BagReader(bag) as reader:
-            remap = {t: ns + t for t in reader.topics}
+            topics = reader.topics
+        inputs = input_topics(topics, args.input, args.input_topic, args.camera_info_topic)
+        sensor_topic = next(iter(inputs))
+        remap = {t: ns + t for t in topics}
+        remap.update({t: ns + live for t, live in inputs.items()})
         if "speed_governor" in names:
             remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"  # the planner's command is what the governor scales
-        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=SENSOR_TOPIC[args.input],
-                                pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0, settle_s=2.0,
-                                clock=True)
+        remap.update({k: ns + v for k, v in parse_remaps(args.remap).items()})
+        play = list(args.play_topics) if args.play_topics else None
+        if play is not None:
+            play += [t for t in inputs if t not in play]  # the chain cannot run without its input
+        mapper = next(n for s, n in built if s.name == "occupancy_mapper")
+        mapper.add_static_transforms(static_transforms_of(bag))
+        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=sensor_topic,
+                                play_topics=play, pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0,
+                                settle_s=2.0, clock=True)
         from rclpy.node import Node
         replay_node = Node("proxmap_demo_replay")
         built.append((None, replay_node))
         replayer = BagReplayer(replay_node, bag, out / "grids", options)
+        if replayer.left_out_line():
+            print(replayer.left_out_line())
         executor = make_executor([n for _, n in built])
         with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
             result = replayer.run(bar.update)
         figures = {stage.name: _node_figures(node) for stage, node in built if stage is not None}
+        stage_outputs = {stage.name: stage.outputs for stage, _ in built if stage is not None}
+        mount = mapper.mount_source
     finally:
         for _, node in built:
             node.destroy_node()
@@ -226,10 +292,12 @@ def main(args: argparse.Namespace) -> int:
 
     grids, scales = _read_outputs(out / "grids", ns)
     frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
+    print(f"mount:   {mount}")
     summary = {
         "bag": str(bag), "input": args.input, "rate": args.rate, "out": str(out),
         "chain": names, "left_out": {s.name: r for s, r in skipped},
-        "frames_in": frames_in, "sensor_topic": SENSOR_TOPIC[args.input],
+        "frames_in": frames_in, "sensor_topic": sensor_topic, "mount": mount,
+        "not_published": result.left_out,
         "namespace": ns or "/",
         "outputs": {t[len(ns):]: n for t, n in sorted(result.recorded.items())},
         "latency_from_sensor": {t[len(ns):]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},
@@ -241,6 +309,8 @@ def main(args: argparse.Namespace) -> int:
                                  if k.startswith("processing_")},
         "speed_scale": ({"min": min(scales), "mean": sum(scales) / len(scales), "max": max(scales),
                          "n": len(scales)} if scales else None),
+        "delivery": delivery(figures, stage_outputs, {t[len(ns):]: n for t, n in result.recorded.items()},
+                             frames_in, SENSOR_TYPES_IN.get(args.input)),
         "ended": result.settled, "wall_s": round(result.wall_s, 2),
     }
     if "predictor" in figures:
@@ -264,6 +334,30 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
+SENSOR_TYPES_IN = {"scan": "scan", "depth": "depth_image"}  # the mapper's input monitor of each input
+
+
+def delivery(figures: dict[str, dict[str, str]], outputs: dict[str, tuple[str, ...]], recorded: dict[str, int],
+             frames_in: int, mapper_topic: str | None) -> dict:
+    """What each node published against what the recorder got, and what the mapper received of
+    the frames the replay published: loss that no queue reports (issue 10, item 11; one demo at
+    ``--rate 5`` recorded 197 of 200 cmd_vel and said nothing)."""
+    topics = {}
+    for name, names in outputs.items():
+        published = figures.get(name, {}).get("messages_out")
+        for topic in names:
+            if published is not None and topic in recorded:
+                topics[topic] = {"published": int(published), "recorded": int(recorded[topic]),
+                                 "missing": max(0, int(published) - int(recorded[topic]))}
+    mapper = figures.get("occupancy_mapper", {})
+    received = mapper.get("messages_in")
+    return {"topics": topics,
+            "sensor_frames": {"published": frames_in, "received_by_mapper": int(received) if received else None,
+                              "lost_by_stamps": int(mapper.get(f"topic.{mapper_topic}.lost", 0))},
+            "missing_total": (sum(t["missing"] for t in topics.values())
+                              + (max(0, frames_in - int(received)) if received is not None else 0))}
+
+
 def format_summary(s: dict) -> str:
     lines = [f"proxmap demo: {s['bag']} ({s['input']}, rate {s['rate']:g}) -> {s['out']}",
              f"chain:   replay -> {' -> '.join(s['chain'])}"]
@@ -284,10 +378,23 @@ def format_summary(s: dict) -> str:
                      f"p95 {p['inference_p95_ms']} ms")
     dropped = s["dropped_by_mapper"]
     reasons = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in dropped.items() if "." in k)
-    lines.append(f"dropped: {dropped.get('dropped_total', 0)} by occupancy_mapper" + (f" ({reasons})" if reasons else ""))
+    lines.append(
+        f"dropped: {dropped.get('dropped_total', 0)} by occupancy_mapper"
+        + (f" ({reasons})" if reasons else "")
+    )
     if s["skipped_by_predictor"] is not None:
         lines.append(f"skipped: {s['skipped_by_predictor']} grids by predictor")
     lines.append(f"unanswered: {s['unanswered_frames']} of {s['frames_in']} frames")
+    d = s.get("delivery")
+    if d:
+        frames = d["sensor_frames"]
+        parts = [f"{t} {v['recorded']} of {v['published']}" + (f" ({v['missing']} lost)" if v["missing"] else "")
+                 for t, v in d["topics"].items()]
+        if frames["received_by_mapper"] is not None:
+            lost = frames["published"] - frames["received_by_mapper"]
+            parts.insert(0, f"mapper got {frames['received_by_mapper']} of {frames['published']} frames"
+                         + (f" ({lost} lost)" if lost > 0 else ""))
+        lines.append("recorded: " + ", ".join(parts))
     if s["speed_scale"]:
         v = s["speed_scale"]
         lines.append(f"speed:   scale min {v['min']:.2f}, mean {v['mean']:.2f}, max {v['max']:.2f} (n={v['n']})")

@@ -57,6 +57,10 @@ OCCUPIED_CONFIDENCE = 1.0 - OCCUPIED_MIN_P
 SENSED_FREE_CONFIDENCE = SENSED_FREE_CONFIDENCE_MIN / 100.0
 
 AGGREGATIONS = ("min", "percentile")
+#: seconds of past grids the governor recalls unknown corridor cells from. Long enough for a
+#: 0.5 m high, 90 degree camera's 0.5 m blind floor at min_scale speed (0.5 m / (0.2 x 0.5 m/s)
+#: = 5 s): with 3 s the depth robot never left min_scale in closed loop (docs/navigation.md)
+MEMORY_TIME_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,12 @@ class SpeedLawParams:
     occupied_confidence: float = OCCUPIED_CONFIDENCE
     obstacle_min_cells: int = 1
     sample_step: float = 0.0  # metres between samples; 0 = half the grid resolution
+    # A cell the current grid only predicts free (occupied_confidence < c < this) takes what the
+    # memory remembers for it if that is at least this: a cell sensed free moments ago is not
+    # demoted by a guess (a 90 degree laser never sees beside the robot, the model fills those
+    # cells with P(free) ~ 0.6, and without this the laser chain drove slower with prediction
+    # than without, docs/navigation.md). 0 = off; SENSED_FREE_CONFIDENCE = the sensed-free band.
+    sensed_memory_confidence: float = SENSED_FREE_CONFIDENCE
 
     def __post_init__(self) -> None:
         if self.aggregation not in AGGREGATIONS:
@@ -97,6 +107,10 @@ class SpeedLawParams:
                              f"slowdown_distance ({self.slowdown_distance}) <= lookahead ({self.lookahead})")
         if self.obstacle_min_cells < 1:
             raise ValueError("obstacle_min_cells must be at least 1")
+        if not (self.sensed_memory_confidence == 0.0
+                or self.occupied_confidence < self.sensed_memory_confidence <= 1.0):
+            raise ValueError(f"sensed_memory_confidence {self.sensed_memory_confidence} must be 0 (off) or in "
+                             f"(occupied_confidence={self.occupied_confidence}, 1]")
         if self.sample_step < 0.0:
             raise ValueError("sample_step must be >= 0")
 
@@ -176,6 +190,65 @@ def prune_path(path_xy, lookahead: float) -> np.ndarray:
     return poly
 
 
+def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Squared distance from point ``p`` to each segment a[k]-b[k], as ``prune_path`` measures it."""
+    a, b = a - p, b - p
+    ab = b - a
+    den = np.einsum("ij,ij->i", ab, ab)
+    t = np.where(den > 0, np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0), 0.0)
+    feet = a + t[:, None] * ab
+    return np.einsum("ij,ij->i", feet, feet)
+
+
+class PlanIndex:
+    """A plan of any length, cut down near the robot in time that hardly grows with its length.
+
+    ``prune_path`` looks for the segment nearest the robot among all of them, at every velocity
+    command: 38 ms for a 100,000-pose plan here, at 20 Hz. The plan only changes when a new one
+    arrives, so this index is built once per plan (cumulative arc length, and a bounding box per
+    chunk of ``CHUNK`` segments). ``window`` then measures only the chunks whose box is no farther
+    than the nearest chunk's first vertex, finds the same nearest segment ``prune_path`` would
+    (the first of the nearest, in plan order), and returns the plan from there to one lookahead
+    beyond it: ``prune_path(window(p, L), L)`` equals ``prune_path(plan, L)`` for a robot at p.
+    """
+
+    CHUNK = 256
+
+    def __init__(self, xy):
+        self.xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        n = len(self.xy)
+        self._small = n <= 2 * self.CHUNK
+        if self._small:
+            return
+        seg = np.hypot(*np.diff(self.xy, axis=0).T)
+        self.cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self.starts = np.arange(0, n - 1, self.CHUNK)  # first segment of each chunk
+        ends = np.minimum(self.starts + self.CHUNK, n - 1)  # last vertex of each chunk
+        heads = self.xy[:-1]
+        self.lo = np.minimum(np.minimum.reduceat(heads, self.starts, axis=0), self.xy[ends])
+        self.hi = np.maximum(np.maximum.reduceat(heads, self.starts, axis=0), self.xy[ends])
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    def window(self, robot_xy, lookahead: float) -> np.ndarray:
+        """The part of the plan ``prune_path`` uses for a robot at ``robot_xy`` (plan frame)."""
+        if self._small:
+            return self.xy
+        p = np.asarray(robot_xy, dtype=np.float64).reshape(2)
+        gap = np.maximum(np.maximum(self.lo - p, p - self.hi), 0.0)
+        lower = np.einsum("ij,ij->i", gap, gap)
+        first = self.xy[self.starts] - p
+        upper = np.einsum("ij,ij->i", first, first).min()
+        n_seg = len(self.xy) - 1
+        chunks = np.flatnonzero(lower <= upper)
+        segs = (self.starts[chunks][:, None] + np.arange(self.CHUNK)[None, :]).ravel()
+        segs = segs[segs < n_seg]
+        k = int(segs[np.argmin(_segment_distances(self.xy[segs], self.xy[segs + 1], p))])
+        end = int(np.searchsorted(self.cum, self.cum[k + 1] + lookahead, side="left"))
+        return self.xy[k:min(end, len(self.xy) - 1) + 1]
+
+
 def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
     """Cells within robot_width / 2 of the pruned path, each with the arc length it is reached at."""
     poly = prune_path(path_xy, params.lookahead)
@@ -203,7 +276,9 @@ def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> C
         n_fan = np.ceil(np.abs(turn) * half / step).astype(np.int64)
         if n_fan.sum() > 0:
             owner = np.repeat(np.arange(len(turn)), n_fan)
-            frac = (np.arange(n_fan.sum()) - np.repeat(np.cumsum(n_fan) - n_fan, n_fan) + 1) / np.repeat(n_fan + 1, n_fan)
+            frac = (
+                np.arange(n_fan.sum()) - np.repeat(np.cumsum(n_fan) - n_fan, n_fan) + 1
+            ) / np.repeat(n_fan + 1, n_fan)
             centres = np.vstack([centres, poly[owner + 1]])
             s = np.concatenate([s, cum[owner + 1]])
             heading = np.concatenate([heading, seg_heading[owner] + frac * turn[owner]])
@@ -260,7 +335,7 @@ class GridMemory:
     are recalled.
     """
 
-    def __init__(self, horizon_s: float = 3.0, spacing_s: float = 0.1):
+    def __init__(self, horizon_s: float = MEMORY_TIME_S, spacing_s: float = 0.1):
         self.horizon_ns = int(horizon_s * 1e9)
         # Kept grids are at least spacing_s apart, and only those within the horizon are kept, so
         # the memory spans its whole horizon at any grid rate (a fixed count of grids would span
@@ -281,9 +356,11 @@ class GridMemory:
         while stamp_ns - self._grids[0][0] > self.horizon_ns:
             self._grids.popleft()
 
-    def recall(self, x, y, pose, stamp_ns: int) -> np.ndarray:
+    def recall(self, x, y, pose, stamp_ns: int, at_least: float | None = None) -> np.ndarray:
         """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
-        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does."""
+        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does.
+        With ``at_least``, only values of at least that count as known (the newest grid that
+        sensed the cell free, say, rather than the newest that guessed it)."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         out = np.full(x.shape, np.nan)
@@ -301,6 +378,8 @@ class GridMemory:
             values = np.full(i.shape, -1, dtype=np.int16)
             values[inside] = wire[i[inside], j[inside]]
             known = values >= 0
+            if at_least is not None:
+                known &= values >= int(math.ceil(100.0 * at_least - 1e-9))
             idx = np.flatnonzero(todo)[known]
             out[idx] = np.minimum(values[known], 100) / 100.0
         return out
@@ -310,8 +389,9 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
              recall=None) -> SpeedDecision:
     """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2).
 
-    ``recall(x, y)``, if given, supplies P(free) (NaN = unknown) for corridor cells the grid does
-    not know, e.g. ``GridMemory.recall`` bound to the robot's pose.
+    ``recall(x, y, at_least=None)``, if given, supplies P(free) (NaN = unknown) for corridor cells
+    the grid does not know, e.g. ``GridMemory.recall`` bound to the robot's pose; with
+    ``sensed_memory_confidence`` also for the cells it only predicts free.
     """
     corridor = corridor_cells(path_xy, geometry, params)
     if corridor.i.size == 0:
@@ -321,6 +401,11 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
     unknown = np.isnan(c)
     if recall is not None and unknown.any():
         c[unknown] = recall(x[unknown], y[unknown])
+    if recall is not None and params.sensed_memory_confidence > 0.0:
+        guessed = ~np.isnan(c) & (c > params.occupied_confidence + 1e-9) & (c < params.sensed_memory_confidence - 1e-9)
+        if guessed.any():
+            seen = recall(x[guessed], y[guessed], at_least=params.sensed_memory_confidence)
+            c[guessed] = np.where(np.isnan(seen), c[guessed], np.maximum(c[guessed], seen))
     known = ~np.isnan(c)
     # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them
     # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt

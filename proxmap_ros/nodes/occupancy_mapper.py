@@ -7,8 +7,17 @@
 (``base_link``): the grid is the sensor's view at the moment it was taken, nothing is fused over
 time here, so no odometry or tf is needed.
 
-Sensor poses are parameters rather than tf lookups: a pip install has no tf2, and a mapper that
-waits for transforms is one more thing that silently stops. Bad input never stops the node: each
+Sensor mounts follow the message's ``frame_id``: the transform grid frame -> sensor frame from
+``/tf_static`` (composed through the static tree by ``core.tf_tree``) where it is known, else the
+mount parameters. The live node subscribes to ``/tf_static`` where tf2_msgs is importable (a full
+ROS install); the bag tools read it from the bag file and hand it over (``add_static_transforms``).
+Only static transforms: a mapper that waits for dynamic tf is one more thing that silently stops.
+A frame with no transform while the mount parameters are the defaults is said once (throttled)
+and on ``/diagnostics`` (``mount``), never guessed silently. A depth mount that is wrong although
+known (a camera 1.35 m up read as the default 0.5 m, level) turns the floor into obstacles; the
+node watches the share of the lowest image rows that lands as obstacle (``core.depth.FloorCheck``)
+and warns, throttled and under ``floor_check`` on ``/diagnostics``, when most of it does.
+Bad input never stops the node: each
 refused message is counted by reason on ``/diagnostics`` with a throttled warning, and the next
 good message is processed as usual.
 
@@ -33,15 +42,31 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
-from ..core.depth import DepthCameraModel, check_camera_info, decode_depth_image, depth_to_counts
+from ..core.cache import GeometryCache
+from ..core.depth import (DepthCameraModel, FloorCheck, check_camera_info, check_image_size, check_intrinsics,
+                          decode_depth_image, depth_to_counts, lower_image_obstacle_share)
 from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
-from ..core.laser import LaserModel, scan_to_counts
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos, geometry_parameters,
-                     grid_msg, refuse_runtime_changes, run_node)
+from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
+from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
+                     geometry_parameters, grid_msg, refuse_runtime_changes, run_node)
 
 INPUTS = ("scan", "depth")
+
+# Bounded work (issue 10, item 7). The per-geometry tables grow with the beam / pixel count
+# (about 3 kB per beam, 40 B per pixel on the paper's grid) and so does the work per message.
+#: 8192 beams: every 2D laser on the market (a 0.05 degree, 360 degree scan has 7200)
+MAX_BEAMS = 8192
+#: 1280x720: the largest depth mode of common robot depth cameras (RealSense D4xx, Orbbec)
+MAX_PIXELS = 1280 * 720
+#: 128 MiB: several of the largest allowed geometries (about 25-45 MB each) at once
+CACHE_MAX_BYTES = 128 << 20
+#: a new geometry costs 80-180 ms (640x480) and up to about a second at the limits above; one a
+#: second on average (bursts of four: start-up, a second camera) keeps a churning publisher from
+#: taking more than a fraction of a core, and its other messages are refused and counted
+MAX_REBUILDS_PER_S = 1.0
 
 
 def _stamp_ns(stamp) -> int:
@@ -82,12 +107,28 @@ class OccupancyMapperNode(Node):
     ``OccupancyMapperNode(parameter_overrides={'laser.fov': 1.57}, context=ctx)``.
     """
 
+    # intrinsics are state (the matcher keeps the recent ones), kept while a managed node is inactive
+    LIFECYCLE_OPEN_TOPICS = ("depth/camera_info",)
+
     def __init__(self, node_name: str = "occupancy_mapper", *, namespace: str | None = None, context=None,
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
-        self.input = declare(self, "input", "depth", "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
-                             choices=INPUTS, read_only=True)
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the sensor model, the publisher and subscriptions.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
+        self.input = declare(
+            self,
+            "input",
+            "depth",
+            "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
+            choices=INPUTS,
+            read_only=True,
+        )
         self.frame_id = declare(self, "frame_id", "base_link",
                                 "frame of the published grid (the robot frame the sensor poses are given in)",
                                 read_only=True)
@@ -101,26 +142,85 @@ class OccupancyMapperNode(Node):
                                 "otherwise the newest CameraInfo is used", min_value=0.0, max_value=10.0)
             self.camera_infos = CameraInfoMatcher(tolerance)
             self._waiting_image: Image | None = None  # the newest image that came before any CameraInfo
-        refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance"])
+        use_tf_static = declare(self, "use_tf_static", True,
+                                "take the sensor mount from /tf_static (frame_id -> the message's frame) where "
+                                "known, else from the mount parameters", read_only=True)
+        refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance", "use_tf_static"])
+        self.tables = GeometryCache(
+            max_bytes=declare(self, "cache.max_bytes", CACHE_MAX_BYTES,
+                              "memory for the cached per-geometry tables (scan angles or camera K and image "
+                              "size) [bytes]; least recently used ones are evicted beyond it",
+                              min_value=0, max_value=1 << 40, read_only=True),
+            rebuilds_per_s=declare(self, "cache.max_rebuilds_per_s", MAX_REBUILDS_PER_S,
+                                   "new sensor geometries built per second on average (bursts of 4); messages "
+                                   "needing more are refused as geometry_churn [1/s]",
+                                   min_value=0.001, max_value=1e6, read_only=True),
+            what="scan geometry" if self.input == "scan" else "camera geometry")
+        self.mounts = self._mount_resolver()
 
         observed_qos = declare_qos(self, "observed", "reliable", 1)
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
         self.pub = self.create_publisher(OccupancyGrid, "proxmap/observed", observed_qos)
         if self.input == "scan":
+            self.monitor = TopicMonitor(self, self.diag, "scan")
             scan_qos = declare_qos(self, "scan", "best_effort", 5)
             self.sub = self.create_subscription(LaserScan, "scan", self._on_scan, scan_qos)
             source = f"'{self.sub.topic_name}'"
         else:
+            self.monitor = TopicMonitor(self, self.diag, "depth_image")
+            self.info_monitor = TopicMonitor(self, self.diag, "camera_info")
             image_qos = declare_qos(self, "depth_image", "best_effort", 5)
             info_qos = declare_qos(self, "camera_info", "best_effort", 5)
             self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self._on_camera_info, info_qos)
             self.sub = self.create_subscription(Image, "depth/image_raw", self._on_image, image_qos)
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
+            # a wrong mount turns the floor into obstacles silently: watched, warned (throttled)
+            self.floor_check = FloorCheck()
+            self.diag.values["floor_check"] = lambda: self.floor_check.status()
             source = f"'{self.sub.topic_name}' + '{self.sub_info.topic_name}'"
         self.diag.values["input"] = self.input
+        self.mount_source = "none yet"
+        self.diag.values["mount"] = lambda: self.mount_source
+        self.diag.values["tf_static"] = self._subscribe_tf_static() if use_tf_static else "off (use_tf_static false)"
+        self.diag.values.update(self.tables.figures("geometry_cache"))
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for {self.input} input")
         self.get_logger().info(f"mapping {source} -> '{self.pub.topic_name}' in '{self.frame_id}', "
                                f"{self.geometry.size}x{self.geometry.size} cells of {self.geometry.resolution:.4f} m")
+
+    # -- mounts --
+
+    def _mount_resolver(self) -> MountResolver:
+        if self.input == "scan":
+            d, model, names = LaserModel(), self.laser, ("x", "y", "yaw")
+        else:
+            d, model, names = DepthCameraModel(), self.camera, ("x", "y", "z", "roll", "pitch", "yaw")
+        defaults = all(getattr(model, n) == getattr(d, n) for n in names)
+        return MountResolver(self.frame_id, model, "laser" if self.input == "scan" else "camera", defaults)
+
+    def _subscribe_tf_static(self) -> str:
+        """Subscribe to /tf_static where its type exists; the diagnostics value says which."""
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            return "not subscribed (tf2_msgs not installed: mount parameters, or bag tools' /tf_static)"
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)  # tf2's static QoS
+        self.sub_tf_static = self.create_subscription(
+            TFMessage, "/tf_static", lambda msg: self.add_static_transforms(transforms_from_msg(msg)), qos)
+        return "subscribed"
+
+    def add_static_transforms(self, transforms) -> None:
+        """Static transforms (``core.tf_tree.StaticTransform``) the mounts are looked up in."""
+        self.mounts.add(transforms)
+
+    def _mount(self, frame_id: str):
+        mount = self.mounts.resolve(frame_id)
+        self.mount_source = mount.source
+        if mount.problem:
+            self.diag.warn_throttled("mount", mount.problem)
+            self.mount_source = f"{mount.source}: {mount.problem}"
+        return mount
 
     # -- parameters --
 
@@ -128,7 +228,14 @@ class OccupancyMapperNode(Node):
         d = LaserModel()
         x = declare(self, "laser.x", d.x, "laser origin in base_link, x [m]", min_value=-10.0, max_value=10.0)
         y = declare(self, "laser.y", d.y, "laser origin in base_link, y [m]", min_value=-10.0, max_value=10.0)
-        yaw = declare(self, "laser.yaw", d.yaw, "laser heading in base_link [rad]", min_value=-math.pi, max_value=math.pi)
+        yaw = declare(
+            self,
+            "laser.yaw",
+            d.yaw,
+            "laser heading in base_link [rad]",
+            min_value=-math.pi,
+            max_value=math.pi,
+        )
         fov = declare(self, "laser.fov", 0.0, "use only beams within this field of view, centred on the laser's "
                       "+x [rad]; 0 = every beam (models/proxmap_laser.pt is trained on 90-360 degree scans; "
                       "the paper's robot: 1.5708)", min_value=0.0, max_value=2 * math.pi)
@@ -139,11 +246,21 @@ class OccupancyMapperNode(Node):
                       min_value=0.0, max_value=100.0)
         inf_clears = declare(self, "laser.inf_clears", d.inf_clears,
                              "REP-117: a +inf reading (no return) clears the beam up to range_max")
+        min_returns = declare(self, "laser.min_returns", DEPLOYED_MIN_RETURNS,
+                              "scans with fewer finite returns (in range, in the fov) are refused as "
+                              "'no_returns' instead of clearing the grid with their +inf readings: a laser "
+                              "that sees nothing is more likely blinded than in an empty room; 0 = REP-117 "
+                              "literally (an all-+inf scan frees the whole field of view)",
+                              min_value=0, max_value=100000)
+        self.max_beams = declare(self, "laser.max_beams", MAX_BEAMS,
+                                 "scans with more beams are refused (too_many_beams): their tables and work "
+                                 "grow with the beam count", min_value=2, max_value=10**7, read_only=True)
         refuse_runtime_changes(self, ["laser.x", "laser.y", "laser.yaw", "laser.fov", "laser.mode",
-                                      "laser.polygon_max_gap", "laser.inf_clears"])
+                                      "laser.polygon_max_gap", "laser.inf_clears", "laser.min_returns"])
         try:
             return LaserModel(x=x, y=y, yaw=yaw, fov=fov if fov > 0.0 else None, inf_clears=inf_clears,
-                              mode=mode, polygon_max_gap=gap, geometry=self.geometry)
+                              mode=mode, polygon_max_gap=gap, min_returns=min_returns,
+                              geometry=self.geometry)
         except ValueError as err:
             raise StartupError(f"laser parameters: {err}") from err
 
@@ -170,6 +287,10 @@ class OccupancyMapperNode(Node):
         fill = declare(self, "depth.floor_fill", d.floor_fill,
                        "also free the floor between neighbouring floor pixels (the image samples the floor "
                        "in rows that land several cells apart at range); false = floor points only, as the paper")
+        self.max_pixels = declare(self, "depth.max_pixels", MAX_PIXELS,
+                                  "images with more pixels (width x height) are refused (image_too_large): "
+                                  "their tables and work grow with the pixel count", min_value=1,
+                                  max_value=10**9, read_only=True)
         names = [f"camera.{k}" for k in pose] + ["depth.floor_tolerance", "depth.max_obstacle_height",
                                                  "depth.min_range", "depth.max_range", "depth.floor_fill"]
         refuse_runtime_changes(self, names)
@@ -183,16 +304,30 @@ class OccupancyMapperNode(Node):
     # -- callbacks --
 
     def _on_scan(self, msg: LaserScan) -> None:
-        self._process(msg, lambda: scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
-                                                  msg.range_min, msg.range_max, self.laser))
+        self.monitor.on_message(msg.header.stamp)
+        mount = self._mount(msg.header.frame_id)
+        ranges, angle_min, angle_max = msg.ranges, msg.angle_min, msg.angle_max
+        if mount.flipped:
+            ranges, angle_min, angle_max = flip_scan(ranges, angle_min, msg.angle_increment)
+        self._process(msg, lambda: scan_to_counts(ranges, angle_min, angle_max, msg.angle_increment,
+                                                  msg.range_min, msg.range_max, mount.model, cache=self.tables,
+                                                  max_beams=self.max_beams))
 
     def _on_camera_info(self, info: CameraInfo) -> None:
+        self.info_monitor.on_message(info.header.stamp)
+        try:  # a garbage K would give an all-unknown grid per image without a word: refuse it here
+            check_intrinsics(info.k)
+        except InputRejected as err:
+            self.diag.input_rate.tick()
+            self.diag.reject(InputRejected(err.reason, f"CameraInfo refused: {err.detail}"))
+            self.diag.set_status(DiagnosticStatus.WARN, f"dropping input: {err.reason}")
+            return
         self.camera_infos.add(info)
         waiting, self._waiting_image = self._waiting_image, None
         if waiting is None:
             return
         if abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp)) <= self.camera_infos.tolerance_ns:
-            self._on_image(waiting)
+            self._on_image(waiting, replayed=True)
         else:
             self._refuse_waiting(waiting, "the first CameraInfo is not the image's")
 
@@ -203,7 +338,9 @@ class OccupancyMapperNode(Node):
                                        "it cannot be back-projected"))
         self.diag.set_status(DiagnosticStatus.WARN, "dropping input: camera_info_missing")
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: Image, replayed: bool = False) -> None:
+        if not replayed:
+            self.monitor.on_message(msg.header.stamp)
         if not len(self.camera_infos):
             # The two topics are not ordered with respect to each other: at start-up an image can
             # overtake its CameraInfo. Hold the newest one until the first CameraInfo arrives.
@@ -213,11 +350,18 @@ class OccupancyMapperNode(Node):
             return
 
         def counts():
+            check_image_size(msg.width, msg.height, self.max_pixels)
             info = self.camera_infos.match(msg.header.stamp)
             fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, msg.width, msg.height)
             depth = decode_depth_image(msg.data, msg.encoding, msg.height, msg.width, msg.step,
                                        bool(msg.is_bigendian))
-            return depth_to_counts(depth, fx, fy, cx, cy, self.camera)
+            model = self._mount(msg.header.frame_id).model
+            counts = depth_to_counts(depth, fx, fy, cx, cy, model, cache=self.tables)
+            problem = self.floor_check.add(*lower_image_obstacle_share(depth, fx, fy, cx, cy, model,
+                                                                       cache=self.tables))
+            if problem:
+                self.diag.warn_throttled("floor_check", problem)
+            return counts
         self._process(msg, counts)
 
     def _process(self, msg, make_counts) -> None:
