@@ -43,12 +43,17 @@ if [[ $WHAT == train || $WHAT == all ]]; then
   for r in plain w05 w05f2i2 w10; do
     $PY -m proxmap_ros.learning.calibration runs/sweep/$r/best.pt --val $V/living_depth_val --limit 200 --threads 1
   done
-  # shipped models: class-weighted cross-entropy ((1/frequency)^1, chosen on validation), 45 min
-  # each on one thread; train calibrates the decision rule on the full validation set at the end
-  train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --time-budget 45 --val-pairs 200 \
+  # shipped models: class-weighted cross-entropy ((1/frequency)^1, chosen on validation), 4 epochs
+  # each on one thread (the shipped runs: depth 3 epochs in a 45-minute budget, resumed for a 4th
+  # (--time-budget 75 --resume); laser 4 epochs in 47.5 min); train calibrates the decision rule
+  # on the full validation set at the end
+  train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --epochs 4 --val-pairs 200 \
       --class-weights 1.0 && cp runs/proxmap/best.pt models/proxmap.pt
-  train proxmap_laser proxmap $V/living_laser_train $V/living_laser_val --threads 1 --time-budget 45 --val-pairs 200 \
+  train proxmap_laser proxmap $V/living_laser_train $V/living_laser_val --threads 1 --epochs 4 --val-pairs 200 \
       --class-weights 1.0 && cp runs/proxmap_laser/best.pt models/proxmap_laser.pt
+  for n in proxmap proxmap_laser; do  # the curves and reliability diagram of the run that made the file
+    cp runs/$n/loss.png models/${n}_curves.png && cp runs/$n/reliability.png models/${n}_reliability.png
+  done
   # Table I variants (session 2, version 1 data, plain losses, 4 epochs each; not retrained since)
   mkdir -p models/variants
   for v in proxmap reg-mse reg-bce class-gan reg-gan; do
