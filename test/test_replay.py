@@ -63,14 +63,16 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
     out = tmp_path / "out"
     echo = Echo(context)
     try:
-        result = replay_bag(SCAN_BAG, out, ReplayOptions(rate=0, remap={"/scan": SCAN},
-                                                            record=[ECHO]), nodes=[echo], context=context)
+        options = ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[ECHO])
+        result = replay_bag(SCAN_BAG, out, options, nodes=[echo], context=context)
     finally:
         echo.destroy_node()
     with BagReader(SCAN_BAG) as bag:
         scans = [m.data for m in bag.messages(["/scan"])]
-        others = {t: i.count for t, i in bag.topics.items() if t != "/scan"}
+        others = {t: i.count for t, i in bag.topics.items() if t != "/scan" and t not in result.left_out}
     assert result.published == {SCAN: len(scans), **others}
+    # /tf_static (tf2_msgs has no pip wheel) is named as left out, not published, where it is missing
+    assert set(result.left_out) <= {"/tf_static"}
     assert result.recorded == {ECHO: len(scans)}
     assert result.pace_input == SCAN and result.pace_output == ECHO
     assert result.pace_timeouts == 0 and result.expected_missing() == 0

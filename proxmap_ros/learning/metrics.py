@@ -101,7 +101,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     """Every unknown cell takes the class of the nearest known cell (exact Euclidean distance).
 
     Two passes, vectorised with torch: per column the nearest known row, then per row the best
-    column over all columns (O(H W^2), ~0.1 s for 256 x 256). A grid with no known cell stays
+    column over all columns (O(H W^2), ~0.05 s for 256 x 256 on one core). A grid with no known cell stays
     unknown. Ties go to the lower column, then the upper row.
     """
     classes = torch.as_tensor(np.asarray(input_classes), dtype=torch.int64)
@@ -124,9 +124,11 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     cols = torch.arange(w, dtype=torch.float32)
     dx2 = (cols.unsqueeze(1) - cols.unsqueeze(0)) ** 2  # (j, j')
     best = torch.empty((h, w), dtype=torch.int64)
-    chunk = 128
+    dy2 = dy ** 2
+    # 8 rows at a time: a (8, W, W) block stays in the CPU cache, 2-3x faster than 128 rows
+    chunk = 8
     for r0 in range(0, h, chunk):
-        d = dx2.unsqueeze(0) + dy[r0:r0 + chunk].unsqueeze(1) ** 2  # (rows, j, j')
+        d = dx2.unsqueeze(0) + dy2[r0:r0 + chunk].unsqueeze(1)  # (rows, j, j')
         best[r0:r0 + chunk] = d.min(dim=2).indices
     src_row = torch.gather(nearest_row.clamp(0, h - 1), 1, best)
     filled = classes[src_row, best]
@@ -135,7 +137,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
 
 # --- formatting --------------------------------------------------------------------------------
 
-def pct(x: float) -> str:
+def pct(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.2f}%"
 
 
@@ -163,3 +165,170 @@ def markdown_confusion(cm: np.ndarray) -> str:
     for t, name in enumerate(names):
         lines.append(f"| {name} | " + " | ".join(str(int(v)) for v in cm[t]) + " |")
     return "\n".join(lines)
+
+
+# --- the two protocols as reusable functions ---------------------------------------------------
+#
+# (a) the paper's protocol, as the official ProxMaP code scores (test_classification.py): per map,
+#     sklearn's confusion_matrix over all H x W cells with normalize='all' (so every map weighs
+#     the same, whatever its number of known cells), averaged over the maps; P / R / F1 and
+#     accuracy from the averaged matrix. Observed cells are included, so "no prediction" already
+#     scores high here: this protocol compares with the paper, not what prediction adds.
+# (b) the evaluation-cell protocol: confusion counts summed over the cells unknown in the input and
+#     known in the target (``cell_masks``), with "left unknown"; the unknown class on the
+#     inpainting cells (``table_row``).
+
+#: occupied F1 by distance from the robot (base_link origin), metres: [lo, hi)
+DISTANCE_BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.5), (3.5, 5.0))
+
+
+def band_name(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g} m"
+
+
+def per_map_confusion(target_classes, predicted_classes) -> np.ndarray:
+    """(N, 3, 3) float64: each map's confusion ``[target, predicted]`` over all its cells,
+    divided by its cell count (sklearn's ``normalize='all'``). One (H, W) map gives (1, 3, 3)."""
+    t = np.asarray(target_classes, dtype=np.int64)
+    p = np.asarray(predicted_classes, dtype=np.int64)
+    if t.shape != p.shape:
+        raise ValueError(f"target {t.shape} and prediction {p.shape} differ in shape")
+    if t.ndim == 2:
+        t, p = t[None], p[None]
+    n = t.shape[0]
+    flat = (t * g.NUM_CLASSES + p).reshape(n, -1) + (np.arange(n) * g.NUM_CLASSES ** 2)[:, None]
+    counts = np.bincount(flat.ravel(), minlength=n * g.NUM_CLASSES ** 2).reshape(n, g.NUM_CLASSES, g.NUM_CLASSES)
+    cells = t[0].size
+    return counts.astype(np.float64) / float(cells)
+
+
+def paper_protocol(per_map_confusions, maps: int | None = None) -> dict[str, Any]:
+    """Protocol (a) from per-map normalised confusions: either the (N, 3, 3) stack of
+    ``per_map_confusion`` or its sum over N maps together with ``maps`` = N. Returns
+    ``{"free"|"unknown"|"occupied": {precision, recall, f1}, "accuracy", "confusion", "maps"}``
+    with ``confusion`` the averaged matrix (it sums to 1)."""
+    cms = np.asarray(per_map_confusions, dtype=np.float64)
+    if cms.ndim == 3:
+        maps = cms.shape[0] if maps is None else maps
+        cms = cms.sum(axis=0)
+    if not maps:
+        raise ValueError("paper_protocol needs at least one map")
+    mean = cms / maps
+    row: dict[str, Any] = {}
+    for c, name in enumerate(g.CLASS_NAMES):
+        s = class_scores(mean, c)
+        s.pop("support")
+        row[name] = s
+    row["accuracy"] = float(np.trace(mean))
+    row["confusion"] = mean.tolist()
+    row["maps"] = int(maps)
+    return row
+
+
+def evaluation_cell_protocol(cms: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Protocol (b) from summed confusion counts per cell set (``confusions``): free / occupied
+    on the evaluation cells, unknown on the inpainting cells, accuracy and "left unknown"."""
+    return table_row(cms)
+
+
+def distance_masks(geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS) -> dict[str, np.ndarray]:
+    """Boolean (H, W) masks of the cells whose centre lies in each distance band from the robot."""
+    x, y = geometry.cell_centers()
+    d = np.hypot(x, y)
+    return {band_name(lo, hi): (d >= lo) & (d < hi) for lo, hi in bands}
+
+
+def band_confusions(input_classes, target_classes, predicted_classes, masks: dict[str, np.ndarray]
+                    ) -> dict[str, np.ndarray]:
+    """Evaluation-cell confusion counts within each distance band (``distance_masks``)."""
+    ev = cell_masks(np.asarray(input_classes), np.asarray(target_classes))["evaluation"]
+    return {name: confusion(target_classes, predicted_classes, ev & np.broadcast_to(m, ev.shape))
+            for name, m in masks.items()}
+
+
+def occupied_f1_by_distance(band_cms: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Occupied P / R / F1 and support per distance band (evaluation cells)."""
+    return {name: class_scores(cm, g.OCCUPIED) for name, cm in band_cms.items()}
+
+
+PAPER_COLUMNS = ("F1 free", "F1 unknown", "F1 occupied", "P free", "P unknown", "P occupied",
+                 "R free", "R unknown", "R occupied", "Accuracy")
+
+
+def markdown_paper_table(rows: dict[str, dict[str, Any]], paper: dict[str, tuple[float, ...]] | None = None) -> str:
+    """Protocol (a) rows in the paper's column order; ``paper`` rows (percent tuples in the
+    same order) are put beside them, marked as the paper's."""
+    lines = ["| Method | " + " | ".join(PAPER_COLUMNS) + " |", "| --- |" + " ---: |" * len(PAPER_COLUMNS)]
+    for name, row in rows.items():
+        vals = []
+        for metric in ("f1", "precision", "recall"):
+            vals += [pct(row[c][metric]) for c in g.CLASS_NAMES]
+        vals.append(pct(row["accuracy"]))
+        lines.append(f"| {name} | " + " | ".join(vals) + " |")
+    for name, paper_vals in (paper or {}).items():
+        lines.append(f"| *paper: {name}* | " + " | ".join(f"*{v:.2f}%*" for v in paper_vals) + " |")
+    return "\n".join(lines)
+
+
+def markdown_distance_table(rows: dict[str, dict[str, dict[str, float]]]) -> str:
+    """Occupied F1 per distance band (evaluation cells), one row per method."""
+    bands = list(next(iter(rows.values())).keys()) if rows else []
+    lines = ["| Method | " + " | ".join(f"occ. F1 {b}" for b in bands) + " |", "| --- |" + " ---: |" * len(bands)]
+    for name, per in rows.items():
+        lines.append(f"| {name} | " + " | ".join(pct(per[b]["f1"]) for b in bands) + " |")
+    return "\n".join(lines)
+
+
+# --- both protocols in one place ----------------------------------------------------------------
+
+class ProtocolAccumulator:
+    """Everything both protocols need for one method, summed batch by batch.
+
+    ``add(input_classes, target_classes, predicted_classes)`` takes (N, H, W) or (H, W) class
+    grids; ``result()`` gives ``"row"`` (protocol (b), ``evaluation_cell_protocol``), ``"paper"``
+    (protocol (a), ``paper_protocol`` of the ``per_map_confusion`` sums) and
+    ``"occupied_by_distance"`` (``occupied_f1_by_distance``), plus the summed confusion counts per
+    cell set. One accumulator, so that ``proxmap evaluate`` and ``proxmap bag-eval`` score a method
+    identically; a handful of ``bincount`` calls per batch give the same counts as ``confusions``
+    and ``band_confusions`` (the tests compare them), so that scoring a few methods on a thousand
+    grids stays a matter of seconds on a loaded CPU.
+    """
+
+    def __init__(self, geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS):
+        masks = distance_masks(geometry, bands)
+        self.band_names = list(masks)
+        self._band = np.full(geometry.shape, -1, dtype=np.int64)
+        for k, m in enumerate(masks.values()):  # the bands are disjoint [lo, hi) intervals
+            self._band[m] = k
+        self.cms = {s: np.zeros((g.NUM_CLASSES, g.NUM_CLASSES), np.int64) for s in CELL_SETS}
+        self.bands = np.zeros((len(self.band_names), g.NUM_CLASSES ** 2), np.int64)
+        self.paper_sum = np.zeros((g.NUM_CLASSES, g.NUM_CLASSES), np.float64)
+        self.maps = 0
+
+    def add(self, input_classes, target_classes, predicted_classes) -> None:
+        inp, t, p = (np.asarray(a, dtype=np.int64) for a in (input_classes, target_classes, predicted_classes))
+        if t.ndim == 2:
+            inp, t, p = inp[None], t[None], p[None]
+        if not inp.shape == t.shape == p.shape or t.shape[1:] != self._band.shape:
+            raise ValueError(f"input {inp.shape}, target {t.shape} and prediction {p.shape} must be matching "
+                             f"(N, {self._band.shape[0]}, {self._band.shape[1]}) class grids")
+        k2 = g.NUM_CLASSES ** 2
+        code = t * g.NUM_CLASSES + p
+        masks = cell_masks(inp, t)
+        for s in CELL_SETS:
+            sel = code if s == "all" else code[masks[s]]
+            self.cms[s] += np.bincount(sel.ravel(), minlength=k2).reshape(g.NUM_CLASSES, g.NUM_CLASSES)
+        ev = masks["evaluation"]
+        band = np.broadcast_to(self._band, ev.shape)
+        in_band = ev & (band >= 0)
+        self.bands += np.bincount((band[in_band] * k2 + code[in_band]).ravel(),
+                                  minlength=len(self.band_names) * k2).reshape(len(self.band_names), k2)
+        self.paper_sum += per_map_confusion(t, p).sum(axis=0)  # the paper's per-map normalisation
+        self.maps += len(t)
+
+    def result(self) -> dict[str, Any]:
+        bands = {name: self.bands[k].reshape(g.NUM_CLASSES, g.NUM_CLASSES) for k, name in enumerate(self.band_names)}
+        return {"row": evaluation_cell_protocol(self.cms),
+                "paper": paper_protocol(self.paper_sum, self.maps),
+                "occupied_by_distance": occupied_f1_by_distance(bands),
+                "confusion": {s: self.cms[s].tolist() for s in CELL_SETS}}

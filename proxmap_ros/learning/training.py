@@ -62,15 +62,146 @@ class TrainSettings:
     max_pairs: int | None = None  # use the first N training pairs (CPU budgets)
     val_pairs: int | None = None
     time_budget_s: float | None = None  # stop after the epoch that passes this wall time
+    # also end the epoch itself when the budget runs out (its batches so far count, then it is
+    # validated and saved as usual): a fine-tune on a big drive or a loaded CPU, where one epoch
+    # can take longer than the budget; single process only
+    strict_budget: bool = False
     threads: int | None = None
     device: str | None = None  # None: cuda if available, else cpu
     name: str | None = None
     progress: bool = True
     extra_config: dict[str, Any] = field(default_factory=dict)
+    # class balance (classification variants only; module doc of ``LossSpec``)
+    class_weight_power: float = 0.0  # 0: plain loss; 0.5: inverse square-root frequency; 1: inverse
+    focal_gamma: float = 0.0  # 0: cross-entropy; > 0: focal loss (1 - p_t)^gamma
+    inpaint_weight: float = 1.0  # weight of input-unknown cells relative to observed ones
+    unknown_target_weight: float = 1.0  # weight of cells the target does not know (0: ignored)
+
+    init: str | None = None  # start from this model file's weights (fine-tuning); same network
+
+
+@dataclass(frozen=True)
+class LossSpec:
+    """How a classification loss weighs its cells, recorded in the checkpoint config.
+
+    The targets are ~1% occupied over all cells (3% of the known ones), so a plain
+    cross-entropy learns that "occupied" almost never pays and its argmax says "unknown" on most
+    obstacles. Three levers, each 1 / 0 by default:
+
+    - ``class_weights`` (free, unknown, occupied): ``(1 / f_c) ** power`` from the training
+      targets' class frequencies ``f_c`` over all cells, normalised so that free = 1. ``power``
+      0.5 (inverse square-root frequency) gave free 1, unknown 0.72, occupied 5.77 on session 2's
+      data; 1 is plain inverse frequency.
+    - ``focal_gamma``: focal loss ``-(1 - p_t)^gamma log p_t`` (Lin et al. 2017), which spends the
+      gradient on the cells the model still gets wrong.
+    - ``inpaint_weight``: cells unknown in the input count this much more than observed cells (the
+      official code's ``ce_inpaint``): observed cells are copied through and teach little.
+    - ``unknown_target_weight``: cells the target does not know count this much (0 = left out of
+      the loss). The simulator's three views leave unknown what nobody could see, a thing worth
+      learning; a real robot's motion ground truth (``bag.motion_truth``) leaves unknown whatever
+      the drive happened not to pass, ~54% of each Intel Lab grid, and a model fine-tuned on it
+      learns to leave that unknown (27.5% of the evaluation cells on the Intel test part, against
+      a 15% target). Leaving those cells out teaches only what the truth knows.
+
+    The loss is the weighted mean ``sum(w l) / sum(w)``, as ``F.cross_entropy(weight=...)``.
+    """
+
+    class_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    focal_gamma: float = 0.0
+    inpaint_weight: float = 1.0
+    power: float = 0.0
+    class_frequencies: tuple[float, float, float] | None = None
+    unknown_target_weight: float = 1.0
+
+    @property
+    def plain(self) -> bool:
+        return (self.class_weights == (1.0, 1.0, 1.0) and self.focal_gamma == 0.0 and self.inpaint_weight == 1.0
+                and self.unknown_target_weight == 1.0)
+
+    def to_config(self) -> dict[str, Any]:
+        return {"class_weights": list(self.class_weights), "focal_gamma": self.focal_gamma,
+                "inpaint_weight": self.inpaint_weight, "class_weight_power": self.power,
+                "class_frequencies": None if self.class_frequencies is None else list(self.class_frequencies),
+                "unknown_target_weight": self.unknown_target_weight}
+
+    @classmethod
+    def from_config(cls, d: dict[str, Any] | None) -> "LossSpec":
+        if not d:
+            return cls()
+        freq = d.get("class_frequencies")
+        return cls(_triple(d["class_weights"]), float(d.get("focal_gamma", 0.0)),
+                   float(d.get("inpaint_weight", 1.0)), float(d.get("class_weight_power", 0.0)),
+                   None if freq is None else _triple(freq),
+                   float(d.get("unknown_target_weight", 1.0)))
+
+
+def _triple(values) -> tuple[float, float, float]:
+    """Three floats, one per class (free, unknown, occupied), typed as such."""
+    a, b, c = (float(v) for v in values)
+    return a, b, c
+
+
+def class_frequencies(targets) -> tuple[float, float, float]:
+    """Share of free, unknown and occupied cells over all cells of int8 target counts
+    (class by the sign of the count, which is ``core.grid``'s 0.495 / 0.505 rule on integers)."""
+    t = torch.as_tensor(targets)
+    total = t.numel()
+    if total == 0:
+        raise ValueError("no target cells to count classes on")
+    free = 0
+    occupied = 0
+    for k in range(0, len(t), 256):  # chunks: a 6000-pair set is 400 M cells
+        chunk = t[k:k + 256]
+        free += int((chunk < 0).sum())
+        occupied += int((chunk > 0).sum())
+    out = [0.0] * g.NUM_CLASSES
+    out[g.FREE], out[g.OCCUPIED] = free / total, occupied / total
+    out[g.UNKNOWN] = (total - free - occupied) / total
+    return _triple(out)
+
+
+def class_weights(frequencies, power: float) -> tuple[float, float, float]:
+    """``(1 / f_c) ** power`` normalised to free = 1 (see ``LossSpec``); a class that never
+    occurs gets the largest weight of the others rather than infinity."""
+    f = np.asarray(frequencies, dtype=np.float64)
+    if power == 0.0:
+        return (1.0, 1.0, 1.0)
+    present = f > 0
+    w = np.zeros_like(f)
+    w[present] = (1.0 / f[present]) ** power
+    w[~present] = w[present].max() if present.any() else 1.0
+    w = w / w[g.FREE]
+    return _triple(round(float(x), 6) for x in w)
+
+
+def weighted_classification_loss(outputs: torch.Tensor, targets: torch.Tensor, unknown_in: torch.Tensor | None,
+                                 spec: LossSpec, loss: str = "ce") -> torch.Tensor:
+    """``loss`` ("ce" or "l1", the pix2pix term) of 3-class logits, cells weighted by ``spec``."""
+    w = torch.as_tensor(spec.class_weights, dtype=outputs.dtype, device=outputs.device)[targets]
+    if spec.inpaint_weight != 1.0 and unknown_in is not None:
+        w = w * (1.0 + (spec.inpaint_weight - 1.0) * unknown_in.to(outputs.dtype))
+    if spec.unknown_target_weight != 1.0:
+        w = torch.where(targets == g.UNKNOWN, w * spec.unknown_target_weight, w)
+    if loss == "ce":
+        logp = F.log_softmax(outputs, dim=1)
+        logp_t = logp.gather(1, targets.unsqueeze(1)).squeeze(1)
+        per_cell = -logp_t
+        if spec.focal_gamma > 0:
+            per_cell = per_cell * (1.0 - logp_t.exp()).clamp(min=0.0) ** spec.focal_gamma
+    elif loss == "l1":
+        probs = output_probs(outputs, CLASSIFICATION)
+        onehot = F.one_hot(targets, g.NUM_CLASSES).permute(0, 3, 1, 2).to(probs.dtype)
+        per_cell = (probs - onehot).abs().mean(dim=1)
+    else:
+        raise ValueError(f"loss {loss!r} cannot be class-weighted")
+    return (w * per_cell).sum() / w.sum().clamp(min=1e-12)
 
 
 class GANLoss(nn.Module):
     """BCE against real/fake labels kept as buffers, so they follow ``.to(device)`` (pix2pix)."""
+
+    real_label: torch.Tensor  # buffers, so that they follow .to(device)
+    fake_label: torch.Tensor
 
     def __init__(self):
         super().__init__()
@@ -82,8 +213,12 @@ class GANLoss(nn.Module):
         return F.binary_cross_entropy_with_logits(logits, target)
 
 
-def reconstruction_loss(outputs: torch.Tensor, targets: torch.Tensor, loss: str, task: str) -> torch.Tensor:
-    """The discriminative loss (or pix2pix's L1 term) of raw outputs against encoded targets."""
+def reconstruction_loss(outputs: torch.Tensor, targets: torch.Tensor, loss: str, task: str,
+                        weighting: LossSpec | None = None, unknown_in: torch.Tensor | None = None) -> torch.Tensor:
+    """The discriminative loss (or pix2pix's L1 term) of raw outputs against encoded targets;
+    classification losses are weighted by ``weighting`` when it is not plain."""
+    if weighting is not None and not weighting.plain and task == CLASSIFICATION and loss in ("ce", "l1"):
+        return weighted_classification_loss(outputs, targets, unknown_in, weighting, loss)
     if loss == "ce":
         return F.cross_entropy(outputs, targets)
     if loss == "bce":
@@ -201,7 +336,7 @@ def _device(settings: TrainSettings) -> torch.device:
 
 
 @torch.inference_mode()
-def validate(model, inputs, targets, spec, batch, device) -> dict[str, float]:
+def validate(model, inputs, targets, spec, batch, device, weighting: LossSpec | None = None) -> dict[str, float]:
     """Validation loss (the discriminative / L1 term) and the table figures on this rank's share."""
     model.eval()
     n = len(inputs)
@@ -213,14 +348,15 @@ def validate(model, inputs, targets, spec, batch, device) -> dict[str, float]:
         idx = idx_all[k:k + batch]
         x, y, raw = make_batch(inputs, targets, idx, spec.task, False, None, device)
         out = model(x)
-        loss_sum += float(reconstruction_loss(out, y, spec.loss if not spec.gan else "l1", spec.task)) * len(idx)
+        loss_sum += float(reconstruction_loss(out, y, spec.loss if not spec.gan else "l1", spec.task,
+                                              weighting, raw == 0)) * len(idx)
         cells += len(idx)
         pred, _, _ = decode_outputs(out, spec.task)
         in_cls = torch.as_tensor(M.count_classes_np(raw.cpu().numpy()))
         tg_cls = torch.as_tensor(M.count_classes_np(targets[idx].numpy()))
         mask = M.cell_masks(in_cls, tg_cls)["evaluation"]
         cm_e += M.confusion(tg_cls, pred.cpu(), mask)
-    tot = _all_sum([loss_sum, cells] + cm_e.ravel().tolist(), device)
+    tot = _all_sum([loss_sum, cells, *cm_e.ravel().tolist()], device)
     cm = tot[2:].reshape(3, 3)
     occupied, free = M.class_scores(cm, g.OCCUPIED), M.class_scores(cm, g.FREE)
     model.train()
@@ -258,16 +394,41 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
     if not va_summary.pop("geometry").matches(geometry):
         raise DatasetError(f"{val_dir} has another grid geometry than {train_dir}")
 
+    weighting = LossSpec()
+    if spec.task == CLASSIFICATION and (settings.class_weight_power or settings.focal_gamma
+                                        or settings.inpaint_weight != 1.0 or settings.unknown_target_weight != 1.0):
+        freq = class_frequencies(tr_tg)
+        weighting = LossSpec(class_weights(freq, settings.class_weight_power), float(settings.focal_gamma),
+                             float(settings.inpaint_weight), float(settings.class_weight_power),
+                             _triple(round(f, 6) for f in freq), float(settings.unknown_target_weight))
+        if main_rank:
+            print(f"class frequencies free/unknown/occupied {', '.join(f'{100 * f:.2f}%' for f in freq)}; "
+                  f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
+                  f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}; target-unknown "
+                  f"weight {weighting.unknown_target_weight:g}", flush=True)
+
     torch.manual_seed(settings.seed)
-    training_info = {"variant": spec.name, "data": tr_summary, "val": va_summary, "batch": batch,
-                     "lr": lr, "seed": settings.seed, "augment": settings.augment,
-                     "device": device.type, "world_size": world,
-                     "threads": settings.threads or torch.get_num_threads(), "machine": _machine(),
-                     **settings.extra_config}
+    training_info = {
+        "loss": weighting.to_config(),
+        "variant": spec.name,
+        "data": tr_summary,
+        "val": va_summary,
+        "batch": batch,
+        "lr": lr,
+        "seed": settings.seed,
+        "augment": settings.augment,
+        "device": device.type,
+        "world_size": world,
+        "threads": settings.threads or torch.get_num_threads(),
+        "machine": _machine(),
+        **settings.extra_config,
+    }
     model, config = build_model(spec.name, width=settings.width, pool=settings.pool, geometry=geometry,
                                 name=settings.name or spec.name, training=training_info)
     model.to(device)
-    disc = gan_loss = opt_d = None
+    disc: PatchDiscriminator | None = None
+    gan_loss: GANLoss | None = None
+    opt_d: torch.optim.Adam | None = None
     if spec.gan:
         # as wide as the generator: at width 8 the 70x70 PatchGAN already costs more than the
         # pooled generator per map on a CPU
@@ -279,8 +440,8 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=settings.lr_factor,
                                                        patience=settings.lr_patience)
 
-    state = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "bad_epochs": 0, "history": [],
-             "seconds": 0.0}
+    state: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "bad_epochs": 0,
+                             "history": [], "seconds": 0.0}
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
     if resume and last_path.exists():
         payload = read_checkpoint(last_path)
@@ -292,10 +453,20 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         extra = payload["extra"]
         opt.load_state_dict(extra["optimizer"])
         sched.load_state_dict(extra["scheduler"])
-        if disc is not None:
+        if disc is not None and opt_d is not None:
             disc.load_state_dict(extra["discriminator"])
             opt_d.load_state_dict(extra["optimizer_d"])
         state = json.loads(extra["state_json"])
+    elif settings.init:
+        # fine-tuning: the weights of a trained model, fresh optimiser and schedule
+        payload = read_checkpoint(settings.init)
+        saved = payload["config"]
+        if saved.get("network") != config["network"] or saved.get("variant") != spec.name:
+            raise CheckpointError(f"--init {settings.init} is a {saved.get('variant')} {saved.get('network')}, "
+                                  f"not the {spec.name} {config['network']} being trained")
+        model.load_state_dict(payload["state_dict"])
+        config["training"]["init"] = {"path": str(settings.init), "name": saved.get("name"),
+                                      "data": saved.get("training", {}).get("data")}
 
     net = model
     if distributed:
@@ -316,9 +487,11 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                        unit="map", dynamic_ncols=True, leave=False,
                        mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets few lines
         for idx in batches:
-            x, y, _ = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
+            x, y, raw = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
+            unknown_in = raw == 0
             out = net(x)
             if spec.gan:
+                assert disc is not None and gan_loss is not None and opt_d is not None  # made with spec.gan
                 probs = output_probs(out, spec.task)
                 real = y if spec.task != CLASSIFICATION else F.one_hot(y, 3).permute(0, 3, 1, 2).float()
                 opt_d.zero_grad(set_to_none=True)
@@ -328,13 +501,13 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                 average_gradients(disc)  # the discriminator is not DDP-wrapped: it runs 3x a step
                 opt_d.step()
                 opt.zero_grad(set_to_none=True)
-                l1 = reconstruction_loss(out, y, "l1", spec.task)
+                l1 = reconstruction_loss(out, y, "l1", spec.task, weighting, unknown_in)
                 loss = gan_loss(disc(torch.cat([x, probs], 1)), True) + GAN_L1_WEIGHT * l1
                 loss.backward()
                 opt.step()
                 reported = float(l1.detach())
             else:
-                loss = reconstruction_loss(out, y, spec.loss, spec.task)
+                loss = reconstruction_loss(out, y, spec.loss, spec.task, weighting, unknown_in)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -345,10 +518,13 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
                 bar.update(len(idx) * world)
                 bar.set_postfix(loss=f"{loss_sum / seen:.4f}",
                                 maps_s=f"{seen * world / max(time.monotonic() - t0, 1e-9):.1f}")
+            if (settings.strict_budget and world == 1 and settings.time_budget_s is not None
+                    and time.monotonic() - started >= settings.time_budget_s):
+                break
         if bar is not None:
             bar.close()
         train_loss = float(_all_sum([loss_sum, seen], device)[0] / max(_all_sum([seen], device)[0], 1))
-        val = validate(model, va_in, va_tg, spec, max(batch, 8), device)
+        val = validate(model, va_in, va_tg, spec, max(batch, 8), device, weighting)
         sched.step(val["val_loss"])
         dt = time.monotonic() - t0
         state["seconds"] = time.monotonic() - started
@@ -362,15 +538,22 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         else:
             state["bad_epochs"] += 1
         if main_rank:
-            config["training"].update(epochs_trained=epoch, best_epoch=state["best_epoch"],
-                                      best_val_loss=state["best_val"], seconds=round(state["seconds"], 1),
-                                      best_val_figures={k: v for k, v in state["history"][state["best_epoch"] - 1].items()
-                                                        if k.startswith("val_")})
+            config["training"].update(
+                epochs_trained=epoch,
+                best_epoch=state["best_epoch"],
+                best_val_loss=state["best_val"],
+                seconds=round(state["seconds"], 1),
+                best_val_figures={
+                    k: v
+                    for k, v in state["history"][state["best_epoch"] - 1].items()
+                    if k.startswith("val_")
+                },
+            )
             if improved:
                 save_checkpoint(best_path, model, config, extra={"epoch": epoch})
             extra = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                      "state_json": json.dumps(state)}
-            if disc is not None:
+            if disc is not None and opt_d is not None:
                 extra["discriminator"] = disc.state_dict()
                 extra["optimizer_d"] = opt_d.state_dict()
             save_checkpoint(last_path, model, config, extra=extra)

@@ -4,8 +4,9 @@ rclpy's form of composition: several nodes in one process, each spun by its own 
 executor on its own thread (``common.PerNodeExecutors``, which says why not one
 ``MultiThreadedExecutor``). It is how the
 pip install runs the chain without a launch system, and how ``proxmap demo`` replays a bag
-through it. ``CHAIN`` lists the stages in order; a stage whose module is not part of this build is
-left out, so the list can name nodes before they exist. Adding a node is one ``Stage`` line.
+through it. ``CHAIN`` lists the stages in order, each naming its node class explicitly
+(``"module:Class"``, as an entry point does); a stage whose module is not part of this build is
+left out. Adding a node is one ``Stage`` line.
 
 Every node class is built as ``cls(node_name, context=..., parameter_overrides={...})``, the
 convention the package's nodes follow so they can be composed into any rclpy context.
@@ -16,13 +17,15 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+import os
 import sys
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from rclpy.node import Node
 
-from .common import PerNodeExecutors, StartupError
+from .. import shutdown
+from .common import PerNodeExecutors, StartupError, managed, parameter_defaults
 
 __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
 
@@ -30,16 +33,21 @@ __all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "m
 @dataclass(frozen=True)
 class Stage:
     name: str  # node name and console script
-    module: str  # module holding the node class
+    node_class: str  # "module:Class" of the node, registered here rather than guessed from the name
     outputs: tuple[str, ...]  # topics worth recording, in chain order
     grid_output: str | None = None  # the grid this stage answers each sensor frame with
 
+    @property
+    def module(self) -> str:
+        return self.node_class.partition(":")[0]
+
 
 CHAIN: tuple[Stage, ...] = (
-    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper", ("/proxmap/observed",), "/proxmap/observed"),
-    Stage("predictor", "proxmap_ros.nodes.predictor", ("/proxmap/predicted", "/proxmap/free_confidence"),
-          "/proxmap/predicted"),
-    Stage("speed_governor", "proxmap_ros.nodes.speed_governor", ("/proxmap/speed_scale", "/cmd_vel")),
+    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper:OccupancyMapperNode", ("/proxmap/observed",),
+          "/proxmap/observed"),
+    Stage("predictor", "proxmap_ros.nodes.predictor:PredictorNode",
+          ("/proxmap/predicted", "/proxmap/free_confidence"), "/proxmap/predicted"),
+    Stage("speed_governor", "proxmap_ros.nodes.speed_governor:SpeedGovernor", ("/proxmap/speed_scale", "/cmd_vel")),
 )
 
 
@@ -48,31 +56,27 @@ class CompositionError(StartupError):
 
 
 def node_class(stage: Stage) -> type[Node] | None:
-    """The stage's Node subclass, or None when its module is not part of this build.
-
-    The class is the module's ``<CamelName>Node`` (``OccupancyMapperNode``) or, failing that, its
-    only Node subclass.
-    """
+    """The stage's registered Node subclass, or None when its module is not part of this build."""
+    module_name, _, class_name = stage.node_class.partition(":")
     try:
-        module = importlib.import_module(stage.module)
+        module = importlib.import_module(module_name)
     except ModuleNotFoundError as err:
-        if err.name == stage.module:
+        if err.name == module_name:
             return None
         raise
-    camel = "".join(part.capitalize() for part in stage.name.split("_"))
-    for name in (camel + "Node", camel):
-        cls = getattr(module, name, None)
-        if inspect.isclass(cls) and issubclass(cls, Node):
-            return cls
-    own = [c for c in vars(module).values()
-           if inspect.isclass(c) and issubclass(c, Node) and c.__module__ == module.__name__]
-    if len(own) == 1:
-        return own[0]
-    raise CompositionError(f"module {stage.module} has no single node class for '{stage.name}'")
+    cls = getattr(module, class_name, None)
+    if not (inspect.isclass(cls) and issubclass(cls, Node)):
+        raise CompositionError(f"stage '{stage.name}' names {stage.node_class}, which is not a Node class")
+    return cls
 
 
-def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None) -> Node:
-    """Build one node in ``context`` with parameter overrides, by the package's constructor convention."""
+def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None,
+                defaults: dict[str, Any] | None = None) -> Node:
+    """Build one node in ``context`` with parameter overrides, by the package's constructor convention.
+
+    ``defaults`` replace the node's built-in defaults (what an input implies, ``inputs.PROFILES``)
+    but, unlike ``parameters``, lose to the command line (``--ros-args -p``, ``--params-file``).
+    """
     params = inspect.signature(cls.__init__).parameters
     takes_kwargs = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     kwargs: dict[str, Any] = {}
@@ -85,21 +89,28 @@ def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, 
             raise CompositionError(f"{cls.__name__}() takes no 'parameter_overrides'; cannot set "
                                    f"{', '.join(sorted(parameters))}")
         kwargs["parameter_overrides"] = dict(parameters)
-    if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
-        return cls(name, **kwargs)
-    return cls(**kwargs)
+    if hasattr(cls, "setup"):
+        cls = managed(cls)  # a lifecycle node that configures and activates itself (autostart)
+    with parameter_defaults(defaults):
+        if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
+            return cls(name, **kwargs)
+        return cls(**kwargs)
 
 
 def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str, Any]] | None = None,
-                context=None, required: Sequence[str] = ("occupancy_mapper",)
+                context=None, required: Sequence[str] = ("occupancy_mapper",),
+                defaults: dict[str, dict[str, Any]] | None = None
                 ) -> tuple[list[tuple[Stage, Node]], list[tuple[Stage, str]]]:
     """Build every stage that exists and starts; (built, skipped-with-reason).
+
+    ``parameters`` and ``defaults`` are per stage name, as ``instantiate`` takes them.
 
     A stage named in ``required`` that is missing or fails to start raises ``StartupError``; any
     other such stage is skipped with its reason (a predictor without a trained model, say), so the
     chain runs as far as this build allows.
     """
     parameters = parameters or {}
+    defaults = defaults or {}
     built: list[tuple[Stage, Node]] = []
     skipped: list[tuple[Stage, str]] = []
     try:
@@ -112,7 +123,9 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
                 skipped.append((stage, reason))
                 continue
             try:
-                built.append((stage, instantiate(cls, stage.name, context, parameters.get(stage.name))))
+                node = instantiate(cls, stage.name, context, parameters.get(stage.name),
+                                   defaults.get(stage.name))
+                built.append((stage, node))
             except StartupError as err:
                 if stage.name in required:
                     raise StartupError(f"{stage.name}: {err}") from err
@@ -124,33 +137,85 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
     return built, skipped
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(our own arguments, ``--ros-args ...``): rclpy gets only the ROS part, argparse the rest.
+
+    Handing rclpy the whole command line lets it misread our options (``A:=B`` alone is taken for
+    a deprecated remap rule, with a warning); handing argparse the ROS part makes it refuse them.
+    """
+    own: list[str] = []
+    ros: list[str] = []
+    in_ros = False
+    for arg in argv:
+        if arg == "--ros-args":
+            in_ros = True
+            ros.append(arg)
+        elif in_ros and arg == "--":  # rcl's end of the ROS arguments
+            in_ros = False
+        elif in_ros:
+            ros.append(arg)
+        else:
+            own.append(arg)
+    return own, ros
+
+
 def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
     """A thread per node: slow inference in one node must not stall the others."""
-    return PerNodeExecutors(nodes, context=context)
+    return PerNodeExecutors(nodes, context=context, survive_errors=True)
 
 
 def main(argv=None) -> int:
     """``python -m proxmap_ros.nodes.composition --input depth``: the live chain in one process."""
+    from ..inputs import INPUTS
+
+    parser = argparse.ArgumentParser(description="run the proxmap chain in one process; --ros-args after "
+                                                 "the options apply to every node")
+    parser.add_argument("--input", choices=INPUTS, default="depth",
+                        help="occupancy_mapper input; it also picks the model and the laser field of view "
+                             "the model was trained on (proxmap_ros/inputs.py)")
+    parser.add_argument("--model", help="predictor model (default: the packaged model for --input)")
+    parser.add_argument("--only", nargs="+", metavar="NODE", choices=[s.name for s in CHAIN],
+                        help="stages to run (default: all available)")
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else list(argv))
+    args = parser.parse_args(own)
+    parameters: dict[str, dict[str, Any]] = {"occupancy_mapper": {"input": args.input}}
+    if args.model is not None:
+        if not os.path.isfile(args.model):
+            print(f"[composition] error: --model '{args.model}' is not a file", file=sys.stderr)
+            return 2
+        parameters["predictor"] = {"model": os.path.abspath(args.model)}
+    stages = [s for s in CHAIN if args.only is None or s.name in args.only]
+    # as common.run_node: SIGINT/SIGTERM end it with 0, no traceback
+    with shutdown.handling(shutdown.ignore):
+        return _run_chain(stages, parameters, args.input, ros_args)
+
+
+def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    parser = argparse.ArgumentParser(description="run the proxmap chain in one process")
-    parser.add_argument("--input", choices=("scan", "depth"), default="depth", help="occupancy_mapper input")
-    parser.add_argument("--only", nargs="+", metavar="NODE", help="stages to run (default: all available)")
-    args, ros_args = parser.parse_known_args(argv)
-    stages = [s for s in CHAIN if args.only is None or s.name in args.only]
+    from ..inputs import profile
+
     rclpy.init(args=ros_args)
     built: list[tuple[Stage, Node]] = []
     try:
-        built, skipped = build_chain(stages, {"occupancy_mapper": {"input": args.input}})
+        if shutdown.requested():
+            return 0
+        built, skipped = build_chain(stages, parameters, defaults=profile(input_name).chain_defaults())
         for stage, reason in skipped:
             print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
-        make_executor([n for _, n in built]).spin()
+        if not shutdown.requested():
+            make_executor([n for _, n in built]).spin()
     except StartupError as err:
+        if shutdown.requested():  # a stage failed because the context went away under it
+            return 0
         print(f"[composition] error: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not shutdown.requested():
+            raise
     finally:
         for _, node in built:
             node.destroy_node()

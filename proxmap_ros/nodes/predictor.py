@@ -43,14 +43,22 @@ from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
 
+from ..core.cache import GeometryCache
 from ..core.completion import ConfidenceMapping, GridResampler, complete, model_wire
 from ..core.errors import InputRejected
-from ..core.grid import GridGeometry, decode_counts
+from ..core.grid import MAX_GRID_CELLS, GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
-from .common import (NodeDiagnostics, StartupError, as_parameters, declare, declare_qos,
-                     geometry_parameters, grid_from_msg, grid_msg, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
+                     declare_qos, geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
+
+#: 64 MiB of resampler tables: two of the largest allowed geometries, dozens of ordinary ones
+RESAMPLE_CACHE_BYTES = 64 << 20
+#: a new geometry costs a resampler build (tens of ms, about 0.3 s at the cell limit): one a second
+#: on average, bursts of four; a publisher whose geometry changes every grid gets the rest refused
+RESAMPLE_REBUILDS_PER_S = 1.0
+
 
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
@@ -116,6 +124,13 @@ class PredictorNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the model, publishers, the inference thread and the subscription.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
         default_model = default_model_path()
         model = declare(self, "model", str(default_model),
                         "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
@@ -138,6 +153,19 @@ class PredictorNode(Node):
                                 "predicted (the model is ego-centric) but must have the mapper's geometry",
                                 read_only=True)
         self.mapper_geometry = geometry_parameters(self)
+        self.max_grid_cells = declare(self, "max_grid_cells", MAX_GRID_CELLS,
+                                      "grids with more cells (width x height) are refused as grid_too_large "
+                                      "before any work", min_value=64, max_value=1 << 26, read_only=True)
+        self._resamplers = GeometryCache(
+            max_bytes=declare(self, "resample.cache_max_bytes", RESAMPLE_CACHE_BYTES,
+                              "memory for cached resampler tables (one per grid geometry) [bytes]; least "
+                              "recently used ones are evicted beyond it", min_value=0, max_value=1 << 40,
+                              read_only=True),
+            rebuilds_per_s=declare(self, "resample.max_rebuilds_per_s", RESAMPLE_REBUILDS_PER_S,
+                                   "resamplers for new grid geometries built per second on average (bursts "
+                                   "of 4); grids needing more are refused as geometry_churn [1/s]",
+                                   min_value=0.001, max_value=1e6, read_only=True),
+            what="grid geometry")
         defaults = ConfidenceMapping()
         try:
             self.mapping = ConfidenceMapping(
@@ -170,7 +198,8 @@ class PredictorNode(Node):
         self.skip_rate = RateMeter()
         self.mailbox = LatestGrid()
         self.resampled = 0
-        self._resamplers: dict[GridGeometry, GridResampler] = {}
+        self.diag.values.update(self._resamplers.figures("resampler_cache"))
+        self.monitor = TopicMonitor(self, self.diag, "observed")
         self.diag.values.update({
             "model": self.predictor.name,
             "model_path": str(self.model_path),
@@ -189,7 +218,7 @@ class PredictorNode(Node):
         # the model runs on a thread of its own, woken through the mailbox.
         self._stopping = False
         self.inference_thread = threading.Thread(target=self._inference_loop, daemon=True,
-                                                  name=f"{node_name}-inference")
+                                                 name=f"{self.get_name()}-inference")
         self.inference_thread.start()
         self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos)
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
@@ -214,6 +243,8 @@ class PredictorNode(Node):
             raise StartupError("device 'cuda' requested but torch sees no CUDA device; use device:=cpu or auto")
         self.device = device
         self.backend = backend
+        if path.is_dir():
+            raise StartupError(f"model file '{path}' is a directory, not a model file")
         if not path.is_file():
             raise StartupError(f"model file '{path}' does not exist"
                                + (" (the packaged default; train one with `proxmap train` or set the "
@@ -242,6 +273,9 @@ class PredictorNode(Node):
 
     def _on_grid(self, msg: OccupancyGrid) -> None:
         self.diag.input_rate.tick()
+        # grids lost in transport (a stalled node's backlog, a full queue), which the mailbox's
+        # skipped count cannot see
+        self.monitor.on_message(msg.header.stamp)
         if self.mailbox.put(msg, time.monotonic()):
             self.skip_rate.tick()
 
@@ -257,10 +291,17 @@ class PredictorNode(Node):
                     return  # shutting down: publishing fails, and that is no news
                 self.diag.drop("inference_error", f"prediction failed, grid dropped: {err!r}")
 
-    def destroy_node(self) -> None:
+    def teardown(self) -> None:
+        """Stop the inference thread: on destroy_node, and on a managed node's cleanup."""
+        thread = getattr(self, "inference_thread", None)
+        if thread is None:  # a managed node never configured
+            return
         self._stopping = True
         self.mailbox.wake()
-        self.inference_thread.join(timeout=10.0)
+        thread.join(timeout=10.0)
+
+    def destroy_node(self) -> None:
+        self.teardown()
         super().destroy_node()
 
     def _predict_and_publish(self, msg: OccupancyGrid, received: float) -> None:
@@ -284,6 +325,7 @@ class PredictorNode(Node):
 
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
         """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
+        check_grid_cells(msg, self.max_grid_cells)
         observed, geometry = grid_from_msg(msg)
         if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):
             raise InputRejected(
@@ -311,14 +353,15 @@ class PredictorNode(Node):
         return predicted, free_confidence, geometry
 
     def _resampler(self, geometry: GridGeometry) -> GridResampler:
-        resampler = self._resamplers.get(geometry)
-        if resampler is None:
+        """The cached resampler of a geometry. Built at most ``resample.max_rebuilds_per_s`` times
+        a second and kept within ``resample.cache_max_bytes``: a publisher whose geometry changes
+        with every grid must neither cost a rebuild per grid nor grow the cache."""
+        def build() -> GridResampler:
+            # at most one line per 5 s, however many geometries come (was one INFO line per grid)
             self.get_logger().info(f"resampling grids of {describe(geometry)} to the model's "
-                                   f"{describe(self.model_geometry)} and back")
-            if len(self._resamplers) >= 8:  # a misbehaving publisher must not grow this forever
-                self._resamplers.clear()
-            resampler = self._resamplers[geometry] = GridResampler(geometry, self.model_geometry)
-        return resampler
+                                   f"{describe(self.model_geometry)} and back", throttle_duration_sec=5.0)
+            return GridResampler(geometry, self.model_geometry)
+        return self._resamplers.get(geometry, build)
 
 
 def main(args=None) -> int:
