@@ -401,6 +401,9 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str
                   "probability grids out), pre- and post-processing included, against the paper-size UNet in "
                   "the same run:", "", "```", lat.read_text().strip(), "```", ""]
     parts += targets_section(E)
+    table3 = E / "table3.md"  # Table III's summary, written from the `proxmap navigate` runs
+    if table3.is_file():
+        parts += [table3.read_text().rstrip(), ""]
     if notes:
         parts += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(parts) + "\n"
