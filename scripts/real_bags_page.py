@@ -95,7 +95,8 @@ def main(argv=None) -> int:
         "Written by `bash scripts/intel_finetune.sh` (which ran every command below and then "
         "`python scripts/real_bags_page.py`); rerun it to refresh every number here.",
         "",
-        f"Machine: {args.machine or times.get('machine')}. No GPU.",
+        f"Machine: {args.machine or times.get('machine')} (shared with other jobs: every time here is wall "
+        "time on a loaded box).",
         "",
         f"Bag: `{bag['path']}` (sha256 `{bag['sha256'][:16]}...`), {scans} scans on {bag['topic']} "
         f"(180 degrees, one every ~0.7 m of driving); mount {bag['mount']}; poses from {bag['poses']}. "
@@ -125,7 +126,7 @@ def main(argv=None) -> int:
         "## Fine-tuning",
         "",
         f"From the shipped laser model, lr {tr.get('lr')}, batch {tr.get('batch')}, {tr.get('epochs_trained')} epochs "
-        f"(best {tr.get('best_epoch')}) in {tr.get('seconds', 0) / 60:.1f} min of training, "
+        f"(the last one cut by the budget where it ran out; best {tr.get('best_epoch')}) in {tr.get('seconds', 0) / 60:.1f} min of training, "
         f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: cells the motion truth does not "
         "know are left out (`--unknown-target-weight 0`, the default on a bag dataset). Decision rule chosen on "
         f"the validation split ({dec.get('val_pairs')} pairs, objective: {dec.get('objective')}): {dec.get('chosen')}"
@@ -133,13 +134,15 @@ def main(argv=None) -> int:
            if dec.get("chosen") == "thresholds" else "") + ".",
         "",
         f"Wall time on this machine: bag-dataset {ds_s:.0f} s, train (with the validation-split calibration) "
-        f"{train_s / 60:.1f} min. Scaled to a {TARGET_SCANS}-scan drive (10 Hz, 10 minutes): bag-dataset "
-        f"{ds_scaled / 60:.1f} min (scans x (1 + views), {max_views} views a frame at most), the fine-tune its "
-        f"{times['time_budget_min']:g}-minute budget (it stops after the epoch that passes it), calibration "
-        f"{val_scaled / 60:.1f} min: about {total_scaled / 60:.1f} min in all."
-        + (f" Measured on a {dense['scans']}-scan stand-in (`scripts/dense_timing_bag.py`: the Intel scans repeated "
-           "along the interpolated odometry, ~0.1 m apart, as a 10 Hz drive; for timing only): bag-dataset "
-           f"{dense['bag_dataset_s'] / 60:.1f} min, train {dense['train_s'] / 60:.1f} min." if dense else ""),
+        f"{train_s / 60:.1f} min; the fine-tune stops when its {times['time_budget_min']:g}-minute budget runs out "
+        "(`--strict-budget`: mid-epoch if need be). "
+        + (f"A {dense['scans']}-scan drive (10 Hz, 10 minutes) was timed on a stand-in (`scripts/dense_timing_bag.py`: "
+           "the Intel scans repeated along the interpolated odometry, ~0.1 m apart; for timing only, its scores "
+           f"mean nothing): bag-dataset {dense['bag_dataset_s'] / 60:.1f} min, train {dense['train_s'] / 60:.1f} min."
+           if dense else
+           f"Scaled to a {TARGET_SCANS}-scan drive: bag-dataset {ds_scaled / 60:.1f} min (scans x (1 + views), "
+           f"{max_views} views a frame at most), the fine-tune its budget, calibration {val_scaled / 60:.1f} min: "
+           f"about {total_scaled / 60:.1f} min in all."),
         "",
         f"## Test part ({ev['dataset']['pairs']} pairs): `proxmap evaluate --data ds/test`",
         "",
@@ -155,6 +158,13 @@ def main(argv=None) -> int:
         "Occupied F1 by distance from the robot (evaluation cells):",
         "",
         M.markdown_distance_table({n: methods[n]["occupied_by_distance"] for n in names}),
+        "",
+        f"Reading the tables. The evaluation cells of this drive are {pct(row['Unknown -> free']['accuracy'])} free, "
+        "so free F1 says little "
+        "(filling every unknown cell with free scores highest) and occupied F1 is the figure that tells the "
+        "methods apart. The fine-tune never learns the unknown class (those cells are out of its loss), so it "
+        "fills the cells the motion truth does not know too; the evaluation cells cannot see that, the paper's "
+        "all-cells protocol does: there the fine-tuned model is below the shipped one on every class.",
         "",
         f"## The chain on the bag: `proxmap bag-eval` (frames after 70% of the drive: {be['frames_scored']})",
         "",
