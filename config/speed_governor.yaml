@@ -4,6 +4,7 @@ speed_governor:
     cmd_vel_type: twist        # twist | twist_stamped
     base_frame_id: base_link
     use_tf: true               # use tf2 where installed, else odometry only
+    max_grid_cells: 1048576    # larger free-confidence grids (width x height) are refused: 1024x1024
     max_plan_poses: 200000     # longer plans are refused (counted from the bytes before any pose is read)
     lookahead_dist: 2.0        # m
     robot_width: 0.6           # m
@@ -16,6 +17,7 @@ speed_governor:
     slowdown_dist: 1.0         # m
     occupied_confidence: 0.495
     obstacle_min_cells: 1
+    sensed_memory_confidence: 0.9  # a cell only predicted free takes a remembered sensed-free value; 0 = off
     max_scale_increase_rate: 0.5   # 1/s
     max_scale_decrease_rate: 2.0   # 1/s
     scale_angular: true
@@ -25,7 +27,7 @@ speed_governor:
     plan_timeout: 5.0          # s
     odom_timeout: 0.5          # s
     cmd_vel_timeout: 0.5       # s
-    memory_time: 3.0           # s; recall unknown corridor cells from recent grids via odometry; 0 = off
+    memory_time: 10.0          # s; recall unknown corridor cells from recent grids via odometry; 0 = off
     qos:
       cmd_vel_in: {reliability: reliable, depth: 5, durability: volatile}
       plan: {reliability: reliable, depth: 1, durability: volatile}

@@ -11,7 +11,7 @@ from proxmap_ros.core.completion import DecisionRule
 from proxmap_ros.learning import calibration as C
 from proxmap_ros.learning import metrics as M
 
-F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED
+F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED  # noqa: E741 - the paper's free/unknown/occupied
 
 
 def test_paper_protocol_normalises_each_map_before_averaging():
@@ -145,9 +145,38 @@ def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
     assert proxmap(["evaluate", "--data", str(test), "--models", str(path), "--out", str(out), "--examples", "0",
                     "--quiet", "--threads", "1"]) == 0
     result = json.loads((out / "results.json").read_text())["methods"]["ProxMaP"]
-    np.testing.assert_array_equal(result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"])
+    np.testing.assert_array_equal(
+        result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"]
+    )
     # evaluate scores the completed grid (sensed cells win, as the predictor publishes)
     from proxmap_ros.learning.evaluation import sensed_over
     completed = sensed_over(in_cls, classes)
-    assert result["paper"]["accuracy"] == pytest.approx(M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"])
+    assert result["paper"]["accuracy"] == pytest.approx(
+        M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"]
+    )
     assert result["decision"] == predictor.rule.to_config()
+
+
+def test_merged_evaluations_are_one_table(tmp_path):
+    import json
+
+    from learning_data import TINY, write_rooms
+    from proxmap_ros.cli.main import main as proxmap
+    from proxmap_ros.learning.checkpoint import save_checkpoint
+    from proxmap_ros.learning.evaluation import merge_results
+    from proxmap_ros.learning.variants import build_model
+
+    data = write_rooms(tmp_path / "test", 4, seed=6)
+    path = save_checkpoint(tmp_path / "m.pt", *build_model("proxmap", width=4, pool=1, geometry=TINY, name="tiny"))
+    common = ["--data", str(data), "--quiet", "--threads", "1", "--examples", "0"]
+    assert proxmap(["evaluate", *common, "--out", str(tmp_path / "fills")]) == 0
+    assert proxmap(["evaluate", *common, "--models", str(path), "--no-baselines",
+                    "--out", str(tmp_path / "model")]) == 0
+    merged = merge_results([tmp_path / "fills", tmp_path / "model"], tmp_path / "table")
+    assert list(merged["methods"]) == ["No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP"]
+    assert json.loads((tmp_path / "table" / "results.json").read_text())["methods"].keys() == merged["methods"].keys()
+    other = write_rooms(tmp_path / "other", 3, seed=7)
+    assert proxmap(["evaluate", "--data", str(other), "--quiet", "--threads", "1", "--examples", "0",
+                    "--out", str(tmp_path / "o")]) == 0
+    with pytest.raises(ValueError, match="another dataset"):
+        merge_results([tmp_path / "fills", tmp_path / "o"], tmp_path / "bad")

@@ -46,21 +46,19 @@ from nav_msgs.msg import OccupancyGrid
 from ..core.cache import GeometryCache
 from ..core.completion import ConfidenceMapping, GridResampler, complete, model_wire
 from ..core.errors import InputRejected
-from ..core.grid import GridGeometry, decode_counts
+from ..core.grid import MAX_GRID_CELLS, GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
-                     geometry_parameters, grid_from_msg, grid_msg, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
+                     declare_qos, geometry_parameters, grid_from_msg, grid_msg, run_node)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
-#: grids with more cells are refused (grid_too_large) before any work: 1024 x 1024, four times the
-#: paper's grid per side. The resampler's tables take about 25 B per cell (26 MB at the limit).
-MAX_GRID_CELLS = 1024 * 1024
 #: 64 MiB of resampler tables: two of the largest allowed geometries, dozens of ordinary ones
 RESAMPLE_CACHE_BYTES = 64 << 20
 #: a new geometry costs a resampler build (tens of ms, about 0.3 s at the cell limit): one a second
 #: on average, bursts of four; a publisher whose geometry changes every grid gets the rest refused
 RESAMPLE_REBUILDS_PER_S = 1.0
+
 
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
@@ -126,6 +124,13 @@ class PredictorNode(Node):
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the model, publishers, the inference thread and the subscription.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
         default_model = default_model_path()
         model = declare(self, "model", str(default_model),
                         "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
@@ -213,7 +218,7 @@ class PredictorNode(Node):
         # the model runs on a thread of its own, woken through the mailbox.
         self._stopping = False
         self.inference_thread = threading.Thread(target=self._inference_loop, daemon=True,
-                                                 name=f"{node_name}-inference")
+                                                 name=f"{self.get_name()}-inference")
         self.inference_thread.start()
         self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos)
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
@@ -286,10 +291,17 @@ class PredictorNode(Node):
                     return  # shutting down: publishing fails, and that is no news
                 self.diag.drop("inference_error", f"prediction failed, grid dropped: {err!r}")
 
-    def destroy_node(self) -> None:
+    def teardown(self) -> None:
+        """Stop the inference thread: on destroy_node, and on a managed node's cleanup."""
+        thread = getattr(self, "inference_thread", None)
+        if thread is None:  # a managed node never configured
+            return
         self._stopping = True
         self.mailbox.wake()
-        self.inference_thread.join(timeout=10.0)
+        thread.join(timeout=10.0)
+
+    def destroy_node(self) -> None:
+        self.teardown()
         super().destroy_node()
 
     def _predict_and_publish(self, msg: OccupancyGrid, received: float) -> None:
@@ -313,10 +325,7 @@ class PredictorNode(Node):
 
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
         """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
-        cells = int(msg.info.width) * int(msg.info.height)
-        if cells > self.max_grid_cells:
-            raise InputRejected("grid_too_large", f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
-                                f"more than the {self.max_grid_cells} allowed (max_grid_cells)")
+        check_grid_cells(msg, self.max_grid_cells)
         observed, geometry = grid_from_msg(msg)
         if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):
             raise InputRejected(

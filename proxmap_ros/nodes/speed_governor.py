@@ -26,10 +26,11 @@ from std_msgs.msg import Float32
 from ..core import speed_law as law
 from ..core.errors import InputRejected
 from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
+from ..core.grid import MAX_GRID_CELLS
 from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
-                     grid_from_msg, refuse_runtime_changes, run_node)
+from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
+                     declare_qos, grid_from_msg, refuse_runtime_changes, run_node)
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
@@ -67,10 +68,20 @@ class SpeedGovernor(Node):
     """cmd_vel_in x speed law -> cmd_vel. Constructible in-process for composition like every node
     of the package: ``SpeedGovernor(parameter_overrides={'min_scale': 0.3}, context=ctx)``."""
 
+    # state kept current while a managed governor is inactive, so that it is right on activation
+    LIFECYCLE_OPEN_TOPICS = ("plan", "proxmap/free_confidence", "odom")
+
     def __init__(self, node_name: str = "speed_governor", *, namespace: str | None = None, context=None,
                  parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
         super().__init__(node_name, namespace=namespace, context=context,
                          parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+        self.setup()
+
+    def setup(self) -> None:
+        """Parameters, the speed policy, publishers, subscriptions and the stop timer.
+
+        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        """
         self.diag = NodeDiagnostics(self)
         self.monitors = {name: TopicMonitor(self, self.diag, name) for name in ("free_confidence", "odom")}
         self._declare_parameters()
@@ -138,6 +149,10 @@ class SpeedGovernor(Node):
                                   read_only=True)
         self.use_tf = declare(self, "use_tf", True,
                               "relate other path frames with tf2 where tf2_ros is installed", read_only=True)
+        self.max_grid_cells = declare(self, "max_grid_cells", MAX_GRID_CELLS,
+                                      "free-confidence grids with more cells (width x height) are refused as "
+                                      "grid_too_large before any work (the grid memory keeps up to 31 of them)",
+                                      min_value=64, max_value=1 << 26, read_only=True)
         self.max_plan_poses = declare(self, "max_plan_poses", MAX_PLAN_POSES,
                                       "plans with more poses are refused (plan_too_long), counted from the "
                                       "message bytes before any pose is read", min_value=1, max_value=10**8,
@@ -203,7 +218,7 @@ class SpeedGovernor(Node):
             "odom_timeout": declare(self, "odom_timeout", 0.5,
                                     "odometry older than this is stale when it relates the plan [s]",
                                     min_value=0.01, max_value=3600.0),
-            "memory_time": declare(self, "memory_time", 3.0,
+            "memory_time": declare(self, "memory_time", law.MEMORY_TIME_S,
                                    "unknown corridor cells take the newest known value from the grids of the "
                                    "last memory_time seconds, moved by odometry (the floor just ahead of a "
                                    "forward camera is seen only while the robot approaches it) [s]; 0 = off",
@@ -284,6 +299,7 @@ class SpeedGovernor(Node):
                            f"'{self.base_frame}' (base_frame_id)")
             return
         try:
+            check_grid_cells(msg, self.max_grid_cells)
             wire, geometry = grid_from_msg(msg)
         except InputRejected as err:
             self.diag.reject(err)
@@ -391,6 +407,18 @@ class SpeedGovernor(Node):
         self.cmd_pub.publish(out)
         self.scale_pub.publish(Float32(data=float(scale)))
         self.diag.output_rate.tick()
+
+    # --- managed (lifecycle) node: common.ManagedNode calls these while it is not active -----
+
+    def on_inactive_message(self, topic: str, msg) -> None:
+        """Not active: each command in is answered with a zero (the governor passes zero)."""
+        if isinstance(msg, self.msg_type):
+            self._publish(self._zero(msg), 0.0)
+
+    def on_deactivated(self) -> None:
+        """Deactivated: stop the robot now rather than at the next command."""
+        self._publish(self._zero(), 0.0)
+        self.diag.set_status(DiagnosticStatus.WARN, "inactive: passing zero")
 
     def check_input_stopped(self) -> None:
         """The input went quiet: stop the robot once, never repeat an old command."""
