@@ -42,7 +42,9 @@ if [ -n "${TIMING_SCANS:-}" ]; then
   $P train --init "$MODEL" --data "$OUT/dense_ds" --out "$OUT/dense_run" --lr 1e-3 --class-weights "$CLASS_WEIGHTS" \
       --time-budget "$MINUTES" --strict-budget --threads "$THREADS" --quiet
   d2=$(now)
-  timing_json=$(python3 -c "import json;print(json.dumps({'scans':$TIMING_SCANS,'bag_dataset_s':$d1-$d0,'train_s':$d2-$d1}))")
+  timing_json=$(python3 -c "import json;print(json.dumps({'scans':$TIMING_SCANS,'bag_dataset_s':$d1-$d0,'train_s':$d2-$d1,'measured':'$(date -u +%FT%TZ)'}))")
+elif [ -f "$OUT/times.json" ]; then  # keep the last 6000-scan timing (it hardly depends on the model)
+  timing_json=$(python3 -c "import json;print(json.dumps(json.load(open('$OUT/times.json')).get('dense')))" | sed 's/^null$/None/')
 fi
 python3 - "$OUT/times.json" <<EOF
 import json, sys, hashlib

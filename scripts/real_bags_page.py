@@ -139,7 +139,8 @@ def main(argv=None) -> int:
         "(`--strict-budget`: mid-epoch if need be). "
         + (f"A {dense['scans']}-scan drive (10 Hz, 10 minutes) was timed on a stand-in (`scripts/dense_timing_bag.py`: "
            "the Intel scans repeated along the interpolated odometry, ~0.1 m apart; for timing only, its scores "
-           f"mean nothing): bag-dataset {dense['bag_dataset_s'] / 60:.1f} min, train {dense['train_s'] / 60:.1f} min."
+           f"mean nothing): bag-dataset {dense['bag_dataset_s'] / 60:.1f} min, train {dense['train_s'] / 60:.1f} min"
+           + (f" (measured {dense['measured']})." if dense.get("measured") else ".")
            if dense else
            f"Scaled to a {TARGET_SCANS}-scan drive: bag-dataset {ds_scaled / 60:.1f} min (scans x (1 + views), "
            f"{max_views} views a frame at most), the fine-tune its budget, calibration {val_scaled / 60:.1f} min: "
