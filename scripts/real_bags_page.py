@@ -127,7 +127,8 @@ def main(argv=None) -> int:
         "## Fine-tuning",
         "",
         f"From the shipped laser model, lr {tr.get('lr')}, batch {tr.get('batch')}, {tr.get('epochs_trained')} epochs "
-        f"(the last one cut by the budget where it ran out; best {tr.get('best_epoch')}) in {tr.get('seconds', 0) / 60:.1f} min of training, "
+        f"(the last one cut by the budget where it ran out; best {tr.get('best_epoch')}) in "
+        f"{tr.get('seconds', 0) / 60:.1f} min of training, "
         f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: cells the motion truth does not "
         "know are left out (`--unknown-target-weight 0`, the default on a bag dataset). Decision rule chosen on "
         f"the validation split ({dec.get('val_pairs')} pairs, objective: {dec.get('objective')}): {dec.get('chosen')}"
