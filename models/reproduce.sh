@@ -43,11 +43,11 @@ if [[ $WHAT == train || $WHAT == all ]]; then
   for r in plain w05 w05f2i2 w10; do
     $PY -m proxmap_ros.learning.calibration runs/sweep/$r/best.pt --val $V/living_depth_val --limit 200 --threads 1
   done
-  # shipped models: class-weighted cross-entropy ((1/frequency)^1, chosen on validation), 4 epochs
-  # each on one thread (the shipped runs: depth 3 epochs in a 45-minute budget, resumed for a 4th
+  # shipped models: class-weighted cross-entropy ((1/frequency)^1, chosen on validation), 5 / 4 epochs
+  # on one thread (the shipped runs: depth 3 epochs in a 45-minute budget, resumed for two more
   # (--time-budget 75 --resume); laser 4 epochs in 47.5 min); train calibrates the decision rule
   # on the full validation set at the end
-  train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --epochs 4 --val-pairs 200 \
+  train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --epochs 5 --val-pairs 200 \
       --class-weights 1.0 && cp runs/proxmap/best.pt models/proxmap.pt
   train proxmap_laser proxmap $V/living_laser_train $V/living_laser_val --threads 1 --epochs 4 --val-pairs 200 \
       --class-weights 1.0 && cp runs/proxmap_laser/best.pt models/proxmap_laser.pt
