@@ -46,9 +46,12 @@ class InputProfile:
                 "predictor": {"model": str(model) if model else str(self.model_path())}}
 
 
-# The laser model is trained on the paper's real-robot field of view, 90 degrees, exactly as the
-# simulator crops it (math.radians(90.0) == pi / 2; 1.5708 would keep one more edge beam than the
-# training data had). A model trained on any field of view makes this 0.0 (= every beam).
+# The field of view the chain crops scans to. The shipped laser model is trained on 90-360 degree
+# scans (models/proxmap_laser.md), so 0.0 (= every beam) is within its training and scores better on
+# wider lasers (living test, evaluation cells: occupied F1 29.9% at 90 degrees, 49.9% at 180, 50.1%
+# at 360); 90 (the paper's real robot, exactly as the simulator crops it: math.radians(90.0) ==
+# pi / 2) stays the default because the bag tools' results (docs/real_bags.md) and figures were
+# measured with it. Changing it here changes demo, launch, composition and bag-eval together.
 LASER_TRAINING_FOV_DEG = 90.0
 
 PROFILES: dict[str, InputProfile] = {
