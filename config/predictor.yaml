@@ -13,6 +13,10 @@ predictor:
     resample:                  # resampler tables, one per grid geometry
       cache_max_bytes: 67108864  # 64 MiB; least recently used ones are evicted beyond it
       max_rebuilds_per_s: 1.0  # new geometries per second (bursts of 4); more are refused
+    confidence:                # proxmap/free_confidence (docs/speed_governor.md)
+      sensed_free_min: 90      # a cell sensed free by one point; ten points: 100
+      predicted_free_max: 89   # cap on predicted free cells (never above a sensed one)
+      predicted_obstacles_stop: false  # predicted obstacles read as unknown (slow), only sensed ones stop
     grid: {size: 256, extent: 5.0, origin_x: 0.0, origin_y: -2.5}
     qos:
       input: {reliability: reliable, depth: 5, durability: volatile}

@@ -129,7 +129,10 @@ def test_each_grid_at_10hz_gets_one_completed_grid_with_its_header(ros_node, gri
         assert filled.mean() > 0.5, "most unknown cells should be filled by the model"
         conf, _ = grid_from_msg(free)
         assert np.array_equal(conf[sensed], ConfidenceMapping().sensed(wire)[sensed])
-        assert conf.min() >= 0 and conf.max() <= 100
+        assert conf.max() <= 100
+        # -1 exactly where the model left a cell unknown or predicts an obstacle (slow, not stop)
+        predicted_obstacle = unknown_in & (prob_to_class(decode_prob(values)) == 2)
+        assert np.array_equal(conf == -1, predicted_obstacle | (unknown_in & (values == WIRE_UNKNOWN)))
         # a cell the model fills free must be the more-likely-free one on the confidence grid too
         free_cells = unknown_in & (prob_to_class(decode_prob(values)) == 0)
         assert free_cells.any() and np.median(conf[free_cells]) > 50

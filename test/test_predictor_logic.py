@@ -26,7 +26,11 @@ def test_model_values_classify_as_the_model_class_under_both_decodings():
     rng = np.random.default_rng(0)
     p_free, p_unknown, p_occ = random_probabilities((64, 64), rng)
     classes = np.argmax(np.stack([p_free, p_unknown, p_occ]), axis=0)
-    wire, confidence = model_wire(classes, p_free, p_occ)
+    wire, confidence = model_wire(classes, p_free, p_occ, ConfidenceMapping(predicted_obstacles_stop=True))
+    _, default = model_wire(classes, p_free, p_occ)
+    # by default a predicted obstacle slows the robot like an unknown cell; it does not stop it
+    assert np.all(default[classes == OCCUPIED] == WIRE_UNKNOWN)
+    assert np.array_equal(default[classes != OCCUPIED], confidence[classes != OCCUPIED])
 
     assert np.all(wire[classes == UNKNOWN] == WIRE_UNKNOWN)
     known = classes != UNKNOWN

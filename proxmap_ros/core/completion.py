@@ -114,13 +114,20 @@ class ConfidenceMapping:
     - predicted free: the model's P(free) in percent, held in [52, ``predicted_free_max``]: the
       free band below, and never above the least sensed free cell (the contract: a sensed free
       cell is never less trusted than a predicted one);
-    - sensed occupied: ``100 - value`` (<= 48); predicted occupied: P(free) held <= 48, so the
-      governor's obstacle test fires on both;
+    - sensed occupied: ``100 - value`` (<= 48), so the governor's obstacle test stops for it;
+    - predicted occupied: -1 by default (``predicted_obstacles_stop`` False), so the governor slows
+      for it as for an unknown cell (min_scale) but does not stop: a guessed obstacle is trusted
+      less than a sensed one in the speed too. Closed-loop navigation measured why: the
+      class-balanced depth model calls obstacles generously (its threshold favours recall), and
+      with predicted obstacles stopping the robot, ProxMaP drove 12.5% slower than no prediction
+      (325 stops, docs/navigation.md). With True, P(free) held <= 48: the obstacle test fires on
+      predicted obstacles as well (the cost map, ``proxmap/predicted``, shows them either way);
     - predicted unknown: -1, so the governor slows for it (unknown) rather than stopping for it.
     """
 
     sensed_free_min: int = g.SENSED_FREE_CONFIDENCE_MIN
     predicted_free_max: int = g.PREDICTED_FREE_CONFIDENCE_MAX
+    predicted_obstacles_stop: bool = False
 
     def __post_init__(self) -> None:
         low = 100 - g.FREE_WIRE_MAX
@@ -161,7 +168,9 @@ def model_wire(classes, p_free, p_occupied, mapping: ConfidenceMapping = Confide
     confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int16)
     confidence = np.where(classes == g.FREE,
                           np.clip(confidence, 100 - g.FREE_WIRE_MAX, mapping.predicted_free_max), confidence)
-    confidence = np.where(classes == g.OCCUPIED, np.minimum(confidence, 100 - g.OCCUPIED_WIRE_MIN), confidence)
+    confidence = np.where(classes == g.OCCUPIED,
+                          np.minimum(confidence, 100 - g.OCCUPIED_WIRE_MIN) if mapping.predicted_obstacles_stop
+                          else g.WIRE_UNKNOWN, confidence)
     confidence = np.where(classes == g.UNKNOWN, g.WIRE_UNKNOWN, confidence).astype(np.int8)
     return wire, confidence
 

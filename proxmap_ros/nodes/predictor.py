@@ -22,10 +22,10 @@ What is published (both with the input's header, so stamps and frames pass throu
     How sure each cell is to be free, 0..100 (``core.completion.ConfidenceMapping``): a sensed
     free cell from its evidence count (``confidence.sensed_free_min`` for one point, up to 100), a
     predicted free cell from the model's P(free) capped at ``confidence.predicted_free_max``, so a
-    sensed free cell is never less trusted than a predicted one; occupied cells (sensed or
-    predicted) at most 48, and -1 where the model says unknown or has no coverage (outside its
-    grid on the resampling path). So the governor reads "occupied" only where the model predicts
-    an obstacle, and "unknown" (slow, not stop) where it cannot tell.
+    sensed free cell is never less trusted than a predicted one; sensed occupied cells at most 48;
+    -1 where the model predicts an obstacle (``confidence.predicted_obstacles_stop`` false, the
+    default: only sensed obstacles stop the robot, a predicted one slows it), says unknown, or has
+    no coverage (outside its grid on the resampling path).
 """
 
 from __future__ import annotations
@@ -176,7 +176,12 @@ class PredictorNode(Node):
                 predicted_free_max=declare(self, "confidence.predicted_free_max", defaults.predicted_free_max,
                                            "highest free confidence of a predicted free cell (the model's "
                                            "P(free) in percent, capped here; <= confidence.sensed_free_min)",
-                                           min_value=52, max_value=100, read_only=True))
+                                           min_value=52, max_value=100, read_only=True),
+                predicted_obstacles_stop=declare(
+                    self, "confidence.predicted_obstacles_stop", defaults.predicted_obstacles_stop,
+                    "publish predicted obstacles as obstacles on free_confidence (the governor stops for "
+                    "them); false: as unknown (it slows, min_scale), so only sensed obstacles stop the robot",
+                    read_only=True))
         except ValueError as err:
             raise StartupError(str(err)) from err
         # Depth 5 is only a transport buffer for intake hiccups: the one-grid mailbox decides what
