@@ -100,6 +100,6 @@ def test_pip_install_puts_executables_where_ros2_run_looks(tmp_path):
         else:
             os.environ["AMENT_PREFIX_PATH"] = env_backup
     found = sorted(p.name for p in lib.iterdir() if p.is_file() and os.access(p, os.X_OK))
-    assert found == sorted(NODES + ("proxmap",))
+    assert found == sorted(NODES + ("sim_robot", "proxmap"))  # every console script of setup.py
     ok = subprocess.run([str(lib / "proxmap"), "--help"], capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0 and "replay" in ok.stdout
