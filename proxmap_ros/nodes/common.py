@@ -440,6 +440,8 @@ class PerNodeExecutors:
                     except (ExternalShutdownException, ShutdownException, KeyboardInterrupt):
                         raise
                     except Exception as err:  # noqa: BLE001 - one message lost, the node goes on
+                        if self._stopping or not node.context.ok():
+                            break  # shutting down: rclpy fails on the dying context, that is no news
                         report_callback_error(node, err)
         except (ExternalShutdownException, ShutdownException):
             pass
