@@ -33,8 +33,12 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
-        (f"share/{PACKAGE}/models", glob("models/*.pt") + glob("models/*.md") + glob("models/*.onnx")),
-    ] + bag_data_files(),
+        (
+            f"share/{PACKAGE}/models",
+            glob("models/*.pt") + glob("models/*.md") + glob("models/*.onnx"),
+        ),
+    ]
+    + bag_data_files(),
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="proxmap_ros developers",

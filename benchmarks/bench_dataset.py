@@ -44,32 +44,52 @@ def default_pose_count(domain: str, split: str) -> int:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scale", type=float, default=0.0, help="also generate living train+test at this scale")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--scale", type=float, default=0.0, help="also generate living train+test at this scale"
+    )
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    model = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-             if line.startswith("model name")]
+    model = [
+        line.split(":", 1)[1].strip()
+        for line in Path("/proc/cpuinfo").read_text().splitlines()
+        if line.startswith("model name")
+    ]
     print(f"cpu: {model[0] if model else platform.machine()}")
     poses = default_pose_count("living", "train") + default_pose_count("living", "test")
     print(f"default living train+test: {poses} poses considered")
     for sensor in ("depth", "laser", "wei"):
         s = per_pose_seconds(sensor)
         est = poses * s.mean() / args.workers / 60
-        print(f"{sensor:5s}: per pose p50 {1e3 * np.percentile(s, 50):.1f} ms, p95 {1e3 * np.percentile(s, 95):.1f} ms"
-              f" -> default living train+test ~{est:.1f} min on {args.workers} workers")
+        print(
+            f"{sensor:5s}: per pose p50 {1e3 * np.percentile(s, 50):.1f} ms, p95 "
+            f"{1e3 * np.percentile(s, 95):.1f} ms"
+            f" -> default living train+test ~{est:.1f} min on {args.workers} workers"
+        )
     if args.scale > 0:
         with tempfile.TemporaryDirectory() as tmp:
             total_pairs, total_s = 0, 0.0
             for split in ("train", "test"):
                 scale = default_scale("living", split) * args.scale
                 t = time.perf_counter()
-                m = generate(Path(tmp) / split, "living", split, CollectionParams(scale=scale),
-                             workers=args.workers, progress=False)
+                m = generate(
+                    Path(tmp) / split,
+                    "living",
+                    split,
+                    CollectionParams(scale=scale),
+                    workers=args.workers,
+                    progress=False,
+                )
                 total_s += time.perf_counter() - t
                 total_pairs += m["num_pairs"]
-            print(f"generated living train+test depth at scale {args.scale}: {total_pairs} pairs in {total_s:.1f} s "
-                  f"-> full size ~{total_s / args.scale / 60:.1f} min ({total_pairs / args.scale:.0f} pairs)")
+            print(
+                f"generated living train+test depth at scale {args.scale}: {total_pairs} pairs in "
+                f"{total_s:.1f} s "
+                f"-> full size ~{total_s / args.scale / 60:.1f} min "
+                f"({total_pairs / args.scale:.0f} pairs)"
+            )
 
 
 if __name__ == "__main__":

@@ -124,7 +124,9 @@ def two_processes(kind: str, messages: int):
 
     from proxmap_ros.bag.replay import spinning
 
-    child = subprocess.Popen([sys.executable, __file__, "--echo", kind, "--topic-prefix", ECHO_IN.rsplit("/", 1)[0]])
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--echo", kind, "--topic-prefix", ECHO_IN.rsplit("/", 1)[0]]
+    )
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
@@ -146,7 +148,8 @@ def main(argv=None) -> int:
     global ECHO_IN, ECHO_OUT
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--messages", type=int, default=200, help="lock-step messages per variant")
-    parser.add_argument("--echo", choices=("multi", "single"), help=argparse.SUPPRESS)  # child mode
+    # child mode
+    parser.add_argument("--echo", choices=("multi", "single"), help=argparse.SUPPRESS)
     parser.add_argument("--topic-prefix", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.messages < 1:
@@ -158,18 +161,26 @@ def main(argv=None) -> int:
         return 0
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     import platform
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"{args.messages} lock-step messages per variant; answer latency in ms")
+
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"{args.messages} lock-step messages per variant; answer latency in ms"
+    )
     print(f"{'variant':28s} {'p50':>8s} {'p95':>8s} {'max':>8s} {'lost':>5s}")
-    variants = [("multi, one process", lambda: in_process("multi", args.messages)),
-                ("per-node, one process", lambda: in_process("per-node", args.messages)),
-                ("multi, two processes", lambda: two_processes("multi", args.messages)),
-                ("single, two processes", lambda: two_processes("single", args.messages))]
+    variants = [
+        ("multi, one process", lambda: in_process("multi", args.messages)),
+        ("per-node, one process", lambda: in_process("per-node", args.messages)),
+        ("multi, two processes", lambda: two_processes("multi", args.messages)),
+        ("single, two processes", lambda: two_processes("single", args.messages)),
+    ]
     for name, run in variants:
         latencies, lost = run()
         ms = 1e3 * latencies if latencies.size else np.array([np.nan])
-        print(f"{name:28s} {np.percentile(ms, 50):8.2f} {np.percentile(ms, 95):8.2f} {ms.max():8.2f} {lost:5d}",
-              flush=True)
+        print(
+            f"{name:28s} {np.percentile(ms, 50):8.2f} {np.percentile(ms, 95):8.2f} "
+            f"{ms.max():8.2f} {lost:5d}",
+            flush=True,
+        )
     return 0
 
 

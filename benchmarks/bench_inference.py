@@ -70,7 +70,10 @@ def sweep(threads: int, repeats: int) -> None:
     from proxmap_ros.learning.training import reconstruction_loss
     from proxmap_ros.learning.unet import UNet, fuse_batchnorm
 
-    print("| width | UNet resolution | parameters | train maps/s (batch 8, fwd+bwd+Adam) | inference p50 ms |")
+    print(
+        "| width | UNet resolution | parameters | train maps/s (batch 8, fwd+bwd+Adam) | "
+        "inference p50 ms |"
+    )
     print("| ---: | --- | ---: | ---: | ---: |")
     for pool in (1, 2):
         for width in (8, 16, 32):
@@ -97,8 +100,11 @@ def sweep(threads: int, repeats: int) -> None:
                         inf.add(time.perf_counter() - t0)
             params = sum(p.numel() for p in net.parameters())
             res = "256 x 256" if pool == 1 else "128 x 128 (2x2 pooled)"
-            print(f"| {width} | {res} | {params:,} | {8 / np.median(times):.1f} | {inf.summary_ms()['p50_ms']:.1f} |",
-                  flush=True)
+            print(
+                f"| {width} | {res} | {params:,} | {8 / np.median(times):.1f} | "
+                f"{inf.summary_ms()['p50_ms']:.1f} |",
+                flush=True,
+            )
 
 
 def main() -> int:
@@ -107,7 +113,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=100)
     parser.add_argument("--paper-repeats", type=int, default=10)
-    parser.add_argument("--sweep", action="store_true", help="also time widths 8/16/32 at 256 and 128")
+    parser.add_argument(
+        "--sweep", action="store_true", help="also time widths 8/16/32 at 256 and 128"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"CPU: {cpu_name()}; torch {torch.__version__}; {args.threads} threads")
@@ -117,17 +125,30 @@ def main() -> int:
             default = GridPredictor(args.model, threads=args.threads)
             label = f"{args.model.name} ({default.config['network']})"
         else:
-            path = save_checkpoint(Path(tmp) / "default.pt", *build_model("proxmap", width=8, pool=2))
+            path = save_checkpoint(
+                Path(tmp) / "default.pt", *build_model("proxmap", width=8, pool=2)
+            )
             default = GridPredictor(path, threads=args.threads)
-            label = f"untrained default architecture ({default.config['network']}; {args.model} not found)"
-        paper_path = save_checkpoint(Path(tmp) / "paper.pt", *build_model("proxmap", width=64, pool=1))
+            label = (
+                f"untrained default architecture ({default.config['network']}; {args.model} not "
+                "found)"
+            )
+        paper_path = save_checkpoint(
+            Path(tmp) / "paper.pt", *build_model("proxmap", width=64, pool=1)
+        )
         paper = GridPredictor(paper_path, threads=args.threads)
         ours = time_predictor(default, grids, args.repeats)
         big = time_predictor(paper, grids, args.paper_repeats)
     print(f"default model {label}")
-    print(f"  predict() incl. pre/post-processing: p50 {ours['p50_ms']:.1f} ms, p95 {ours['p95_ms']:.1f} ms"
-          f"  (target p50 <= 30 ms) -> {'OK' if ours['p50_ms'] <= 30 else 'MISSED'}")
-    print(f"paper-size UNet (width 64, 256 x 256): p50 {big['p50_ms']:.1f} ms, p95 {big['p95_ms']:.1f} ms")
+    print(
+        f"  predict() incl. pre/post-processing: p50 {ours['p50_ms']:.1f} ms, p95 "
+        f"{ours['p95_ms']:.1f} ms"
+        f"  (target p50 <= 30 ms) -> {'OK' if ours['p50_ms'] <= 30 else 'MISSED'}"
+    )
+    print(
+        f"paper-size UNet (width 64, 256 x 256): p50 {big['p50_ms']:.1f} ms, p95 "
+        f"{big['p95_ms']:.1f} ms"
+    )
     print(f"ratio paper / default (p50): {big['p50_ms'] / ours['p50_ms']:.1f}x faster")
     if args.sweep:
         sweep(args.threads, args.repeats)

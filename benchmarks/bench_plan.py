@@ -58,9 +58,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, {platform.processor() or 'unknown CPU'}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} CPUs, "
+        f"{platform.processor() or 'unknown CPU'}"
+    )
     wire = np.full(G.shape, 95, np.int8)
-    print(f"{'poses':>8} {'rclpy ms':>9} {'read ms':>8} {'index ms':>9} {'step ms':>8} {'step_whole ms':>14}")
+    print(
+        f"{'poses':>8} {'rclpy ms':>9} {'read ms':>8} {'index ms':>9} {'step ms':>8} "
+        f"{'step_whole ms':>14}"
+    )
     for n in (1_000, 20_000, 100_000):
         data = plan_bytes(n)
         rclpy_ms = p50(lambda: deserialize_message(data, Path), max(1, args.repeats // 2))
@@ -74,7 +80,10 @@ def main() -> int:
         gov.plan(0.0, "odom", xy)
         step_ms = p50(lambda: gov.decide(0.01, 0), args.repeats * 4)
         whole_ms = p50(lambda: law.evaluate(wire, G, xy - pose[:2]), args.repeats)
-        print(f"{n:>8} {rclpy_ms:>9.1f} {read_ms:>8.2f} {index_ms:>9.2f} {step_ms:>8.2f} {whole_ms:>14.2f}")
+        print(
+            f"{n:>8} {rclpy_ms:>9.1f} {read_ms:>8.2f} {index_ms:>9.2f} {step_ms:>8.2f} "
+            f"{whole_ms:>14.2f}"
+        )
     return 0
 
 

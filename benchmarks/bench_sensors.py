@@ -25,7 +25,8 @@ SCAN_TARGET_MS = 2.0
 
 
 def room_depth_image(height=480, width=640, fx=525.0, fy=525.0, seed=0) -> bytes:
-    """16UC1 bytes of a level camera at 0.5 m facing a wall 3.5 m away over a floor, 2% dropouts."""
+    """16UC1 bytes of a level camera at 0.5 m facing a wall 3.5 m away over a floor, 2%
+    dropouts."""
     cx, cy = (width - 1) / 2, (height - 1) / 2
     a = (np.arange(width) - cx) / fx
     b = ((np.arange(height) - cy) / fy)[:, None] + 0.0 * a
@@ -79,8 +80,10 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=300)
     args = parser.parse_args()
 
-    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs visible, "
-          f"numpy {np.__version__}, python {platform.python_version()}")
+    print(
+        f"machine: {cpu_name()}, {os.cpu_count()} CPUs visible, "
+        f"numpy {np.__version__}, python {platform.python_version()}"
+    )
     data = room_depth_image()
     rows = []
     for fill in (True, False):
@@ -89,21 +92,30 @@ def main() -> int:
         def depth_frame(cam=cam):
             depth = decode_depth_image(data, "16UC1", 480, 640, 1280, False)
             return depth_to_counts(depth, 525.0, 525.0, 319.5, 239.5, cam)
-        rows.append((f"depth 640x480 16UC1, floor_fill={str(fill).lower()}", depth_frame, DEPTH_TARGET_MS))
+
+        rows.append(
+            (f"depth 640x480 16UC1, floor_fill={str(fill).lower()}", depth_frame, DEPTH_TARGET_MS)
+        )
     ranges, amin, amax, inc = room_scan()
     for mode in ("polygon", "beams"):
         model = LaserModel(mode=mode)
-        rows.append((f"scan 1081 beams 270 deg, mode={mode}",
-                     lambda model=model: scan_to_counts(ranges, amin, amax, inc, 0.05, 30.0, model),
-                     SCAN_TARGET_MS))
+        rows.append(
+            (
+                f"scan 1081 beams 270 deg, mode={mode}",
+                lambda model=model: scan_to_counts(ranges, amin, amax, inc, 0.05, 30.0, model),
+                SCAN_TARGET_MS,
+            )
+        )
 
     ok = True
     for name, fn, target in rows:
         first, p50, p95 = percentiles(fn, args.repeats)
         met = p50 <= target
         ok &= met
-        print(f"{name:42s} p50 {p50:6.2f} ms  p95 {p95:6.2f} ms  (target p50 <= {target:.0f} ms: "
-              f"{'met' if met else 'MISSED'}; first call incl. tables {first:.1f} ms)")
+        print(
+            f"{name:42s} p50 {p50:6.2f} ms  p95 {p95:6.2f} ms  (target p50 <= {target:.0f} ms: "
+            f"{'met' if met else 'MISSED'}; first call incl. tables {first:.1f} ms)"
+        )
     return 0 if ok else 1
 
 

@@ -49,11 +49,16 @@ def main() -> int:
         ("straight, 2 m, 0.6 m wide", straight, law.SpeedLawParams()),
         ("curve, 2 m, 0.6 m wide", curve(), law.SpeedLawParams()),
         ("curve, 2 m, 0.6 m, percentile", curve(), law.SpeedLawParams(aggregation="percentile")),
-        ("curve, 4 m, 1.0 m wide", curve(), law.SpeedLawParams(lookahead=4.0, robot_width=1.0,
-                                                               slowdown_distance=2.0)),
+        (
+            "curve, 4 m, 1.0 m wide",
+            curve(),
+            law.SpeedLawParams(lookahead=4.0, robot_width=1.0, slowdown_distance=2.0),
+        ),
     ]
-    print(f"speed law on {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"numpy {np.__version__}; {args.repeats} evaluations per case, grid {G.size}x{G.size}")
+    print(
+        f"speed law on {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"numpy {np.__version__}; {args.repeats} evaluations per case, grid {G.size}x{G.size}"
+    )
     ok = True
     for name, path, params in cases:
         d = law.evaluate(wire, G, path, params)  # warm-up
@@ -63,8 +68,11 @@ def main() -> int:
             law.evaluate(wire, G, path, params)
             times[k] = time.perf_counter() - t0
         p50, p95 = np.percentile(times, 50) * 1e3, np.percentile(times, 95) * 1e3
-        print(f"  {name:32s} p50 {p50:6.3f} ms  p95 {p95:6.3f} ms  ({d.cells} cells, scale {d.target:.2f}, "
-              f"{d.reason})")
+        print(
+            f"  {name:32s} p50 {p50:6.3f} ms  p95 {p95:6.3f} ms  ({d.cells} cells, scale "
+            f"{d.target:.2f}, "
+            f"{d.reason})"
+        )
         if name.startswith("curve, 2 m, 0.6 m wide"):
             ok = p50 <= TARGET_P50_MS
     print(f"target p50 <= {TARGET_P50_MS} ms for the default case: {'met' if ok else 'MISSED'}")

@@ -33,18 +33,30 @@ from proxmap_ros.launch_plan import ARGUMENTS, PACKAGE, chain_nodes
 
 
 def _transition(node, transition_id):
-    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
-                                       transition_id=transition_id))
+    return EmitEvent(
+        event=ChangeState(lifecycle_node_matcher=matches_action(node), transition_id=transition_id)
+    )
 
 
 def _managed(spec):
     """A lifecycle node that launch configures at once and activates once configured (only then:
     a later deactivate by a manager or a user must stick)."""
-    node = LifecycleNode(package=PACKAGE, executable=spec.executable, name=spec.name, namespace="",
-                         output="screen", parameters=spec.parameters)
-    activate = RegisterEventHandler(OnStateTransition(
-        target_lifecycle_node=node, start_state="configuring", goal_state="inactive",
-        entities=[_transition(node, Transition.TRANSITION_ACTIVATE)]))
+    node = LifecycleNode(
+        package=PACKAGE,
+        executable=spec.executable,
+        name=spec.name,
+        namespace="",
+        output="screen",
+        parameters=spec.parameters,
+    )
+    activate = RegisterEventHandler(
+        OnStateTransition(
+            target_lifecycle_node=node,
+            start_state="configuring",
+            goal_state="inactive",
+            entities=[_transition(node, Transition.TRANSITION_ACTIVATE)],
+        )
+    )
     return [activate, node, _transition(node, Transition.TRANSITION_CONFIGURE)]
 
 
@@ -56,8 +68,15 @@ def _nodes(context):
         if spec.managed:
             actions += _managed(spec)
         else:
-            actions.append(Node(package=PACKAGE, executable=spec.executable, name=spec.name, output="screen",
-                                parameters=spec.parameters))
+            actions.append(
+                Node(
+                    package=PACKAGE,
+                    executable=spec.executable,
+                    name=spec.name,
+                    output="screen",
+                    parameters=spec.parameters,
+                )
+            )
     return actions
 
 
@@ -65,6 +84,12 @@ def generate_launch_description():
     declared = []
     for name, (default, description) in ARGUMENTS.items():
         choices = list(INPUTS) if name == "input" else None
-        declared.append(DeclareLaunchArgument(name, default_value=default, description=description,
-                                              **({"choices": choices} if choices else {})))
+        declared.append(
+            DeclareLaunchArgument(
+                name,
+                default_value=default,
+                description=description,
+                **({"choices": choices} if choices else {}),
+            )
+        )
     return LaunchDescription(declared + [OpaqueFunction(function=_nodes)])

@@ -38,26 +38,35 @@ class InputProfile:
     def model_path(self) -> Path:
         """The packaged model for this input (share directory of an install, else the checkout)."""
         from .resources import model_path
+
         return model_path(self.model_file)
 
     def chain_defaults(self, model: str | None = None) -> dict[str, dict[str, Any]]:
-        """Per node, the parameter defaults this input implies (``model`` replaces the packaged one)."""
-        return {"occupancy_mapper": {"input": self.input, **self.mapper_parameters},
-                "predictor": {"model": str(model) if model else str(self.model_path())}}
+        """Per node, the parameter defaults this input implies (``model`` replaces the packaged
+        one)."""
+        return {
+            "occupancy_mapper": {"input": self.input, **self.mapper_parameters},
+            "predictor": {"model": str(model) if model else str(self.model_path())},
+        }
 
 
 # The field of view the chain crops scans to. The shipped laser model is trained on 90-360 degree
-# scans (models/proxmap_laser.md), so 0.0 (= every beam) is within its training and scores better on
-# wider lasers (living test, evaluation cells: occupied F1 29.9% at 90 degrees, 49.9% at 180, 50.1%
-# at 360); 90 (the paper's real robot, exactly as the simulator crops it: math.radians(90.0) ==
-# pi / 2) stays the default because the bag tools' results (docs/real_bags.md) and figures were
+# scans (models/proxmap_laser.md), so 0.0 (= every beam) is within its training and scores better
+# on wider lasers (living test, evaluation cells: occupied F1 29.9% at 90 degrees, 49.9% at 180,
+# 50.1% at 360); 90 (the paper's real robot, exactly as the simulator crops it: math.radians(90.0)
+# == pi / 2) stays the default because the bag tools' results (docs/real_bags.md) and figures were
 # measured with it. Changing it here changes demo, launch, composition and bag-eval together.
 LASER_TRAINING_FOV_DEG = 90.0
 
 PROFILES: dict[str, InputProfile] = {
     "depth": InputProfile("depth", "proxmap.pt", "/depth/image_raw", "sim_living_depth"),
-    "scan": InputProfile("scan", "proxmap_laser.pt", "/scan", "sim_living_scan",
-                         {"laser.fov": math.radians(LASER_TRAINING_FOV_DEG)}),
+    "scan": InputProfile(
+        "scan",
+        "proxmap_laser.pt",
+        "/scan",
+        "sim_living_scan",
+        {"laser.fov": math.radians(LASER_TRAINING_FOV_DEG)},
+    ),
 }
 INPUTS: tuple[str, ...] = tuple(PROFILES)
 

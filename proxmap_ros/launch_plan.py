@@ -27,15 +27,28 @@ ParameterSource = Union[str, dict]  # a parameter file path or a dict, as launch
 
 # launch argument -> (default, description); the launch file declares exactly these
 ARGUMENTS: dict[str, tuple[str, str]] = {
-    "input": ("depth", "occupancy_mapper input: depth (Image + CameraInfo) or scan (LaserScan); it also picks "
-                       "the model and the laser field of view the model was trained on"),
-    "model": ("", "predictor model file (empty: config/predictor.yaml, else the packaged model for the input)"),
+    "input": (
+        "depth",
+        "occupancy_mapper input: depth (Image + CameraInfo) or scan (LaserScan); it also picks "
+        "the model and the laser field of view the model was trained on",
+    ),
+    "model": (
+        "",
+        "predictor model file (empty: config/predictor.yaml, else the packaged model for the "
+        "input)",
+    ),
     "predictor": ("true", "start the predictor"),
     "speed_governor": ("true", "start the speed governor"),
-    "use_sim_time": ("false", "run the nodes on /clock (e.g. `ros2 bag play --clock`); the grids carry their "
-                              "sensor's header stamps either way"),
-    "managed": ("true", "start lifecycle nodes unconfigured and bring them to active from launch (configure, "
-                        "then activate); false: the nodes configure and activate themselves (autostart)"),
+    "use_sim_time": (
+        "false",
+        "run the nodes on /clock (e.g. `ros2 bag play --clock`); the grids carry their "
+        "sensor's header stamps either way",
+    ),
+    "managed": (
+        "true",
+        "start lifecycle nodes unconfigured and bring them to active from launch (configure, "
+        "then activate); false: the nodes configure and activate themselves (autostart)",
+    ),
 }
 
 
@@ -83,12 +96,21 @@ def chain_nodes(arguments: dict[str, str], config_dir: str | None = None) -> lis
     defaults = chosen.chain_defaults()
     is_managed = flag(args["managed"])
     # autostart is the nodes' own start-up (read-only); launch owns it, so it comes last
-    common: dict[str, Any] = {"use_sim_time": flag(args["use_sim_time"]), "autostart": not is_managed}
+    common: dict[str, Any] = {
+        "use_sim_time": flag(args["use_sim_time"]),
+        "autostart": not is_managed,
+    }
 
     def spec(name: str, explicit: dict[str, Any]) -> NodeSpec:
         implied = defaults.get(name, {})
-        return NodeSpec(name, name, ([dict(implied)] if implied else []) + _params_file(config_dir, name)
-                        + [dict(common, **explicit)], managed=is_managed)
+        return NodeSpec(
+            name,
+            name,
+            ([dict(implied)] if implied else [])
+            + _params_file(config_dir, name)
+            + [dict(common, **explicit)],
+            managed=is_managed,
+        )
 
     nodes = [spec("occupancy_mapper", {"input": chosen.input})]
     if flag(args["predictor"]):

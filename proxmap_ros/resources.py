@@ -19,7 +19,11 @@ def share_dir() -> Path:
     candidates = []
     if os.environ.get("AMENT_PREFIX_PATH"):
         try:
-            from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+            from ament_index_python.packages import (
+                PackageNotFoundError,
+                get_package_share_directory,
+            )
+
             try:
                 candidates.append(Path(get_package_share_directory(PACKAGE)))
             except PackageNotFoundError:

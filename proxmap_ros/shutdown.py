@@ -28,8 +28,16 @@ import os
 import signal
 from typing import Callable, Iterator
 
-__all__ = ["handling", "install", "interrupt", "ignore", "requested", "signals_received", "worker_init",
-           "EXIT_INTERRUPTED"]
+__all__ = [
+    "handling",
+    "install",
+    "interrupt",
+    "ignore",
+    "requested",
+    "signals_received",
+    "worker_init",
+    "EXIT_INTERRUPTED",
+]
 
 EXIT_INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT (128 + 2)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -43,7 +51,8 @@ def interrupt() -> None:
 
 
 def ignore() -> None:
-    """``on_first`` under rclpy's handler: it already shut the context down and woke the executors."""
+    """``on_first`` under rclpy's handler: it already shut the context down and woke the
+    executors."""
 
 
 def install(on_first: Callable[[], None] = interrupt) -> None:

@@ -19,7 +19,8 @@ CLASS_COLOURS = np.array([[0, 0, 255], [0, 160, 0], [255, 0, 0]], dtype=np.uint8
 def to_picture(array: np.ndarray) -> np.ndarray:
     """Grid-convention array -> image orientation (forward up, left on the left)."""
     # row index i grows to the left (+y), column j grows forward (+x). Up the page is +x, so the
-    # picture's row is the reversed j; left to right on the page is -y, so its column is reversed i.
+    # picture's row is the reversed j; left to right on the page is -y, so its column is reversed
+    # i.
     return np.ascontiguousarray(np.swapaxes(np.asarray(array)[::-1, ::-1], 0, 1))
 
 
@@ -47,15 +48,19 @@ def confidence_rgb(wire: np.ndarray) -> np.ndarray:
     return to_picture(rgb)
 
 
-def save_sheet(rows, path, titles=None, row_labels=None, footer: str | None = None, dpi: int = 80) -> Path:
+def save_sheet(
+    rows, path, titles=None, row_labels=None, footer: str | None = None, dpi: int = 80
+) -> Path:
     """Write a PNG sheet of RGB pictures. ``rows`` is a list of lists of (H, W, 3) arrays."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     nrows, ncols = len(rows), max(len(r) for r in rows)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(2.4 * ncols, 2.4 * nrows + (0.4 if footer else 0)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(2.4 * ncols, 2.4 * nrows + (0.4 if footer else 0)), squeeze=False
+    )
     for r, row in enumerate(rows):
         for c in range(ncols):
             ax = axes[r][c]

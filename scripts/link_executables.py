@@ -23,7 +23,9 @@ PACKAGE = "proxmap_ros"
 
 
 def console_scripts() -> list[str]:
-    return sorted(e.name for e in distribution(PACKAGE).entry_points if e.group == "console_scripts")
+    return sorted(
+        e.name for e in distribution(PACKAGE).entry_points if e.group == "console_scripts"
+    )
 
 
 def link(prefix: Path, bin_dir: Path) -> list[Path]:
@@ -37,7 +39,9 @@ def link(prefix: Path, bin_dir: Path) -> list[Path]:
     for name in console_scripts():
         script = bin_dir / name
         if not script.is_file():
-            raise FileNotFoundError(f"console script '{script}' is missing (pip install -e . first)")
+            raise FileNotFoundError(
+                f"console script '{script}' is missing (pip install -e . first)"
+            )
         path = target_dir / name
         if path.exists() and not path.is_symlink():
             raise FileExistsError(f"'{path}' exists and is not a link this script made")
@@ -49,7 +53,9 @@ def link(prefix: Path, bin_dir: Path) -> list[Path]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("prefix", type=Path)
-    parser.add_argument("--bin", type=Path, help="where the console scripts are (default PREFIX/bin)")
+    parser.add_argument(
+        "--bin", type=Path, help="where the console scripts are (default PREFIX/bin)"
+    )
     args = parser.parse_args(argv)
     try:
         link(args.prefix, args.bin or args.prefix / "bin")

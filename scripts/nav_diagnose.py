@@ -5,7 +5,8 @@ slowdown_dist, those still unknown after the memory recall (split into the depth
 strip, x < 0.5 m in base_link, and beyond) and those known but below full-speed confidence.
 Calls the same ``core.speed_law`` functions the runner does (wrapped, not copied).
 
-    nice -n 10 .venv/bin/python scripts/nav_diagnose.py --episodes 18 --methods baseline proxmap three-cameras oracle
+    nice -n 10 .venv/bin/python scripts/nav_diagnose.py --episodes 18 --methods baseline proxmap
+    three-cameras oracle
 """
 
 from __future__ import annotations
@@ -22,9 +23,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=18)
     parser.add_argument("--setting", default="living-train")
-    parser.add_argument("--methods", nargs="+", default=["baseline", "proxmap", "three-cameras", "oracle"])
+    parser.add_argument(
+        "--methods", nargs="+", default=["baseline", "proxmap", "three-cameras", "oracle"]
+    )
     args = parser.parse_args()
     import torch
+
     torch.set_num_threads(1)
     evaluate = speed_law.evaluate
     rows: list[tuple] = []
@@ -40,21 +44,31 @@ def main() -> int:
         footprint = np.hypot(x, y) <= params.robot_width / 2 + geometry.resolution / np.sqrt(2)
         near = (cor.s <= params.slowdown_distance) & ~footprint
         still = np.isnan(c) & near
-        low = ~np.isnan(c) & (c < params.full_speed_confidence - 0.015) & (c > params.occupied_confidence) & near
+        low = (
+            ~np.isnan(c)
+            & (c < params.full_speed_confidence - 0.015)
+            & (c > params.occupied_confidence)
+            & near
+        )
         rows.append((d.target, still.sum(), (still & (x < 0.5)).sum(), low.sum()))
         return d
 
     E.speed_law.evaluate = recording
     episodes = E.make_episodes(args.setting, args.episodes)
-    print("| method | moves | mean target | moves with unknown near cells | ... all in the blind strip | "
-          "moves with doubtful known near cells | SCT |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print(
+        "| method | moves | mean target | moves with unknown near cells | ... all in the blind "
+        "strip | "
+        "moves with doubtful known near cells | SCT |\n| --- | ---: | ---: | ---: | ---: | ---: | "
+        "---: |"
+    )
     for m in args.methods:
         rows.clear()
         results = [E.run_episode(m, e) for e in episodes]
         a = np.array(rows, dtype=np.float64)
         unknown, blind, low = a[:, 1] > 0, (a[:, 1] > 0) & (a[:, 1] == a[:, 2]), a[:, 3] > 0
         print(
-            f"| {m} | {len(a)} | {a[:, 0].mean():.2f} | {unknown.mean():.0%} | {blind.mean():.0%} | {low.mean():.0%} | "
+            f"| {m} | {len(a)} | {a[:, 0].mean():.2f} | {unknown.mean():.0%} | {blind.mean():.0%} "
+            f"| {low.mean():.0%} | "
             f"{np.mean([r.sct for r in results]):.3f} |",
             flush=True,
         )

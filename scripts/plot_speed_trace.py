@@ -5,7 +5,8 @@ Reads the ``/proxmap/speed_scale`` stream that ``proxmap demo`` recorded into ``
 governor answers every ``cmd_vel_in`` of the bag (20 Hz), so message k is at k / 20 s of the
 drive, whatever the replay's pacing was.
 
-    .venv/bin/python scripts/plot_speed_trace.py out/figures_depth out/figures_scan [--out docs/speed_trace.png]
+    .venv/bin/python scripts/plot_speed_trace.py out/figures_depth out/figures_scan [--out
+    docs/speed_trace.png]
 """
 
 from __future__ import annotations
@@ -28,8 +29,12 @@ def scales(run: Path) -> np.ndarray:
     with BagReader(run / "grids") as bag:
         topics = [t for t in bag.topics if t.endswith("/proxmap/speed_scale")]
         if not topics:
-            raise BagError(f"{run / 'grids'} has no /proxmap/speed_scale (was the governor skipped?)")
-        return np.array([deserialize(m.data, m.msgtype).data for m in bag.messages(topics)], dtype=np.float64)
+            raise BagError(
+                f"{run / 'grids'} has no /proxmap/speed_scale (was the governor skipped?)"
+            )
+        return np.array(
+            [deserialize(m.data, m.msgtype).data for m in bag.messages(topics)], dtype=np.float64
+        )
 
 
 def main(argv=None) -> int:
@@ -38,6 +43,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "speed_trace.png")
     args = parser.parse_args(argv)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -1,10 +1,11 @@
-"""Write docs/real_bags.md from the outputs of scripts/intel_finetune.sh (nothing is typed in by hand).
+"""Write docs/real_bags.md from the outputs of scripts/intel_finetune.sh (nothing is typed in by
+hand).
 
     python scripts/real_bags_page.py RUN_DIR --out docs/real_bags.md
 
-RUN_DIR holds ds/summary.json (bag-dataset), run/ (the fine-tune: best.pt, log.csv), eval/results.json
-(proxmap evaluate on ds/test), bag_eval/report.json (proxmap bag-eval) and times.json (wall seconds
-of each step, written by the script).
+RUN_DIR holds ds/summary.json (bag-dataset), run/ (the fine-tune: best.pt, log.csv),
+eval/results.json (proxmap evaluate on ds/test), bag_eval/report.json (proxmap bag-eval) and
+times.json (wall seconds of each step, written by the script).
 """
 
 from __future__ import annotations
@@ -45,8 +46,14 @@ def main(argv=None) -> int:
     bag = ds["bags"][0]
     methods = ev["methods"]
     names = list(methods)
-    shipped = next(n for n in names if methods[n].get("model", "").endswith(times["shipped_model"].split("/")[-1]))
-    tuned = next(n for n in names if methods[n].get("model", "").endswith("proxmap_laser_intel.pt"))
+    shipped = next(
+        n
+        for n in names
+        if methods[n].get("model", "").endswith(times["shipped_model"].split("/")[-1])
+    )
+    tuned = next(
+        n for n in names if methods[n].get("model", "").endswith("proxmap_laser_intel.pt")
+    )
     near = "Nearest known cell"
     row = {n: methods[n]["row"] for n in names}
 
@@ -54,21 +61,37 @@ def main(argv=None) -> int:
         return row[n][c]["f1"]
 
     checks = [
-        ("fine-tuned occupied F1 > shipped", f1(tuned, "occupied") > f1(shipped, "occupied"),
-         f"{pct(f1(tuned, 'occupied'))} vs {pct(f1(shipped, 'occupied'))}"),
-        ("fine-tuned occupied F1 > nearest known", f1(tuned, "occupied") > f1(near, "occupied"),
-         f"{pct(f1(tuned, 'occupied'))} vs {pct(f1(near, 'occupied'))}"),
-        ("fine-tuned free F1 > shipped", f1(tuned, "free") > f1(shipped, "free"),
-         f"{pct(f1(tuned, 'free'))} vs {pct(f1(shipped, 'free'))}"),
-        ("fine-tuned free F1 > nearest known", f1(tuned, "free") > f1(near, "free"),
-         f"{pct(f1(tuned, 'free'))} vs {pct(f1(near, 'free'))}"),
-        (f"fine-tuned left unknown <= {pct(TARGET_LEFT_UNKNOWN)}", row[tuned]["left_unknown"] <= TARGET_LEFT_UNKNOWN,
-         pct(row[tuned]["left_unknown"])),
+        (
+            "fine-tuned occupied F1 > shipped",
+            f1(tuned, "occupied") > f1(shipped, "occupied"),
+            f"{pct(f1(tuned, 'occupied'))} vs {pct(f1(shipped, 'occupied'))}",
+        ),
+        (
+            "fine-tuned occupied F1 > nearest known",
+            f1(tuned, "occupied") > f1(near, "occupied"),
+            f"{pct(f1(tuned, 'occupied'))} vs {pct(f1(near, 'occupied'))}",
+        ),
+        (
+            "fine-tuned free F1 > shipped",
+            f1(tuned, "free") > f1(shipped, "free"),
+            f"{pct(f1(tuned, 'free'))} vs {pct(f1(shipped, 'free'))}",
+        ),
+        (
+            "fine-tuned free F1 > nearest known",
+            f1(tuned, "free") > f1(near, "free"),
+            f"{pct(f1(tuned, 'free'))} vs {pct(f1(near, 'free'))}",
+        ),
+        (
+            f"fine-tuned left unknown <= {pct(TARGET_LEFT_UNKNOWN)}",
+            row[tuned]["left_unknown"] <= TARGET_LEFT_UNKNOWN,
+            pct(row[tuned]["left_unknown"]),
+        ),
     ]
     scans = bag["scans"]
     ds_s, train_s = times["bag_dataset_s"], times["train_s"]
-    # bag-dataset grows with scans x views fused (the Intel drive has ~3 views a frame, a 10 Hz drive
-    # up to max_views = 12); the fine-tune is bounded by its time budget, calibration by the val pairs
+    # bag-dataset grows with scans x views fused (the Intel drive has ~3 views a frame, a 10 Hz
+    # drive up to max_views = 12); the fine-tune is bounded by its time budget, calibration by the
+    # val pairs
     views = bag["truth"]["views_per_frame"].get("mean", 1.0)
     max_views = ds["motion_truth"]["max_views"]
     ds_scaled = ds_s * TARGET_SCANS / scans * (1 + max_views) / (1 + views)
@@ -79,15 +102,31 @@ def main(argv=None) -> int:
     dense = times.get("dense")
     if dense:  # measured on the 6000-scan stand-in (scripts/dense_timing_bag.py)
         total = (dense["bag_dataset_s"] + dense["train_s"]) / 60
-        checks.append((f"bag-dataset + train for {dense['scans']} scans <= {TARGET_MINUTES:g} min (measured on the "
-                       "stand-in)", total <= TARGET_MINUTES,
-                       f"{total:.1f} min (bag-dataset {dense['bag_dataset_s'] / 60:.1f}, "
-                       f"train {dense['train_s'] / 60:.1f})"))
+        checks.append(
+            (
+                f"bag-dataset + train for {dense['scans']} scans <= {TARGET_MINUTES:g} min "
+                "(measured on the "
+                "stand-in)",
+                total <= TARGET_MINUTES,
+                f"{total:.1f} min (bag-dataset {dense['bag_dataset_s'] / 60:.1f}, "
+                f"train {dense['train_s'] / 60:.1f})",
+            )
+        )
     else:
-        checks.append((f"bag-dataset + train for {TARGET_SCANS} scans <= {TARGET_MINUTES:g} min (scaled)",
-                       total_scaled / 60 <= TARGET_MINUTES, f"{total_scaled / 60:.1f} min"))
-    checks.append(("bag-eval on the Intel bag <= 3 min", be["seconds"]["total"] <= 180,
-                   f"{be['seconds']['total']:.0f} s"))
+        checks.append(
+            (
+                f"bag-dataset + train for {TARGET_SCANS} scans <= {TARGET_MINUTES:g} min (scaled)",
+                total_scaled / 60 <= TARGET_MINUTES,
+                f"{total_scaled / 60:.1f} min",
+            )
+        )
+    checks.append(
+        (
+            "bag-eval on the Intel bag <= 3 min",
+            be["seconds"]["total"] <= 180,
+            f"{be['seconds']['total']:.0f} s",
+        )
+    )
 
     dec = tuned_cfg.get("decision", {})
     lines = [
@@ -96,16 +135,20 @@ def main(argv=None) -> int:
         "Written by `bash scripts/intel_finetune.sh` (which ran every command below and then "
         "`python scripts/real_bags_page.py`); rerun it to refresh every number here.",
         "",
-        f"Machine: {args.machine or times.get('machine')} (shared with other jobs: every time here is wall "
+        f"Machine: {args.machine or times.get('machine')} (shared with other jobs: every time "
+        "here is wall "
         "time on a loaded box).",
         "",
-        f"Bag: `{bag['path']}` (sha256 `{bag['sha256'][:16]}...`), {scans} scans on {bag['topic']} "
-        f"(180 degrees, one every ~0.7 m of driving); mount {bag['mount']}; poses from {bag['poses']}. "
+        f"Bag: `{bag['path']}` (sha256 `{bag['sha256'][:16]}...`), {scans} scans on "
+        f"{bag['topic']} "
+        f"(180 degrees, one every ~0.7 m of driving); mount {bag['mount']}; poses from "
+        f"{bag['poses']}. "
         f"Shipped model: `{times['shipped_model']}` (sha256 `{times['shipped_sha256'][:16]}...`).",
         "",
         "## Targets",
         "",
-        "| target | met | measured |", "| --- | --- | --- |",
+        "| target | met | measured |",
+        "| --- | --- | --- |",
         *[f"| {name} | {'yes' if ok else '**no**'} | {value} |" for name, ok, value in checks],
         "",
         "## Commands",
@@ -116,36 +159,58 @@ def main(argv=None) -> int:
         "",
         "## Data: motion ground truth and the split",
         "",
-        f"The truth knows {pct(bag['truth']['truth_known_fraction'].get('mean'))} of each grid on average, the "
+        f"The truth knows {pct(bag['truth']['truth_known_fraction'].get('mean'))} of each grid on "
+        "average, the "
         f"90-degree input {pct(bag['truth'].get('input_known_fraction', {}).get('mean'))}; "
-        f"{bag['truth']['views_per_frame'].get('mean', 0):.1f} views fused per frame. Pairs: train "
+        f"{bag['truth']['views_per_frame'].get('mean', 0):.1f} views fused per frame. Pairs: "
+        "train "
         f"{bag['pairs']['train']}, validation {bag['pairs']['val']}, test {bag['pairs']['test']} "
-        f"({bag['pairs']['excluded']} test frames within {ds['split_rule']['exclusion_m']:g} m of a training or "
-        "validation pose dropped). The first 70% of the drive trains (its last 15% validates), the last 30% "
+        f"({bag['pairs']['excluded']} test frames within {ds['split_rule']['exclusion_m']:g} m of "
+        "a training or "
+        "validation pose dropped). The first 70% of the drive trains (its last 15% validates), "
+        "the last 30% "
         "tests.",
         "",
         "## Fine-tuning",
         "",
-        f"From the shipped laser model, lr {tr.get('lr')}, batch {tr.get('batch')}, {tr.get('epochs_trained')} epochs "
+        f"From the shipped laser model, lr {tr.get('lr')}, batch {tr.get('batch')}, "
+        f"{tr.get('epochs_trained')} epochs "
         f"(the last one cut by the budget where it ran out; best {tr.get('best_epoch')}) in "
         f"{tr.get('seconds', 0) / 60:.1f} min of training, "
-        f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: cells the motion truth does not "
-        "know are left out (`--unknown-target-weight 0`, the default on a bag dataset). Decision rule chosen on "
-        f"the validation split ({dec.get('val_pairs')} pairs, objective: {dec.get('objective')}): {dec.get('chosen')}"
-        + (f", occupied if P(occ) >= {dec.get('occupied_min_p')}, free if P(free) >= {dec.get('free_min_p')}"
-           if dec.get("chosen") == "thresholds" else "") + ".",
+        f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: cells the motion "
+        "truth does not "
+        "know are left out (`--unknown-target-weight 0`, the default on a bag dataset). Decision "
+        "rule chosen on "
+        f"the validation split ({dec.get('val_pairs')} pairs, objective: {dec.get('objective')}): "
+        f"{dec.get('chosen')}"
+        + (
+            f", occupied if P(occ) >= {dec.get('occupied_min_p')}, free if P(free) >= "
+            f"{dec.get('free_min_p')}"
+            if dec.get("chosen") == "thresholds"
+            else ""
+        )
+        + ".",
         "",
-        f"Wall time on this machine: bag-dataset {ds_s:.0f} s, train (with the validation-split calibration) "
-        f"{train_s / 60:.1f} min; the fine-tune stops when its {times['time_budget_min']:g}-minute budget runs out "
+        f"Wall time on this machine: bag-dataset {ds_s:.0f} s, train (with the validation-split "
+        "calibration) "
+        f"{train_s / 60:.1f} min; the fine-tune stops when its "
+        f"{times['time_budget_min']:g}-minute budget runs out "
         "(`--strict-budget`: mid-epoch if need be). "
-        + (f"A {dense['scans']}-scan drive (10 Hz, 10 minutes) was timed on a stand-in (`scripts/dense_timing_bag.py`: "
-           "the Intel scans repeated along the interpolated odometry, ~0.1 m apart; for timing only, its scores "
-           f"mean nothing): bag-dataset {dense['bag_dataset_s'] / 60:.1f} min, train {dense['train_s'] / 60:.1f} min"
-           + (f" (measured {dense['measured']})." if dense.get("measured") else ".")
-           if dense else
-           f"Scaled to a {TARGET_SCANS}-scan drive: bag-dataset {ds_scaled / 60:.1f} min (scans x (1 + views), "
-           f"{max_views} views a frame at most), the fine-tune its budget, calibration {val_scaled / 60:.1f} min: "
-           f"about {total_scaled / 60:.1f} min in all."),
+        + (
+            f"A {dense['scans']}-scan drive (10 Hz, 10 minutes) was timed on a stand-in "
+            "(`scripts/dense_timing_bag.py`: "
+            "the Intel scans repeated along the interpolated odometry, ~0.1 m apart; for timing "
+            "only, its scores "
+            f"mean nothing): bag-dataset {dense['bag_dataset_s'] / 60:.1f} min, train "
+            f"{dense['train_s'] / 60:.1f} min"
+            + (f" (measured {dense['measured']})." if dense.get("measured") else ".")
+            if dense
+            else f"Scaled to a {TARGET_SCANS}-scan drive: bag-dataset {ds_scaled / 60:.1f} min "
+            "(scans x (1 + views), "
+            f"{max_views} views a frame at most), the fine-tune its budget, calibration "
+            f"{val_scaled / 60:.1f} min: "
+            f"about {total_scaled / 60:.1f} min in all."
+        ),
         "",
         f"## Test part ({ev['dataset']['pairs']} pairs): `proxmap evaluate --data ds/test`",
         "",
@@ -153,7 +218,8 @@ def main(argv=None) -> int:
         "",
         M.markdown_paper_table({n: methods[n]["paper"] for n in names}),
         "",
-        "(b) Evaluation cells (unknown in the input, known in the motion truth); left unknown = share of them "
+        "(b) Evaluation cells (unknown in the input, known in the motion truth); left unknown = "
+        "share of them "
         "a method did not fill.",
         "",
         M.markdown_table(row),
@@ -162,32 +228,50 @@ def main(argv=None) -> int:
         "",
         M.markdown_distance_table({n: methods[n]["occupied_by_distance"] for n in names}),
         "",
-        f"Reading the tables. The evaluation cells of this drive are {pct(row['Unknown -> free']['accuracy'])} free, "
+        "Reading the tables. The evaluation cells of this drive are "
+        f"{pct(row['Unknown -> free']['accuracy'])} free, "
         "so free F1 says little "
-        "(filling every unknown cell with free scores highest) and occupied F1 is the figure that tells the "
-        "methods apart. The fine-tune never learns the unknown class (those cells are out of its loss), so it "
-        "fills the cells the motion truth does not know too; the evaluation cells cannot see that, the paper's "
-        "all-cells protocol does: there the fine-tuned model is below the shipped one on every class.",
+        "(filling every unknown cell with free scores highest) and occupied F1 is the figure that "
+        "tells the "
+        "methods apart. The fine-tune never learns the unknown class (those cells are out of its "
+        "loss), so it "
+        "fills the cells the motion truth does not know too; the evaluation cells cannot see "
+        "that, the paper's "
+        "all-cells protocol does: there the fine-tuned model is below the shipped one on every "
+        "class.",
         "",
-        f"## The chain on the bag: `proxmap bag-eval` (frames after 70% of the drive: {be['frames_scored']})",
+        "## The chain on the bag: `proxmap bag-eval` (frames after 70% of the drive: "
+        f"{be['frames_scored']})",
         "",
-        "Scored as the predictor publishes (sensed cells kept); these frames include the revisits the test "
+        "Scored as the predictor publishes (sensed cells kept); these frames include the revisits "
+        "the test "
         "split drops, so they differ from the table above.",
         "",
-        "| Method | F1 free (eval.) | F1 occupied (eval.) | left unknown | F1 free (paper) | F1 occupied (paper) |",
+        "| Method | F1 free (eval.) | F1 occupied (eval.) | left unknown | F1 free (paper) | F1 "
+        "occupied (paper) |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for n, s in be["scores"].items():
         e, a = s["evaluation_cells"], s["paper"]
-        lines.append(f"| {n} | {pct(e['free']['f1'])} | {pct(e['occupied']['f1'])} | {pct(e['left_unknown'])} | "
-                     f"{pct(a['free']['f1'])} | {pct(a['occupied']['f1'])} |")
+        lines.append(
+            f"| {n} | {pct(e['free']['f1'])} | {pct(e['occupied']['f1'])} | "
+            f"{pct(e['left_unknown'])} | "
+            f"{pct(a['free']['f1'])} | {pct(a['occupied']['f1'])} |"
+        )
     c = be["chain"]
     lat = (c.get("latency_from_sensor") or {}).get("/proxmap/predicted") or {}
-    lines += ["", f"Latency sensor -> predicted p50 {lat.get('p50_ms')} ms, p95 {lat.get('p95_ms')} ms; skipped by "
-              f"the predictor {c.get('skipped_by_predictor')}; unanswered frames {c.get('unanswered_frames')}; "
-              f"speed scale {c.get('speed_scale') or 'none (the bag has no plan or velocity command)'}. "
-              f"bag-eval took {be['seconds']['total']:.0f} s (chain {be['seconds']['chain']:.0f} s, motion truth "
-              f"{be['seconds']['truth']:.0f} s, the rest scoring and sheets).", ""]
+    lines += [
+        "",
+        f"Latency sensor -> predicted p50 {lat.get('p50_ms')} ms, p95 {lat.get('p95_ms')} ms; "
+        "skipped by "
+        f"the predictor {c.get('skipped_by_predictor')}; unanswered frames "
+        f"{c.get('unanswered_frames')}; "
+        f"speed scale {c.get('speed_scale') or 'none (the bag has no plan or velocity command)'}. "
+        f"bag-eval took {be['seconds']['total']:.0f} s (chain {be['seconds']['chain']:.0f} s, "
+        "motion truth "
+        f"{be['seconds']['truth']:.0f} s, the rest scoring and sheets).",
+        "",
+    ]
     args.out.write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out}")
     for name, ok, value in checks:

@@ -9,6 +9,7 @@ source scripts/ros_env.sh
 if [ $# -eq 0 ]; then
   echo "flake8: $(.venv/bin/flake8 --version | head -1)"
   .venv/bin/flake8
+  .venv/bin/ruff format --check --quiet .
   .venv/bin/mypy proxmap_ros/core proxmap_ros/learning
 fi
 exec .venv/bin/python -m pytest "$@"

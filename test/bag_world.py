@@ -1,8 +1,10 @@
-"""The bundled simulator bags and their world, for tests that check grids and sensor data against it.
+"""The bundled simulator bags and their world, for tests that check grids and sensor data against
+it.
 
-The world comes from ``bags/<name>_world.json`` (``proxmap_ros.sim.simbags.world_from_description``);
-distances to footprints are the simulator's own ``sim.freespace.obstacle_clearance``, evaluated on
-the proximal grid's cell centres after the world is expressed in the robot's frame.
+The world comes from ``bags/<name>_world.json``
+(``proxmap_ros.sim.simbags.world_from_description``); distances to footprints are the simulator's
+own ``sim.freespace.obstacle_clearance``, evaluated on the proximal grid's cell centres after the
+world is expressed in the robot's frame.
 """
 
 from __future__ import annotations
@@ -29,12 +31,21 @@ DEPTH_BAG = BAGS / f"{NAME}_depth"
 WORLD_FILE = BAGS / f"{NAME}_world.json"
 TRUTH_FILE = BAGS / f"{NAME}_truth.npz"
 
-SCAN_TOPICS = {"/scan": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
-               "/cmd_vel_nav": "geometry_msgs/msg/Twist", "/plan": "nav_msgs/msg/Path",
-               "/tf_static": "tf2_msgs/msg/TFMessage"}
-DEPTH_TOPICS = {"/depth/image_raw": "sensor_msgs/msg/Image", "/depth/camera_info": "sensor_msgs/msg/CameraInfo",
-                "/odom": "nav_msgs/msg/Odometry", "/cmd_vel_nav": "geometry_msgs/msg/Twist",
-                "/plan": "nav_msgs/msg/Path", "/tf_static": "tf2_msgs/msg/TFMessage"}
+SCAN_TOPICS = {
+    "/scan": "sensor_msgs/msg/LaserScan",
+    "/odom": "nav_msgs/msg/Odometry",
+    "/cmd_vel_nav": "geometry_msgs/msg/Twist",
+    "/plan": "nav_msgs/msg/Path",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+}
+DEPTH_TOPICS = {
+    "/depth/image_raw": "sensor_msgs/msg/Image",
+    "/depth/camera_info": "sensor_msgs/msg/CameraInfo",
+    "/odom": "nav_msgs/msg/Odometry",
+    "/cmd_vel_nav": "geometry_msgs/msg/Twist",
+    "/plan": "nav_msgs/msg/Path",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+}
 
 
 @functools.cache
@@ -47,7 +58,9 @@ def world() -> World:
     return world_from_description(description())
 
 
-# --- height bands: which primitives a sensor sees as obstacles, and which it sees over ------------
+# --- height bands: which primitives a sensor sees as obstacles, and which it sees over
+# ------------
+
 
 def in_band(lo: float, hi: float):
     """Primitives whose height span [z0, z1] reaches into the band (lo, hi) (lo == hi: a plane,
@@ -93,34 +106,55 @@ def shrunk(w: World, margin: float) -> World:
     boxes[:, 3:5] -= margin
     cylinders = w.cylinders.copy()
     cylinders[:, 2] -= margin
-    return world_from_primitives(boxes[(boxes[:, 3] > 0) & (boxes[:, 4] > 0)], cylinders[cylinders[:, 2] > 0],
-                                 w.floor_rects, w.domain, w.room_id)
+    return world_from_primitives(
+        boxes[(boxes[:, 3] > 0) & (boxes[:, 4] > 0)],
+        cylinders[cylinders[:, 2] > 0],
+        w.floor_rects,
+        w.domain,
+        w.room_id,
+    )
 
 
-def footprint_distance(w: World, pose, geometry: GridGeometry = PROXIMAL_GRID, cap: float = 0.5) -> np.ndarray:
-    """Per grid cell (geometry.shape) of a robot at ``pose``: the distance from the cell centre to the
-    nearest footprint of ``w``'s primitives (0 inside one, capped at ``cap``), whatever their height."""
+def footprint_distance(
+    w: World, pose, geometry: GridGeometry = PROXIMAL_GRID, cap: float = 0.5
+) -> np.ndarray:
+    """Per grid cell (geometry.shape) of a robot at ``pose``: the distance from the cell centre to
+    the
+    nearest footprint of ``w``'s primitives (0 inside one, capped at ``cap``), whatever their
+    height."""
     xs, ys = geometry.cell_centers()
-    return obstacle_clearance(in_frame(w, pose), xs, ys, obstacle_height=math.inf, floor_tolerance=-math.inf,
-                              cap=cap)
+    return obstacle_clearance(
+        in_frame(w, pose), xs, ys, obstacle_height=math.inf, floor_tolerance=-math.inf, cap=cap
+    )
 
 
 def first_door_jamb(pose) -> dict:
     """Frame 0 of the drive: the robot looks along +x with the room's +y wall on its left; a door
-    interrupts that wall, and the wall's end beyond the door (the jamb) faces the robot. Returns the
+    interrupts that wall, and the wall's end beyond the door (the jamb) faces the robot. Returns
+    the
     jamb face in base_link: forward distance ``x`` and lateral span ``y0``..``y1``."""
     x0, y0, yaw = pose
     assert abs(yaw) < 1e-6, "the drive starts along +x"
-    walls = [b for b in description()["world"]["boxes"]
-             if b["kind"] == "wall" and abs(math.sin(b["yaw"])) < 1e-9
-             and 0.0 < b["cy"] - abs(b["hy"]) - y0 < 1.5 and b["cx"] - abs(b["hx"]) > x0]
+    walls = [
+        b
+        for b in description()["world"]["boxes"]
+        if b["kind"] == "wall"
+        and abs(math.sin(b["yaw"])) < 1e-9
+        and 0.0 < b["cy"] - abs(b["hy"]) - y0 < 1.5
+        and b["cx"] - abs(b["hx"]) > x0
+    ]
     assert len(walls) == 1, walls
     (wall,) = walls
-    return {"x": wall["cx"] - abs(wall["hx"]) - x0, "y0": wall["cy"] - abs(wall["hy"]) - y0,
-            "y1": wall["cy"] + abs(wall["hy"]) - y0, "z1": wall["z1"]}
+    return {
+        "x": wall["cx"] - abs(wall["hx"]) - x0,
+        "y0": wall["cy"] - abs(wall["hy"]) - y0,
+        "y1": wall["cy"] + abs(wall["hy"]) - y0,
+        "z1": wall["z1"],
+    }
 
 
 def sensor_frames() -> int:
-    """Sensor messages per bag, from the settings the bags were made with (and the drive's length)."""
+    """Sensor messages per bag, from the settings the bags were made with (and the drive's
+    length)."""
     d = description()
     return frame_count(SimBagSettings(**{**d["settings"], "duration_s": d["path"]["duration_s"]}))

@@ -21,7 +21,9 @@ REPO = Path(__file__).resolve().parent.parent
 
 # Chosen once per pytest run, before rclpy is imported anywhere, inherited by child processes.
 if "PROXMAP_TEST_DOMAIN" not in os.environ:
-    os.environ["PROXMAP_TEST_DOMAIN"] = str(random.Random(os.getpid() ^ int(time.time())).randint(1, 99))
+    os.environ["PROXMAP_TEST_DOMAIN"] = str(
+        random.Random(os.getpid() ^ int(time.time())).randint(1, 99)
+    )
 os.environ["ROS_DOMAIN_ID"] = os.environ["PROXMAP_TEST_DOMAIN"]
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
@@ -41,8 +43,14 @@ def executable(name: str) -> str:
 class NodeProcess:
     """A node started from its console script; stopped with SIGINT, then killed if stubborn."""
 
-    def __init__(self, name: str, params: dict | None = None, remaps: dict | None = None,
-                 extra_args: list[str] | None = None, env: dict | None = None):
+    def __init__(
+        self,
+        name: str,
+        params: dict | None = None,
+        remaps: dict | None = None,
+        extra_args: list[str] | None = None,
+        env: dict | None = None,
+    ):
         args = [executable(name)] + list(extra_args or [])
         ros_args = []
         for k, v in (params or {}).items():
@@ -54,9 +62,14 @@ class NodeProcess:
         if ros_args:
             args += ["--ros-args"] + ros_args
         self.args = args
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+            start_new_session=True,
+        )
         self._output: str | None = None
 
     def stop(self, timeout: float = 10.0) -> str:
@@ -85,7 +98,8 @@ class NodeProcess:
 
 @pytest.fixture
 def start_node():
-    """``start_node('occupancy_mapper', params={...}, remaps={...})`` -> NodeProcess, cleaned up."""
+    """``start_node('occupancy_mapper', params={...}, remaps={...})`` -> NodeProcess, cleaned
+    up."""
     started: list[NodeProcess] = []
 
     def _start(name, **kwargs) -> NodeProcess:
@@ -102,6 +116,7 @@ def start_node():
 def context():
     """An rclpy context of the test's own, for nodes built in this process."""
     import rclpy
+
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     yield ctx
@@ -113,6 +128,7 @@ def ros_node(context):
     """A plain rclpy node in this test process for publishing and subscribing."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+
     node = Node(f"proxmap_test_{os.getpid()}", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -134,7 +150,8 @@ def flatten(tree: dict, prefix: str = "") -> dict:
 
 
 def spin_until(node, predicate, timeout: float = 20.0, step: float = 0.05) -> bool:
-    """Spin the test node until ``predicate()`` is true or the deadline passes; never a blind sleep."""
+    """Spin the test node until ``predicate()`` is true or the deadline passes; never a blind
+    sleep."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         node.test_executor.spin_once(timeout_sec=step)

@@ -18,10 +18,10 @@ def room_pair(rng: np.random.Generator, size: int = 64) -> tuple[np.ndarray, np.
     i0, i1 = sorted(rng.integers(4, size - 4, 2) + np.array([0, 8]))
     j1 = int(rng.integers(size // 2, size - 2))
     i1 = min(i1, size - 3)
-    target[i0:i1 + 1, 0:j1] = -5  # floor
-    target[i0, 0:j1 + 1] = 6  # side walls
-    target[i1, 0:j1 + 1] = 6
-    target[i0:i1 + 1, j1] = 6  # far wall
+    target[i0 : i1 + 1, 0:j1] = -5  # floor
+    target[i0, 0 : j1 + 1] = 6  # side walls
+    target[i1, 0 : j1 + 1] = 6
+    target[i0 : i1 + 1, j1] = 6  # far wall
     ii, jj = np.indices((size, size))
     centre = size / 2
     seen = (jj < size * rng.uniform(0.3, 0.6)) & (np.abs(ii - centre) < 0.5 * jj + 3)
@@ -33,9 +33,17 @@ def room_pair(rng: np.random.Generator, size: int = 64) -> tuple[np.ndarray, np.
 def write_rooms(directory: Path, pairs: int, seed: int, size: int = 64) -> Path:
     rng = np.random.default_rng(seed)
     geometry = g.GridGeometry.from_extent(size, 2.5)
-    manifest = {"generator": "test rooms", "seed": seed, "split": directory.name,
-                "geometry": {"size": geometry.size, "resolution": geometry.resolution,
-                             "origin_x": geometry.origin_x, "origin_y": geometry.origin_y}}
+    manifest = {
+        "generator": "test rooms",
+        "seed": seed,
+        "split": directory.name,
+        "geometry": {
+            "size": geometry.size,
+            "resolution": geometry.resolution,
+            "origin_x": geometry.origin_x,
+            "origin_y": geometry.origin_y,
+        },
+    }
     with ShardWriter(directory, manifest, shard_size=16) as writer:
         for k in range(pairs):
             observed, target = room_pair(rng, size)

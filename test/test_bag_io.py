@@ -10,17 +10,33 @@ import pytest
 from mcap.reader import make_reader
 
 from proxmap_ros.bag.codec import deserialize, message_class, serialize
-from proxmap_ros.bag.io import (BagError, BagReader, BagWriter, has_header, header_stamp_ns, normalise_topic,
-                                typestore)
+from proxmap_ros.bag.io import (
+    BagError,
+    BagReader,
+    BagWriter,
+    has_header,
+    header_stamp_ns,
+    normalise_topic,
+    typestore,
+)
 from proxmap_ros.bag.replay import parse_remaps
 from proxmap_ros.core.depth import check_camera_info, decode_depth_image
 
-from bag_world import DEPTH_BAG, DEPTH_TOPICS, SCAN_BAG, SCAN_TOPICS, TRUTH_FILE, description, first_door_jamb, \
-    sensor_frames
+from bag_world import (
+    DEPTH_BAG,
+    DEPTH_TOPICS,
+    SCAN_BAG,
+    SCAN_TOPICS,
+    TRUTH_FILE,
+    description,
+    first_door_jamb,
+    sensor_frames,
+)
 
 
 def _scan(sec: int, nanosec: int, ranges):
     from sensor_msgs.msg import LaserScan
+
     msg = LaserScan()
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     msg.header.frame_id = "laser"
@@ -34,12 +50,15 @@ def _mcap_messages(bag_dir: Path):
     (mcap_file,) = bag_dir.glob("*.mcap")
     with open(mcap_file, "rb") as f:
         reader = make_reader(f)
-        return [(schema.name, channel.topic, channel.message_encoding, message.log_time, message.data)
-                for schema, channel, message in reader.iter_messages()]
+        return [
+            (schema.name, channel.topic, channel.message_encoding, message.log_time, message.data)
+            for schema, channel, message in reader.iter_messages()
+        ]
 
 
 def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
     from geometry_msgs.msg import Twist
+
     out = tmp_path / "bag"
     scans = [_scan(100 + k, 250_000_000, [1.0 + k, math.inf, 2.5]) for k in range(3)]
     twist = Twist()
@@ -54,7 +73,9 @@ def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
 
     with BagReader(out) as bag:
         assert {t: (i.msgtype, i.count) for t, i in bag.topics.items()} == {
-            "/scan": ("sensor_msgs/msg/LaserScan", 3), "/cmd_vel": ("geometry_msgs/msg/Twist", 1)}
+            "/scan": ("sensor_msgs/msg/LaserScan", 3),
+            "/cmd_vel": ("geometry_msgs/msg/Twist", 1),
+        }
         assert (bag.message_count, bag.start_ns, bag.end_ns) == (4, 10, 14)
         stored = list(bag.messages())
         only_scans = list(bag.messages(["scan"]))
@@ -67,8 +88,11 @@ def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
     # mcap (another implementation) sees the same schemas, encodings, log times and bytes
     rows = _mcap_messages(out)
     assert [(r[0], r[1], r[2], r[3]) for r in rows] == [
-        ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 10), ("geometry_msgs/msg/Twist", "/cmd_vel", "cdr", 11),
-        ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 12), ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 14)]
+        ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 10),
+        ("geometry_msgs/msg/Twist", "/cmd_vel", "cdr", 11),
+        ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 12),
+        ("sensor_msgs/msg/LaserScan", "/scan", "cdr", 14),
+    ]
     assert rows[2][4] == scan_bytes[1]
     # and rosbags' own CDR decoder agrees with rclpy's encoder
     decoded = typestore().deserialize_cdr(rows[3][4], "sensor_msgs/msg/LaserScan")
@@ -78,7 +102,12 @@ def test_round_trip_is_bit_exact_and_readable_by_rosbags_and_mcap(tmp_path):
 def test_writer_refuses_to_overwrite_and_reports_bad_paths(tmp_path):
     out = tmp_path / "bag"
     with BagWriter(out) as bag:
-        bag.write("/x", "std_msgs/msg/String", 1, serialize(message_class("std_msgs/msg/String")(data="a")))
+        bag.write(
+            "/x",
+            "std_msgs/msg/String",
+            1,
+            serialize(message_class("std_msgs/msg/String")(data="a")),
+        )
     before = sorted(p.name for p in out.iterdir())
     with pytest.raises(BagError, match="already exists"):
         BagWriter(out)
@@ -92,14 +121,22 @@ def test_writer_refuses_to_overwrite_and_reports_bad_paths(tmp_path):
         BagReader(tmp_path / "plain")
     with BagReader(out) as bag, pytest.raises(BagError, match="no topic /y"):
         list(bag.messages(["/y"]))
-    with BagWriter(tmp_path / "other") as bag, pytest.raises(BagError, match="not in the ROS 2 Jazzy typestore"):
+    with (
+        BagWriter(tmp_path / "other") as bag,
+        pytest.raises(BagError, match="not in the ROS 2 Jazzy typestore"),
+    ):
         bag.add_topic("/z", "my_msgs/msg/Unknown")
 
 
 def test_damaged_bag_is_a_bag_error(tmp_path):
     out = tmp_path / "bag"
     with BagWriter(out) as bag:
-        bag.write("/x", "std_msgs/msg/String", 1, serialize(message_class("std_msgs/msg/String")(data="a")))
+        bag.write(
+            "/x",
+            "std_msgs/msg/String",
+            1,
+            serialize(message_class("std_msgs/msg/String")(data="a")),
+        )
     (mcap_file,) = out.glob("*.mcap")
     mcap_file.write_bytes(mcap_file.read_bytes()[:40])
     with pytest.raises(BagError):
@@ -118,8 +155,10 @@ def test_header_stamp_is_read_without_deserialising():
 
 def test_topic_names_and_remaps_are_normalised():
     assert normalise_topic("scan") == "/scan" and normalise_topic("/a/b") == "/a/b"
-    assert parse_remaps(["scan:=/front/scan", "/odom:=wheel_odom"]) == {"/scan": "/front/scan",
-                                                                        "/odom": "/wheel_odom"}
+    assert parse_remaps(["scan:=/front/scan", "/odom:=wheel_odom"]) == {
+        "/scan": "/front/scan",
+        "/odom": "/wheel_odom",
+    }
     for bad in ("scan", "scan:=", ":=x"):
         with pytest.raises(BagError):
             parse_remaps([bad])
@@ -131,8 +170,10 @@ def test_topic_names_and_remaps_are_normalised():
 
 # --- the bundled simulator bags ------------------------------------------------------------------
 
-@pytest.mark.parametrize("bag_dir, topics", [(SCAN_BAG, SCAN_TOPICS), (DEPTH_BAG, DEPTH_TOPICS)],
-                         ids=["scan", "depth"])
+
+@pytest.mark.parametrize(
+    "bag_dir, topics", [(SCAN_BAG, SCAN_TOPICS), (DEPTH_BAG, DEPTH_TOPICS)], ids=["scan", "depth"]
+)
 def test_bundled_bags_are_small_complete_and_readable_by_both_libraries(bag_dir, topics):
     size = sum(p.stat().st_size for p in bag_dir.iterdir())
     assert size < 6e6, f"{bag_dir.name} is {size / 1e6:.1f} MB; bundled bags must stay small"
@@ -168,8 +209,14 @@ def test_first_depth_image_sees_the_door_jamb_at_its_distance_and_the_floor():
     the camera, so every pixel that sees it reads the face's forward distance."""
     image, info = _first(DEPTH_BAG, "/depth/image_raw"), _first(DEPTH_BAG, "/depth/camera_info")
     fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, image.width, image.height)
-    depth = decode_depth_image(bytes(image.data), image.encoding, image.height, image.width, image.step,
-                               bool(image.is_bigendian))
+    depth = decode_depth_image(
+        bytes(image.data),
+        image.encoding,
+        image.height,
+        image.width,
+        image.step,
+        bool(image.is_bigendian),
+    )
     camera = description()["sensors"]
     assert camera["camera_frame"] == image.header.frame_id
     camera_z = camera["camera_z"]  # at base_link's origin, level
@@ -179,8 +226,12 @@ def test_first_depth_image_sees_the_door_jamb_at_its_distance_and_the_floor():
     v, u = np.indices(depth.shape)
     left = -(u - cx) / fx * d
     height = camera_z - (v - cy) / fy * d
-    on_face = ((left > jamb["y0"] + 0.01) & (left < jamb["y1"] - 0.01)
-               & (height > 0.01) & (height < jamb["z1"] - 0.01))
+    on_face = (
+        (left > jamb["y0"] + 0.01)
+        & (left < jamb["y1"] - 0.01)
+        & (height > 0.01)
+        & (height < jamb["z1"] - 0.01)
+    )
     assert on_face.sum() > 200
     np.testing.assert_allclose(depth[on_face], d, atol=0.0015)  # mm encoding
     # the bottom row sees the floor, camera_z below the optical axis
@@ -194,6 +245,10 @@ def test_first_scan_sees_the_door_jamb_at_its_distance():
     jamb = first_door_jamb(_first_pose())
     angles = scan.angle_min + np.arange(len(scan.ranges)) * scan.angle_increment
     left = jamb["x"] * np.tan(angles)
-    on_face = (np.abs(angles) < math.pi / 2) & (left > jamb["y0"] + 0.01) & (left < jamb["y1"] - 0.01)
+    on_face = (
+        (np.abs(angles) < math.pi / 2) & (left > jamb["y0"] + 0.01) & (left < jamb["y1"] - 0.01)
+    )
     assert on_face.sum() >= 10
-    np.testing.assert_allclose(np.asarray(scan.ranges)[on_face], jamb["x"] / np.cos(angles[on_face]), atol=1e-4)
+    np.testing.assert_allclose(
+        np.asarray(scan.ranges)[on_face], jamb["x"] / np.cos(angles[on_face]), atol=1e-4
+    )

@@ -40,14 +40,32 @@ def test_a_covered_laser_stops_the_robot_instead_of_freeing_the_corridor(context
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
     from proxmap_ros.nodes.predictor import PredictorNode
     from proxmap_ros.nodes.speed_governor import SpeedGovernor
+
     ns = f"/blinded_{os.getpid()}"
-    nodes = [OccupancyMapperNode("occupancy_mapper", namespace=ns, context=context,
-                                 parameter_overrides={"input": "scan", "laser.fov": math.pi / 2}),
-             PredictorNode("predictor", namespace=ns, context=context,
-                           parameter_overrides={"model": str(REPO / "models" / "proxmap_laser.pt"),
-                                                "device": "cpu", "threads": 1}),
-             SpeedGovernor("speed_governor", namespace=ns, context=context,
-                           parameter_overrides={"max_scale_increase_rate": 1000.0})]
+    nodes = [
+        OccupancyMapperNode(
+            "occupancy_mapper",
+            namespace=ns,
+            context=context,
+            parameter_overrides={"input": "scan", "laser.fov": math.pi / 2},
+        ),
+        PredictorNode(
+            "predictor",
+            namespace=ns,
+            context=context,
+            parameter_overrides={
+                "model": str(REPO / "models" / "proxmap_laser.pt"),
+                "device": "cpu",
+                "threads": 1,
+            },
+        ),
+        SpeedGovernor(
+            "speed_governor",
+            namespace=ns,
+            context=context,
+            parameter_overrides={"max_scale_increase_rate": 1000.0},
+        ),
+    ]
     executors = PerNodeExecutors(nodes, context=context, survive_errors=True)
     thread = threading.Thread(target=executors.spin, daemon=True)
     thread.start()
@@ -60,7 +78,9 @@ def test_a_covered_laser_stops_the_robot_instead_of_freeing_the_corridor(context
         cmd_pub = probe.create_publisher(Twist, f"{ns}/cmd_vel_in", reliable)
         plan_pub = probe.create_publisher(Path, f"{ns}/plan", reliable)
         out: list[float] = []
-        probe.create_subscription(Twist, f"{ns}/cmd_vel", lambda m: out.append(m.linear.x), reliable)
+        probe.create_subscription(
+            Twist, f"{ns}/cmd_vel", lambda m: out.append(m.linear.x), reliable
+        )
         for pub in (scan_pub, cmd_pub, plan_pub):
             assert wait_for_subscribers(probe, pub, timeout=30.0)
         plan = Path(header=Header(frame_id="base_link"))
@@ -70,11 +90,14 @@ def test_a_covered_laser_stops_the_robot_instead_of_freeing_the_corridor(context
             plan.poses.append(p)
 
         def drive(ranges, seconds: float) -> list[float]:
-            """Scans at 10 Hz, commands at 20 Hz for ``seconds``; the governor's outputs meanwhile."""
+            """Scans at 10 Hz, commands at 20 Hz for ``seconds``; the governor's outputs
+            meanwhile."""
             first, start = len(out), time.monotonic()
             for k in range(int(seconds * 20)):
                 if k % 2 == 0:
-                    scan = LaserScan(header=Header(stamp=probe.get_clock().now().to_msg(), frame_id="laser"))
+                    scan = LaserScan(
+                        header=Header(stamp=probe.get_clock().now().to_msg(), frame_id="laser")
+                    )
                     scan.angle_min, scan.angle_max = -0.75 * math.pi, 0.75 * math.pi
                     scan.angle_increment = 1.5 * math.pi / (N_BEAMS - 1)
                     scan.range_min, scan.range_max = 0.05, 10.0
@@ -85,7 +108,12 @@ def test_a_covered_laser_stops_the_robot_instead_of_freeing_the_corridor(context
                 cmd = Twist()
                 cmd.linear.x = 0.5
                 cmd_pub.publish(cmd)
-                spin_until(probe, lambda: time.monotonic() >= start + 0.05 * (k + 1), timeout=1.0, step=0.01)
+                spin_until(
+                    probe,
+                    lambda: time.monotonic() >= start + 0.05 * (k + 1),
+                    timeout=1.0,
+                    step=0.01,
+                )
             return out[first:]
 
         seen = drive(corridor_ranges(), 4.0)
@@ -95,8 +123,11 @@ def test_a_covered_laser_stops_the_robot_instead_of_freeing_the_corridor(context
         mapper = nodes[0]
         assert mapper.diag.dropped["no_returns"] >= 20
         # after grid_timeout (1 s) of refused scans only zeros, never the corridor-free speed
-        late = blinded[len(blinded) // 2:]
-        print(f"corridor: {corridor_speed:.3f} m/s; covered laser, last 1.5 s: max {max(late):.3f} m/s")
+        late = blinded[len(blinded) // 2 :]
+        print(
+            f"corridor: {corridor_speed:.3f} m/s; covered laser, last 1.5 s: max {max(late):.3f} "
+            "m/s"
+        )
         assert late and all(v == 0.0 for v in late), late
         assert nodes[2].reason == "stale"
     finally:

@@ -52,7 +52,8 @@ def test_a_geometry_that_changes_with_every_message_is_refused_beyond_the_budget
     with pytest.raises(InputRejected) as err:
         cache.get(3, lambda: Tables(1))
     assert err.value.reason == "geometry_churn" and cache.refused == 1 and cache.builds == 2
-    assert cache.get(1, lambda: pytest.fail("cached tables are not rebuilt")) is not None  # hits cost nothing
+    # hits cost nothing
+    assert cache.get(1, lambda: pytest.fail("cached tables are not rebuilt")) is not None
     clock.t += 1.0  # one more rebuild a second
     cache.get(3, lambda: Tables(1))
     with pytest.raises(InputRejected):
@@ -81,7 +82,9 @@ def test_a_camera_whose_k_drifts_every_frame_costs_one_rebuild_a_second():
     for frame in range(30):  # 30 frames in one second, each with another focal length
         clock.t = frame / 30.0
         try:
-            depth_to_counts(depth, 20.0 + 0.01 * frame, 20.0, 15.5, 11.5, DepthCameraModel(), cache=cache)
+            depth_to_counts(
+                depth, 20.0 + 0.01 * frame, 20.0, 15.5, 11.5, DepthCameraModel(), cache=cache
+            )
         except InputRejected as err:
             assert err.reason == "geometry_churn"
             refused += 1

@@ -19,19 +19,28 @@ NS = f"/demo_test_{os.getpid()}"
 
 
 def _demo(*args, cwd=None, timeout=120):
-    return subprocess.run([executable("proxmap"), "demo", "--namespace", NS, *args],
-                          capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    return subprocess.run(
+        [executable("proxmap"), "demo", "--namespace", NS, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+    )
 
 
 @pytest.fixture(scope="module")
 def untrained_model(tmp_path_factory):
-    """A width-4 UNet with random weights: the demo's plumbing does not depend on what it learned."""
+    """A width-4 UNet with random weights: the demo's plumbing does not depend on what it
+    learned."""
     from proxmap_ros.core.grid import PROXIMAL_GRID
     from proxmap_ros.learning.checkpoint import save_checkpoint
     from proxmap_ros.learning.variants import build_model
     import torch
+
     torch.manual_seed(0)
-    model, config = build_model("proxmap", width=4, pool=2, geometry=PROXIMAL_GRID, name="untrained-test")
+    model, config = build_model(
+        "proxmap", width=4, pool=2, geometry=PROXIMAL_GRID, name="untrained-test"
+    )
     return save_checkpoint(tmp_path_factory.mktemp("model") / "untrained.pt", model, config)
 
 
@@ -51,13 +60,22 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     images = _sensor_stamps(REPO / "bags" / DEPTH_BAG, "/depth/image_raw")
     assert frames == len(images) >= 50 and summary["unanswered_frames"] == 0
     assert summary["outputs"]["/proxmap/observed"] == frames
-    assert summary["outputs"]["/proxmap/predicted"] == frames  # lock-step paces on the predictor: none skipped
+    # lock-step paces on the predictor: none skipped
+    assert summary["outputs"]["/proxmap/predicted"] == frames
     assert summary["skipped_by_predictor"] == 0
     assert summary["dropped_by_mapper"]["dropped_total"] == 0
     # lock-step and reliable: everything published was recorded, and the summary says so
     delivery = summary["delivery"]
-    assert delivery["sensor_frames"] == {"published": frames, "received_by_mapper": frames, "lost_by_stamps": 0}
-    assert delivery["topics"]["/proxmap/observed"] == {"published": frames, "recorded": frames, "missing": 0}
+    assert delivery["sensor_frames"] == {
+        "published": frames,
+        "received_by_mapper": frames,
+        "lost_by_stamps": 0,
+    }
+    assert delivery["topics"]["/proxmap/observed"] == {
+        "published": frames,
+        "recorded": frames,
+        "missing": 0,
+    }
     assert delivery["topics"]["/cmd_vel"]["published"] == summary["outputs"]["/cmd_vel"] > 0
     assert delivery["missing_total"] == 0
     latency = summary["latency_from_sensor"]["/proxmap/predicted"]
@@ -68,7 +86,10 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     assert (out / "sheet.png").stat().st_size > 10_000
     text = (out / "summary.txt").read_text()
     assert f"{frames} frames" in text and "p50" in text and "skipped: 0" in text
-    assert f"recorded: mapper got {frames} of {frames} frames, /proxmap/observed {frames} of {frames}," in text
+    assert (
+        f"recorded: mapper got {frames} of {frames} frames, /proxmap/observed {frames} of "
+        f"{frames}," in text
+    )
     assert text.strip() in run.stdout
 
 
@@ -78,12 +99,26 @@ def test_demo_on_the_scan_bag_replaces_its_own_previous_output(tmp_path):
     assert first.returncode == 0, first.stdout + first.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert "predictor" not in summary["chain"]
-    assert summary["outputs"]["/proxmap/observed"] == len(_sensor_stamps(REPO / "bags" / SCAN_BAG, "/scan"))
+    assert summary["outputs"]["/proxmap/observed"] == len(
+        _sensor_stamps(REPO / "bags" / SCAN_BAG, "/scan")
+    )
     before = (out / "summary.json").stat().st_mtime_ns
-    again = _demo("--input", "scan", "--rate", "0", "--out", str(out), "--skip", "predictor", "speed_governor")
+    again = _demo(
+        "--input",
+        "scan",
+        "--rate",
+        "0",
+        "--out",
+        str(out),
+        "--skip",
+        "predictor",
+        "speed_governor",
+    )
     assert again.returncode == 0, again.stdout + again.stderr
     assert (out / "summary.json").stat().st_mtime_ns > before
-    assert _sensor_stamps(out / "grids", NS + "/proxmap/observed") == _sensor_stamps(REPO / "bags" / SCAN_BAG, "/scan")
+    assert _sensor_stamps(out / "grids", NS + "/proxmap/observed") == _sensor_stamps(
+        REPO / "bags" / SCAN_BAG, "/scan"
+    )
 
 
 def test_demo_refuses_foreign_folders_and_bad_arguments(tmp_path):
@@ -104,6 +139,7 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
     import yaml
     from proxmap_ros.nodes.common import StartupError
     from proxmap_ros.nodes.composition import CHAIN, instantiate, node_class
+
     rclpy.init()  # the default context: every node class can be built in it
     try:
         for stage in CHAIN[1:]:
@@ -116,16 +152,23 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
             except StartupError as err:
                 pytest.fail(f"{stage.name} does not start with its defaults: {err}")
             try:
-                declared = {n: node.get_parameter(n).value for n in node.list_parameters([], 0).names}
+                declared = {
+                    n: node.get_parameter(n).value for n in node.list_parameters([], 0).names
+                }
             finally:
                 node.destroy_node()
             unknown = set(shipped) - set(declared)
-            assert not unknown, f"config/{stage.name}.yaml names parameters the node lacks: {sorted(unknown)}"
+            assert not unknown, (
+                f"config/{stage.name}.yaml names parameters the node lacks: {sorted(unknown)}"
+            )
             for name, value in shipped.items():
                 assert (
                     value == pytest.approx(declared[name])
                     if isinstance(value, float)
                     else value == declared[name]
-                ), f"config/{stage.name}.yaml: {name} is {value!r}, the node's default {declared[name]!r}"
+                ), (
+                    f"config/{stage.name}.yaml: {name} is {value!r}, the node's default "
+                    f"{declared[name]!r}"
+                )
     finally:
         rclpy.try_shutdown()

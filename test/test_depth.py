@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import CameraInfo, Image
 
-from proxmap_ros.core.depth import (DepthCameraModel, check_camera_info, decode_depth_image,
-                                    depth_to_counts, depth_to_points)
+from proxmap_ros.core.depth import (
+    DepthCameraModel,
+    check_camera_info,
+    decode_depth_image,
+    depth_to_counts,
+    depth_to_points,
+)
 from proxmap_ros.core.errors import InputRejected
 from proxmap_ros.core.grid import PROXIMAL_GRID, accumulate
 
@@ -23,17 +28,25 @@ def image_msg(pixels: np.ndarray, encoding: str, big_endian: bool = False, pad: 
     raw = pixels.astype((">" if big_endian else "<") + dtype)
     rows = raw.view(np.uint8).reshape(raw.shape[0], -1)
     padded = np.concatenate([rows, np.full((rows.shape[0], pad), 0xAB, dtype=np.uint8)], axis=1)
-    msg = Image(height=pixels.shape[0], width=pixels.shape[1], encoding=encoding,
-                is_bigendian=int(big_endian), step=padded.shape[1])
+    msg = Image(
+        height=pixels.shape[0],
+        width=pixels.shape[1],
+        encoding=encoding,
+        is_bigendian=int(big_endian),
+        step=padded.shape[1],
+    )
     msg.data = padded.tobytes()
     return msg
 
 
 def decode(msg: Image) -> np.ndarray:
-    return decode_depth_image(msg.data, msg.encoding, msg.height, msg.width, msg.step, msg.is_bigendian)
+    return decode_depth_image(
+        msg.data, msg.encoding, msg.height, msg.width, msg.step, msg.is_bigendian
+    )
 
 
 # --- decoding ----------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("big_endian", [False, True])
 @pytest.mark.parametrize("pad", [0, 6])
@@ -60,7 +73,13 @@ def test_decode_32fc1_metres(big_endian, pad):
 def test_decode_accepts_the_buffer_types_rclpy_gives():
     mm = np.array([[1000, 2000]], dtype=np.uint16)
     raw = mm.astype("<u2").tobytes()
-    for data in (raw, bytearray(raw), array.array("B", raw), memoryview(raw), np.frombuffer(raw, np.uint8)):
+    for data in (
+        raw,
+        bytearray(raw),
+        array.array("B", raw),
+        memoryview(raw),
+        np.frombuffer(raw, np.uint8),
+    ):
         np.testing.assert_allclose(decode_depth_image(data, "16UC1", 1, 2, 4, False), [[1.0, 2.0]])
 
 
@@ -71,12 +90,15 @@ def test_unsupported_encodings_are_rejected(encoding):
     assert err.value.reason == "encoding"
 
 
-@pytest.mark.parametrize("height, width, step, n_bytes", [
-    (2, 3, 6, 11),  # one byte short of height * step
-    (2, 3, 8, 14),  # padded rows: the last row's padding counts too
-    (2, 3, 4, 100),  # step shorter than a row of pixels
-    (0, 3, 6, 0),
-])
+@pytest.mark.parametrize(
+    "height, width, step, n_bytes",
+    [
+        (2, 3, 6, 11),  # one byte short of height * step
+        (2, 3, 8, 14),  # padded rows: the last row's padding counts too
+        (2, 3, 4, 100),  # step shorter than a row of pixels
+        (0, 3, 6, 0),
+    ],
+)
 def test_short_or_inconsistent_images_are_rejected(height, width, step, n_bytes):
     with pytest.raises(InputRejected) as err:
         decode_depth_image(bytes(n_bytes), "16UC1", height, width, step, False)
@@ -84,6 +106,7 @@ def test_short_or_inconsistent_images_are_rejected(height, width, step, n_bytes)
 
 
 # --- CameraInfo -----------------------------------------------------------------------------
+
 
 def camera_info(fx=500.0, fy=400.0, cx=320.0, cy=240.0, width=640, height=480) -> CameraInfo:
     info = CameraInfo(width=width, height=height)
@@ -93,18 +116,26 @@ def camera_info(fx=500.0, fy=400.0, cx=320.0, cy=240.0, width=640, height=480) -
 
 def test_camera_info_gives_the_intrinsics():
     info = camera_info()
-    assert check_camera_info(info.k, info.width, info.height, 640, 480) == (500.0, 400.0, 320.0, 240.0)
+    assert check_camera_info(info.k, info.width, info.height, 640, 480) == (
+        500.0,
+        400.0,
+        320.0,
+        240.0,
+    )
     # some drivers leave the size unset; then there is nothing to check it against
     assert check_camera_info(info.k, 0, 0, 320, 240)[0] == 500.0
 
 
-@pytest.mark.parametrize("k", [
-    [0.0] * 9,  # an uncalibrated camera
-    [0.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0],
-    [500.0, 0.0, 320.0, 0.0, -400.0, 240.0, 0.0, 0.0, 1.0],
-    [500.0, 0.0, float("nan"), 0.0, 400.0, 240.0, 0.0, 0.0, 1.0],
-    [500.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0],
-])
+@pytest.mark.parametrize(
+    "k",
+    [
+        [0.0] * 9,  # an uncalibrated camera
+        [0.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0],
+        [500.0, 0.0, 320.0, 0.0, -400.0, 240.0, 0.0, 0.0, 1.0],
+        [500.0, 0.0, float("nan"), 0.0, 400.0, 240.0, 0.0, 0.0, 1.0],
+        [500.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0],
+    ],
+)
 def test_bad_k_is_rejected(k):
     with pytest.raises(InputRejected) as err:
         check_camera_info(k, 640, 480, 640, 480)
@@ -125,6 +156,7 @@ def test_zero_focal_length_is_rejected_by_the_projection_too():
 
 
 # --- back-projection -------------------------------------------------------------------------
+
 
 def sparse_depth(values: dict, height=480, width=640) -> np.ndarray:
     depth = np.full((height, width), np.nan, dtype=np.float32)
@@ -153,17 +185,29 @@ def test_back_projection_with_a_tilted_and_turned_camera():
     points = depth_to_points(depth, 500.0, 400.0, 320.0, 240.0, model)
     # the optical axis: body (2, 0, 0) pitched down, then turned left
     reach = 2.0 * math.cos(pitch)
-    np.testing.assert_allclose(points[0], [0.2 + reach * math.cos(yaw), -0.1 + reach * math.sin(yaw),
-                                           0.8 - 2.0 * math.sin(pitch)], atol=1e-5)
+    np.testing.assert_allclose(
+        points[0],
+        [0.2 + reach * math.cos(yaw), -0.1 + reach * math.sin(yaw), 0.8 - 2.0 * math.sin(pitch)],
+        atol=1e-5,
+    )
     # 100 px below: body (2, 0, -0.5) before the rotation
     fwd = 2.0 * math.cos(pitch) + (-0.5) * math.sin(pitch)
-    np.testing.assert_allclose(points[1], [0.2 + fwd * math.cos(yaw), -0.1 + fwd * math.sin(yaw),
-                                           0.8 - 2.0 * math.sin(pitch) - 0.5 * math.cos(pitch)], atol=1e-5)
+    np.testing.assert_allclose(
+        points[1],
+        [
+            0.2 + fwd * math.cos(yaw),
+            -0.1 + fwd * math.sin(yaw),
+            0.8 - 2.0 * math.sin(pitch) - 0.5 * math.cos(pitch),
+        ],
+        atol=1e-5,
+    )
 
 
 def test_invalid_and_out_of_range_pixels_are_left_out():
     model = DepthCameraModel(min_range=0.1, max_range=10.0)
-    depth = sparse_depth({(0, 0): 0.05, (1, 0): 10.5, (2, 0): 1.0, (3, 0): 10.0, (4, 0): 0.1}, 4, 8)
+    depth = sparse_depth(
+        {(0, 0): 0.05, (1, 0): 10.5, (2, 0): 1.0, (3, 0): 10.0, (4, 0): 0.1}, 4, 8
+    )
     points = depth_to_points(depth, 100.0, 100.0, 4.0, 2.0, model)
     np.testing.assert_allclose(points[:, 0], [1.0, 10.0, 0.1], rtol=1e-6)
     # out of range is no evidence, but not a bad image
@@ -172,8 +216,10 @@ def test_invalid_and_out_of_range_pixels_are_left_out():
 
 
 def test_images_without_any_valid_pixel_are_rejected():
-    for depth in (np.full((48, 64), np.nan, np.float32),
-                  decode(image_msg(np.zeros((48, 64), np.uint16), "16UC1"))):
+    for depth in (
+        np.full((48, 64), np.nan, np.float32),
+        decode(image_msg(np.zeros((48, 64), np.uint16), "16UC1")),
+    ):
         with pytest.raises(InputRejected) as err:
             depth_to_counts(depth, 50.0, 50.0, 32.0, 24.0)
         assert err.value.reason == "all_invalid"
@@ -207,13 +253,18 @@ def _seen_floor(fx, cx, cy, far_margin=None, wall_x=WALL_X):
     x, y = PROXIMAL_GRID.cell_centers()
     near_floor = 0.5 / (cy / fx)  # where the lowest pixel row meets the floor
     if far_margin is None:
-        far_margin = max(0.1, wall_x ** 2 / (0.5 * fx))
-    return ((x > near_floor + 0.1) & (x < wall_x - far_margin)
-            & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05))
+        far_margin = max(0.1, wall_x**2 / (0.5 * fx))
+    return (
+        (x > near_floor + 0.1)
+        & (x < wall_x - far_margin)
+        & (np.abs(np.arctan2(y, x)) < math.atan(cx / fx) - 0.05)
+    )
 
 
-@pytest.mark.parametrize("height, width, fx, min_dense", [(240, 320, 300.0, 1000), (480, 640, 525.0, 1000),
-                                                          (97, 131, 80.0, 0)])
+@pytest.mark.parametrize(
+    "height, width, fx, min_dense",
+    [(240, 320, 300.0, 1000), (480, 640, 525.0, 1000), (97, 131, 80.0, 0)],
+)
 @pytest.mark.parametrize("floor_fill", [False, True])
 def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_dense, floor_fill):
     cx, cy = (width - 1) / 2, (height - 1) / 2
@@ -221,7 +272,8 @@ def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_
     c = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=floor_fill))
     wall_col = int(WALL_X / RES)
     occupied = np.argwhere(c > 0)
-    assert occupied.size and set(occupied[:, 1].tolist()) == {wall_col}  # only the wall, no ceiling
+    # only the wall, no ceiling
+    assert occupied.size and set(occupied[:, 1].tolist()) == {wall_col}
     assert c[128, wall_col] > 0
     free = np.argwhere(c < 0)
     assert free[:, 1].max() < wall_col  # floor only in front of the wall
@@ -233,7 +285,7 @@ def test_floor_wall_and_ceiling_are_classified_by_height(height, width, fx, min_
     dense = seen_floor & (x < math.sqrt(RES * 0.5 * fx))
     assert dense.sum() >= min_dense and (c[dense] < 0).all()
     assert (c[seen_floor] < 0).mean() > 0.15
-    assert (c[:, wall_col + 1:] == 0).all()  # nothing behind the wall
+    assert (c[:, wall_col + 1 :] == 0).all()  # nothing behind the wall
 
 
 def test_ceiling_counts_as_obstacle_only_below_the_height_limit():
@@ -293,9 +345,13 @@ def test_bad_model_settings_are_refused():
 
 # --- floor fill ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("height, width, fx", [(160, 160, 80.0), (240, 320, 300.0), (97, 131, 80.0)])
+
+@pytest.mark.parametrize(
+    "height, width, fx", [(160, 160, 80.0), (240, 320, 300.0), (97, 131, 80.0)]
+)
 def test_floor_fill_frees_the_whole_seen_floor_and_changes_nothing_else(height, width, fx):
-    """Rows of floor points land up to 20 cells apart at 3 m; the fill closes every gap between them."""
+    """Rows of floor points land up to 20 cells apart at 3 m; the fill closes every gap between
+    them."""
     cx, cy = (width - 1) / 2, (height - 1) / 2
     depth = room_depth(height, width, fx, fx, cx, cy)
     points_only = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=False))
@@ -304,9 +360,11 @@ def test_floor_fill_frees_the_whole_seen_floor_and_changes_nothing_else(height, 
     assert (points_only[seen] < 0).mean() < 0.75  # striped without the fill
     assert (filled[seen] < 0).all()
     added = filled != points_only
-    assert (points_only[added] == 0).all() and (filled[added] == -1).all()  # only empty cells, -1 each
+    # only empty cells, -1 each
+    assert (points_only[added] == 0).all() and (filled[added] == -1).all()
     wall_col = int(WALL_X / RES)
-    assert (filled[:, wall_col + 1:] == 0).all()  # the wall's bottom rows do not open the floor behind it
+    # the wall's bottom rows do not open the floor behind it
+    assert (filled[:, wall_col + 1 :] == 0).all()
     np.testing.assert_array_equal(filled > 0, points_only > 0)
 
 
@@ -329,28 +387,37 @@ def test_floor_fill_leaves_the_floor_behind_an_obstacle_unknown():
     c = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(floor_fill=True))
     x, y = PROXIMAL_GRID.cell_centers()
     # the floor shadow behind the box: beyond it, within the rays that pass over the lid's far edge
-    shadow = ((x > far + 0.05) & (np.abs(y) < half_width * x / far - 0.05)
-              & (x < min(far * 0.5 / (0.5 - top), WALL_X) - 0.05))
+    shadow = (
+        (x > far + 0.05)
+        & (np.abs(y) < half_width * x / far - 0.05)
+        & (x < min(far * 0.5 / (0.5 - top), WALL_X) - 0.05)
+    )
     assert shadow.sum() > 500
     assert (c[shadow] == 0).all()
-    in_front = (x > 0.5 / (cy / fx) + 0.03) & (x < near - 0.05) & (np.abs(y) < 0.3)  # from the lowest row on
+    # from the lowest row on
+    in_front = (x > 0.5 / (cy / fx) + 0.03) & (x < near - 0.05) & (np.abs(y) < 0.3)
     assert (c[in_front] < 0).all()
     face = (np.abs(x - near) < RES) & (np.abs(y) < half_width - 0.05)
     assert (c[face] > 0).mean() > 0.9
 
 
 def test_floor_fill_on_a_tilted_camera_fills_its_footprint():
-    """A camera 1.5 m up, tilted 30 degrees down (the Wei et al. low camera), sees a floor trapezoid."""
+    """A camera 1.5 m up, tilted 30 degrees down (the Wei et al. low camera), sees a floor
+    trapezoid."""
     height, width, fx = 160, 160, 80.0
     cx, cy = (width - 1) / 2, (height - 1) / 2
     model = DepthCameraModel(z=1.5, pitch=math.radians(30.0), floor_fill=True)
-    rays = model.base_from_optical()[:3, :3] @ np.stack(np.broadcast_arrays(
-        ((np.arange(width) - cx) / fx)[None, :], ((np.arange(height) - cy) / fx)[:, None], 1.0)).reshape(3, -1)
+    rays = model.base_from_optical()[:3, :3] @ np.stack(
+        np.broadcast_arrays(
+            ((np.arange(width) - cx) / fx)[None, :], ((np.arange(height) - cy) / fx)[:, None], 1.0
+        )
+    ).reshape(3, -1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(rays[2] < 0, 1.5 / -rays[2], np.inf)  # metres along the (a, b, 1) ray = depth
     depth = np.minimum(t, 20.0).reshape(height, width).astype(np.float32)
-    points_only = depth_to_counts(depth, fx, fx, cx, cy, DepthCameraModel(z=1.5, pitch=math.radians(30.0),
-                                                                          floor_fill=False))
+    points_only = depth_to_counts(
+        depth, fx, fx, cx, cy, DepthCameraModel(z=1.5, pitch=math.radians(30.0), floor_fill=False)
+    )
     filled = depth_to_counts(depth, fx, fx, cx, cy, model)
     assert filled.max() == 0 and points_only.max() == 0
     assert (filled < 0).sum() > 1.5 * (points_only < 0).sum()
@@ -385,7 +452,13 @@ def test_floor_fill_does_not_open_the_floor_behind_a_slanted_wall(angle_deg):
 @pytest.mark.parametrize("f", [1e-30, 0.5, 2e6, float("nan")])
 def test_camera_info_with_an_absurd_focal_length_is_refused(f):
     from proxmap_ros.core.depth import check_intrinsics
+
     with pytest.raises(InputRejected) as err:
         check_intrinsics([f, 0.0, 79.5, 0.0, 80.0, 79.5, 0.0, 0.0, 1.0])
     assert err.value.reason == "camera_info"
-    assert check_intrinsics([1.0, 0.0, 79.5, 0.0, 1e6, 79.5, 0.0, 0.0, 1.0]) == (1.0, 1e6, 79.5, 79.5)
+    assert check_intrinsics([1.0, 0.0, 79.5, 0.0, 1e6, 79.5, 0.0, 0.0, 1.0]) == (
+        1.0,
+        1e6,
+        79.5,
+        79.5,
+    )

@@ -28,7 +28,9 @@ def echo_and_pinger(context, fail_on: str | None = None):
     pinger = Node("pinger", context=context)
     answers: list[str] = []
     answered = threading.Event()
-    pinger.create_subscription(Header, PONG, lambda m: (answers.append(m.frame_id), answered.set()), 10)
+    pinger.create_subscription(
+        Header, PONG, lambda m: (answers.append(m.frame_id), answered.set()), 10
+    )
     ping = pinger.create_publisher(Header, PING, 10)
     return echo, pinger, ping, answers, answered
 
@@ -74,7 +76,11 @@ def test_a_callback_that_raises_ends_every_node_and_spin_reraises_it(context):
     ping.publish(Header(frame_id="bad"))
     thread.join(timeout=15.0)
     assert not thread.is_alive(), "spin() returned once a callback failed"
-    assert len(failure) == 1 and isinstance(failure[0], ValueError) and "refusing bad" in str(failure[0])
+    assert (
+        len(failure) == 1
+        and isinstance(failure[0], ValueError)
+        and "refusing bad" in str(failure[0])
+    )
     assert answers == ["good"]
     echo.destroy_node()
     pinger.destroy_node()
@@ -83,6 +89,7 @@ def test_a_callback_that_raises_ends_every_node_and_spin_reraises_it(context):
 def test_deployed_nodes_survive_a_raising_callback_and_count_it(context):
     """survive_errors (console scripts, composition): one message is lost, the node goes on."""
     from proxmap_ros.nodes.common import NodeDiagnostics
+
     echo, pinger, ping, answers, answered = echo_and_pinger(context, fail_on="bad")
     echo.diag = NodeDiagnostics(echo)
     executors = PerNodeExecutors([echo, pinger], context=context, survive_errors=True)

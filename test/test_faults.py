@@ -42,8 +42,12 @@ class Drive:
         self.cmd_pub = node.create_publisher(Twist, f"{ns}/cmd_vel_in", reliable)
         self.plan_pub = node.create_publisher(Path, f"{ns}/plan", reliable)
         self.out: list[tuple[float, float]] = []  # (arrival, linear.x)
-        node.create_subscription(Twist, f"{ns}/cmd_vel", lambda m: self.out.append((time.monotonic(), m.linear.x)),
-                                 reliable)
+        node.create_subscription(
+            Twist,
+            f"{ns}/cmd_vel",
+            lambda m: self.out.append((time.monotonic(), m.linear.x)),
+            reliable,
+        )
         self.diagnostics: dict[str, dict[str, str]] = {}
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 20)
         # every cell sensed free, ten points each: free confidence 100 everywhere, full speed
@@ -62,8 +66,13 @@ class Drive:
 
     def step(self) -> None:
         if self.grids and self.tick % 2 == 0:
-            self.grid_pub.publish(grid_msg(self.wire, G, Header(stamp=self.node.get_clock().now().to_msg(),
-                                                                frame_id="base_link")))
+            self.grid_pub.publish(
+                grid_msg(
+                    self.wire,
+                    G,
+                    Header(stamp=self.node.get_clock().now().to_msg(), frame_id="base_link"),
+                )
+            )
         if self.tick % 10 == 0:
             self.plan_pub.publish(self.plan)
         cmd = Twist()
@@ -78,7 +87,9 @@ class Drive:
         while time.monotonic() - start < timeout:
             self.step()
             k += 1
-            spin_until(self.node, lambda: time.monotonic() >= start + 0.05 * k, timeout=1.0, step=0.01)
+            spin_until(
+                self.node, lambda: time.monotonic() >= start + 0.05 * k, timeout=1.0, step=0.01
+            )
             if predicate():
                 return time.monotonic()
         return None
@@ -90,15 +101,24 @@ class Drive:
         return None
 
 
-def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_after(start_node, ros_node):
+def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_after(
+    start_node, ros_node
+):
     pid = os.getpid()
     ns = f"/faults_{pid}"
-    predictor_args = dict(params={"device": "cpu", "threads": 1},
-                          remaps={"__ns": ns, "__node": f"predictor_{pid}"})
+    predictor_args = dict(
+        params={"device": "cpu", "threads": 1}, remaps={"__ns": ns, "__node": f"predictor_{pid}"}
+    )
     predictor = start_node("predictor", **predictor_args)
-    governor = start_node("speed_governor", params={"grid_timeout": GRID_TIMEOUT, "max_scale_increase_rate": 1000.0,
-                                                    "max_scale_decrease_rate": 1000.0},
-                          remaps={"__ns": ns, "__node": f"speed_governor_{pid}"})
+    governor = start_node(
+        "speed_governor",
+        params={
+            "grid_timeout": GRID_TIMEOUT,
+            "max_scale_increase_rate": 1000.0,
+            "max_scale_decrease_rate": 1000.0,
+        },
+        remaps={"__ns": ns, "__node": f"speed_governor_{pid}"},
+    )
     drive = Drive(ros_node, ns)
     assert wait_for_subscribers(ros_node, drive.cmd_pub, timeout=60.0)
     assert wait_for_subscribers(ros_node, drive.grid_pub, timeout=60.0), predictor.stop()
@@ -111,8 +131,10 @@ def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_
         """Apply ``fault``; the governor must reach zero in time and then send only zeros."""
         t_fault = time.monotonic()
         fault()
-        t_zero = drive.until(lambda: drive.first_since(t_fault, lambda vx: vx == 0.0) is not None,
-                             GRID_TIMEOUT + 10.0)
+        t_zero = drive.until(
+            lambda: drive.first_since(t_fault, lambda vx: vx == 0.0) is not None,
+            GRID_TIMEOUT + 10.0,
+        )
         assert t_zero is not None, f"{name}: cmd_vel never reached zero"
         t_zero = drive.first_since(t_fault, lambda vx: vx == 0.0)
         figures[f"{name}: time to zero"] = t_zero - t_fault
@@ -136,20 +158,27 @@ def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_
     # the backlog, which then arrives stale and is refused by its stamps; a figure, not a check
     name = f"predictor_{pid}"
     assert drive.until(lambda: "topic.observed.lost" in drive.diagnostics.get(name, {}), 10.0)
-    figures["SIGSTOP: grids the predictor counts as lost in transport"] = \
-        int(drive.diagnostics[name]["topic.observed.lost"])
+    figures["SIGSTOP: grids the predictor counts as lost in transport"] = int(
+        drive.diagnostics[name]["topic.observed.lost"]
+    )
 
     # dead: killed without a word, then started again
-    blind_phase("SIGKILL", lambda: (os.kill(predictor.proc.pid, signal.SIGKILL), predictor.proc.wait(10)))
+    blind_phase(
+        "SIGKILL", lambda: (os.kill(predictor.proc.pid, signal.SIGKILL), predictor.proc.wait(10))
+    )
     t_restart = time.monotonic()
     start_node("predictor", **predictor_args)
     recover("restart", t_restart, 90.0)
 
-    print("\nfault figures (grid_timeout %.1f s, commands at 20 Hz, grids at 10 Hz):" % GRID_TIMEOUT)
+    print(
+        "\nfault figures (grid_timeout %.1f s, commands at 20 Hz, grids at 10 Hz):" % GRID_TIMEOUT
+    )
     for key, value in figures.items():
         print(f"  {key}: {value:.2f} s" if isinstance(value, float) else f"  {key}: {value}")
     for key in ("SIGSTOP: time to zero", "SIGKILL: time to zero"):
         assert figures[key] <= GRID_TIMEOUT + MARGIN_S, figures
     # the governor said why it stopped, once per 5 s, not only on /diagnostics (issue 10, item 12)
     log = governor.stop()
-    assert "(stale): the last free-confidence grid arrived" in log and "Traceback" not in log, log[-2000:]
+    assert "(stale): the last free-confidence grid arrived" in log and "Traceback" not in log, log[
+        -2000:
+    ]

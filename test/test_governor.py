@@ -19,8 +19,13 @@ from proxmap_ros.nodes.common import grid_from_msg, grid_msg
 SEC = 1_000_000_000
 T0 = 1000.0  # the governor's clock [s]
 ROS0 = 1_700_000_000 * SEC  # the publishers' clock [ns]
-FAST = GovernorSettings(rates=law.RateLimits(1000.0, 1000.0), grid_timeout=0.6, odom_timeout=0.6,
-                        cmd_vel_timeout=0.4, stamp_tolerance=0.25)
+FAST = GovernorSettings(
+    rates=law.RateLimits(1000.0, 1000.0),
+    grid_timeout=0.6,
+    odom_timeout=0.6,
+    cmd_vel_timeout=0.4,
+    stamp_tolerance=0.25,
+)
 
 
 def straight(length: float = 4.0) -> np.ndarray:
@@ -49,16 +54,19 @@ def test_fresh_inputs_give_the_law_and_missing_ones_give_the_fallback():
     assert step.scale == 0.0  # the first command starts the ramp from standstill
 
 
-@pytest.mark.parametrize("arrival_age, stamp_age, ok", [
-    (0.5, 0.5, True),
-    (0.7, 0.0, False),  # arrived too long ago
-    (0.1, 0.84, True),  # stamped within grid_timeout + stamp_tolerance
-    (0.1, 0.86, False),  # a backlog after a stall: sensor data too old
-    (0.1, 30.0, False),
-    (0.1, -0.24, True),  # a little in the future: clock offset between machines
-    (0.1, -0.26, False),
-    (0.1, -3600.0, False),
-])
+@pytest.mark.parametrize(
+    "arrival_age, stamp_age, ok",
+    [
+        (0.5, 0.5, True),
+        (0.7, 0.0, False),  # arrived too long ago
+        (0.1, 0.84, True),  # stamped within grid_timeout + stamp_tolerance
+        (0.1, 0.86, False),  # a backlog after a stall: sensor data too old
+        (0.1, 30.0, False),
+        (0.1, -0.24, True),  # a little in the future: clock offset between machines
+        (0.1, -0.26, False),
+        (0.1, -3600.0, False),
+    ],
+)
 def test_a_grid_is_as_old_as_its_stamp_and_its_arrival(arrival_age, stamp_age, ok):
     gov = fed()
     step = gov.step(T0 + arrival_age, ROS0 + int(stamp_age * SEC))
@@ -73,7 +81,9 @@ def test_a_clock_that_jumps_back_makes_inputs_stale():
     assert gov.step(T0 - 5.0, ROS0).reason == law.STALE
 
 
-@pytest.mark.parametrize("behaviour, scale", [("min_scale", 0.2), ("stop", 0.0), ("unscaled", 1.0)])
+@pytest.mark.parametrize(
+    "behaviour, scale", [("min_scale", 0.2), ("stop", 0.0), ("unscaled", 1.0)]
+)
 def test_no_plan_behaviours(behaviour, scale):
     gov = Governor(GovernorSettings(rates=FAST.rates, no_plan_behavior=behaviour))
     gov.grid(T0, ROS0, free_grid(), G)
@@ -82,8 +92,12 @@ def test_no_plan_behaviours(behaviour, scale):
 
 
 def test_settings_refuse_unknown_choices_and_bad_numbers():
-    for bad in ({"no_plan_behavior": "bogus"}, {"fallback_scale": 1.5}, {"grid_timeout": 0.0},
-                {"stamp_tolerance": -1.0}):
+    for bad in (
+        {"no_plan_behavior": "bogus"},
+        {"fallback_scale": 1.5},
+        {"grid_timeout": 0.0},
+        {"stamp_tolerance": -1.0},
+    ):
         with pytest.raises(ValueError):
             GovernorSettings(**bad)
 
@@ -122,10 +136,13 @@ def test_input_stopped_is_reported_once_and_resets_the_ramp():
     assert gov.limiter.scale == 0.0
 
 
-@pytest.mark.parametrize("q, yaw", [
-    (quaternion_from_yaw(0.7), 0.7),
-    ((0.0, 0.0, 0.72, 0.72), math.pi / 2),  # 2% long: normalised
-])
+@pytest.mark.parametrize(
+    "q, yaw",
+    [
+        (quaternion_from_yaw(0.7), 0.7),
+        ((0.0, 0.0, 0.72, 0.72), math.pi / 2),  # 2% long: normalised
+    ],
+)
 def test_planar_yaw_normalises_slightly_off_quaternions(q, yaw):
     assert planar_yaw(*q) == pytest.approx(yaw)
 
@@ -158,7 +175,8 @@ def test_a_100k_pose_plan_in_the_odometry_frame_is_windowed_to_the_same_decision
     """Only the part of a long plan near the robot is transformed and swept; the decision is the
     one the whole plan gives."""
     n = 100_000
-    plan = np.stack([np.arange(n) * 0.05, 0.3 * np.sin(np.arange(n) * 0.01)], axis=1)  # 5 km in odom
+    # 5 km in odom
+    plan = np.stack([np.arange(n) * 0.05, 0.3 * np.sin(np.arange(n) * 0.01)], axis=1)
     wire = free_grid()
     x, y = G.cell_centers()
     wire[(np.abs(x - 0.7) < 0.05) & (np.abs(y) < 0.3)] = 0  # an obstacle 0.7 m ahead

@@ -10,16 +10,31 @@ from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
 from proxmap_ros.core import grid
-from proxmap_ros.core.grid import (COUNT_MAX, COUNT_MIN, FREE, OCCUPIED, PROXIMAL_GRID, UNKNOWN,
-                                   GridGeometry, accumulate, counts_to_class, counts_to_log_odds,
-                                   counts_to_prob, decode_counts, encode_counts, fuse_views, one_hot,
-                                   prob_to_class)
+from proxmap_ros.core.grid import (
+    COUNT_MAX,
+    COUNT_MIN,
+    FREE,
+    OCCUPIED,
+    PROXIMAL_GRID,
+    UNKNOWN,
+    GridGeometry,
+    accumulate,
+    counts_to_class,
+    counts_to_log_odds,
+    counts_to_prob,
+    decode_counts,
+    encode_counts,
+    fuse_views,
+    one_hot,
+    prob_to_class,
+)
 from proxmap_ros.nodes.common import grid_msg
 
 RES = 5.0 / 256.0
 
 
 # --- geometry --------------------------------------------------------------------------------
+
 
 def test_paper_grid_geometry():
     assert PROXIMAL_GRID.size == 256
@@ -52,14 +67,17 @@ def test_world_cell_round_trip_over_every_cell():
     np.testing.assert_array_equal(j, jj)
 
 
-@pytest.mark.parametrize("x, y, inside", [
-    (0.0, -2.5, True),  # the corner belongs to cell (0, 0)
-    (4.999, 2.499, True),
-    (5.0, 0.0, False),  # the far edges are outside: x in [0, 5), y in [-2.5, 2.5)
-    (1.0, 2.5, False),
-    (-1e-9, 0.0, False),
-    (1.0, -2.5 - 1e-9, False),
-])
+@pytest.mark.parametrize(
+    "x, y, inside",
+    [
+        (0.0, -2.5, True),  # the corner belongs to cell (0, 0)
+        (4.999, 2.499, True),
+        (5.0, 0.0, False),  # the far edges are outside: x in [0, 5), y in [-2.5, 2.5)
+        (1.0, 2.5, False),
+        (-1e-9, 0.0, False),
+        (1.0, -2.5 - 1e-9, False),
+    ],
+)
 def test_grid_bounds_are_half_open(x, y, inside):
     assert bool(PROXIMAL_GRID.contains(x, y)) is inside
 
@@ -84,7 +102,9 @@ def test_occupancy_grid_message_index_convention():
     i, j, inside = PROXIMAL_GRID.world_to_cell(x, y)
     assert inside and int(i) == int((1.2 + 2.5) / RES) and int(j) == int(3.3 / RES)
     counts = accumulate([i], [j], 1)
-    msg = grid_msg(encode_counts(counts), PROXIMAL_GRID, Header(stamp=Time(sec=1), frame_id="base_link"))
+    msg = grid_msg(
+        encode_counts(counts), PROXIMAL_GRID, Header(stamp=Time(sec=1), frame_id="base_link")
+    )
     data = np.asarray(msg.data, dtype=np.int8)
     occupied = np.flatnonzero(data != -1)
     assert occupied.tolist() == [int(i) * msg.info.width + int(j)]
@@ -96,6 +116,7 @@ def test_occupancy_grid_message_index_convention():
 
 
 # --- accumulation and clipping ----------------------------------------------------------------
+
 
 def test_accumulate_clips_the_total_not_each_point():
     # 15 hits then 6 frees in one cell: total 9; clipping per point would give 4
@@ -120,25 +141,38 @@ def test_accumulate_ignores_points_outside_and_adds_to_existing():
 
 # --- log-odds, probability, classes ----------------------------------------------------------
 
+
 def test_log_odds_and_probability_of_counts():
     counts = np.arange(COUNT_MIN, COUNT_MAX + 1)
     np.testing.assert_allclose(counts_to_log_odds(counts), 0.1 * counts, rtol=1e-6)
-    np.testing.assert_allclose(counts_to_prob(counts), 1.0 / (1.0 + np.exp(-0.1 * counts)), rtol=1e-6)
+    np.testing.assert_allclose(
+        counts_to_prob(counts), 1.0 / (1.0 + np.exp(-0.1 * counts)), rtol=1e-6
+    )
     assert counts_to_prob(0) == pytest.approx(0.5)
 
 
-@pytest.mark.parametrize("p, cls", [
-    (0.0, FREE), (0.495, FREE), (0.4951, UNKNOWN), (0.5, UNKNOWN),
-    (0.5049, UNKNOWN), (0.505, OCCUPIED), (1.0, OCCUPIED), (float("nan"), UNKNOWN),
-])
+@pytest.mark.parametrize(
+    "p, cls",
+    [
+        (0.0, FREE),
+        (0.495, FREE),
+        (0.4951, UNKNOWN),
+        (0.5, UNKNOWN),
+        (0.5049, UNKNOWN),
+        (0.505, OCCUPIED),
+        (1.0, OCCUPIED),
+        (float("nan"), UNKNOWN),
+    ],
+)
 def test_class_thresholds(p, cls):
     assert int(prob_to_class(np.array([p]))[0]) == cls
 
 
 def test_one_count_of_evidence_is_enough_for_a_class():
     # sigmoid(+-0.1) = 0.525 / 0.475: a single point or beam decides the class
-    np.testing.assert_array_equal(counts_to_class(np.array([-10, -1, 0, 1, 10])),
-                                  [FREE, FREE, UNKNOWN, OCCUPIED, OCCUPIED])
+    np.testing.assert_array_equal(
+        counts_to_class(np.array([-10, -1, 0, 1, 10])), [FREE, FREE, UNKNOWN, OCCUPIED, OCCUPIED]
+    )
 
 
 def test_one_hot_channels_follow_the_class_order():
@@ -153,6 +187,7 @@ def test_one_hot_channels_follow_the_class_order():
 
 # --- wire encoding ---------------------------------------------------------------------------
 
+
 def test_encode_decode_round_trip_over_all_counts():
     counts = np.arange(COUNT_MIN, COUNT_MAX + 1, dtype=np.int8)
     wire = encode_counts(counts)
@@ -163,7 +198,11 @@ def test_encode_decode_round_trip_over_all_counts():
     assert ((known >= 0) & (known <= 100)).all()
     np.testing.assert_array_equal(known, np.rint(100 / (1 + np.exp(-0.1 * counts[counts != 0]))))
     np.testing.assert_array_equal(decode_counts(wire, strict=True), counts)
-    grid2d = np.random.default_rng(3).integers(COUNT_MIN, COUNT_MAX + 1, size=(256, 256)).astype(np.int8)
+    grid2d = (
+        np.random.default_rng(3)
+        .integers(COUNT_MIN, COUNT_MAX + 1, size=(256, 256))
+        .astype(np.int8)
+    )
     np.testing.assert_array_equal(decode_counts(encode_counts(grid2d)), grid2d)
 
 
@@ -189,16 +228,20 @@ def test_decode_prob_marks_unknown():
 
 # --- three-view fusion (paper Eq. 1) ----------------------------------------------------------
 
-@pytest.mark.parametrize("center, left, right, fused", [
-    (3, -2, 0, 3),  # strongest evidence, sign of the total
-    (-5, 2, 2, -5),
-    (2, 2, -5, -5),
-    (1, 4, 2, 4),
-    (3, -3, 0, 0),  # a tie of opposite evidence is unknown
-    (0, 0, 0, 0),
-    (0, -7, 0, -7),  # a cell seen by one side camera only
-    (10, 10, 10, 10),
-])
+
+@pytest.mark.parametrize(
+    "center, left, right, fused",
+    [
+        (3, -2, 0, 3),  # strongest evidence, sign of the total
+        (-5, 2, 2, -5),
+        (2, 2, -5, -5),
+        (1, 4, 2, 4),
+        (3, -3, 0, 0),  # a tie of opposite evidence is unknown
+        (0, 0, 0, 0),
+        (0, -7, 0, -7),  # a cell seen by one side camera only
+        (10, 10, 10, 10),
+    ],
+)
 def test_fusion_rule(center, left, right, fused):
     out = fuse_views(np.array([[center]]), np.array([[left]]), np.array([[right]]))
     assert out.dtype == np.int8

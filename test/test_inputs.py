@@ -1,4 +1,5 @@
-"""The input selects its model and laser field of view the same way in the demo, launch and composition.
+"""The input selects its model and laser field of view the same way in the demo, launch and
+composition.
 
 Issue 10, item 13: ``ros2 launch ... input:=scan`` and ``composition --input scan`` kept the depth
 model and every laser beam while ``proxmap demo --input scan`` used the laser model cropped to the
@@ -24,7 +25,8 @@ def test_the_table_pairs_each_input_with_its_own_packaged_model():
     assert profile("depth").model_path().name == "proxmap.pt"
     for p in PROFILES.values():
         assert p.model_path().is_file(), p.model_path()
-    assert profile("scan").mapper_parameters["laser.fov"] == math.pi / 2  # exactly the simulator's crop
+    # exactly the simulator's crop
+    assert profile("scan").mapper_parameters["laser.fov"] == math.pi / 2
     with pytest.raises(ValueError, match="one of depth, scan"):
         profile("sonar")
 
@@ -43,16 +45,28 @@ def test_launch_plan_for_scan_loads_the_laser_model_and_its_field_of_view():
     # the shipped config must not pin what the input decides, or it would win over the table
     shipped = yaml.safe_load((REPO / "config" / "occupancy_mapper.yaml").read_text())
     assert "fov" not in shipped["occupancy_mapper"]["ros__parameters"]["laser"]
-    assert "model" not in yaml.safe_load((REPO / "config" / "predictor.yaml").read_text())[
-        "predictor"]["ros__parameters"]
+    assert (
+        "model"
+        not in yaml.safe_load((REPO / "config" / "predictor.yaml").read_text())["predictor"][
+            "ros__parameters"
+        ]
+    )
 
 
 def test_launch_plan_explicit_arguments_win_and_bad_ones_are_refused():
-    nodes = {n.name: n for n in chain_nodes({"input": "depth", "model": "/m.pt", "speed_governor": "false",
-                                             "use_sim_time": "true"})}
+    nodes = {
+        n.name: n
+        for n in chain_nodes(
+            {"input": "depth", "model": "/m.pt", "speed_governor": "false", "use_sim_time": "true"}
+        )
+    }
     assert list(nodes) == ["occupancy_mapper", "predictor"]
     assert nodes["predictor"].parameters[0]["model"].endswith("models/proxmap.pt")
-    assert nodes["predictor"].parameters[-1] == {"model": "/m.pt", "use_sim_time": True, "autostart": False}
+    assert nodes["predictor"].parameters[-1] == {
+        "model": "/m.pt",
+        "use_sim_time": True,
+        "autostart": False,
+    }
     assert "laser.fov" not in nodes["occupancy_mapper"].parameters[0]
     with pytest.raises(ValueError, match="not a boolean"):
         chain_nodes({"predictor": "maybe"})
@@ -62,13 +76,18 @@ def test_launch_plan_explicit_arguments_win_and_bad_ones_are_refused():
 
 
 def test_launch_plan_manages_the_nodes_unless_told_not_to():
-    """managed (default): lifecycle nodes that wait for launch's transitions; else they start themselves."""
+    """managed (default): lifecycle nodes that wait for launch's transitions; else they start
+    themselves."""
     managed = chain_nodes({})
     assert all(n.managed and n.parameters[-1]["autostart"] is False for n in managed)
     plain = chain_nodes({"managed": "false"})
     assert not any(n.managed for n in plain) and all(n.parameters[-1]["autostart"] for n in plain)
     source = (REPO / "launch" / "proxmap.launch.py").read_text()
-    assert "LifecycleNode(" in source and "TRANSITION_CONFIGURE" in source and "TRANSITION_ACTIVATE" in source
+    assert (
+        "LifecycleNode(" in source
+        and "TRANSITION_CONFIGURE" in source
+        and "TRANSITION_ACTIVATE" in source
+    )
 
 
 def test_launch_file_compiles_and_declares_the_plans_arguments(tmp_path):
@@ -76,7 +95,11 @@ def test_launch_file_compiles_and_declares_the_plans_arguments(tmp_path):
     path = REPO / "launch" / "proxmap.launch.py"
     py_compile.compile(str(path), cfile=str(tmp_path / "launch.pyc"), doraise=True)
     tree = ast.parse(path.read_text())
-    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    called = {
+        n.func.id
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+    }
     assert {"chain_nodes", "DeclareLaunchArgument"} <= called
     assert set(ARGUMENTS) >= {"input", "model", "use_sim_time"}
 
@@ -89,17 +112,25 @@ def test_composition_scan_defaults_yield_to_the_command_line(tmp_path):
 
     stages = [s for s in CHAIN if s.name in ("occupancy_mapper", "predictor")]
     defaults = profile("scan").chain_defaults()
-    for cli, fov in (([], math.pi / 2), (["--ros-args", "-p", "occupancy_mapper:laser.fov:=3.0"], 3.0)):
+    for cli, fov in (
+        ([], math.pi / 2),
+        (["--ros-args", "-p", "occupancy_mapper:laser.fov:=3.0"], 3.0),
+    ):
         ctx = rclpy.Context()
         rclpy.init(args=cli, context=ctx)
         try:
-            built, skipped = build_chain(stages, {"occupancy_mapper": {"input": "scan"},
-                                                  "predictor": {"device": "cpu"}},
-                                         context=ctx, defaults=defaults)
+            built, skipped = build_chain(
+                stages,
+                {"occupancy_mapper": {"input": "scan"}, "predictor": {"device": "cpu"}},
+                context=ctx,
+                defaults=defaults,
+            )
             assert not skipped, skipped
             nodes = {stage.name: node for stage, node in built}
             try:
-                assert nodes["occupancy_mapper"].get_parameter("laser.fov").value == pytest.approx(fov)
+                assert nodes["occupancy_mapper"].get_parameter("laser.fov").value == pytest.approx(
+                    fov
+                )
                 assert nodes["occupancy_mapper"].laser.fov == pytest.approx(fov)
                 assert nodes["predictor"].get_parameter("model").value.endswith("proxmap_laser.pt")
             finally:

@@ -1,4 +1,5 @@
-"""Exact ray traversal and the LaserScan sensor model (REP-117 readings, fov, both free-space modes)."""
+"""Exact ray traversal and the LaserScan sensor model (REP-117 readings, fov, both free-space
+modes)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ POLYGON = LaserModel(mode="polygon")
 
 
 # --- traversal -------------------------------------------------------------------------------
+
 
 def crossed_cells_reference(u0, v0, u1, v1, size):
     """Every cell whose interior the segment crosses over a positive length, by brute force."""
@@ -41,8 +43,10 @@ def crossed_cells_reference(u0, v0, u1, v1, size):
 def random_segments(rng, n, size):
     seg = rng.uniform(-0.5 * size, 1.5 * size, size=(n, 4))
     seg[: n // 4, 2:] = seg[: n // 4, :2] + rng.normal(0.0, 2.0, size=(n // 4, 2))  # short ones
-    seg[n // 4: n // 4 + 20, 3] = seg[n // 4: n // 4 + 20, 1]  # parallel to the rows
-    seg[n // 4 + 20: n // 4 + 40, 2] = seg[n // 4 + 20: n // 4 + 40, 0]  # parallel to the columns
+    seg[n // 4 : n // 4 + 20, 3] = seg[n // 4 : n // 4 + 20, 1]  # parallel to the rows
+    seg[n // 4 + 20 : n // 4 + 40, 2] = seg[
+        n // 4 + 20 : n // 4 + 40, 0
+    ]  # parallel to the columns
     return seg
 
 
@@ -74,7 +78,7 @@ def test_traversal_parameters_locate_each_cell():
     for s in range(len(seg)):
         lo, hi = tr.start[s], tr.start[s + 1]
         assert (np.diff(tr.t_enter[lo:hi]) >= 0).all()
-        np.testing.assert_allclose(tr.t_exit[lo:hi - 1], tr.t_enter[lo + 1:hi])
+        np.testing.assert_allclose(tr.t_exit[lo : hi - 1], tr.t_enter[lo + 1 : hi])
     mid = 0.5 * (tr.t_enter + tr.t_exit)
     s = tr.segment
     u = seg[s, 0] + mid * (seg[s, 2] - seg[s, 0])
@@ -85,12 +89,18 @@ def test_traversal_parameters_locate_each_cell():
 
 def test_traversal_special_segments():
     size = 8
-    tr = traverse_cells([2.5, -3.0, 1.2, 0.0], [2.5, -3.0, 3.5, 3.5], [2.5, -1.0, 6.7, 10.0],
-                        [2.5, -1.0, 3.5, 3.5], size)
+    tr = traverse_cells(
+        [2.5, -3.0, 1.2, 0.0],
+        [2.5, -3.0, 3.5, 3.5],
+        [2.5, -1.0, 6.7, 10.0],
+        [2.5, -1.0, 3.5, 3.5],
+        size,
+    )
     assert tr.cells_of(0).tolist() == [[2, 2]]  # zero length inside: its own cell
     assert tr.cells_of(1).tolist() == []  # entirely outside
     assert tr.cells_of(2).tolist() == [[3, j] for j in range(1, 7)]
-    assert tr.cells_of(3).tolist() == [[3, j] for j in range(8)]  # from the edge, out of the far side
+    # from the edge, out of the far side
+    assert tr.cells_of(3).tolist() == [[3, j] for j in range(8)]
 
 
 def test_traversal_in_world_coordinates():
@@ -100,6 +110,7 @@ def test_traversal_in_world_coordinates():
 
 
 # --- helpers for scans -----------------------------------------------------------------------
+
 
 def fan(n, fov_deg):
     """angle_min, angle_max, angle_increment and angles of n beams over fov_deg, centred."""
@@ -120,6 +131,7 @@ def single_beam(r, range_min=0.05, range_max=30.0, model=BEAMS):
 
 
 # --- one beam ----------------------------------------------------------------------------------
+
 
 def test_a_hit_marks_its_cell_and_frees_the_cells_before():
     c = single_beam(3.01)
@@ -151,10 +163,11 @@ def test_laser_behind_the_grid_still_sees_into_it():
 
 # --- REP-117 ----------------------------------------------------------------------------------
 
+
 def test_plus_inf_clears_up_to_range_max():
     c = single_beam(np.inf, range_max=2.0)
     last_free = int(2.0 / RES) - 1  # the cell that contains 2.0 m is not passed through
-    np.testing.assert_array_equal(c[128, :last_free + 1], -1)
+    np.testing.assert_array_equal(c[128, : last_free + 1], -1)
     assert np.count_nonzero(c) == last_free + 1 and c.max() == 0
 
 
@@ -195,11 +208,14 @@ def test_hits_outside_the_grid_still_clear_inside():
 
 # --- fov, directions, lengths --------------------------------------------------------------------
 
+
 def test_beams_outside_the_fov_are_ignored():
     amin, amax, inc, angles = fan(1081, 270.0)
     r = np.full(1081, 2.0, dtype=np.float32)
     wide = scan_to_counts(r, amin, amax, inc, 0.05, 30.0, BEAMS)
-    narrow = scan_to_counts(r, amin, amax, inc, 0.05, 30.0, LaserModel(mode="beams", fov=math.radians(90)))
+    narrow = scan_to_counts(
+        r, amin, amax, inc, 0.05, 30.0, LaserModel(mode="beams", fov=math.radians(90))
+    )
 
     def bearings(c):
         # cells beyond 1 m, where a cell spans less than 1.2 degrees of bearing
@@ -216,7 +232,9 @@ def test_beams_outside_the_fov_are_ignored():
     far = np.hypot(x, y) > 1.0
     assert np.degrees(np.arctan2(y[far], x[far])).min() >= -1.2  # now the whole fov is to the left
     with pytest.raises(InputRejected) as err:
-        scan_to_counts(r[:5], amax - 4 * inc, amax, inc, 0.05, 30.0, LaserModel(fov=math.radians(90)))
+        scan_to_counts(
+            r[:5], amax - 4 * inc, amax, inc, 0.05, 30.0, LaserModel(fov=math.radians(90))
+        )
     assert err.value.reason == "all_invalid"
 
 
@@ -246,7 +264,9 @@ def test_bad_angle_increment_is_rejected(inc):
     assert err.value.reason == "angle_increment"
 
 
-@pytest.mark.parametrize("rmin, rmax", [(float("nan"), 30.0), (0.1, float("nan")), (5.0, 1.0), (-1.0, 3.0)])
+@pytest.mark.parametrize(
+    "rmin, rmax", [(float("nan"), 30.0), (0.1, float("nan")), (5.0, 1.0), (-1.0, 3.0)]
+)
 def test_bad_range_limits_are_rejected(rmin, rmax):
     with pytest.raises(InputRejected) as err:
         scan_to_counts([1.0], 0.0, 0.0, 0.01, rmin, rmax)
@@ -259,16 +279,25 @@ def test_a_real_laserscan_message_with_all_nan_is_rejected():
     msg.range_min, msg.range_max = 0.05, 20.0
     msg.ranges = [float("nan")] * 101
     with pytest.raises(InputRejected) as err:
-        scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
-                       msg.range_min, msg.range_max)
+        scan_to_counts(
+            msg.ranges,
+            msg.angle_min,
+            msg.angle_max,
+            msg.angle_increment,
+            msg.range_min,
+            msg.range_max,
+        )
     assert err.value.reason == "all_invalid"
     msg.ranges = [3.0] * 101
-    c = scan_to_counts(msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment,
-                       msg.range_min, msg.range_max)
+    c = scan_to_counts(
+        msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment, msg.range_min, msg.range_max
+    )
     assert c[128, int(3.0 / RES)] >= 1
 
 
-# --- walls in both modes --------------------------------------------------------------------------
+# --- walls in both modes
+# --------------------------------------------------------------------------
+
 
 def test_wall_at_known_range_in_both_modes():
     amin, amax, inc, angles = fan(1081, 270.0)
@@ -281,7 +310,7 @@ def test_wall_at_known_range_in_both_modes():
         # beams hit the wall 1.8 cm apart straight ahead (less than a cell), wider apart off-axis
         _, y = PROXIMAL_GRID.cell_center(np.arange(256), 0)
         assert (c[np.abs(y) < 1.5, wall_col] > 0).all()
-        assert (c[:, wall_col + 1:] == 0).all()  # nothing behind the wall
+        assert (c[:, wall_col + 1 :] == 0).all()  # nothing behind the wall
         # in front of the wall, where the readings are within range_max (|bearing| < 82 deg)
         x, y = PROXIMAL_GRID.cell_centers()
         front = (x < 4.0) & (np.abs(np.degrees(np.arctan2(y, x))) < 75.0)
@@ -317,8 +346,10 @@ def test_polygon_wedges_stop_at_range_jumps():
     assert (c[(d > 2.3) & (d < 3.5) & (b > 5) & (b < 40)] == -1).all()
     # with no wedge allowed, polygon mode frees exactly what the beams cross
     no_wedges = LaserModel(mode="polygon", polygon_max_gap=0.0)
-    np.testing.assert_array_equal(scan_to_counts(r, amin, amax, inc, 0.05, 30.0, no_wedges) < 0,
-                                  scan_to_counts(r, amin, amax, inc, 0.05, 30.0, BEAMS) < 0)
+    np.testing.assert_array_equal(
+        scan_to_counts(r, amin, amax, inc, 0.05, 30.0, no_wedges) < 0,
+        scan_to_counts(r, amin, amax, inc, 0.05, 30.0, BEAMS) < 0,
+    )
 
 
 def test_polygon_clears_between_no_return_beams():
@@ -342,6 +373,7 @@ def test_bad_model_settings_are_refused():
 
 # --- a blinded laser is not a free room (issue 10, item 6) --------------------------------------
 
+
 def _blinded_chain(min_returns: int):
     """An all-+inf 270 degree scan (the bundled bag's laser) through the mapper's model and the
     predictor's completion (with a model that knows nothing), then the governor's policy with a
@@ -349,6 +381,7 @@ def _blinded_chain(min_returns: int):
     from proxmap_ros.core.completion import complete
     from proxmap_ros.core.governor import Governor, GovernorSettings
     from proxmap_ros.core.grid import encode_counts
+
     n = 1081
     amin, amax, inc, _ = fan(n, 270.0)
     model = LaserModel(min_returns=min_returns)
@@ -367,6 +400,7 @@ def test_a_scan_without_a_single_return_is_refused_not_a_free_room():
     assert _blinded_chain(min_returns=0) >= 0.7
     # the deployed default refuses it: no grid, so the governor's grid goes stale and it stops
     from proxmap_ros.core.laser import DEPLOYED_MIN_RETURNS
+
     assert DEPLOYED_MIN_RETURNS >= 1
     with pytest.raises(InputRejected) as err:
         _blinded_chain(min_returns=DEPLOYED_MIN_RETURNS)
@@ -377,9 +411,12 @@ def test_min_returns_counts_finite_returns_in_range_and_in_the_fov():
     amin, amax, inc, _ = fan(5, 90.0)
     three = LaserModel(min_returns=3)
     ranges = [np.inf, 2.0, 2.0, 2.0, np.inf]
-    assert scan_to_counts(ranges, amin, amax, inc, 0.05, 10.0, three).min() == -1  # +inf clears as usual
-    for fewer in ([np.inf, 2.0, 2.0, 31.0, np.inf],  # one out of range
-                  [np.inf, 2.0, 2.0, np.nan, np.inf]):
+    # +inf clears as usual
+    assert scan_to_counts(ranges, amin, amax, inc, 0.05, 10.0, three).min() == -1
+    for fewer in (
+        [np.inf, 2.0, 2.0, 31.0, np.inf],  # one out of range
+        [np.inf, 2.0, 2.0, np.nan, np.inf],
+    ):
         with pytest.raises(InputRejected) as err:
             scan_to_counts(fewer, amin, amax, inc, 0.05, 10.0, three)
         assert err.value.reason == "no_returns"
@@ -392,10 +429,15 @@ def test_min_returns_counts_finite_returns_in_range_and_in_the_fov():
 
 def test_scans_with_more_beams_than_allowed_are_refused_before_any_work():
     from proxmap_ros.core.cache import GeometryCache
+
     cache = GeometryCache()
     amin, amax, inc, _ = fan(101, 90.0)
     with pytest.raises(InputRejected) as err:
-        scan_to_counts(np.full(101, 2.0), amin, amax, inc, 0.05, 10.0, POLYGON, cache=cache, max_beams=100)
+        scan_to_counts(
+            np.full(101, 2.0), amin, amax, inc, 0.05, 10.0, POLYGON, cache=cache, max_beams=100
+        )
     assert err.value.reason == "too_many_beams" and cache.builds == 0
-    scan_to_counts(np.full(101, 2.0), amin, amax, inc, 0.05, 10.0, POLYGON, cache=cache, max_beams=101)
+    scan_to_counts(
+        np.full(101, 2.0), amin, amax, inc, 0.05, 10.0, POLYGON, cache=cache, max_beams=101
+    )
     assert cache.builds == 1 and len(cache) == 1 and cache.nbytes > 0

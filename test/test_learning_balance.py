@@ -12,8 +12,14 @@ import torch
 from learning_data import write_rooms
 from proxmap_ros.core import grid as g
 from proxmap_ros.learning.checkpoint import read_checkpoint
-from proxmap_ros.learning.training import (LossSpec, TrainSettings, class_frequencies, class_weights,
-                                           reconstruction_loss, train)
+from proxmap_ros.learning.training import (
+    LossSpec,
+    TrainSettings,
+    class_frequencies,
+    class_weights,
+    reconstruction_loss,
+    train,
+)
 
 
 def test_class_frequencies_count_signs_over_all_cells():
@@ -44,12 +50,16 @@ def test_weighted_cross_entropy_is_the_weighted_mean_of_cell_losses():
     spec = LossSpec(class_weights=(1.0, 1.0, 4.0))
     got = reconstruction_loss(logits, target, "ce", "classification", spec).item()
     assert got == pytest.approx((l_free + 4 * l_occ) / 5)
-    assert reconstruction_loss(logits, target, "ce", "classification").item() == pytest.approx((l_free + l_occ) / 2)
+    assert reconstruction_loss(logits, target, "ce", "classification").item() == pytest.approx(
+        (l_free + l_occ) / 2
+    )
     # focal: each cell scaled by (1 - p_t)^gamma
     focal = LossSpec(focal_gamma=2.0)
     p_free, p_occ = math.exp(-l_free), math.exp(-l_occ)
     want = ((1 - p_free) ** 2 * l_free + (1 - p_occ) ** 2 * l_occ) / 2
-    assert reconstruction_loss(logits, target, "ce", "classification", focal).item() == pytest.approx(want)
+    assert reconstruction_loss(
+        logits, target, "ce", "classification", focal
+    ).item() == pytest.approx(want)
     # inpaint weighting: input-unknown cells count inpaint_weight times
     inpaint = LossSpec(inpaint_weight=3.0)
     unknown_in = torch.tensor([[[False, True]]])
@@ -60,12 +70,22 @@ def test_weighted_cross_entropy_is_the_weighted_mean_of_cell_losses():
 def test_class_weights_round_trip_through_the_checkpoint(tmp_path):
     tr = write_rooms(tmp_path / "train", 16, seed=1)
     va = write_rooms(tmp_path / "val", 8, seed=2)
-    settings = TrainSettings(epochs=1, width=4, pool=1, batch=8, threads=1, progress=False,
-                             class_weight_power=1.0, focal_gamma=1.0, inpaint_weight=2.0)
+    settings = TrainSettings(
+        epochs=1,
+        width=4,
+        pool=1,
+        batch=8,
+        threads=1,
+        progress=False,
+        class_weight_power=1.0,
+        focal_gamma=1.0,
+        inpaint_weight=2.0,
+    )
     result = train(settings, tr, va, tmp_path / "run")
     config = read_checkpoint(result["best_path"])["config"]
     spec = LossSpec.from_config(config["training"]["loss"])
     from proxmap_ros.data.shards import load_dataset
+
     freq = class_frequencies(load_dataset(tr)["targets"])
     assert spec.class_frequencies == pytest.approx(freq, abs=1e-6)
     assert spec.class_weights == pytest.approx(class_weights(freq, 1.0))

@@ -11,13 +11,22 @@ import torch
 
 from proxmap_ros.core import grid as g
 from proxmap_ros.core.errors import InputRejected
-from proxmap_ros.learning.checkpoint import (CheckpointError, load_checkpoint, read_checkpoint,
-                                             save_checkpoint)
+from proxmap_ros.learning.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+)
 from proxmap_ros.learning.inference import GridPredictor
 from proxmap_ros.learning.unet import PatchDiscriminator, UNet, fuse_batchnorm
 from proxmap_ros.core.completion import completed_classes
-from proxmap_ros.learning.variants import (build_model, decode_outputs, encode_inputs,
-                                           encode_targets, mirror_left_right)
+from proxmap_ros.learning.variants import (
+    build_model,
+    decode_outputs,
+    encode_inputs,
+    encode_targets,
+    mirror_left_right,
+)
 
 SMALL = g.GridGeometry.from_extent(64, 2.5)
 
@@ -76,20 +85,31 @@ def test_encoding_follows_core_grid_thresholds():
     np.testing.assert_array_equal(onehot[0].numpy(), g.one_hot(g.counts_to_class(counts[0])))
     probs = encode_inputs(t, "regression")
     np.testing.assert_allclose(probs[0, 0].numpy(), g.counts_to_prob(counts[0]), rtol=1e-6)
-    np.testing.assert_array_equal(encode_targets(t, "classification")[0].numpy(), g.counts_to_class(counts[0]))
+    np.testing.assert_array_equal(
+        encode_targets(t, "classification")[0].numpy(), g.counts_to_class(counts[0])
+    )
 
 
 def test_decode_regression_uses_the_paper_thresholds():
     p = torch.tensor([0.2, 0.495, 0.5, 0.504, 0.505, 0.9])
     logits = torch.log(p / (1 - p)).reshape(1, 1, 1, 6)
     classes, p_free, p_occ = decode_outputs(logits, "regression")
-    assert classes.flatten().tolist() == [g.FREE, g.FREE, g.UNKNOWN, g.UNKNOWN, g.OCCUPIED, g.OCCUPIED]
+    assert classes.flatten().tolist() == [
+        g.FREE,
+        g.FREE,
+        g.UNKNOWN,
+        g.UNKNOWN,
+        g.OCCUPIED,
+        g.OCCUPIED,
+    ]
     np.testing.assert_allclose(p_occ.flatten().numpy(), p.numpy(), rtol=1e-4)
     np.testing.assert_allclose(p_free.flatten().numpy(), 1 - p.numpy(), rtol=1e-4)
 
 
 def test_decode_classification_is_argmax():
-    logits = torch.tensor([[5.0, 0.0, 0.0], [0.0, 2.0, 1.0], [0.0, 1.0, 3.0]]).T.reshape(1, 3, 1, 3)
+    logits = torch.tensor([[5.0, 0.0, 0.0], [0.0, 2.0, 1.0], [0.0, 1.0, 3.0]]).T.reshape(
+        1, 3, 1, 3
+    )
     classes, p_free, p_occ = decode_outputs(logits, "classification")
     assert classes.flatten().tolist() == [g.FREE, g.UNKNOWN, g.OCCUPIED]
     assert p_free[0, 0, 0] > 0.9 and p_occ[0, 0, 2] > 0.8
@@ -182,25 +202,39 @@ def test_build_model_refuses_a_grid_too_small_for_the_encoder():
 
 # --- model files that ask for too much (issue 10, item 9) ---------------------------------------
 
+
 def test_parameter_estimates_match_the_built_networks():
     from proxmap_ros.learning.unet import estimated_parameters
-    for net in (UNet(3, 3, width=4, pool=2), UNet(3, 3, width=16), UNet(3, 1, width=8, blocks=3, pool=4),
-                PatchDiscriminator(4, width=16), PatchDiscriminator(6, width=32, layers=4)):
+
+    for net in (
+        UNet(3, 3, width=4, pool=2),
+        UNet(3, 3, width=16),
+        UNet(3, 1, width=8, blocks=3, pool=4),
+        PatchDiscriminator(4, width=16),
+        PatchDiscriminator(6, width=32, layers=4),
+    ):
         built = sum(p.numel() for p in net.parameters())
         assert abs(estimated_parameters(net.describe()) - built) <= 0.001 * built + 20
 
 
-@pytest.mark.parametrize("change, fragment", [
-    ({"width": 4096, "blocks": 8}, "integer in [1, 256]"),  # the issue's file: tens of GB
-    ({"width": 256}, "million parameters is larger than"),
-    ({"blocks": 0}, "blocks is 0"),
-    ({"width": 2.5}, "width is 2.5"),
-    ({"width": True}, "width is True"),
-    ({"heads": 3}, "no argument 'heads'"),
-    ({"arch": "transformer"}, "unknown network architecture"),
-])
-def test_an_oversized_or_odd_architecture_is_refused_before_it_is_built(tmp_path, change, fragment):
-    path = save_checkpoint(tmp_path / "m.pt", UNet(3, 3, width=4), {"network": UNet(3, 3, width=4).describe()})
+@pytest.mark.parametrize(
+    "change, fragment",
+    [
+        ({"width": 4096, "blocks": 8}, "integer in [1, 256]"),  # the issue's file: tens of GB
+        ({"width": 256}, "million parameters is larger than"),
+        ({"blocks": 0}, "blocks is 0"),
+        ({"width": 2.5}, "width is 2.5"),
+        ({"width": True}, "width is True"),
+        ({"heads": 3}, "no argument 'heads'"),
+        ({"arch": "transformer"}, "unknown network architecture"),
+    ],
+)
+def test_an_oversized_or_odd_architecture_is_refused_before_it_is_built(
+    tmp_path, change, fragment
+):
+    path = save_checkpoint(
+        tmp_path / "m.pt", UNet(3, 3, width=4), {"network": UNet(3, 3, width=4).describe()}
+    )
     payload = torch.load(path, weights_only=True)
     config = json.loads(payload["config_json"])
     config["network"].update(change)
@@ -208,7 +242,9 @@ def test_an_oversized_or_odd_architecture_is_refused_before_it_is_built(tmp_path
     torch.save(payload, path)
     with pytest.raises(CheckpointError) as err:
         load_checkpoint(path)
-    assert fragment in str(err.value) and str(path) in str(err.value) and "\n" not in str(err.value)
+    assert (
+        fragment in str(err.value) and str(path) in str(err.value) and "\n" not in str(err.value)
+    )
 
 
 def test_a_pickled_model_or_a_directory_is_named_for_what_it_is(tmp_path):

@@ -42,13 +42,17 @@ def test_regression_losses_on_known_values():
     logit = torch.full((1, 1, 2, 2), 0.0)  # sigmoid 0.5
     assert reconstruction_loss(logit, target, "mse", "regression").item() == pytest.approx(0.0625)
     assert reconstruction_loss(logit, target, "l1", "regression").item() == pytest.approx(0.25)
-    assert reconstruction_loss(logit, target, "bce", "regression").item() == pytest.approx(0.6931, abs=1e-4)
+    assert reconstruction_loss(logit, target, "bce", "regression").item() == pytest.approx(
+        0.6931, abs=1e-4
+    )
 
 
 def test_l1_of_classification_compares_softmax_with_one_hot():
     target = torch.tensor([[[1]]])
     logits = torch.zeros(1, 3, 1, 1)  # softmax 1/3 each
-    assert reconstruction_loss(logits, target, "l1", "classification").item() == pytest.approx(4 / 9)
+    assert reconstruction_loss(logits, target, "l1", "classification").item() == pytest.approx(
+        4 / 9
+    )
 
 
 def test_gan_loss_labels_follow_the_module():
@@ -82,7 +86,9 @@ def test_resume_continues_where_the_run_stopped(rooms, tmp_path):
     assert read_checkpoint(out / "last.pt")["config"]["training"]["epochs_trained"] == 3
     # the same three epochs in one go give the same weights: data order and flips are seeded
     straight = train(tiny(epochs=3), *rooms, tmp_path / "straight")
-    assert straight["history"][-1]["train_loss"] == pytest.approx(again["history"][-1]["train_loss"], rel=1e-4)
+    assert straight["history"][-1]["train_loss"] == pytest.approx(
+        again["history"][-1]["train_loss"], rel=1e-4
+    )
 
 
 def test_early_stopping_and_time_budget(rooms, tmp_path):
@@ -99,29 +105,91 @@ def test_other_variants_train_one_epoch(rooms, tmp_path, variant):
     payload = read_checkpoint(tmp_path / variant / "last.pt")
     assert ("discriminator" in payload["extra"]) == variant.endswith("gan")
     # the shipped file holds the generator only
-    assert not any(k.startswith("model.") for k in read_checkpoint(tmp_path / variant / "best.pt")["state_dict"])
+    assert not any(
+        k.startswith("model.")
+        for k in read_checkpoint(tmp_path / variant / "best.pt")["state_dict"]
+    )
 
 
 def test_cli_refuses_to_overwrite_a_run_without_resume(rooms, tmp_path, capsys):
-    args = ["train", "--data", str(rooms[0]), "--val", str(rooms[1]), "--out", str(tmp_path / "r"),
-            "--epochs", "1", "--width", "4", "--pool", "1", "--threads", "1", "--quiet",
-            "--max-pairs", "8", "--export", str(tmp_path / "m.pt")]
+    args = [
+        "train",
+        "--data",
+        str(rooms[0]),
+        "--val",
+        str(rooms[1]),
+        "--out",
+        str(tmp_path / "r"),
+        "--epochs",
+        "1",
+        "--width",
+        "4",
+        "--pool",
+        "1",
+        "--threads",
+        "1",
+        "--quiet",
+        "--max-pairs",
+        "8",
+        "--export",
+        str(tmp_path / "m.pt"),
+    ]
     assert proxmap(args) == 0
     assert (tmp_path / "m.pt").exists()
     assert proxmap(args) == 2
     assert "--resume" in capsys.readouterr().err
     assert proxmap(args[:-2] + ["--resume", "--epochs", "2"]) == 0
-    assert proxmap(["train", "--data", str(tmp_path / "nope"), "--val", str(rooms[1]),
-                    "--out", str(tmp_path / "x")]) == 2
+    assert (
+        proxmap(
+            [
+                "train",
+                "--data",
+                str(tmp_path / "nope"),
+                "--val",
+                str(rooms[1]),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
 
 
 def test_distributed_training_with_two_cpu_processes(rooms, tmp_path):
     out = tmp_path / "ddp"
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "proxmap_ros.cli.main", "train", "--data", str(rooms[0]), "--val", str(rooms[1]),
-           "--out", str(out), "--epochs", "2", "--width", "4", "--pool", "1", "--threads", "1",
-           "--batch", "4", "--max-pairs", "32", "--quiet", "--device", "cpu"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "proxmap_ros.cli.main",
+        "train",
+        "--data",
+        str(rooms[0]),
+        "--val",
+        str(rooms[1]),
+        "--out",
+        str(out),
+        "--epochs",
+        "2",
+        "--width",
+        "4",
+        "--pool",
+        "1",
+        "--threads",
+        "1",
+        "--batch",
+        "4",
+        "--max-pairs",
+        "32",
+        "--quiet",
+        "--device",
+        "cpu",
+    ]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-3000:]
     config = read_checkpoint(out / "last.pt")["config"]

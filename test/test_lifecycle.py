@@ -34,8 +34,11 @@ class Lifecycle:
         self.get = node.create_client(GetState, f"/{target}/get_state")
         self.change = node.create_client(ChangeState, f"/{target}/change_state")
         # spun, not slept: a loaded CI machine can take a while to start a node process
-        assert spin_until(node, lambda: self.get.service_is_ready() and self.change.service_is_ready(),
-                          timeout=60.0), f"no lifecycle services of /{target}"
+        assert spin_until(
+            node,
+            lambda: self.get.service_is_ready() and self.change.service_is_ready(),
+            timeout=60.0,
+        ), f"no lifecycle services of /{target}"
 
     def _call(self, client, request):
         future = client.call_async(request)
@@ -46,13 +49,24 @@ class Lifecycle:
         return self._call(self.get, GetState.Request()).current_state.id
 
     def transition(self, transition_id: int) -> bool:
-        return self._call(self.change, ChangeState.Request(transition=Transition(id=transition_id))).success
+        return self._call(
+            self.change, ChangeState.Request(transition=Transition(id=transition_id))
+        ).success
 
 
 def test_governor_process_transitions_and_passes_zero_unless_active(start_node, ros_node):
-    # fallback_scale 1: with no grid yet the active governor passes commands on, so zero means inactive
-    start_node("speed_governor", params={"autostart": False, "fallback_scale": 1.0, "max_scale_increase_rate": 1000.0,
-                                         "max_scale_decrease_rate": 1000.0, "cmd_vel_timeout": 5.0})
+    # fallback_scale 1: with no grid yet the active governor passes commands on, so zero means
+    # inactive
+    start_node(
+        "speed_governor",
+        params={
+            "autostart": False,
+            "fallback_scale": 1.0,
+            "max_scale_increase_rate": 1000.0,
+            "max_scale_decrease_rate": 1000.0,
+            "cmd_vel_timeout": 5.0,
+        },
+    )
     out: list[Twist] = []
     ros_node.create_subscription(Twist, "cmd_vel", out.append, RELIABLE)
     cmd = ros_node.create_publisher(Twist, "cmd_vel_in", RELIABLE)
@@ -75,7 +89,8 @@ def test_governor_process_transitions_and_passes_zero_unless_active(start_node, 
     assert spin_until(ros_node, lambda: answer() == 0.5, timeout=10.0)
     n = len(out)
     assert manager.transition(Transition.TRANSITION_DEACTIVATE)
-    assert spin_until(ros_node, lambda: len(out) > n, timeout=10.0) and out[-1].linear.x == 0.0  # at once
+    # at once
+    assert spin_until(ros_node, lambda: len(out) > n, timeout=10.0) and out[-1].linear.x == 0.0
     assert answer() == 0.0
     assert manager.transition(Transition.TRANSITION_CLEANUP)
     assert manager.state() == State.PRIMARY_STATE_UNCONFIGURED
@@ -94,15 +109,22 @@ def test_predictor_loads_its_model_on_configure_and_publishes_only_when_active(c
     from proxmap_ros.nodes.common import PerNodeExecutors, managed
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
     from proxmap_ros.nodes.predictor import PredictorNode
-    predictor = managed(PredictorNode)(context=context, autostart=False, device="cpu",
-                                       model=str(profile("depth").model_path()))
-    mapper = managed(OccupancyMapperNode)(context=context, autostart=False,
-                                          parameter_overrides={"depth.min_range": 5.0, "depth.max_range": 1.0})
+
+    predictor = managed(PredictorNode)(
+        context=context, autostart=False, device="cpu", model=str(profile("depth").model_path())
+    )
+    mapper = managed(OccupancyMapperNode)(
+        context=context,
+        autostart=False,
+        parameter_overrides={"depth.min_range": 5.0, "depth.max_range": 1.0},
+    )
     executors = PerNodeExecutors([predictor, mapper], context=context)
     spinner = threading.Thread(target=executors.spin, daemon=True)
     spinner.start()
     try:
-        assert not predictor.has_parameter("model") or getattr(predictor, "predictor", None) is None
+        assert (
+            not predictor.has_parameter("model") or getattr(predictor, "predictor", None) is None
+        )
         got: list[OccupancyGrid] = []
         ros_node.create_subscription(OccupancyGrid, "proxmap/predicted", got.append, RELIABLE)
         grids = ros_node.create_publisher(OccupancyGrid, "proxmap/observed", RELIABLE)
@@ -110,7 +132,9 @@ def test_predictor_loads_its_model_on_configure_and_publishes_only_when_active(c
         assert manager.transition(Transition.TRANSITION_CONFIGURE)
         assert predictor.predictor.name == "proxmap"  # the model, loaded by configure
         assert wait_for_subscribers(ros_node, grids)
-        grid = grid_msg(np.full(PROXIMAL_GRID.shape, -1, np.int8), PROXIMAL_GRID, Header(frame_id="base_link"))
+        grid = grid_msg(
+            np.full(PROXIMAL_GRID.shape, -1, np.int8), PROXIMAL_GRID, Header(frame_id="base_link")
+        )
         grids.publish(grid)
         assert not spin_until(ros_node, lambda: bool(got), timeout=1.5)  # inactive: nothing out
         assert spin_until(ros_node, lambda: predictor.inactive_messages >= 1, timeout=5.0)
@@ -139,12 +163,16 @@ def test_an_inactive_governor_keeps_its_state_inputs_and_drops_only_commands(con
 
     from proxmap_ros.nodes.common import PerNodeExecutors, managed
     from proxmap_ros.nodes.speed_governor import SpeedGovernor
+
     governor = managed(SpeedGovernor)(context=context, autostart=False)
     executors = PerNodeExecutors([governor], context=context)
     spinner = threading.Thread(target=executors.spin, daemon=True)
     spinner.start()
     try:
-        assert governor.trigger_configure().name == "SUCCESS" and governor.lifecycle_state == "inactive"
+        assert (
+            governor.trigger_configure().name == "SUCCESS"
+            and governor.lifecycle_state == "inactive"
+        )
         plan = ros_node.create_publisher(Path, "plan", RELIABLE)
         cmd = ros_node.create_publisher(Twist, "cmd_vel_in", RELIABLE)
         assert wait_for_subscribers(ros_node, plan) and wait_for_subscribers(ros_node, cmd)
@@ -154,10 +182,13 @@ def test_an_inactive_governor_keeps_its_state_inputs_and_drops_only_commands(con
             pose.pose.position.x = 0.5 * k
         plan.publish(path)
         policy = governor.governor
-        assert spin_until(ros_node, lambda: policy.plan_xy is not None and len(policy.plan_xy) == 3)
+        assert spin_until(
+            ros_node, lambda: policy.plan_xy is not None and len(policy.plan_xy) == 3
+        )
         cmd.publish(Twist())
         assert spin_until(ros_node, lambda: governor.inactive_messages >= 1, timeout=10.0)
-        assert governor.inactive_messages == 1  # the plan was taken in, only the command was held back
+        # the plan was taken in, only the command was held back
+        assert governor.inactive_messages == 1
     finally:
         executors.shutdown()
         spinner.join(timeout=10.0)

@@ -23,17 +23,15 @@ def test_confusion_counts_target_rows_and_predicted_columns():
     target = np.array([F, F, O, O, U, O])
     pred = np.array([F, O, O, U, U, O])
     cm = M.confusion(target, pred)
-    expected = np.array([[1, 0, 1],
-                         [0, 1, 0],
-                         [0, 1, 2]])
+    expected = np.array([[1, 0, 1], [0, 1, 0], [0, 1, 2]])
     np.testing.assert_array_equal(cm, expected)
-    np.testing.assert_array_equal(M.confusion(target, pred, mask=target != U), expected * [[1], [0], [1]])
+    np.testing.assert_array_equal(
+        M.confusion(target, pred, mask=target != U), expected * [[1], [0], [1]]
+    )
 
 
 def test_class_scores_by_hand():
-    cm = np.array([[50, 5, 10],
-                   [0, 0, 0],
-                   [20, 5, 30]])
+    cm = np.array([[50, 5, 10], [0, 0, 0], [20, 5, 30]])
     occ = M.class_scores(cm, O)
     assert occ["precision"] == pytest.approx(30 / 40)
     assert occ["recall"] == pytest.approx(30 / 55)
@@ -119,11 +117,34 @@ def test_evaluate_cli_end_to_end(tmp_path, capsys):
     model, config = build_model("proxmap", width=4, pool=1, geometry=TINY, name="untrained")
     path = save_checkpoint(tmp_path / "m.pt", model.eval(), config)
     out = tmp_path / "eval"
-    assert proxmap(["evaluate", "--data", str(data), "--models", str(path), "--out", str(out),
-                    "--examples", "2", "--quiet", "--threads", "1", "--forced"]) == 0
+    assert (
+        proxmap(
+            [
+                "evaluate",
+                "--data",
+                str(data),
+                "--models",
+                str(path),
+                "--out",
+                str(out),
+                "--examples",
+                "2",
+                "--quiet",
+                "--threads",
+                "1",
+                "--forced",
+            ]
+        )
+        == 0
+    )
     result = json.loads((out / "results.json").read_text())
-    assert set(result["methods"]) == {"No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP",
-                                      "ProxMaP (forced free/occupied)"}
+    assert set(result["methods"]) == {
+        "No prediction (input)",
+        "Unknown -> free",
+        "Nearest known cell",
+        "ProxMaP",
+        "ProxMaP (forced free/occupied)",
+    }
     forced = result["methods"]["ProxMaP (forced free/occupied)"]
     assert forced["row"]["left_unknown"] == 0.0 and forced["model"] == str(path)
     nop = result["methods"]["No prediction (input)"]["row"]
@@ -134,9 +155,29 @@ def test_evaluate_cli_end_to_end(tmp_path, capsys):
     md = (out / "results.md").read_text()
     assert "evaluation cells" in md and "### ProxMaP" in md
     assert "| Nearest known cell |" in capsys.readouterr().out
-    assert proxmap(["evaluate", "--data", str(data), "--out", str(tmp_path / "strided"), "--stride", "5",
-                    "--examples", "0", "--quiet"]) == 0
+    assert (
+        proxmap(
+            [
+                "evaluate",
+                "--data",
+                str(data),
+                "--out",
+                str(tmp_path / "strided"),
+                "--stride",
+                "5",
+                "--examples",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     strided = json.loads((tmp_path / "strided" / "results.json").read_text())
     assert strided["dataset"]["pairs"] == 3 and strided["dataset"]["stride"] == 5  # pairs 0, 5, 10
     wrong = save_checkpoint(tmp_path / "w.pt", *build_model("proxmap", width=4, pool=1))
-    assert proxmap(["evaluate", "--data", str(data), "--models", str(wrong), "--out", str(out), "--quiet"]) == 2
+    assert (
+        proxmap(
+            ["evaluate", "--data", str(data), "--models", str(wrong), "--out", str(out), "--quiet"]
+        )
+        == 2
+    )

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from proxmap_ros.bag.io import BagError, BagReader, BagWriter, typestore
-from proxmap_ros.bag.motion_truth import MotionTruthSettings, relative_pose, resample_counts, select_views
+from proxmap_ros.bag.motion_truth import (
+    MotionTruthSettings,
+    relative_pose,
+    resample_counts,
+    select_views,
+)
 from proxmap_ros.bag.selfsup import bag_pairs
 from proxmap_ros.core import grid as g
 
@@ -68,17 +73,23 @@ def test_on_the_simulator_drive_the_motion_truth_agrees_with_the_true_map():
         agree["free"][0] += int((d[free] > 0).sum())
         agree["free"][1] += int(free.sum())
     # measured: occupied 100%, free 99.7% of the cells the truth claims beyond the input
-    assert agree["occupied"][1] > 1000 and agree["occupied"][0] / agree["occupied"][1] >= 0.98, agree
+    assert agree["occupied"][1] > 1000 and agree["occupied"][0] / agree["occupied"][1] >= 0.98, (
+        agree
+    )
     assert agree["free"][1] > 10000 and agree["free"][0] / agree["free"][1] >= 0.99, agree
-    gained = (g.counts_to_class(pairs.truth.targets) != g.UNKNOWN).mean() - \
-        (g.counts_to_class(pairs.inputs) != g.UNKNOWN).mean()
+    gained = (g.counts_to_class(pairs.truth.targets) != g.UNKNOWN).mean() - (
+        g.counts_to_class(pairs.inputs) != g.UNKNOWN
+    ).mean()
     assert gained > 0.1
 
 
 @needs_intel
 def test_on_the_intel_drive_most_frames_get_a_truth_that_knows_more_than_the_input(tmp_path):
     pairs = bag_pairs(intel_slice(tmp_path / "intel", 120))
-    assert pairs.mount == "tf_static base_link -> laser" and pairs.trajectory_source == "odometry /odom"
+    assert (
+        pairs.mount == "tf_static base_link -> laser"
+        and pairs.trajectory_source == "odometry /odom"
+    )
     summary = pairs.truth.summary(pairs.inputs)
     assert summary["usable"] >= 100
     assert summary["truth_known_fraction"]["mean"] > summary["input_known_fraction"]["mean"] + 0.1
@@ -95,8 +106,12 @@ def test_odometry_that_misses_the_scans_is_one_error_naming_both_spans(tmp_path)
             if m.topic == "/odom":
                 odom = store.deserialize_cdr(m.data, m.msgtype)
                 odom.header.stamp.sec += 100_000  # odometry from another day
-                w.write(m.topic, m.msgtype, m.timestamp_ns, bytes(store.serialize_cdr(odom, m.msgtype)))
+                w.write(
+                    m.topic, m.msgtype, m.timestamp_ns, bytes(store.serialize_cdr(odom, m.msgtype))
+                )
             else:
                 w.write_message(m)
-    with pytest.raises(BagError, match=r"odometry /odom poses \(1000.*cover none of the .* scan stamps on /scan"):
+    with pytest.raises(
+        BagError, match=r"odometry /odom poses \(1000.*cover none of the .* scan stamps on /scan"
+    ):
         bag_pairs(out)

@@ -11,10 +11,25 @@ import pytest
 from proxmap_ros.core import grid as g
 from proxmap_ros.core.completion import ConfidenceMapping, complete_counts
 from proxmap_ros.nav import methods as M
-from proxmap_ros.nav.episode import (Episode, Motion, NavParams, first_contact, make_episodes, reference_run,
-                                     room_nav_of, run_episode)
+from proxmap_ros.nav.episode import (
+    Episode,
+    Motion,
+    NavParams,
+    first_contact,
+    make_episodes,
+    reference_run,
+    room_nav_of,
+    run_episode,
+)
 from proxmap_ros.nav.experiment import paired_gain, sct, summarise
-from proxmap_ros.nav.planner import CostWeights, MapFrame, MemoryMap, dilate, shortest_path, waypoint
+from proxmap_ros.nav.planner import (
+    CostWeights,
+    MapFrame,
+    MemoryMap,
+    dilate,
+    shortest_path,
+    waypoint,
+)
 from proxmap_ros.sim.world import make_cluttered_world, make_world, world_from_primitives
 
 
@@ -26,6 +41,7 @@ def path_cost(cost, path):
 
 
 # --- planner -----------------------------------------------------------------------------------
+
 
 def test_shortest_path_on_an_open_grid_is_the_octile_distance():
     cost = np.ones((10, 12))
@@ -56,15 +72,15 @@ def test_planner_prefers_sensed_free_over_predicted_free():
     block = (slice(2 * k, 5 * k), slice(2 * k, 7 * k))
     mm.sensed[block] = 5  # a sensed obstacle in the middle
     mm.sensed[: 2 * k, :] = -3  # the lower corridor was seen free
-    mm.predicted[5 * k:, :] = -3  # the upper one only predicted free
+    mm.predicted[5 * k :, :] = -3  # the upper one only predicted free
     weights = CostWeights(sensed_free=1.0, predicted_free=1.5, unknown=2.0, inflation=0.0)
     cm = mm.cost_map(weights, robot_radius=0.1)
     path = shortest_path(cm.cost, (3, 0), (3, 8))
     rows = [p[0] for p in path]
     assert min(rows) < 2 and max(rows) <= 3  # the sensed side
     # swap the evidence: the planner follows the sensed corridor again
-    mm.sensed[: 2 * k, :], mm.predicted[5 * k:, :] = 0, 0
-    mm.sensed[5 * k:, :], mm.predicted[: 2 * k, :] = -3, -3
+    mm.sensed[: 2 * k, :], mm.predicted[5 * k :, :] = 0, 0
+    mm.sensed[5 * k :, :], mm.predicted[: 2 * k, :] = -3, -3
     path = shortest_path(mm.cost_map(weights, robot_radius=0.1).cost, (3, 0), (3, 8))
     assert max(p[0] for p in path) > 4
 
@@ -98,7 +114,8 @@ def test_memory_map_fuses_views_with_eq1():
     mm.update((0.0, 0.0, 0.0), counts)
     first = mm.sensed.copy()
     assert first.min() == -4 and (first != 0).sum() == 1
-    counts[128, 100] = 2  # weaker, opposite evidence from a second look: |max| 4, sign of the sum (-)
+    # weaker, opposite evidence from a second look: |max| 4, sign of the sum (-)
+    counts[128, 100] = 2
     mm.update((0.0, 0.0, 0.0), counts)
     assert np.array_equal(mm.sensed, first)
 
@@ -119,6 +136,7 @@ def test_waypoint_shortcuts_the_zigzag_but_not_through_blocked_cells():
 
 # --- motion rules, SCT -------------------------------------------------------------------------
 
+
 def test_motion_rotates_first_then_moves_in_20cm_steps():
     world = world_from_primitives(floor_rects=[(0.0, 0.0, 4.0, 2.0)])
     params = NavParams(rotation_speed=1.0, max_speed=0.5)
@@ -138,11 +156,12 @@ def test_motion_rotates_first_then_moves_in_20cm_steps():
 def test_move_follows_the_governor_ramp():
     params = NavParams(max_speed=0.5, substep=0.05)
     from proxmap_ros.core.speed_law import RateLimits, ScaleLimiter
+
     limiter = ScaleLimiter(RateLimits(increase_rate=0.5, decrease_rate=2.0), 0.0)
     m = Motion((0.0, 0.0), 0.0, params)
     dt = m.move(0.2, limiter, 1.0, False)
-    # from rest the scale rises 0.5/s, v = 0.5 m/s x 0.5 t: 0.125 t^2 = 0.2 m -> t = 1.26 s (the scale
-    # is applied per 0.05 s substep, at its value after the substep's rise)
+    # from rest the scale rises 0.5/s, v = 0.5 m/s x 0.5 t: 0.125 t^2 = 0.2 m -> t = 1.26 s (the
+    # scale is applied per 0.05 s substep, at its value after the substep's rise)
     assert dt == pytest.approx(math.sqrt(0.2 / 0.125), abs=0.05)
     assert limiter.scale == pytest.approx(0.5 * 1.25, abs=0.03)
     assert m.x == pytest.approx(0.2)
@@ -150,7 +169,9 @@ def test_move_follows_the_governor_ramp():
 
 
 def test_sct_on_hand_made_episodes():
-    assert sct([1, 1, 0], [10.0, 10.0, 10.0], [10.0, 20.0, 5.0]) == pytest.approx((1 + 0.5 + 0) / 3)
+    assert sct([1, 1, 0], [10.0, 10.0, 10.0], [10.0, 20.0, 5.0]) == pytest.approx(
+        (1 + 0.5 + 0) / 3
+    )
     assert sct([1], [10.0], [8.0]) == 1.0  # faster than the reference counts as the reference
     gain, lo, hi = paired_gain(np.array([0.6, 0.7, 0.8, 0.5]), np.array([0.5, 0.6, 0.7, 0.5]))
     assert gain == pytest.approx(2.6 / 2.3 - 1)
@@ -161,16 +182,30 @@ def test_summary_counts_collisions_and_pairs_gains():
     rows = []
     for i, (b, p) in enumerate([(0.5, 0.6), (0.4, 0.5), (0.6, 0.0)]):
         for m, s in (("baseline", b), ("proxmap", p)):
-            rows.append(dict(method=m, episode=i, sct=s, success=s > 0, collision=(m == "proxmap" and s == 0),
-                             collision_at=(1.0, 2.0) if (m == "proxmap" and s == 0) else None,
-                             mean_clearance=0.3, min_clearance=0.1, mean_speed=0.2, time=10.0, steps=10,
-                             stalls=0, no_path=0))
+            rows.append(
+                dict(
+                    method=m,
+                    episode=i,
+                    sct=s,
+                    success=s > 0,
+                    collision=(m == "proxmap" and s == 0),
+                    collision_at=(1.0, 2.0) if (m == "proxmap" and s == 0) else None,
+                    mean_clearance=0.3,
+                    min_clearance=0.1,
+                    mean_speed=0.2,
+                    time=10.0,
+                    steps=10,
+                    stalls=0,
+                    no_path=0,
+                )
+            )
     t = summarise(rows, ["baseline", "proxmap"])
     assert t["proxmap"]["collisions"] == 1 and t["proxmap"]["collisions_at"] == [(2, (1.0, 2.0))]
     assert t["proxmap"]["gain"] == pytest.approx(1.1 / 1.5 - 1)
 
 
 # --- episodes ----------------------------------------------------------------------------------
+
 
 def test_episodes_and_their_outcome_are_deterministic_by_seed():
     a = make_episodes("living", 2, seed=3)
@@ -188,6 +223,7 @@ def test_episodes_and_their_outcome_are_deterministic_by_seed():
 
 def test_training_setting_uses_training_rooms_only():
     from proxmap_ros.sim.world import LIVING_TRAIN_ROOMS
+
     assert {e.room for e in make_episodes("living-train", 4)} <= set(LIVING_TRAIN_ROOMS)
 
 
@@ -199,6 +235,7 @@ def test_cluttered_room_is_new_and_leaves_the_living_rooms_alone():
 
 
 # --- collisions with the true world ------------------------------------------------------------
+
 
 def test_collision_detection_against_the_true_world():
     box = (2.0, 1.0, 0.0, 0.1, 0.5, 0.0, 0.5)  # a 0.2 m thick box across the way at x = 2
@@ -220,6 +257,7 @@ def test_a_run_into_an_unseen_obstacle_is_a_collision():
     truth = world_from_primitives(boxes=[box], floor_rects=[(0.0, 0.0, 4.0, 2.0)])
     room = room_nav_of(truth)
     from proxmap_ros.sim.render import Renderer
+
     room.renderer = Renderer(world_from_primitives(floor_rects=[(0.0, 0.0, 4.0, 2.0)]))
     ep = Episode(0, "custom", "custom", 0, (0.5, 1.1), 0.0, (3.5, 1.1), 1, 6.0, 3.0)
     r = run_episode("baseline", ep, NavParams(), room=room)
@@ -229,25 +267,34 @@ def test_a_run_into_an_unseen_obstacle_is_a_collision():
 
 # --- the confidence contract as navigation sees it ---------------------------------------------
 
+
 @pytest.mark.parametrize("name", ["baseline", "nearest", "oracle", "proxmap"])
 def test_a_sensed_free_cell_is_never_less_trusted_than_a_predicted_one(name):
     ep = make_episodes("living-train", 1)[0]
     from proxmap_ros.nav.episode import room_nav
+
     room = room_nav(ep.domain, ep.room)
     pose = (*ep.start, ep.yaw)
     rng = np.random.default_rng(0)
-    observed = M.sense(room.renderer, pose, "depth", room.collect, room.collect.sensor_noise(room.world), rng)
+    observed = M.sense(
+        room.renderer, pose, "depth", room.collect, room.collect.sensor_noise(room.world), rng
+    )
     wire, conf = M.complete(M.method(name), observed, ConfidenceMapping(), pose, room.truth())
     sensed_free = conf[observed < 0]
     predicted_free = conf[(observed == 0) & (wire >= 0) & (wire <= g.FREE_WIRE_MAX)]
     assert sensed_free.size > 100
     if predicted_free.size:
         assert sensed_free.min() >= predicted_free.max()
-    assert np.array_equal(wire[observed != 0], g.encode_counts(observed)[observed != 0])  # sensed kept
+    # sensed kept
+    assert np.array_equal(wire[observed != 0], g.encode_counts(observed)[observed != 0])
     # what the node would publish for the same inputs
     if M.method(name).fill == "none":
-        w2, c2 = complete_counts(observed, g.counts_to_class(observed),
-                                 *M.one_hot_probabilities(g.counts_to_class(observed)), ConfidenceMapping())
+        w2, c2 = complete_counts(
+            observed,
+            g.counts_to_class(observed),
+            *M.one_hot_probabilities(g.counts_to_class(observed)),
+            ConfidenceMapping(),
+        )
         assert np.array_equal(w2, wire) and np.array_equal(c2, conf)
 
 
@@ -255,27 +302,44 @@ def test_memory_of_sensed_free_beats_a_current_guess_only_when_asked():
     """speed_law.sensed_memory_confidence: a cell sensed free a moment ago keeps its trust when the
     current grid only predicts it (the proposed fix); occupied cells of the current grid win."""
     from proxmap_ros.core import speed_law as law
+
     geo = g.GridGeometry(size=64, resolution=0.05, origin_x=0.0, origin_y=-1.6)
     path = np.array([[0.0, 0.0], [2.0, 0.0]])
     memory = law.GridMemory(horizon_s=10.0)
     memory.add(0, (0.0, 0.0, 0.0), np.full(geo.shape, 100, dtype=np.int8), geo)  # all sensed free
     guess = np.full(geo.shape, 60, dtype=np.int8)  # now: everything only predicted, P(free) 0.6
     recall = lambda x, y, **kw: memory.recall(x, y, (0.0, 0.0, 0.0), int(1e9), **kw)  # noqa: E731
-    off = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.0),
-                       recall=recall)
-    on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
-                      recall=recall)
+    off = law.evaluate(
+        guess,
+        geo,
+        path,
+        law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.0),
+        recall=recall,
+    )
+    on = law.evaluate(
+        guess,
+        geo,
+        path,
+        law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
+        recall=recall,
+    )
     assert off.target == pytest.approx(60 / 90, abs=1e-6) and on.target == 1.0
     guess[32, 10] = 30  # an obstacle 0.5 m ahead in the current grid
-    on = law.evaluate(guess, geo, path, law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
-                      recall=recall)
+    on = law.evaluate(
+        guess,
+        geo,
+        path,
+        law.SpeedLawParams(robot_width=0.4, sensed_memory_confidence=0.9),
+        recall=recall,
+    )
     assert on.reason == law.OBSTACLE and on.target < 0.5
 
 
 def test_a_doorway_is_not_a_collision_but_its_jambs_are():
     """Off the room's floor rectangles (a door opening in the wall band) clearance comes from the
     footprints themselves: the opening is free, the wall beside it is not."""
-    walls = [(1.0, -0.1, 0.0, 0.45, 0.1, 0.0, 2.5), (3.5, -0.1, 0.0, 1.05, 0.1, 0.0, 2.5)]  # gap x 1.45..2.45
+    # gap x 1.45..2.45
+    walls = [(1.0, -0.1, 0.0, 0.45, 0.1, 0.0, 2.5), (3.5, -0.1, 0.0, 1.05, 0.1, 0.0, 2.5)]
     world = world_from_primitives(boxes=walls, floor_rects=[(0.0, 0.0, 4.5, 2.0)])
     room = room_nav_of(world)
     gap = room.clearance(np.array([1.95, 1.95, 1.5]), np.array([-0.1, 1.0, -0.1])) - 0.2
@@ -288,8 +352,11 @@ def test_keep_turn_target_breaks_the_turn_back_and_forth_livelock():
     """Living test episode 14: without the rule the robot turns between two headings until S_max
     (Eq. 1 over time flips a cell between occupied and unknown as the view alternates)."""
     from proxmap_ros.nav.episode import with_params
+
     ep = make_episodes("living", 15)[14]
     stuck = run_episode("baseline", ep, NavParams(), keep_trajectory=False)
     assert not stuck.success and stuck.rotations > 90
-    fixed = run_episode("baseline", ep, with_params(NavParams(), keep_turn_target=True), keep_trajectory=False)
+    fixed = run_episode(
+        "baseline", ep, with_params(NavParams(), keep_turn_target=True), keep_trajectory=False
+    )
     assert fixed.success and fixed.rotations < 20

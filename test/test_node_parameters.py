@@ -1,4 +1,5 @@
-"""Parameters say what they are: start-up-only ones are read-only, choices are checked at every set.
+"""Parameters say what they are: start-up-only ones are read-only, choices are checked at every
+set.
 
 Issue 10, item 14: ``ros2 param set /speed_governor no_plan_behavior bogus`` succeeded at run time
 (the same value was refused at start-up), and start-up-only parameters (``depth.floor_tolerance``,
@@ -17,12 +18,30 @@ from proxmap_ros.inputs import profile
 
 # what may change while the governor runs (README: law, rate, timeout and behaviour parameters;
 # other branches add more, which the test takes from the node's own list)
-GOVERNOR_RUNTIME = {"lookahead_dist", "robot_width", "min_scale", "full_speed_confidence", "unknown_confidence",
-                    "confidence_aggregation", "confidence_percentile", "stop_dist", "slowdown_dist",
-                    "occupied_confidence", "obstacle_min_cells", "max_scale_increase_rate",
-                    "max_scale_decrease_rate", "scale_angular", "fallback_scale", "no_plan_behavior",
-                    "grid_timeout", "plan_timeout", "odom_timeout", "cmd_vel_timeout", "memory_time",
-                    "stamp_tolerance"}
+GOVERNOR_RUNTIME = {
+    "lookahead_dist",
+    "robot_width",
+    "min_scale",
+    "full_speed_confidence",
+    "unknown_confidence",
+    "confidence_aggregation",
+    "confidence_percentile",
+    "stop_dist",
+    "slowdown_dist",
+    "occupied_confidence",
+    "obstacle_min_cells",
+    "max_scale_increase_rate",
+    "max_scale_decrease_rate",
+    "scale_angular",
+    "fallback_scale",
+    "no_plan_behavior",
+    "grid_timeout",
+    "plan_timeout",
+    "odom_timeout",
+    "cmd_vel_timeout",
+    "memory_time",
+    "stamp_tolerance",
+}
 
 
 def _writable(node) -> set[str]:
@@ -35,6 +54,7 @@ def test_mapper_and_predictor_parameters_are_all_read_only(context, sensor):
     """Both nodes read every parameter once, at start-up: each says so, and each set is refused."""
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
     from proxmap_ros.nodes.predictor import PredictorNode
+
     mapper = OccupancyMapperNode(context=context, input=sensor)
     try:
         assert _writable(mapper) == set()
@@ -45,19 +65,24 @@ def test_mapper_and_predictor_parameters_are_all_read_only(context, sensor):
     finally:
         mapper.destroy_node()
     if sensor == "depth":
-        predictor = PredictorNode(context=context, model=str(profile("depth").model_path()), device="cpu")
+        predictor = PredictorNode(
+            context=context, model=str(profile("depth").model_path()), device="cpu"
+        )
         try:
             assert _writable(predictor) == set()
         finally:
             predictor.destroy_node()
 
 
-def test_governor_refuses_bad_choices_and_read_only_parameters_through_the_service(context, ros_node):
+def test_governor_refuses_bad_choices_and_read_only_parameters_through_the_service(
+    context, ros_node
+):
     """The path ``ros2 param set`` takes: the SetParameters service of a spinning node."""
     from rclpy.parameter_client import AsyncParameterClient
 
     from proxmap_ros.nodes.common import PerNodeExecutors
     from proxmap_ros.nodes.speed_governor import SpeedGovernor
+
     governor = SpeedGovernor(context=context)
     executors = PerNodeExecutors([governor], context=context)
     spinner = threading.Thread(target=executors.spin, daemon=True)

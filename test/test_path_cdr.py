@@ -90,7 +90,9 @@ def test_a_100k_pose_plan_is_read_exactly():
     data = bytearray(serialize_message(make_path(xy[:1], "odom")))
     offset = 4 + 12 + 8  # encapsulation, stamp, length, "odom\0" padded to 8
     struct.pack_into("<I", data, offset, n)
-    record = np.dtype([("stamp", "<u4", 2), ("len", "<u4"), ("frame", "S5"), ("pad", "S7"), ("pose", "<f8", 7)])
+    record = np.dtype(
+        [("stamp", "<u4", 2), ("len", "<u4"), ("frame", "S5"), ("pad", "S7"), ("pose", "<f8", 7)]
+    )
     rest = np.zeros(n - 1, dtype=record)
     rest["len"], rest["frame"], rest["pose"][:, :2] = 5, b"odom", xy[1:]
     np.testing.assert_array_equal(read_path(bytes(data) + rest.tobytes(), max_poses=n).xy, xy)

@@ -7,12 +7,31 @@ import numpy as np
 
 import pytest
 
-from proxmap_ros.core.completion import (ConfidenceMapping, DecisionRule, GridResampler, complete,
-                                         complete_counts, model_wire)
-from proxmap_ros.core.grid import (FREE, FREE_WIRE_MAX, OCCUPIED, OCCUPIED_WIRE_MIN, PREDICTED_FREE_CONFIDENCE_MAX,
-                                   PROXIMAL_GRID, SENSED_FREE_CONFIDENCE_MIN, UNKNOWN,
-                                   WIRE_UNKNOWN, GridGeometry, counts_to_class, decode_counts, decode_prob,
-                                   encode_counts, prob_to_class)
+from proxmap_ros.core.completion import (
+    ConfidenceMapping,
+    DecisionRule,
+    GridResampler,
+    complete,
+    complete_counts,
+    model_wire,
+)
+from proxmap_ros.core.grid import (
+    FREE,
+    FREE_WIRE_MAX,
+    OCCUPIED,
+    OCCUPIED_WIRE_MIN,
+    PREDICTED_FREE_CONFIDENCE_MAX,
+    PROXIMAL_GRID,
+    SENSED_FREE_CONFIDENCE_MIN,
+    UNKNOWN,
+    WIRE_UNKNOWN,
+    GridGeometry,
+    counts_to_class,
+    decode_counts,
+    decode_prob,
+    encode_counts,
+    prob_to_class,
+)
 from proxmap_ros.nodes.predictor import LatestGrid
 
 
@@ -26,7 +45,9 @@ def test_model_values_classify_as_the_model_class_under_both_decodings():
     rng = np.random.default_rng(0)
     p_free, p_unknown, p_occ = random_probabilities((64, 64), rng)
     classes = np.argmax(np.stack([p_free, p_unknown, p_occ]), axis=0)
-    wire, confidence = model_wire(classes, p_free, p_occ, ConfidenceMapping(predicted_obstacles_stop=True))
+    wire, confidence = model_wire(
+        classes, p_free, p_occ, ConfidenceMapping(predicted_obstacles_stop=True)
+    )
     _, default = model_wire(classes, p_free, p_occ)
     # by default a predicted obstacle slows the robot like an unknown cell; it does not stop it
     assert np.all(default[classes == OCCUPIED] == WIRE_UNKNOWN)
@@ -36,13 +57,16 @@ def test_model_values_classify_as_the_model_class_under_both_decodings():
     known = classes != UNKNOWN
     assert np.array_equal(prob_to_class(decode_prob(wire))[known], classes[known])
     assert np.array_equal(counts_to_class(decode_counts(wire))[known], classes[known])
-    # free confidence: P(free) inside the class band; unknown-class cells are unknown, not obstacles
+    # free confidence: P(free) inside the class band; unknown-class cells are unknown, not
+    # obstacles
     assert np.all(confidence[classes == UNKNOWN] == WIRE_UNKNOWN)
     raw = np.rint(100 * p_free).astype(np.int16)
     capped = np.clip(raw, 100 - FREE_WIRE_MAX, PREDICTED_FREE_CONFIDENCE_MAX)
     assert np.array_equal(confidence[classes == FREE], capped[classes == FREE])
-    assert np.array_equal(confidence[classes == OCCUPIED],
-                          np.minimum(raw, 100 - OCCUPIED_WIRE_MIN)[classes == OCCUPIED])
+    assert np.array_equal(
+        confidence[classes == OCCUPIED],
+        np.minimum(raw, 100 - OCCUPIED_WIRE_MIN)[classes == OCCUPIED],
+    )
     assert np.all(confidence[classes == FREE] / 100 > 0.495)
     assert np.all(confidence[classes == OCCUPIED] / 100 <= 0.495)
 
@@ -52,7 +76,8 @@ def test_model_value_is_occupied_share_of_the_known_mass_with_a_class_clamp():
     p_free = np.array([[0.9, 0.40, 0.05, 0.30]], dtype=np.float32)
     p_occ = np.array([[0.1, 0.39, 0.90, 0.31]], dtype=np.float32)
     wire, _ = model_wire(classes, p_free, p_occ)
-    # 0.1/1.0 -> 10; 0.39/0.79 = 0.494 -> 49 clamped to 48; 0.9/0.95 -> 95; 0.31/0.61 = 0.508 -> 51 -> 52
+    # 0.1/1.0 -> 10; 0.39/0.79 = 0.494 -> 49 clamped to 48; 0.9/0.95 -> 95; 0.31/0.61 = 0.508 -> 51
+    # -> 52
     assert wire.tolist() == [[10, FREE_WIRE_MAX, 95, OCCUPIED_WIRE_MIN]]
     assert (FREE_WIRE_MAX, OCCUPIED_WIRE_MIN) == (48, 52)
 
@@ -84,7 +109,10 @@ def test_no_prediction_is_trusted_more_than_the_least_sensed_free_cell():
     classes = DecisionRule().classify(p_free, p_occ)
     counts = rng.integers(-10, 11, size=(64, 64)).astype(np.int8)
     counts[::2] = 0
-    for mapping in (ConfidenceMapping(), ConfidenceMapping(sensed_free_min=70, predicted_free_max=60)):
+    for mapping in (
+        ConfidenceMapping(),
+        ConfidenceMapping(sensed_free_min=70, predicted_free_max=60),
+    ):
         _, free = complete_counts(counts, classes, p_free, p_occ, mapping)
         sensed_free = free[counts < 0]
         predicted_free = free[(counts == 0) & (classes == FREE)]
@@ -98,11 +126,19 @@ def test_decision_rule_thresholds_and_argmax():
     p_free = np.array([0.50, 0.20, 0.30, 0.10, 0.60])
     p_occ = np.array([0.10, 0.30, 0.25, 0.20, 0.30])
     # argmax over (free, unknown = 1 - free - occ, occupied)
-    assert DecisionRule().classify(p_free, p_occ).tolist() == [FREE, UNKNOWN, UNKNOWN, UNKNOWN, FREE]
+    assert DecisionRule().classify(p_free, p_occ).tolist() == [
+        FREE,
+        UNKNOWN,
+        UNKNOWN,
+        UNKNOWN,
+        FREE,
+    ]
     rule = DecisionRule(occupied_min_p=0.25, free_min_p=0.4)
     # occupied is tested first: 0.30 >= 0.25 beats P(free) 0.60
     assert rule.classify(p_free, p_occ).tolist() == [FREE, OCCUPIED, OCCUPIED, UNKNOWN, OCCUPIED]
-    assert DecisionRule.from_config({"task": "classification", "decision": rule.to_config()}) == rule
+    assert (
+        DecisionRule.from_config({"task": "classification", "decision": rule.to_config()}) == rule
+    )
     assert DecisionRule.from_config({"task": "classification"}).is_argmax
     paper = DecisionRule.from_config({"task": "regression"})
     p = np.array([0.49, 0.495, 0.5, 0.505, 0.6], dtype=np.float32)
@@ -123,11 +159,11 @@ def test_resampling_the_model_grid_onto_itself_is_the_identity():
 
 def test_a_finer_grid_fuses_its_evidence_per_model_cell():
     model = GridGeometry.from_extent(4, 4.0)  # 1 m cells
-    fine = GridGeometry.from_extent(8, 4.0)   # 0.5 m cells: 2x2 per model cell
+    fine = GridGeometry.from_extent(8, 4.0)  # 0.5 m cells: 2x2 per model cell
     counts = np.zeros(fine.shape, dtype=np.int8)
-    counts[0:2, 0:2] = [[3, 0], [0, -1]]      # strongest 3, total +2 -> +3
-    counts[0:2, 2:4] = [[-5, 2], [0, 0]]      # strongest 5, total -3 -> -5
-    counts[2:4, 0:2] = [[2, -2], [0, 0]]      # a tie cancels -> unknown
+    counts[0:2, 0:2] = [[3, 0], [0, -1]]  # strongest 3, total +2 -> +3
+    counts[0:2, 2:4] = [[-5, 2], [0, 0]]  # strongest 5, total -3 -> -5
+    counts[2:4, 0:2] = [[2, -2], [0, 0]]  # a tie cancels -> unknown
     out = GridResampler(fine, model).to_model(counts)
     assert out[0, 0] == 3 and out[0, 1] == -5 and out[1, 0] == 0
     assert np.count_nonzero(out) == 2
@@ -176,11 +212,13 @@ def test_the_mailbox_keeps_only_the_newest_grid_and_counts_the_rest():
 def test_the_mailbox_wakes_its_waiter_with_a_grid_and_lets_it_go_on_stop():
     import threading
     import time
+
     box, got, stop = LatestGrid(), [], threading.Event()
 
     def waiter():
         while (item := box.wait(stop.is_set)) is not None:
             got.append(item)
+
     thread = threading.Thread(target=waiter, daemon=True)
     thread.start()
     box.put("a", 0.0)

@@ -19,8 +19,11 @@ from proxmap_ros.learning.checkpoint import save_checkpoint
 from proxmap_ros.learning.variants import build_model, encode_inputs, encode_targets
 
 
-def corridor_scene(rng: np.random.Generator, geometry: GridGeometry = PROXIMAL_GRID,
-                   visible_columns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def corridor_scene(
+    rng: np.random.Generator,
+    geometry: GridGeometry = PROXIMAL_GRID,
+    visible_columns: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(observed counts, full counts) of a corridor straight ahead, seen up to ``visible_columns``.
 
     Free floor between two side walls, solid beyond them; the robot senses only the near part.
@@ -33,7 +36,9 @@ def corridor_scene(rng: np.random.Generator, geometry: GridGeometry = PROXIMAL_G
     inside = np.abs(rows - centre) < half_width
     full = np.where(inside, -4, full)
     full = np.broadcast_to(full, geometry.shape).copy()
-    visible = visible_columns if visible_columns is not None else int(rng.integers(size // 5, size // 2))
+    visible = (
+        visible_columns if visible_columns is not None else int(rng.integers(size // 5, size // 2))
+    )
     observed = full.copy()
     observed[:, visible:] = 0
     beyond_wall = np.abs(rows - centre) > half_width + 2
@@ -62,16 +67,24 @@ def tiny_trained_model(path: Path, steps: int = 15, seed: int = 0) -> Path:
     rng = np.random.default_rng(seed)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    model, config = build_model("proxmap", width=4, pool=2, geometry=PROXIMAL_GRID, name="tiny",
-                                training={"data": "constructed corridors (test)", "steps": steps})
+    model, config = build_model(
+        "proxmap",
+        width=4,
+        pool=2,
+        geometry=PROXIMAL_GRID,
+        name="tiny",
+        training={"data": "constructed corridors (test)", "steps": steps},
+    )
     optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
     model.train()
     for _ in range(steps):
         scenes = [corridor_scene(rng) for _ in range(4)]
         observed = torch.from_numpy(np.stack([s[0] for s in scenes]))
         full = torch.from_numpy(np.stack([s[1] for s in scenes]))
-        loss = torch.nn.functional.cross_entropy(model(encode_inputs(observed, "classification")),
-                                                 encode_targets(full, "classification"))
+        loss = torch.nn.functional.cross_entropy(
+            model(encode_inputs(observed, "classification")),
+            encode_targets(full, "classification"),
+        )
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

@@ -31,8 +31,12 @@ def model(tmp_path_factory):
 
 
 def export(model, *extra):
-    return subprocess.run([sys.executable, "-m", "proxmap_ros.cli.main", "export-onnx", str(model), *extra],
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "proxmap_ros.cli.main", "export-onnx", str(model), *extra],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_onnxruntime_predicts_what_torch_predicts(model):
@@ -66,23 +70,48 @@ def test_a_stale_export_is_refused_and_a_missing_one_is_made_in_memory(model, tm
     rclpy.init(context=context)
     try:
         with pytest.raises(StartupError, match=r"was not exported from"):
-            PredictorNode(names[1], namespace=names[0], context=context, model=str(local), backend="onnxruntime")
+            PredictorNode(
+                names[1],
+                namespace=names[0],
+                context=context,
+                model=str(local),
+                backend="onnxruntime",
+            )
         onnx_sidecar(local).write_bytes(b"not a graph")
         with pytest.raises(StartupError, match=r"is not a usable ONNX file"):
-            PredictorNode(names[1] + "_x", namespace=names[0], context=context, model=str(local),
-                          backend="onnxruntime")
+            PredictorNode(
+                names[1] + "_x",
+                namespace=names[0],
+                context=context,
+                model=str(local),
+                backend="onnxruntime",
+            )
         onnx_sidecar(local).unlink()
-        node = PredictorNode(names[1] + "_b", namespace=names[0], context=context, model=str(local),
-                             backend="onnxruntime", threads=1)
+        node = PredictorNode(
+            names[1] + "_b",
+            namespace=names[0],
+            context=context,
+            model=str(local),
+            backend="onnxruntime",
+            threads=1,
+        )
         try:
             assert node.predictor.source == "in-memory export" and node.backend == "onnxruntime"
             unknown = np.full(PROXIMAL_GRID.shape, -1, dtype=np.int8)
-            predicted, _, geometry = node.process(grid_msg(unknown, PROXIMAL_GRID, Header(frame_id="base_link")))
+            predicted, _, geometry = node.process(
+                grid_msg(unknown, PROXIMAL_GRID, Header(frame_id="base_link"))
+            )
             assert predicted.shape == PROXIMAL_GRID.shape and geometry.matches(PROXIMAL_GRID)
         finally:
             node.destroy_node()
         with pytest.raises(StartupError, match=r"CPU only"):
-            PredictorNode(names[1] + "_c", namespace=names[0], context=context, model=str(local),
-                          backend="onnxruntime", device="cuda")
+            PredictorNode(
+                names[1] + "_c",
+                namespace=names[0],
+                context=context,
+                model=str(local),
+                backend="onnxruntime",
+                device="cuda",
+            )
     finally:
         rclpy.shutdown(context=context)

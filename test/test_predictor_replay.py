@@ -42,35 +42,64 @@ def shipped_model():
 # (model, least median fraction of the unknown cells it must fill): the tiny model is trained on
 # corridors that are known everywhere, so it fills nearly all; a real model may rightly leave far,
 # unseeable cells unknown, but must fill some.
-MODELS = [pytest.param("tiny", 0.5, id="tiny-trained-here"),
-          pytest.param("shipped", 0.01, id="shipped",
-                       marks=pytest.mark.skipif(shipped_model() is None, reason="no shipped model in models/"))]
+MODELS = [
+    pytest.param("tiny", 0.5, id="tiny-trained-here"),
+    pytest.param(
+        "shipped",
+        0.01,
+        id="shipped",
+        marks=pytest.mark.skipif(shipped_model() is None, reason="no shipped model in models/"),
+    ),
+]
 
 
 @pytest.mark.parametrize("which,least_filled", MODELS)
-def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_grid(tmp_path, which, least_filled):
+def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_grid(
+    tmp_path, which, least_filled
+):
     model = tiny_trained_model(tmp_path / "tiny.pt") if which == "tiny" else shipped_model()
     with BagReader(SCAN_BAG) as reader:
         scans = reader.topics["/scan"].count
-        scan_stamps = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in
-                       (deserialize(m.data, "sensor_msgs/msg/LaserScan") for m in reader.messages(["/scan"]))}
+        scan_stamps = {
+            (s.header.stamp.sec, s.header.stamp.nanosec)
+            for s in (
+                deserialize(m.data, "sensor_msgs/msg/LaserScan")
+                for m in reader.messages(["/scan"])
+            )
+        }
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
         ns, name = isolated_names()
         mapper = OccupancyMapperNode(f"mapper_{name}", namespace=ns, context=context, input="scan")
-        predictor = PredictorNode(name, namespace=ns, context=context, model=str(model), device="cpu", threads=1)
+        predictor = PredictorNode(
+            name, namespace=ns, context=context, model=str(model), device="cpu", threads=1
+        )
         try:
             # Lock-step (rate 0): each scan waits for the previous one's predicted grid. At bag
             # timing, this one process (replay + recorder + mapper + predictor on 2 cores) lost
             # scans and skipped grids even on an idle machine, so the 10 Hz figures belong to
             # benchmarks/bench_predictor.py (separate processes), and test_predictor.py checks
             # 10 Hz completion against a predictor process.
-            result = replay_bag(SCAN_BAG, tmp_path / "out", ReplayOptions(
-                rate=0.0, play_topics=["/scan"], remap={"/scan": f"{ns}/scan"},
-                record=[f"{ns}/proxmap/predicted", f"{ns}/proxmap/observed", f"{ns}/proxmap/free_confidence"],
-                pace_output=f"{ns}/proxmap/predicted", pace_timeout_s=15.0),  # a busy CI may be slow, not lossy
-                nodes=[mapper, predictor], context=context)
+            result = replay_bag(
+                SCAN_BAG,
+                tmp_path / "out",
+                ReplayOptions(
+                    rate=0.0,
+                    play_topics=["/scan"],
+                    remap={"/scan": f"{ns}/scan"},
+                    record=[
+                        f"{ns}/proxmap/predicted",
+                        f"{ns}/proxmap/observed",
+                        f"{ns}/proxmap/free_confidence",
+                    ],
+                    # a busy CI may be slow, not lossy
+                    pace_output=f"{ns}/proxmap/predicted",
+                    pace_timeout_s=15.0,
+                ),
+                nodes=[mapper, predictor],
+                context=context,
+            )
             skipped = predictor.mailbox.skipped
             intake = predictor.diag.input_rate.total
             served = predictor.diag.output_rate.total
@@ -90,7 +119,10 @@ def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_g
     predicted = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/predicted")
     confidence = grids_by_stamp(tmp_path / "out", f"{ns}/proxmap/free_confidence")
     assert observed.keys() <= scan_stamps
-    assert len(observed) >= scans - 2 and len(predicted) >= scans - 2, (len(observed), len(predicted))
+    assert len(observed) >= scans - 2 and len(predicted) >= scans - 2, (
+        len(observed),
+        len(predicted),
+    )
     predicted = {k: v for k, v in predicted.items() if k in observed}
     assert len(predicted) >= scans - 4
     assert confidence.keys() <= scan_stamps
@@ -106,4 +138,6 @@ def test_the_scan_bag_replayed_lock_step_gives_one_completed_grid_per_observed_g
         assert sensed.any()
         assert np.array_equal(out_values[sensed], obs_values[sensed])
         filled_fractions.append(np.mean(out_values[~sensed] != WIRE_UNKNOWN))
-    assert np.median(filled_fractions) > least_filled, "unknown proximal cells are filled by the model"
+    assert np.median(filled_fractions) > least_filled, (
+        "unknown proximal cells are filled by the model"
+    )

@@ -69,13 +69,18 @@ def test_weights_that_do_not_fit_their_config_are_one_line(start_node, tmp_path,
 def test_the_onnxruntime_backend_without_onnxruntime_is_one_line(start_node, good_model):
     if importlib.util.find_spec("onnxruntime") is not None:
         pytest.skip("onnxruntime is installed here (test_predictor_onnx covers the backend)")
-    assert_one_line_error(start_node, good_model, "needs the onnxruntime package", backend="onnxruntime")
+    assert_one_line_error(
+        start_node, good_model, "needs the onnxruntime package", backend="onnxruntime"
+    )
 
 
 def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_model):
     ns, name = isolated_names()
-    proc = start_node("predictor", params={"model": str(good_model), "device": "cpu", "threads": 1},
-                      remaps={"__ns": ns, "__node": name})
+    proc = start_node(
+        "predictor",
+        params={"model": str(good_model), "device": "cpu", "threads": 1},
+        remaps={"__ns": ns, "__node": name},
+    )
     pub = ros_node.create_publisher(OccupancyGrid, f"{ns}/proxmap/observed", 10)
     received = []
     ros_node.create_subscription(OccupancyGrid, f"{ns}/proxmap/predicted", received.append, 10)
@@ -84,7 +89,9 @@ def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_mod
     counts[:, :40] = -3
     msg = grid_msg(encode_counts(counts), PROXIMAL_GRID, Header(frame_id="base_link"))
     msg.header.stamp.sec = 7
-    assert spin_until(ros_node, lambda: ros_node.count_publishers(f"{ns}/proxmap/predicted") >= 1, 30)
+    assert spin_until(
+        ros_node, lambda: ros_node.count_publishers(f"{ns}/proxmap/predicted") >= 1, 30
+    )
     pub.publish(msg)
     assert spin_until(ros_node, lambda: len(received) == 1, 30), proc.stop()
     assert received[0].header.stamp.sec == 7 and received[0].header.frame_id == "base_link"
@@ -92,7 +99,9 @@ def test_a_good_model_starts_and_completes_a_grid(start_node, ros_node, good_mod
     assert "Traceback" not in output
 
 
-def test_an_oversized_architecture_is_one_line_before_any_allocation(start_node, tmp_path, good_model):
+def test_an_oversized_architecture_is_one_line_before_any_allocation(
+    start_node, tmp_path, good_model
+):
     """A JSON-valid config asking for width 4096 with 8 blocks used to give a 52-line traceback or
     try to allocate several GB; it is checked against sane bounds before anything is built."""
     payload = torch.load(good_model, weights_only=True)
@@ -107,5 +116,8 @@ def test_an_oversized_architecture_is_one_line_before_any_allocation(start_node,
 def test_a_directory_as_the_model_is_named_a_directory(context, tmp_path):
     from proxmap_ros.nodes.common import StartupError
     from proxmap_ros.nodes.predictor import PredictorNode
+
     with pytest.raises(StartupError, match="is a directory, not a model file"):
-        PredictorNode(f"predictor_dir_{id(tmp_path)}", context=context, model=str(tmp_path), device="cpu")
+        PredictorNode(
+            f"predictor_dir_{id(tmp_path)}", context=context, model=str(tmp_path), device="cpu"
+        )

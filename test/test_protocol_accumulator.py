@@ -12,9 +12,14 @@ from proxmap_ros.learning import metrics as M
 
 def _grids(rng, n):
     inp = rng.choice([g.FREE, g.UNKNOWN, g.OCCUPIED], (n, 256, 256), p=[0.2, 0.75, 0.05])
-    tgt = np.where(inp != g.UNKNOWN, inp, rng.choice([g.FREE, g.UNKNOWN, g.OCCUPIED], (n, 256, 256),
-                                                     p=[0.5, 0.4, 0.1]))
-    pred = np.where(inp != g.UNKNOWN, inp, rng.choice([g.FREE, g.UNKNOWN, g.OCCUPIED], (n, 256, 256)))
+    tgt = np.where(
+        inp != g.UNKNOWN,
+        inp,
+        rng.choice([g.FREE, g.UNKNOWN, g.OCCUPIED], (n, 256, 256), p=[0.5, 0.4, 0.1]),
+    )
+    pred = np.where(
+        inp != g.UNKNOWN, inp, rng.choice([g.FREE, g.UNKNOWN, g.OCCUPIED], (n, 256, 256))
+    )
     return inp, tgt, pred
 
 
@@ -40,12 +45,16 @@ def test_the_accumulator_gives_the_counts_of_the_protocol_functions_in_any_batch
 
 def test_mismatched_grids_are_refused():
     with pytest.raises(ValueError, match="matching"):
-        M.ProtocolAccumulator().add(np.zeros((1, 256, 256)), np.zeros((1, 256, 256)), np.zeros((1, 128, 128)))
+        M.ProtocolAccumulator().add(
+            np.zeros((1, 256, 256)), np.zeros((1, 256, 256)), np.zeros((1, 128, 128))
+        )
 
 
 def test_int8_counts_classify_by_the_table_exactly_as_by_the_probability_rule():
     counts = np.arange(-128, 128, dtype=np.int8).reshape(16, 16)
-    np.testing.assert_array_equal(g.counts_to_class(counts), g.prob_to_class(g.counts_to_prob(counts)))
+    np.testing.assert_array_equal(
+        g.counts_to_class(counts), g.prob_to_class(g.counts_to_prob(counts))
+    )
     assert g.counts_to_class(np.int8(0)) == g.UNKNOWN and g.counts_to_class(np.int8(-1)) == g.FREE
 
 
@@ -58,6 +67,6 @@ def test_nearest_known_fill_matches_a_brute_force_search():
         c[i, j] = rng.choice([g.FREE, g.OCCUPIED], n)
         known = np.argwhere(c != g.UNKNOWN)
         out = M.nearest_known_fill(c)
-        for (a, b) in np.argwhere(c == g.UNKNOWN)[::7]:
+        for a, b in np.argwhere(c == g.UNKNOWN)[::7]:
             d2 = ((known - (a, b)) ** 2).sum(1)
             assert out[a, b] in set(c[tuple(known[d2 == d2.min()].T)])

@@ -15,7 +15,8 @@ F, U, O = g.FREE, g.UNKNOWN, g.OCCUPIED  # noqa: E741 - the paper's free/unknown
 
 
 def test_paper_protocol_normalises_each_map_before_averaging():
-    # map 1: 4 cells, all right (2 free, 2 occupied); map 2: 2 x 8 cells, 16 free, 4 predicted occupied
+    # map 1: 4 cells, all right (2 free, 2 occupied); map 2: 2 x 8 cells, 16 free, 4 predicted
+    # occupied
     t1 = np.array([[F, F], [O, O]])
     p1 = t1.copy()
     t2 = np.full((4, 4), F)
@@ -32,19 +33,24 @@ def test_paper_protocol_normalises_each_map_before_averaging():
     assert row["occupied"]["recall"] == pytest.approx(1.0)
     assert row["free"]["recall"] == pytest.approx(0.625 / 0.75)
     # pooled counts would weigh the 16-cell map 4x: occupied precision 2 / 6, not 2 / 3
-    pooled = M.confusion(np.concatenate([t1.ravel(), t2.ravel()]), np.concatenate([p1.ravel(), p2.ravel()]))
+    pooled = M.confusion(
+        np.concatenate([t1.ravel(), t2.ravel()]), np.concatenate([p1.ravel(), p2.ravel()])
+    )
     assert M.class_scores(pooled, O)["precision"] == pytest.approx(2 / 6)
     # the sum-and-count form gives the same
     assert M.paper_protocol(per[0] + per[1], maps=2)["accuracy"] == pytest.approx(0.875)
     # a stack of maps at once
-    np.testing.assert_allclose(M.per_map_confusion(np.stack([t2, t2]), np.stack([p2, t2])).sum(0),
-                               per[1] + [[1, 0, 0], [0, 0, 0], [0, 0, 0]])
+    np.testing.assert_allclose(
+        M.per_map_confusion(np.stack([t2, t2]), np.stack([p2, t2])).sum(0),
+        per[1] + [[1, 0, 0], [0, 0, 0], [0, 0, 0]],
+    )
 
 
 def test_evaluation_cell_protocol_counts_only_input_unknown_target_known_cells():
     inp = np.array([[U, U, U, F]])
     tgt = np.array([[F, O, U, F]])
-    pred = np.array([[F, U, O, F]])  # the observed free cell and the target-unknown cell do not count
+    # the observed free cell and the target-unknown cell do not count
+    pred = np.array([[F, U, O, F]])
     row = M.evaluation_cell_protocol(M.confusions(inp, tgt, pred))
     assert row["cells"]["evaluation"] == 2
     assert row["free"]["f1"] == pytest.approx(1.0)
@@ -72,7 +78,12 @@ def test_distance_bands_cover_the_grid_by_range_from_the_robot():
 
 def _stats(p_free, p_occ, targets):
     s = C.ValidationStats()
-    s.add(np.full(len(targets), U)[None], np.asarray(targets)[None], np.asarray(p_free)[None], np.asarray(p_occ)[None])
+    s.add(
+        np.full(len(targets), U)[None],
+        np.asarray(targets)[None],
+        np.asarray(p_free)[None],
+        np.asarray(p_occ)[None],
+    )
     return s
 
 
@@ -85,13 +96,20 @@ def test_threshold_choice_finds_obstacles_the_argmax_hides():
     stats = _stats(p_free, p_occ, targets)
     argmax_classes = DecisionRule().classify(p_free, p_occ)
     assert (argmax_classes[:n_occ] == U).all()
-    argmax = {"free_f1": 1.0, "occupied_f1": 0.0, "unknown_f1": 0.0, "left_unknown": n_occ / (n_occ + n_free)}
+    argmax = {
+        "free_f1": 1.0,
+        "occupied_f1": 0.0,
+        "unknown_f1": 0.0,
+        "left_unknown": n_occ / (n_occ + n_free),
+    }
     rule, info = C.choose_thresholds(stats, argmax)
     assert not rule.is_argmax and 0.05 < rule.occupied_min_p <= 0.3 and rule.free_min_p <= 0.8
     classes = rule.classify(p_free, p_occ)
     assert (classes == targets).all()
     assert info["validation"]["occupied_f1"] == pytest.approx(1.0)
-    assert C.rule_scores(stats, rule.occupied_min_p, rule.free_min_p)["free_f1"] == pytest.approx(1.0)
+    assert C.rule_scores(stats, rule.occupied_min_p, rule.free_min_p)["free_f1"] == pytest.approx(
+        1.0
+    )
 
 
 def test_threshold_choice_keeps_the_argmax_when_nothing_beats_it_without_losing_free_cells():
@@ -115,7 +133,8 @@ def test_reliability_bins_match_the_observed_rate():
 
 def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
     """calibrate() stores thresholds; GridPredictor and proxmap evaluate then classify with them,
-    and evaluate's paper-protocol and evaluation-cell figures are those of GridPredictor's classes."""
+    and evaluate's paper-protocol and evaluation-cell figures are those of GridPredictor's
+    classes."""
     import json
 
     import torch
@@ -142,14 +161,32 @@ def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
     classes = np.stack([predictor.predict(x).classes for x in data["inputs"]])
     in_cls, tg_cls = g.counts_to_class(data["inputs"]), g.counts_to_class(data["targets"])
     out = tmp_path / "eval"
-    assert proxmap(["evaluate", "--data", str(test), "--models", str(path), "--out", str(out), "--examples", "0",
-                    "--quiet", "--threads", "1"]) == 0
+    assert (
+        proxmap(
+            [
+                "evaluate",
+                "--data",
+                str(test),
+                "--models",
+                str(path),
+                "--out",
+                str(out),
+                "--examples",
+                "0",
+                "--quiet",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     result = json.loads((out / "results.json").read_text())["methods"]["ProxMaP"]
     np.testing.assert_array_equal(
         result["confusion"]["evaluation"], M.confusions(in_cls, tg_cls, classes)["evaluation"]
     )
     # evaluate scores the completed grid (sensed cells win, as the predictor publishes)
     from proxmap_ros.learning.evaluation import sensed_over
+
     completed = sensed_over(in_cls, classes)
     assert result["paper"]["accuracy"] == pytest.approx(
         M.paper_protocol(M.per_map_confusion(tg_cls, completed))["accuracy"]
@@ -167,16 +204,53 @@ def test_merged_evaluations_are_one_table(tmp_path):
     from proxmap_ros.learning.variants import build_model
 
     data = write_rooms(tmp_path / "test", 4, seed=6)
-    path = save_checkpoint(tmp_path / "m.pt", *build_model("proxmap", width=4, pool=1, geometry=TINY, name="tiny"))
+    path = save_checkpoint(
+        tmp_path / "m.pt", *build_model("proxmap", width=4, pool=1, geometry=TINY, name="tiny")
+    )
     common = ["--data", str(data), "--quiet", "--threads", "1", "--examples", "0"]
     assert proxmap(["evaluate", *common, "--out", str(tmp_path / "fills")]) == 0
-    assert proxmap(["evaluate", *common, "--models", str(path), "--no-baselines",
-                    "--out", str(tmp_path / "model")]) == 0
+    assert (
+        proxmap(
+            [
+                "evaluate",
+                *common,
+                "--models",
+                str(path),
+                "--no-baselines",
+                "--out",
+                str(tmp_path / "model"),
+            ]
+        )
+        == 0
+    )
     merged = merge_results([tmp_path / "fills", tmp_path / "model"], tmp_path / "table")
-    assert list(merged["methods"]) == ["No prediction (input)", "Unknown -> free", "Nearest known cell", "ProxMaP"]
-    assert json.loads((tmp_path / "table" / "results.json").read_text())["methods"].keys() == merged["methods"].keys()
+    assert list(merged["methods"]) == [
+        "No prediction (input)",
+        "Unknown -> free",
+        "Nearest known cell",
+        "ProxMaP",
+    ]
+    assert (
+        json.loads((tmp_path / "table" / "results.json").read_text())["methods"].keys()
+        == merged["methods"].keys()
+    )
     other = write_rooms(tmp_path / "other", 3, seed=7)
-    assert proxmap(["evaluate", "--data", str(other), "--quiet", "--threads", "1", "--examples", "0",
-                    "--out", str(tmp_path / "o")]) == 0
+    assert (
+        proxmap(
+            [
+                "evaluate",
+                "--data",
+                str(other),
+                "--quiet",
+                "--threads",
+                "1",
+                "--examples",
+                "0",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 0
+    )
     with pytest.raises(ValueError, match="another dataset"):
         merge_results([tmp_path / "fills", tmp_path / "o"], tmp_path / "bad")

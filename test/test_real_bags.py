@@ -15,14 +15,22 @@ from proxmap_ros.bag.mcap_storage import verify_mcap
 from proxmap_ros.core import grid as g
 from proxmap_ros.core.depth import DepthCameraModel
 from proxmap_ros.core.laser import LaserModel, scan_to_counts
-from proxmap_ros.core.tf_tree import (MountResolver, StaticTransform, StaticTree, camera_mount, flip_scan,
-                                      laser_mount)
+from proxmap_ros.core.tf_tree import (
+    MountResolver,
+    StaticTransform,
+    StaticTree,
+    camera_mount,
+    flip_scan,
+    laser_mount,
+)
 from proxmap_ros.core.transforms import BODY_FROM_OPTICAL, pose_matrix
 
 from conftest import REPO, spin_until
 
 INTEL = REPO.parent / "shared" / "data" / "intel_lab" / "intel"
-needs_intel = pytest.mark.skipif(not (INTEL / "metadata.yaml").is_file(), reason="Intel Lab bag not present")
+needs_intel = pytest.mark.skipif(
+    not (INTEL / "metadata.yaml").is_file(), reason="Intel Lab bag not present"
+)
 
 
 def intel_slice(out, scans: int):
@@ -40,15 +48,22 @@ def intel_slice(out, scans: int):
 
 
 def _proxmap(*args, timeout=240):
-    proc = subprocess.run([sys.executable, "-m", "proxmap_ros.cli.main", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout, cwd=REPO)
+    proc = subprocess.run(
+        [sys.executable, "-m", "proxmap_ros.cli.main", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+    )
     return proc.returncode, proc.stdout, proc.stderr
 
 
 # --- recordings carry CRCs and zstd chunks ------------------------------------------------------
 
+
 def _string_bag(path, n=3000):
     from proxmap_ros.bag.io import typestore
+
     ts = typestore()
     cls = ts.types["std_msgs/msg/String"]
     with BagWriter(path) as w:
@@ -60,6 +75,7 @@ def _string_bag(path, n=3000):
 
 def test_written_bags_have_crcs_and_compressed_chunks_and_a_flipped_byte_is_caught(tmp_path):
     from mcap.reader import make_reader
+
     bag, mcap = _string_bag(tmp_path / "b")
     verify_mcap(mcap)
     with open(mcap, "rb") as f:
@@ -67,10 +83,12 @@ def test_written_bags_have_crcs_and_compressed_chunks_and_a_flipped_byte_is_caug
         summary = reader.get_summary()
         assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
         assert sum(1 for _ in reader.iter_messages()) == 3000
-    assert mcap.stat().st_size < 3000 * 160 / 4  # each message holds 160+ bytes of text: zstd shows
+    # each message holds 160+ bytes of text: zstd shows
+    assert mcap.stat().st_size < 3000 * 160 / 4
     data = mcap.read_bytes()
     from mcap.stream_reader import StreamReader
     from mcap.records import Chunk, Footer
+
     records = list(StreamReader(str(mcap)).records)
     assert all(r.uncompressed_crc != 0 for r in records if isinstance(r, Chunk))
     assert next(r for r in records if isinstance(r, Footer)).summary_crc != 0
@@ -98,22 +116,40 @@ def test_a_failed_recording_leaves_no_partial_bag(tmp_path):
 
 # --- static tree and mounts (pure) ----------------------------------------------------------
 
+
 def test_mounts_compose_through_the_static_tree_and_match_the_sensor_models():
     camera_link = pose_matrix(0.2, -0.05, 1.35, 0.0, math.radians(15.0), math.radians(3.0))
     optical = np.eye(4)
     optical[:3, :3] = BODY_FROM_OPTICAL  # camera_link -> optical: the REP-103 rotation
-    tree = StaticTree([StaticTransform("base_link", "camera_link", camera_link),
-                       StaticTransform("/camera_link", "camera_depth_optical_frame", optical),
-                       StaticTransform("base_link", "laser", pose_matrix(0.3, 0.1, 0.2, yaw=0.5))])
+    tree = StaticTree(
+        [
+            StaticTransform("base_link", "camera_link", camera_link),
+            StaticTransform("/camera_link", "camera_depth_optical_frame", optical),
+            StaticTransform("base_link", "laser", pose_matrix(0.3, 0.1, 0.2, yaw=0.5)),
+        ]
+    )
     mount = camera_mount(tree.lookup("base_link", "camera_depth_optical_frame"))
-    assert mount["z"] == pytest.approx(1.35) and mount["pitch"] == pytest.approx(math.radians(15.0))
+    assert mount["z"] == pytest.approx(1.35) and mount["pitch"] == pytest.approx(
+        math.radians(15.0)
+    )
     assert mount["yaw"] == pytest.approx(math.radians(3.0)) and abs(mount["roll"]) < 1e-9
     model = DepthCameraModel(**mount)
-    np.testing.assert_allclose(model.base_from_optical(), tree.lookup("base_link", "camera_depth_optical_frame"),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        model.base_from_optical(),
+        tree.lookup("base_link", "camera_depth_optical_frame"),
+        atol=1e-9,
+    )
     lm = laser_mount(tree.lookup("base_link", "laser"))
-    assert (lm.x, lm.y, lm.yaw, lm.upside_down) == (pytest.approx(0.3), pytest.approx(0.1), pytest.approx(0.5), False)
-    assert tree.lookup("laser", "camera_link") is not None and tree.lookup("base_link", "nowhere") is None
+    assert (lm.x, lm.y, lm.yaw, lm.upside_down) == (
+        pytest.approx(0.3),
+        pytest.approx(0.1),
+        pytest.approx(0.5),
+        False,
+    )
+    assert (
+        tree.lookup("laser", "camera_link") is not None
+        and tree.lookup("base_link", "nowhere") is None
+    )
 
 
 def test_an_upside_down_laser_maps_like_the_same_scan_from_a_level_one():
@@ -122,8 +158,12 @@ def test_an_upside_down_laser_maps_like_the_same_scan_from_a_level_one():
     assert flipped.upside_down
     r, a0, a1 = flip_scan(ranges, -math.pi / 4, math.pi / 180)
     # a beam at +a in the flipped laser is at -a on the robot: the mirrored scan
-    expected = scan_to_counts(ranges[::-1], -math.pi / 4, math.pi / 4, math.pi / 180, 0.05, 10.0, LaserModel())
-    np.testing.assert_array_equal(scan_to_counts(r, a0, a1, math.pi / 180, 0.05, 10.0, LaserModel()), expected)
+    expected = scan_to_counts(
+        ranges[::-1], -math.pi / 4, math.pi / 4, math.pi / 180, 0.05, 10.0, LaserModel()
+    )
+    np.testing.assert_array_equal(
+        scan_to_counts(r, a0, a1, math.pi / 180, 0.05, 10.0, LaserModel()), expected
+    )
 
 
 def test_unknown_frames_with_default_mounts_are_a_problem_and_known_ones_are_not():
@@ -132,14 +172,21 @@ def test_unknown_frames_with_default_mounts_are_a_problem_and_known_ones_are_not
     assert resolver.resolve("base_link").problem is None
     resolver.add([StaticTransform("base_link", "laser", pose_matrix(0.4, 0.0, 0.2, yaw=0.1))])
     mount = resolver.resolve("laser")
-    assert mount.problem is None and mount.model.x == pytest.approx(0.4) and "tf_static" in mount.source
+    assert (
+        mount.problem is None
+        and mount.model.x == pytest.approx(0.4)
+        and "tf_static" in mount.source
+    )
     custom = MountResolver("base_link", LaserModel(x=0.2), "laser", parameters_are_defaults=False)
     assert custom.resolve("laser").problem is None and custom.resolve("laser").model.x == 0.2
 
 
 # --- the mapper node honours frame_id ---------------------------------------------------------
 
-def test_the_mapper_takes_the_mount_from_static_transforms_and_flags_unknown_frames(context, ros_node):
+
+def test_the_mapper_takes_the_mount_from_static_transforms_and_flags_unknown_frames(
+    context, ros_node
+):
     import rclpy.executors
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import OccupancyGrid
@@ -150,12 +197,22 @@ def test_the_mapper_takes_the_mount_from_static_transforms_and_flags_unknown_fra
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
 
     ns = f"/mount_test_{id(context)}"
-    mapper = OccupancyMapperNode(namespace=ns, context=context, input="scan",
-                                 parameter_overrides={"qos.scan.reliability": "reliable"})
-    mapper.add_static_transforms([StaticTransform("base_link", "front_laser", pose_matrix(0.5, 0.2, 0.3, yaw=0.3))])
+    mapper = OccupancyMapperNode(
+        namespace=ns,
+        context=context,
+        input="scan",
+        parameter_overrides={"qos.scan.reliability": "reliable"},
+    )
+    mapper.add_static_transforms(
+        [StaticTransform("base_link", "front_laser", pose_matrix(0.5, 0.2, 0.3, yaw=0.3))]
+    )
     grids, diags = {}, []
-    ros_node.create_subscription(OccupancyGrid, f"{ns}/proxmap/observed",
-                                 lambda m: grids.__setitem__(m.header.stamp.sec, m), 10)
+    ros_node.create_subscription(
+        OccupancyGrid,
+        f"{ns}/proxmap/observed",
+        lambda m: grids.__setitem__(m.header.stamp.sec, m),
+        10,
+    )
     ros_node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     pub = ros_node.create_publisher(LaserScan, f"{ns}/scan", 10)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
@@ -172,15 +229,39 @@ def test_the_mapper_takes_the_mount_from_static_transforms_and_flags_unknown_fra
             sent = scan
             pub.publish(scan)
             assert spin_until(ros_node, lambda: sec in grids, 10)
-        assert spin_until(ros_node, lambda: any(
-            "no transform" in kv.value for d in diags for s in d.status if s.name.endswith("occupancy_mapper")
-            for kv in s.values if kv.key == "mount"), 5)
+        assert spin_until(
+            ros_node,
+            lambda: any(
+                "no transform" in kv.value
+                for d in diags
+                for s in d.status
+                if s.name.endswith("occupancy_mapper")
+                for kv in s.values
+                if kv.key == "mount"
+            ),
+            5,
+        )
     used = mapper.mounts.resolve("front_laser").model
     mapper.destroy_node()
-    assert (used.x, used.y, used.yaw) == (pytest.approx(0.5), pytest.approx(0.2), pytest.approx(0.3))
+    assert (used.x, used.y, used.yaw) == (
+        pytest.approx(0.5),
+        pytest.approx(0.2),
+        pytest.approx(0.3),
+    )
     # the wire holds float32: the node sees the angles rounded (a beam at -pi/2 grazes column 0)
-    fields = (sent.ranges, *(float(np.float32(v)) for v in (sent.angle_min, sent.angle_max, sent.angle_increment,
-                                                            sent.range_min, sent.range_max)))
+    fields = (
+        sent.ranges,
+        *(
+            float(np.float32(v))
+            for v in (
+                sent.angle_min,
+                sent.angle_max,
+                sent.angle_increment,
+                sent.range_min,
+                sent.range_max,
+            )
+        ),
+    )
     mounted = scan_to_counts(*fields, used)
     default = scan_to_counts(*fields, LaserModel())
     np.testing.assert_array_equal(g.decode_counts(grid_from_msg(grids[1])[0]), mounted)
@@ -190,13 +271,27 @@ def test_the_mapper_takes_the_mount_from_static_transforms_and_flags_unknown_fra
 
 # --- the Intel bag through the demo: /tf left out, mount from /tf_static, corrupt copies -------
 
+
 @needs_intel
 def test_a_real_bag_with_tf_replays_through_the_demo_with_its_mount_from_tf_static(tmp_path):
     bag = intel_slice(tmp_path / "intel30", 30)
-    rc, out, err = _proxmap("demo", "--bag", bag, "--input", "scan", "--out", tmp_path / "demo",
-                            "--skip", "predictor", "speed_governor")
+    rc, out, err = _proxmap(
+        "demo",
+        "--bag",
+        bag,
+        "--input",
+        "scan",
+        "--out",
+        tmp_path / "demo",
+        "--skip",
+        "predictor",
+        "speed_governor",
+    )
     assert rc == 0, err[-2000:]
-    assert "not published (message type not installed here): /tf, /tf_static (tf2_msgs/msg/TFMessage)" in out
+    assert (
+        "not published (message type not installed here): /tf, /tf_static (tf2_msgs/msg/TFMessage)"
+        in out
+    )
     assert "mount:   tf_static base_link -> laser" in out
     assert "/proxmap/observed 30" in out
 
@@ -211,8 +306,18 @@ def test_a_corrupt_bag_is_one_line_exit_2_and_leaves_no_output_bag(tmp_path):
     a, b = len(data) // 3, 2 * len(data) // 3  # start and end (header, summary) stay valid
     data[a:b] = rng.integers(0, 256, b - a, dtype=np.uint8).tobytes()
     (bag / "intel.mcap").write_bytes(bytes(data))
-    rc, out, err = _proxmap("demo", "--bag", bag, "--input", "scan", "--out", tmp_path / "demo",
-                            "--skip", "predictor", "speed_governor")
+    rc, out, err = _proxmap(
+        "demo",
+        "--bag",
+        bag,
+        "--input",
+        "scan",
+        "--out",
+        tmp_path / "demo",
+        "--skip",
+        "predictor",
+        "speed_governor",
+    )
     assert rc == 2, (out[-1000:], err[-2000:])
     last = err.strip().splitlines()[-1]
     assert last.startswith("proxmap demo: error: bag") and "damaged" in last, err[-2000:]
@@ -222,6 +327,16 @@ def test_a_corrupt_bag_is_one_line_exit_2_and_leaves_no_output_bag(tmp_path):
 
 def test_a_bag_without_the_sensor_topic_names_what_it_has(tmp_path):
     bag, _ = _string_bag(tmp_path / "nosensor", n=5)
-    rc, _, err = _proxmap("demo", "--bag", bag, "--input", "scan", "--out", tmp_path / "demo",
-                          "--skip", "predictor", "speed_governor")
+    rc, _, err = _proxmap(
+        "demo",
+        "--bag",
+        bag,
+        "--input",
+        "scan",
+        "--out",
+        tmp_path / "demo",
+        "--skip",
+        "predictor",
+        "speed_governor",
+    )
     assert rc == 2 and "no sensor_msgs/msg/LaserScan topic" in err and "/s (String)" in err, err

@@ -24,19 +24,36 @@ ECHO = f"/replay_test_{os.getpid()}/echo"
 class Echo(Node):
     """Republishes what it receives (raw bytes) on another topic; optionally slow or lossy."""
 
-    def __init__(self, context, source=SCAN, target=ECHO, delay_s=0.0, drop_every=0,
-                 depth=10, best_effort=False):
+    def __init__(
+        self,
+        context,
+        source=SCAN,
+        target=ECHO,
+        delay_s=0.0,
+        drop_every=0,
+        depth=10,
+        best_effort=False,
+    ):
         super().__init__("echo", context=context)
-        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
-                         else ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(
+            depth=depth,
+            reliability=ReliabilityPolicy.BEST_EFFORT
+            if best_effort
+            else ReliabilityPolicy.RELIABLE,
+        )
         self.pub = self.create_publisher(LaserScan, target, 10)
         self.sub = self.create_subscription(LaserScan, source, self.on_scan, qos, raw=True)
         self.delay_s, self.drop_every = delay_s, drop_every
         self.received = 0
         self.clock_ns: list[int] = []
         from rosgraph_msgs.msg import Clock
-        self.create_subscription(Clock, "/clock", lambda m: self.clock_ns.append(
-            m.clock.sec * 10**9 + m.clock.nanosec), 100)
+
+        self.create_subscription(
+            Clock,
+            "/clock",
+            lambda m: self.clock_ns.append(m.clock.sec * 10**9 + m.clock.nanosec),
+            100,
+        )
 
     def on_scan(self, data: bytes) -> None:
         self.received += 1
@@ -69,9 +86,12 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
         echo.destroy_node()
     with BagReader(SCAN_BAG) as bag:
         scans = [m.data for m in bag.messages(["/scan"])]
-        others = {t: i.count for t, i in bag.topics.items() if t != "/scan" and t not in result.left_out}
+        others = {
+            t: i.count for t, i in bag.topics.items() if t != "/scan" and t not in result.left_out
+        }
     assert result.published == {SCAN: len(scans), **others}
-    # /tf_static (tf2_msgs has no pip wheel) is named as left out, not published, where it is missing
+    # /tf_static (tf2_msgs has no pip wheel) is named as left out, not published, where it is
+    # missing
     assert set(result.left_out) <= {"/tf_static"}
     assert result.recorded == {ECHO: len(scans)}
     assert result.pace_input == SCAN and result.pace_output == ECHO
@@ -80,13 +100,18 @@ def test_lock_step_replay_records_every_answer_bit_exactly(tmp_path, context):
     assert len(result.latencies_s[ECHO]) == len(scans)
     with BagReader(out) as bag:
         assert {t: (i.msgtype, i.count) for t, i in bag.topics.items()} == {
-            ECHO: ("sensor_msgs/msg/LaserScan", len(scans))}
+            ECHO: ("sensor_msgs/msg/LaserScan", len(scans))
+        }
         recorded = [m for m in bag.messages()]
     assert [m.data for m in recorded] == scans  # same bytes, so same stamps, frames, ranges
-    from mcap.reader import make_reader  # and the other MCAP implementation reads the recording too
+    # and the other MCAP implementation reads the recording too
+    from mcap.reader import make_reader
+
     (mcap_file,) = out.glob("*.mcap")
     with open(mcap_file, "rb") as f:
-        rows = [(s.name, c.topic, m.log_time, m.data) for s, c, m in make_reader(f).iter_messages()]
+        rows = [
+            (s.name, c.topic, m.log_time, m.data) for s, c, m in make_reader(f).iter_messages()
+        ]
     assert rows == [("sensor_msgs/msg/LaserScan", ECHO, m.timestamp_ns, m.data) for m in recorded]
     # recorded at receive time, like `ros2 bag record`: now, not the bag's 2023 stamps
     assert abs(recorded[0].timestamp_ns - time.time_ns()) < 120e9
@@ -99,9 +124,13 @@ def test_rate_scales_the_bags_timing_and_clock_carries_bag_time(tmp_path, contex
     bag = _scan_bag(tmp_path / "in", n=6, spacing_s=1.0)
     echo = Echo(context)
     try:
-        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=4.0, remap={"scan": SCAN[1:]},
-                                                                 record=[ECHO[1:]], clock=True),
-                            nodes=[echo], context=context)
+        result = replay_bag(
+            bag,
+            tmp_path / "out",
+            ReplayOptions(rate=4.0, remap={"scan": SCAN[1:]}, record=[ECHO[1:]], clock=True),
+            nodes=[echo],
+            context=context,
+        )
     finally:
         echo.destroy_node()
     with BagReader(tmp_path / "out") as out:
@@ -119,8 +148,13 @@ def test_lock_step_keeps_up_with_a_slow_lossy_queue(tmp_path, context):
     bag = _scan_bag(tmp_path / "in", n=12, spacing_s=0.001)
     echo = Echo(context, delay_s=0.05, depth=1, best_effort=True)
     try:
-        result = replay_bag(bag, tmp_path / "out", ReplayOptions(rate=0, remap={"/scan": SCAN},
-                                                                 record=[ECHO]), nodes=[echo], context=context)
+        result = replay_bag(
+            bag,
+            tmp_path / "out",
+            ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[ECHO]),
+            nodes=[echo],
+            context=context,
+        )
     finally:
         echo.destroy_node()
     assert result.recorded == {ECHO: 12} and result.pace_timeouts == 0
@@ -131,9 +165,15 @@ def test_unanswered_inputs_time_out_and_the_replay_still_ends(tmp_path, context)
     echo = Echo(context, drop_every=3)
     try:
         started = time.monotonic()
-        result = replay_bag(bag, tmp_path / "out",
-                            ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[ECHO],
-                                          pace_timeout_s=1.5, settle_s=0.3), nodes=[echo], context=context)
+        result = replay_bag(
+            bag,
+            tmp_path / "out",
+            ReplayOptions(
+                rate=0, remap={"/scan": SCAN}, record=[ECHO], pace_timeout_s=1.5, settle_s=0.3
+            ),
+            nodes=[echo],
+            context=context,
+        )
         elapsed = time.monotonic() - started
     finally:
         echo.destroy_node()
@@ -151,10 +191,19 @@ def test_missing_node_is_an_error_naming_the_topic_within_the_deadline(tmp_path,
     started = time.monotonic()
     nobody = f"/nobody_{os.getpid()}/answers"
     with pytest.raises(ReplayError, match=nobody):
-        replay_bag(bag, tmp_path / "out", ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[nobody],
-                                                        discovery_timeout_s=1.0), context=context)
+        replay_bag(
+            bag,
+            tmp_path / "out",
+            ReplayOptions(rate=0, remap={"/scan": SCAN}, record=[nobody], discovery_timeout_s=1.0),
+            context=context,
+        )
     with pytest.raises(ReplayError, match=SCAN):  # no subscriber for the input
-        replay_bag(bag, None, ReplayOptions(rate=0, remap={"/scan": SCAN}, discovery_timeout_s=1.0), context=context)
+        replay_bag(
+            bag,
+            None,
+            ReplayOptions(rate=0, remap={"/scan": SCAN}, discovery_timeout_s=1.0),
+            context=context,
+        )
     assert time.monotonic() - started < 10.0
     assert not (tmp_path / "out").exists()
 

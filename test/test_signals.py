@@ -28,12 +28,19 @@ BAD_OUTPUT = re.compile(r"Traceback|Exception|RCLError|Error:|exit code -|deprec
 
 
 class Program:
-    """A program in a session of its own; its output gathered as it comes (tqdm writes \\r, not lines)."""
+    """A program in a session of its own; its output gathered as it comes (tqdm writes \\r, not
+    lines)."""
 
     def __init__(self, args: list[str], cwd=None):
         self.args = args
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, start_new_session=True)
+        self.proc = subprocess.Popen(
+            args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            cwd=cwd,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            start_new_session=True,
+        )
         self._chunks: list[bytes] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -60,7 +67,8 @@ class Program:
         return bool(re.search(pattern, self.output))
 
     def send(self, signals: tuple[tuple[int, bool], ...], gap: float = 0.3) -> None:
-        """(signal, to the whole group?) in order; ``gap`` apart so later ones land in the clean-up."""
+        """(signal, to the whole group?) in order; ``gap`` apart so later ones land in the
+        clean-up."""
         for k, (sig, group) in enumerate(signals):
             if k:
                 time.sleep(gap)
@@ -83,7 +91,8 @@ class Program:
 
 
 def _run_cases(cases, ready_timeout: float = 120.0) -> None:
-    """cases: (label, argv, ready pattern, signals, allowed exit codes, extra pattern in output)."""
+    """cases: (label, argv, ready pattern, signals, allowed exit codes, extra pattern in
+    output)."""
     started = [(case, Program(case[1], cwd=REPO)) for case in cases]
     failures = []
     try:
@@ -98,18 +107,26 @@ def _run_cases(cases, ready_timeout: float = 120.0) -> None:
                     waiting.remove(item)
                 elif prog.proc.poll() is not None:
                     waiting.remove(item)
-                    failures.append(f"{label}: ended before it was ready ({ready!r}); output:\n"
-                                    f"{prog.output[-2000:]}")
+                    failures.append(
+                        f"{label}: ended before it was ready ({ready!r}); output:\n"
+                        f"{prog.output[-2000:]}"
+                    )
             time.sleep(0.05)
         for (label, _, ready, _, _, _), prog in waiting:
-            failures.append(f"{label}: never became ready ({ready!r}); output:\n{prog.output[-2000:]}")
+            failures.append(
+                f"{label}: never became ready ({ready!r}); output:\n{prog.output[-2000:]}"
+            )
         for (label, _, _, _, codes, extra), prog in started:
             code = prog.finish()
             out = prog.output
             if code not in codes:
-                failures.append(f"{label}: exit code {code}, expected {codes}; output:\n{out[-3000:]}")
+                failures.append(
+                    f"{label}: exit code {code}, expected {codes}; output:\n{out[-3000:]}"
+                )
             elif BAD_OUTPUT.search(out):
-                failures.append(f"{label}: {BAD_OUTPUT.search(out).group(0)!r} in the output:\n{out[-3000:]}")
+                failures.append(
+                    f"{label}: {BAD_OUTPUT.search(out).group(0)!r} in the output:\n{out[-3000:]}"
+                )
             elif extra and not re.search(extra, out):
                 failures.append(f"{label}: {extra!r} not in the output:\n{out[-3000:]}")
     finally:
@@ -130,61 +147,191 @@ INTERRUPTED = (130,)
 def test_node_scripts_end_cleanly_on_sigint_and_sigterm():
     """The three nodes, as launch and systemd stop them (process group) and as a user does."""
     mapper, governor = executable("occupancy_mapper"), executable("speed_governor")
-    _run_cases([
-        ("occupancy_mapper INT", [mapper], r"mapping '", ((INT, False),), OK, None),
-        ("occupancy_mapper TERM", [mapper, "--ros-args", "-p", "input:=scan"], r"mapping '", ((TERM, False),),
-         OK, None),
-        ("occupancy_mapper INT INT to group", [mapper], r"mapping '", ((INT, True), (INT, True)), OK, None),
-        ("speed_governor INT to group", [governor], r"governing", ((INT, True),), OK, None),
-        ("speed_governor TERM TERM INT to group", [governor], r"governing",
-         ((TERM, True), (TERM, True), (INT, True)), OK, None),
-    ])
+    _run_cases(
+        [
+            ("occupancy_mapper INT", [mapper], r"mapping '", ((INT, False),), OK, None),
+            (
+                "occupancy_mapper TERM",
+                [mapper, "--ros-args", "-p", "input:=scan"],
+                r"mapping '",
+                ((TERM, False),),
+                OK,
+                None,
+            ),
+            (
+                "occupancy_mapper INT INT to group",
+                [mapper],
+                r"mapping '",
+                ((INT, True), (INT, True)),
+                OK,
+                None,
+            ),
+            ("speed_governor INT to group", [governor], r"governing", ((INT, True),), OK, None),
+            (
+                "speed_governor TERM TERM INT to group",
+                [governor],
+                r"governing",
+                ((TERM, True), (TERM, True), (INT, True)),
+                OK,
+                None,
+            ),
+        ]
+    )
 
 
 def test_model_loading_chains_end_cleanly_on_sigint_and_sigterm():
     """The predictor (threads of its own) and the whole chain in one process; the composition with
     --input scan must also have loaded the laser model (item 13)."""
     predictor = executable("predictor")
-    _run_cases([
-        ("predictor INT INT to group", [predictor, "--ros-args", "-p", "device:=cpu"], r"model '",
-         ((INT, True), (INT, True)), OK, None),
-        ("predictor TERM", [predictor, "--ros-args", "-p", "device:=cpu"], r"model '", ((TERM, False),), OK, None),
-        ("composition --input scan INT to group", _composition("--input", "scan"), r"governing",
-         ((INT, True),), OK, r"proxmap_laser\.pt"),
-        ("composition TERM to group, INT", _composition("--only", "occupancy_mapper", "speed_governor"),
-         r"governing", ((TERM, True), (INT, False)), OK, None),
-    ])
+    _run_cases(
+        [
+            (
+                "predictor INT INT to group",
+                [predictor, "--ros-args", "-p", "device:=cpu"],
+                r"model '",
+                ((INT, True), (INT, True)),
+                OK,
+                None,
+            ),
+            (
+                "predictor TERM",
+                [predictor, "--ros-args", "-p", "device:=cpu"],
+                r"model '",
+                ((TERM, False),),
+                OK,
+                None,
+            ),
+            (
+                "composition --input scan INT to group",
+                _composition("--input", "scan"),
+                r"governing",
+                ((INT, True),),
+                OK,
+                r"proxmap_laser\.pt",
+            ),
+            (
+                "composition TERM to group, INT",
+                _composition("--only", "occupancy_mapper", "speed_governor"),
+                r"governing",
+                ((TERM, True), (INT, False)),
+                OK,
+                None,
+            ),
+        ]
+    )
 
 
 def test_proxmap_verbs_end_cleanly_on_sigint_and_sigterm(tmp_path):
     """replay while it waits for subscribers (the reported RCLError), the demo mid-bag, a dataset
     generation with worker processes (each would print its own traceback), bag making, training."""
     from learning_data import write_rooms
+
     rooms = write_rooms(tmp_path / "rooms", 32, seed=0)
     proxmap = executable("proxmap")
     bag = str(REPO / "bags" / "sim_living_scan")
-    generate = [proxmap, "dataset", "generate", "--domain", "living", "--split", "train", "--sensor", "laser",
-                "--workers", "2"]
-    _run_cases([
-        ("replay waiting, INT", [proxmap, "replay", bag, "--timeout", "120"], r"replay:",
-         ((INT, False),), INTERRUPTED, r"interrupted"),
-        ("replay waiting, TERM TERM to group", [proxmap, "replay", bag, "--timeout", "120",
-                                                "--remap", "/scan:=/front/scan"], r"replay:",
-         ((TERM, True), (TERM, True)), INTERRUPTED, None),
-        ("demo mid-bag, INT to group, INT", [proxmap, "demo", "--input", "scan", "--skip", "predictor",
-                                             "--rate", "0.1", "--namespace", f"sig_{os.getpid()}",
-                                             "--out", str(tmp_path / "demo")],
-         r"replay: +[1-9]", ((INT, True), (INT, False)), INTERRUPTED, None),
-        ("dataset generate INT to group", generate + ["--out", str(tmp_path / "d1")], r"\| +[1-9][0-9]*/[0-9]+ \[",
-         ((INT, True),), INTERRUPTED, None),
-        ("dataset generate TERM to group", generate + ["--out", str(tmp_path / "d2")], r"\| +[1-9][0-9]*/[0-9]+ \[",
-         ((TERM, True),), INTERRUPTED, None),
-        ("bags make INT to group", [proxmap, "bags", "make", "--duration", "60", "--out", str(tmp_path / "bags")],
-         # signalled once frames are being rendered (1% or more), not while the bar is being set up:
-         # one CI run saw a signal at 0% end in exit 0 with complete bags (cause not found yet)
-         r"rendering: +[1-9][0-9]*%", ((INT, True),), INTERRUPTED, None),
-        ("train TERM, TERM", [proxmap, "train", "--data", str(rooms), "--val", str(rooms), "--epochs", "300",
-                              "--width", "4", "--threads", "1", "--out", str(tmp_path / "train")],
-         r"epoch", ((TERM, False), (TERM, False)), INTERRUPTED, None),
-    ])
-    assert not (tmp_path / "d1").exists() and not (tmp_path / "d2").exists()  # no half-made dataset
+    generate = [
+        proxmap,
+        "dataset",
+        "generate",
+        "--domain",
+        "living",
+        "--split",
+        "train",
+        "--sensor",
+        "laser",
+        "--workers",
+        "2",
+    ]
+    _run_cases(
+        [
+            (
+                "replay waiting, INT",
+                [proxmap, "replay", bag, "--timeout", "120"],
+                r"replay:",
+                ((INT, False),),
+                INTERRUPTED,
+                r"interrupted",
+            ),
+            (
+                "replay waiting, TERM TERM to group",
+                [proxmap, "replay", bag, "--timeout", "120", "--remap", "/scan:=/front/scan"],
+                r"replay:",
+                ((TERM, True), (TERM, True)),
+                INTERRUPTED,
+                None,
+            ),
+            (
+                "demo mid-bag, INT to group, INT",
+                [
+                    proxmap,
+                    "demo",
+                    "--input",
+                    "scan",
+                    "--skip",
+                    "predictor",
+                    "--rate",
+                    "0.1",
+                    "--namespace",
+                    f"sig_{os.getpid()}",
+                    "--out",
+                    str(tmp_path / "demo"),
+                ],
+                r"replay: +[1-9]",
+                ((INT, True), (INT, False)),
+                INTERRUPTED,
+                None,
+            ),
+            (
+                "dataset generate INT to group",
+                generate + ["--out", str(tmp_path / "d1")],
+                r"\| +[1-9][0-9]*/[0-9]+ \[",
+                ((INT, True),),
+                INTERRUPTED,
+                None,
+            ),
+            (
+                "dataset generate TERM to group",
+                generate + ["--out", str(tmp_path / "d2")],
+                r"\| +[1-9][0-9]*/[0-9]+ \[",
+                ((TERM, True),),
+                INTERRUPTED,
+                None,
+            ),
+            (
+                "bags make INT to group",
+                [proxmap, "bags", "make", "--duration", "60", "--out", str(tmp_path / "bags")],
+                # signalled once frames are being rendered (1% or more), not while the bar is being
+                # set up: one CI run saw a signal at 0% end in exit 0 with complete bags (cause not
+                # found yet)
+                r"rendering: +[1-9][0-9]*%",
+                ((INT, True),),
+                INTERRUPTED,
+                None,
+            ),
+            (
+                "train TERM, TERM",
+                [
+                    proxmap,
+                    "train",
+                    "--data",
+                    str(rooms),
+                    "--val",
+                    str(rooms),
+                    "--epochs",
+                    "300",
+                    "--width",
+                    "4",
+                    "--threads",
+                    "1",
+                    "--out",
+                    str(tmp_path / "train"),
+                ],
+                r"epoch",
+                ((TERM, False), (TERM, False)),
+                INTERRUPTED,
+                None,
+            ),
+        ]
+    )
+    # no half-made dataset
+    assert not (tmp_path / "d1").exists() and not (tmp_path / "d2").exists()

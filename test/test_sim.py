@@ -8,12 +8,24 @@ import numpy as np
 import pytest
 
 from proxmap_ros.core import grid as g
-from proxmap_ros.sim.collect import (CollectionParams, RoomContext, collect_room_yaw, occupied_fraction,
-                                     view_counts)
+from proxmap_ros.sim.collect import (
+    CollectionParams,
+    RoomContext,
+    collect_room_yaw,
+    occupied_fraction,
+    view_counts,
+)
 from proxmap_ros.sim.freespace import free_space_map, largest_component
 from proxmap_ros.sim.render import NO_NOISE, CameraSpec, LaserSpec, Renderer, SensorNoise
-from proxmap_ros.sim.world import (LIVING_TEST_ROOMS, LIVING_TRAIN_ROOMS, LIVING_VAL_ROOMS, WorldError,
-                                   make_world, split_rooms, world_from_primitives)
+from proxmap_ros.sim.world import (
+    LIVING_TEST_ROOMS,
+    LIVING_TRAIN_ROOMS,
+    LIVING_VAL_ROOMS,
+    WorldError,
+    make_world,
+    split_rooms,
+    world_from_primitives,
+)
 
 ODD = CameraSpec(161, 161, 90.0)  # an odd size has a pixel on the optical axis
 
@@ -25,6 +37,7 @@ def centre_column_ray(spec: CameraSpec, v: int) -> float:
 
 
 # --- worlds -----------------------------------------------------------------------------------
+
 
 def test_same_room_same_world_and_rooms_differ():
     a, b = make_world("living", 7), make_world("living", 7)
@@ -95,7 +108,9 @@ def test_depth_of_a_box_face_floor_and_ceiling():
 
 def test_depth_of_a_turned_box_and_a_cylinder():
     turned = Renderer(world_from_primitives(boxes=[(3.0, 0.0, math.pi / 4, 0.5, 0.5, 0.0, 1.0)]))
-    assert turned.depth_image((0, 0, 0), spec=ODD)[80, 80] == pytest.approx(3.0 - 0.5 * math.sqrt(2), abs=1e-5)
+    assert turned.depth_image((0, 0, 0), spec=ODD)[80, 80] == pytest.approx(
+        3.0 - 0.5 * math.sqrt(2), abs=1e-5
+    )
     r = 0.5
     cyl = Renderer(world_from_primitives(cylinders=[(3.0, 0.0, r, 0.0, 1.0)]))
     depth = cyl.depth_image((0, 0, 0), spec=ODD)
@@ -110,7 +125,8 @@ def test_depth_of_a_turned_box_and_a_cylinder():
 def test_tilted_camera_sees_the_floor_where_trigonometry_says():
     r = Renderer(world_from_primitives())
     depth = r.depth_image((0, 0, 0), camera_pose=(0, 0, 1.5, 0, math.radians(30), 0), spec=ODD)
-    assert depth[80, 80] == pytest.approx(1.5 / math.sin(math.radians(30)), rel=1e-6)  # 3 m along the axis
+    # 3 m along the axis
+    assert depth[80, 80] == pytest.approx(1.5 / math.sin(math.radians(30)), rel=1e-6)
     # the general (tilted) path agrees with the column path on a level camera
     world = make_world("living", 3)
     rr = Renderer(world)
@@ -126,13 +142,17 @@ def test_laser_ranges_to_a_cylinder_and_a_table_seen_as_legs():
     ranges = r.laser_scan((0, 0, 0), spec=spec)
     for k, th in enumerate(spec.angles()):
         if d * abs(math.sin(th)) < rad:
-            assert ranges[k] == pytest.approx(d * math.cos(th) - math.sqrt(rad ** 2 - (d * math.sin(th)) ** 2),
-                                              abs=1e-5)
+            assert ranges[k] == pytest.approx(
+                d * math.cos(th) - math.sqrt(rad**2 - (d * math.sin(th)) ** 2), abs=1e-5
+            )
         else:
             assert ranges[k] == np.inf  # nothing within range_max
     # a table top at 0.7-0.75 m on two legs: the laser at 0.3 m passes under the top
-    table = Renderer(world_from_primitives(boxes=[(2.0, 0.0, 0.0, 0.4, 0.8, 0.7, 0.75),
-                                                  (1.65, 0.75, 0.0, 0.02, 0.02, 0.0, 0.7)]))
+    table = Renderer(
+        world_from_primitives(
+            boxes=[(2.0, 0.0, 0.0, 0.4, 0.8, 0.7, 0.75), (1.65, 0.75, 0.0, 0.02, 0.02, 0.0, 0.7)]
+        )
+    )
     scan = table.laser_scan((0, 0, 0), spec=LaserSpec(fov_deg=90, beams=91, height=0.3))
     assert scan[45] == np.inf
     hit = np.isfinite(scan)
@@ -153,19 +173,28 @@ def test_noise_is_seeded_and_makes_dropouts():
 
 # --- free space ------------------------------------------------------------------------------
 
+
 def test_free_space_map_of_a_walled_room_with_a_box():
-    walls = [(2.0, -0.1, 0.0, 2.2, 0.1, 0.0, 2.5), (2.0, 4.1, 0.0, 2.2, 0.1, 0.0, 2.5),
-             (-0.1, 2.0, 0.0, 0.1, 2.2, 0.0, 2.5), (4.1, 2.0, 0.0, 0.1, 2.2, 0.0, 2.5)]
+    walls = [
+        (2.0, -0.1, 0.0, 2.2, 0.1, 0.0, 2.5),
+        (2.0, 4.1, 0.0, 2.2, 0.1, 0.0, 2.5),
+        (-0.1, 2.0, 0.0, 0.1, 2.2, 0.0, 2.5),
+        (4.1, 2.0, 0.0, 0.1, 2.2, 0.0, 2.5),
+    ]
     crate = (2.0, 2.0, 0.0, 0.5, 0.5, 0.0, 0.4)
     shelf_above = (1.0, 1.0, 0.0, 0.3, 0.3, 1.5, 1.8)  # above the robot: no obstacle
-    w = world_from_primitives(boxes=walls + [crate, shelf_above], floor_rects=[(0.0, 0.0, 4.0, 4.0)])
+    w = world_from_primitives(
+        boxes=walls + [crate, shelf_above], floor_rects=[(0.0, 0.0, 4.0, 4.0)]
+    )
     fm = free_space_map(w, robot_radius=0.25, resolution=0.05)
     assert fm.is_free(1.0, 1.0) and fm.is_free(3.5, 3.5)
     assert not fm.is_free(0.2, 2.0)  # closer than the radius to a wall
     assert not fm.is_free(2.0, 2.0) and not fm.is_free(2.0, 2.7)  # in / next to the crate
     assert fm.is_free(2.0, 2.8)
     assert not fm.is_free(-1.0, 2.0)  # outside the floor
-    assert fm.free.mean() == pytest.approx(((4 - 0.5) ** 2 - 1.5 ** 2 + (4 - math.pi) * 0.25 ** 2) / 16, abs=0.03)
+    assert fm.free.mean() == pytest.approx(
+        ((4 - 0.5) ** 2 - 1.5**2 + (4 - math.pi) * 0.25**2) / 16, abs=0.03
+    )
 
 
 def test_largest_component_drops_unreachable_pockets():
@@ -178,17 +207,25 @@ def test_largest_component_drops_unreachable_pockets():
 
 # --- the three views, the fusion rule and the filter ------------------------------------------
 
+
 def test_side_camera_poses():
     left, right = CollectionParams().side_poses()
     assert left == pytest.approx((0.0, 0.3, math.radians(30)))
     assert right == pytest.approx((0.0, -0.3, -math.radians(30)))
     left_in, right_in = CollectionParams(side_outward=False).side_poses()
-    assert left_in[2] == pytest.approx(-math.radians(30)) and right_in[2] == pytest.approx(math.radians(30))
+    assert left_in[2] == pytest.approx(-math.radians(30)) and right_in[2] == pytest.approx(
+        math.radians(30)
+    )
 
 
 def _context(world, positions, params):
-    return RoomContext(world, Renderer(world), free_space_map(world, params.robot_radius),
-                       np.asarray(positions, dtype=np.float64), np.radians([0.0]))
+    return RoomContext(
+        world,
+        Renderer(world),
+        free_space_map(world, params.robot_radius),
+        np.asarray(positions, dtype=np.float64),
+        np.radians([0.0]),
+    )
 
 
 def test_only_the_left_camera_sees_an_obstacle_left_ahead_and_the_target_keeps_it():
@@ -197,7 +234,9 @@ def test_only_the_left_camera_sees_an_obstacle_left_ahead_and_the_target_keeps_i
     pillar = (1.0, 2.0, 0.0, 0.1, 0.1, 0.0, 0.8)
     w = world_from_primitives(boxes=[pillar])
     params = CollectionParams()
-    inp, views = view_counts(Renderer(w), (0.0, 0.0, 0.0), params, NO_NOISE, np.random.default_rng(0))
+    inp, views = view_counts(
+        Renderer(w), (0.0, 0.0, 0.0), params, NO_NOISE, np.random.default_rng(0)
+    )
     geo = g.PROXIMAL_GRID
     i, j, _ = geo.world_to_cell(np.array([0.9, 1.0, 1.1]), np.array([1.9, 1.9, 1.9]))
     near = (slice(i.min() - 2, i.max() + 3), slice(j.min() - 3, j.max() + 3))
@@ -208,7 +247,9 @@ def test_only_the_left_camera_sees_an_obstacle_left_ahead_and_the_target_keeps_i
     assert occupied(target)
     # and an obstacle mirrored to the right is the right camera's
     w2 = world_from_primitives(boxes=[(1.0, -2.0, 0.0, 0.1, 0.1, 0.0, 0.8)])
-    _, views2 = view_counts(Renderer(w2), (0.0, 0.0, 0.0), params, NO_NOISE, np.random.default_rng(0))
+    _, views2 = view_counts(
+        Renderer(w2), (0.0, 0.0, 0.0), params, NO_NOISE, np.random.default_rng(0)
+    )
     i2, j2, _ = geo.world_to_cell(np.array([0.9, 1.1]), np.array([-1.9, -1.9]))
     near2 = (slice(i2.min() - 2, i2.max() + 3), slice(j2.min() - 3, j2.max() + 3))
     assert (g.counts_to_class(views2[2])[near2] == g.OCCUPIED).any()
@@ -219,19 +260,26 @@ def test_views_are_expressed_in_the_centre_base_link():
     """Turning the robot and the world together changes nothing: the maps are robot-relative."""
     params = CollectionParams()
     boxes = [(2.0, 0.5, 0.3, 0.3, 0.2, 0.0, 0.6), (3.0, -1.0, 0.0, 0.2, 0.6, 0.0, 1.0)]
-    a_in, a_views = view_counts(Renderer(world_from_primitives(boxes=boxes)), (0, 0, 0), params, NO_NOISE, None)
+    a_in, a_views = view_counts(
+        Renderer(world_from_primitives(boxes=boxes)), (0, 0, 0), params, NO_NOISE, None
+    )
     yaw = math.radians(90)
-    moved = [(-b[1] + 1.0, b[0] + 2.0, b[2] + yaw) + b[3:] for b in boxes]  # rotate 90 deg, shift (1, 2)
-    b_in, b_views = view_counts(Renderer(world_from_primitives(boxes=moved)), (1.0, 2.0, yaw), params,
-                                NO_NOISE, None)
+    # rotate 90 deg, shift (1, 2)
+    moved = [(-b[1] + 1.0, b[0] + 2.0, b[2] + yaw) + b[3:] for b in boxes]
+    b_in, b_views = view_counts(
+        Renderer(world_from_primitives(boxes=moved)), (1.0, 2.0, yaw), params, NO_NOISE, None
+    )
     for a, b in zip(a_views, b_views):
         assert (a != b).mean() < 0.002  # equal up to float rounding at cell borders
 
 
 def test_occupied_filter_drops_a_robot_facing_a_wall():
     # the end of a 1.2 m wide dead end, 0.4 m ahead: every view sees mostly wall
-    dead_end = [(0.45, 0.0, 0.0, 0.05, 3.0, 0.0, 2.5), (0.0, 0.6, 0.0, 1.0, 0.05, 0.0, 2.5),
-                (0.0, -0.6, 0.0, 1.0, 0.05, 0.0, 2.5)]
+    dead_end = [
+        (0.45, 0.0, 0.0, 0.05, 3.0, 0.0, 2.5),
+        (0.0, 0.6, 0.0, 1.0, 0.05, 0.0, 2.5),
+        (0.0, -0.6, 0.0, 1.0, 0.05, 0.0, 2.5),
+    ]
     params = CollectionParams(sides_must_be_free=False, robot_radius=0.0)
     w = world_from_primitives(boxes=dead_end, floor_rects=[(-3.0, -3.0, 0.3, 3.0)])
     out = collect_room_yaw("custom", 0, 0, params, _context(w, [(0.0, 0.0)], params))
@@ -243,7 +291,9 @@ def test_occupied_filter_drops_a_robot_facing_a_wall():
     assert frac == pytest.approx(occupied_fraction(out["arrays"]["targets"][0]))
     assert frac < 0.2
     # a limit below that fraction drops it
-    strict = CollectionParams(sides_must_be_free=False, robot_radius=0.0, max_occupied_fraction=frac * 0.9)
+    strict = CollectionParams(
+        sides_must_be_free=False, robot_radius=0.0, max_occupied_fraction=frac * 0.9
+    )
     out = collect_room_yaw("custom", 0, 0, strict, _context(open_room, [(0.0, 0.0)], strict))
     assert out["stats"]["too_occupied"] == 1
 

@@ -10,7 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from proxmap_ros.sim.collect import CollectionParams, collect_room_yaw, draw_laser, spurious_returns
+from proxmap_ros.sim.collect import (
+    CollectionParams,
+    collect_room_yaw,
+    draw_laser,
+    spurious_returns,
+)
 from proxmap_ros.sim.render import LaserSpec
 from proxmap_ros.sim.world import GENERATOR_VERSION, SUPPORTED_VERSIONS, WorldError, make_world
 
@@ -35,8 +40,13 @@ def test_version_1_manifests_still_name_their_worlds():
 
 def test_version_2_changes_living_rooms_only():
     assert GENERATOR_VERSION == 2 and set(SUPPORTED_VERSIONS) == {1, 2}
-    assert make_world("living", 4, version=2).digest() != make_world("living", 4, version=1).digest()
-    assert make_world("apartment", 0, version=2).digest() == make_world("apartment", 0, version=1).digest()
+    assert (
+        make_world("living", 4, version=2).digest() != make_world("living", 4, version=1).digest()
+    )
+    assert (
+        make_world("apartment", 0, version=2).digest()
+        == make_world("apartment", 0, version=1).digest()
+    )
     with pytest.raises(WorldError, match="version"):
         make_world("living", 0, version=99)
     w = make_world("living", 4)

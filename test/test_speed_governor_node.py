@@ -24,8 +24,13 @@ from proxmap_ros.core.grid import PROXIMAL_GRID as G
 from proxmap_ros.core.transforms import quaternion_from_yaw, se2_apply
 from proxmap_ros.nodes.common import grid_msg
 
-FAST = {"max_scale_increase_rate": 1000.0, "max_scale_decrease_rate": 1000.0,
-        "grid_timeout": 0.6, "odom_timeout": 0.6, "cmd_vel_timeout": 0.4}
+FAST = {
+    "max_scale_increase_rate": 1000.0,
+    "max_scale_decrease_rate": 1000.0,
+    "grid_timeout": 0.6,
+    "odom_timeout": 0.6,
+    "cmd_vel_timeout": 0.4,
+}
 CMD = (0.5, 0.4)  # linear.x, angular.z fed in
 
 
@@ -45,15 +50,19 @@ class Rig:
         self.scales: list[float] = []
         self.diagnostics: list[dict[str, str]] = []
         node.create_subscription(self.cmd_type, "cmd_vel", self.out.append, reliable)
-        node.create_subscription(Float32, "proxmap/speed_scale", lambda m: self.scales.append(m.data), reliable)
+        node.create_subscription(
+            Float32, "proxmap/speed_scale", lambda m: self.scales.append(m.data), reliable
+        )
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.wire: np.ndarray | None = None
         self.plan: tuple[str, np.ndarray] | None = None
         self.odom_pose: tuple[float, float, float] | None = None
         self.cmd: tuple[float, float] | None = CMD
         self.frame = "base_link"
-        self.quaternion: tuple[float, float, float, float] | None = None  # odometry's, if not from the yaw
-        self.grid_stamp_offset_s = 0.0  # grids stamped this far from now (a stalled or skewed predictor)
+        # odometry's, if not from the yaw
+        self.quaternion: tuple[float, float, float, float] | None = None
+        # grids stamped this far from now (a stalled or skewed predictor)
+        self.grid_stamp_offset_s = 0.0
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
@@ -61,7 +70,9 @@ class Rig:
                 self.diagnostics.append({kv.key: kv.value for kv in s.values})
 
     def wait_ready(self) -> None:
-        assert wait_for_subscribers(self.node, self.cmd_pub, timeout=30.0), "speed_governor did not subscribe"
+        assert wait_for_subscribers(self.node, self.cmd_pub, timeout=30.0), (
+            "speed_governor did not subscribe"
+        )
         for pub in (self.plan_pub, self.grid_pub, self.odom_pub):
             assert wait_for_subscribers(self.node, pub, timeout=10.0)
         assert wait_for_publishers(self.node, "cmd_vel", timeout=10.0)
@@ -82,8 +93,10 @@ class Rig:
         if self.wire is not None:
             header = self.header("base_link")
             if self.grid_stamp_offset_s:
-                header.stamp = (Time.from_msg(header.stamp)
-                                + Duration(nanoseconds=int(self.grid_stamp_offset_s * 1e9))).to_msg()
+                header.stamp = (
+                    Time.from_msg(header.stamp)
+                    + Duration(nanoseconds=int(self.grid_stamp_offset_s * 1e9))
+                ).to_msg()
             self.grid_pub.publish(grid_msg(self.wire, G, header))
         if self.plan is not None:
             frame, xy = self.plan
@@ -114,6 +127,7 @@ class Rig:
             state["n"] += 1
             self.feed()
             return predicate()
+
         return spin_until(self.node, step, timeout=timeout, step=0.05)
 
     def last(self) -> tuple[float, float]:
@@ -131,7 +145,9 @@ def uniform(value: int) -> np.ndarray:
 
 
 def settled_at(rig: Rig, vx: float, wz: float, tol: float = 1e-4):
-    return lambda: len(rig.out) > 3 and abs(rig.last()[0] - vx) < tol and abs(rig.last()[1] - wz) < tol
+    return lambda: (
+        len(rig.out) > 3 and abs(rig.last()[0] - vx) < tol and abs(rig.last()[1] - wz) < tol
+    )
 
 
 def test_twist_scaled_as_the_law_says(start_node, ros_node):
@@ -153,7 +169,9 @@ def test_twist_scaled_as_the_law_says(start_node, ros_node):
 
 
 def test_twist_stamped_keeps_header_and_optionally_the_turn_rate(start_node, ros_node):
-    start_node("speed_governor", params={**FAST, "cmd_vel_type": "twist_stamped", "scale_angular": False})
+    start_node(
+        "speed_governor", params={**FAST, "cmd_vel_type": "twist_stamped", "scale_angular": False}
+    )
     rig = Rig(ros_node, stamped=True)
     rig.frame = "base_footprint"
     rig.wait_ready()
@@ -184,6 +202,7 @@ def test_stale_grid_stops_until_fresh(start_node, ros_node):
 def test_under_use_sim_time_inputs_age_on_the_bag_clock(start_node, ros_node):
     """A replayed bag's /clock, not the wall clock, decides when the grid is stale."""
     from rosgraph_msgs.msg import Clock
+
     start_node("speed_governor", params={**FAST, "use_sim_time": True})
     rig = Rig(ros_node)
     clock_pub = ros_node.create_publisher(Clock, "/clock", 10)
@@ -196,18 +215,24 @@ def test_under_use_sim_time_inputs_age_on_the_bag_clock(start_node, ros_node):
         clock.clock.sec, clock.clock.nanosec = divmod(bag_time["ns"], 10**9)
         clock_pub.publish(clock)
         feed()
+
     rig.feed = feed_with_clock
     # the publishers stamp their headers with the bag's clock too, as a replayed bag's do
-    rig.header = lambda frame: Header(stamp=Clock(clock=Time(nanoseconds=bag_time["ns"]).to_msg()).clock,
-                                      frame_id=frame)
+    rig.header = lambda frame: Header(
+        stamp=Clock(clock=Time(nanoseconds=bag_time["ns"]).to_msg()).clock, frame_id=frame
+    )
     rig.wait_ready()
-    assert wait_for_subscribers(ros_node, clock_pub, timeout=10.0), "use_sim_time did not subscribe /clock"
+    assert wait_for_subscribers(ros_node, clock_pub, timeout=10.0), (
+        "use_sim_time did not subscribe /clock"
+    )
     rig.wire, rig.plan = uniform(100), ("base_link", straight())
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
-    rig.wire, bag_time["step_ns"] = None, 0  # the predictor stops, while the bag's clock stands still
+    # the predictor stops, while the bag's clock stands still
+    rig.wire, bag_time["step_ns"] = None, 0
     moving = len(rig.out)
-    assert not rig.run_until(lambda: rig.last()[0] == 0.0, timeout=2.0 * FAST["grid_timeout"] + 0.5), \
-        "stale by the wall clock although no bag time passed"
+    assert not rig.run_until(
+        lambda: rig.last()[0] == 0.0, timeout=2.0 * FAST["grid_timeout"] + 0.5
+    ), "stale by the wall clock although no bag time passed"
     assert len(rig.out) > moving + 10 and rig.last() == pytest.approx(CMD)
     bag_time["step_ns"] = 50_000_000  # now the bag's time moves on
     assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
@@ -227,7 +252,8 @@ def test_path_in_odom_frame_is_transformed_with_odometry(start_node, ros_node):
     rig.odom_pose = pose
     ahead = se2_apply(pose, straight())  # the lane ahead, written in odom coordinates
     rig.plan = ("odom", ahead)
-    assert law.evaluate(wire, G, ahead, law.SpeedLawParams()).target <= 0.2  # used raw: crawl at most
+    # used raw: crawl at most
+    assert law.evaluate(wire, G, ahead, law.SpeedLawParams()).target <= 0.2
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1])), rig.out[-3:]
     rig.odom_pose = None  # odometry stops: the plan cannot be related any more
     assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
@@ -240,7 +266,9 @@ def test_unrelatable_plan_frame_falls_back(start_node, ros_node):
     rig.wire, rig.plan = uniform(100), ("map", straight())
     rig.odom_pose = (0.0, 0.0, 0.0)
     assert rig.run_until(settled_at(rig, 0.1 * CMD[0], 0.1 * CMD[1]))
-    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM)
+    assert rig.run_until(
+        lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM
+    )
     out = proc.stop()
     assert "cannot relate plan frame 'map'" in out
     assert out.count("cannot relate plan frame") <= 2  # throttled
@@ -269,9 +297,14 @@ def test_nonfinite_command_is_zeroed_and_counted(start_node, ros_node):
     assert all((m.linear.x, m.angular.z) == (0.0, 0.0) for m in rig.out[n:])
 
     def counted():
-        return rig.diagnostics and int(rig.diagnostics[-1].get("dropped.nonfinite_cmd_vel", "0")) >= 5
+        return (
+            rig.diagnostics and int(rig.diagnostics[-1].get("dropped.nonfinite_cmd_vel", "0")) >= 5
+        )
+
     assert rig.run_until(counted)
-    assert {"scale", "reason", "age.free_confidence_s", "age.plan_s", "age.odom_s"} <= set(rig.diagnostics[-1])
+    assert {"scale", "reason", "age.free_confidence_s", "age.plan_s", "age.odom_s"} <= set(
+        rig.diagnostics[-1]
+    )
 
 
 def test_input_stop_sends_one_zero_and_no_stale_command(start_node, ros_node):
@@ -283,7 +316,8 @@ def test_input_stop_sends_one_zero_and_no_stale_command(start_node, ros_node):
     rig.cmd = None  # the controller stops sending; grid and plan keep coming
     assert rig.run_until(lambda: rig.last() == (0.0, 0.0), timeout=5.0)
     n = len(rig.out)
-    assert (rig.out[-2].linear.x, rig.out[-2].angular.z) == CMD  # exactly one zero after the stream
+    # exactly one zero after the stream
+    assert (rig.out[-2].linear.x, rig.out[-2].angular.z) == CMD
     rig.run_until(lambda: False, timeout=1.5)  # watch for more output, 3x the timeout
     assert len(rig.out) == n
 
@@ -291,11 +325,13 @@ def test_input_stop_sends_one_zero_and_no_stale_command(start_node, ros_node):
 def test_parameters_change_at_run_time_and_bad_combinations_are_refused(start_node, ros_node):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+
     start_node("speed_governor", params=FAST)
     rig = Rig(ros_node)
     rig.wait_ready()
     rig.wire, rig.plan = uniform(-1), ("base_link", straight())
-    assert rig.run_until(settled_at(rig, 0.2 * CMD[0], 0.2 * CMD[1]))  # unknown corridor: min_scale
+    # unknown corridor: min_scale
+    assert rig.run_until(settled_at(rig, 0.2 * CMD[0], 0.2 * CMD[1]))
     client = AsyncParameterClient(ros_node, "speed_governor")
     assert client.wait_for_services(timeout_sec=10.0)
 
@@ -322,7 +358,9 @@ def test_bad_parameter_combination_stops_start_up(start_node):
 # 20 s, not the default 3 s: the rig stops "driving" after the move, and once the old grids age out
 # the governor rightly falls back to min_scale, which would race the 1 Hz diagnostics check below
 @pytest.mark.parametrize("memory_time", [20.0, 0.0])
-def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ros_node, memory_time):
+def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(
+    start_node, ros_node, memory_time
+):
     """The floor just ahead of a forward camera is unknown in every grid once the robot is close;
     with memory the governor recalls it from the grids it saw on the way, moved by odometry."""
     start_node("speed_governor", params={**FAST, "memory_time": memory_time})
@@ -332,16 +370,20 @@ def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(start_node, ro
     rig.odom_pose, rig.plan = (0.0, 0.0, 0.0), ("base_link", straight())
     rig.wire = np.where(x < 0.6, -1, 100).astype(np.int8)  # blind up to 0.6 m, free beyond
     assert rig.run_until(settled_at(rig, CMD[0] * 0.2, CMD[1] * 0.2)), rig.out[-3:]  # min_scale
-    rig.odom_pose = (0.7, 0.0, 0.0)  # 0.7 m on: the cells now 0-0.6 m ahead were seen 0.7-1.3 m ahead
+    # 0.7 m on: the cells now 0-0.6 m ahead were seen 0.7-1.3 m ahead
+    rig.odom_pose = (0.7, 0.0, 0.0)
     if memory_time > 0:
         assert rig.run_until(settled_at(rig, CMD[0], CMD[1])), rig.out[-3:]
-        assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.OK), rig.diagnostics[-2:]
+        assert rig.run_until(
+            lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.OK
+        ), rig.diagnostics[-2:]
     else:
         assert rig.run_until(lambda: len(rig.out) > 40)
         assert abs(rig.last()[0] - CMD[0] * 0.2) < 1e-4
 
 
 # --- the governor fails towards zero (issue 10, items 1-4) -------------------------------------
+
 
 def dropped(rig: Rig, reason: str) -> int:
     return int(rig.diagnostics[-1].get(f"dropped.{reason}", "0")) if rig.diagnostics else 0
@@ -358,7 +400,9 @@ def test_a_warning_and_an_error_from_one_log_site_do_not_crash_it(start_node, ro
     rig.cmd = (math.nan, 0.4)  # a warning ...
     assert rig.run_until(lambda: dropped(rig, "nonfinite_cmd_vel") >= 1)
     rig.cmd, rig.plan = CMD, ("map", straight())  # ... then an error, without tf2
-    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM)
+    assert rig.run_until(
+        lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.NO_TRANSFORM
+    )
     rig.cmd = (math.nan, 0.4)  # and a warning again
     n = len(rig.out)
     assert rig.run_until(lambda: dropped(rig, "nonfinite_cmd_vel") >= 3 and len(rig.out) > n + 5)
@@ -377,12 +421,16 @@ def block_ahead(distance: float = 0.7) -> np.ndarray:
     return wire
 
 
-@pytest.mark.parametrize("quaternion, usable", [
-    ((0.0, 0.0, 0.72, 0.72), True),  # 2% long: normalised, read as the 90 degrees it means
-    ((0.0, 0.0, 0.5, 0.5), False),  # 29% short: not a rotation a driver meant; refused
-    ((0.0, 0.0, 2.0, 2.0), False),
-    ((0.0, 0.0, 0.0, 0.0), False),
-], ids=["slightly-off", "short", "long", "zero"])
+@pytest.mark.parametrize(
+    "quaternion, usable",
+    [
+        ((0.0, 0.0, 0.72, 0.72), True),  # 2% long: normalised, read as the 90 degrees it means
+        ((0.0, 0.0, 0.5, 0.5), False),  # 29% short: not a rotation a driver meant; refused
+        ((0.0, 0.0, 2.0, 2.0), False),
+        ((0.0, 0.0, 0.0, 0.0), False),
+    ],
+    ids=["slightly-off", "short", "long", "zero"],
+)
 def test_odometry_quaternions_are_normalised_or_refused(start_node, ros_node, quaternion, usable):
     start_node("speed_governor", params=FAST)
     rig = Rig(ros_node)
@@ -411,7 +459,9 @@ def test_grid_values_outside_the_occupancy_range_are_refused(start_node, ros_nod
     bad[100:110, 0:50] = value
     rig.wire = bad
     assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
-    assert rig.run_until(lambda: dropped(rig, "grid_values") >= 3 and rig.diagnostics[-1]["reason"] == law.STALE)
+    assert rig.run_until(
+        lambda: dropped(rig, "grid_values") >= 3 and rig.diagnostics[-1]["reason"] == law.STALE
+    )
     assert rig.last() == (0.0, 0.0)
 
 
@@ -426,19 +476,26 @@ def test_grids_stamped_long_ago_or_in_the_future_stop_the_robot(start_node, ros_
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1]))
     rig.grid_stamp_offset_s = offset_s
     assert rig.run_until(settled_at(rig, 0.0, 0.0), timeout=5.0)
-    assert rig.run_until(lambda: rig.diagnostics and rig.diagnostics[-1]["reason"] == law.STALE
-                         and "stamped" in rig.diagnostics[-1]["why"])
+    assert rig.run_until(
+        lambda: (
+            rig.diagnostics
+            and rig.diagnostics[-1]["reason"] == law.STALE
+            and "stamped" in rig.diagnostics[-1]["why"]
+        )
+    )
     rig.grid_stamp_offset_s = -0.2  # a slightly late grid, within grid_timeout, is fine
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)
 
 
 # --- bounded work: very long plans (issue 10, item 8) ----------------------------------------
 
+
 def long_plan_bytes(n: int, frame: str = "base_link", spacing: float = 0.05) -> bytes:
     """A serialized nav_msgs/Path of ``n`` poses straight ahead, made with numpy (building 100,000
     PoseStamped objects in Python would take the test seconds): rclpy's own bytes for the header
     and first pose, then fixed-stride records for the others."""
     from rclpy.serialization import serialize_message
+
     assert frame == "base_link"  # the record layout below is for a 10-byte frame_id
     head = Path()
     head.header.frame_id = frame
@@ -447,9 +504,18 @@ def long_plan_bytes(n: int, frame: str = "base_link", spacing: float = 0.05) -> 
     first.pose.orientation.w = 1.0
     head.poses.append(first)
     data = bytearray(serialize_message(head))
-    data[4 + 24:4 + 28] = np.uint32(n).tobytes()  # the pose count, after "base_link\0" padded to 24
-    record = np.dtype([("sec", "<i4"), ("nanosec", "<u4"), ("len", "<u4"), ("frame", "S10"), ("pad", "S2"),
-                       ("pose", "<f8", 7)])
+    # the pose count, after "base_link\0" padded to 24
+    data[4 + 24 : 4 + 28] = np.uint32(n).tobytes()
+    record = np.dtype(
+        [
+            ("sec", "<i4"),
+            ("nanosec", "<u4"),
+            ("len", "<u4"),
+            ("frame", "S10"),
+            ("pad", "S2"),
+            ("pose", "<f8", 7),
+        ]
+    )
     assert record.itemsize == 80
     rest = np.zeros(n - 1, dtype=record)
     rest["len"], rest["frame"] = 10, frame.encode()
@@ -463,8 +529,11 @@ def test_very_long_plans_do_not_stall_cmd_vel_and_too_long_ones_are_refused(star
     a Python object) and no command came out meanwhile; now the plan is read from its bytes."""
     import time
     from rclpy.serialization import deserialize_message
-    assert [(p.pose.position.x, p.pose.position.y) for p in deserialize_message(long_plan_bytes(4), Path).poses] \
-        == [(0.05 * k, 0.0) for k in range(4)]
+
+    assert [
+        (p.pose.position.x, p.pose.position.y)
+        for p in deserialize_message(long_plan_bytes(4), Path).poses
+    ] == [(0.05 * k, 0.0) for k in range(4)]
     start_node("speed_governor", params={**FAST, "max_plan_poses": 150_000})
     rig = Rig(ros_node)
     rig.wait_ready()
@@ -489,10 +558,14 @@ def test_very_long_plans_do_not_stall_cmd_vel_and_too_long_ones_are_refused(star
     spin_until(ros_node, lambda: len(rig.out) - sent >= commands, timeout=10.0)
     answered = len(rig.out) - sent
     gaps = np.diff(arrivals) if len(arrivals) > 1 else np.zeros(1)
-    print(f"20,000-pose plans at 2 Hz: {answered} of {commands} commands answered, "
-          f"largest cmd_vel gap {gaps.max():.3f} s")
+    print(
+        f"20,000-pose plans at 2 Hz: {answered} of {commands} commands answered, "
+        f"largest cmd_vel gap {gaps.max():.3f} s"
+    )
     # a stalled callback loses commands in the governor's queue of 5; every one is answered here
     assert answered >= commands - 5
-    assert all(abs(m.linear.x - CMD[0] * expected) < 1e-4 for m in rig.out[sent:sent + answered - 1])
+    assert all(
+        abs(m.linear.x - CMD[0] * expected) < 1e-4 for m in rig.out[sent : sent + answered - 1]
+    )
     rig.plan_pub.publish(long_plan_bytes(150_001))
     assert rig.run_until(lambda: dropped(rig, "plan_too_long") >= 1)

@@ -72,10 +72,14 @@ def test_obstacle_slows_more_as_it_gets_closer():
 
 
 def test_low_confidence_cell_slows_more_as_it_gets_closer():
-    targets = [law.evaluate(put(grid(100), x, 0.0, 70), G, straight(), P).target
-               for x in (1.95, 1.7, 1.4, 0.9, 0.6)]
-    assert all(a > b for a, b in zip(targets[:3], targets[1:4]))  # fading in between lookahead and slowdown
-    assert targets[3] == targets[4] == pytest.approx(0.70 / P.full_speed_confidence)  # full weight inside
+    targets = [
+        law.evaluate(put(grid(100), x, 0.0, 70), G, straight(), P).target
+        for x in (1.95, 1.7, 1.4, 0.9, 0.6)
+    ]
+    # fading in between lookahead and slowdown
+    assert all(a > b for a, b in zip(targets[:3], targets[1:4]))
+    # full weight inside
+    assert targets[3] == targets[4] == pytest.approx(0.70 / P.full_speed_confidence)
 
 
 def test_monotone_in_confidence():
@@ -94,24 +98,34 @@ def test_percentile_ignores_a_few_noisy_cells_min_does_not():
     wire = grid(100)
     put(wire, 0.8, 0.0, 60)  # one doubtful (not occupied) cell
     by_min = law.evaluate(wire, G, straight(), P).target
-    by_pct = law.evaluate(wire, G, straight(), law.SpeedLawParams(aggregation="percentile", percentile=5.0)).target
+    by_pct = law.evaluate(
+        wire, G, straight(), law.SpeedLawParams(aggregation="percentile", percentile=5.0)
+    ).target
     assert by_min == pytest.approx(0.6 / P.full_speed_confidence)
     assert by_pct == 1.0
 
 
 def test_obstacle_min_cells():
     wire = put(grid(100), 0.2, 0.0, 0)
-    assert law.evaluate(wire, G, straight(), law.SpeedLawParams(obstacle_min_cells=1)).reason == law.OBSTACLE
-    relaxed = law.evaluate(wire, G, straight(), law.SpeedLawParams(obstacle_min_cells=2, min_scale=0.0))
+    assert (
+        law.evaluate(wire, G, straight(), law.SpeedLawParams(obstacle_min_cells=1)).reason
+        == law.OBSTACLE
+    )
+    relaxed = law.evaluate(
+        wire, G, straight(), law.SpeedLawParams(obstacle_min_cells=2, min_scale=0.0)
+    )
     assert relaxed.reason != law.OBSTACLE
 
 
 def test_outside_grid_is_unknown():
-    small = GridGeometry.from_extent(size=64, extent=1.0)  # 1 m ahead only; a 2 m lookahead leaves it
+    # 1 m ahead only; a 2 m lookahead leaves it
+    small = GridGeometry.from_extent(size=64, extent=1.0)
     wire = np.full(small.shape, 100, dtype=np.int8)
     d = law.evaluate(wire, small, straight(), P)
     assert d.target == pytest.approx(max(P.min_scale, 0.0 + (1.0 - 0.0) * float(law.fade(1.0, P))))
-    inside_only = law.evaluate(wire, small, straight(), law.SpeedLawParams(lookahead=0.9, slowdown_distance=0.8))
+    inside_only = law.evaluate(
+        wire, small, straight(), law.SpeedLawParams(lookahead=0.9, slowdown_distance=0.8)
+    )
     assert inside_only.target == 1.0
     # a path that turns backwards leaves the grid behind the robot: unknown, never free
     behind = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.3], [-1.0, 0.3]])
@@ -134,7 +148,9 @@ def test_corridor_follows_the_path_not_the_heading():
     swerve = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 1.0], [2.5, 1.0]])
     d = law.evaluate(wire, G, swerve, P)
     assert d.reason != law.OBSTACLE and math.isinf(d.obstacle_distance)
-    assert law.evaluate(wire, G, straight(), P).obstacle_distance == pytest.approx(1.5, abs=G.resolution)
+    assert law.evaluate(wire, G, straight(), P).obstacle_distance == pytest.approx(
+        1.5, abs=G.resolution
+    )
 
 
 def test_corridor_covers_the_outside_of_a_sharp_bend():
@@ -178,30 +194,46 @@ def test_acceleration_limit():
     assert lim.step(1.0, 0.1, immediate=True) == pytest.approx(0.05)  # 'immediate' never speeds up
 
 
-@pytest.mark.parametrize("kwargs", [dict(stop_distance=1.5), dict(slowdown_distance=3.0),
-                                    dict(aggregation="mean"), dict(min_scale=1.5),
-                                    dict(occupied_confidence=0.95), dict(obstacle_min_cells=0)])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(stop_distance=1.5),
+        dict(slowdown_distance=3.0),
+        dict(aggregation="mean"),
+        dict(min_scale=1.5),
+        dict(occupied_confidence=0.95),
+        dict(obstacle_min_cells=0),
+    ],
+)
 def test_bad_parameter_combinations_are_refused(kwargs):
     with pytest.raises(ValueError):
         law.SpeedLawParams(**kwargs)
 
 
 def test_cells_under_the_robot_behind_the_grid_edge_are_not_unknown():
-    # heading 40 degrees left: the corridor's right edge starts behind x = 0, under the robot itself
+    # heading 40 degrees left: the corridor's right edge starts behind x = 0, under the robot
+    # itself
     a = math.radians(40.0)
-    path = np.stack([np.linspace(0.0, 3.0, 61) * math.cos(a), np.linspace(0.0, 3.0, 61) * math.sin(a)], axis=1)
+    path = np.stack(
+        [np.linspace(0.0, 3.0, 61) * math.cos(a), np.linspace(0.0, 3.0, 61) * math.sin(a)], axis=1
+    )
     assert law.evaluate(grid(100), G, path, P).target == 1.0
 
 
 def test_unknown_cells_under_the_robot_itself_are_not_doubt():
     """A 90 degree sensor sees nothing beside its own front: only the robot stands there."""
     xs, ys = G.cell_centers()
-    under = (np.hypot(xs, ys) <= P.robot_width / 2) & (np.abs(ys) > xs)  # beside a 90 degree field of view
+    # beside a 90 degree field of view
+    under = (np.hypot(xs, ys) <= P.robot_width / 2) & (np.abs(ys) > xs)
     wire = np.where(under, -1, 100).astype(np.int8)
     d = law.evaluate(wire, G, straight(), P)
     assert d.target == 1.0 and d.reason == law.OK
     # the same unknown just outside the footprint, where the robot is about to drive, is doubt
-    beside = (np.hypot(xs, ys) > P.robot_width / 2 + 0.02) & (np.hypot(xs, ys) < 0.5) & (np.abs(ys) < 0.3)
+    beside = (
+        (np.hypot(xs, ys) > P.robot_width / 2 + 0.02)
+        & (np.hypot(xs, ys) < 0.5)
+        & (np.abs(ys) < 0.3)
+    )
     d = law.evaluate(np.where(beside, -1, wire).astype(np.int8), G, straight(), P)
     assert d.target == pytest.approx(P.min_scale) and d.reason == law.CONFIDENCE
 
@@ -209,14 +241,17 @@ def test_unknown_cells_under_the_robot_itself_are_not_doubt():
 def test_grid_memory_recalls_points_through_odometry_newest_first_within_its_horizon():
     memory = law.GridMemory(horizon_s=3.0)
     xs, ys = G.cell_centers()
-    old = np.where(xs > 1.0, 90, -1).astype(np.int8)  # at t = 0 s, pose (1, 2, 90 deg): known beyond 1 m
+    # at t = 0 s, pose (1, 2, 90 deg): known beyond 1 m
+    old = np.where(xs > 1.0, 90, -1).astype(np.int8)
     memory.add(0, (1.0, 2.0, math.pi / 2), old, G)
     newer = np.where(xs > 1.2, 30, -1).astype(np.int8)  # at t = 1 s, same pose: 30 beyond 1.2 m
     memory.add(int(1e9), (1.0, 2.0, math.pi / 2), newer, G)
-    # at t = 2 s the robot has moved 1 m along +y (its forward): old 1.1 m / 1.5 m ahead = now 0.1 / 0.5
+    # at t = 2 s the robot has moved 1 m along +y (its forward): old 1.1 m / 1.5 m ahead = now 0.1
+    # / 0.5
     now = (1.0, 3.0, math.pi / 2)
     got = memory.recall([0.1, 0.5, -0.5], [0.0, 0.0, 0.0], now, int(2e9))
-    assert got[0] == pytest.approx(0.9) and got[1] == pytest.approx(0.3)  # only the old grid knew 1.1 m
+    # only the old grid knew 1.1 m
+    assert got[0] == pytest.approx(0.9) and got[1] == pytest.approx(0.3)
     assert math.isnan(got[2])  # behind the robot then as now: never seen
     # past the horizon nothing is recalled; a jump back in time (bag loop) forgets everything
     assert np.isnan(memory.recall([0.5], [0.0], now, int(5e9))).all()
@@ -232,11 +267,13 @@ def test_grid_memory_spans_its_horizon_at_any_grid_rate():
     for k in range(500):  # 5 s of grids at 100 Hz
         memory.add(k * 10_000_000, (0.0, 0.0, 0.0), seen if k < 250 else grid(-1), G)
     assert 30 <= len(memory) <= 31
-    # 2.4 s after the last known grid (at 2.49 s) it is still recalled; the unknown newer ones add nothing
+    # 2.4 s after the last known grid (at 2.49 s) it is still recalled; the unknown newer ones add
+    # nothing
     assert memory.recall([1.0], [0.0], (0.0, 0.0, 0.0), 4_990_000_000)[0] == pytest.approx(0.9)
 
 
 # --- long plans (issue 10, item 8) ---------------------------------------------------------------
+
 
 def test_a_plan_index_window_prunes_exactly_as_the_whole_plan_does():
     """The window a PlanIndex hands out gives prune_path's result for the whole plan, wherever the
@@ -245,19 +282,27 @@ def test_a_plan_index_window_prunes_exactly_as_the_whole_plan_does():
     for trial in range(120):
         n = int(rng.integers(600, 4000))
         if trial % 3 == 0:  # circles: the plan passes the robot again and again
-            steps = 0.05 * np.stack([np.cos(np.arange(n) / 100), np.sin(np.arange(n) / 100)], axis=1)
+            steps = 0.05 * np.stack(
+                [np.cos(np.arange(n) / 100), np.sin(np.arange(n) / 100)], axis=1
+            )
         else:
             steps = rng.normal(size=(n, 2)) * 0.05 + (0.03, 0.0)
         xy = np.cumsum(steps, axis=0) + rng.normal(size=2) * 3
         if trial % 5 == 0:
             xy[rng.integers(0, n, 10)] = xy[rng.integers(0, n, 10)]  # repeated poses
         index = law.PlanIndex(xy)
-        for robot in (np.zeros(2), xy[rng.integers(0, n)] + rng.normal(size=2) * 0.3, rng.normal(size=2) * 20):
+        for robot in (
+            np.zeros(2),
+            xy[rng.integers(0, n)] + rng.normal(size=2) * 0.3,
+            rng.normal(size=2) * 20,
+        ):
             lookahead = float(rng.uniform(0.5, 5.0))
             window = index.window(robot, lookahead)
             assert len(window) < n
-            np.testing.assert_array_equal(law.prune_path(window - robot, lookahead),
-                                          law.prune_path(xy - robot, lookahead))
+            np.testing.assert_array_equal(
+                law.prune_path(window - robot, lookahead), law.prune_path(xy - robot, lookahead)
+            )
     short = np.stack([np.linspace(0, 3, 50), np.zeros(50)], axis=1)
     assert law.PlanIndex(short).window((1.0, 0.0), 2.0) is not None
-    np.testing.assert_array_equal(law.PlanIndex(short).window((1.0, 0.0), 2.0), short)  # small: whole
+    # small: whole
+    np.testing.assert_array_equal(law.PlanIndex(short).window((1.0, 0.0), 2.0), short)

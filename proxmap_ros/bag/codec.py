@@ -23,9 +23,12 @@ def message_class(msgtype: str) -> type:
     cls = _CLASSES.get(msgtype)
     if cls is None:
         from .io import BagError
+
         parts = msgtype.split("/")
         if len(parts) != 3 or not all(parts):
-            raise BagError(f"'{msgtype}' is not a ROS 2 type name like 'sensor_msgs/msg/LaserScan'")
+            raise BagError(
+                f"'{msgtype}' is not a ROS 2 type name like 'sensor_msgs/msg/LaserScan'"
+            )
         package, kind, name = parts
         try:
             cls = getattr(importlib.import_module(f"{package}.{kind}"), name)
@@ -36,8 +39,10 @@ def message_class(msgtype: str) -> type:
 
 
 def serialize(msg: Any) -> bytes:
-    """CDR bytes of ``msg`` with zeroed padding (types rosbags does not know keep rclpy's bytes)."""
+    """CDR bytes of ``msg`` with zeroed padding (types rosbags does not know keep rclpy's
+    bytes)."""
     from rclpy.serialization import serialize_message
+
     data = serialize_message(msg)
     store = _typestore()
     msgtype = _type_name(type(msg))
@@ -65,4 +70,5 @@ def _typestore():
 
 def deserialize(data: bytes, msgtype: str) -> Any:
     from rclpy.serialization import deserialize_message
+
     return deserialize_message(bytes(data), message_class(msgtype))

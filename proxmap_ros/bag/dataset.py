@@ -61,12 +61,20 @@ class SplitSettings:
             raise ValueError(f"val fraction must be in [0, 1), got {self.val_fraction}")
         if not (math.isfinite(self.exclusion_m) and self.exclusion_m >= 0):
             raise ValueError(f"exclusion must be a distance >= 0 m, got {self.exclusion_m}")
-        if not (math.isfinite(self.spacing_m) and self.spacing_m >= 0 and math.isfinite(self.turn)
-                and self.turn >= 0):
-            raise ValueError(f"spacing ({self.spacing_m} m) and turn ({self.turn} rad) must be >= 0")
+        if not (
+            math.isfinite(self.spacing_m)
+            and self.spacing_m >= 0
+            and math.isfinite(self.turn)
+            and self.turn >= 0
+        ):
+            raise ValueError(
+                f"spacing ({self.spacing_m} m) and turn ({self.turn} rad) must be >= 0"
+            )
 
 
-def split_by_time(poses: np.ndarray, usable: np.ndarray, split: SplitSettings) -> dict[str, np.ndarray]:
+def split_by_time(
+    poses: np.ndarray, usable: np.ndarray, split: SplitSettings
+) -> dict[str, np.ndarray]:
     """Frame indices of train / val / test (module doc) and of the test frames excluded."""
     n = len(poses)
     cut = int(round(split.train_fraction * n))
@@ -79,14 +87,21 @@ def split_by_time(poses: np.ndarray, usable: np.ndarray, split: SplitSettings) -
     seen = poses[np.concatenate([train, val])][:, :2]
     if len(test) and len(seen) and split.exclusion_m > 0:
         d2 = ((poses[test][:, None, :2] - seen[None]) ** 2).sum(-1).min(axis=1)
-        close = d2 <= split.exclusion_m ** 2
+        close = d2 <= split.exclusion_m**2
     else:
         close = np.zeros(len(test), bool)
-    return {"train": train, "val": val, "test": test[~close], "excluded": test[close],
-            "thinned": thinned}
+    return {
+        "train": train,
+        "val": val,
+        "test": test[~close],
+        "excluded": test[close],
+        "thinned": thinned,
+    }
 
 
-def thin_by_motion(poses: np.ndarray, frames: np.ndarray, spacing_m: float, turn: float) -> np.ndarray:
+def thin_by_motion(
+    poses: np.ndarray, frames: np.ndarray, spacing_m: float, turn: float
+) -> np.ndarray:
     """The frames (in drive order) at least ``spacing_m`` of travel or ``turn`` of heading from
     the last kept one; the first is always kept (module doc)."""
     kept: list[int] = []
@@ -94,18 +109,31 @@ def thin_by_motion(poses: np.ndarray, frames: np.ndarray, spacing_m: float, turn
         if kept:
             j = kept[-1]
             moved = math.hypot(poses[k, 0] - poses[j, 0], poses[k, 1] - poses[j, 1])
-            turned = abs(math.atan2(math.sin(poses[k, 2] - poses[j, 2]), math.cos(poses[k, 2] - poses[j, 2])))
+            turned = abs(
+                math.atan2(
+                    math.sin(poses[k, 2] - poses[j, 2]), math.cos(poses[k, 2] - poses[j, 2])
+                )
+            )
             if moved < spacing_m and turned < turn:
                 continue
         kept.append(int(k))
     return np.asarray(kept, dtype=np.int64)
 
 
-def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str | None = None,
-                      fov: float | None = DEFAULT_FOV, split: SplitSettings = SplitSettings(),
-                      truth: MotionTruthSettings = MotionTruthSettings(), overwrite: bool = False,
-                      progress=None, command: str | None = None) -> dict:
-    """Pairs from ``bags`` into ``out/{train,val,test}``; returns the summary written to each manifest."""
+def write_bag_dataset(
+    bags: Sequence[str | Path],
+    out: str | Path,
+    *,
+    topic: str | None = None,
+    fov: float | None = DEFAULT_FOV,
+    split: SplitSettings = SplitSettings(),
+    truth: MotionTruthSettings = MotionTruthSettings(),
+    overwrite: bool = False,
+    progress=None,
+    command: str | None = None,
+) -> dict:
+    """Pairs from ``bags`` into ``out/{train,val,test}``; returns the summary written to each
+    manifest."""
     out = Path(out)
     t0 = time.monotonic()
     for bag in bags:  # a bad bag is named before the good ones before it are processed
@@ -120,33 +148,61 @@ def write_bag_dataset(bags: Sequence[str | Path], out: str | Path, *, topic: str
         def needed(poses, known):
             pre.update(split_by_time(poses, known, split))
             return np.concatenate([pre["train"], pre["val"], pre["test"]])
-        pairs = bag_pairs(bag, topic=topic, fov=fov, settings=truth, progress=progress, truth_frames=needed)
+
+        pairs = bag_pairs(
+            bag, topic=topic, fov=fov, settings=truth, progress=progress, truth_frames=needed
+        )
         parts = split_by_time(pairs.poses, pairs.usable, split)
         parts["thinned"], parts["excluded"] = pre["thinned"], pre["excluded"]
         per_bag.append((pairs, parts))
-        records.append({"path": str(bag), "sha256": bag_digest(bag), "index": k, "topic": pairs.topic,
-                        "scans": int(len(pairs.stamps_ns)), "usable": int(pairs.usable.sum()),
-                        "dropped_scans": pairs.dropped, "mount": pairs.mount,
-                        "poses": pairs.trajectory_source,
-                        "pairs": {name: int(len(v)) for name, v in parts.items()},
-                        "truth": pairs.truth.summary(pairs.inputs)})
-    summary = {"generator": GENERATOR, "version": VERSION, "bags": records,
-               "split_rule": {**asdict(split), "how": "per bag by time: first train_fraction of the frames "
-                              "(its last val_fraction = val), the rest = test, minus test frames within "
-                              "exclusion_m of any train/val pose; train/val frames thinned to spacing_m of "
-                              "travel or turn (rad) of heading apart"},
-               "motion_truth": asdict(truth), "input_fov": fov, "protocol": "laser",
-               "geometry": asdict(g.PROXIMAL_GRID), "command": command,
-               "seconds": None}
+        records.append(
+            {
+                "path": str(bag),
+                "sha256": bag_digest(bag),
+                "index": k,
+                "topic": pairs.topic,
+                "scans": int(len(pairs.stamps_ns)),
+                "usable": int(pairs.usable.sum()),
+                "dropped_scans": pairs.dropped,
+                "mount": pairs.mount,
+                "poses": pairs.trajectory_source,
+                "pairs": {name: int(len(v)) for name, v in parts.items()},
+                "truth": pairs.truth.summary(pairs.inputs),
+            }
+        )
+    summary = {
+        "generator": GENERATOR,
+        "version": VERSION,
+        "bags": records,
+        "split_rule": {
+            **asdict(split),
+            "how": "per bag by time: first train_fraction of the frames "
+            "(its last val_fraction = val), the rest = test, minus test frames within "
+            "exclusion_m of any train/val pose; train/val frames thinned to spacing_m of "
+            "travel or turn (rad) of heading apart",
+        },
+        "motion_truth": asdict(truth),
+        "input_fov": fov,
+        "protocol": "laser",
+        "geometry": asdict(g.PROXIMAL_GRID),
+        "command": command,
+        "seconds": None,
+    }
     for name in ("train", "val", "test"):
         manifest = {**summary, "split": name, "domain": "bags"}
         with ShardWriter(out / name, manifest, overwrite=overwrite) as writer:
             for k, (pairs, parts) in enumerate(per_bag):
                 for i in parts[name]:
-                    writer.add(pairs.inputs[i], pairs.truth.targets[i], room_id=np.int32(k),
-                               pose=pairs.poses[i].astype(np.float32), pose_index=np.int32(i),
-                               stamp_ns=np.int64(pairs.stamps_ns[i]),
-                               occupied_fraction=np.float32((g.counts_to_class(pairs.truth.targets[i])
-                                                             == g.OCCUPIED).mean()))
+                    writer.add(
+                        pairs.inputs[i],
+                        pairs.truth.targets[i],
+                        room_id=np.int32(k),
+                        pose=pairs.poses[i].astype(np.float32),
+                        pose_index=np.int32(i),
+                        stamp_ns=np.int64(pairs.stamps_ns[i]),
+                        occupied_fraction=np.float32(
+                            (g.counts_to_class(pairs.truth.targets[i]) == g.OCCUPIED).mean()
+                        ),
+                    )
     summary["seconds"] = round(time.monotonic() - t0, 1)
     return summary

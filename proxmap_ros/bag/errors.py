@@ -8,4 +8,5 @@ __all__ = ["BagError"]
 
 
 class BagError(Exception):
-    """A bag cannot be read or written: missing, not rosbag2/MCAP, existing output, unknown type."""
+    """A bag cannot be read or written: missing, not rosbag2/MCAP, existing output, unknown
+    type."""

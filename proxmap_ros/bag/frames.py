@@ -35,7 +35,9 @@ def _decode(data: bytes, msgtype: str):
     try:
         return typestore().deserialize_cdr(data, msgtype)
     except Exception as err:  # noqa: BLE001 - rosbags raises assorted errors on bad CDR
-        raise BagError(f"a {msgtype} message in the bag cannot be decoded: {type(err).__name__}: {err}") from err
+        raise BagError(
+            f"a {msgtype} message in the bag cannot be decoded: {type(err).__name__}: {err}"
+        ) from err
 
 
 def static_tree(bag: str | Path, topic: str = "/tf_static") -> StaticTree:
@@ -102,18 +104,28 @@ def _trajectory(stamps, xyyaw, source, frame, max_gap_s) -> Trajectory:
     return Trajectory(stamps_ns=st, xyyaw=p, source=source, frame=frame, max_gap_s=max_gap_s)
 
 
-def poses(bag: str | Path, base_frame: str = "base_link", odom_topic: str | None = None,
-          max_gap_s: float = 1.0) -> Trajectory:
+def poses(
+    bag: str | Path,
+    base_frame: str = "base_link",
+    odom_topic: str | None = None,
+    max_gap_s: float = 1.0,
+) -> Trajectory:
     """The robot's trajectory from the bag's odometry (header stamps), else from ``/tf``.
 
     Raises ``BagError`` naming what the bag has when it holds neither.
     """
     with BagReader(bag) as reader:
         topics = reader.topics
-        odom = [odom_topic] if odom_topic else sorted(t for t, i in topics.items() if i.msgtype == ODOM_TYPE)
+        odom = (
+            [odom_topic]
+            if odom_topic
+            else sorted(t for t, i in topics.items() if i.msgtype == ODOM_TYPE)
+        )
         if odom_topic and (odom_topic not in topics or topics[odom_topic].msgtype != ODOM_TYPE):
-            raise BagError(f"bag '{reader.path}' has no {ODOM_TYPE} topic '{odom_topic}' "
-                           f"(it has {', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})")
+            raise BagError(
+                f"bag '{reader.path}' has no {ODOM_TYPE} topic '{odom_topic}' "
+                f"(it has {', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})"
+            )
         stamps, values, frame = [], [], ""
         if odom:
             for m in reader.messages(odom[:1]):
@@ -134,10 +146,14 @@ def poses(bag: str | Path, base_frame: str = "base_link", odom_topic: str | None
                     values.append((tr.x, tr.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
                     frame = ts.header.frame_id
             if stamps:
-                return _trajectory(stamps, values, f"/tf ({frame} -> {base_frame})", frame, max_gap_s)
-        raise BagError(f"bag '{reader.path}' has no odometry ({ODOM_TYPE}) and no /tf with {base_frame}: "
-                       f"the robot's motion is unknown (it has "
-                       f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})")
+                return _trajectory(
+                    stamps, values, f"/tf ({frame} -> {base_frame})", frame, max_gap_s
+                )
+        raise BagError(
+            f"bag '{reader.path}' has no odometry ({ODOM_TYPE}) and no /tf with {base_frame}: "
+            f"the robot's motion is unknown (it has "
+            f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})"
+        )
 
 
 def angle_diff(a: float, b: float) -> float:

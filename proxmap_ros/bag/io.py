@@ -22,8 +22,17 @@ from rosbags.typesys import Stores, get_typestore
 from .errors import BagError  # re-exported; defined apart so it imports cheaply
 from .mcap_storage import CheckedWriter, check_summary_crc
 
-__all__ = ["BagError", "BagMessage", "TopicInfo", "BagReader", "BagWriter", "has_header",
-           "header_stamp_ns", "normalise_topic", "typestore"]
+__all__ = [
+    "BagError",
+    "BagMessage",
+    "TopicInfo",
+    "BagReader",
+    "BagWriter",
+    "has_header",
+    "header_stamp_ns",
+    "normalise_topic",
+    "typestore",
+]
 
 ROSBAG2_VERSION = 9  # what rosbag2 on Jazzy writes
 
@@ -32,7 +41,8 @@ ROSBAG2_VERSION = 9  # what rosbag2 on Jazzy writes
 class BagMessage:
     topic: str
     msgtype: str  # 'sensor_msgs/msg/LaserScan'
-    timestamp_ns: int  # rosbag2 log time (receive time when recorded, header stamp for our samples)
+    # rosbag2 log time (receive time when recorded, header stamp for our samples)
+    timestamp_ns: int
     data: bytes  # CDR exactly as stored
 
 
@@ -102,7 +112,8 @@ def _bag_dir(path: Path) -> Path:
 
 
 class BagReader:
-    """Context manager over a rosbag2 directory (MCAP or SQLite), yielding raw messages in log order."""
+    """Context manager over a rosbag2 directory (MCAP or SQLite), yielding raw messages in log
+    order."""
 
     def __init__(self, path: str | Path):
         self.path = _bag_dir(Path(path))
@@ -118,7 +129,8 @@ class BagReader:
                 check_summary_crc(mcap)
             self._reader = Reader(self.path)
             self._reader.open()
-        except Exception as err:  # noqa: BLE001 - rosbags lets struct/zstd/overflow errors out on garbage
+        # rosbags lets struct/zstd/overflow errors out on garbage
+        except Exception as err:  # noqa: BLE001
             self._reader = None
             raise BagError(f"cannot read bag '{self.path}': {_describe(err)}") from err
         return self
@@ -171,8 +183,10 @@ class BagReader:
             wanted = {normalise_topic(t) for t in topics}
             missing = wanted - set(reader.topics)
             if missing:
-                raise BagError(f"bag '{self.path}' has no topic {', '.join(sorted(missing))} "
-                               f"(it has {', '.join(sorted(reader.topics))})")
+                raise BagError(
+                    f"bag '{self.path}' has no topic {', '.join(sorted(missing))} "
+                    f"(it has {', '.join(sorted(reader.topics))})"
+                )
             connections = [c for c in reader.connections if c.topic in wanted]
         else:
             connections = list(reader.connections)
@@ -184,14 +198,17 @@ class BagReader:
             for conn, timestamp, data in reader.messages(connections=connections):
                 read[conn.topic] += 1
                 yield BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
-        except Exception as err:  # noqa: BLE001 - see open(): any failure inside rosbags is a damaged file
+        # see open(): any failure inside rosbags is a damaged file
+        except Exception as err:  # noqa: BLE001
             raise BagError(f"bag '{self.path}' is damaged: {_describe(err)}") from err
         # a chunk whose header is garbage is skipped by the reader without a word; the counts in
         # the bag's summary are the only witness
         short = [f"{t} {read[t]} of {n}" for t, n in sorted(expected.items()) if read[t] < n]
         if short:
-            raise BagError(f"bag '{self.path}' is damaged: fewer messages than its index lists "
-                           f"({', '.join(short)}); the file is corrupt or truncated")
+            raise BagError(
+                f"bag '{self.path}' is damaged: fewer messages than its index lists "
+                f"({', '.join(short)}); the file is corrupt or truncated"
+            )
 
 
 class BagWriter:
@@ -209,9 +226,13 @@ class BagWriter:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         if self.path.exists():
-            raise BagError(f"output '{self.path}' already exists; choose another path or delete it")
+            raise BagError(
+                f"output '{self.path}' already exists; choose another path or delete it"
+            )
         if not self.path.parent.exists():
-            raise BagError(f"cannot write bag '{self.path}': folder '{self.path.parent}' does not exist")
+            raise BagError(
+                f"cannot write bag '{self.path}': folder '{self.path.parent}' does not exist"
+            )
         self._writer: CheckedWriter | None = None
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
@@ -233,6 +254,7 @@ class BagWriter:
     def abort(self) -> None:
         """Drop the bag being written: close the file and remove the directory."""
         import shutil
+
         writer, self._writer = self._writer, None
         if writer is not None and writer.storage is not None:
             writer.storage.abort()
@@ -258,8 +280,11 @@ class BagWriter:
                 conn = self._writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01="")
             else:
                 if msgtype not in typestore().fielddefs:
-                    raise BagError(f"type '{msgtype}' of topic '{topic}' is not in the ROS 2 Jazzy typestore; "
-                                   "pass its message definition")
+                    raise BagError(
+                        f"type '{msgtype}' of topic '{topic}' is not in the ROS 2 Jazzy "
+                        "typestore; "
+                        "pass its message definition"
+                    )
                 conn = self._writer.add_connection(topic, msgtype, typestore=typestore())
         except WriterError as err:
             raise BagError(f"cannot add topic '{topic}' to '{self.path}': {err}") from err

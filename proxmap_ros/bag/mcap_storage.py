@@ -24,13 +24,21 @@ from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-from rosbags.rosbag2.storage_mcap import (McapWriter, PendingChunk, write_record, write_string, write_uint16,
-                                          write_uint32, write_uint64)
+from rosbags.rosbag2.storage_mcap import (
+    McapWriter,
+    PendingChunk,
+    write_record,
+    write_string,
+    write_uint16,
+    write_uint32,
+    write_uint64,
+)
 
 __all__ = ["CheckedWriter", "check_summary_crc", "fill_crcs", "verify_mcap"]
 
 _MAGIC = b"\x89MCAP\x30\r\n"
-_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, summary_offset_start, crc
+# opcode, record length, summary_start, summary_offset_start, crc
+_FOOTER = struct.Struct("<BQQQI")
 _DATA_END_SIZE = 1 + 8 + 4  # opcode, length, data_section_crc
 _OP_FOOTER, _OP_DATA_END = 0x02, 0x0F
 
@@ -99,10 +107,17 @@ def fill_crcs(path: Path) -> None:
         end = len(data) - len(_MAGIC) - _FOOTER.size
         op, length, summary_start, _, _ = _FOOTER.unpack_from(data, end)
         data_end = summary_start - _DATA_END_SIZE
-        if op != _OP_FOOTER or length != 20 or data_end < len(_MAGIC) or data[data_end] != _OP_DATA_END:
-            raise ValueError(f"{path}: not the MCAP layout rosbags writes (footer/DataEnd not found)")
+        if (
+            op != _OP_FOOTER
+            or length != 20
+            or data_end < len(_MAGIC)
+            or data[data_end] != _OP_DATA_END
+        ):
+            raise ValueError(
+                f"{path}: not the MCAP layout rosbags writes (footer/DataEnd not found)"
+            )
         data_crc = zlib.crc32(data[:data_end])
-        summary_crc = zlib.crc32(data[summary_start:end + _FOOTER.size - 4])
+        summary_crc = zlib.crc32(data[summary_start : end + _FOOTER.size - 4])
         f.seek(data_end + 9)
         f.write(struct.pack("<I", data_crc))
         f.seek(end + _FOOTER.size - 4)
@@ -134,7 +149,7 @@ def check_summary_crc(path: Path | str) -> None:
         f.seek(size - len(_MAGIC) - _FOOTER.size)
         tail = f.read()
         op, _, summary_start, _, summary_crc = _FOOTER.unpack_from(tail)
-        if op != _OP_FOOTER or tail[-len(_MAGIC):] != _MAGIC:
+        if op != _OP_FOOTER or tail[-len(_MAGIC) :] != _MAGIC:
             raise ValueError(f"{path}: no MCAP footer at the end of the file (truncated?)")
         if not summary_crc or not summary_start:
             return
@@ -143,7 +158,9 @@ def check_summary_crc(path: Path | str) -> None:
         f.seek(summary_start)
         summary = f.read(size - len(_MAGIC) - 4 - summary_start)
     if zlib.crc32(summary) != summary_crc:
-        raise ValueError(f"{path}: summary CRC mismatch (the index at the end of the file is damaged)")
+        raise ValueError(
+            f"{path}: summary CRC mismatch (the index at the end of the file is damaged)"
+        )
 
 
 def verify_mcap(path: Path | str) -> None:
@@ -162,12 +179,20 @@ def verify_mcap(path: Path | str) -> None:
         op, _, summary_start, _, summary_crc = _FOOTER.unpack_from(data, end)
     except struct.error as err:
         raise ValueError(f"{path}: too short to be an MCAP file") from err
-    if data[:len(_MAGIC)] != _MAGIC or data[-len(_MAGIC):] != _MAGIC or op != _OP_FOOTER:
+    if data[: len(_MAGIC)] != _MAGIC or data[-len(_MAGIC) :] != _MAGIC or op != _OP_FOOTER:
         raise ValueError(f"{path}: not an MCAP file (magic or footer missing)")
-    if summary_crc and summary_start and zlib.crc32(data[summary_start:end + _FOOTER.size - 4]) != summary_crc:
-        raise ValueError(f"{path}: summary CRC mismatch (the index at the end of the file is damaged)")
+    if (
+        summary_crc
+        and summary_start
+        and zlib.crc32(data[summary_start : end + _FOOTER.size - 4]) != summary_crc
+    ):
+        raise ValueError(
+            f"{path}: summary CRC mismatch (the index at the end of the file is damaged)"
+        )
     try:
-        for _ in StreamReader(BytesIO(data), skip_magic=False, emit_chunks=False, validate_crcs=True).records:
+        for _ in StreamReader(
+            BytesIO(data), skip_magic=False, emit_chunks=False, validate_crcs=True
+        ).records:
             pass
     except (McapError, ValueError, struct.error, EOFError, IndexError) as err:
         raise ValueError(f"{path}: {err}") from err

@@ -1,4 +1,5 @@
-"""Ground truth from the robot's own motion: the paper's self-supervision on a real drive. No rclpy.
+"""Ground truth from the robot's own motion: the paper's self-supervision on a real drive. No
+rclpy.
 
 The paper's target for a frame fuses (Eq. 1, ``core.grid.fuse_views``) the centre camera with two
 more views of the same patch (0.3 m to the side, turned 30 degrees). A robot that drove on has
@@ -36,8 +37,16 @@ import numpy as np
 from ..core import grid as g
 from ..core.grid import PROXIMAL_GRID, GridGeometry, fuse_views
 
-__all__ = ["MotionTruthSettings", "MotionTruth", "relative_pose", "resample_counts", "select_views", "path_length",
-           "motion_truth", "truth_coverage"]
+__all__ = [
+    "MotionTruthSettings",
+    "MotionTruth",
+    "relative_pose",
+    "resample_counts",
+    "select_views",
+    "path_length",
+    "motion_truth",
+    "truth_coverage",
+]
 
 
 @dataclass(frozen=True)
@@ -48,10 +57,18 @@ class MotionTruthSettings:
     lateral_yaw: float = math.radians(45.0)  # ... and heading count as lateral views
     window_s: float = 30.0  # lateral views only from this close in time
     max_views: int = 12  # nearest first (in path distance, then in time)
-    min_new_fraction: float = 0.01  # usable: the truth knows at least this share of the grid beyond the input
+    # usable: the truth knows at least this share of the grid beyond the input
+    min_new_fraction: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("ahead_m", "ahead_spacing_m", "lateral_m", "lateral_yaw", "window_s", "min_new_fraction"):
+        for name in (
+            "ahead_m",
+            "ahead_spacing_m",
+            "lateral_m",
+            "lateral_yaw",
+            "window_s",
+            "min_new_fraction",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -61,17 +78,24 @@ class MotionTruthSettings:
 
 @dataclass
 class MotionTruth:
-    targets: np.ndarray  # (N, H, W) int8 fused counts (the frame's own counts where no view helped)
+    # (N, H, W) int8 fused counts (the frame's own counts where no view helped)
+    targets: np.ndarray
     views: list[list[int]]  # indices of the frames fused into each target
     usable: np.ndarray  # (N,) bool: pose known, at least one view, and min_new_fraction reached
     settings: MotionTruthSettings
 
     def summary(self, inputs: np.ndarray | None = None) -> dict:
         n = len(self.targets)
-        out = {"frames": n, "usable": int(self.usable.sum()), "settings": asdict(self.settings),
-               "views_per_frame": _stats([len(v) for v, u in zip(self.views, self.usable) if u])}
+        out = {
+            "frames": n,
+            "usable": int(self.usable.sum()),
+            "settings": asdict(self.settings),
+            "views_per_frame": _stats([len(v) for v, u in zip(self.views, self.usable) if u]),
+        }
         tgt = g.counts_to_class(self.targets[self.usable]) != g.UNKNOWN
-        out["truth_known_fraction"] = _stats(tgt.mean(axis=(1, 2)) if self.usable.any() else np.zeros(0))
+        out["truth_known_fraction"] = _stats(
+            tgt.mean(axis=(1, 2)) if self.usable.any() else np.zeros(0)
+        )
         if inputs is not None and self.usable.any():
             inp = g.counts_to_class(inputs[self.usable]) != g.UNKNOWN
             out["input_known_fraction"] = _stats(inp.mean(axis=(1, 2)))
@@ -83,8 +107,13 @@ def _stats(values) -> dict:
     v = np.asarray(values, dtype=np.float64)
     if not len(v):
         return {"n": 0}
-    return {"n": int(len(v)), "mean": round(float(v.mean()), 4), "p10": round(float(np.percentile(v, 10)), 4),
-            "p50": round(float(np.percentile(v, 50)), 4), "p90": round(float(np.percentile(v, 90)), 4)}
+    return {
+        "n": int(len(v)),
+        "mean": round(float(v.mean()), 4),
+        "p10": round(float(np.percentile(v, 10)), 4),
+        "p50": round(float(np.percentile(v, 50)), 4),
+        "p90": round(float(np.percentile(v, 90)), 4),
+    }
 
 
 def relative_pose(pose_a, pose_b) -> tuple[float, float, float]:
@@ -93,7 +122,11 @@ def relative_pose(pose_a, pose_b) -> tuple[float, float, float]:
     bx, by, byaw = (float(v) for v in pose_b)
     c, s = math.cos(ayaw), math.sin(ayaw)
     dx, dy = bx - ax, by - ay
-    return c * dx + s * dy, -s * dx + c * dy, math.atan2(math.sin(byaw - ayaw), math.cos(byaw - ayaw))
+    return (
+        c * dx + s * dy,
+        -s * dx + c * dy,
+        math.atan2(math.sin(byaw - ayaw), math.cos(byaw - ayaw)),
+    )
 
 
 @functools.lru_cache(maxsize=8)
@@ -106,8 +139,11 @@ def _axes(geometry: GridGeometry) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
-def resample_counts(counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXIMAL_GRID) -> np.ndarray:
-    """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest cell.
+def resample_counts(
+    counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXIMAL_GRID
+) -> np.ndarray:
+    """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest
+    cell.
 
     The map from a's cells into b's grid is affine and separable: b's column index of a's cell
     (i, j) is u[j] + v[i] for two 256-vectors, so a frame costs two outer sums, a floor and a
@@ -118,8 +154,12 @@ def resample_counts(counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXI
     c, s = math.cos(byaw), math.sin(byaw)
     res, size = geometry.resolution, geometry.size
     # a's cell centres in b's frame, in b's cell units: xb = c dx + s dy, yb = -s dx + c dy
-    col = np.floor(((c * (x - bx) - geometry.origin_x) / res)[None, :] + (s * (y - by) / res)[:, None])
-    row = np.floor(((-s * (x - bx)) / res)[None, :] + ((c * (y - by) - geometry.origin_y) / res)[:, None])
+    col = np.floor(
+        ((c * (x - bx) - geometry.origin_x) / res)[None, :] + (s * (y - by) / res)[:, None]
+    )
+    row = np.floor(
+        ((-s * (x - bx)) / res)[None, :] + ((c * (y - by) - geometry.origin_y) / res)[:, None]
+    )
     inside = (row >= 0) & (row < size) & (col >= 0) & (col < size)
     flat = np.where(inside, row * size + col, size * size).astype(np.int64)
     padded = np.zeros(size * size + 1, dtype=g.COUNT_DTYPE)
@@ -135,8 +175,14 @@ def path_length(poses: np.ndarray, known: np.ndarray) -> np.ndarray:
     return np.cumsum(step)
 
 
-def select_views(poses: np.ndarray, stamps_ns: np.ndarray, known: np.ndarray, k: int,
-                 settings: MotionTruthSettings, path: np.ndarray | None = None) -> list[int]:
+def select_views(
+    poses: np.ndarray,
+    stamps_ns: np.ndarray,
+    known: np.ndarray,
+    k: int,
+    settings: MotionTruthSettings,
+    path: np.ndarray | None = None,
+) -> list[int]:
     """Indices of the frames fused into frame ``k``'s target (module doc), nearest first.
     ``path`` (``path_length``) may be passed in by callers that select for every frame."""
     if not known[k]:
@@ -159,16 +205,26 @@ def select_views(poses: np.ndarray, stamps_ns: np.ndarray, known: np.ndarray, k:
     cand = np.flatnonzero(known & (np.abs(t - t[k]) <= settings.window_s))
     cand = cand[(cand != k) & ~np.isin(cand, chosen)]
     d = np.hypot(poses[cand, 0] - poses[k, 0], poses[cand, 1] - poses[k, 1])
-    dyaw = np.abs(np.arctan2(np.sin(poses[cand, 2] - poses[k, 2]), np.cos(poses[cand, 2] - poses[k, 2])))
+    dyaw = np.abs(
+        np.arctan2(np.sin(poses[cand, 2] - poses[k, 2]), np.cos(poses[cand, 2] - poses[k, 2]))
+    )
     near = cand[(d <= settings.lateral_m) & (dyaw <= settings.lateral_yaw)]
     near = near[np.lexsort((near, np.abs(t[near] - t[k])))]
     chosen += [int(j) for j in near]
-    return chosen[:settings.max_views]
+    return chosen[: settings.max_views]
 
 
-def motion_truth(view_counts: np.ndarray, poses: np.ndarray, stamps_ns: Sequence[int], known: np.ndarray,
-                 settings: MotionTruthSettings = MotionTruthSettings(), inputs: np.ndarray | None = None,
-                 geometry: GridGeometry = PROXIMAL_GRID, progress=None, frames=None) -> MotionTruth:
+def motion_truth(
+    view_counts: np.ndarray,
+    poses: np.ndarray,
+    stamps_ns: Sequence[int],
+    known: np.ndarray,
+    settings: MotionTruthSettings = MotionTruthSettings(),
+    inputs: np.ndarray | None = None,
+    geometry: GridGeometry = PROXIMAL_GRID,
+    progress=None,
+    frames=None,
+) -> MotionTruth:
     """Targets for every frame: fuse_views of its own ``view_counts`` and those of its views.
 
     ``view_counts`` (N, H, W): each frame's counts as the views see (usually the full sensor);
@@ -188,15 +244,24 @@ def motion_truth(view_counts: np.ndarray, poses: np.ndarray, stamps_ns: Sequence
     usable = np.zeros(n, dtype=bool)
     cells = geometry.size * geometry.size
     path = path_length(poses, known)
-    wanted = np.ones(n, bool) if frames is None else np.isin(np.arange(n), np.asarray(frames, dtype=np.int64))
+    wanted = (
+        np.ones(n, bool)
+        if frames is None
+        else np.isin(np.arange(n), np.asarray(frames, dtype=np.int64))
+    )
     for k in range(n):
         chosen = select_views(poses, stamps, known, k, settings, path) if wanted[k] else []
         views.append(chosen)
         if chosen:
-            others = [resample_counts(view_counts[j], relative_pose(poses[k], poses[j]), geometry) for j in chosen]
+            others = [
+                resample_counts(view_counts[j], relative_pose(poses[k], poses[j]), geometry)
+                for j in chosen
+            ]
             targets[k] = fuse_views(view_counts[k], *others)
             base = inputs[k] if inputs is not None else view_counts[k]
-            new = (g.counts_to_class(targets[k]) != g.UNKNOWN) & (g.counts_to_class(base) == g.UNKNOWN)
+            new = (g.counts_to_class(targets[k]) != g.UNKNOWN) & (
+                g.counts_to_class(base) == g.UNKNOWN
+            )
             usable[k] = new.sum() >= settings.min_new_fraction * cells
         if progress is not None:
             progress(1)

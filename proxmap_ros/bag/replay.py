@@ -45,14 +45,34 @@ from pathlib import Path
 from typing import Callable, Iterator, Mapping, Sequence
 
 from .codec import message_class
-from .io import BagError, BagMessage, BagReader, BagWriter, has_header, header_stamp_ns, normalise_topic
+from .io import (
+    BagError,
+    BagMessage,
+    BagReader,
+    BagWriter,
+    has_header,
+    header_stamp_ns,
+    normalise_topic,
+)
 
-__all__ = ["ReplayError", "ReplayOptions", "ReplayResult", "BagReplayer", "replay_bag", "spinning",
-           "parse_remaps", "SENSOR_TYPES"]
+__all__ = [
+    "ReplayError",
+    "ReplayOptions",
+    "ReplayResult",
+    "BagReplayer",
+    "replay_bag",
+    "spinning",
+    "parse_remaps",
+    "SENSOR_TYPES",
+]
 
 #: Types that drive a perception chain; the first such topic of a bag paces a lock-step replay.
-SENSOR_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Image", "sensor_msgs/msg/PointCloud2",
-                "sensor_msgs/msg/CompressedImage")
+SENSOR_TYPES = (
+    "sensor_msgs/msg/LaserScan",
+    "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/PointCloud2",
+    "sensor_msgs/msg/CompressedImage",
+)
 
 
 class ReplayError(BagError):
@@ -61,7 +81,8 @@ class ReplayError(BagError):
 
 @dataclass
 class ReplayOptions:
-    rate: float = 1.0  # >0: time scale of the bag's spacing; 0: lock-step, as fast as the chain answers
+    # >0: time scale of the bag's spacing; 0: lock-step, as fast as the chain answers
+    rate: float = 1.0
     play_topics: Sequence[str] | None = None  # bag topics to publish (None: all)
     remap: Mapping[str, str] = field(default_factory=dict)  # bag topic -> live topic
     record: Sequence[str] = ()  # live topics to record
@@ -85,17 +106,21 @@ class ReplayResult:
     pace_input: str | None  # live name
     pace_output: str | None
     pace_timeouts: int
-    latencies_s: dict[str, list[float]]  # recorded topic -> publish(pace input) -> receive, by stamp
+    # recorded topic -> publish(pace input) -> receive, by stamp
+    latencies_s: dict[str, list[float]]
     wall_s: float
     settled: str  # why the replay ended
     out: Path | None
-    left_out: dict[str, str] = field(default_factory=dict)  # bag topic -> type that is not installed
+    # bag topic -> type that is not installed
+    left_out: dict[str, str] = field(default_factory=dict)
     passes: int = 1
 
     def expected_missing(self) -> int:
         if not self.pace_input or not self.pace_output:
             return 0
-        return max(0, self.published.get(self.pace_input, 0) - self.recorded.get(self.pace_output, 0))
+        return max(
+            0, self.published.get(self.pace_input, 0) - self.recorded.get(self.pace_output, 0)
+        )
 
 
 def parse_remaps(items: Sequence[str]) -> dict[str, str]:
@@ -120,6 +145,7 @@ def spinning(executor) -> Iterator[None]:
     has ended without one of its own.
     """
     from rclpy.executors import ExternalShutdownException, ShutdownException
+
     errors: list[BaseException] = []
 
     def spin() -> None:
@@ -155,7 +181,9 @@ class BagReplayer:
     ``spinning`` and ``replay_bag``); callbacks only append to buffers under a lock.
     """
 
-    def __init__(self, node, bag: str | Path, out: str | Path | None, options: ReplayOptions | None = None):
+    def __init__(
+        self, node, bag: str | Path, out: str | Path | None, options: ReplayOptions | None = None
+    ):
         self.node = node
         self.options = options or ReplayOptions()
         if self.options.rate < 0:
@@ -164,7 +192,9 @@ class BagReplayer:
         self.out = Path(out) if out is not None else None
         if self.out is not None and self.out.exists():
             raise BagError(f"output '{self.out}' already exists; choose another path or delete it")
-        self.remap = {normalise_topic(k): normalise_topic(v) for k, v in self.options.remap.items()}
+        self.remap = {
+            normalise_topic(k): normalise_topic(v) for k, v in self.options.remap.items()
+        }
         with BagReader(self.bag) as reader:
             self.bag_topics = reader.topics
             self.total = reader.message_count
@@ -175,12 +205,17 @@ class BagReplayer:
             self.play = [normalise_topic(t) for t in play]
             missing = [t for t in self.play if t not in self.bag_topics]
             if missing:
-                raise BagError(f"bag '{self.bag}' has no topic {', '.join(missing)} "
-                               f"(it has {', '.join(sorted(self.bag_topics))})")
+                raise BagError(
+                    f"bag '{self.bag}' has no topic {', '.join(missing)} "
+                    f"(it has {', '.join(sorted(self.bag_topics))})"
+                )
         self.left_out = self._not_importable(self.play)
         if self.options.pace_input and normalise_topic(self.options.pace_input) in self.left_out:
             topic = normalise_topic(self.options.pace_input)
-            raise BagError(f"pace input '{topic}' has type {self.left_out[topic]}, which is not installed here")
+            raise BagError(
+                f"pace input '{topic}' has type {self.left_out[topic]}, which is not installed "
+                "here"
+            )
         self.play = [t for t in self.play if t not in self.left_out]
         if self.options.loop < 0:
             raise BagError(f"loop must be >= 0 (0 = until interrupted), got {self.options.loop}")
@@ -188,8 +223,11 @@ class BagReplayer:
         self.total = sum(self.bag_topics[t].count for t in self.play) * max(1, self.passes)
         self.record = [normalise_topic(t) for t in self.options.record]
         self.pace_input = self._choose_pace_input()
-        self.pace_output = (normalise_topic(self.options.pace_output) if self.options.pace_output
-                            else next((t for t in self.record if t != "/diagnostics"), None))
+        self.pace_output = (
+            normalise_topic(self.options.pace_output)
+            if self.options.pace_output
+            else next((t for t in self.record if t != "/diagnostics"), None)
+        )
         if self.pace_output is not None and self.pace_output not in self.record:
             self.record.append(self.pace_output)
         self._lock = threading.Condition()
@@ -228,15 +266,19 @@ class BagReplayer:
         for topic, msgtype in sorted(self.left_out.items()):
             by_type.setdefault(msgtype, []).append(topic)
         parts = "; ".join(f"{', '.join(t)} ({m})" for m, t in by_type.items())
-        return (f"not published (message type not installed here): {parts}; "
-                "tools that need them read them from the bag file")
+        return (
+            f"not published (message type not installed here): {parts}; "
+            "tools that need them read them from the bag file"
+        )
 
     def _choose_pace_input(self) -> str | None:
         if self.options.pace_input:
             topic = normalise_topic(self.options.pace_input)
             if topic not in self.play:
-                raise BagError(f"pace input '{topic}' is not among the replayed topics "
-                               f"({', '.join(self.play) or 'none'})")
+                raise BagError(
+                    f"pace input '{topic}' is not among the replayed topics "
+                    f"({', '.join(self.play) or 'none'})"
+                )
             return topic
         for msgtype in SENSOR_TYPES:
             for t in self.play:
@@ -246,17 +288,24 @@ class BagReplayer:
 
     def _create_publishers(self) -> None:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
         # reliable + volatile matches every subscriber QoS (best-effort subscribers accept it too)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.options.publish_depth,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.options.publish_depth,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
         for topic in self.play:
             live = self.live(topic)
             if live in self._publishers:
                 continue
             self._publishers[live] = self.node.create_publisher(
-                message_class(self.bag_topics[topic].msgtype), live, qos)
+                message_class(self.bag_topics[topic].msgtype), live, qos
+            )
         if self.options.clock:
             from rosgraph_msgs.msg import Clock
+
             self._clock_pub = self.node.create_publisher(Clock, "/clock", 10)
 
     def _discover_types(self, deadline: float) -> dict[str, str]:
@@ -271,27 +320,42 @@ class BagReplayer:
                 return types
             if time.monotonic() > deadline:
                 missing = [t for t in self.record if t not in types]
-                raise ReplayError(f"no publisher of {', '.join(missing)} appeared within "
-                                  f"{self.options.discovery_timeout_s:g} s; is the node running and "
-                                  "are its topics remapped as expected?")
+                raise ReplayError(
+                    f"no publisher of {', '.join(missing)} appeared within "
+                    f"{self.options.discovery_timeout_s:g} s; is the node running and "
+                    "are its topics remapped as expected?"
+                )
             time.sleep(0.05)  # graph polling interval (the graph has no wait-for-topic call)
 
     def _record_qos(self, topic: str):
-        """Reliable unless a publisher of the topic is best effort (then reliable would not match)."""
+        """Reliable unless a publisher of the topic is best effort (then reliable would not
+        match)."""
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
         infos = self.node.get_publishers_info_by_topic(topic)
-        best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+        best_effort = any(
+            i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos
+        )
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=100,
+            reliability=ReliabilityPolicy.BEST_EFFORT
+            if best_effort
+            else ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
 
     def _create_subscriptions(self, types: dict[str, str]) -> None:
         for topic in self.record:
             msgtype = types[topic]
             stamped = has_header(msgtype)
             self._subscriptions[topic] = self.node.create_subscription(
-                message_class(msgtype), topic, self._make_callback(topic, msgtype, stamped),
-                self._record_qos(topic), raw=True)
+                message_class(msgtype),
+                topic,
+                self._make_callback(topic, msgtype, stamped),
+                self._record_qos(topic),
+                raw=True,
+            )
 
     def _make_callback(self, topic: str, msgtype: str, stamped: bool) -> Callable[[bytes], None]:
         def on_message(data: bytes) -> None:
@@ -308,6 +372,7 @@ class BagReplayer:
                 if stamped:
                     self._receive_stamps[topic].append((header_stamp_ns(data), now_wall))
                 self._lock.notify_all()
+
         return on_message
 
     def _wait_matched(self, deadline: float) -> None:
@@ -317,23 +382,39 @@ class BagReplayer:
         wanted = {normalise_topic(k): v for k, v in wanted.items()}
         unknown = [t for t in wanted if t not in self._publishers]
         if unknown:
-            raise BagError(f"cannot wait for subscribers of {', '.join(unknown)}: not a replayed topic")
+            raise BagError(
+                f"cannot wait for subscribers of {', '.join(unknown)}: not a replayed topic"
+            )
         while True:
-            short = [f"{t} ({self._publishers[t].get_subscription_count()}/{n} subscribers)"
-                     for t, n in wanted.items() if self._publishers[t].get_subscription_count() < n]
+            short = [
+                f"{t} ({self._publishers[t].get_subscription_count()}/{n} subscribers)"
+                for t, n in wanted.items()
+                if self._publishers[t].get_subscription_count() < n
+            ]
             # side inputs (camera_info next to an image): every subscriber the graph knows must be
             # matched too, or the first messages of that topic are published to nobody
-            short += [f"{t} ({pub.get_subscription_count()}/{self.node.count_subscribers(t)} subscribers)"
-                      for t, pub in self._publishers.items()
-                      if t not in wanted and pub.get_subscription_count() < self.node.count_subscribers(t)]
-            short += [f"{t} (no publisher matched)" for t, s in self._subscriptions.items()
-                      if s.get_publisher_count() < 1]
+            short += [
+                f"{t} ({pub.get_subscription_count()}/{self.node.count_subscribers(t)} "
+                "subscribers)"
+                for t, pub in self._publishers.items()
+                if t not in wanted
+                and pub.get_subscription_count() < self.node.count_subscribers(t)
+            ]
+            short += [
+                f"{t} (no publisher matched)"
+                for t, s in self._subscriptions.items()
+                if s.get_publisher_count() < 1
+            ]
             if not short:
                 return
             if time.monotonic() > deadline:
-                raise ReplayError(f"not matched within {self.options.discovery_timeout_s:g} s: {'; '.join(short)}"
-                                  " (is the node running? a QoS mismatch also prevents matching)")
-            time.sleep(0.02)  # matching happens in the middleware; rclpy offers no event to wait on
+                raise ReplayError(
+                    f"not matched within {self.options.discovery_timeout_s:g} s: "
+                    f"{'; '.join(short)}"
+                    " (is the node running? a QoS mismatch also prevents matching)"
+                )
+            # matching happens in the middleware; rclpy offers no event to wait on
+            time.sleep(0.02)
 
     # --- running ---------------------------------------------------------------------------
 
@@ -363,16 +444,28 @@ class BagReplayer:
         with self._lock:
             recorded = dict(self._received)
             latencies = self._latencies()
-        return ReplayResult(published=published, recorded=recorded,
-                            pace_input=self.live(self.pace_input) if self.pace_input else None,
-                            pace_output=self.pace_output, pace_timeouts=timeouts, latencies_s=latencies,
-                            wall_s=time.monotonic() - start, settled=settled, out=self.out,
-                            left_out=dict(self.left_out), passes=self._passes_done)
+        return ReplayResult(
+            published=published,
+            recorded=recorded,
+            pace_input=self.live(self.pace_input) if self.pace_input else None,
+            pace_output=self.pace_output,
+            pace_timeouts=timeouts,
+            latencies_s=latencies,
+            wall_s=time.monotonic() - start,
+            settled=settled,
+            out=self.out,
+            left_out=dict(self.left_out),
+            passes=self._passes_done,
+        )
 
     def _publish_all(self, progress) -> tuple[dict[str, int], int]:
         published = {self.live(t): 0 for t in self.play}
-        lock_step = self.options.rate == 0 and self.pace_input is not None and self.pace_output is not None
-        pace_stamped = self.pace_input is not None and has_header(self.bag_topics[self.pace_input].msgtype)
+        lock_step = (
+            self.options.rate == 0 and self.pace_input is not None and self.pace_output is not None
+        )
+        pace_stamped = self.pace_input is not None and has_header(
+            self.bag_topics[self.pace_input].msgtype
+        )
         state = {"timeouts": 0, "lost": 0}
         self._passes_done = 0
         first_ns: int | None = None
@@ -386,8 +479,16 @@ class BagReplayer:
                         if first_ns is None:
                             first_ns = msg.timestamp_ns
                         last_ns = msg.timestamp_ns
-                        self._publish_one(msg, offset_ns, msg.timestamp_ns + offset_ns - first_ns, t0,
-                                          lock_step, pace_stamped, published, state)
+                        self._publish_one(
+                            msg,
+                            offset_ns,
+                            msg.timestamp_ns + offset_ns - first_ns,
+                            t0,
+                            lock_step,
+                            pace_stamped,
+                            published,
+                            state,
+                        )
                         if progress is not None:
                             progress(1)
                 self._passes_done += 1
@@ -401,8 +502,17 @@ class BagReplayer:
             # looping until interrupted: Ctrl-C is the normal end; settle and keep the recording
         return published, state["timeouts"]
 
-    def _publish_one(self, msg: BagMessage, offset_ns: int, elapsed_ns: int, t0: float, lock_step: bool,
-                     pace_stamped: bool, published: dict[str, int], state: dict[str, int]) -> None:
+    def _publish_one(
+        self,
+        msg: BagMessage,
+        offset_ns: int,
+        elapsed_ns: int,
+        t0: float,
+        lock_step: bool,
+        pace_stamped: bool,
+        published: dict[str, int],
+        state: dict[str, int],
+    ) -> None:
         opts = self.options
         is_pace = msg.topic == self.pace_input
         if opts.rate > 0:
@@ -411,7 +521,9 @@ class BagReplayer:
                 time.sleep(delay)  # the bag's own spacing, not a wait for the graph
         elif lock_step and is_pace:
             sent = published[self.live(msg.topic)]
-            if not self._wait_answers(sent - state["lost"] - opts.pace_window + 1, opts.pace_timeout_s):
+            if not self._wait_answers(
+                sent - state["lost"] - opts.pace_window + 1, opts.pace_timeout_s
+            ):
                 state["timeouts"] += 1
                 state["lost"] += 1
         self._publish(msg, is_pace and pace_stamped, clock_ns=msg.timestamp_ns + offset_ns)
@@ -420,6 +532,7 @@ class BagReplayer:
     def _publish(self, msg: BagMessage, remember_stamp: bool, clock_ns: int) -> None:
         if self._clock_pub is not None:
             from rosgraph_msgs.msg import Clock
+
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(clock_ns, 1_000_000_000)
             self._clock_pub.publish(clock)
@@ -454,15 +567,25 @@ class BagReplayer:
     def _latencies(self) -> dict[str, list[float]]:
         out: dict[str, list[float]] = {}
         for topic, stamps in self._receive_stamps.items():
-            lat = [received - self._publish_times[stamp] for stamp, received in stamps
-                   if stamp in self._publish_times]
+            lat = [
+                received - self._publish_times[stamp]
+                for stamp, received in stamps
+                if stamp in self._publish_times
+            ]
             if lat:
                 out[topic] = lat
         return out
 
 
-def replay_bag(bag: str | Path, out: str | Path | None, options: ReplayOptions | None = None, *,
-               nodes: Sequence = (), context=None, progress=None) -> ReplayResult:
+def replay_bag(
+    bag: str | Path,
+    out: str | Path | None,
+    options: ReplayOptions | None = None,
+    *,
+    nodes: Sequence = (),
+    context=None,
+    progress=None,
+) -> ReplayResult:
     """Replay with a node of our own; ``nodes`` (e.g. a composed chain) share its executor.
 
     ``rclpy`` must be initialised for ``context`` (the default context when None).

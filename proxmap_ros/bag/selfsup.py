@@ -1,4 +1,5 @@
-"""A laser bag as self-supervised pairs: each scan's input grid and its motion ground truth. No rclpy.
+"""A laser bag as self-supervised pairs: each scan's input grid and its motion ground truth. No
+rclpy.
 
 ``bag_pairs(bag)`` reads the bag file (scans decoded with rosbags' typestore), turns every scan
 into counts with ``core.laser`` exactly as the occupancy_mapper does (the mount from the bag's
@@ -45,7 +46,8 @@ class BagPairs:
     truth: MotionTruth
     mount: str
     trajectory_source: str
-    dropped: dict[str, int] = field(default_factory=dict)  # scans refused by reason (as the mapper)
+    # scans refused by reason (as the mapper)
+    dropped: dict[str, int] = field(default_factory=dict)
 
     @property
     def usable(self) -> np.ndarray:
@@ -55,6 +57,7 @@ class BagPairs:
 def bag_digest(bag: str | Path) -> str:
     """sha256 over the bag's storage files (names and bytes): names a bag by content."""
     from .io import _bag_dir
+
     directory = _bag_dir(Path(bag))
     h = hashlib.sha256()
     for f in sorted(p for p in directory.iterdir() if p.is_file() and p.name != "metadata.yaml"):
@@ -69,19 +72,26 @@ def _scan_topic(topics: dict, topic: str | None, path) -> str:
     scans = sorted(t for t, i in topics.items() if i.msgtype == SCAN_TYPE)
     if topic:
         from .io import normalise_topic
+
         topic = normalise_topic(topic)
         if topic not in topics or topics[topic].msgtype != SCAN_TYPE:
-            raise BagError(f"bag '{path}' has no {SCAN_TYPE} topic '{topic}' (it has "
-                           f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})")
+            raise BagError(
+                f"bag '{path}' has no {SCAN_TYPE} topic '{topic}' (it has "
+                f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})"
+            )
         return topic
     if not scans:
-        raise BagError(f"bag '{path}' has no {SCAN_TYPE} topic (it has "
-                       f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))}); "
-                       "motion ground truth is built from laser scans")
+        raise BagError(
+            f"bag '{path}' has no {SCAN_TYPE} topic (it has "
+            f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))}); "
+            "motion ground truth is built from laser scans"
+        )
     return "/scan" if "/scan" in scans else scans[0]
 
 
-def preflight(bag: str | Path, topic: str | None = None, base_frame: str = "base_link") -> tuple[str, Trajectory]:
+def preflight(
+    bag: str | Path, topic: str | None = None, base_frame: str = "base_link"
+) -> tuple[str, Trajectory]:
     """The scan topic and the trajectory of ``bag``, checked before any work is spent on it.
 
     Reads only the header stamps of the scans (no decoding), so tools that replay the bag first
@@ -90,12 +100,15 @@ def preflight(bag: str | Path, topic: str | None = None, base_frame: str = "base
     cover none of the scan stamps (both spans named).
     """
     from .io import header_stamp_ns
+
     bag = Path(bag)
     with BagReader(bag) as reader:
         topics = reader.topics
         topic = _scan_topic(topics, topic, bag)
         trajectory = poses(bag, base_frame=base_frame)
-        stamps = np.array([header_stamp_ns(m.data) for m in reader.messages([topic])], dtype=np.int64)
+        stamps = np.array(
+            [header_stamp_ns(m.data) for m in reader.messages([topic])], dtype=np.int64
+        )
     if not len(stamps):
         raise BagError(f"bag '{bag}': {topic} has no messages")
     if not any(trajectory.at(int(s)) is not None for s in stamps):
@@ -104,16 +117,30 @@ def preflight(bag: str | Path, topic: str | None = None, base_frame: str = "base
 
 
 def _coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str) -> str:
-    span = (f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
-            if len(trajectory) else "empty")
-    return (f"bag '{bag}': the {trajectory.source} poses ({span}) cover none of the "
-            f"{len(stamps)} scan stamps on {topic} ({stamps.min() / 1e9:.3f}-{stamps.max() / 1e9:.3f} s)")
+    span = (
+        f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
+        if len(trajectory)
+        else "empty"
+    )
+    return (
+        f"bag '{bag}': the {trajectory.source} poses ({span}) cover none of the "
+        f"{len(stamps)} scan stamps on {topic} ({stamps.min() / 1e9:.3f}-{stamps.max() / 1e9:.3f} "
+        "s)"
+    )
 
 
-def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEFAULT_FOV,
-              laser: LaserModel = LaserModel(), settings: MotionTruthSettings = MotionTruthSettings(),
-              geometry: GridGeometry = PROXIMAL_GRID, base_frame: str = "base_link", progress=None,
-              limit: int | None = None, truth_frames=None) -> BagPairs:
+def bag_pairs(
+    bag: str | Path,
+    topic: str | None = None,
+    fov: float | None = DEFAULT_FOV,
+    laser: LaserModel = LaserModel(),
+    settings: MotionTruthSettings = MotionTruthSettings(),
+    geometry: GridGeometry = PROXIMAL_GRID,
+    base_frame: str = "base_link",
+    progress=None,
+    limit: int | None = None,
+    truth_frames=None,
+) -> BagPairs:
     """Inputs, views, poses and motion ground truth of every scan of a laser bag (module doc).
 
     ``truth_frames(poses, known)`` -> indices: fuse the ground truth of these scans only (the
@@ -129,8 +156,16 @@ def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEF
     topic = _scan_topic(topics, topic, bag)
     trajectory: Trajectory = poses(bag, base_frame=base_frame)
     tree = static_tree(bag)
-    base_model = LaserModel(x=laser.x, y=laser.y, yaw=laser.yaw, fov=None, inf_clears=laser.inf_clears,
-                            mode=laser.mode, polygon_max_gap=laser.polygon_max_gap, geometry=geometry)
+    base_model = LaserModel(
+        x=laser.x,
+        y=laser.y,
+        yaw=laser.yaw,
+        fov=None,
+        inf_clears=laser.inf_clears,
+        mode=laser.mode,
+        polygon_max_gap=laser.polygon_max_gap,
+        geometry=geometry,
+    )
     defaults = (laser.x, laser.y, laser.yaw) == (0.0, 0.0, 0.0)
     resolver = MountResolver(base_frame, base_model, "laser", defaults)
     resolver.add(tree.transforms())
@@ -161,7 +196,10 @@ def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEF
             inputs.append(view if fov is None else inp)
             views.append(view)
     if not stamps:
-        raise BagError(f"bag '{bag}': no usable scan on {topic}" + (f" (refused: {dropped})" if dropped else ""))
+        raise BagError(
+            f"bag '{bag}': no usable scan on {topic}"
+            + (f" (refused: {dropped})" if dropped else "")
+        )
     st = np.asarray(stamps, dtype=np.int64)
     p = np.full((len(st), 3), np.nan)
     for k, s in enumerate(st):
@@ -172,12 +210,33 @@ def bag_pairs(bag: str | Path, topic: str | None = None, fov: float | None = DEF
     if not known.any():
         raise BagError(_coverage_error(bag, trajectory, st, topic))
     ins, vs = np.stack(inputs).astype(COUNT_DTYPE), np.stack(views).astype(COUNT_DTYPE)
-    truth = motion_truth(vs, np.nan_to_num(p), st, known, settings, inputs=ins, geometry=geometry,
-                         progress=progress, frames=None if truth_frames is None else truth_frames(p, known))
-    return BagPairs(bag=bag, topic=topic, stamps_ns=st, inputs=ins, views=vs, poses=p, known=known, truth=truth,
-                    mount=mount_text, trajectory_source=trajectory.source, dropped=dropped)
+    truth = motion_truth(
+        vs,
+        np.nan_to_num(p),
+        st,
+        known,
+        settings,
+        inputs=ins,
+        geometry=geometry,
+        progress=progress,
+        frames=None if truth_frames is None else truth_frames(p, known),
+    )
+    return BagPairs(
+        bag=bag,
+        topic=topic,
+        stamps_ns=st,
+        inputs=ins,
+        views=vs,
+        poses=p,
+        known=known,
+        truth=truth,
+        mount=mount_text,
+        trajectory_source=trajectory.source,
+        dropped=dropped,
+    )
 
 
 def _with_fov(model: LaserModel, fov: float | None) -> LaserModel:
     import dataclasses
+
     return dataclasses.replace(model, fov=fov)

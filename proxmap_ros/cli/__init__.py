@@ -20,4 +20,7 @@ def ros_init(args=None) -> None:
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    rclpy.init(args=list(args) if args is not None else [], signal_handler_options=SignalHandlerOptions.NO)
+
+    rclpy.init(
+        args=list(args) if args is not None else [], signal_handler_options=SignalHandlerOptions.NO
+    )

@@ -1,4 +1,5 @@
-"""``proxmap bag-dataset BAG... --out DIR``: self-supervised training pairs from your own laser bags."""
+"""``proxmap bag-dataset BAG... --out DIR``: self-supervised training pairs from your own laser
+bags."""
 
 from __future__ import annotations
 
@@ -11,12 +12,15 @@ from pathlib import Path
 
 from . import CliError
 
-HELP = "training pairs (input scan grid, motion ground truth) from your own laser bags, split by time"
+HELP = (
+    "training pairs (input scan grid, motion ground truth) from your own laser bags, split by time"
+)
 
 EPILOG = """\
 writes DIR/train, DIR/val and DIR/test in the dataset format (data.shards), then fine-tune with
   proxmap train --init models/proxmap_laser.pt --data DIR --out runs/mine
-(--data DIR takes DIR/train and DIR/val) and score with proxmap evaluate --data DIR/test or proxmap bag-eval.
+(--data DIR takes DIR/train and DIR/val) and score with proxmap evaluate --data DIR/test or proxmap
+bag-eval.
 """
 
 
@@ -29,25 +33,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         help="rosbag2 directories with a LaserScan topic and odometry or /tf",
     )
-    parser.add_argument("--out", type=Path, required=True, help="output folder (train/, val/, test/)")
-    parser.add_argument("--topic", help="LaserScan topic (default /scan, else the bag's first LaserScan topic)")
-    parser.add_argument("--fov", type=float, default=math.degrees(math.pi / 2),
-                        help="input field of view in degrees, as the mapper's laser.fov (default 90, what the "
-                             "shipped laser model is trained on; 0 = every beam)")
+    parser.add_argument(
+        "--out", type=Path, required=True, help="output folder (train/, val/, test/)"
+    )
+    parser.add_argument(
+        "--topic", help="LaserScan topic (default /scan, else the bag's first LaserScan topic)"
+    )
+    parser.add_argument(
+        "--fov",
+        type=float,
+        default=math.degrees(math.pi / 2),
+        help="input field of view in degrees, as the mapper's laser.fov (default 90, what the "
+        "shipped laser model is trained on; 0 = every beam)",
+    )
     parser.add_argument(
         "--train-fraction",
         type=float,
         default=0.7,
         help="first part of each drive for training (default 0.7)",
     )
-    parser.add_argument("--val-fraction", type=float, default=0.15,
-                        help="last part of the training part held out for validation (default 0.15)")
-    parser.add_argument("--exclusion", type=float, default=1.0, metavar="M",
-                        help="drop test frames within M metres of any training/validation pose (default 1.0)")
-    parser.add_argument("--spacing", type=float, default=0.2, metavar="M",
-                        help="keep a training/validation frame after M metres of travel (default 0.2) ...")
-    parser.add_argument("--turn", type=float, default=15.0, metavar="DEG",
-                        help="... or DEG degrees of turning since the last kept one (default 15; 0 and 0: keep all)")
+    parser.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.15,
+        help="last part of the training part held out for validation (default 0.15)",
+    )
+    parser.add_argument(
+        "--exclusion",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="drop test frames within M metres of any training/validation pose (default 1.0)",
+    )
+    parser.add_argument(
+        "--spacing",
+        type=float,
+        default=0.2,
+        metavar="M",
+        help="keep a training/validation frame after M metres of travel (default 0.2) ...",
+    )
+    parser.add_argument(
+        "--turn",
+        type=float,
+        default=15.0,
+        metavar="DEG",
+        help="... or DEG degrees of turning since the last kept one (default 15; 0 and 0: keep "
+        "all)",
+    )
     parser.add_argument(
         "--ahead",
         type=float,
@@ -55,8 +87,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="M",
         help="ground truth: frames up to M m ahead (default 2)",
     )
-    parser.add_argument("--lateral", type=float, default=0.45, metavar="M",
-                        help="ground truth: frames within M m and 45 degrees of the pose (default 0.45)")
+    parser.add_argument(
+        "--lateral",
+        type=float,
+        default=0.45,
+        metavar="M",
+        help="ground truth: frames within M m and 45 degrees of the pose (default 0.45)",
+    )
     parser.add_argument("--force", action="store_true", help="replace a dataset already in --out")
 
 
@@ -67,11 +104,19 @@ def main(args: argparse.Namespace) -> int:
     from ..bag.io import BagReader
     from ..bag.motion_truth import MotionTruthSettings
 
-    if any((args.out / s / "manifest.json").exists() for s in ("train", "val", "test")) and not args.force:
+    if (
+        any((args.out / s / "manifest.json").exists() for s in ("train", "val", "test"))
+        and not args.force
+    ):
         raise CliError(f"{args.out} already holds a bag dataset; pass --force to replace it")
     try:
-        split = SplitSettings(args.train_fraction, args.val_fraction, args.exclusion, args.spacing,
-                              math.radians(args.turn))
+        split = SplitSettings(
+            args.train_fraction,
+            args.val_fraction,
+            args.exclusion,
+            args.spacing,
+            math.radians(args.turn),
+        )
         truth = MotionTruthSettings(ahead_m=args.ahead, lateral_m=args.lateral)
     except ValueError as err:
         raise CliError(str(err)) from err
@@ -80,23 +125,43 @@ def main(args: argparse.Namespace) -> int:
     total = 0
     for bag in args.bags:
         with BagReader(bag) as reader:
-            total += sum(i.count for i in reader.topics.values() if i.msgtype == "sensor_msgs/msg/LaserScan")
+            total += sum(
+                i.count for i in reader.topics.values() if i.msgtype == "sensor_msgs/msg/LaserScan"
+            )
     with tqdm(total=2 * total, desc="bag-dataset", unit="frame") as bar:
-        summary = write_bag_dataset(args.bags, args.out, topic=args.topic,
-                                    fov=math.radians(args.fov) if args.fov > 0 else None, split=split, truth=truth,
-                                    overwrite=args.force, progress=bar.update,
-                                    command=" ".join(shlex.quote(a) for a in ["proxmap", *sys.argv[1:]]))
+        summary = write_bag_dataset(
+            args.bags,
+            args.out,
+            topic=args.topic,
+            fov=math.radians(args.fov) if args.fov > 0 else None,
+            split=split,
+            truth=truth,
+            overwrite=args.force,
+            progress=bar.update,
+            command=" ".join(shlex.quote(a) for a in ["proxmap", *sys.argv[1:]]),
+        )
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     for rec in summary["bags"]:
         t = rec["truth"]
-        print(f"{rec['path']} (sha256 {rec['sha256'][:12]}): {rec['scans']} scans on {rec['topic']}, "
-              f"{rec['usable']} with usable ground truth; mount {rec['mount']}; poses from {rec['poses']}")
-        print(f"  truth knows {100 * t['truth_known_fraction'].get('mean', 0):.1f}% of the grid on average "
-              f"(input {100 * t.get('input_known_fraction', {}).get('mean', 0):.1f}%), "
-              f"{t['views_per_frame'].get('mean', 0):.1f} views per frame")
+        print(
+            f"{rec['path']} (sha256 {rec['sha256'][:12]}): {rec['scans']} scans on "
+            f"{rec['topic']}, "
+            f"{rec['usable']} with usable ground truth; mount {rec['mount']}; poses from "
+            f"{rec['poses']}"
+        )
+        print(
+            f"  truth knows {100 * t['truth_known_fraction'].get('mean', 0):.1f}% of the grid on "
+            "average "
+            f"(input {100 * t.get('input_known_fraction', {}).get('mean', 0):.1f}%), "
+            f"{t['views_per_frame'].get('mean', 0):.1f} views per frame"
+        )
         p = rec["pairs"]
-        print(f"  pairs: train {p['train']}, val {p['val']}, test {p['test']} "
-              f"({p['excluded']} test frames within {args.exclusion:g} m of a training pose dropped; "
-              f"{p['thinned']} train/val frames within {args.spacing:g} m and {args.turn:g} deg of the last kept)")
+        print(
+            f"  pairs: train {p['train']}, val {p['val']}, test {p['test']} "
+            f"({p['excluded']} test frames within {args.exclusion:g} m of a training pose "
+            "dropped; "
+            f"{p['thinned']} train/val frames within {args.spacing:g} m and {args.turn:g} deg of "
+            "the last kept)"
+        )
     print(f"wrote {args.out}/train, val, test in {summary['seconds']:.0f} s")
     return 0

@@ -17,17 +17,26 @@ def _default_directory() -> Path:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", metavar="ACTION")
-    make = sub.add_parser("make", help="render a scripted drive through a simulator test room into rosbag2 MCAP bags",
-                          description="Drive a planned path through living test room 21 "
-                                      "(proxmap_ros.sim.simbags.make_sim_bags) and write sim_living_scan "
-                                      "(LaserScan + Odometry + cmd_vel_nav + plan), sim_living_depth "
-                                      "(16UC1 Image + CameraInfo + the same), sim_living_truth.npz (the "
-                                      "occupancy_mapper's counts and the three-view targets per frame) and "
-                                      "sim_living_world.json.")
-    make.add_argument("--out", type=Path, default=None,
-                      help="directory to write into (default: the checkout's bags/)")
+    make = sub.add_parser(
+        "make",
+        help="render a scripted drive through a simulator test room into rosbag2 MCAP bags",
+        description="Drive a planned path through living test room 21 "
+        "(proxmap_ros.sim.simbags.make_sim_bags) and write sim_living_scan "
+        "(LaserScan + Odometry + cmd_vel_nav + plan), sim_living_depth "
+        "(16UC1 Image + CameraInfo + the same), sim_living_truth.npz (the "
+        "occupancy_mapper's counts and the three-view targets per frame) and "
+        "sim_living_world.json.",
+    )
+    make.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="directory to write into (default: the checkout's bags/)",
+    )
     make.add_argument("--force", action="store_true", help="replace existing bags")
-    make.add_argument("--duration", type=float, default=None, help="seconds of robot motion (default 10)")
+    make.add_argument(
+        "--duration", type=float, default=None, help="seconds of robot motion (default 10)"
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -37,13 +46,18 @@ def main(args: argparse.Namespace) -> int:
 
     from ..sim.simbags import SimBagSettings, frame_count, make_sim_bags
 
-    settings = SimBagSettings() if args.duration is None else SimBagSettings(duration_s=args.duration)
+    settings = (
+        SimBagSettings() if args.duration is None else SimBagSettings(duration_s=args.duration)
+    )
     if not settings.duration_s > 0:
         raise CliError(f"--duration must be positive, got {settings.duration_s}")
     directory = args.out or _default_directory()
-    with tqdm(total=frame_count(settings), desc="rendering", unit="frame") as bar:  # BagError if they exist
+    # BagError if they exist
+    with tqdm(total=frame_count(settings), desc="rendering", unit="frame") as bar:
         paths = make_sim_bags(directory, settings, progress=bar.update, force=args.force)
     for name, path in paths.items():
-        size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
+        size = (
+            sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
+        )
         print(f"{name}: {path} ({size / 1e6:.1f} MB)")
     return 0

@@ -1,4 +1,5 @@
-"""``proxmap calibrate-depth BAG``: the depth camera's height, pitch and roll from the floor it sees.
+"""``proxmap calibrate-depth BAG``: the depth camera's height, pitch and roll from the floor it
+sees.
 
 A wrong mount turns the floor into obstacles without a word (``core.floor_plane`` says how much),
 so before fine-tuning or driving on a depth bag, fit the floor: RANSAC per frame on an evenly
@@ -17,24 +18,51 @@ from pathlib import Path
 
 from . import CliError
 
-HELP = "fit the floor plane in a depth bag: camera height, pitch and roll as occupancy_mapper parameters"
+HELP = (
+    "fit the floor plane in a depth bag: camera height, pitch and roll as occupancy_mapper "
+    "parameters"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("bag", type=Path, help="rosbag2 directory with a depth Image topic and its CameraInfo")
-    parser.add_argument("--image-topic", metavar="TOPIC",
-                        help="depth image topic (default /depth/image_raw, else the bag's first Image topic)")
-    parser.add_argument("--camera-info-topic", metavar="TOPIC",
-                        help="CameraInfo topic (default: beside the image topic, else the bag's first)")
-    parser.add_argument("--frames", type=int, default=30, help="frames to fit, spread over the bag (default 30)")
-    parser.add_argument("--stride", type=int, default=4, help="use every N-th pixel row and column (default 4)")
-    parser.add_argument("--inlier", type=float, default=0.02, metavar="M",
-                        help="RANSAC inlier distance in metres (default 0.02)")
+    parser.add_argument(
+        "bag", type=Path, help="rosbag2 directory with a depth Image topic and its CameraInfo"
+    )
+    parser.add_argument(
+        "--image-topic",
+        metavar="TOPIC",
+        help="depth image topic (default /depth/image_raw, else the bag's first Image topic)",
+    )
+    parser.add_argument(
+        "--camera-info-topic",
+        metavar="TOPIC",
+        help="CameraInfo topic (default: beside the image topic, else the bag's first)",
+    )
+    parser.add_argument(
+        "--frames", type=int, default=30, help="frames to fit, spread over the bag (default 30)"
+    )
+    parser.add_argument(
+        "--stride", type=int, default=4, help="use every N-th pixel row and column (default 4)"
+    )
+    parser.add_argument(
+        "--inlier",
+        type=float,
+        default=0.02,
+        metavar="M",
+        help="RANSAC inlier distance in metres (default 0.02)",
+    )
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the result as JSON")
 
 
-def calibrate_bag(bag: Path, image_topic: str | None = None, info_topic: str | None = None, frames: int = 30,
-                  stride: int = 4, inlier_m: float = 0.02, seed: int = 0) -> dict:
+def calibrate_bag(
+    bag: Path,
+    image_topic: str | None = None,
+    info_topic: str | None = None,
+    frames: int = 30,
+    stride: int = 4,
+    inlier_m: float = 0.02,
+    seed: int = 0,
+) -> dict:
     """The mount the floor of ``bag`` implies (``core.floor_plane.combine_fits``), with the topics,
     the image size and the bag's own ``/tf_static`` mount for the image frame where it has one."""
     import numpy as np
@@ -72,17 +100,35 @@ def calibrate_bag(bag: Path, image_topic: str | None = None, info_topic: str | N
             img = store.deserialize_cdr(m.data, m.msgtype)
             frame_id, size = img.header.frame_id, (int(img.width), int(img.height))
             try:
-                fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, img.width, img.height)
-                depth = decode_depth_image(bytes(img.data), img.encoding, img.height, img.width, img.step,
-                                           bool(img.is_bigendian))
+                fx, fy, cx, cy = check_camera_info(
+                    info.k, info.width, info.height, img.width, img.height
+                )
+                depth = decode_depth_image(
+                    bytes(img.data),
+                    img.encoding,
+                    img.height,
+                    img.width,
+                    img.step,
+                    bool(img.is_bigendian),
+                )
             except InputRejected as err:
                 refused[err.reason] = refused.get(err.reason, 0) + 1
                 continue
-            fit = fit_floor(optical_points(depth, fx, fy, cx, cy, stride=stride), rng, inlier_m=inlier_m)
+            fit = fit_floor(
+                optical_points(depth, fx, fy, cx, cy, stride=stride), rng, inlier_m=inlier_m
+            )
             if fit is not None:
                 fits.append(fit)
-    result = {"bag": str(bag), "image_topic": image_t, "camera_info_topic": info_t, "image_size": size,
-              "frame_id": frame_id, "frames_tried": len(wanted), "refused": refused, **combine_fits(fits)}
+    result = {
+        "bag": str(bag),
+        "image_topic": image_t,
+        "camera_info_topic": info_t,
+        "image_size": size,
+        "frame_id": frame_id,
+        "frames_tried": len(wanted),
+        "refused": refused,
+        **combine_fits(fits),
+    }
     t = static_tree(bag).lookup("base_link", frame_id) if frame_id else None
     if t is not None:
         result["tf_static"] = camera_mount(t)
@@ -94,13 +140,18 @@ def main(args: argparse.Namespace) -> int:
         raise CliError(f"bag '{args.bag}' does not exist")
     if args.frames < 1 or args.stride < 1 or not args.inlier > 0:
         raise CliError("--frames and --stride must be at least 1, --inlier positive")
-    r = calibrate_bag(args.bag, args.image_topic, args.camera_info_topic, args.frames, args.stride, args.inlier)
+    r = calibrate_bag(
+        args.bag, args.image_topic, args.camera_info_topic, args.frames, args.stride, args.inlier
+    )
     if args.json:
         args.json.write_text(json.dumps(r, indent=1) + "\n")
     if not r.get("frames_used"):
-        raise CliError(f"bag '{args.bag}': no floor plane found in the {r['frames_tried']} frames tried on "
-                       f"{r['image_topic']}" + (f" (refused: {r['refused']})" if r["refused"] else "")
-                       + "; is the floor in view?")
+        raise CliError(
+            f"bag '{args.bag}': no floor plane found in the {r['frames_tried']} frames tried on "
+            f"{r['image_topic']}"
+            + (f" (refused: {r['refused']})" if r["refused"] else "")
+            + "; is the floor in view?"
+        )
     print(format_result(r))
     return 0
 
@@ -108,29 +159,43 @@ def main(args: argparse.Namespace) -> int:
 def format_result(r: dict) -> str:
     deg = math.degrees
     w, h = r["image_size"]
-    lines = [f"calibrate-depth: {r['bag']}: floor found in {r['frames_used']} of {r['frames_tried']} frames of "
-             f"{r['image_topic']} ({w}x{h}, frame {r['frame_id']}; median {100 * r['inlier_fraction']:.0f}% of "
-             "the points on it)",
-             f"  camera height {r['height']:.3f} m (+- {r['height_mad']:.3f}), pitch {deg(r['pitch']):.2f} deg "
-             f"(+- {deg(r['pitch_mad']):.2f}; positive looks down), roll {deg(r['roll']):.2f} deg "
-             f"(+- {deg(r['roll_mad']):.2f})",
-             "  yaw, x and y are not observable from the floor: keep yours",
-             "occupancy_mapper parameters:",
-             f"  --ros-args -p camera.z:={r['height']:.3f} -p camera.pitch:={r['pitch']:.4f} "
-             f"-p camera.roll:={r['roll']:.4f}",
-             "YAML:",
-             "occupancy_mapper:",
-             "  ros__parameters:",
-             f"    camera.z: {r['height']:.3f}",
-             f"    camera.pitch: {r['pitch']:.4f}",
-             f"    camera.roll: {r['roll']:.4f}"]
+    lines = [
+        f"calibrate-depth: {r['bag']}: floor found in {r['frames_used']} of {r['frames_tried']} "
+        "frames of "
+        f"{r['image_topic']} ({w}x{h}, frame {r['frame_id']}; median "
+        f"{100 * r['inlier_fraction']:.0f}% of "
+        "the points on it)",
+        f"  camera height {r['height']:.3f} m (+- {r['height_mad']:.3f}), pitch "
+        f"{deg(r['pitch']):.2f} deg "
+        f"(+- {deg(r['pitch_mad']):.2f}; positive looks down), roll {deg(r['roll']):.2f} deg "
+        f"(+- {deg(r['roll_mad']):.2f})",
+        "  yaw, x and y are not observable from the floor: keep yours",
+        "occupancy_mapper parameters:",
+        f"  --ros-args -p camera.z:={r['height']:.3f} -p camera.pitch:={r['pitch']:.4f} "
+        f"-p camera.roll:={r['roll']:.4f}",
+        "YAML:",
+        "occupancy_mapper:",
+        "  ros__parameters:",
+        f"    camera.z: {r['height']:.3f}",
+        f"    camera.pitch: {r['pitch']:.4f}",
+        f"    camera.roll: {r['roll']:.4f}",
+    ]
     tf = r.get("tf_static")
     if tf:
-        off = abs(tf["z"] - r["height"]) > 0.05 or abs(tf["pitch"] - r["pitch"]) > math.radians(2) \
+        off = (
+            abs(tf["z"] - r["height"]) > 0.05
+            or abs(tf["pitch"] - r["pitch"]) > math.radians(2)
             or abs(tf["roll"] - r["roll"]) > math.radians(2)
-        lines.append(f"the bag's /tf_static mounts {r['frame_id']} at height {tf['z']:.3f} m, pitch "
-                     f"{deg(tf['pitch']):.2f} deg, roll {deg(tf['roll']):.2f} deg"
-                     + ("; it DISAGREES with the floor, and the mapper takes /tf_static over these parameters "
-                        "(fix the robot's URDF, or run the mapper with use_tf_static:=false)" if off else
-                        "; it agrees with the floor"))
+        )
+        lines.append(
+            f"the bag's /tf_static mounts {r['frame_id']} at height {tf['z']:.3f} m, pitch "
+            f"{deg(tf['pitch']):.2f} deg, roll {deg(tf['roll']):.2f} deg"
+            + (
+                "; it DISAGREES with the floor, and the mapper takes /tf_static over these "
+                "parameters "
+                "(fix the robot's URDF, or run the mapper with use_tf_static:=false)"
+                if off
+                else "; it agrees with the floor"
+            )
+        )
     return "\n".join(lines)

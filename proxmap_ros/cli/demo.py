@@ -16,12 +16,15 @@ from pathlib import Path
 from ..inputs import INPUTS, PROFILES
 from . import CliError, ros_init
 
-HELP = "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
+HELP = (
+    "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
+)
 
 OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
 # which bag, model, sensor topic and mapper settings go with --input: proxmap_ros/inputs.py, the
 # table that the launch file and the composition read too
-SENSOR_TOPIC = {name: p.sensor_topic for name, p in PROFILES.items()}  # the mapper's (and the sample bags') names
+# the mapper's (and the sample bags') names
+SENSOR_TOPIC = {name: p.sensor_topic for name, p in PROFILES.items()}
 CAMERA_INFO_TOPIC = "/depth/camera_info"
 SENSOR_TYPE = {"scan": "sensor_msgs/msg/LaserScan", "depth": "sensor_msgs/msg/Image"}
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
@@ -33,40 +36,85 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--input",
         choices=INPUTS,
         default="depth",
-        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in the paper)",
+        help="sensor of the bundled bag to use and occupancy_mapper input (default depth, as in "
+        "the paper)",
     )
-    parser.add_argument("--bag", type=Path, help="another rosbag2 bag instead of the bundled sample")
-    parser.add_argument("--out", type=Path, help="output folder (default out/<bag name>; a previous demo's "
-                                                 "files there are replaced)")
-    parser.add_argument("--rate", type=float, default=0.0,
-                        help="bag time scale: 1.0 = real time, 2.0 = twice as fast; 0 (default) = lock-step, "
-                             "each frame waits for the chain's answer, so every frame is processed")
-    parser.add_argument("--model", type=Path, help="predictor model (default: the packaged models/proxmap.pt "
-                                                   "for depth, models/proxmap_laser.pt for scan)")
-    parser.add_argument("--skip", nargs="+", default=[], metavar="NODE",
-                        help="chain stages to leave out (predictor, speed_governor)")
-    parser.add_argument("--frames", type=int, default=4, help="frames drawn in sheet.png (default 4)")
-    parser.add_argument("--namespace", default="",
-                        help="run the chain and replay in this ROS namespace (keeps the demo apart from "
-                             "other nodes on the same ROS domain)")
-    parser.add_argument("--param", nargs="+", default=[], metavar="NODE:NAME:=VALUE",
-                        help="parameter overrides, e.g. occupancy_mapper:laser.fov:=1.5708")
-    parser.add_argument("--input-topic", metavar="TOPIC",
-                        help="the bag's sensor topic (default /scan or /depth/image_raw, else the bag's first "
-                             "LaserScan or Image topic)")
-    parser.add_argument("--camera-info-topic", metavar="TOPIC",
-                        help="the bag's CameraInfo topic for --input depth (default: beside the image topic, "
-                             "else the bag's first CameraInfo topic)")
-    parser.add_argument("--play-topics", nargs="+", metavar="TOPIC",
-                        help="bag topics to publish (default: all whose message types are installed)")
-    parser.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW",
-                        help="publish bag topic OLD as NEW (applied after the input topics are mapped onto "
-                             "the mapper's), e.g. /cmd_vel:=/cmd_vel_in")
+    parser.add_argument(
+        "--bag", type=Path, help="another rosbag2 bag instead of the bundled sample"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help="output folder (default out/<bag name>; a previous demo's files there are replaced)",
+    )
+    parser.add_argument(
+        "--rate",
+        type=float,
+        default=0.0,
+        help="bag time scale: 1.0 = real time, 2.0 = twice as fast; 0 (default) = lock-step, "
+        "each frame waits for the chain's answer, so every frame is processed",
+    )
+    parser.add_argument(
+        "--model",
+        type=Path,
+        help="predictor model (default: the packaged models/proxmap.pt "
+        "for depth, models/proxmap_laser.pt for scan)",
+    )
+    parser.add_argument(
+        "--skip",
+        nargs="+",
+        default=[],
+        metavar="NODE",
+        help="chain stages to leave out (predictor, speed_governor)",
+    )
+    parser.add_argument(
+        "--frames", type=int, default=4, help="frames drawn in sheet.png (default 4)"
+    )
+    parser.add_argument(
+        "--namespace",
+        default="",
+        help="run the chain and replay in this ROS namespace (keeps the demo apart from "
+        "other nodes on the same ROS domain)",
+    )
+    parser.add_argument(
+        "--param",
+        nargs="+",
+        default=[],
+        metavar="NODE:NAME:=VALUE",
+        help="parameter overrides, e.g. occupancy_mapper:laser.fov:=1.5708",
+    )
+    parser.add_argument(
+        "--input-topic",
+        metavar="TOPIC",
+        help="the bag's sensor topic (default /scan or /depth/image_raw, else the bag's first "
+        "LaserScan or Image topic)",
+    )
+    parser.add_argument(
+        "--camera-info-topic",
+        metavar="TOPIC",
+        help="the bag's CameraInfo topic for --input depth (default: beside the image topic, "
+        "else the bag's first CameraInfo topic)",
+    )
+    parser.add_argument(
+        "--play-topics",
+        nargs="+",
+        metavar="TOPIC",
+        help="bag topics to publish (default: all whose message types are installed)",
+    )
+    parser.add_argument(
+        "--remap",
+        nargs="+",
+        default=[],
+        metavar="OLD:=NEW",
+        help="publish bag topic OLD as NEW (applied after the input topics are mapped onto "
+        "the mapper's), e.g. /cmd_vel:=/cmd_vel_in",
+    )
 
 
 def _namespace(text: str) -> str:
     """'' or an absolute namespace without a trailing slash ('/demo')."""
     import re
+
     ns = text.strip().strip("/")
     if ns and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*", ns):
         raise CliError(f"--namespace '{text}' is not a valid ROS namespace")
@@ -75,12 +123,16 @@ def _namespace(text: str) -> str:
 
 def _parse_value(text: str):
     import yaml
+
     return yaml.safe_load(text)
 
 
 def _parameters(args) -> dict[str, dict]:
     """Per node, the overrides of this run; what --input implies comes as defaults (``inputs``)."""
-    params: dict[str, dict] = {"occupancy_mapper": {"input": args.input}, "predictor": {"device": "cpu"}}
+    params: dict[str, dict] = {
+        "occupancy_mapper": {"input": args.input},
+        "predictor": {"device": "cpu"},
+    }
     if args.model is not None:
         if args.model.is_dir():
             raise CliError(f"--model '{args.model}' is a directory, not a model file")
@@ -99,9 +151,12 @@ def _parameters(args) -> dict[str, dict]:
     return params
 
 
-def input_topics(topics: dict, kind: str, sensor: str | None = None, info: str | None = None) -> dict[str, str]:
+def input_topics(
+    topics: dict, kind: str, sensor: str | None = None, info: str | None = None
+) -> dict[str, str]:
     """Bag topic -> mapper topic for the sensor (and CameraInfo): the named ones, else the usual
-    names, else the bag's first topic of the right type. Raises CliError naming what the bag has."""
+    names, else the bag's first topic of the right type. Raises CliError naming what the bag
+    has."""
     from ..bag.io import normalise_topic
 
     def pick(named, default, msgtype, what, near=None):
@@ -118,36 +173,50 @@ def input_topics(topics: dict, kind: str, sensor: str | None = None, info: str |
             return near.rsplit("/", 1)[0] + "/camera_info"
         found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
         if not found:
-            raise CliError(f"the bag has no {msgtype} topic for --input {kind} (it has {_listing(topics)})")
+            raise CliError(
+                f"the bag has no {msgtype} topic for --input {kind} (it has {_listing(topics)})"
+            )
         return found[0]
 
-    out = {pick(sensor, SENSOR_TOPIC[kind], SENSOR_TYPE[kind], "--input-topic"): SENSOR_TOPIC[kind]}
+    out = {
+        pick(sensor, SENSOR_TOPIC[kind], SENSOR_TYPE[kind], "--input-topic"): SENSOR_TOPIC[kind]
+    }
     if kind == "depth":
         image = next(iter(out))
-        out[pick(info, CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, "--camera-info-topic", near=image)] = CAMERA_INFO_TOPIC
+        out[pick(info, CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, "--camera-info-topic", near=image)] = (
+            CAMERA_INFO_TOPIC
+        )
     return out
 
 
 def _listing(topics: dict) -> str:
-    return ", ".join(f"{t} ({i.msgtype.rsplit('/', 1)[-1]})" for t, i in sorted(topics.items())) or "no topics"
+    return (
+        ", ".join(f"{t} ({i.msgtype.rsplit('/', 1)[-1]})" for t, i in sorted(topics.items()))
+        or "no topics"
+    )
 
 
 def static_transforms_of(bag: Path):
     """The bag's /tf_static as StaticTransforms (read from the file: tf2_msgs has no pip wheel)."""
     from ..bag.frames import static_tree
+
     return static_tree(bag).transforms()
 
 
 def _prepare_out(out: Path) -> None:
     """Replace a previous demo's files; refuse a folder that holds anything else."""
     import shutil
+
     if out.exists():
         if not out.is_dir():
             raise CliError(f"--out '{out}' exists and is not a folder")
         foreign = [p.name for p in out.iterdir() if p.name not in OUTPUT_FILES]
         if foreign or (any(out.iterdir()) and not (out / "summary.json").exists()):
-            raise CliError(f"'{out}' holds files that are not a previous demo's ({', '.join(sorted(foreign)[:3])}"
-                           f"{'...' if len(foreign) > 3 else ''}); choose another --out")
+            raise CliError(
+                f"'{out}' holds files that are not a previous demo's "
+                f"({', '.join(sorted(foreign)[:3])}"
+                f"{'...' if len(foreign) > 3 else ''}); choose another --out"
+            )
         for name in OUTPUT_FILES:
             path = out / name
             if path.is_dir():
@@ -159,6 +228,7 @@ def _prepare_out(out: Path) -> None:
 
 def _percentiles_ms(values) -> dict[str, float]:
     import numpy as np
+
     if not values:
         return {}
     p50, p95 = np.percentile(np.asarray(values) * 1e3, [50, 95])
@@ -173,14 +243,16 @@ def _node_figures(node) -> dict[str, str]:
 
 
 def _read_outputs(bag: Path, ns: str = ""):
-    """Recorded grids by topic (namespace removed) and stamp, and the speed scales, from the output bag."""
+    """Recorded grids by topic (namespace removed) and stamp, and the speed scales, from the output
+    bag."""
     from ..bag.codec import deserialize
     from ..bag.io import BagReader
+
     grids: dict[str, dict[int, object]] = {}
     scales: list[float] = []
     with BagReader(bag) as reader:
         for m in reader.messages():
-            topic = m.topic[len(ns):]
+            topic = m.topic[len(ns) :]
             if m.msgtype == "nav_msgs/msg/OccupancyGrid":
                 msg = deserialize(m.data, m.msgtype)
                 stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
@@ -193,13 +265,20 @@ def _read_outputs(bag: Path, ns: str = ""):
 def _sheet(grids, frames: int, path: Path, footer: str) -> Path | None:
     from .. import viz
     from ..nodes.common import grid_from_msg
+
     observed = grids.get("/proxmap/observed", {})
     if not observed:
         return None
     stamps = sorted(observed)
-    picks = [stamps[round(k * (len(stamps) - 1) / max(1, frames - 1))] for k in range(min(frames, len(stamps)))]
-    columns = [("/proxmap/observed", "observed", viz.wire_rgb), ("/proxmap/predicted", "predicted", viz.wire_rgb),
-               ("/proxmap/free_confidence", "free confidence", viz.confidence_rgb)]
+    picks = [
+        stamps[round(k * (len(stamps) - 1) / max(1, frames - 1))]
+        for k in range(min(frames, len(stamps)))
+    ]
+    columns = [
+        ("/proxmap/observed", "observed", viz.wire_rgb),
+        ("/proxmap/predicted", "predicted", viz.wire_rgb),
+        ("/proxmap/free_confidence", "free confidence", viz.confidence_rgb),
+    ]
     columns = [c for c in columns if grids.get(c[0])]
     # one row per output, one column per frame: wide sheets read like a film strip
     rows = []
@@ -210,7 +289,9 @@ def _sheet(grids, frames: int, path: Path, footer: str) -> Path | None:
             row.append(draw(grid_from_msg(msg)[0]) if msg is not None else None)
         rows.append(row)
     titles = [f"t = {(stamp - stamps[0]) / 1e9:.1f} s" for stamp in picks]
-    return viz.save_sheet(rows, path, titles=titles, row_labels=[c[1] for c in columns], footer=footer)
+    return viz.save_sheet(
+        rows, path, titles=titles, row_labels=[c[1] for c in columns], footer=footer
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -224,11 +305,17 @@ def main(args: argparse.Namespace) -> int:
     optional = ("predictor", "speed_governor")
     unknown = set(args.skip) - set(optional)
     if unknown:
-        raise CliError(f"--skip: unknown stage {', '.join(sorted(unknown))} (choose from {', '.join(optional)})")
+        raise CliError(
+            f"--skip: unknown stage {', '.join(sorted(unknown))} (choose from "
+            f"{', '.join(optional)})"
+        )
     chosen = PROFILES[args.input]
     bag = args.bag or bag_path(chosen.sample_bag)
     if not bag.exists():
-        raise CliError(f"bag '{bag}' does not exist" + ("" if args.bag else "; make it with 'proxmap bags make'"))
+        raise CliError(
+            f"bag '{bag}' does not exist"
+            + ("" if args.bag else "; make it with 'proxmap bags make'")
+        )
     out = args.out or Path("out") / bag.name
     parameters = _parameters(args)
     _prepare_out(out)
@@ -256,6 +343,7 @@ def main(args: argparse.Namespace) -> int:
         record = [ns + t for s, _ in built for t in s.outputs]
         from ..bag.io import BagReader
         from ..bag.replay import parse_remaps
+
         with BagReader(bag) as reader:
             topics = reader.topics
         inputs = input_topics(topics, args.input, args.input_topic, args.camera_info_topic)
@@ -263,17 +351,27 @@ def main(args: argparse.Namespace) -> int:
         remap = {t: ns + t for t in topics}
         remap.update({t: ns + live for t, live in inputs.items()})
         if "speed_governor" in names:
-            remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"  # the planner's command is what the governor scales
+            # the planner's command is what the governor scales
+            remap["/cmd_vel_nav"] = ns + "/cmd_vel_in"
         remap.update({k: ns + v for k, v in parse_remaps(args.remap).items()})
         play = list(args.play_topics) if args.play_topics else None
         if play is not None:
             play += [t for t in inputs if t not in play]  # the chain cannot run without its input
         mapper = next(n for s, n in built if s.name == "occupancy_mapper")
         mapper.add_static_transforms(static_transforms_of(bag))
-        options = ReplayOptions(rate=args.rate, remap=remap, record=record, pace_input=sensor_topic,
-                                play_topics=play, pace_output=ns + grid_outputs[-1], pace_timeout_s=5.0,
-                                settle_s=2.0, clock=True)
+        options = ReplayOptions(
+            rate=args.rate,
+            remap=remap,
+            record=record,
+            pace_input=sensor_topic,
+            play_topics=play,
+            pace_output=ns + grid_outputs[-1],
+            pace_timeout_s=5.0,
+            settle_s=2.0,
+            clock=True,
+        )
         from rclpy.node import Node
+
         replay_node = Node("proxmap_demo_replay")
         built.append((None, replay_node))
         replayer = BagReplayer(replay_node, bag, out / "grids", options)
@@ -294,34 +392,70 @@ def main(args: argparse.Namespace) -> int:
     frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
     print(f"mount:   {mount}")
     summary = {
-        "bag": str(bag), "input": args.input, "rate": args.rate, "out": str(out),
-        "chain": names, "left_out": {s.name: r for s, r in skipped},
-        "frames_in": frames_in, "sensor_topic": sensor_topic, "mount": mount,
+        "bag": str(bag),
+        "input": args.input,
+        "rate": args.rate,
+        "out": str(out),
+        "chain": names,
+        "left_out": {s.name: r for s, r in skipped},
+        "frames_in": frames_in,
+        "sensor_topic": sensor_topic,
+        "mount": mount,
         "not_published": result.left_out,
         "namespace": ns or "/",
-        "outputs": {t[len(ns):]: n for t, n in sorted(result.recorded.items())},
-        "latency_from_sensor": {t[len(ns):]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())},
+        "outputs": {t[len(ns) :]: n for t, n in sorted(result.recorded.items())},
+        "latency_from_sensor": {
+            t[len(ns) :]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())
+        },
         "unanswered_frames": result.expected_missing(),
-        "dropped_by_mapper": {k: int(v) for k, v in figures.get("occupancy_mapper", {}).items()
-                              if k.startswith("dropped")},
-        "skipped_by_predictor": int(figures["predictor"]["skipped_grids"]) if "predictor" in figures else None,
-        "mapper_processing_ms": {k: float(v) for k, v in figures.get("occupancy_mapper", {}).items()
-                                 if k.startswith("processing_")},
-        "speed_scale": ({"min": min(scales), "mean": sum(scales) / len(scales), "max": max(scales),
-                         "n": len(scales)} if scales else None),
-        "delivery": delivery(figures, stage_outputs, {t[len(ns):]: n for t, n in result.recorded.items()},
-                             frames_in, SENSOR_TYPES_IN.get(args.input)),
-        "ended": result.settled, "wall_s": round(result.wall_s, 2),
+        "dropped_by_mapper": {
+            k: int(v)
+            for k, v in figures.get("occupancy_mapper", {}).items()
+            if k.startswith("dropped")
+        },
+        "skipped_by_predictor": int(figures["predictor"]["skipped_grids"])
+        if "predictor" in figures
+        else None,
+        "mapper_processing_ms": {
+            k: float(v)
+            for k, v in figures.get("occupancy_mapper", {}).items()
+            if k.startswith("processing_")
+        },
+        "speed_scale": (
+            {
+                "min": min(scales),
+                "mean": sum(scales) / len(scales),
+                "max": max(scales),
+                "n": len(scales),
+            }
+            if scales
+            else None
+        ),
+        "delivery": delivery(
+            figures,
+            stage_outputs,
+            {t[len(ns) :]: n for t, n in result.recorded.items()},
+            frames_in,
+            SENSOR_TYPES_IN.get(args.input),
+        ),
+        "ended": result.settled,
+        "wall_s": round(result.wall_s, 2),
     }
     if "predictor" in figures:
-        summary["predictor_inference_ms"] = {k: figures["predictor"].get(k) for k in
-                                             ("inference_p50_ms", "inference_p95_ms")}
+        summary["predictor_inference_ms"] = {
+            k: figures["predictor"].get(k) for k in ("inference_p50_ms", "inference_p95_ms")
+        }
         summary["model"] = figures["predictor"].get("model")
     text = format_summary(summary)
-    sheet = _sheet(grids, args.frames, out / "sheet.png",
-                   footer=f"{bag.name}: {frames_in} frames in, " +
-                          ", ".join(f"{t.rsplit('/', 1)[-1]} {n}" for t, n in summary["outputs"].items()
-                                    if t in grids))
+    sheet = _sheet(
+        grids,
+        args.frames,
+        out / "sheet.png",
+        footer=f"{bag.name}: {frames_in} frames in, "
+        + ", ".join(
+            f"{t.rsplit('/', 1)[-1]} {n}" for t, n in summary["outputs"].items() if t in grids
+        ),
+    )
     summary["sheet"] = str(sheet) if sheet else None
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "summary.txt").write_text(text + "\n")
@@ -334,11 +468,17 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-SENSOR_TYPES_IN = {"scan": "scan", "depth": "depth_image"}  # the mapper's input monitor of each input
+# the mapper's input monitor of each input
+SENSOR_TYPES_IN = {"scan": "scan", "depth": "depth_image"}
 
 
-def delivery(figures: dict[str, dict[str, str]], outputs: dict[str, tuple[str, ...]], recorded: dict[str, int],
-             frames_in: int, mapper_topic: str | None) -> dict:
+def delivery(
+    figures: dict[str, dict[str, str]],
+    outputs: dict[str, tuple[str, ...]],
+    recorded: dict[str, int],
+    frames_in: int,
+    mapper_topic: str | None,
+) -> dict:
     """What each node published against what the recorder got, and what the mapper received of
     the frames the replay published: loss that no queue reports (issue 10, item 11; one demo at
     ``--rate 5`` recorded 197 of 200 cmd_vel and said nothing)."""
@@ -347,35 +487,53 @@ def delivery(figures: dict[str, dict[str, str]], outputs: dict[str, tuple[str, .
         published = figures.get(name, {}).get("messages_out")
         for topic in names:
             if published is not None and topic in recorded:
-                topics[topic] = {"published": int(published), "recorded": int(recorded[topic]),
-                                 "missing": max(0, int(published) - int(recorded[topic]))}
+                topics[topic] = {
+                    "published": int(published),
+                    "recorded": int(recorded[topic]),
+                    "missing": max(0, int(published) - int(recorded[topic])),
+                }
     mapper = figures.get("occupancy_mapper", {})
     received = mapper.get("messages_in")
-    return {"topics": topics,
-            "sensor_frames": {"published": frames_in, "received_by_mapper": int(received) if received else None,
-                              "lost_by_stamps": int(mapper.get(f"topic.{mapper_topic}.lost", 0))},
-            "missing_total": (sum(t["missing"] for t in topics.values())
-                              + (max(0, frames_in - int(received)) if received is not None else 0))}
+    return {
+        "topics": topics,
+        "sensor_frames": {
+            "published": frames_in,
+            "received_by_mapper": int(received) if received else None,
+            "lost_by_stamps": int(mapper.get(f"topic.{mapper_topic}.lost", 0)),
+        },
+        "missing_total": (
+            sum(t["missing"] for t in topics.values())
+            + (max(0, frames_in - int(received)) if received is not None else 0)
+        ),
+    }
 
 
 def format_summary(s: dict) -> str:
-    lines = [f"proxmap demo: {s['bag']} ({s['input']}, rate {s['rate']:g}) -> {s['out']}",
-             f"chain:   replay -> {' -> '.join(s['chain'])}"]
+    lines = [
+        f"proxmap demo: {s['bag']} ({s['input']}, rate {s['rate']:g}) -> {s['out']}",
+        f"chain:   replay -> {' -> '.join(s['chain'])}",
+    ]
     for name, reason in s["left_out"].items():
         lines.append(f"         left out {name}: {reason}")
     lines.append(f"in:      {s['frames_in']} frames on {s['sensor_topic']}")
     lines.append("out:     " + ", ".join(f"{t} {n}" for t, n in s["outputs"].items()))
     for topic, p in s["latency_from_sensor"].items():
         if p:
-            lines.append(f"latency: sensor -> {topic}: p50 {p['p50_ms']:.1f} ms, p95 {p['p95_ms']:.1f} ms")
+            lines.append(
+                f"latency: sensor -> {topic}: p50 {p['p50_ms']:.1f} ms, p95 {p['p95_ms']:.1f} ms"
+            )
     if s["mapper_processing_ms"]:
         m = s["mapper_processing_ms"]
-        lines.append(f"mapper:  processing p50 {m.get('processing_p50_ms', float('nan')):.2f} ms, "
-                     f"p95 {m.get('processing_p95_ms', float('nan')):.2f} ms")
+        lines.append(
+            f"mapper:  processing p50 {m.get('processing_p50_ms', float('nan')):.2f} ms, "
+            f"p95 {m.get('processing_p95_ms', float('nan')):.2f} ms"
+        )
     if s.get("predictor_inference_ms"):
         p = s["predictor_inference_ms"]
-        lines.append(f"model:   {s.get('model')} inference p50 {p['inference_p50_ms']} ms, "
-                     f"p95 {p['inference_p95_ms']} ms")
+        lines.append(
+            f"model:   {s.get('model')} inference p50 {p['inference_p50_ms']} ms, "
+            f"p95 {p['inference_p95_ms']} ms"
+        )
     dropped = s["dropped_by_mapper"]
     reasons = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in dropped.items() if "." in k)
     lines.append(
@@ -388,15 +546,24 @@ def format_summary(s: dict) -> str:
     d = s.get("delivery")
     if d:
         frames = d["sensor_frames"]
-        parts = [f"{t} {v['recorded']} of {v['published']}" + (f" ({v['missing']} lost)" if v["missing"] else "")
-                 for t, v in d["topics"].items()]
+        parts = [
+            f"{t} {v['recorded']} of {v['published']}"
+            + (f" ({v['missing']} lost)" if v["missing"] else "")
+            for t, v in d["topics"].items()
+        ]
         if frames["received_by_mapper"] is not None:
             lost = frames["published"] - frames["received_by_mapper"]
-            parts.insert(0, f"mapper got {frames['received_by_mapper']} of {frames['published']} frames"
-                         + (f" ({lost} lost)" if lost > 0 else ""))
+            parts.insert(
+                0,
+                f"mapper got {frames['received_by_mapper']} of {frames['published']} frames"
+                + (f" ({lost} lost)" if lost > 0 else ""),
+            )
         lines.append("recorded: " + ", ".join(parts))
     if s["speed_scale"]:
         v = s["speed_scale"]
-        lines.append(f"speed:   scale min {v['min']:.2f}, mean {v['mean']:.2f}, max {v['max']:.2f} (n={v['n']})")
+        lines.append(
+            f"speed:   scale min {v['min']:.2f}, mean {v['mean']:.2f}, max {v['max']:.2f} "
+            f"(n={v['n']})"
+        )
     lines.append(f"ended:   {s['ended']} after {s['wall_s']:.1f} s")
     return "\n".join(lines)

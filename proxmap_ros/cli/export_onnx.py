@@ -1,4 +1,5 @@
-"""``proxmap export-onnx MODEL.pt``: the deployment artifact for the predictor's ONNX Runtime backend.
+"""``proxmap export-onnx MODEL.pt``: the deployment artifact for the predictor's ONNX Runtime
+backend.
 
 The predictor (``backend:=onnxruntime``) uses ``MODEL.onnx`` beside the checkpoint when it was
 exported from that very checkpoint (its sha256 is stored in the ONNX metadata), so a robot needs
@@ -17,13 +18,20 @@ HELP = "export a model checkpoint to ONNX for the predictor's onnxruntime backen
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", type=Path, help="checkpoint (.pt) to export")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="ONNX file to write (default: the checkpoint's path with .onnx, where the "
-                             "predictor looks for it)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="ONNX file to write (default: the checkpoint's path with .onnx, where the "
+        "predictor looks for it)",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing ONNX file")
-    parser.add_argument("--check", action="store_true",
-                        help="also run both backends on a test grid and report their largest difference "
-                             "(needs onnxruntime)")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="also run both backends on a test grid and report their largest difference "
+        "(needs onnxruntime)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -53,11 +61,16 @@ def main(args: argparse.Namespace) -> int:
         from ..learning.variants import encode_inputs
 
         rng = np.random.default_rng(0)
-        counts = torch.from_numpy(rng.integers(-10, 11, size=(1,) + predictor.geometry.shape).astype(np.int8))
+        counts = torch.from_numpy(
+            rng.integers(-10, 11, size=(1,) + predictor.geometry.shape).astype(np.int8)
+        )
         inputs = encode_inputs(counts, predictor.task)
         with torch.inference_mode():
             expected = predictor.model(inputs).numpy()
         session = onnxruntime.InferenceSession(graph, providers=["CPUExecutionProvider"])
         got = session.run(None, {"inputs": inputs.numpy()})[0]
-        print(f"largest |torch - onnxruntime| output difference on a random grid: {np.abs(got - expected).max():.3g}")
+        print(
+            "largest |torch - onnxruntime| output difference on a random grid: "
+            f"{np.abs(got - expected).max():.3g}"
+        )
     return 0

@@ -12,17 +12,18 @@ from . import CliError
 
 # verb -> module under proxmap_ros.cli
 VERBS = {
-    "demo": "demo",          # the main job: bundled bag through the whole chain
-    "replay": "replay",      # replay a bag through running nodes, record outputs
-    "bags": "bags",          # make the bundled simulator bags
-    "dataset": "dataset",    # generate / preview simulator datasets
-    "train": "train",        # train a model variant
+    "demo": "demo",  # the main job: bundled bag through the whole chain
+    "replay": "replay",  # replay a bag through running nodes, record outputs
+    "bags": "bags",  # make the bundled simulator bags
+    "dataset": "dataset",  # generate / preview simulator datasets
+    "train": "train",  # train a model variant
     "evaluate": "evaluate",  # Table I/II metrics
     "export-onnx": "export_onnx",  # ONNX file for the predictor's onnxruntime backend
     "bag-dataset": "bag_dataset",  # training pairs from your own laser bags (motion ground truth)
     "bag-eval": "bag_eval",  # score the chain on your own bag against its motion ground truth
     "navigate": "navigate",  # closed-loop episodes, Table III
-    "calibrate-depth": "calibrate_depth",  # depth camera height, pitch, roll from the floor in a bag
+    # depth camera height, pitch, roll from the floor in a bag
+    "calibrate-depth": "calibrate_depth",
 }
 
 
@@ -40,8 +41,18 @@ def _domain_errors() -> tuple[type[BaseException], ...]:
     from ..core.errors import InputRejected
     from ..data.shards import DatasetError
     from ..learning.errors import CheckpointError
-    return (CliError, InputRejected, DatasetError, BagError, CheckpointError, FileNotFoundError,
-            PermissionError, IsADirectoryError, NotADirectoryError)
+
+    return (
+        CliError,
+        InputRejected,
+        DatasetError,
+        BagError,
+        CheckpointError,
+        FileNotFoundError,
+        PermissionError,
+        IsADirectoryError,
+        NotADirectoryError,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

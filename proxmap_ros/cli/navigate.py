@@ -1,4 +1,5 @@
-"""``proxmap navigate``: closed-loop point-goal episodes in the simulator, the paper's Table III."""
+"""``proxmap navigate``: closed-loop point-goal episodes in the simulator, the paper's Table
+III."""
 
 from __future__ import annotations
 
@@ -16,35 +17,60 @@ HELP = "drive point-goal episodes with each method in the loop; SCT table (the p
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ..nav.episode import SETTINGS
     from ..nav.methods import METHODS
+
     parser.add_argument(
         "--methods",
         nargs="+",
         default=["baseline", "proxmap"],
         metavar="METHOD",
-        help=f"methods to compare on the same episodes: {', '.join(METHODS)} (default: baseline proxmap)",
+        help=f"methods to compare on the same episodes: {', '.join(METHODS)} (default: baseline "
+        "proxmap)",
     )
-    parser.add_argument("--setting", default="living", help=f"{' | '.join(SETTINGS)} (default: living, the test rooms)")
-    parser.add_argument("--episodes", type=int, default=100, help="number of episodes (default: 100)")
+    parser.add_argument(
+        "--setting",
+        default="living",
+        help=f"{' | '.join(SETTINGS)} (default: living, the test rooms)",
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=100, help="number of episodes (default: 100)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="episode family (default: 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
-    parser.add_argument("--out", required=True, type=Path, help="output directory: results.md, results.json, PNGs")
-    parser.add_argument("--figures", type=int, default=3, help="episodes drawn as PNGs (default: 3)")
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="override a navigation parameter, e.g. memory_time=10, weights.unknown=2, "
-                             "mapping.predicted_free_max=80, law.full_speed_confidence=0.9 (repeatable)")
-    parser.add_argument("--models", type=Path, default=None,
-                        help="folder holding the methods' model files (proxmap.pt, variants/wei.pt, ...); "
-                             "default: the package's models/")
-    parser.add_argument("--ros", action="store_true",
-                        help="drive the episodes through the real nodes (sim_robot, occupancy_mapper, predictor, "
-                             "speed_governor in one process) and compare with the offline runner on the same episodes; "
-                             "methods proxmap and proxmap-laser; keep --episodes small (about 20-60 s each)")
+    parser.add_argument(
+        "--out", required=True, type=Path, help="output directory: results.md, results.json, PNGs"
+    )
+    parser.add_argument(
+        "--figures", type=int, default=3, help="episodes drawn as PNGs (default: 3)"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a navigation parameter, e.g. memory_time=10, weights.unknown=2, "
+        "mapping.predicted_free_max=80, law.full_speed_confidence=0.9 (repeatable)",
+    )
+    parser.add_argument(
+        "--models",
+        type=Path,
+        default=None,
+        help="folder holding the methods' model files (proxmap.pt, variants/wei.pt, ...); "
+        "default: the package's models/",
+    )
+    parser.add_argument(
+        "--ros",
+        action="store_true",
+        help="drive the episodes through the real nodes (sim_robot, occupancy_mapper, predictor, "
+        "speed_governor in one process) and compare with the offline runner on the same episodes; "
+        "methods proxmap and proxmap-laser; keep --episodes small (about 20-60 s each)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def parse_overrides(items: list[str]):
     """``NAME=VALUE`` strings -> NavParams (typed by the field they replace)."""
     from ..nav.episode import NavParams, with_params
+
     params = NavParams()
     changes = {}
     for item in items:
@@ -87,17 +113,35 @@ def main(args: argparse.Namespace) -> int:
         if not args.models.is_dir():
             raise CliError(f"--models '{args.models}' is not a folder")
         from ..nav.episode import with_params
+
         params = with_params(params, models_dir=str(args.models.resolve()))
-        missing = [METHODS[m].model for m in args.methods if m in METHODS and METHODS[m].model
-                   and not (args.models / METHODS[m].model).is_file()]
+        missing = [
+            METHODS[m].model
+            for m in args.methods
+            if m in METHODS and METHODS[m].model and not (args.models / METHODS[m].model).is_file()
+        ]
         if missing:
             raise CliError(f"--models '{args.models}' lacks {', '.join(missing)}")
     methods = list(dict.fromkeys(args.methods))
-    command = "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["navigate"] else None
+    command = (
+        "proxmap " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        if sys.argv[1:2] == ["navigate"]
+        else None
+    )
     if args.ros:
         return _ros(args, methods, params, command)
-    run_experiment(methods, args.setting, args.episodes, args.out, args.seed, args.workers, params,
-                   progress=not args.quiet, figures=args.figures, command=command)
+    run_experiment(
+        methods,
+        args.setting,
+        args.episodes,
+        args.out,
+        args.seed,
+        args.workers,
+        params,
+        progress=not args.quiet,
+        figures=args.figures,
+        command=command,
+    )
     print((args.out / "results.md").read_text(), end="")
     print(f"written: {args.out / 'results.md'}, {args.out / 'results.json'}")
     return 0
@@ -113,7 +157,9 @@ def _ros(args, methods, params, command) -> int:
 
     bad = [m for m in methods if m not in ROS_METHODS]
     if bad:
-        raise CliError(f"--ros drives {', '.join(ROS_METHODS)} through the chain; not {', '.join(bad)}")
+        raise CliError(
+            f"--ros drives {', '.join(ROS_METHODS)} through the chain; not {', '.join(bad)}"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     episodes = make_episodes(args.setting, args.episodes, args.seed, params)
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
@@ -121,14 +167,27 @@ def _ros(args, methods, params, command) -> int:
     bar = None
     if not args.quiet:
         from tqdm import tqdm
-        bar = tqdm(total=len(episodes) * len(methods), desc="ROS episodes", unit="run", dynamic_ncols=True)
+
+        bar = tqdm(
+            total=len(episodes) * len(methods), desc="ROS episodes", unit="run", dynamic_ncols=True
+        )
     for ep in episodes:
         for m in methods:
             ros = run_ros_episode(m, ep, params, domain_id=domain)
             off = run_episode(m, ep, params, keep_trajectory=False)
-            rows.append({"method": m, "episode": ep.index, "room": ep.room, "reference_time": ep.reference_time,
-                         "ros": ros.__dict__, "offline": {k: getattr(off, k) for k in
-                                                          ("success", "collision", "time", "sct", "length")}})
+            rows.append(
+                {
+                    "method": m,
+                    "episode": ep.index,
+                    "room": ep.room,
+                    "reference_time": ep.reference_time,
+                    "ros": ros.__dict__,
+                    "offline": {
+                        k: getattr(off, k)
+                        for k in ("success", "collision", "time", "sct", "length")
+                    },
+                }
+            )
             if bar:
                 bar.update()
     if bar:
@@ -137,25 +196,34 @@ def _ros(args, methods, params, command) -> int:
         f"### Closed loop through the real nodes vs the offline runner: setting {args.setting}, "
         f"{len(episodes)} episodes",
         "",
-        "| method | episode | room | l_i (s) | ROS: time (s), SCT, state | offline: time (s), SCT | SCT difference |",
+        "| method | episode | room | l_i (s) | ROS: time (s), SCT, state | offline: time (s), "
+        "SCT | SCT difference |",
         "| --- | ---: | ---: | ---: | --- | --- | ---: |",
     ]
     for r in rows:
         ros, off = r["ros"], r["offline"]
-        lines.append(f"| {r['method']} | {r['episode']} | {r['room']} | {r['reference_time']:.1f} | "
-                     f"{ros['time']:.1f}, {ros['sct']:.3f}, {ros['state']} | {off['time']:.1f}, {off['sct']:.3f} | "
-                     f"{ros['sct'] - off['sct']:+.3f} |")
+        lines.append(
+            f"| {r['method']} | {r['episode']} | {r['room']} | {r['reference_time']:.1f} | "
+            f"{ros['time']:.1f}, {ros['sct']:.3f}, {ros['state']} | {off['time']:.1f}, "
+            f"{off['sct']:.3f} | "
+            f"{ros['sct'] - off['sct']:+.3f} |"
+        )
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
         ros_sct = sum(r["ros"]["sct"] for r in sel) / len(sel)
         off_sct = sum(r["offline"]["sct"] for r in sel) / len(sel)
-        lines.append(f"\n{m}: SCT through the nodes {ros_sct:.3f}, offline {off_sct:.3f} "
-                     f"(wall {sum(r['ros']['wall_s'] for r in sel):.0f} s on {machine()})")
+        lines.append(
+            f"\n{m}: SCT through the nodes {ros_sct:.3f}, offline {off_sct:.3f} "
+            f"(wall {sum(r['ros']['wall_s'] for r in sel):.0f} s on {machine()})"
+        )
     if command:
         lines.append(f"\nCommand: `{command}`")
     text = "\n".join(lines) + "\n"
     (args.out / "ros.md").write_text(text)
-    (args.out / "ros.json").write_text(json.dumps({"command": command, "machine": machine(), "rows": rows},
-                                                  indent=1, default=float))
+    (args.out / "ros.json").write_text(
+        json.dumps(
+            {"command": command, "machine": machine(), "rows": rows}, indent=1, default=float
+        )
+    )
     print(text, end="")
     return 0

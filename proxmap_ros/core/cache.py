@@ -48,9 +48,16 @@ def tables_nbytes(tables: Any) -> int:
 class RebuildBudget:
     """A token bucket: ``burst`` rebuilds at once, refilled at ``rate_per_s``; inf = no limit."""
 
-    def __init__(self, rate_per_s: float = math.inf, burst: int = 4, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        rate_per_s: float = math.inf,
+        burst: int = 4,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         if not rate_per_s > 0.0 or burst < 1:
-            raise ValueError(f"rebuild budget needs rate_per_s > 0 and burst >= 1, got {rate_per_s}, {burst}")
+            raise ValueError(
+                f"rebuild budget needs rate_per_s > 0 and burst >= 1, got {rate_per_s}, {burst}"
+            )
         self.rate_per_s = float(rate_per_s)
         self.burst = int(burst)
         self._clock = clock
@@ -62,7 +69,9 @@ class RebuildBudget:
         if math.isinf(self.rate_per_s):
             return True
         now = self._clock()
-        self._tokens = min(float(self.burst), self._tokens + max(0.0, now - self._last) * self.rate_per_s)
+        self._tokens = min(
+            float(self.burst), self._tokens + max(0.0, now - self._last) * self.rate_per_s
+        )
         self._last = now
         if self._tokens >= 1.0:
             self._tokens -= 1.0
@@ -78,14 +87,22 @@ class GeometryCache:
     Not thread-safe: each node calls it from its own (serial) callbacks.
     """
 
-    def __init__(self, max_bytes: int = 256 * MIB, rebuilds_per_s: float = math.inf, burst: int = 4,
-                 clock: Callable[[], float] = time.monotonic, what: str = "geometry"):
+    def __init__(
+        self,
+        max_bytes: int = 256 * MIB,
+        rebuilds_per_s: float = math.inf,
+        burst: int = 4,
+        clock: Callable[[], float] = time.monotonic,
+        what: str = "geometry",
+    ):
         if max_bytes < 0:
             raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
         self.max_bytes = int(max_bytes)
         self.budget = RebuildBudget(rebuilds_per_s, burst, clock)
         self.what = what
-        self._entries: collections.OrderedDict[Hashable, tuple[Any, int]] = collections.OrderedDict()
+        self._entries: collections.OrderedDict[Hashable, tuple[Any, int]] = (
+            collections.OrderedDict()
+        )
         self.nbytes = 0
         self.builds = 0
         self.evictions = 0
@@ -105,10 +122,13 @@ class GeometryCache:
             return hit[0]
         if not self.budget.take():
             self.refused += 1
-            raise InputRejected("geometry_churn", f"a new {self.what} needs its tables rebuilt, but "
-                                f"{self.builds} were built already and the rebuild budget "
-                                f"({self.budget.rate_per_s:g}/s, burst {self.budget.burst}) is spent: the "
-                                f"{self.what} changes with nearly every message")
+            raise InputRejected(
+                "geometry_churn",
+                f"a new {self.what} needs its tables rebuilt, but "
+                f"{self.builds} were built already and the rebuild budget "
+                f"({self.budget.rate_per_s:g}/s, burst {self.budget.burst}) is spent: the "
+                f"{self.what} changes with nearly every message",
+            )
         tables = build()
         self.builds += 1
         size = tables_nbytes(tables)
@@ -129,7 +149,9 @@ class GeometryCache:
 
     def figures(self, prefix: str) -> dict[str, Callable[[], str]]:
         """Diagnostics values (callables, read at publish time) under ``prefix``."""
-        return {f"{prefix}.entries": lambda: str(len(self._entries)),
-                f"{prefix}.mib": lambda: f"{self.nbytes / MIB:.1f}",
-                f"{prefix}.builds": lambda: str(self.builds),
-                f"{prefix}.evictions": lambda: str(self.evictions)}
+        return {
+            f"{prefix}.entries": lambda: str(len(self._entries)),
+            f"{prefix}.mib": lambda: f"{self.nbytes / MIB:.1f}",
+            f"{prefix}.builds": lambda: str(self.builds),
+            f"{prefix}.evictions": lambda: str(self.evictions),
+        }

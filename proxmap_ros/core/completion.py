@@ -25,8 +25,14 @@ import numpy as np
 
 from . import grid as g
 
-__all__ = ["DecisionRule", "ConfidenceMapping", "model_wire", "complete", "complete_counts",
-           "GridResampler"]
+__all__ = [
+    "DecisionRule",
+    "ConfidenceMapping",
+    "model_wire",
+    "complete",
+    "complete_counts",
+    "GridResampler",
+]
 
 ARGMAX = "argmax"
 THRESHOLDS = "thresholds"
@@ -34,7 +40,8 @@ THRESHOLDS = "thresholds"
 
 @dataclass(frozen=True)
 class DecisionRule:
-    """Occupied if P(occ) >= ``occupied_min_p``, else free if P(free) >= ``free_min_p``, else unknown.
+    """Occupied if P(occ) >= ``occupied_min_p``, else free if P(free) >= ``free_min_p``, else
+    unknown.
 
     With both thresholds None the rule is the argmax over (free, unknown, occupied), unknown's
     probability being what the other two leave (ties go to the earlier class, as torch's argmax).
@@ -71,25 +78,40 @@ class DecisionRule:
         config = config or {}
         decision = config.get("decision")
         if not decision:
-            return cls() if config.get("task", "classification") == "classification" else cls.paper_thresholds()
+            return (
+                cls()
+                if config.get("task", "classification") == "classification"
+                else cls.paper_thresholds()
+            )
         if not isinstance(decision, dict):
             raise ValueError(f"config 'decision' must be a mapping, got {type(decision).__name__}")
         rule = decision.get("rule", THRESHOLDS)
         if rule == ARGMAX:
             return cls()
         if rule != THRESHOLDS:
-            raise ValueError(f"config 'decision' rule is {rule!r}; expected {ARGMAX!r} or {THRESHOLDS!r}")
+            raise ValueError(
+                f"config 'decision' rule is {rule!r}; expected {ARGMAX!r} or {THRESHOLDS!r}"
+            )
         try:
-            return cls(occupied_min_p=float(decision["occupied_min_p"]), free_min_p=float(decision["free_min_p"]))
+            return cls(
+                occupied_min_p=float(decision["occupied_min_p"]),
+                free_min_p=float(decision["free_min_p"]),
+            )
         except (KeyError, TypeError) as err:
-            raise ValueError(f"config 'decision' needs numeric occupied_min_p and free_min_p ({err})") from err
+            raise ValueError(
+                f"config 'decision' needs numeric occupied_min_p and free_min_p ({err})"
+            ) from err
 
     def to_config(self) -> dict[str, Any]:
         if self.is_argmax:
             return {"rule": ARGMAX}
-        assert self.occupied_min_p is not None and self.free_min_p is not None  # not argmax: both set
-        return {"rule": THRESHOLDS, "occupied_min_p": float(self.occupied_min_p),
-                "free_min_p": float(self.free_min_p)}
+        # not argmax: both set
+        assert self.occupied_min_p is not None and self.free_min_p is not None
+        return {
+            "rule": THRESHOLDS,
+            "occupied_min_p": float(self.occupied_min_p),
+            "free_min_p": float(self.free_min_p),
+        }
 
     def classify(self, p_free, p_occupied) -> np.ndarray:
         """FREE / UNKNOWN / OCCUPIED (int64) per cell."""
@@ -134,9 +156,11 @@ class ConfidenceMapping:
         if not low <= self.sensed_free_min <= 100:
             raise ValueError(f"sensed_free_min {self.sensed_free_min} must be in [{low}, 100]")
         if not low <= self.predicted_free_max <= self.sensed_free_min:
-            raise ValueError(f"predicted_free_max {self.predicted_free_max} must be in [{low}, "
-                             f"sensed_free_min={self.sensed_free_min}]: a predicted free cell may not be "
-                             "trusted more than a sensed one")
+            raise ValueError(
+                f"predicted_free_max {self.predicted_free_max} must be in [{low}, "
+                f"sensed_free_min={self.sensed_free_min}]: a predicted free cell may not be "
+                "trusted more than a sensed one"
+            )
 
     def sensed(self, observed_wire) -> np.ndarray:
         """Free confidence of sensed cells (int16; -1 where the wire says unknown)."""
@@ -148,8 +172,9 @@ class ConfidenceMapping:
         return np.where(wire == g.WIRE_UNKNOWN, g.WIRE_UNKNOWN, out).astype(np.int16)
 
 
-def model_wire(classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
-               ) -> tuple[np.ndarray, np.ndarray]:
+def model_wire(
+    classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
+) -> tuple[np.ndarray, np.ndarray]:
     """The model's own grid values: (predicted wire values, free confidence 0..100), both int8.
 
     Predicted wire: -1 where the model says unknown, else ``round(100 q)`` with
@@ -166,17 +191,25 @@ def model_wire(classes, p_free, p_occupied, mapping: ConfidenceMapping = Confide
     wire = np.where(classes == g.OCCUPIED, np.maximum(wire, g.OCCUPIED_WIRE_MIN), wire)
     wire = np.where(classes == g.UNKNOWN, g.WIRE_UNKNOWN, wire).astype(np.int8)
     confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int16)
-    confidence = np.where(classes == g.FREE,
-                          np.clip(confidence, 100 - g.FREE_WIRE_MAX, mapping.predicted_free_max), confidence)
-    confidence = np.where(classes == g.OCCUPIED,
-                          np.minimum(confidence, 100 - g.OCCUPIED_WIRE_MIN) if mapping.predicted_obstacles_stop
-                          else g.WIRE_UNKNOWN, confidence)
+    confidence = np.where(
+        classes == g.FREE,
+        np.clip(confidence, 100 - g.FREE_WIRE_MAX, mapping.predicted_free_max),
+        confidence,
+    )
+    confidence = np.where(
+        classes == g.OCCUPIED,
+        np.minimum(confidence, 100 - g.OCCUPIED_WIRE_MIN)
+        if mapping.predicted_obstacles_stop
+        else g.WIRE_UNKNOWN,
+        confidence,
+    )
     confidence = np.where(classes == g.UNKNOWN, g.WIRE_UNKNOWN, confidence).astype(np.int8)
     return wire, confidence
 
 
-def complete(observed_wire, predicted_wire, confidence, mapping: ConfidenceMapping = ConfidenceMapping()
-             ) -> tuple[np.ndarray, np.ndarray]:
+def complete(
+    observed_wire, predicted_wire, confidence, mapping: ConfidenceMapping = ConfidenceMapping()
+) -> tuple[np.ndarray, np.ndarray]:
     """Overlay the sensed cells of ``observed_wire`` on the model's grids (all int8 wire values).
 
     ``predicted_wire``/``confidence`` may hold -1 where the model has nothing (outside its grid);
@@ -189,8 +222,9 @@ def complete(observed_wire, predicted_wire, confidence, mapping: ConfidenceMappi
     return out, free
 
 
-def complete_counts(observed_counts, classes, p_free, p_occupied,
-                    mapping: ConfidenceMapping = ConfidenceMapping()) -> tuple[np.ndarray, np.ndarray]:
+def complete_counts(
+    observed_counts, classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
+) -> tuple[np.ndarray, np.ndarray]:
     """(predicted wire, free confidence wire) for observed counts and a model's output on the
     same grid: exactly what the predictor node publishes."""
     wire, confidence = model_wire(classes, p_free, p_occupied, mapping)
@@ -210,7 +244,8 @@ class GridResampler:
     differ. Onto the model grid: a model cell that contains source cell centres gets their fused
     evidence (max |count| with the sign of the sum, the paper's Eq. 1 rule for combining evidence
     of one place); a model cell that contains none (source coarser) takes the source cell under its
-    centre. Back: each source cell takes the model cell under its centre, -1 outside the model grid.
+    centre. Back: each source cell takes the model cell under its centre, -1 outside the model
+    grid.
     """
 
     def __init__(self, source: g.GridGeometry, target: g.GridGeometry):
@@ -230,8 +265,16 @@ class GridResampler:
     @property
     def nbytes(self) -> int:
         """Memory held by the index tables (callers bound their caches by it)."""
-        return sum(a.nbytes for a in (self._src_inside, self._tgt_of_src, self._covered,
-                                      self._tgt_nearest, self._src_of_tgt))
+        return sum(
+            a.nbytes
+            for a in (
+                self._src_inside,
+                self._tgt_of_src,
+                self._covered,
+                self._tgt_nearest,
+                self._src_of_tgt,
+            )
+        )
 
     def to_model(self, counts: np.ndarray) -> np.ndarray:
         flat = np.asarray(counts).ravel().astype(np.int32)

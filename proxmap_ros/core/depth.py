@@ -63,8 +63,9 @@ ENCODINGS = ("16UC1", "32FC1")
 _MM_TO_M = np.float32(0.001)
 
 
-def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
-                       is_bigendian: bool) -> np.ndarray:
+def decode_depth_image(
+    data, encoding: str, height: int, width: int, step: int, is_bigendian: bool
+) -> np.ndarray:
     """A sensor_msgs/Image payload as (height, width) float32 metres, NaN where invalid.
 
     16UC1 is millimetres with 0 = no reading; 32FC1 is metres with NaN/+-inf = no reading
@@ -72,18 +73,29 @@ def decode_depth_image(data, encoding: str, height: int, width: int, step: int,
     ``step`` (bytes per row, may include padding) and the byte order are honoured.
     """
     if encoding not in ENCODINGS:
-        raise InputRejected("encoding", f"depth encoding {encoding!r} is not supported "
-                                        f"(use {' or '.join(ENCODINGS)})")
+        raise InputRejected(
+            "encoding",
+            f"depth encoding {encoding!r} is not supported (use {' or '.join(ENCODINGS)})",
+        )
     bpp = 2 if encoding == "16UC1" else 4
     height, width, step = int(height), int(width), int(step)
     if height <= 0 or width <= 0:
         raise InputRejected("image_size", f"image is {width}x{height}")
     if step < width * bpp:
-        raise InputRejected("image_size", f"step {step} is shorter than a row of {width} {encoding} pixels")
-    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data.reshape(-1).view(np.uint8)
+        raise InputRejected(
+            "image_size", f"step {step} is shorter than a row of {width} {encoding} pixels"
+        )
+    buf = (
+        np.frombuffer(data, dtype=np.uint8)
+        if not isinstance(data, np.ndarray)
+        else data.reshape(-1).view(np.uint8)
+    )
     if buf.size < height * step:
-        raise InputRejected("image_size", f"{buf.size} bytes of data for a {width}x{height} image "
-                                          f"with step {step} (needs {height * step})")
+        raise InputRejected(
+            "image_size",
+            f"{buf.size} bytes of data for a {width}x{height} image "
+            f"with step {step} (needs {height * step})",
+        )
     order = ">" if is_bigendian else "<"
     dtype = np.dtype(f"{order}u2" if bpp == 2 else f"{order}f4")
     pixels = np.ndarray((height, width), dtype=dtype, buffer=buf, offset=0, strides=(step, bpp))
@@ -119,16 +131,29 @@ def check_camera_info(k, width: int, height: int, image_width: int, image_height
         raise InputRejected("camera_info", f"K must be 9 finite numbers, got {k.size} values")
     fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
     if fx <= 0.0 or fy <= 0.0:
-        raise InputRejected("camera_info", f"focal lengths fx={fx}, fy={fy} must be positive "
-                                           "(an all-zero K means the camera is uncalibrated)")
-    if not (FOCAL_LENGTH_RANGE_PX[0] <= fx <= FOCAL_LENGTH_RANGE_PX[1]
-            and FOCAL_LENGTH_RANGE_PX[0] <= fy <= FOCAL_LENGTH_RANGE_PX[1]):
-        raise InputRejected("camera_info", f"focal lengths fx={fx:g}, fy={fy:g} px are outside "
-                                           f"[{FOCAL_LENGTH_RANGE_PX[0]:g}, {FOCAL_LENGTH_RANGE_PX[1]:g}] px: "
-                                           "no real camera has them (K is garbage)")
-    if (int(width), int(height)) != (0, 0) and (int(width), int(height)) != (int(image_width), int(image_height)):
-        raise InputRejected("size_mismatch", f"CameraInfo is for {width}x{height} but the image is "
-                                             f"{image_width}x{image_height}")
+        raise InputRejected(
+            "camera_info",
+            f"focal lengths fx={fx}, fy={fy} must be positive "
+            "(an all-zero K means the camera is uncalibrated)",
+        )
+    if not (
+        FOCAL_LENGTH_RANGE_PX[0] <= fx <= FOCAL_LENGTH_RANGE_PX[1]
+        and FOCAL_LENGTH_RANGE_PX[0] <= fy <= FOCAL_LENGTH_RANGE_PX[1]
+    ):
+        raise InputRejected(
+            "camera_info",
+            f"focal lengths fx={fx:g}, fy={fy:g} px are outside "
+            f"[{FOCAL_LENGTH_RANGE_PX[0]:g}, {FOCAL_LENGTH_RANGE_PX[1]:g}] px: "
+            "no real camera has them (K is garbage)",
+        )
+    if (int(width), int(height)) != (0, 0) and (int(width), int(height)) != (
+        int(image_width),
+        int(image_height),
+    ):
+        raise InputRejected(
+            "size_mismatch",
+            f"CameraInfo is for {width}x{height} but the image is {image_width}x{image_height}",
+        )
     return fx, fy, cx, cy
 
 
@@ -178,15 +203,18 @@ class _PixelRays:
     row_rate: np.ndarray  # grid rows per m of depth
     col0: float  # grid column of the camera centre
     row0: float
-    keep_lo: np.ndarray  # d in [keep_lo, keep_hi]: in range, not above the height limit, in the grid
+    # d in [keep_lo, keep_hi]: in range, not above the height limit, in the grid
+    keep_lo: np.ndarray
     keep_hi: np.ndarray
     floor_lo: np.ndarray  # d in (floor_lo, floor_hi): |z| < floor_tolerance
     floor_hi: np.ndarray
     fill_cells: np.ndarray  # (F,) flat grid cells whose centre's floor point the camera frames
     fill_corners: np.ndarray  # (4, F) flat pixel indices of the 2x2 block of pixels around it
-    fill_lo: np.ndarray  # (4, F) a corner is floor (and in range) if its depth is in (fill_lo, fill_hi)
+    # (4, F) a corner is floor (and in range) if its depth is in (fill_lo, fill_hi)
+    fill_lo: np.ndarray
     fill_hi: np.ndarray
-    fill_depth: np.ndarray  # (F,) float32 depth value of the cell centre's floor point, less the slack
+    # (F,) float32 depth value of the cell centre's floor point, less the slack
+    fill_depth: np.ndarray
     fill_weights: np.ndarray  # (4, F) bilinear weights of the corners at the centre's image point
 
 
@@ -221,12 +249,16 @@ DEFAULT_CACHE = GeometryCache(max_bytes=256 * MIB, what="camera geometry")
 def check_image_size(width: int, height: int, max_pixels: int | None) -> None:
     """Refuse an image whose per-geometry tables and per-frame work would stall the node."""
     if max_pixels is not None and int(width) * int(height) > max_pixels:
-        raise InputRejected("image_too_large", f"image is {width}x{height} = {int(width) * int(height)} pixels, "
-                                               f"more than the {max_pixels} allowed (depth.max_pixels)")
+        raise InputRejected(
+            "image_too_large",
+            f"image is {width}x{height} = {int(width) * int(height)} pixels, "
+            f"more than the {max_pixels} allowed (depth.max_pixels)",
+        )
 
 
-def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: int,
-                model: DepthCameraModel) -> _PixelRays:
+def _pixel_rays(
+    fx: float, fy: float, cx: float, cy: float, height: int, width: int, model: DepthCameraModel
+) -> _PixelRays:
     u = np.arange(width, dtype=np.float64)
     v = np.arange(height, dtype=np.float64)
     a = np.broadcast_to((u - cx) / fx, (height, width)).ravel()
@@ -241,34 +273,56 @@ def _pixel_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: 
     n = rays.shape[1]
     lo = np.full(n, model.min_range)
     hi = np.full(n, model.max_range)
-    for offset, rate, lower, upper in ((model.z, rays[2], -np.inf, model.max_obstacle_height),
-                                       (col0, col_rate, 0.0, geo.size - _EDGE_MARGIN),
-                                       (row0, row_rate, 0.0, geo.size - _EDGE_MARGIN)):
+    for offset, rate, lower, upper in (
+        (model.z, rays[2], -np.inf, model.max_obstacle_height),
+        (col0, col_rate, 0.0, geo.size - _EDGE_MARGIN),
+        (row0, row_rate, 0.0, geo.size - _EDGE_MARGIN),
+    ):
         l, h = _depth_interval(np.full(n, offset), rate, lower, upper)
         np.maximum(lo, l, out=lo)
         np.minimum(hi, h, out=hi)
-    floor_lo, floor_hi = _depth_interval(np.full(n, model.z), rays[2], -model.floor_tolerance,
-                                         model.floor_tolerance)
-    fill_cells, fill_corners, fill_depth, fill_weights = _floor_blocks(fx, fy, cx, cy, height, width, model)
+    floor_lo, floor_hi = _depth_interval(
+        np.full(n, model.z), rays[2], -model.floor_tolerance, model.floor_tolerance
+    )
+    fill_cells, fill_corners, fill_depth, fill_weights = _floor_blocks(
+        fx, fy, cx, cy, height, width, model
+    )
     # floor band and range limits folded into one open interval per corner
     below = np.nextafter(np.float32(model.min_range), np.float32(-np.inf))
     above = np.nextafter(np.float32(model.max_range), np.float32(np.inf))
     fill_lo = np.maximum(floor_lo.astype(np.float32)[fill_corners], below)
     fill_hi = np.minimum(floor_hi.astype(np.float32)[fill_corners], above)
     f32 = np.float32
-    return _frozen(_PixelRays(ray_x=rays[0].astype(f32), ray_y=rays[1].astype(f32),
-                              ray_z=rays[2].astype(f32),
-                              col_rate=col_rate.astype(f32), row_rate=row_rate.astype(f32), col0=col0, row0=row0,
-                              keep_lo=lo.astype(f32), keep_hi=hi.astype(f32),
-                              floor_lo=floor_lo.astype(f32), floor_hi=floor_hi.astype(f32),
-                              fill_cells=fill_cells, fill_corners=fill_corners, fill_lo=fill_lo, fill_hi=fill_hi,
-                              fill_depth=fill_depth, fill_weights=fill_weights))
+    return _frozen(
+        _PixelRays(
+            ray_x=rays[0].astype(f32),
+            ray_y=rays[1].astype(f32),
+            ray_z=rays[2].astype(f32),
+            col_rate=col_rate.astype(f32),
+            row_rate=row_rate.astype(f32),
+            col0=col0,
+            row0=row0,
+            keep_lo=lo.astype(f32),
+            keep_hi=hi.astype(f32),
+            floor_lo=floor_lo.astype(f32),
+            floor_hi=floor_hi.astype(f32),
+            fill_cells=fill_cells,
+            fill_corners=fill_corners,
+            fill_lo=fill_lo,
+            fill_hi=fill_hi,
+            fill_depth=fill_depth,
+            fill_weights=fill_weights,
+        )
+    )
 
 
-def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width: int,
-                  model: DepthCameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """For floor fill: each grid cell whose centre, on the floor, the image frames, its block's four
-    pixels, the depth value of its floor point and the corners' bilinear weights at its image point.
+def _floor_blocks(
+    fx: float, fy: float, cx: float, cy: float, height: int, width: int, model: DepthCameraModel
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For floor fill: each grid cell whose centre, on the floor, the image frames, its block's
+    four
+    pixels, the depth value of its floor point and the corners' bilinear weights at its image
+    point.
 
     The centre (x, y, 0) is projected into the image; pixel centres sit at integer (u, v), so the
     block of pixels (v0, u0), (v0, u0 + 1), (v0 + 1, u0), (v0 + 1, u0 + 1) with u0 = floor(u) and
@@ -276,12 +330,19 @@ def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width
     pixel centres or outside the depth range limits get no block.
     """
     if not model.floor_fill or height < 2 or width < 2:
-        return np.zeros(0, np.int64), np.zeros((4, 0), np.int64), np.zeros(0, np.float32), np.zeros((4, 0), np.float32)
+        return (
+            np.zeros(0, np.int64),
+            np.zeros((4, 0), np.int64),
+            np.zeros(0, np.float32),
+            np.zeros((4, 0), np.float32),
+        )
     geo = model.geometry
     xs, ys = geo.cell_centers()
     base = model.base_from_optical()
     rot, origin = base[:3, :3], base[:3, 3]
-    points = np.stack([xs.ravel() - origin[0], ys.ravel() - origin[1], np.full(xs.size, -origin[2])])
+    points = np.stack(
+        [xs.ravel() - origin[0], ys.ravel() - origin[1], np.full(xs.size, -origin[2])]
+    )
     opt = rot.T @ points  # optical frame: z is the depth value
     z = opt[2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -294,7 +355,9 @@ def _floor_blocks(fx: float, fy: float, cx: float, cy: float, height: int, width
     top_left = v0.astype(np.int64) * width + u0.astype(np.int64)
     corners = top_left + np.array([0, 1, width, width + 1])[:, None]
     fu, fv = u[ok] - u0, v[ok] - v0
-    weights = np.stack([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv]).astype(np.float32)
+    weights = np.stack([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv]).astype(
+        np.float32
+    )
     return cells, corners, (z[ok] - _FILL_DEPTH_SLACK).astype(np.float32), weights
 
 
@@ -306,21 +369,36 @@ def _frozen(tables):
     return tables
 
 
-def _checked_depth(depth_m, fx, fy, cx, cy, model: DepthCameraModel, cache: GeometryCache | None = None):
+def _checked_depth(
+    depth_m, fx, fy, cx, cy, model: DepthCameraModel, cache: GeometryCache | None = None
+):
     depth = np.asarray(depth_m, dtype=np.float32)
     if depth.ndim != 2:
         raise InputRejected("image_size", f"depth must be a 2-D image, got shape {depth.shape}")
-    if not (fx > 0.0 and fy > 0.0 and math.isfinite(fx) and math.isfinite(fy)
-            and math.isfinite(cx) and math.isfinite(cy)):
+    if not (
+        fx > 0.0
+        and fy > 0.0
+        and math.isfinite(fx)
+        and math.isfinite(fy)
+        and math.isfinite(cx)
+        and math.isfinite(cy)
+    ):
         raise InputRejected("camera_info", f"bad intrinsics fx={fx} fy={fy} cx={cx} cy={cy}")
     key = (float(fx), float(fy), float(cx), float(cy), depth.shape[0], depth.shape[1], model)
     rays = (cache if cache is not None else DEFAULT_CACHE).get(key, lambda: _pixel_rays(*key))
     return depth.ravel(), rays
 
 
-def depth_to_points(depth_m, fx: float, fy: float, cx: float, cy: float,
-                    model: DepthCameraModel = DepthCameraModel(), *, cache: GeometryCache | None = None
-                    ) -> np.ndarray:
+def depth_to_points(
+    depth_m,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    model: DepthCameraModel = DepthCameraModel(),
+    *,
+    cache: GeometryCache | None = None,
+) -> np.ndarray:
     """(N, 3) float32 base_link points of the pixels with a depth inside the range limits.
 
     Pixels are taken row by row; invalid and out-of-range pixels are left out (the height limit
@@ -329,14 +407,26 @@ def depth_to_points(depth_m, fx: float, fy: float, cx: float, cy: float,
     flat, rays = _checked_depth(depth_m, fx, fy, cx, cy, model, cache)
     in_range = (flat >= model.min_range) & (flat <= model.max_range)  # NaN is never in range
     d = flat[in_range]
-    return np.stack([np.float32(model.x) + d * rays.ray_x[in_range],
-                     np.float32(model.y) + d * rays.ray_y[in_range],
-                     np.float32(model.z) + d * rays.ray_z[in_range]], axis=1)
+    return np.stack(
+        [
+            np.float32(model.x) + d * rays.ray_x[in_range],
+            np.float32(model.y) + d * rays.ray_y[in_range],
+            np.float32(model.z) + d * rays.ray_z[in_range],
+        ],
+        axis=1,
+    )
 
 
-def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
-                    model: DepthCameraModel = DepthCameraModel(), *, cache: GeometryCache | None = None
-                    ) -> np.ndarray:
+def depth_to_counts(
+    depth_m,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    model: DepthCameraModel = DepthCameraModel(),
+    *,
+    cache: GeometryCache | None = None,
+) -> np.ndarray:
     """(size, size) int8 evidence counts of one depth image in metres (NaN = invalid).
 
     Raises ``InputRejected('all_invalid')`` when no pixel has a finite depth at all (a blind or
@@ -381,16 +471,24 @@ def depth_to_counts(depth_m, fx: float, fy: float, cx: float, cy: float,
 FLOOR_CHECK_ROWS = 0.25
 #: warn when, averaged over FLOOR_CHECK_FRAMES frames, more than this share of those rows' kept
 #: pixels count as obstacle. On the bundled simulator drive (correct mount) the mean over 10
-#: frames is at most 0.08 (one frame 0.12); frames from a camera 1.35 m up and 15 degrees down (real
-#: hand-held frames) read with the defaults give 0.93 (test/test_calibrate_depth.py checks both)
+#: frames is at most 0.08 (one frame 0.12); frames from a camera 1.35 m up and 15 degrees down
+#: (real hand-held frames) read with the defaults give 0.93 (test/test_calibrate_depth.py checks
+#: both)
 FLOOR_CHECK_SHARE = 0.6
 FLOOR_CHECK_FRAMES = 10
 
 
-def lower_image_obstacle_share(depth_m, fx: float, fy: float, cx: float, cy: float,
-                               model: DepthCameraModel = DepthCameraModel(), *,
-                               cache: GeometryCache | None = None, rows: float = FLOOR_CHECK_ROWS
-                               ) -> tuple[float, int]:
+def lower_image_obstacle_share(
+    depth_m,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    model: DepthCameraModel = DepthCameraModel(),
+    *,
+    cache: GeometryCache | None = None,
+    rows: float = FLOOR_CHECK_ROWS,
+) -> tuple[float, int]:
     """(share, pixels): of the pixels in the lowest ``rows`` of the image that ``depth_to_counts``
     keeps, the share it counts as obstacle (outside the floor band). A floor read through a wrong
     mount lies above or below the grid's floor plane and lands here as obstacle: the sign of a
@@ -412,11 +510,13 @@ class FloorCheck:
 
     def __init__(self, frames: int = FLOOR_CHECK_FRAMES, share: float = FLOOR_CHECK_SHARE):
         from collections import deque
+
         self.share = share
         self.recent: "deque[float]" = deque(maxlen=frames)
 
     def add(self, share: float, pixels: int) -> str | None:
-        """Record one frame; the problem, worded for a warning, while the window's mean is over the bar."""
+        """Record one frame; the problem, worded for a warning, while the window's mean is over the
+        bar."""
         if pixels:
             self.recent.append(share)
         if len(self.recent) < (self.recent.maxlen or 0):
@@ -424,13 +524,21 @@ class FloorCheck:
         mean = sum(self.recent) / len(self.recent)
         if mean <= self.share:
             return None
-        return (f"{100 * mean:.0f}% of the lowest {100 * FLOOR_CHECK_ROWS:.0f}% of the depth image lands as "
-                f"obstacle over the last {len(self.recent)} frames: the floor is not where the camera mount "
-                "(camera.z/pitch/roll or /tf_static) puts it; run 'proxmap calibrate-depth' on a bag of this camera")
+        return (
+            f"{100 * mean:.0f}% of the lowest {100 * FLOOR_CHECK_ROWS:.0f}% of the depth image "
+            "lands as "
+            f"obstacle over the last {len(self.recent)} frames: the floor is not where the camera "
+            "mount "
+            "(camera.z/pitch/roll or /tf_static) puts it; run 'proxmap calibrate-depth' on a bag "
+            "of this camera"
+        )
 
     def status(self) -> str:
         if not self.recent:
             return "no frames yet"
         mean = sum(self.recent) / len(self.recent)
-        return (f"{100 * mean:.0f}% of the lower image is obstacle (last {len(self.recent)} frames; warns above "
-                f"{100 * self.share:.0f}%)")
+        return (
+            f"{100 * mean:.0f}% of the lower image is obstacle (last {len(self.recent)} frames; "
+            "warns above "
+            f"{100 * self.share:.0f}%)"
+        )

@@ -1,4 +1,5 @@
-"""A depth camera's mount from the floor it sees: RANSAC plane fit -> height, pitch and roll. Pure numpy.
+"""A depth camera's mount from the floor it sees: RANSAC plane fit -> height, pitch and roll. Pure
+numpy.
 
 A wrong mount is silent in the counts: real hand-held frames (camera ~1.35 m up, pitched ~15
 degrees down) read with the defaults (0.5 m, level) put the floor 0.3-0.8 m below the grid's
@@ -47,8 +48,16 @@ class FloorFit:
         return self.inliers / self.points if self.points else 0.0
 
 
-def optical_points(depth_m, fx: float, fy: float, cx: float, cy: float, min_range: float = 0.1,
-                   max_range: float = 10.0, stride: int = 4) -> np.ndarray:
+def optical_points(
+    depth_m,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    min_range: float = 0.1,
+    max_range: float = 10.0,
+    stride: int = 4,
+) -> np.ndarray:
     """(N, 3) float64 optical-frame points of every ``stride``-th pixel (rows and columns) with a
     depth in range; a 640x480 frame at stride 4 gives at most 19200 points."""
     depth = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
@@ -60,15 +69,24 @@ def optical_points(depth_m, fx: float, fy: float, cx: float, cy: float, min_rang
 
 
 def mount_from_floor(normal_optical, height: float) -> tuple[float, float, float]:
-    """(height, pitch, roll) of the camera body frame from the floor's up normal (optical frame)."""
-    u = BODY_FROM_OPTICAL @ (np.asarray(normal_optical, dtype=np.float64) / np.linalg.norm(normal_optical))
+    """(height, pitch, roll) of the camera body frame from the floor's up normal (optical
+    frame)."""
+    u = BODY_FROM_OPTICAL @ (
+        np.asarray(normal_optical, dtype=np.float64) / np.linalg.norm(normal_optical)
+    )
     pitch = math.asin(float(np.clip(-u[0], -1.0, 1.0)))
     roll = math.atan2(float(u[1]), float(u[2]))
     return float(height), pitch, roll
 
 
-def fit_floor(points: np.ndarray, rng: np.random.Generator, iterations: int = 200, inlier_m: float = 0.02,
-              max_tilt: float = math.radians(60.0), min_inliers: int = 200) -> FloorFit | None:
+def fit_floor(
+    points: np.ndarray,
+    rng: np.random.Generator,
+    iterations: int = 200,
+    inlier_m: float = 0.02,
+    max_tilt: float = math.radians(60.0),
+    min_inliers: int = 200,
+) -> FloorFit | None:
     """RANSAC over ``points`` (optical frame), then a least-squares refit on the inliers.
 
     Returns None when no admissible plane (module doc) has ``min_inliers`` inliers.
@@ -108,8 +126,14 @@ def fit_floor(points: np.ndarray, rng: np.random.Generator, iterations: int = 20
         return None
     count = int((np.abs(pts @ normal + height) <= inlier_m).sum())
     h, pitch, roll = mount_from_floor(normal, height)
-    return FloorFit(normal=(float(normal[0]), float(normal[1]), float(normal[2])), height=h, pitch=pitch,
-                    roll=roll, inliers=count, points=n)
+    return FloorFit(
+        normal=(float(normal[0]), float(normal[1]), float(normal[2])),
+        height=h,
+        pitch=pitch,
+        roll=roll,
+        inliers=count,
+        points=n,
+    )
 
 
 def combine_fits(fits: list[FloorFit], min_inlier_fraction: float = 0.2) -> dict:

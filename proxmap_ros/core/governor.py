@@ -57,8 +57,10 @@ class GovernorSettings:
 
     def __post_init__(self) -> None:
         if self.no_plan_behavior not in NO_PLAN_BEHAVIOURS:
-            raise ValueError(f"no_plan_behavior is {self.no_plan_behavior!r}; it must be one of "
-                             f"{', '.join(NO_PLAN_BEHAVIOURS)}")
+            raise ValueError(
+                f"no_plan_behavior is {self.no_plan_behavior!r}; it must be one of "
+                f"{', '.join(NO_PLAN_BEHAVIOURS)}"
+            )
         if not 0.0 <= self.fallback_scale <= 1.0:
             raise ValueError(f"fallback_scale {self.fallback_scale} is outside [0, 1]")
         for name in ("grid_timeout", "odom_timeout", "cmd_vel_timeout"):
@@ -75,16 +77,20 @@ class Step(NamedTuple):
     scale: float  # the applied (rate-limited) scale
     target: float  # what the policy asked for
     reason: str  # speed_law's reasons: ok, confidence, obstacle, no_path, stale, no_transform
-    blind: bool  # inputs cannot be trusted: the turn rate is scaled too, whatever scale_angular says
+    # inputs cannot be trusted: the turn rate is scaled too, whatever scale_angular says
+    blind: bool
     detail: str  # which input and why, for the log ('' when the inputs are fine)
 
 
 class OdometryHistory:
-    """Recent odometry poses, so a path in the odometry frame is related at the grid's own stamp."""
+    """Recent odometry poses, so a path in the odometry frame is related at the grid's own
+    stamp."""
 
     def __init__(self, maxlen: int = 200):
         self._stamps: collections.deque[int] = collections.deque(maxlen=maxlen)
-        self._poses: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=maxlen)
+        self._poses: collections.deque[tuple[float, float, float]] = collections.deque(
+            maxlen=maxlen
+        )
         self.frame_id = ""
 
     def add(self, stamp_ns: int, frame_id: str, pose: tuple[float, float, float]) -> None:
@@ -113,7 +119,8 @@ class OdometryHistory:
 
 
 class Governor:
-    """The policy's state: latest inputs, odometry, grid memory, the limiter; see the module doc."""
+    """The policy's state: latest inputs, odometry, grid memory, the limiter; see the module
+    doc."""
 
     def __init__(self, settings: GovernorSettings = GovernorSettings()):
         self.settings = settings
@@ -141,7 +148,9 @@ class Governor:
     def grid(self, now: float, stamp_ns: int, wire: np.ndarray, geometry: GridGeometry) -> None:
         self.grid_wire, self.grid_geometry, self.grid_stamp_ns = wire, geometry, int(stamp_ns)
         if self.settings.memory_time > 0.0 and len(self.odometry):
-            self.memory.add(self.grid_stamp_ns, self.odometry.pose_at(self.grid_stamp_ns), wire, geometry)
+            self.memory.add(
+                self.grid_stamp_ns, self.odometry.pose_at(self.grid_stamp_ns), wire, geometry
+            )
         self.received["free_confidence"] = now
 
     def plan(self, now: float, frame: str, xy: np.ndarray) -> None:
@@ -150,7 +159,9 @@ class Governor:
         self.plan_index = speed_law.PlanIndex(self.plan_xy)
         self.received["plan"] = now
 
-    def odom(self, now: float, stamp_ns: int, frame: str, pose: tuple[float, float, float]) -> None:
+    def odom(
+        self, now: float, stamp_ns: int, frame: str, pose: tuple[float, float, float]
+    ) -> None:
         self.odometry.add(int(stamp_ns), frame, pose)
         self.received["odom"] = now
 
@@ -172,18 +183,30 @@ class Governor:
             return "no free-confidence grid has arrived"
         age = self.age("free_confidence", now)
         if age > s.grid_timeout:
-            return (f"the last free-confidence grid arrived {age:.2f} s ago (grid_timeout {s.grid_timeout} s)"
-                    if math.isfinite(age) else "the clock jumped back since the last free-confidence grid")
+            return (
+                f"the last free-confidence grid arrived {age:.2f} s ago (grid_timeout "
+                f"{s.grid_timeout} s)"
+                if math.isfinite(age)
+                else "the clock jumped back since the last free-confidence grid"
+            )
         stamp_age = (ros_now_ns - self.grid_stamp_ns) * 1e-9
         if stamp_age > s.grid_timeout + s.stamp_tolerance:
-            return (f"the free-confidence grid is stamped {stamp_age:.2f} s ago (grid_timeout {s.grid_timeout} s "
-                    f"+ stamp_tolerance {s.stamp_tolerance} s): its sensor data is old")
+            return (
+                f"the free-confidence grid is stamped {stamp_age:.2f} s ago (grid_timeout "
+                f"{s.grid_timeout} s "
+                f"+ stamp_tolerance {s.stamp_tolerance} s): its sensor data is old"
+            )
         if -stamp_age > s.stamp_tolerance:
-            return (f"the free-confidence grid is stamped {-stamp_age:.2f} s in the future (stamp_tolerance "
-                    f"{s.stamp_tolerance} s): the clocks disagree")
+            return (
+                f"the free-confidence grid is stamped {-stamp_age:.2f} s in the future "
+                "(stamp_tolerance "
+                f"{s.stamp_tolerance} s): the clocks disagree"
+            )
         return ""
 
-    def _path_in_base(self, now: float, lookup: FrameLookup | None) -> tuple[np.ndarray | None, str, str]:
+    def _path_in_base(
+        self, now: float, lookup: FrameLookup | None
+    ) -> tuple[np.ndarray | None, str, str]:
         """(plan in base_link at the grid's stamp, reason, detail); None when it cannot be had."""
         s, frame = self.settings, self.plan_frame
         assert self.plan_index is not None
@@ -193,24 +216,43 @@ class Governor:
         if len(self.odometry) and frame == self.odometry.frame_id:
             age = self.age("odom", now)
             if age > s.odom_timeout:
-                return None, speed_law.STALE, f"odometry is {age:.2f} s old (odom_timeout {s.odom_timeout} s)"
+                return (
+                    None,
+                    speed_law.STALE,
+                    f"odometry is {age:.2f} s old (odom_timeout {s.odom_timeout} s)",
+                )
             robot_in_odom = self.odometry.pose_at(self.grid_stamp_ns)
             window = self.plan_index.window(robot_in_odom[:2], lookahead)
             return se2_inverse_apply(robot_in_odom, window), speed_law.OK, ""
         if lookup is not None and frame:
             frame_in_base = lookup(frame, self.grid_stamp_ns)
-            if frame_in_base is not None:  # the plan frame's pose in base_link: the robot is at -R^T t there
+            # the plan frame's pose in base_link: the robot is at -R^T t there
+            if frame_in_base is not None:
                 robot = se2_inverse_apply(frame_in_base, np.zeros((1, 2)))[0]
-                return se2_apply(frame_in_base, self.plan_index.window(robot, lookahead)), speed_law.OK, ""
-        odom = (f"nor the odometry frame '{self.odometry.frame_id}'" if len(self.odometry)
-                else "and no odometry has arrived to relate it")
+                return (
+                    se2_apply(frame_in_base, self.plan_index.window(robot, lookahead)),
+                    speed_law.OK,
+                    "",
+                )
+        odom = (
+            f"nor the odometry frame '{self.odometry.frame_id}'"
+            if len(self.odometry)
+            else "and no odometry has arrived to relate it"
+        )
         via = "tf has no transform" if lookup is not None else "tf2 is not available"
-        return None, speed_law.NO_TRANSFORM, (f"cannot relate plan frame '{frame}' to "
-                                              f"'{s.base_frame}': it is not '{s.base_frame}' {odom}, "
-                                              f"and {via}")
+        return (
+            None,
+            speed_law.NO_TRANSFORM,
+            (
+                f"cannot relate plan frame '{frame}' to "
+                f"'{s.base_frame}': it is not '{s.base_frame}' {odom}, "
+                f"and {via}"
+            ),
+        )
 
-    def decide(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None
-               ) -> tuple[float, str, bool, str]:
+    def decide(
+        self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None
+    ) -> tuple[float, str, bool, str]:
         """(target scale, reason, immediate, detail) from the current inputs."""
         s = self.settings
         self.decision = None
@@ -220,7 +262,12 @@ class Governor:
         if self.plan_xy is None or len(self.plan_xy) == 0:
             if s.no_plan_behavior == "stop":
                 return 0.0, speed_law.NO_PATH, True, ""
-            return (1.0 if s.no_plan_behavior == "unscaled" else s.law.min_scale), speed_law.NO_PATH, False, ""
+            return (
+                (1.0 if s.no_plan_behavior == "unscaled" else s.law.min_scale),
+                speed_law.NO_PATH,
+                False,
+                "",
+            )
         plan_age = self.age("plan", now)
         if s.plan_timeout > 0 and plan_age > s.plan_timeout:
             return (
@@ -237,18 +284,26 @@ class Governor:
             pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
             recall = lambda x, y, **kw: self.memory.recall(x, y, pose, stamp, **kw)  # noqa: E731
         assert self.grid_wire is not None and self.grid_geometry is not None
-        self.decision = speed_law.evaluate(self.grid_wire, self.grid_geometry, path, s.law, recall=recall)
+        self.decision = speed_law.evaluate(
+            self.grid_wire, self.grid_geometry, path, s.law, recall=recall
+        )
         d = self.decision
         return d.target, d.reason, d.reason == speed_law.OBSTACLE and d.target == 0.0, ""
 
     def step(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None) -> Step:
         """The scale for one velocity command arriving at ``now``."""
         self.received["cmd_vel_in"] = now
-        dt = 0.0 if self.last_step is None else min(max(now - self.last_step, 0.0), self.settings.cmd_vel_timeout)
+        dt = (
+            0.0
+            if self.last_step is None
+            else min(max(now - self.last_step, 0.0), self.settings.cmd_vel_timeout)
+        )
         self.last_step = now
         target, reason, immediate, detail = self.decide(now, ros_now_ns, lookup)
         scale = self.limiter.step(target, dt, immediate)
-        return Step(scale, target, reason, reason in (speed_law.STALE, speed_law.NO_TRANSFORM), detail)
+        return Step(
+            scale, target, reason, reason in (speed_law.STALE, speed_law.NO_TRANSFORM), detail
+        )
 
     def input_stopped(self, now: float) -> bool:
         """True once when cmd_vel_in has gone quiet for cmd_vel_timeout: the ramp starts again

@@ -65,7 +65,9 @@ class GridGeometry:
         if self.size <= 0:
             raise ValueError(f"grid size must be positive, got {self.size}")
         if not (self.resolution > 0.0 and np.isfinite(self.resolution)):
-            raise ValueError(f"grid resolution must be a positive finite number, got {self.resolution}")
+            raise ValueError(
+                f"grid resolution must be a positive finite number, got {self.resolution}"
+            )
 
     @property
     def extent(self) -> float:
@@ -77,9 +79,11 @@ class GridGeometry:
         return (self.size, self.size)
 
     @classmethod
-    def from_extent(cls, size: int, extent: float, origin_x: float = 0.0,
-                    origin_y: float | None = None) -> "GridGeometry":
-        """A grid of ``size`` cells covering ``extent`` metres, centred on the x axis by default."""
+    def from_extent(
+        cls, size: int, extent: float, origin_x: float = 0.0, origin_y: float | None = None
+    ) -> "GridGeometry":
+        """A grid of ``size`` cells covering ``extent`` metres, centred on the x axis by
+        default."""
         if origin_y is None:
             origin_y = -extent / 2.0
         return cls(size=size, resolution=extent / size, origin_x=origin_x, origin_y=origin_y)
@@ -100,8 +104,10 @@ class GridGeometry:
         """base_link (x, y) of the centre of cell (i, j)."""
         i = np.asarray(i, dtype=np.float64)
         j = np.asarray(j, dtype=np.float64)
-        return (self.origin_x + (j + 0.5) * self.resolution,
-                self.origin_y + (i + 0.5) * self.resolution)
+        return (
+            self.origin_x + (j + 0.5) * self.resolution,
+            self.origin_y + (i + 0.5) * self.resolution,
+        )
 
     def cell_centers(self):
         """(x, y) arrays of shape ``shape`` with every cell's centre."""
@@ -113,10 +119,12 @@ class GridGeometry:
 
     def matches(self, other: "GridGeometry", tol: float = 1e-6) -> bool:
         """Same cells within ``tol`` metres (floats from messages are not bit-exact)."""
-        return (self.size == other.size
-                and abs(self.resolution - other.resolution) <= tol
-                and abs(self.origin_x - other.origin_x) <= tol
-                and abs(self.origin_y - other.origin_y) <= tol)
+        return (
+            self.size == other.size
+            and abs(self.resolution - other.resolution) <= tol
+            and abs(self.origin_x - other.origin_x) <= tol
+            and abs(self.origin_y - other.origin_y) <= tol
+        )
 
 
 #: The paper's grid. Everything defaults to it.
@@ -193,7 +201,8 @@ _CLASS_OF_INT8 = prob_to_class(counts_to_prob(np.arange(256, dtype=np.uint8).vie
 
 
 def one_hot(classes) -> np.ndarray:
-    """(..., H, W) class indices -> (..., 3, H, W) float32 one-hot in FREE/UNKNOWN/OCCUPIED order."""
+    """(..., H, W) class indices -> (..., 3, H, W) float32 one-hot in FREE/UNKNOWN/OCCUPIED
+    order."""
     classes = np.asarray(classes)
     out = np.zeros(classes.shape[:-2] + (NUM_CLASSES,) + classes.shape[-2:], dtype=np.float32)
     for c in range(NUM_CLASSES):
@@ -280,8 +289,9 @@ def fuse_views(*views) -> np.ndarray:
     O* = max(|O_1|, ..., |O_n|) * sign(O_1 + ... + O_n): the strongest evidence any view has,
     with the sign the views agree on in total (a tie of opposite evidence gives unknown).
     """
-    # running sum and strongest |count|, view by view: the same numbers as stacking them all, without
-    # a (views, H, W) int32 copy (the motion ground truth fuses ~12 views per frame of a drive)
+    # running sum and strongest |count|, view by view: the same numbers as stacking them all,
+    # without a (views, H, W) int32 copy (the motion ground truth fuses ~12 views per frame of a
+    # drive)
     total = np.array(views[0], dtype=np.int32)
     strongest = np.abs(total)
     for v in views[1:]:

@@ -9,9 +9,9 @@ beams outside the optional field-of-view limit. Beam ``b`` points at ``angle_min
 angle_increment`` in the laser frame, whose pose in ``base_link`` is the model's (x, y, yaw).
 
 A blinded laser is not an empty room (``LaserModel.min_returns``). By REP-117 a scan of nothing
-but ``+inf`` clears its whole field of view, so a laser that is covered, dirty or failing (no return
-at all) would make the robot's surroundings look like the freest place it has ever been, and the
-speed governor would drive at its corridor-free speed. A scan with fewer than ``min_returns``
+but ``+inf`` clears its whole field of view, so a laser that is covered, dirty or failing (no
+return at all) would make the robot's surroundings look like the freest place it has ever been, and
+the speed governor would drive at its corridor-free speed. A scan with fewer than ``min_returns``
 finite returns inside the range limits (and the field of view) is therefore refused as
 ``'no_returns'``: no grid is published for it, so downstream the grid goes stale and the robot
 stops, which is the safe reading of "the sensor sees nothing". The deployed node uses
@@ -28,8 +28,8 @@ Two ways to turn free space into cells (``LaserModel.mode``):
   nearer of the two ranges (a cell counts when all of it lies within that range, so the wedge never
   clears its own beams' hit cells); where ranges jump (an object's edge, a doorway) the wedge stays
   unknown and only the beams themselves clear their cells. Each cell gets at most -1 from the free
-  area per scan, however many beams or wedges cover it, so a scan's free evidence does not depend on
-  the beam density; hits still add +1 per beam. (A full 360 deg scan's wedge from its last
+  area per scan, however many beams or wedges cover it, so a scan's free evidence does not depend
+  on the beam density; hits still add +1 per beam. (A full 360 deg scan's wedge from its last
   beam back to its first is not filled; its two beams still clear their own cells.)
 
 In both modes a cell that any beam of the scan hits gets only its hits, no free evidence from
@@ -105,7 +105,8 @@ class _BeamTables:
     """Everything about one scan geometry that does not depend on the readings."""
 
     cells: np.ndarray  # (B, L) int32 flat cell index (i * size + j) in visiting order, padded 0
-    t_exit: np.ndarray  # (B, L) float32 m from the laser where the beam leaves the cell, padded inf
+    # (B, L) float32 m from the laser where the beam leaves the cell, padded inf
+    t_exit: np.ndarray
     col_min_exit: np.ndarray  # (L,) float32 smallest t_exit of each column (for trimming)
     reach: float  # m; a beam longer than this has left the grid
     dir_x: np.ndarray  # (B,) float64 beam direction in base_link
@@ -120,7 +121,9 @@ class _BeamTables:
 DEFAULT_CACHE = GeometryCache(max_bytes=256 * MIB, what="scan geometry")
 
 
-def _beam_tables(angle_min: float, angle_increment: float, n_beams: int, model: LaserModel) -> _BeamTables:
+def _beam_tables(
+    angle_min: float, angle_increment: float, n_beams: int, model: LaserModel
+) -> _BeamTables:
     geo = model.geometry
     res = geo.resolution
     size = geo.size
@@ -135,10 +138,17 @@ def _beam_tables(angle_min: float, angle_increment: float, n_beams: int, model: 
 
     corners_x = np.array([geo.origin_x, geo.origin_x + geo.extent])
     corners_y = np.array([geo.origin_y, geo.origin_y + geo.extent])
-    reach = float(np.hypot(np.abs(corners_x - model.x).max(), np.abs(corners_y - model.y).max()) + 2 * res)
+    reach = float(
+        np.hypot(np.abs(corners_x - model.x).max(), np.abs(corners_y - model.y).max()) + 2 * res
+    )
 
-    tr = traverse_segments(np.full(n_beams, model.x), np.full(n_beams, model.y),
-                           model.x + reach * dir_x, model.y + reach * dir_y, geo)
+    tr = traverse_segments(
+        np.full(n_beams, model.x),
+        np.full(n_beams, model.y),
+        model.x + reach * dir_x,
+        model.y + reach * dir_y,
+        geo,
+    )
     counts = np.diff(tr.start)
     width = max(int(counts.max(initial=0)), 1)
     col = np.arange(tr.segment.size) - tr.start[tr.segment]
@@ -156,33 +166,67 @@ def _beam_tables(angle_min: float, angle_increment: float, n_beams: int, model: 
     in_fan = wedge < n_beams - 1
     fan_cells = np.flatnonzero(in_fan).astype(np.int32)
     fan_far = (np.hypot(dx, dy) + res * math.sqrt(0.5))[in_fan].astype(np.float32)
-    tables = _BeamTables(cells=cells, t_exit=t_exit, col_min_exit=col_min_exit, reach=reach,
-                         dir_x=dir_x, dir_y=dir_y, in_fov=in_fov, fan_cells=fan_cells,
-                         fan_wedge=wedge[in_fan].astype(np.int32), fan_far=fan_far)
+    tables = _BeamTables(
+        cells=cells,
+        t_exit=t_exit,
+        col_min_exit=col_min_exit,
+        reach=reach,
+        dir_x=dir_x,
+        dir_y=dir_y,
+        in_fov=in_fov,
+        fan_cells=fan_cells,
+        fan_wedge=wedge[in_fan].astype(np.int32),
+        fan_far=fan_far,
+    )
     for value in vars(tables).values():  # shared by every caller: read-only
         if isinstance(value, np.ndarray):
             value.flags.writeable = False
     return tables
 
 
-def _check_scan(n: int, angle_min: float, angle_max: float, angle_increment: float,
-                range_min: float, range_max: float) -> None:
+def _check_scan(
+    n: int,
+    angle_min: float,
+    angle_max: float,
+    angle_increment: float,
+    range_min: float,
+    range_max: float,
+) -> None:
     if not (math.isfinite(angle_increment) and angle_increment != 0.0):
-        raise InputRejected("angle_increment", f"angle_increment is {angle_increment}; it must be finite and non-zero")
+        raise InputRejected(
+            "angle_increment",
+            f"angle_increment is {angle_increment}; it must be finite and non-zero",
+        )
     if not (math.isfinite(angle_min) and math.isfinite(angle_max)):
-        raise InputRejected("angle_increment", f"angle_min/angle_max ({angle_min}, {angle_max}) must be finite")
+        raise InputRejected(
+            "angle_increment", f"angle_min/angle_max ({angle_min}, {angle_max}) must be finite"
+        )
     if math.isnan(range_min) or math.isnan(range_max) or range_min < 0.0 or range_max <= range_min:
-        raise InputRejected("range_limits", f"range_min {range_min} / range_max {range_max} do not "
-                                            "form a valid interval")
+        raise InputRejected(
+            "range_limits",
+            f"range_min {range_min} / range_max {range_max} do not form a valid interval",
+        )
     expected = round((angle_max - angle_min) / angle_increment) + 1
     if abs(n - expected) > RANGES_LENGTH_TOLERANCE:
-        raise InputRejected("ranges_length", f"{n} ranges, but the angles give {expected} beams "
-                                             f"({angle_min:.4f} to {angle_max:.4f} by {angle_increment:.6f})")
+        raise InputRejected(
+            "ranges_length",
+            f"{n} ranges, but the angles give {expected} beams "
+            f"({angle_min:.4f} to {angle_max:.4f} by {angle_increment:.6f})",
+        )
 
 
-def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: float,
-                   range_min: float, range_max: float, model: LaserModel = LaserModel(), *,
-                   cache: GeometryCache | None = None, max_beams: int | None = None) -> np.ndarray:
+def scan_to_counts(
+    ranges,
+    angle_min: float,
+    angle_max: float,
+    angle_increment: float,
+    range_min: float,
+    range_max: float,
+    model: LaserModel = LaserModel(),
+    *,
+    cache: GeometryCache | None = None,
+    max_beams: int | None = None,
+) -> np.ndarray:
     """(size, size) int8 evidence counts of one LaserScan, clipped to the count range.
 
     Raises ``InputRejected``: ``'angle_increment'`` (zero or non-finite, or non-finite angle
@@ -193,9 +237,16 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
     """
     r = np.asarray(ranges, dtype=np.float32).ravel()
     if max_beams is not None and r.size > max_beams:
-        raise InputRejected("too_many_beams", f"scan has {r.size} beams, more than the {max_beams} allowed "
-                                              "(laser.max_beams); its tables would stall the node")
-    angle_min, angle_max, angle_increment = float(angle_min), float(angle_max), float(angle_increment)
+        raise InputRejected(
+            "too_many_beams",
+            f"scan has {r.size} beams, more than the {max_beams} allowed "
+            "(laser.max_beams); its tables would stall the node",
+        )
+    angle_min, angle_max, angle_increment = (
+        float(angle_min),
+        float(angle_max),
+        float(angle_increment),
+    )
     range_min, range_max = float(range_min), float(range_max)
     _check_scan(r.size, angle_min, angle_max, angle_increment, range_min, range_max)
     if angle_increment < 0.0:  # clockwise scanners: same beams, listed counter-clockwise
@@ -211,14 +262,20 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
     if model.inf_clears:
         usable |= (r == np.inf) & tables.in_fov
     if not usable.any():
-        raise InputRejected("all_invalid", f"none of the {r.size} beams has a usable reading "
-                                           f"(NaN/-inf, outside [{range_min}, {range_max}] or outside the fov)")
+        raise InputRejected(
+            "all_invalid",
+            f"none of the {r.size} beams has a usable reading "
+            f"(NaN/-inf, outside [{range_min}, {range_max}] or outside the fov)",
+        )
     returns = int(hit.sum())
     if returns < model.min_returns:
-        raise InputRejected("no_returns", f"{returns} of the {r.size} beams returned (at least {model.min_returns} "
-                                          "needed, laser.min_returns): a laser that sees nothing at all is more "
-                                          "likely blinded than in an empty room, so its +inf readings do not "
-                                          "clear the grid")
+        raise InputRejected(
+            "no_returns",
+            f"{returns} of the {r.size} beams returned (at least {model.min_returns} "
+            "needed, laser.min_returns): a laser that sees nothing at all is more "
+            "likely blinded than in an empty room, so its +inf readings do not "
+            "clear the grid",
+        )
     clear_to = np.float32(min(range_max, tables.reach))
     # free-space length per beam; -1 gives nothing (every t_exit is >= 0)
     length = np.where(hit, r, np.where(usable, clear_to, np.float32(-1.0))).astype(np.float32)
@@ -239,8 +296,12 @@ def scan_to_counts(ranges, angle_min: float, angle_max: float, angle_increment: 
     else:
         free = np.zeros(n_cells, dtype=bool)
         free[free_cells] = True
-        close = usable[:-1] & usable[1:] & (np.abs(length[:-1] - length[1:]) < model.polygon_max_gap)
-        limit = np.where(close, np.minimum(length[:-1], length[1:]), np.float32(-np.inf)).astype(np.float32)
+        close = (
+            usable[:-1] & usable[1:] & (np.abs(length[:-1] - length[1:]) < model.polygon_max_gap)
+        )
+        limit = np.where(close, np.minimum(length[:-1], length[1:]), np.float32(-np.inf)).astype(
+            np.float32
+        )
         wedge_free = tables.fan_far < limit[tables.fan_wedge]
         free[tables.fan_cells[wedge_free]] = True
         total = np.where(hits > 0, hits, -free.astype(np.int64))

@@ -28,8 +28,12 @@ from .errors import InputRejected
 __all__ = ["PathPositions", "read_path"]
 
 # encapsulation id -> (numpy/struct byte order, largest alignment)
-_ENCAPSULATIONS = {b"\x00\x00": (">", 8), b"\x00\x01": ("<", 8),  # CDR (XCDR1) BE / LE
-                   b"\x00\x06": (">", 4), b"\x00\x07": ("<", 4)}  # plain XCDR2 BE / LE
+_ENCAPSULATIONS = {
+    b"\x00\x00": (">", 8),
+    b"\x00\x01": ("<", 8),  # CDR (XCDR1) BE / LE
+    b"\x00\x06": (">", 4),
+    b"\x00\x07": ("<", 4),
+}  # plain XCDR2 BE / LE
 _POSE_DOUBLES = 7
 _MIN_POSE_BYTES = 12 + 1 + 8 * _POSE_DOUBLES  # stamp, length, a NUL, the pose (before padding)
 
@@ -57,8 +61,10 @@ def read_path(data: bytes, max_poses: int) -> PathPositions:
     try:
         order, max_align = _ENCAPSULATIONS[bytes(buf[:2])]
     except KeyError:
-        raise InputRejected("plan_encoding", f"the plan's CDR encapsulation {bytes(buf[:2]).hex()} is not "
-                                             "CDR or plain XCDR2") from None
+        raise InputRejected(
+            "plan_encoding",
+            f"the plan's CDR encapsulation {bytes(buf[:2]).hex()} is not CDR or plain XCDR2",
+        ) from None
     body = buf[4:]
     size = len(body)
     u32 = struct.Struct(order + "I")
@@ -69,7 +75,8 @@ def read_path(data: bytes, max_poses: int) -> PathPositions:
         return (offset + n - 1) // n * n
 
     def string_end(offset: int) -> int:
-        """Offset after the string at ``offset`` (a uint32 length including the NUL, then chars)."""
+        """Offset after the string at ``offset`` (a uint32 length including the NUL, then
+        chars)."""
         if offset + 4 > size:
             raise _malformed("a string runs past the end")
         length = u32.unpack_from(body, offset)[0]
@@ -80,21 +87,24 @@ def read_path(data: bytes, max_poses: int) -> PathPositions:
 
     sec, nanosec = struct.unpack_from(order + "iI", body, 0)
     frame_end = string_end(8)
-    frame_id = bytes(body[12:frame_end - 1]).decode("utf-8", errors="replace")
+    frame_id = bytes(body[12 : frame_end - 1]).decode("utf-8", errors="replace")
     offset = align(frame_end, 4)
     if offset + 4 > size:
         raise _malformed("no pose count")
     count = u32.unpack_from(body, offset)[0]
     offset += 4
     if count > max_poses:
-        raise InputRejected("plan_too_long", f"the plan has {count} poses, more than the {max_poses} allowed "
-                                             "(max_plan_poses)")
+        raise InputRejected(
+            "plan_too_long",
+            f"the plan has {count} poses, more than the {max_poses} allowed (max_plan_poses)",
+        )
     if count * _MIN_POSE_BYTES > size - offset:  # a forged count must not size an allocation
         raise _malformed(f"{count} poses cannot fit in {size - offset} bytes")
     xy = np.empty((count, 2), dtype=np.float64)
 
     def pose(offset: int) -> tuple[int, int]:
-        """(offset after the pose at ``offset``, its frame_id's length field); checks the bounds."""
+        """(offset after the pose at ``offset``, its frame_id's length field); checks the
+        bounds."""
         offset = align(offset, 4)
         end = string_end(offset + 8)
         doubles = align(end, 8)
@@ -112,12 +122,19 @@ def read_path(data: bytes, max_poses: int) -> PathPositions:
         stride = nxt - offset
         rest = count - 1
         if offset + rest * stride <= size:
-            lengths = np.ndarray((rest,), dtype=order + "u4", buffer=body, offset=offset + 8, strides=(stride,))
+            lengths = np.ndarray(
+                (rest,), dtype=order + "u4", buffer=body, offset=offset + 8, strides=(stride,)
+            )
             if (lengths == name_len).all():
                 first = nxt - 8 * _POSE_DOUBLES
                 for col in (0, 1):
-                    xy[1:, col] = np.ndarray((rest,), dtype=order + "f8", buffer=body, offset=first + 8 * col,
-                                             strides=(stride,))
+                    xy[1:, col] = np.ndarray(
+                        (rest,),
+                        dtype=order + "f8",
+                        buffer=body,
+                        offset=first + 8 * col,
+                        strides=(stride,),
+                    )
                 return PathPositions(frame_id, sec * 1_000_000_000 + nanosec, xy)
     for k in range(1, count):  # frame_ids of differing lengths: pose by pose
         offset, _ = pose(offset)

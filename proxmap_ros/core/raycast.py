@@ -48,7 +48,9 @@ class Traversal:
         return np.stack([self.i[lo:hi], self.j[lo:hi]], axis=1)
 
 
-def _clip_to_box(p0: np.ndarray, d: np.ndarray, size: int, t_lo: np.ndarray, t_hi: np.ndarray) -> None:
+def _clip_to_box(
+    p0: np.ndarray, d: np.ndarray, size: int, t_lo: np.ndarray, t_hi: np.ndarray
+) -> None:
     """Liang-Barsky: narrow [t_lo, t_hi] to the part of p0 + t d with 0 <= p < size, in place."""
     moving = d != 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -69,7 +71,9 @@ def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
 
     ``u`` is the column coordinate (cell j spans u in [j, j + 1)), ``v`` the row coordinate.
     """
-    u0, v0, u1, v1 = (np.atleast_1d(np.asarray(a, dtype=np.float64)).ravel() for a in (u0, v0, u1, v1))
+    u0, v0, u1, v1 = (
+        np.atleast_1d(np.asarray(a, dtype=np.float64)).ravel() for a in (u0, v0, u1, v1)
+    )
     n_seg = u0.size
     du = u1 - u0
     dv = v1 - v0
@@ -113,10 +117,12 @@ def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
         inv_du = 1.0 / np.abs(du[live])
         inv_dv = 1.0 / np.abs(dv[live])
         # parameter of the first vertical / horizontal grid line crossed
-        t_max_u = np.where(step_u > 0, (cu[live] + 1 - u0[live]) * inv_du,
-                           (u0[live] - cu[live]) * inv_du)
-        t_max_v = np.where(step_v > 0, (cv[live] + 1 - v0[live]) * inv_dv,
-                           (v0[live] - cv[live]) * inv_dv)
+        t_max_u = np.where(
+            step_u > 0, (cu[live] + 1 - u0[live]) * inv_du, (u0[live] - cu[live]) * inv_du
+        )
+        t_max_v = np.where(
+            step_v > 0, (cv[live] + 1 - v0[live]) * inv_dv, (v0[live] - cv[live]) * inv_dv
+        )
     t_max_u[step_u == 0] = np.inf
     t_max_v[step_v == 0] = np.inf
     inv_du[step_u == 0] = np.inf
@@ -141,9 +147,12 @@ def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
         t_in_out[pos] = t_cross
         going = (ru + rv) > 0
         if not going.all():
-            live, step_u, step_v, inv_du, inv_dv = (a[going] for a in (live, step_u, step_v, inv_du, inv_dv))
+            live, step_u, step_v, inv_du, inv_dv = (
+                a[going] for a in (live, step_u, step_v, inv_du, inv_dv)
+            )
             t_max_u, t_max_v, cu_l, cv_l, ru, rv, pos = (
-                a[going] for a in (t_max_u, t_max_v, cu_l, cv_l, ru, rv, pos))
+                a[going] for a in (t_max_u, t_max_v, cu_l, cv_l, ru, rv, pos)
+            )
 
     # a cell is left where the next one is entered; the last one where the segment leaves the grid
     t_out_out = np.empty(total, dtype=np.float64)
@@ -153,14 +162,18 @@ def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
         # rounding at a crossing can put it a hair outside the clipped interval
         np.clip(t_in_out, t_lo[seg_out], t_hi[seg_out], out=t_in_out)
         np.clip(t_out_out, t_in_out, t_hi[seg_out], out=t_out_out)
-    return Traversal(segment=seg_out, i=i_out, j=j_out, t_enter=t_in_out, t_exit=t_out_out, start=start)
+    return Traversal(
+        segment=seg_out, i=i_out, j=j_out, t_enter=t_in_out, t_exit=t_out_out, start=start
+    )
 
 
 def traverse_segments(x0, y0, x1, y1, geometry: GridGeometry = PROXIMAL_GRID) -> Traversal:
     """Cells of ``geometry`` crossed by base_link segments (x0, y0) -> (x1, y1)."""
     res = geometry.resolution
-    return traverse_cells((np.asarray(x0, dtype=np.float64) - geometry.origin_x) / res,
-                          (np.asarray(y0, dtype=np.float64) - geometry.origin_y) / res,
-                          (np.asarray(x1, dtype=np.float64) - geometry.origin_x) / res,
-                          (np.asarray(y1, dtype=np.float64) - geometry.origin_y) / res,
-                          geometry.size)
+    return traverse_cells(
+        (np.asarray(x0, dtype=np.float64) - geometry.origin_x) / res,
+        (np.asarray(y0, dtype=np.float64) - geometry.origin_y) / res,
+        (np.asarray(x1, dtype=np.float64) - geometry.origin_x) / res,
+        (np.asarray(y1, dtype=np.float64) - geometry.origin_y) / res,
+        geometry.size,
+    )

@@ -88,36 +88,49 @@ class SpeedLawParams:
 
     def __post_init__(self) -> None:
         if self.aggregation not in AGGREGATIONS:
-            raise ValueError(f"aggregation is {self.aggregation!r}; it must be one of {', '.join(AGGREGATIONS)}")
+            raise ValueError(
+                f"aggregation is {self.aggregation!r}; it must be one of {', '.join(AGGREGATIONS)}"
+            )
         if not 0.0 <= self.percentile <= 100.0:
             raise ValueError(f"percentile {self.percentile} is outside [0, 100]")
         if not 0.0 <= self.min_scale <= 1.0:
             raise ValueError(f"min_scale {self.min_scale} is outside [0, 1]")
         if not 0.0 < self.full_speed_confidence <= 1.0:
-            raise ValueError(f"full_speed_confidence {self.full_speed_confidence} is outside (0, 1]")
+            raise ValueError(
+                f"full_speed_confidence {self.full_speed_confidence} is outside (0, 1]"
+            )
         if not 0.0 <= self.unknown_confidence <= 1.0:
             raise ValueError(f"unknown_confidence {self.unknown_confidence} is outside [0, 1]")
         if not 0.0 <= self.occupied_confidence < self.full_speed_confidence:
-            raise ValueError(f"occupied_confidence {self.occupied_confidence} must be in "
-                             f"[0, full_speed_confidence={self.full_speed_confidence})")
+            raise ValueError(
+                f"occupied_confidence {self.occupied_confidence} must be in "
+                f"[0, full_speed_confidence={self.full_speed_confidence})"
+            )
         if self.robot_width <= 0.0 or self.lookahead <= 0.0:
             raise ValueError("robot_width and lookahead must be positive")
         if not 0.0 <= self.stop_distance < self.slowdown_distance <= self.lookahead:
-            raise ValueError(f"distances must satisfy 0 <= stop_distance ({self.stop_distance}) < "
-                             f"slowdown_distance ({self.slowdown_distance}) <= lookahead ({self.lookahead})")
+            raise ValueError(
+                f"distances must satisfy 0 <= stop_distance ({self.stop_distance}) < "
+                f"slowdown_distance ({self.slowdown_distance}) <= lookahead ({self.lookahead})"
+            )
         if self.obstacle_min_cells < 1:
             raise ValueError("obstacle_min_cells must be at least 1")
-        if not (self.sensed_memory_confidence == 0.0
-                or self.occupied_confidence < self.sensed_memory_confidence <= 1.0):
-            raise ValueError(f"sensed_memory_confidence {self.sensed_memory_confidence} must be 0 (off) or in "
-                             f"(occupied_confidence={self.occupied_confidence}, 1]")
+        if not (
+            self.sensed_memory_confidence == 0.0
+            or self.occupied_confidence < self.sensed_memory_confidence <= 1.0
+        ):
+            raise ValueError(
+                f"sensed_memory_confidence {self.sensed_memory_confidence} must be 0 (off) or in "
+                f"(occupied_confidence={self.occupied_confidence}, 1]"
+            )
         if self.sample_step < 0.0:
             raise ValueError("sample_step must be >= 0")
 
 
 @dataclass(frozen=True)
 class RateLimits:
-    """How fast the applied scale may change [1/s]; a command v then accelerates by at most v * rate."""
+    """How fast the applied scale may change [1/s]; a command v then accelerates by at most v *
+    rate."""
 
     increase_rate: float = 0.5
     decrease_rate: float = 2.0
@@ -141,7 +154,8 @@ class SpeedDecision:
 
 @dataclass(frozen=True)
 class Corridor:
-    """Distinct cells swept by the robot along the pruned path (indices may lie outside the grid)."""
+    """Distinct cells swept by the robot along the pruned path (indices may lie outside the
+    grid)."""
 
     i: np.ndarray
     j: np.ndarray
@@ -168,13 +182,19 @@ def prune_path(path_xy, lookahead: float) -> np.ndarray:
         a, b = p[:-1], p[1:]
         ab = b - a
         den = np.einsum("ij,ij->i", ab, ab)
-        t = np.where(den > 0, np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0), 0.0)
+        t = np.where(
+            den > 0,
+            np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0),
+            0.0,
+        )
         feet = a + t[:, None] * ab
         k = int(np.argmin(np.einsum("ij,ij->i", feet, feet)))
         start = feet[k]
-    rest = p[k + 1:] if len(p) > 1 else p[:0]
+    rest = p[k + 1 :] if len(p) > 1 else p[:0]
     vertices = [np.zeros(2)] if np.hypot(*start) > 1e-9 else []
-    poly = np.vstack(vertices + [start[None, :], rest]) if len(rest) or vertices else start[None, :]
+    poly = (
+        np.vstack(vertices + [start[None, :], rest]) if len(rest) or vertices else start[None, :]
+    )
     # drop zero-length steps, then cut at the lookahead
     if len(poly) > 1:
         keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-9])
@@ -191,11 +211,16 @@ def prune_path(path_xy, lookahead: float) -> np.ndarray:
 
 
 def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Squared distance from point ``p`` to each segment a[k]-b[k], as ``prune_path`` measures it."""
+    """Squared distance from point ``p`` to each segment a[k]-b[k], as ``prune_path`` measures
+    it."""
     a, b = a - p, b - p
     ab = b - a
     den = np.einsum("ij,ij->i", ab, ab)
-    t = np.where(den > 0, np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0), 0.0)
+    t = np.where(
+        den > 0,
+        np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0),
+        0.0,
+    )
     feet = a + t[:, None] * ab
     return np.einsum("ij,ij->i", feet, feet)
 
@@ -246,11 +271,12 @@ class PlanIndex:
         segs = segs[segs < n_seg]
         k = int(segs[np.argmin(_segment_distances(self.xy[segs], self.xy[segs + 1], p))])
         end = int(np.searchsorted(self.cum, self.cum[k + 1] + lookahead, side="left"))
-        return self.xy[k:min(end, len(self.xy) - 1) + 1]
+        return self.xy[k : min(end, len(self.xy) - 1) + 1]
 
 
 def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
-    """Cells within robot_width / 2 of the pruned path, each with the arc length it is reached at."""
+    """Cells within robot_width / 2 of the pruned path, each with the arc length it is reached
+    at."""
     poly = prune_path(path_xy, params.lookahead)
     step = params.sample_step if params.sample_step > 0 else geometry.resolution / 2.0
     half = params.robot_width / 2.0
@@ -258,7 +284,8 @@ def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> C
         empty = np.zeros(0, dtype=np.int64)
         return Corridor(empty, empty, np.zeros(0, dtype=bool), np.zeros(0), 0.0)
     if len(poly) == 1:
-        centres, s, heading = poly, np.zeros(1), np.zeros(1)  # at the goal: the line across the robot
+        # at the goal: the line across the robot
+        centres, s, heading = poly, np.zeros(1), np.zeros(1)
         length = 0.0
     else:
         d = np.diff(poly, axis=0)
@@ -271,7 +298,8 @@ def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> C
         t = (s - cum[k]) / seg[k]
         centres = poly[k] + t[:, None] * d[k]
         heading = seg_heading[k]
-        # a fan of directions at each bend closes the wedge the two straight pieces leave outside it
+        # a fan of directions at each bend closes the wedge the two straight pieces leave outside
+        # it
         turn = np.angle(np.exp(1j * (seg_heading[1:] - seg_heading[:-1])))
         n_fan = np.ceil(np.abs(turn) * half / step).astype(np.int64)
         if n_fan.sum() > 0:
@@ -301,7 +329,9 @@ def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> C
 def corridor_confidence(wire: np.ndarray, corridor: Corridor) -> np.ndarray:
     """P(free) in [0, 1] of each corridor cell; NaN where unknown (-1 or outside the grid)."""
     c = np.full(corridor.i.shape, np.nan)
-    w = np.asarray(wire)[corridor.i[corridor.inside], corridor.j[corridor.inside]].astype(np.float64)
+    w = np.asarray(wire)[corridor.i[corridor.inside], corridor.j[corridor.inside]].astype(
+        np.float64
+    )
     c[corridor.inside] = np.where(w >= 0, np.minimum(w, 100.0) / 100.0, np.nan)
     return c
 
@@ -310,11 +340,17 @@ def obstacle_scale(distance: float, params: SpeedLawParams) -> float:
     """0 within the stop distance, rising linearly to 1 at the slowdown distance."""
     if distance <= params.stop_distance:
         return 0.0
-    return float(min(1.0, (distance - params.stop_distance) / (params.slowdown_distance - params.stop_distance)))
+    return float(
+        min(
+            1.0,
+            (distance - params.stop_distance) / (params.slowdown_distance - params.stop_distance),
+        )
+    )
 
 
 def fade(s, params: SpeedLawParams) -> np.ndarray:
-    """How much of a doubtful cell's shortfall is forgiven at arc length ``s`` (0 near, 1 at lookahead)."""
+    """How much of a doubtful cell's shortfall is forgiven at arc length ``s`` (0 near, 1 at
+    lookahead)."""
     span = params.lookahead - params.slowdown_distance
     s = np.asarray(s, dtype=np.float64)
     if span <= 0:
@@ -352,7 +388,9 @@ class GridMemory:
             self._grids.clear()
         if self._grids and stamp_ns - self._grids[-1][0] < self.spacing_ns:
             return
-        self._grids.append((int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry))
+        self._grids.append(
+            (int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry)
+        )
         while stamp_ns - self._grids[0][0] > self.horizon_ns:
             self._grids.popleft()
 
@@ -385,8 +423,13 @@ class GridMemory:
         return out
 
 
-def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLawParams = SpeedLawParams(),
-             recall=None) -> SpeedDecision:
+def evaluate(
+    wire: np.ndarray,
+    geometry: GridGeometry,
+    path_xy,
+    params: SpeedLawParams = SpeedLawParams(),
+    recall=None,
+) -> SpeedDecision:
     """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2).
 
     ``recall(x, y, at_least=None)``, if given, supplies P(free) (NaN = unknown) for corridor cells
@@ -402,7 +445,11 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
     if recall is not None and unknown.any():
         c[unknown] = recall(x[unknown], y[unknown])
     if recall is not None and params.sensed_memory_confidence > 0.0:
-        guessed = ~np.isnan(c) & (c > params.occupied_confidence + 1e-9) & (c < params.sensed_memory_confidence - 1e-9)
+        guessed = (
+            ~np.isnan(c)
+            & (c > params.occupied_confidence + 1e-9)
+            & (c < params.sensed_memory_confidence - 1e-9)
+        )
         if guessed.any():
             seen = recall(x[guessed], y[guessed], at_least=params.sensed_memory_confidence)
             c[guessed] = np.where(np.isnan(seen), c[guessed], np.maximum(c[guessed], seen))
@@ -411,7 +458,9 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
     # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt
     # (a cell counts when it touches the disc: the corridor's own edge cells at s = 0 do)
     footprint = np.hypot(x, y) <= params.robot_width / 2.0 + geometry.resolution / math.sqrt(2.0)
-    q = np.where(known, c, np.where(footprint, params.full_speed_confidence, params.unknown_confidence))
+    q = np.where(
+        known, c, np.where(footprint, params.full_speed_confidence, params.unknown_confidence)
+    )
     q = q / params.full_speed_confidence
     q = np.clip(q, 0.0, 1.0)
     q_eff = q + (1.0 - q) * fade(corridor.s, params)
@@ -435,7 +484,9 @@ def evaluate(wire: np.ndarray, geometry: GridGeometry, path_xy, params: SpeedLaw
         target, reason = scale_conf, CONFIDENCE
     else:
         target, reason = 1.0, OK
-    return SpeedDecision(float(target), reason, confidence, distance, int(corridor.i.size), corridor.path_length)
+    return SpeedDecision(
+        float(target), reason, confidence, distance, int(corridor.i.size), corridor.path_length
+    )
 
 
 class ScaleLimiter:

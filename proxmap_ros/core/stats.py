@@ -67,7 +67,13 @@ class StampGaps:
     paused), counted as such and not as loss; a stamp that goes back restarts the estimate.
     """
 
-    def __init__(self, window: int = 50, min_samples: int = 5, tolerance: float = 1.5, max_periods: int = 100):
+    def __init__(
+        self,
+        window: int = 50,
+        min_samples: int = 5,
+        tolerance: float = 1.5,
+        max_periods: int = 100,
+    ):
         self._deltas: collections.deque[int] = collections.deque(maxlen=window)
         self._min_samples = min_samples
         self._tolerance = tolerance
@@ -76,7 +82,8 @@ class StampGaps:
         self.lost = 0  # messages estimated lost
         self.gaps = 0  # gaps that lost at least one
         self.interruptions = 0
-        self.out_of_order = 0  # stamps not after the previous one (duplicates, reordering, time going back)
+        # stamps not after the previous one (duplicates, reordering, time going back)
+        self.out_of_order = 0
 
     def period_ns(self) -> float | None:
         if len(self._deltas) < self._min_samples:
@@ -106,7 +113,8 @@ class StampGaps:
         missed = max(0, periods - 1)
         self.lost += missed
         self.gaps += missed > 0
-        self._deltas.append(int(delta / max(1, periods)))  # the period, not the gap, informs the estimate
+        # the period, not the gap, informs the estimate
+        self._deltas.append(int(delta / max(1, periods)))
         return missed
 
 

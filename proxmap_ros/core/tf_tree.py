@@ -58,9 +58,11 @@ def matrix_from_tq(translation, quaternion_xyzw) -> np.ndarray:
         raise ValueError(f"quaternion {quaternion_xyzw} is not a rotation")
     x, y, z, w = x / n, y / n, z / n, w / n
     t = np.eye(4)
-    t[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    t[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
     t[:3, 3] = [float(v) for v in translation]
     if not np.isfinite(t).all():
         raise ValueError(f"translation {translation} is not finite")
@@ -68,7 +70,8 @@ def matrix_from_tq(translation, quaternion_xyzw) -> np.ndarray:
 
 
 def quaternion_from_matrix(rotation) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a 3x3 rotation, ``w >= 0`` (the inverse of ``matrix_from_tq``)."""
+    """Unit quaternion (x, y, z, w) of a 3x3 rotation, ``w >= 0`` (the inverse of
+    ``matrix_from_tq``)."""
     r = np.asarray(rotation, dtype=np.float64)
     tr = r[0, 0] + r[1, 1] + r[2, 2]
     if tr > 0:
@@ -186,7 +189,9 @@ def laser_mount(base_from_laser) -> LaserMount:
     upside_down = normal_z < 0.0
     tilt = math.acos(abs(normal_z))
     yaw = math.atan2(r[1, 0], r[0, 0])
-    return LaserMount(x=float(t[0, 3]), y=float(t[1, 3]), yaw=yaw, tilt=tilt, upside_down=upside_down)
+    return LaserMount(
+        x=float(t[0, 3]), y=float(t[1, 3]), yaw=yaw, tilt=tilt, upside_down=upside_down
+    )
 
 
 def camera_mount(base_from_optical) -> dict[str, float]:
@@ -195,8 +200,14 @@ def camera_mount(base_from_optical) -> dict[str, float]:
     t = np.asarray(base_from_optical, dtype=np.float64)
     body = t[:3, :3] @ OPTICAL_FROM_BODY
     roll, pitch, yaw = rpy_from_matrix(body)
-    return {"x": float(t[0, 3]), "y": float(t[1, 3]), "z": float(t[2, 3]),
-            "roll": roll, "pitch": pitch, "yaw": yaw}
+    return {
+        "x": float(t[0, 3]),
+        "y": float(t[1, 3]),
+        "z": float(t[2, 3]),
+        "roll": roll,
+        "pitch": pitch,
+        "yaw": yaw,
+    }
 
 
 def flip_scan(ranges, angle_min: float, angle_increment: float):
@@ -250,6 +261,7 @@ class MountResolver:
 
     def _resolve(self, frame: str) -> Mount:
         import dataclasses
+
         if frame == self.grid_frame:
             return Mount(self.model, "parameters")
         t = self.tree.lookup(self.grid_frame, frame) if frame else None
@@ -258,16 +270,21 @@ class MountResolver:
                 return Mount(self.model, "parameters")
             what = f"frame '{frame}'" if frame else "an empty frame_id"
             params = "laser.x/y/yaw" if self.kind == "laser" else "camera.x/y/z/roll/pitch/yaw"
-            return Mount(self.model, f"parameters (defaults; no transform {self.grid_frame} -> {frame or '?'})",
-                         problem=f"{what} has no transform to '{self.grid_frame}' in /tf_static and the "
-                                 f"{params} parameters are the defaults: the grid assumes the default mount")
+            return Mount(
+                self.model,
+                f"parameters (defaults; no transform {self.grid_frame} -> {frame or '?'})",
+                problem=f"{what} has no transform to '{self.grid_frame}' in /tf_static and the "
+                f"{params} parameters are the defaults: the grid assumes the default mount",
+            )
         source = f"tf_static {self.grid_frame} -> {frame}"
         if self.kind == "laser":
             m = laser_mount(t)
             model = dataclasses.replace(self.model, x=m.x, y=m.y, yaw=m.yaw)
             problem = None
             if m.tilt > LEVEL_TOLERANCE:
-                problem = (f"laser frame '{frame}' is tilted {math.degrees(m.tilt):.1f} degrees from the "
-                           f"'{self.grid_frame}' x-y plane; the scan is mapped as if level")
+                problem = (
+                    f"laser frame '{frame}' is tilted {math.degrees(m.tilt):.1f} degrees from the "
+                    f"'{self.grid_frame}' x-y plane; the scan is mapped as if level"
+                )
             return Mount(model, source, flipped=m.upside_down, problem=problem)
         return Mount(dataclasses.replace(self.model, **camera_mount(t)), source)

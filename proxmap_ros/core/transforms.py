@@ -16,11 +16,13 @@ def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def pose_matrix(x=0.0, y=0.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray:
@@ -32,9 +34,7 @@ def pose_matrix(x=0.0, y=0.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray
 
 
 # camera_link (x forward, y left, z up) -> optical frame (z forward, x right, y down), REP-103
-OPTICAL_FROM_BODY = np.array([[0.0, -1.0, 0.0],
-                              [0.0, 0.0, -1.0],
-                              [1.0, 0.0, 0.0]])
+OPTICAL_FROM_BODY = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 BODY_FROM_OPTICAL = OPTICAL_FROM_BODY.T
 
 
@@ -48,8 +48,9 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def planar_yaw(x: float, y: float, z: float, w: float,
-               tolerance: float = QUATERNION_NORM_TOLERANCE) -> float:
+def planar_yaw(
+    x: float, y: float, z: float, w: float, tolerance: float = QUATERNION_NORM_TOLERANCE
+) -> float:
     """Yaw of a quaternion from a message, normalised; ValueError if it is not a rotation.
 
     REP-103 orientations are unit quaternions. The yaw formula is only right for unit ones
@@ -59,8 +60,10 @@ def planar_yaw(x: float, y: float, z: float, w: float,
     """
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or abs(n - 1.0) > tolerance:
-        raise ValueError(f"orientation ({x:.6g}, {y:.6g}, {z:.6g}, {w:.6g}) has norm {n:.6g}, "
-                         f"not 1 (tolerance {tolerance})")
+        raise ValueError(
+            f"orientation ({x:.6g}, {y:.6g}, {z:.6g}, {w:.6g}) has norm {n:.6g}, "
+            f"not 1 (tolerance {tolerance})"
+        )
     return yaw_from_quaternion(x / n, y / n, z / n, w / n)
 
 
@@ -70,7 +73,8 @@ def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
 
 
 def se2_inverse_apply(pose_xyyaw, points_xy) -> np.ndarray:
-    """Express world points (N, 2) in the frame of a planar pose (x, y, yaw) given in that world."""
+    """Express world points (N, 2) in the frame of a planar pose (x, y, yaw) given in that
+    world."""
     px, py, yaw = pose_xyyaw
     c, s = math.cos(yaw), math.sin(yaw)
     d = np.asarray(points_xy, dtype=np.float64) - (px, py)
@@ -82,4 +86,6 @@ def se2_apply(pose_xyyaw, points_xy) -> np.ndarray:
     px, py, yaw = pose_xyyaw
     c, s = math.cos(yaw), math.sin(yaw)
     p = np.asarray(points_xy, dtype=np.float64)
-    return np.stack([px + c * p[..., 0] - s * p[..., 1], py + s * p[..., 0] + c * p[..., 1]], axis=-1)
+    return np.stack(
+        [px + c * p[..., 0] - s * p[..., 1], py + s * p[..., 0] + c * p[..., 1]], axis=-1
+    )

@@ -36,10 +36,14 @@ class ShardWriter:
     """Collects pairs and writes fixed-size shards; ``close()`` writes the manifest last, so a
     directory with a manifest is always complete."""
 
-    def __init__(self, directory, manifest: dict[str, Any], shard_size: int = 500, overwrite: bool = False):
+    def __init__(
+        self, directory, manifest: dict[str, Any], shard_size: int = 500, overwrite: bool = False
+    ):
         self.directory = Path(directory)
         if (self.directory / MANIFEST).exists() and not overwrite:
-            raise DatasetError(f"{self.directory} already holds a dataset (pass overwrite to replace it)")
+            raise DatasetError(
+                f"{self.directory} already holds a dataset (pass overwrite to replace it)"
+            )
         self.directory.mkdir(parents=True, exist_ok=True)
         for old in self.directory.glob("shard-*.npz"):
             old.unlink()
@@ -49,8 +53,10 @@ class ShardWriter:
         self._shards: list[dict[str, Any]] = []
 
     def add(self, input_counts, target_counts, **meta) -> None:
-        pair = {"inputs": np.asarray(input_counts, dtype=COUNT_DTYPE),
-                "targets": np.asarray(target_counts, dtype=COUNT_DTYPE)}
+        pair = {
+            "inputs": np.asarray(input_counts, dtype=COUNT_DTYPE),
+            "targets": np.asarray(target_counts, dtype=COUNT_DTYPE),
+        }
         pair.update({k: np.asarray(v) for k, v in meta.items()})
         self._pending.append(pair)
         if len(self._pending) >= self.shard_size:
@@ -100,7 +106,9 @@ def read_manifest(directory) -> dict[str, Any]:
     except json.JSONDecodeError as err:
         raise DatasetError(f"{path} is not valid JSON: {err}") from err
     if manifest.get("format_version") != FORMAT_VERSION or "shards" not in manifest:
-        raise DatasetError(f"{path}: unsupported dataset format {manifest.get('format_version')!r}")
+        raise DatasetError(
+            f"{path}: unsupported dataset format {manifest.get('format_version')!r}"
+        )
     return manifest
 
 

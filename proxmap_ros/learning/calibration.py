@@ -80,35 +80,49 @@ class ValidationStats:
         inpaint = in_cls == g.UNKNOWN
         seen = ~inpaint
         flat = tg_cls[seen].astype(np.int64) * g.NUM_CLASSES + in_cls[seen].astype(np.int64)
-        self.observed += np.bincount(flat, minlength=g.NUM_CLASSES ** 2).reshape(g.NUM_CLASSES, g.NUM_CLASSES)
+        self.observed += np.bincount(flat, minlength=g.NUM_CLASSES**2).reshape(
+            g.NUM_CLASSES, g.NUM_CLASSES
+        )
         for c in self.hist:
             m = inpaint & (tg_cls == c)
             flat = _bin(p_free[m]) * BINS + _bin(p_occ[m])
             self.hist[c] += np.bincount(flat, minlength=BINS * BINS).reshape(BINS, BINS)
-        probs = {g.FREE: p_free[inpaint], g.OCCUPIED: p_occ[inpaint],
-                 g.UNKNOWN: np.clip(1.0 - p_free[inpaint] - p_occ[inpaint], 0.0, 1.0)}
+        probs = {
+            g.FREE: p_free[inpaint],
+            g.OCCUPIED: p_occ[inpaint],
+            g.UNKNOWN: np.clip(1.0 - p_free[inpaint] - p_occ[inpaint], 0.0, 1.0),
+        }
         tg = tg_cls[inpaint]
         for c, p in probs.items():
             b = np.clip((p * RELIABILITY_BINS).astype(np.int64), 0, RELIABILITY_BINS - 1)
             self.rel_sum[c] += np.bincount(b, weights=p, minlength=RELIABILITY_BINS)
-            self.rel_hit[c] += np.bincount(b, weights=(tg == c), minlength=RELIABILITY_BINS).astype(np.int64)
+            self.rel_hit[c] += np.bincount(
+                b, weights=(tg == c), minlength=RELIABILITY_BINS
+            ).astype(np.int64)
             self.rel_n[c] += np.bincount(b, minlength=RELIABILITY_BINS)
         self.pairs += len(in_cls) if in_cls.ndim == 3 else 1
 
 
-def collect(model, inputs, targets, task: str, batch: int = 16, progress: bool = False) -> ValidationStats:
+def collect(
+    model, inputs, targets, task: str, batch: int = 16, progress: bool = False
+) -> ValidationStats:
     """Run ``model`` over (N, H, W) int8 input/target counts and gather ``ValidationStats``."""
     stats = ValidationStats()
     n = len(inputs)
     bar = None
     if progress:
         from tqdm import tqdm
+
         bar = tqdm(total=n, desc="calibrate", unit="map", dynamic_ncols=True)
     for k in range(0, n, batch):
-        x = torch.as_tensor(np.asarray(inputs[k:k + batch]))
+        x = torch.as_tensor(np.asarray(inputs[k : k + batch]))
         _, p_free, p_occ = predict_batch(model, x, task)
-        stats.add(g.counts_to_class(x.numpy()), g.counts_to_class(np.asarray(targets[k:k + batch])),
-                  p_free.numpy(), p_occ.numpy())
+        stats.add(
+            g.counts_to_class(x.numpy()),
+            g.counts_to_class(np.asarray(targets[k : k + batch])),
+            p_free.numpy(),
+            p_occ.numpy(),
+        )
         if bar is not None:
             bar.update(len(x))
     if bar is not None:
@@ -118,7 +132,9 @@ def collect(model, inputs, targets, task: str, batch: int = 16, progress: bool =
 
 def _f1(tp, fp, fn):
     den = 2 * tp + fp + fn
-    return np.divide(2 * tp, den, out=np.full(np.shape(den), np.nan, dtype=np.float64), where=den > 0)
+    return np.divide(
+        2 * tp, den, out=np.full(np.shape(den), np.nan, dtype=np.float64), where=den > 0
+    )
 
 
 def rule_scores(stats: ValidationStats, t_occ: float, t_free: float) -> dict[str, float]:
@@ -128,7 +144,9 @@ def rule_scores(stats: ValidationStats, t_occ: float, t_free: float) -> dict[str
     return _scores(stats, np.array([t_occ]), np.array([t_free]))[0]
 
 
-def _scores(stats: ValidationStats, t_occ: np.ndarray, t_free: np.ndarray) -> list[dict[str, float]]:
+def _scores(
+    stats: ValidationStats, t_occ: np.ndarray, t_free: np.ndarray
+) -> list[dict[str, float]]:
     out = []
     cum = {}
     for c, h in stats.hist.items():
@@ -140,8 +158,11 @@ def _scores(stats: ValidationStats, t_occ: np.ndarray, t_free: np.ndarray) -> li
         bo, bf = int(round(to * BINS)), int(round(tf * BINS))
         occ = {c: int(cum[c][0, bo]) if bo < BINS else 0 for c in cum}  # P(occ) >= t_occ
         # free: P(free) >= t_free and P(occ) < t_occ
-        free = {c: (int(cum[c][bf, 0]) if bf < BINS else 0) - (int(cum[c][bf, bo]) if bf < BINS and bo < BINS else 0)
-                for c in cum}
+        free = {
+            c: (int(cum[c][bf, 0]) if bf < BINS else 0)
+            - (int(cum[c][bf, bo]) if bf < BINS and bo < BINS else 0)
+            for c in cum
+        }
         F_, U_, O_ = g.FREE, g.UNKNOWN, g.OCCUPIED
         tp_o, fp_o, fn_o = occ[O_], occ[F_], total[O_] - occ[O_]
         tp_f, fp_f, fn_f = free[F_], free[O_], total[F_] - free[F_]
@@ -158,23 +179,51 @@ def _scores(stats: ValidationStats, t_occ: np.ndarray, t_free: np.ndarray) -> li
             allc[c, F_] += free[c]
             allc[c, O_] += occ[c]
             allc[c, U_] += total[c] - free[c] - occ[c]
-        paper = {f"paper_{name}_f1": float(_f1(allc[k, k], allc[:, k].sum() - allc[k, k],
-                                               allc[k, :].sum() - allc[k, k]))
-                 for k, name in enumerate(g.CLASS_NAMES)}
-        out.append({"occupied_f1": float(_f1(tp_o, fp_o, fn_o)), "free_f1": float(_f1(tp_f, fp_f, fn_f)),
-                    "unknown_f1": float(_f1(tp_u, left, total[U_] - tp_u)),
-                    "left_unknown": left / cells if cells else float("nan"), **paper,
-                    "paper_accuracy": float(np.trace(allc) / allc.sum()) if allc.sum() else float("nan")})
+        paper = {
+            f"paper_{name}_f1": float(
+                _f1(allc[k, k], allc[:, k].sum() - allc[k, k], allc[k, :].sum() - allc[k, k])
+            )
+            for k, name in enumerate(g.CLASS_NAMES)
+        }
+        out.append(
+            {
+                "occupied_f1": float(_f1(tp_o, fp_o, fn_o)),
+                "free_f1": float(_f1(tp_f, fp_f, fn_f)),
+                "unknown_f1": float(_f1(tp_u, left, total[U_] - tp_u)),
+                "left_unknown": left / cells if cells else float("nan"),
+                **paper,
+                "paper_accuracy": float(np.trace(allc) / allc.sum())
+                if allc.sum()
+                else float("nan"),
+            }
+        )
     return out
 
 
 OBJECTIVES = {
-    "macro": ("mean(free F1, occupied F1 on validation evaluation cells, unknown F1 on inpainting cells)",
-              ("free_f1", "occupied_f1", "unknown_f1")),
-    "free_occupied": ("mean(free F1, occupied F1) on validation evaluation cells", ("free_f1", "occupied_f1")),
-    "both": ("mean of the six F1 of both protocols on validation: free, occupied (evaluation cells) and unknown "
-             "(inpainting cells) F1, and free, unknown, occupied F1 over all cells of the completed grid",
-             ("free_f1", "occupied_f1", "unknown_f1", "paper_free_f1", "paper_unknown_f1", "paper_occupied_f1")),
+    "macro": (
+        "mean(free F1, occupied F1 on validation evaluation cells, unknown F1 on inpainting "
+        "cells)",
+        ("free_f1", "occupied_f1", "unknown_f1"),
+    ),
+    "free_occupied": (
+        "mean(free F1, occupied F1) on validation evaluation cells",
+        ("free_f1", "occupied_f1"),
+    ),
+    "both": (
+        "mean of the six F1 of both protocols on validation: free, occupied (evaluation cells) "
+        "and unknown "
+        "(inpainting cells) F1, and free, unknown, occupied F1 over all cells of the completed "
+        "grid",
+        (
+            "free_f1",
+            "occupied_f1",
+            "unknown_f1",
+            "paper_free_f1",
+            "paper_unknown_f1",
+            "paper_occupied_f1",
+        ),
+    ),
 }
 
 
@@ -185,8 +234,12 @@ def _objective(scores: dict[str, float], objective: str) -> float:
     return float(np.nanmean(vals)) if not all(np.isnan(vals)) else float("-inf")
 
 
-def choose_thresholds(stats: ValidationStats, argmax: dict[str, float], free_f1_tolerance: float = 0.0,
-                      objective: str = "macro") -> tuple[DecisionRule, dict[str, Any]]:
+def choose_thresholds(
+    stats: ValidationStats,
+    argmax: dict[str, float],
+    free_f1_tolerance: float = 0.0,
+    objective: str = "macro",
+) -> tuple[DecisionRule, dict[str, Any]]:
     """The (t_occ, t_free) maximising ``objective`` (``OBJECTIVES``, module doc) with free F1
     >= argmax free F1 - ``free_f1_tolerance``. ``argmax`` is the argmax rule's ``{"free_f1",
     "occupied_f1", "unknown_f1", "left_unknown"}`` on the same cells, measured exactly; it wins
@@ -204,8 +257,11 @@ def choose_thresholds(stats: ValidationStats, argmax: dict[str, float], free_f1_
         obj = _objective(s, objective)
         if obj > best_obj + 1e-9:
             best, best_obj = (float(a), float(b), s), float(obj)
-    info = {"objective": f"max {OBJECTIVES[objective][0]}, free F1 >= argmax free F1 - {free_f1_tolerance:g}",
-            "argmax": argmax}
+    info = {
+        "objective": f"max {OBJECTIVES[objective][0]}, free F1 >= argmax free F1 - "
+        f"{free_f1_tolerance:g}",
+        "argmax": argmax,
+    }
     if best is None:
         info.update(chosen="argmax", validation=argmax)
         return DecisionRule(), info
@@ -214,17 +270,23 @@ def choose_thresholds(stats: ValidationStats, argmax: dict[str, float], free_f1_
     return DecisionRule(occupied_min_p=t_occ, free_min_p=t_free), info
 
 
-def exact_scores(model, inputs, targets, task: str, rule: DecisionRule, batch: int = 16) -> dict[str, float]:
+def exact_scores(
+    model, inputs, targets, task: str, rule: DecisionRule, batch: int = 16
+) -> dict[str, float]:
     """Free / occupied F1 and left unknown of ``rule`` on the evaluation cells, from the classes
     the rule itself gives (no binning): what the stored rule really scores on validation."""
     from . import metrics as M
+
     cm = np.zeros((3, 3), np.int64)
     cm_i = np.zeros((3, 3), np.int64)
     cm_a = np.zeros((3, 3), np.float64)
     for k in range(0, len(inputs), batch):
-        x = torch.as_tensor(np.asarray(inputs[k:k + batch]))
+        x = torch.as_tensor(np.asarray(inputs[k : k + batch]))
         pred = predict_batch(model, x, task, rule)[0].numpy()
-        in_cls, tg_cls = g.counts_to_class(x.numpy()), g.counts_to_class(np.asarray(targets[k:k + batch]))
+        in_cls, tg_cls = (
+            g.counts_to_class(x.numpy()),
+            g.counts_to_class(np.asarray(targets[k : k + batch])),
+        )
         masks = M.cell_masks(in_cls, tg_cls)
         cm += M.confusion(tg_cls, pred, masks["evaluation"])
         cm_i += M.confusion(tg_cls, pred, masks["inpainting"])
@@ -232,27 +294,41 @@ def exact_scores(model, inputs, targets, task: str, rule: DecisionRule, batch: i
         cm_a += M.confusion(tg_cls, completed) / completed[0].size
     row = M.table_row({"evaluation": cm, "inpainting": cm_i, "all": cm})
     paper = M.paper_protocol(cm_a, maps=len(inputs))
-    return {"free_f1": row["free"]["f1"], "occupied_f1": row["occupied"]["f1"], "unknown_f1": row["unknown"]["f1"],
-            "left_unknown": row["left_unknown"], "paper_free_f1": paper["free"]["f1"],
-            "paper_unknown_f1": paper["unknown"]["f1"], "paper_occupied_f1": paper["occupied"]["f1"],
-            "paper_accuracy": paper["accuracy"]}
+    return {
+        "free_f1": row["free"]["f1"],
+        "occupied_f1": row["occupied"]["f1"],
+        "unknown_f1": row["unknown"]["f1"],
+        "left_unknown": row["left_unknown"],
+        "paper_free_f1": paper["free"]["f1"],
+        "paper_unknown_f1": paper["unknown"]["f1"],
+        "paper_occupied_f1": paper["occupied"]["f1"],
+        "paper_accuracy": paper["accuracy"],
+    }
 
 
 def reliability(stats: ValidationStats) -> dict[str, Any]:
-    """Per class: mean predicted probability, observed share and cells per bin (inpainting cells)."""
+    """Per class: mean predicted probability, observed share and cells per bin (inpainting
+    cells)."""
     out = {}
     for c, name in enumerate(g.CLASS_NAMES):
         n = stats.rel_n[c]
-        out[name] = {"mean_p": np.divide(stats.rel_sum[c], n, out=np.full(RELIABILITY_BINS, np.nan),
-                                         where=n > 0).tolist(),
-                     "observed": np.divide(stats.rel_hit[c], n, out=np.full(RELIABILITY_BINS, np.nan),
-                                           where=n > 0).tolist(),
-                     "cells": n.tolist()}
+        out[name] = {
+            "mean_p": np.divide(
+                stats.rel_sum[c], n, out=np.full(RELIABILITY_BINS, np.nan), where=n > 0
+            ).tolist(),
+            "observed": np.divide(
+                stats.rel_hit[c], n, out=np.full(RELIABILITY_BINS, np.nan), where=n > 0
+            ).tolist(),
+            "cells": n.tolist(),
+        }
     return out
 
 
-def plot_reliability(path, rel: dict[str, Any], title: str, rule: DecisionRule | None = None) -> Path:
+def plot_reliability(
+    path, rel: dict[str, Any], title: str, rule: DecisionRule | None = None
+) -> Path:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -260,11 +336,27 @@ def plot_reliability(path, rel: dict[str, Any], title: str, rule: DecisionRule |
     fig, ax = plt.subplots(figsize=(4.6, 4.2))
     ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls="--", label="calibrated")
     for name, r in rel.items():
-        ax.plot(r["mean_p"], r["observed"], marker="o", ms=3, color=colours.get(name), label=f"P({name})")
+        ax.plot(
+            r["mean_p"],
+            r["observed"],
+            marker="o",
+            ms=3,
+            color=colours.get(name),
+            label=f"P({name})",
+        )
     if rule is not None and not rule.is_argmax:
-        assert rule.occupied_min_p is not None and rule.free_min_p is not None  # not argmax: both set
-        ax.axvline(rule.occupied_min_p, color="red", lw=0.8, ls=":", label=f"t_occ {rule.occupied_min_p:.2f}")
-        ax.axvline(rule.free_min_p, color="blue", lw=0.8, ls=":", label=f"t_free {rule.free_min_p:.2f}")
+        # not argmax: both set
+        assert rule.occupied_min_p is not None and rule.free_min_p is not None
+        ax.axvline(
+            rule.occupied_min_p,
+            color="red",
+            lw=0.8,
+            ls=":",
+            label=f"t_occ {rule.occupied_min_p:.2f}",
+        )
+        ax.axvline(
+            rule.free_min_p, color="blue", lw=0.8, ls=":", label=f"t_free {rule.free_min_p:.2f}"
+        )
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.set_xlabel("predicted probability (bin mean)")
@@ -278,9 +370,17 @@ def plot_reliability(path, rel: dict[str, Any], title: str, rule: DecisionRule |
     return path
 
 
-def calibrate(model_path, val_dir, out_path=None, png=None, free_f1_tolerance: float = 0.0,
-              limit: int | None = None, progress: bool = True, machine_note: str | None = None,
-              objective: str = "macro") -> dict[str, Any]:
+def calibrate(
+    model_path,
+    val_dir,
+    out_path=None,
+    png=None,
+    free_f1_tolerance: float = 0.0,
+    limit: int | None = None,
+    progress: bool = True,
+    machine_note: str | None = None,
+    objective: str = "macro",
+) -> dict[str, Any]:
     """Choose the decision rule of a classification checkpoint on ``val_dir`` and write the
     checkpoint (with ``config["decision"]``) to ``out_path`` (default: in place). Regression
     models keep the paper's thresholds; their reliability diagram is still drawn."""
@@ -302,10 +402,17 @@ def calibrate(model_path, val_dir, out_path=None, png=None, free_f1_tolerance: f
             info["validation"] = exact_scores(model, inputs, targets, task, rule)
     else:
         rule = DecisionRule.paper_thresholds()
-        info = {"objective": "regression: the paper's 0.495 / 0.505 thresholds (not searched)",
-                "chosen": "paper thresholds"}
-    decision = {**rule.to_config(), **info, "chosen_on": str(val_dir), "val_pairs": int(len(inputs)),
-                "reliability": rel}
+        info = {
+            "objective": "regression: the paper's 0.495 / 0.505 thresholds (not searched)",
+            "chosen": "paper thresholds",
+        }
+    decision = {
+        **rule.to_config(),
+        **info,
+        "chosen_on": str(val_dir),
+        "val_pairs": int(len(inputs)),
+        "reliability": rel,
+    }
     if machine_note:
         decision["machine"] = machine_note
     config = dict(payload["config"])
@@ -314,34 +421,63 @@ def calibrate(model_path, val_dir, out_path=None, png=None, free_f1_tolerance: f
     out_path = Path(out_path) if out_path else model_path
     save_checkpoint(out_path, module, config, extra=payload.get("extra"))
     if png:
-        plot_reliability(png, rel, f"{config.get('name')}: reliability on {Path(val_dir).name} "
-                                   f"({len(inputs)} pairs, input-unknown cells)", rule)
+        plot_reliability(
+            png,
+            rel,
+            f"{config.get('name')}: reliability on {Path(val_dir).name} "
+            f"({len(inputs)} pairs, input-unknown cells)",
+            rule,
+        )
     return decision
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m proxmap_ros.learning.calibration",
-                                     description="choose a model's decision thresholds on a validation set")
+    parser = argparse.ArgumentParser(
+        prog="python -m proxmap_ros.learning.calibration",
+        description="choose a model's decision thresholds on a validation set",
+    )
     parser.add_argument("model", type=Path)
-    parser.add_argument("--val", type=Path, required=True, help="validation dataset directory (never a test set)")
-    parser.add_argument("--out", type=Path, default=None, help="write the model here (default: in place)")
+    parser.add_argument(
+        "--val", type=Path, required=True, help="validation dataset directory (never a test set)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="write the model here (default: in place)"
+    )
     parser.add_argument("--png", type=Path, default=None, help="reliability diagram PNG")
     parser.add_argument("--limit", type=int, default=None, help="use the first N validation pairs")
-    parser.add_argument("--free-f1-tolerance", type=float, default=0.0,
-                        help="allowed drop of free F1 below the argmax rule's (fraction, default 0)")
-    parser.add_argument("--objective", choices=sorted(OBJECTIVES), default="macro",
-                        help="what the thresholds maximise (module doc; default macro)")
+    parser.add_argument(
+        "--free-f1-tolerance",
+        type=float,
+        default=0.0,
+        help="allowed drop of free F1 below the argmax rule's (fraction, default 0)",
+    )
+    parser.add_argument(
+        "--objective",
+        choices=sorted(OBJECTIVES),
+        default="macro",
+        help="what the thresholds maximise (module doc; default macro)",
+    )
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args(argv)
     from ..data.shards import DatasetError
     from .checkpoint import CheckpointError
+
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
         if "test" in {str(read_split(args.val))}:
-            raise DatasetError(f"{args.val} is a test split: thresholds are chosen on validation data only")
-        d = calibrate(args.model, args.val, args.out, args.png, args.free_f1_tolerance, args.limit,
-                      objective=args.objective)
+            raise DatasetError(
+                f"{args.val} is a test split: thresholds are chosen on validation data only"
+            )
+        d = calibrate(
+            args.model,
+            args.val,
+            args.out,
+            args.png,
+            args.free_f1_tolerance,
+            args.limit,
+            objective=args.objective,
+        )
     except (CheckpointError, DatasetError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -351,6 +487,7 @@ def main(argv=None) -> int:
 
 def read_split(directory) -> str | None:
     from ..data.shards import read_manifest
+
     return read_manifest(directory).get("split")
 
 

@@ -35,9 +35,22 @@ PAPER_TABLE_II = {
 
 
 def paper_table(table: dict[str, tuple[float, ...]]) -> str:
-    cols = ("F1 free", "F1 unknown", "F1 occupied", "P free", "P unknown", "P occupied",
-            "R free", "R unknown", "R occupied", "Accuracy")
-    lines = ["| Method (paper's numbers) | " + " | ".join(cols) + " |", "| --- |" + " ---: |" * len(cols)]
+    cols = (
+        "F1 free",
+        "F1 unknown",
+        "F1 occupied",
+        "P free",
+        "P unknown",
+        "P occupied",
+        "R free",
+        "R unknown",
+        "R occupied",
+        "Accuracy",
+    )
+    lines = [
+        "| Method (paper's numbers) | " + " | ".join(cols) + " |",
+        "| --- |" + " ---: |" * len(cols),
+    ]
     for name, vals in table.items():
         lines.append(f"| {name} | " + " | ".join(f"{v:.2f}%" for v in vals) + " |")
     return "\n".join(lines)
@@ -56,12 +69,17 @@ def training_summary(config: dict[str, Any]) -> list[str]:
     lines = [
         f"- variant: `{config.get('variant')}` ({config.get('title')}), task {config.get('task')}",
         f"- network: UNet, 5 encoder + 5 decoder blocks, base width {net.get('width')}, "
-        + ("2x2-pooled input (UNet at 128 x 128, mapped back to 256 x 256)" if net.get("pool") == 2
-           else "full resolution"),
+        + (
+            "2x2-pooled input (UNet at 128 x 128, mapped back to 256 x 256)"
+            if net.get("pool") == 2
+            else "full resolution"
+        ),
         f"- training data: `{data.get('path')}` ({data.get('pairs')} pairs), validation "
         f"`{t.get('val', {}).get('path')}` ({t.get('val', {}).get('pairs')} pairs)",
-        f"- budget: {t.get('epochs_trained')} epochs, {t.get('seconds', 0) / 60:.1f} min wall time on "
-        f"{t.get('device')} ({t.get('threads')} threads, {t.get('machine')}), batch {t.get('batch')}, "
+        f"- budget: {t.get('epochs_trained')} epochs, {t.get('seconds', 0) / 60:.1f} min wall "
+        "time on "
+        f"{t.get('device')} ({t.get('threads')} threads, {t.get('machine')}), batch "
+        f"{t.get('batch')}, "
         f"Adam lr {t.get('lr')}, seed {t.get('seed')}, mirror augmentation {t.get('augment')}",
         f"- best epoch (lowest validation loss): {t.get('best_epoch')}, validation loss "
         f"{t.get('best_val_loss', float('nan')):.4f}",
@@ -71,8 +89,12 @@ def training_summary(config: dict[str, Any]) -> list[str]:
         w = loss.get("class_weights") or [1, 1, 1]
         freq = loss.get("class_frequencies")
         lines.append(
-            "- loss: " + ("focal (gamma " + format(loss.get("focal_gamma"), "g") + ")"
-                          if loss.get("focal_gamma") else "cross-entropy")
+            "- loss: "
+            + (
+                "focal (gamma " + format(loss.get("focal_gamma"), "g") + ")"
+                if loss.get("focal_gamma")
+                else "cross-entropy"
+            )
             + f", class weights free/unknown/occupied {w[0]:.3g} / {w[1]:.3g} / {w[2]:.3g}"
             + (
                 f" ((1 / frequency)^{loss.get('class_weight_power'):g}, training-set class mix "
@@ -88,58 +110,99 @@ def training_summary(config: dict[str, Any]) -> list[str]:
         )
     figs = t.get("best_val_figures") or {}
     if figs:
-        lines.append(f"- validation at the best epoch: occupied F1 {pct(figs.get('val_occupied_f1'))}, "
-                     f"occupied precision {pct(figs.get('val_occupied_precision'))}, free F1 "
-                     f"{pct(figs.get('val_free_f1'))}, accuracy {pct(figs.get('val_accuracy'))} "
-                     f"(evaluation cells, argmax)")
+        lines.append(
+            f"- validation at the best epoch: occupied F1 {pct(figs.get('val_occupied_f1'))}, "
+            f"occupied precision {pct(figs.get('val_occupied_precision'))}, free F1 "
+            f"{pct(figs.get('val_free_f1'))}, accuracy {pct(figs.get('val_accuracy'))} "
+            f"(evaluation cells, argmax)"
+        )
     d = config.get("decision")
     if d:
         v = d.get("validation") or {}
         if d.get("rule") == "thresholds":
-            rule = (f"occupied if P(occ) >= {d['occupied_min_p']:.2f}, else free if P(free) >= "
-                    f"{d['free_min_p']:.2f}, else unknown")
+            rule = (
+                f"occupied if P(occ) >= {d['occupied_min_p']:.2f}, else free if P(free) >= "
+                f"{d['free_min_p']:.2f}, else unknown"
+            )
         else:
             rule = "argmax" if d.get("rule") == "argmax" else str(d.get("chosen"))
-        lines.append(f"- decision rule (in the file, used by GridPredictor, the predictor node and `proxmap "
-                     f"evaluate`): {rule}; chosen on `{d.get('chosen_on')}` ({d.get('val_pairs')} pairs) by "
-                     f"{d.get('objective')}")
+        lines.append(
+            "- decision rule (in the file, used by GridPredictor, the predictor node and "
+            "`proxmap "
+            f"evaluate`): {rule}; chosen on `{d.get('chosen_on')}` ({d.get('val_pairs')} pairs) "
+            "by "
+            f"{d.get('objective')}"
+        )
         if v:
             a = d.get("argmax") or {}
-            lines.append(f"- validation with the rule: free F1 {pct(v.get('free_f1'))}, occupied F1 "
-                         f"{pct(v.get('occupied_f1'))}, unknown F1 {pct(v.get('unknown_f1'))}, left unknown "
-                         f"{pct(v.get('left_unknown'))} (argmax: {pct(a.get('free_f1'))}, {pct(a.get('occupied_f1'))}, "
-                         f"{pct(a.get('unknown_f1'))}, {pct(a.get('left_unknown'))})")
+            lines.append(
+                f"- validation with the rule: free F1 {pct(v.get('free_f1'))}, occupied F1 "
+                f"{pct(v.get('occupied_f1'))}, unknown F1 {pct(v.get('unknown_f1'))}, left "
+                "unknown "
+                f"{pct(v.get('left_unknown'))} (argmax: {pct(a.get('free_f1'))}, "
+                f"{pct(a.get('occupied_f1'))}, "
+                f"{pct(a.get('unknown_f1'))}, {pct(a.get('left_unknown'))})"
+            )
     return lines
 
 
-def model_card(model_path, evals: list[Path], commands: list[str], notes: list[str] | None = None,
-               figures: list[tuple[str, str]] | None = None) -> str:
+def model_card(
+    model_path,
+    evals: list[Path],
+    commands: list[str],
+    notes: list[str] | None = None,
+    figures: list[tuple[str, str]] | None = None,
+) -> str:
     model_path = Path(model_path)
     config = read_checkpoint(model_path)["config"]
     parts = [f"# Model card: `{model_path.name}`", ""]
     parts += training_summary(config)
     size_mb = model_path.stat().st_size / 1e6
-    parts += [f"- file: {size_mb:.1f} MB, state_dict + JSON config (`proxmap_ros.learning.checkpoint`)", ""]
+    parts += [
+        f"- file: {size_mb:.1f} MB, state_dict + JSON config (`proxmap_ros.learning.checkpoint`)",
+        "",
+    ]
     parts += ["## Scores", ""]
     for ev in evals:
         if not Path(ev).is_file():
             parts += [f"Not scored on the set of `{ev}` (no evaluation output).", ""]
             continue
         result = json.loads(Path(ev).read_text())
-        mine = {m: v for m, v in result["methods"].items()
-                if "model" not in v or Path(v["model"]).name == model_path.name}
+        mine = {
+            m: v
+            for m, v in result["methods"].items()
+            if "model" not in v or Path(v["model"]).name == model_path.name
+        }
         parts += [f"### `{result['dataset']['path']}` ({result['dataset']['pairs']} pairs)", ""]
         if all("paper" in v for v in mine.values()):
-            parts += ["(a) The paper's protocol (all cells, per-map normalised confusion averaged over maps):", "",
-                      markdown_paper_table({m: v["paper"] for m, v in mine.items()}), ""]
-        parts += ["(b) Evaluation cells, with the non-learned fills:", "",
-                  markdown_table({m: v["row"] for m, v in mine.items()}), ""]
+            parts += [
+                "(a) The paper's protocol (all cells, per-map normalised confusion averaged over "
+                "maps):",
+                "",
+                markdown_paper_table({m: v["paper"] for m, v in mine.items()}),
+                "",
+            ]
+        parts += [
+            "(b) Evaluation cells, with the non-learned fills:",
+            "",
+            markdown_table({m: v["row"] for m, v in mine.items()}),
+            "",
+        ]
         if all("occupied_by_distance" in v for v in mine.values()):
-            parts += ["Occupied F1 by distance from the robot (evaluation cells):", "",
-                      markdown_distance_table({m: v["occupied_by_distance"] for m, v in mine.items()}), ""]
-    parts += ["(b): free / occupied figures and accuracy are on the evaluation cells (unknown in the input, "
-              "known in the target); unknown figures on the inpainting cells (unknown in the input); see "
-              "`proxmap_ros/learning/metrics.py` and docs/results.md.", ""]
+            parts += [
+                "Occupied F1 by distance from the robot (evaluation cells):",
+                "",
+                markdown_distance_table({m: v["occupied_by_distance"] for m, v in mine.items()}),
+                "",
+            ]
+    parts += [
+        "(b): free / occupied figures and accuracy are on the evaluation cells (unknown in the "
+        "input, "
+        "known in the target); unknown figures on the inpainting cells (unknown in the input); "
+        "see "
+        "`proxmap_ros/learning/metrics.py` and docs/results.md.",
+        "",
+    ]
     for caption, png in figures or []:
         parts += [f"![{caption}]({png})", "", f"*{caption}*", ""]
     parts += ["## Reproduce", "", "```"]
@@ -158,16 +221,26 @@ def main(argv=None) -> int:
     card.add_argument("--eval", nargs="*", type=Path, default=[])
     card.add_argument("--command", action="append", default=[])
     card.add_argument("--note", action="append", default=[])
-    card.add_argument("--figure", nargs=2, action="append", default=[], metavar=("CAPTION", "PNG"),
-                      help="a figure to show (path relative to the card)")
+    card.add_argument(
+        "--figure",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("CAPTION", "PNG"),
+        help="a figure to show (path relative to the card)",
+    )
     card.add_argument("--out", type=Path, required=True)
-    res = sub.add_parser("results", help="write docs/results.md from models/eval and the model files")
+    res = sub.add_parser(
+        "results", help="write docs/results.md from models/eval and the model files"
+    )
     res.add_argument("--eval-dir", type=Path, default=Path("models/eval"))
     res.add_argument("--models-dir", type=Path, default=Path("models"))
     res.add_argument("--machine", default="a 2-core x86-64 CPU shared with other jobs, no GPU")
     res.add_argument("--out", type=Path, default=Path("docs/results.md"))
     res.add_argument("--note", action="append", default=[])
-    sw = sub.add_parser("sweep", help="summarise calibrated loss-sweep checkpoints (validation only) as JSON")
+    sw = sub.add_parser(
+        "sweep", help="summarise calibrated loss-sweep checkpoints (validation only) as JSON"
+    )
     sw.add_argument("models", nargs="+", type=Path)
     sw.add_argument("--out", type=Path, required=True)
     mix = sub.add_parser("classmix", help="write the target class mix of datasets as JSON")
@@ -189,18 +262,22 @@ def main(argv=None) -> int:
         print(f"wrote {args.out}")
         return 0
     if args.what == "card":
-        args.out.write_text(model_card(args.model, args.eval, args.command, args.note, args.figure))
+        args.out.write_text(
+            model_card(args.model, args.eval, args.command, args.note, args.figure)
+        )
         print(f"wrote {args.out}")
     return 0
 
 
 # --- docs/results.md, written from evaluation JSON and checkpoint configs ----------------------
 
+
 def class_mix(directories) -> dict[str, Any]:
     """Target class mix of datasets: occupied share of all cells, of known cells, and of the
     evaluation cells (unknown in the input, known in the target)."""
 
     from ..data.shards import load_dataset, read_manifest
+
     out = {}
     for d in map(Path, directories):
         data = load_dataset(d)
@@ -209,16 +286,23 @@ def class_mix(directories) -> dict[str, Any]:
         free = int((t < 0).sum())
         ev = (i == 0) & (t != 0)
         m = read_manifest(d)
-        out[d.name] = {"path": str(d), "pairs": int(len(t)), "generator_version": m.get("generator_version"),
-                       "occupied_all": occ / t.size, "occupied_known": occ / max(occ + free, 1),
-                       "known_all": (occ + free) / t.size,
-                       "occupied_evaluation": float(((t > 0) & ev).sum() / max(int(ev.sum()), 1)),
-                       "dropped": m.get("stats", {}).get("too_occupied"), "poses": m.get("stats", {}).get("poses")}
+        out[d.name] = {
+            "path": str(d),
+            "pairs": int(len(t)),
+            "generator_version": m.get("generator_version"),
+            "occupied_all": occ / t.size,
+            "occupied_known": occ / max(occ + free, 1),
+            "known_all": (occ + free) / t.size,
+            "occupied_evaluation": float(((t > 0) & ev).sum() / max(int(ev.sum()), 1)),
+            "dropped": m.get("stats", {}).get("too_occupied"),
+            "poses": m.get("stats", {}).get("poses"),
+        }
     return out
 
 
 def loss_sweep(models) -> list[dict[str, Any]]:
-    """Per sweep checkpoint: its loss, budget and validation figures (argmax and its calibrated rule)."""
+    """Per sweep checkpoint: its loss, budget and validation figures (argmax and its calibrated
+    rule)."""
     rows = []
     for m in map(Path, models):
         c = read_checkpoint(m)["config"]
@@ -253,52 +337,92 @@ def _f(x) -> float:
     return float("nan") if x is None else float(x)
 
 
-def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str] | None = None) -> str:
+def results_page(
+    eval_dir: Path, models_dir: Path, machine: str, notes: list[str] | None = None
+) -> str:
     """docs/results.md: every table from ``models/eval/*/results.json`` (both protocols, the
     fills beside every model, the paper's rows beside protocol (a)), the class mix, the training
     budgets from the checkpoints, the latency run, and the issue's targets checked."""
     E = Path(eval_dir)
-    parts = ["# Results: ProxMaP, its variants and the non-learned fills on the simulator's datasets", "",
-             "Written by `python -m proxmap_ros.learning.cards results` from the evaluation outputs in "
-             "`models/eval/` and the model files' configs; `bash models/reproduce.sh` reruns every command. "
-             f"Machine: {machine}. The paper trained 64-wide UNets to early stopping on a "
-             "GPU; every model here is a short CPU run whose budget is in the table at the end.", "",
-             "## How the cells are scored: two protocols", "",
-             "- **(a) the paper's protocol**, as the official ProxMaP code scores (test_classification.py): for "
-             "each map, the 3 x 3 confusion matrix over all 256 x 256 cells normalised by the cell count "
-             "(sklearn's `normalize='all'`), averaged over the maps; precision / recall / F1 and accuracy "
-             "from the averaged matrix (`metrics.paper_protocol`). Observed cells count too, so the input "
-             "alone already scores well here: this protocol compares with the paper's Table I / II.",
-             "- **(b) evaluation cells** (`metrics.evaluation_cell_protocol`): free / occupied P / R / F1 and "
-             "accuracy on the cells unknown in the input and known in the target (what prediction adds); "
-             "the unknown class on the inpainting cells (unknown in the input); **left unknown** = share of "
-             "the evaluation cells a method did not fill. Also occupied F1 by distance from the robot.",
-             "",
-             "Non-learned rows in every table: **No prediction** (the input), **Unknown -> free** (the "
-             "optimistic planner), **Nearest known cell** (each unknown cell takes the class of the nearest "
-             "observed cell). Learned models are read by the **decision rule stored in their file** "
-             "(`core.completion.DecisionRule`, `config['decision']`): thresholds chosen on the validation "
-             "rooms by `proxmap_ros.learning.calibration` for ProxMaP; the argmax for the old classification "
-             "variants (no rule stored), the paper's 0.495 / 0.505 for regression. Rows marked "
-             "\"(argmax)\" are the same weights read by the argmax, for comparison. Nothing was chosen on a "
-             "test room.", ""]
+    parts = [
+        "# Results: ProxMaP, its variants and the non-learned fills on the simulator's datasets",
+        "",
+        "Written by `python -m proxmap_ros.learning.cards results` from the evaluation outputs in "
+        "`models/eval/` and the model files' configs; `bash models/reproduce.sh` reruns every "
+        "command. "
+        f"Machine: {machine}. The paper trained 64-wide UNets to early stopping on a "
+        "GPU; every model here is a short CPU run whose budget is in the table at the end.",
+        "",
+        "## How the cells are scored: two protocols",
+        "",
+        "- **(a) the paper's protocol**, as the official ProxMaP code scores "
+        "(test_classification.py): for "
+        "each map, the 3 x 3 confusion matrix over all 256 x 256 cells normalised by the cell "
+        "count "
+        "(sklearn's `normalize='all'`), averaged over the maps; precision / recall / F1 and "
+        "accuracy "
+        "from the averaged matrix (`metrics.paper_protocol`). Observed cells count too, so the "
+        "input "
+        "alone already scores well here: this protocol compares with the paper's Table I / II.",
+        "- **(b) evaluation cells** (`metrics.evaluation_cell_protocol`): free / occupied P / R / "
+        "F1 and "
+        "accuracy on the cells unknown in the input and known in the target (what prediction "
+        "adds); "
+        "the unknown class on the inpainting cells (unknown in the input); **left unknown** = "
+        "share of "
+        "the evaluation cells a method did not fill. Also occupied F1 by distance from the robot.",
+        "",
+        "Non-learned rows in every table: **No prediction** (the input), **Unknown -> free** (the "
+        "optimistic planner), **Nearest known cell** (each unknown cell takes the class of the "
+        "nearest "
+        "observed cell). Learned models are read by the **decision rule stored in their file** "
+        "(`core.completion.DecisionRule`, `config['decision']`): thresholds chosen on the "
+        "validation "
+        "rooms by `proxmap_ros.learning.calibration` for ProxMaP; the argmax for the old "
+        "classification "
+        "variants (no rule stored), the paper's 0.495 / 0.505 for regression. Rows marked "
+        "\"(argmax)\" are the same weights read by the argmax, for comparison. Nothing was chosen "
+        "on a "
+        "test room.",
+        "",
+    ]
     mix = _load(E / "class_mix.json")
     if mix:
-        parts += ["## The data: class mix of the targets", "",
-                  "`living` generator version 2 (`sim/world.py`): cluttered rooms (partial walls, loose chairs "
-                  "and stools on legs, more plants, benches, low shelves, small tables, boxes, baskets, toys, "
-                  "shoes and cushions on the floor, narrower passages). Version 1 manifests still regenerate "
-                  "their worlds bit for bit (`make_world(version=1)`), and the bundled simulator bags are "
-                  "pinned to version 1's room 21. The apartment domain is unchanged.", "",
-                  "| dataset | generator | pairs | occupied / all cells | occupied / known cells | known / all | "
-                  "occupied / evaluation cells |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        parts += [
+            "## The data: class mix of the targets",
+            "",
+            "`living` generator version 2 (`sim/world.py`): cluttered rooms (partial walls, loose "
+            "chairs "
+            "and stools on legs, more plants, benches, low shelves, small tables, boxes, baskets, "
+            "toys, "
+            "shoes and cushions on the floor, narrower passages). Version 1 manifests still "
+            "regenerate "
+            "their worlds bit for bit (`make_world(version=1)`), and the bundled simulator bags "
+            "are "
+            "pinned to version 1's room 21. The apartment domain is unchanged.",
+            "",
+            "| dataset | generator | pairs | occupied / all cells | occupied / known cells | "
+            "known / all | "
+            "occupied / evaluation cells |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
         for name, r in mix.items():
-            parts.append(f"| `{r['path']}` | v{r['generator_version']} | {r['pairs']} | {pct(r['occupied_all'])} | "
-                         f"{pct(r['occupied_known'])} | {pct(r['known_all'])} | {pct(r['occupied_evaluation'])} |")
-        parts += ["", "The issue's goal of >= 5% occupied over *all* cells (AI2THOR ~7%, inferred from the "
-                  "paper's precision / recall) is not reached: a camera 0.5 m up sees the sides of obstacles, "
-                  "which project to lines one cell (2 cm) thick, and the known area is a quarter of the grid; "
-                  "the share of the *known* cells (the evaluation's denominator) is above 5%.", ""]
+            parts.append(
+                f"| `{r['path']}` | v{r['generator_version']} | {r['pairs']} | "
+                f"{pct(r['occupied_all'])} | "
+                f"{pct(r['occupied_known'])} | {pct(r['known_all'])} | "
+                f"{pct(r['occupied_evaluation'])} |"
+            )
+        parts += [
+            "",
+            "The issue's goal of >= 5% occupied over *all* cells (AI2THOR ~7%, inferred from the "
+            "paper's precision / recall) is not reached: a camera 0.5 m up sees the sides of "
+            "obstacles, "
+            "which project to lines one cell (2 cm) thick, and the known area is a quarter of the "
+            "grid; "
+            "the share of the *known* cells (the evaluation's denominator) is above 5%.",
+            "",
+        ]
 
     P1, P2 = PAPER_TABLE_I, PAPER_TABLE_II
     sweep = _load(E / "loss_sweep.json")
@@ -306,31 +430,46 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str
         parts += [
             "## The loss, chosen on validation",
             "",
-            "Four short ProxMaP runs on the first 1200 training pairs (all four at once, one thread each, "
+            "Four short ProxMaP runs on the first 1200 training pairs (all four at once, one "
+            "thread each, "
             "the same wall-clock budget), each calibrated on the first 200 validation pairs; "
             "the objective is the decision rule's (mean of free, occupied and unknown F1, see "
             "`learning/calibration.py`). Validation rooms only:",
             "",
-            "| run | class weights free/unknown/occupied | focal gamma | input-unknown weight | epochs | "
-            "argmax: free / occupied / unknown F1, left unknown | with its rule: free / occupied / unknown F1, "
+            "| run | class weights free/unknown/occupied | focal gamma | input-unknown weight | "
+            "epochs | "
+            "argmax: free / occupied / unknown F1, left unknown | with its rule: free / occupied "
+            "/ unknown F1, "
             "left unknown | mean of the three F1 (rule) |",
             "| --- | --- | ---: | ---: | ---: | --- | --- | ---: |",
         ]
         for r in sweep:
             lo = r.get("loss") or {}
             a, v = r.get("argmax") or {}, r.get("with_rule") or {}
-            fmt = (
-                lambda x: " / ".join(
-                    pct(x.get(k)) for k in ("free_f1", "occupied_f1", "unknown_f1")
-                )
-                + f", {pct(x.get('left_unknown'))}"
+
+            def fmt(x: dict) -> str:
+                f1s = " / ".join(pct(x.get(k)) for k in ("free_f1", "occupied_f1", "unknown_f1"))
+                return f1s + f", {pct(x.get('left_unknown'))}"
+
+            mean = (
+                sum(v.get(k, 0) for k in ("free_f1", "occupied_f1", "unknown_f1")) / 3
+                if v
+                else float("nan")
             )
-            mean = sum(v.get(k, 0) for k in ("free_f1", "occupied_f1", "unknown_f1")) / 3 if v else float("nan")
             w = lo.get("class_weights") or [1, 1, 1]
-            parts.append(f"| {r['name']} | {' / '.join(f'{x:.3g}' for x in w)} | {lo.get('focal_gamma', 0):g} | "
-                         f"{lo.get('inpaint_weight', 1):g} | {r['epochs']} | {fmt(a)} | {fmt(v)} | {pct(mean)} |")
-        parts += ["", "Inverse-frequency weights (power 1) scored best and train the shipped models; the focal + "
-                  "input-unknown run was within noise of it.", ""]
+            parts.append(
+                f"| {r['name']} | {' / '.join(f'{x:.3g}' for x in w)} | "
+                f"{lo.get('focal_gamma', 0):g} | "
+                f"{lo.get('inpaint_weight', 1):g} | {r['epochs']} | {fmt(a)} | {fmt(v)} | "
+                f"{pct(mean)} |"
+            )
+        parts += [
+            "",
+            "Inverse-frequency weights (power 1) scored best and train the shipped models; the "
+            "focal + "
+            "input-unknown run was within noise of it.",
+            "",
+        ]
 
     def section(title, key, paper, note=""):
         r = _load(E / key / "results.json")
@@ -338,12 +477,20 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str
             return [f"## {title}", "", f"(not evaluated: `{E / key}` is missing)", ""]
         ds = r["dataset"]
         every = f", every {ds['stride']}th pair" if ds.get("stride", 1) > 1 else ""
-        out = [f"## {title}", "", f"Dataset `{ds['path']}`, {ds['pairs']} pairs{every}. {note}".rstrip(), ""]
+        out = [
+            f"## {title}",
+            "",
+            f"Dataset `{ds['path']}`, {ds['pairs']} pairs{every}. {note}".rstrip(),
+            "",
+        ]
         if r.get("command"):
             out += ["```", r["command"], "```", ""]
-        methods = {m: v for m, v in r["methods"].items() if not m.endswith("(forced free/occupied)")}
+        methods = {
+            m: v for m, v in r["methods"].items() if not m.endswith("(forced free/occupied)")
+        }
         out += [
-            "(a) The paper's protocol (all cells, per-map normalised, averaged over maps); the paper's "
+            "(a) The paper's protocol (all cells, per-map normalised, averaged over maps); the "
+            "paper's "
             "own rows in italics:",
             "",
             markdown_paper_table({m: v["paper"] for m, v in methods.items()}, paper),
@@ -356,50 +503,92 @@ def results_page(eval_dir: Path, models_dir: Path, machine: str, notes: list[str
             "",
             markdown_distance_table({m: v["occupied_by_distance"] for m, v in methods.items()}),
             "",
-            f"Sheet: [{E / key / 'sheet.png'}](../{E / key / 'sheet.png'}); all-cells confusion matrices: "
+            f"Sheet: [{E / key / 'sheet.png'}](../{E / key / 'sheet.png'}); all-cells confusion "
+            "matrices: "
             f"[{E / key / 'results.md'}](../{E / key / 'results.md'}).",
             "",
         ]
         return out
 
-    parts += section("Table I: living test rooms, depth camera", "table1_living_depth", P1,
-                     "The variants (Reg-UNet MSE / BCE, Reg-GAN, Class-GAN, ProxMaP-4ep) are session 2's files, "
-                     "trained on version-1 rooms for 4 epochs with the plain losses and re-scored here; they were "
-                     "not retrained.")
-    parts += section("Table II: apartment test flats (never trained on), depth camera", "table2_apartment_depth", P2)
+    parts += section(
+        "Table I: living test rooms, depth camera",
+        "table1_living_depth",
+        P1,
+        "The variants (Reg-UNet MSE / BCE, Reg-GAN, Class-GAN, ProxMaP-4ep) are session 2's "
+        "files, "
+        "trained on version-1 rooms for 4 epochs with the plain losses and re-scored here; they "
+        "were "
+        "not retrained.",
+    )
+    parts += section(
+        "Table II: apartment test flats (never trained on), depth camera",
+        "table2_apartment_depth",
+        P2,
+    )
     for fov in (90, 180, 360):
-        parts += section(f"Laser, living test rooms, {fov} degree field of view", f"laser_living_{fov}", None,
-                         "Test scans: fixed field of view, 0.25 degree step, 10 m range, no noise (living).")
+        parts += section(
+            f"Laser, living test rooms, {fov} degree field of view",
+            f"laser_living_{fov}",
+            None,
+            "Test scans: fixed field of view, 0.25 degree step, 10 m range, no noise (living).",
+        )
     for fov in (90, 360):
-        parts += section(f"Laser, apartment test flats, {fov} degree field of view", f"laser_apartment_{fov}", None,
-                         "Apartment laser noise: 15 mm, 1% dropouts.")
+        parts += section(
+            f"Laser, apartment test flats, {fov} degree field of view",
+            f"laser_apartment_{fov}",
+            None,
+            "Apartment laser noise: 15 mm, 1% dropouts.",
+        )
 
-    parts += ["## Training budgets (every model file in models/)", "",
-              "| model file | variant | train set (pairs) | loss | epochs run / best | wall time | threads | "
-              "decision rule |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for f in sorted(Path(models_dir).glob("*.pt")) + sorted((Path(models_dir) / "variants").glob("*.pt")):
+    parts += [
+        "## Training budgets (every model file in models/)",
+        "",
+        "| model file | variant | train set (pairs) | loss | epochs run / best | wall time | "
+        "threads | "
+        "decision rule |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for f in sorted(Path(models_dir).glob("*.pt")) + sorted(
+        (Path(models_dir) / "variants").glob("*.pt")
+    ):
         c = read_checkpoint(f)["config"]
         t = c.get("training", {})
         loss = t.get("loss") or {}
         w = loss.get("class_weights")
         lname = ("focal " if loss.get("focal_gamma") else "") + (
-            f"weighted ({'/'.join(f'{x:.3g}' for x in w)})" if w and w != [1, 1, 1] else "plain")
+            f"weighted ({'/'.join(f'{x:.3g}' for x in w)})" if w and w != [1, 1, 1] else "plain"
+        )
         d = c.get("decision") or {}
         rule = (
             f"P(occ) >= {d['occupied_min_p']:.2f}, P(free) >= {d['free_min_p']:.2f}"
             if d.get("rule") == "thresholds"
-            else "argmax" if c.get("task") == "classification" else "0.495 / 0.505"
+            else "argmax"
+            if c.get("task") == "classification"
+            else "0.495 / 0.505"
         )
-        parts.append(f"| `{f.relative_to(Path(models_dir).parent)}` | {c.get('variant')} | "
-                     f"`{t.get('data', {}).get('path')}` ({t.get('data', {}).get('pairs')}) | {lname} | "
-                     f"{t.get('epochs_trained')} / {t.get('best_epoch')} | {t.get('seconds', 0) / 60:.1f} min | "
-                     f"{t.get('threads')} | {rule} |")
+        parts.append(
+            f"| `{f.relative_to(Path(models_dir).parent)}` | {c.get('variant')} | "
+            f"`{t.get('data', {}).get('path')}` ({t.get('data', {}).get('pairs')}) | {lname} | "
+            f"{t.get('epochs_trained')} / {t.get('best_epoch')} | {t.get('seconds', 0) / 60:.1f} "
+            "min | "
+            f"{t.get('threads')} | {rule} |"
+        )
     parts += [""]
     lat = E / "latency.txt"
     if lat.is_file():
-        parts += ["## Latency of the default model", "", "`GridPredictor.predict` (int8 counts in, classes and both "
-                  "probability grids out), pre- and post-processing included, against the paper-size UNet in "
-                  "the same run:", "", "```", lat.read_text().strip(), "```", ""]
+        parts += [
+            "## Latency of the default model",
+            "",
+            "`GridPredictor.predict` (int8 counts in, classes and both "
+            "probability grids out), pre- and post-processing included, against the paper-size "
+            "UNet in "
+            "the same run:",
+            "",
+            "```",
+            lat.read_text().strip(),
+            "```",
+            "",
+        ]
     parts += targets_section(E)
     table3 = E / "table3.md"  # Table III's summary, written from the `proxmap navigate` runs
     if table3.is_file():
@@ -415,7 +604,12 @@ def _row(r, method):
 
 def targets_section(E: Path) -> list[str]:
     """The issue's targets, checked against the numbers above (yes / no and by how much)."""
-    out = ["## The issue's targets, checked", "", "| target | measured | met |", "| --- | --- | --- |"]
+    out = [
+        "## The issue's targets, checked",
+        "",
+        "| target | measured | met |",
+        "| --- | --- | --- |",
+    ]
     t1 = _load(E / "table1_living_depth" / "results.json")
     t2 = _load(E / "table2_apartment_depth" / "results.json")
 
@@ -426,28 +620,46 @@ def targets_section(E: Path) -> list[str]:
     nk = _row(t1, "Nearest known cell")
     if pm and nk:
         occ, free = pm["row"]["occupied"]["f1"], pm["row"]["free"]["f1"]
-        add("living depth, evaluation cells: occupied F1 >= 45% with free F1 >= 90%",
-            f"occupied {pct(occ)}, free {pct(free)}", occ >= 0.45 and free >= 0.90)
-        add("... above nearest-known on occupied F1", f"{pct(occ)} vs {pct(nk['row']['occupied']['f1'])}",
-            occ > nk["row"]["occupied"]["f1"])
-        others = {m: v["row"]["occupied"]["f1"] for m, v in t1["methods"].items()
-                  if "model" in v and m != "ProxMaP" and not v.get("diagnostic")}
+        add(
+            "living depth, evaluation cells: occupied F1 >= 45% with free F1 >= 90%",
+            f"occupied {pct(occ)}, free {pct(free)}",
+            occ >= 0.45 and free >= 0.90,
+        )
+        add(
+            "... above nearest-known on occupied F1",
+            f"{pct(occ)} vs {pct(nk['row']['occupied']['f1'])}",
+            occ > nk["row"]["occupied"]["f1"],
+        )
+        others = {
+            m: v["row"]["occupied"]["f1"]
+            for m, v in t1["methods"].items()
+            if "model" in v and m != "ProxMaP" and not v.get("diagnostic")
+        }
         if others:
             best = max(others, key=lambda m: others[m])
-            add("... above every variant on occupied F1", f"best variant {best} {pct(others[best])}",
-                occ > others[best])
+            add(
+                "... above every variant on occupied F1",
+                f"best variant {best} {pct(others[best])}",
+                occ > others[best],
+            )
         pa = pm["paper"]
         add(
             "living depth, paper's protocol: occupied F1 >= 76.1%",
             pct(pa["occupied"]["f1"]),
             pa["occupied"]["f1"] >= 0.761,
         )
-        add("living depth, paper's protocol: accuracy >= 92.4%", pct(pa["accuracy"]), pa["accuracy"] >= 0.924)
+        add(
+            "living depth, paper's protocol: accuracy >= 92.4%",
+            pct(pa["accuracy"]),
+            pa["accuracy"] >= 0.924,
+        )
     pm2, nk2 = _row(t2, "ProxMaP"), _row(t2, "Nearest known cell")
     if pm2 and nk2:
-        add("apartment depth: occupied F1 above nearest-known",
+        add(
+            "apartment depth: occupied F1 above nearest-known",
             f"{pct(pm2['row']['occupied']['f1'])} vs {pct(nk2['row']['occupied']['f1'])}",
-            pm2["row"]["occupied"]["f1"] > nk2["row"]["occupied"]["f1"])
+            pm2["row"]["occupied"]["f1"] > nk2["row"]["occupied"]["f1"],
+        )
     for fov in (90, 360):
         r = _load(E / f"laser_living_{fov}" / "results.json")
         lm = next(
@@ -460,10 +672,17 @@ def targets_section(E: Path) -> list[str]:
         )
         nk = _row(r, "Nearest known cell")
         if lm and nk:
-            occ, free, left = lm["row"]["occupied"]["f1"], lm["row"]["free"]["f1"], lm["row"]["left_unknown"]
+            occ, free, left = (
+                lm["row"]["occupied"]["f1"],
+                lm["row"]["free"]["f1"],
+                lm["row"]["left_unknown"],
+            )
             nko = nk["row"]["occupied"]["f1"]
-            add(f"laser living {fov} deg: occupied F1 >= nearest-known + 10 points", f"{pct(occ)} vs {pct(nko)}",
-                occ >= nko + 0.10)
+            add(
+                f"laser living {fov} deg: occupied F1 >= nearest-known + 10 points",
+                f"{pct(occ)} vs {pct(nko)}",
+                occ >= nko + 0.10,
+            )
             add(f"laser living {fov} deg: free F1 >= 95%", pct(free), free >= 0.95)
             add(f"laser living {fov} deg: left unknown <= 10%", pct(left), left <= 0.10)
     out.append("")

@@ -28,7 +28,9 @@ FORMAT = "proxmap_ros.checkpoint"
 FORMAT_VERSION = 1
 
 
-def save_checkpoint(path, model: nn.Module, config: dict[str, Any], extra: dict[str, Any] | None = None) -> Path:
+def save_checkpoint(
+    path, model: nn.Module, config: dict[str, Any], extra: dict[str, Any] | None = None
+) -> Path:
     """Write ``model``'s weights with ``config``; atomic (temp file + rename), so a crash while
     saving never leaves a truncated file where a good one was."""
     path = Path(path)
@@ -39,9 +41,13 @@ def save_checkpoint(path, model: nn.Module, config: dict[str, Any], extra: dict[
     if "network" not in config:
         raise CheckpointError(f"{path}: config lacks 'network' (how to rebuild the model)")
     module: nn.Module = getattr(model, "module", model)  # DistributedDataParallel
-    payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "config_json": config_json,
-               "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
-               "extra": extra or {}}
+    payload = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "config_json": config_json,
+        "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+        "extra": extra or {},
+    }
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     torch.save(payload, tmp)
@@ -67,17 +73,23 @@ def read_checkpoint(path) -> dict[str, Any]:
     except pickle.UnpicklingError as err:
         # torch's own text advises loading with weights_only=False, which would run whatever code
         # the file carries: not advice to pass on about a file of unknown origin
-        raise CheckpointError(f"{path} is not a proxmap checkpoint: it holds pickled Python objects, not only "
-                              "tensors and plain values (a whole model saved with torch.save, or another tool's "
-                              "file); refused, since unpickling them could run code") from err
+        raise CheckpointError(
+            f"{path} is not a proxmap checkpoint: it holds pickled Python objects, not only "
+            "tensors and plain values (a whole model saved with torch.save, or another tool's "
+            "file); refused, since unpickling them could run code"
+        ) from err
     except Exception as err:  # truncated zip, not a torch file at all
-        raise CheckpointError(f"{path} is not a readable proxmap checkpoint ({type(err).__name__}: "
-                              f"{_first_line(err)})") from err
+        raise CheckpointError(
+            f"{path} is not a readable proxmap checkpoint ({type(err).__name__}: "
+            f"{_first_line(err)})"
+        ) from err
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is a torch file but not a proxmap checkpoint")
     if payload.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint format version {payload.get('format_version')!r}, "
-                              f"this build reads {FORMAT_VERSION}")
+        raise CheckpointError(
+            f"{path}: checkpoint format version {payload.get('format_version')!r}, "
+            f"this build reads {FORMAT_VERSION}"
+        )
     try:
         payload["config"] = json.loads(payload["config_json"])
     except (KeyError, TypeError, json.JSONDecodeError) as err:
@@ -87,7 +99,9 @@ def read_checkpoint(path) -> dict[str, Any]:
     return payload
 
 
-def build_from_config(path, network: dict[str, Any], state_dict: dict[str, torch.Tensor]) -> nn.Module:
+def build_from_config(
+    path, network: dict[str, Any], state_dict: dict[str, torch.Tensor]
+) -> nn.Module:
     try:
         model = build_network(network)  # checks the architecture against sane bounds first
     except (TypeError, ValueError, KeyError) as err:
@@ -96,8 +110,10 @@ def build_from_config(path, network: dict[str, Any], state_dict: dict[str, torch
         model.load_state_dict(state_dict, strict=True)
     except RuntimeError as err:
         first = str(err).splitlines()
-        raise CheckpointError(f"{path}: weights do not fit the network in its config "
-                              f"({' '.join(x.strip() for x in first[:3])})") from err
+        raise CheckpointError(
+            f"{path}: weights do not fit the network in its config "
+            f"({' '.join(x.strip() for x in first[:3])})"
+        ) from err
     return model
 
 

@@ -60,10 +60,22 @@ def sensed_over(input_classes: np.ndarray, predicted: np.ndarray) -> np.ndarray:
     return np.where(np.asarray(input_classes) != g.UNKNOWN, input_classes, predicted)
 
 
-def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16, limit: int | None = None,
-             threads: int | None = None, baselines: bool = True, progress: bool = True,
-             command: str | None = None, forced: bool = False, stride: int = 1,
-             argmax: bool = False, raw: bool = False) -> dict[str, Any]:
+def evaluate(
+    data_dir,
+    model_paths,
+    out_dir,
+    examples: int = 6,
+    batch: int = 16,
+    limit: int | None = None,
+    threads: int | None = None,
+    baselines: bool = True,
+    progress: bool = True,
+    command: str | None = None,
+    forced: bool = False,
+    stride: int = 1,
+    argmax: bool = False,
+    raw: bool = False,
+) -> dict[str, Any]:
     """Score every model (with the decision rule its checkpoint carries) and the non-learned
     fills under both protocols (``metrics``): (a) the paper's per-map normalised confusion over
     all cells, (b) the evaluation cells with "left unknown", and occupied F1 by distance band.
@@ -88,8 +100,10 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     for path in map(Path, model_paths):
         model, config = load_checkpoint(path)
         if not geometry_from_config(config).matches(geometry):
-            raise CheckpointError(f"{path} was trained on a {config.get('geometry')} grid, the dataset "
-                                  f"{data_dir} has {geometry}")
+            raise CheckpointError(
+                f"{path} was trained on a {config.get('geometry')} grid, the dataset "
+                f"{data_dir} has {geometry}"
+            )
         label = _model_label(config, path, set(models))
         models[label] = (fuse_batchnorm(model.eval()), config, path)
 
@@ -97,17 +111,26 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     if forced:
         methods += [m + FORCED for m in models]
     if argmax:
-        methods += [m + ARGMAX for m in models if models[m][1].get("task") == "classification"
-                    and not DecisionRule.from_config(models[m][1]).is_argmax]
+        methods += [
+            m + ARGMAX
+            for m in models
+            if models[m][1].get("task") == "classification"
+            and not DecisionRule.from_config(models[m][1]).is_argmax
+        ]
     scores = {m: M.ProtocolAccumulator(geometry) for m in methods}
     seconds = {m: 0.0 for m in methods}
     n = len(inputs)
-    picks = set(np.linspace(0, n - 1, min(examples, n)).round().astype(int).tolist()) if examples else set()
+    picks = (
+        set(np.linspace(0, n - 1, min(examples, n)).round().astype(int).tolist())
+        if examples
+        else set()
+    )
     sheet: dict[int, dict[str, np.ndarray]] = {k: {} for k in picks}
 
     bar = None
     if progress:
         from tqdm import tqdm
+
         bar = tqdm(total=n, desc=f"evaluate {data_dir.name}", unit="map", dynamic_ncols=True)
     for start in range(0, n, batch):
         idx = np.arange(start, min(start + batch, n))
@@ -119,16 +142,21 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
             if name in BASELINES:
                 preds[name] = BASELINES[name](in_cls)
             elif name.endswith(FORCED):
-                model, config, _ = models[name[:-len(FORCED)]]
+                model, config, _ = models[name[: -len(FORCED)]]
                 preds[name] = forced_choice(model, torch.from_numpy(in_counts), config["task"])
             elif name.endswith(ARGMAX):
-                model, config, _ = models[name[:-len(ARGMAX)]]
-                preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
-                                            DecisionRule())[0].numpy()
+                model, config, _ = models[name[: -len(ARGMAX)]]
+                preds[name] = predict_batch(
+                    model, torch.from_numpy(in_counts), config["task"], DecisionRule()
+                )[0].numpy()
             else:
                 model, config, _ = models[name]
-                preds[name] = predict_batch(model, torch.from_numpy(in_counts), config["task"],
-                                            DecisionRule.from_config(config))[0].numpy()
+                preds[name] = predict_batch(
+                    model,
+                    torch.from_numpy(in_counts),
+                    config["task"],
+                    DecisionRule.from_config(config),
+                )[0].numpy()
             if name not in BASELINES and not raw:
                 preds[name] = sensed_over(in_cls, preds[name])
             seconds[name] += time.perf_counter() - t0
@@ -136,7 +164,11 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
         for k in map(int, idx):
             if k in sheet:
                 j = k - start
-                sheet[k] = {"input": in_cls[j], "target": tg_cls[j], **{m: p[j] for m, p in preds.items()}}
+                sheet[k] = {
+                    "input": in_cls[j],
+                    "target": tg_cls[j],
+                    **{m: p[j] for m, p in preds.items()},
+                }
         if bar is not None:
             bar.update(len(idx))
     if bar is not None:
@@ -148,34 +180,67 @@ def evaluate(data_dir, model_paths, out_dir, examples: int = 6, batch: int = 16,
     paper_rows = {m: results[m]["paper"] for m in methods}
     band_rows = {m: results[m]["occupied_by_distance"] for m in methods}
     result = {
-        "dataset": {"path": str(data_dir), "pairs": int(n), "stride": stride, "generator": manifest.get("generator"),
-                    "split": manifest.get("split"), "manifest_keys": sorted(manifest)},
-        "cell_sets": {"evaluation": "unknown in the input and free/occupied in the target "
-                                    "(free/occupied P/R/F1, accuracy, left unknown)",
-                      "inpainting": "unknown in the input (unknown-class P/R/F1)",
-                      "all": "every cell (confusion matrix only)"},
-        "protocols": {"paper": "per map: confusion over all cells / cells (sklearn normalize='all'), averaged "
-                               "over maps (the official test_classification.py)",
-                      "evaluation_cells": "confusion counts summed over the evaluation cells (free/occupied, "
-                                          "accuracy, left unknown) and inpainting cells (unknown)",
-                      "distance": "occupied F1 on evaluation cells by distance from the robot"},
-        "methods": {m: {"row": rows[m], "paper": paper_rows[m], "occupied_by_distance": band_rows[m],
-                        "decision": (DecisionRule().to_config() if m.endswith(ARGMAX) else
-                                     DecisionRule.from_config(models[m][1]).to_config() if m in models else None),
-                        "confusion": {s: cms[m][s].tolist() for s in M.CELL_SETS},
-                        "ms_per_grid": 1e3 * seconds[m] / max(n, 1),
-                        **({"model": str(models[m][2]), "config": models[m][1]} if m in models else {}),
-                        **({"model": str(models[m[:-len(FORCED)]][2]), "diagnostic": True}
-                           if m.endswith(FORCED) else {}),
-                        **({"model": str(models[m[:-len(ARGMAX)]][2]), "diagnostic": True}
-                           if m.endswith(ARGMAX) else {})}
-                    for m in methods},
+        "dataset": {
+            "path": str(data_dir),
+            "pairs": int(n),
+            "stride": stride,
+            "generator": manifest.get("generator"),
+            "split": manifest.get("split"),
+            "manifest_keys": sorted(manifest),
+        },
+        "cell_sets": {
+            "evaluation": "unknown in the input and free/occupied in the target "
+            "(free/occupied P/R/F1, accuracy, left unknown)",
+            "inpainting": "unknown in the input (unknown-class P/R/F1)",
+            "all": "every cell (confusion matrix only)",
+        },
+        "protocols": {
+            "paper": "per map: confusion over all cells / cells (sklearn normalize='all'), "
+            "averaged "
+            "over maps (the official test_classification.py)",
+            "evaluation_cells": "confusion counts summed over the evaluation cells "
+            "(free/occupied, "
+            "accuracy, left unknown) and inpainting cells (unknown)",
+            "distance": "occupied F1 on evaluation cells by distance from the robot",
+        },
+        "methods": {
+            m: {
+                "row": rows[m],
+                "paper": paper_rows[m],
+                "occupied_by_distance": band_rows[m],
+                "decision": (
+                    DecisionRule().to_config()
+                    if m.endswith(ARGMAX)
+                    else DecisionRule.from_config(models[m][1]).to_config()
+                    if m in models
+                    else None
+                ),
+                "confusion": {s: cms[m][s].tolist() for s in M.CELL_SETS},
+                "ms_per_grid": 1e3 * seconds[m] / max(n, 1),
+                **({"model": str(models[m][2]), "config": models[m][1]} if m in models else {}),
+                **(
+                    {"model": str(models[m[: -len(FORCED)]][2]), "diagnostic": True}
+                    if m.endswith(FORCED)
+                    else {}
+                ),
+                **(
+                    {"model": str(models[m[: -len(ARGMAX)]][2]), "diagnostic": True}
+                    if m.endswith(ARGMAX)
+                    else {}
+                ),
+            }
+            for m in methods
+        },
         "command": command,
-        "models_scored": "raw network classes" if raw else "completed grid (sensed cells laid over the model's)",
+        "models_scored": "raw network classes"
+        if raw
+        else "completed grid (sensed cells laid over the model's)",
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
-    (out_dir / "results.md").write_text(markdown_report(result, rows, cms, paper_rows, band_rows) + "\n")
+    (out_dir / "results.md").write_text(
+        markdown_report(result, rows, cms, paper_rows, band_rows) + "\n"
+    )
     if sheet:
         write_sheet(out_dir / "sheet.png", sheet, methods)
     return result
@@ -188,18 +253,39 @@ def markdown_report(result: dict[str, Any], rows, cms, paper_rows=None, band_row
     if result.get("command"):
         parts += ["```", result["command"], "```", ""]
     if paper_rows:
-        parts += ["## (a) The paper's protocol: all cells, per-map normalised confusion averaged over maps", "",
-                  M.markdown_paper_table(paper_rows), ""]
-    parts += ["## (b) Evaluation cells", "", M.markdown_table(rows), "",
-              "Free / occupied figures and accuracy: evaluation cells (unknown in the input, known in "
-              "the target; a cell left unknown is a miss). Unknown figures: inpainting cells (unknown in "
-              "the input). Left unknown: share of evaluation cells a method did not fill.", ""]
+        parts += [
+            "## (a) The paper's protocol: all cells, per-map normalised confusion averaged over "
+            "maps",
+            "",
+            M.markdown_paper_table(paper_rows),
+            "",
+        ]
+    parts += [
+        "## (b) Evaluation cells",
+        "",
+        M.markdown_table(rows),
+        "",
+        "Free / occupied figures and accuracy: evaluation cells (unknown in the input, known in "
+        "the target; a cell left unknown is a miss). Unknown figures: inpainting cells (unknown "
+        "in "
+        "the input). Left unknown: share of evaluation cells a method did not fill.",
+        "",
+    ]
     if band_rows:
-        parts += ["## Occupied F1 by distance from the robot (evaluation cells)", "",
-                  M.markdown_distance_table(band_rows), ""]
+        parts += [
+            "## Occupied F1 by distance from the robot (evaluation cells)",
+            "",
+            M.markdown_distance_table(band_rows),
+            "",
+        ]
     first = next(iter(rows.values()))["cells"]
-    parts += [f"Cells: {first['evaluation']} evaluation, {first['inpainting']} inpainting, {first['all']} in all.",
-              "", "## All-cells confusion matrices", ""]
+    parts += [
+        f"Cells: {first['evaluation']} evaluation, {first['inpainting']} inpainting, "
+        f"{first['all']} in all.",
+        "",
+        "## All-cells confusion matrices",
+        "",
+    ]
     for name, cm in cms.items():
         parts += [f"### {name}", "", M.markdown_confusion(cm["all"]), ""]
     return "\n".join(parts)
@@ -208,11 +294,18 @@ def markdown_report(result: dict[str, Any], rows, cms, paper_rows=None, band_row
 def write_sheet(path: Path, sheet: dict[int, dict[str, np.ndarray]], methods: list[str]) -> Path:
     from ..viz import classes_rgb, save_sheet
 
-    columns = ["input", "target"] + [m for m in methods if m != NO_PREDICTION and not m.endswith((FORCED, ARGMAX))]
+    columns = ["input", "target"] + [
+        m for m in methods if m != NO_PREDICTION and not m.endswith((FORCED, ARGMAX))
+    ]
     rows = [[classes_rgb(sheet[k][c]) for c in columns] for k in sorted(sheet)]
     titles = [c if len(c) < 22 else c[:20] + ".." for c in columns]
-    return save_sheet(rows, path, titles=titles, row_labels=[f"pair {k}" for k in sorted(sheet)],
-                      footer="free blue, unknown green, occupied red; robot at the bottom, looking up")
+    return save_sheet(
+        rows,
+        path,
+        titles=titles,
+        row_labels=[f"pair {k}" for k in sorted(sheet)],
+        footer="free blue, unknown green, occupied red; robot at the bottom, looking up",
+    )
 
 
 def merge_results(result_dirs, out_dir) -> dict[str, Any]:
@@ -223,20 +316,30 @@ def merge_results(result_dirs, out_dir) -> dict[str, Any]:
     first = results[0]
     for r, d in zip(results[1:], result_dirs[1:]):
         if (r["dataset"]["path"], r["dataset"]["pairs"], r["dataset"].get("stride")) != (
-                first["dataset"]["path"], first["dataset"]["pairs"], first["dataset"].get("stride")):
-            raise ValueError(f"{d} scored another dataset ({r['dataset']['path']}, {r['dataset']['pairs']} pairs) "
-                             f"than {result_dirs[0]}")
+            first["dataset"]["path"],
+            first["dataset"]["pairs"],
+            first["dataset"].get("stride"),
+        ):
+            raise ValueError(
+                f"{d} scored another dataset ({r['dataset']['path']}, {r['dataset']['pairs']} "
+                "pairs) "
+                f"than {result_dirs[0]}"
+            )
     merged = dict(first)
     merged["methods"] = {}
     for r in results:
         for name, v in r["methods"].items():
-            if name in merged["methods"]:  # e.g. two ProxMaP files: the earlier one takes its file name
+            # e.g. two ProxMaP files: the earlier one takes its file name
+            if name in merged["methods"]:
                 old = merged["methods"].pop(name)
                 merged["methods"][f"{name} [{Path(old.get('model', 'earlier')).stem}]"] = old
             merged["methods"][name] = v
     merged["command"] = "\n".join(r["command"] for r in results if r.get("command"))
     rows = {m: v["row"] for m, v in merged["methods"].items()}
-    cms = {m: {s: np.array(c) for s, c in v["confusion"].items()} for m, v in merged["methods"].items()}
+    cms = {
+        m: {s: np.array(c) for s, c in v["confusion"].items()}
+        for m, v in merged["methods"].items()
+    }
     paper = {m: v["paper"] for m, v in merged["methods"].items()}
     bands = {m: v["occupied_by_distance"] for m, v in merged["methods"].items()}
     out_dir = Path(out_dir)
@@ -244,6 +347,7 @@ def merge_results(result_dirs, out_dir) -> dict[str, Any]:
     (out_dir / "results.json").write_text(json.dumps(merged, indent=2, default=float) + "\n")
     (out_dir / "results.md").write_text(markdown_report(merged, rows, cms, paper, bands) + "\n")
     import shutil
+
     for d in result_dirs:  # the qualitative sheet of the run that drew one (the model's)
         if (Path(d) / "sheet.png").is_file() and Path(d).resolve() != out_dir.resolve():
             shutil.copyfile(Path(d) / "sheet.png", out_dir / "sheet.png")
@@ -253,6 +357,7 @@ def merge_results(result_dirs, out_dir) -> dict[str, Any]:
 def main(argv=None) -> int:
     import argparse
     import sys
+
     parser = argparse.ArgumentParser(prog="python -m proxmap_ros.learning.evaluation")
     sub = parser.add_subparsers(dest="what", required=True)
     m = sub.add_parser("merge", help="merge evaluate outputs on the same dataset into one table")

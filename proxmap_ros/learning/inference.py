@@ -38,7 +38,9 @@ def geometry_from_config(config: dict[str, Any]) -> g.GridGeometry:
 
 
 @torch.inference_mode()
-def predict_batch(model: nn.Module, counts: torch.Tensor, task: str, rule: DecisionRule | None = None):
+def predict_batch(
+    model: nn.Module, counts: torch.Tensor, task: str, rule: DecisionRule | None = None
+):
     """(N, H, W) int8 counts -> (classes, p_free, p_occupied) tensors, each (N, H, W)."""
     return decode_outputs(model(encode_inputs(counts, task)), task, rule)
 
@@ -82,10 +84,16 @@ class GridPredictor:
         """
         counts = np.asarray(counts)
         if counts.shape != self.geometry.shape:
-            raise InputRejected("grid_shape", f"model {self.name} expects a {self.geometry.shape} grid, "
-                                              f"got {counts.shape}")
-        tensor = torch.from_numpy(np.ascontiguousarray(counts, dtype=g.COUNT_DTYPE))[None].to(self.device)
+            raise InputRejected(
+                "grid_shape",
+                f"model {self.name} expects a {self.geometry.shape} grid, got {counts.shape}",
+            )
+        tensor = torch.from_numpy(np.ascontiguousarray(counts, dtype=g.COUNT_DTYPE))[None].to(
+            self.device
+        )
         classes, p_free, p_occ = predict_batch(self.model, tensor, self.task, self.rule)
-        return Prediction(classes=classes[0].cpu().numpy(),
-                          p_free=p_free[0].cpu().numpy().astype(np.float32, copy=False),
-                          p_occupied=p_occ[0].cpu().numpy().astype(np.float32, copy=False))
+        return Prediction(
+            classes=classes[0].cpu().numpy(),
+            p_free=p_free[0].cpu().numpy().astype(np.float32, copy=False),
+            p_occupied=p_occ[0].cpu().numpy().astype(np.float32, copy=False),
+        )

@@ -38,9 +38,13 @@ def cell_masks(input_classes, target_classes) -> dict[str, Any]:
     """Boolean masks of the three cell sets (numpy or torch, any leading shape)."""
     unknown_in = input_classes == g.UNKNOWN
     known_target = target_classes != g.UNKNOWN
-    return {"evaluation": unknown_in & known_target, "inpainting": unknown_in,
-            "all": torch.ones_like(unknown_in) if isinstance(unknown_in, torch.Tensor)
-            else np.ones_like(unknown_in)}
+    return {
+        "evaluation": unknown_in & known_target,
+        "inpainting": unknown_in,
+        "all": torch.ones_like(unknown_in)
+        if isinstance(unknown_in, torch.Tensor)
+        else np.ones_like(unknown_in),
+    }
 
 
 def confusion(target_classes, predicted_classes, mask=None) -> np.ndarray:
@@ -50,7 +54,7 @@ def confusion(target_classes, predicted_classes, mask=None) -> np.ndarray:
     if mask is not None:
         m = torch.as_tensor(mask).reshape(-1).to(torch.bool)
         t, p = t[m], p[m]
-    flat = torch.bincount(t * g.NUM_CLASSES + p, minlength=g.NUM_CLASSES ** 2)
+    flat = torch.bincount(t * g.NUM_CLASSES + p, minlength=g.NUM_CLASSES**2)
     return flat.reshape(g.NUM_CLASSES, g.NUM_CLASSES).cpu().numpy().astype(np.int64)
 
 
@@ -90,6 +94,7 @@ def table_row(cms: dict[str, np.ndarray]) -> dict[str, Any]:
 
 # --- non-learned fills (the rows a learned model has to beat) --------------------------------
 
+
 def fill_unknown_free(input_classes: np.ndarray) -> np.ndarray:
     """The optimistic planner: every unobserved cell is free."""
     out = np.array(input_classes, copy=True)
@@ -101,8 +106,8 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     """Every unknown cell takes the class of the nearest known cell (exact Euclidean distance).
 
     Two passes, vectorised with torch: per column the nearest known row, then per row the best
-    column over all columns (O(H W^2), ~0.05 s for 256 x 256 on one core). A grid with no known cell stays
-    unknown. Ties go to the lower column, then the upper row.
+    column over all columns (O(H W^2), ~0.05 s for 256 x 256 on one core). A grid with no known
+    cell stays unknown. Ties go to the lower column, then the upper row.
     """
     classes = torch.as_tensor(np.asarray(input_classes), dtype=torch.int64)
     if classes.ndim == 3:
@@ -124,12 +129,12 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     cols = torch.arange(w, dtype=torch.float32)
     dx2 = (cols.unsqueeze(1) - cols.unsqueeze(0)) ** 2  # (j, j')
     best = torch.empty((h, w), dtype=torch.int64)
-    dy2 = dy ** 2
+    dy2 = dy**2
     # 8 rows at a time: a (8, W, W) block stays in the CPU cache, 2-3x faster than 128 rows
     chunk = 8
     for r0 in range(0, h, chunk):
-        d = dx2.unsqueeze(0) + dy2[r0:r0 + chunk].unsqueeze(1)  # (rows, j, j')
-        best[r0:r0 + chunk] = d.min(dim=2).indices
+        d = dx2.unsqueeze(0) + dy2[r0 : r0 + chunk].unsqueeze(1)  # (rows, j, j')
+        best[r0 : r0 + chunk] = d.min(dim=2).indices
     src_row = torch.gather(nearest_row.clamp(0, h - 1), 1, best)
     filled = classes[src_row, best]
     return torch.where(known, classes, filled).numpy()
@@ -137,19 +142,33 @@ def nearest_known_fill(input_classes) -> np.ndarray:
 
 # --- formatting --------------------------------------------------------------------------------
 
+
 def pct(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.2f}%"
 
 
-TABLE_COLUMNS = ("F1 free", "F1 unknown", "F1 occupied", "P free", "P unknown", "P occupied",
-                 "R free", "R unknown", "R occupied", "Accuracy", "Left unknown")
+TABLE_COLUMNS = (
+    "F1 free",
+    "F1 unknown",
+    "F1 occupied",
+    "P free",
+    "P unknown",
+    "P occupied",
+    "R free",
+    "R unknown",
+    "R occupied",
+    "Accuracy",
+    "Left unknown",
+)
 
 
 def markdown_table(rows: dict[str, dict[str, Any]]) -> str:
     """The paper's column layout (F1, precision, recall per class, accuracy) plus the share of
     evaluation cells a method leaves unknown."""
-    lines = ["| Method | " + " | ".join(TABLE_COLUMNS) + " |",
-             "| --- |" + " ---: |" * len(TABLE_COLUMNS)]
+    lines = [
+        "| Method | " + " | ".join(TABLE_COLUMNS) + " |",
+        "| --- |" + " ---: |" * len(TABLE_COLUMNS),
+    ]
     for name, row in rows.items():
         vals = []
         for metric in ("f1", "precision", "recall"):
@@ -161,7 +180,10 @@ def markdown_table(rows: dict[str, dict[str, Any]]) -> str:
 
 def markdown_confusion(cm: np.ndarray) -> str:
     names = g.CLASS_NAMES
-    lines = ["| target \\ predicted | " + " | ".join(names) + " |", "| --- |" + " ---: |" * len(names)]
+    lines = [
+        "| target \\ predicted | " + " | ".join(names) + " |",
+        "| --- |" + " ---: |" * len(names),
+    ]
     for t, name in enumerate(names):
         lines.append(f"| {name} | " + " | ".join(str(int(v)) for v in cm[t]) + " |")
     return "\n".join(lines)
@@ -196,8 +218,10 @@ def per_map_confusion(target_classes, predicted_classes) -> np.ndarray:
     if t.ndim == 2:
         t, p = t[None], p[None]
     n = t.shape[0]
-    flat = (t * g.NUM_CLASSES + p).reshape(n, -1) + (np.arange(n) * g.NUM_CLASSES ** 2)[:, None]
-    counts = np.bincount(flat.ravel(), minlength=n * g.NUM_CLASSES ** 2).reshape(n, g.NUM_CLASSES, g.NUM_CLASSES)
+    flat = (t * g.NUM_CLASSES + p).reshape(n, -1) + (np.arange(n) * g.NUM_CLASSES**2)[:, None]
+    counts = np.bincount(flat.ravel(), minlength=n * g.NUM_CLASSES**2).reshape(
+        n, g.NUM_CLASSES, g.NUM_CLASSES
+    )
     cells = t[0].size
     return counts.astype(np.float64) / float(cells)
 
@@ -231,19 +255,24 @@ def evaluation_cell_protocol(cms: dict[str, np.ndarray]) -> dict[str, Any]:
     return table_row(cms)
 
 
-def distance_masks(geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS) -> dict[str, np.ndarray]:
+def distance_masks(
+    geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS
+) -> dict[str, np.ndarray]:
     """Boolean (H, W) masks of the cells whose centre lies in each distance band from the robot."""
     x, y = geometry.cell_centers()
     d = np.hypot(x, y)
     return {band_name(lo, hi): (d >= lo) & (d < hi) for lo, hi in bands}
 
 
-def band_confusions(input_classes, target_classes, predicted_classes, masks: dict[str, np.ndarray]
-                    ) -> dict[str, np.ndarray]:
+def band_confusions(
+    input_classes, target_classes, predicted_classes, masks: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
     """Evaluation-cell confusion counts within each distance band (``distance_masks``)."""
     ev = cell_masks(np.asarray(input_classes), np.asarray(target_classes))["evaluation"]
-    return {name: confusion(target_classes, predicted_classes, ev & np.broadcast_to(m, ev.shape))
-            for name, m in masks.items()}
+    return {
+        name: confusion(target_classes, predicted_classes, ev & np.broadcast_to(m, ev.shape))
+        for name, m in masks.items()
+    }
 
 
 def occupied_f1_by_distance(band_cms: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
@@ -251,14 +280,29 @@ def occupied_f1_by_distance(band_cms: dict[str, np.ndarray]) -> dict[str, dict[s
     return {name: class_scores(cm, g.OCCUPIED) for name, cm in band_cms.items()}
 
 
-PAPER_COLUMNS = ("F1 free", "F1 unknown", "F1 occupied", "P free", "P unknown", "P occupied",
-                 "R free", "R unknown", "R occupied", "Accuracy")
+PAPER_COLUMNS = (
+    "F1 free",
+    "F1 unknown",
+    "F1 occupied",
+    "P free",
+    "P unknown",
+    "P occupied",
+    "R free",
+    "R unknown",
+    "R occupied",
+    "Accuracy",
+)
 
 
-def markdown_paper_table(rows: dict[str, dict[str, Any]], paper: dict[str, tuple[float, ...]] | None = None) -> str:
+def markdown_paper_table(
+    rows: dict[str, dict[str, Any]], paper: dict[str, tuple[float, ...]] | None = None
+) -> str:
     """Protocol (a) rows in the paper's column order; ``paper`` rows (percent tuples in the
     same order) are put beside them, marked as the paper's."""
-    lines = ["| Method | " + " | ".join(PAPER_COLUMNS) + " |", "| --- |" + " ---: |" * len(PAPER_COLUMNS)]
+    lines = [
+        "| Method | " + " | ".join(PAPER_COLUMNS) + " |",
+        "| --- |" + " ---: |" * len(PAPER_COLUMNS),
+    ]
     for name, row in rows.items():
         vals = []
         for metric in ("f1", "precision", "recall"):
@@ -266,20 +310,26 @@ def markdown_paper_table(rows: dict[str, dict[str, Any]], paper: dict[str, tuple
         vals.append(pct(row["accuracy"]))
         lines.append(f"| {name} | " + " | ".join(vals) + " |")
     for name, paper_vals in (paper or {}).items():
-        lines.append(f"| *paper: {name}* | " + " | ".join(f"*{v:.2f}%*" for v in paper_vals) + " |")
+        lines.append(
+            f"| *paper: {name}* | " + " | ".join(f"*{v:.2f}%*" for v in paper_vals) + " |"
+        )
     return "\n".join(lines)
 
 
 def markdown_distance_table(rows: dict[str, dict[str, dict[str, float]]]) -> str:
     """Occupied F1 per distance band (evaluation cells), one row per method."""
     bands = list(next(iter(rows.values())).keys()) if rows else []
-    lines = ["| Method | " + " | ".join(f"occ. F1 {b}" for b in bands) + " |", "| --- |" + " ---: |" * len(bands)]
+    lines = [
+        "| Method | " + " | ".join(f"occ. F1 {b}" for b in bands) + " |",
+        "| --- |" + " ---: |" * len(bands),
+    ]
     for name, per in rows.items():
         lines.append(f"| {name} | " + " | ".join(pct(per[b]["f1"]) for b in bands) + " |")
     return "\n".join(lines)
 
 
 # --- both protocols in one place ----------------------------------------------------------------
+
 
 class ProtocolAccumulator:
     """Everything both protocols need for one method, summed batch by batch.
@@ -301,34 +351,47 @@ class ProtocolAccumulator:
         for k, m in enumerate(masks.values()):  # the bands are disjoint [lo, hi) intervals
             self._band[m] = k
         self.cms = {s: np.zeros((g.NUM_CLASSES, g.NUM_CLASSES), np.int64) for s in CELL_SETS}
-        self.bands = np.zeros((len(self.band_names), g.NUM_CLASSES ** 2), np.int64)
+        self.bands = np.zeros((len(self.band_names), g.NUM_CLASSES**2), np.int64)
         self.paper_sum = np.zeros((g.NUM_CLASSES, g.NUM_CLASSES), np.float64)
         self.maps = 0
 
     def add(self, input_classes, target_classes, predicted_classes) -> None:
-        inp, t, p = (np.asarray(a, dtype=np.int64) for a in (input_classes, target_classes, predicted_classes))
+        inp, t, p = (
+            np.asarray(a, dtype=np.int64)
+            for a in (input_classes, target_classes, predicted_classes)
+        )
         if t.ndim == 2:
             inp, t, p = inp[None], t[None], p[None]
         if not inp.shape == t.shape == p.shape or t.shape[1:] != self._band.shape:
-            raise ValueError(f"input {inp.shape}, target {t.shape} and prediction {p.shape} must be matching "
-                             f"(N, {self._band.shape[0]}, {self._band.shape[1]}) class grids")
-        k2 = g.NUM_CLASSES ** 2
+            raise ValueError(
+                f"input {inp.shape}, target {t.shape} and prediction {p.shape} must be matching "
+                f"(N, {self._band.shape[0]}, {self._band.shape[1]}) class grids"
+            )
+        k2 = g.NUM_CLASSES**2
         code = t * g.NUM_CLASSES + p
         masks = cell_masks(inp, t)
         for s in CELL_SETS:
             sel = code if s == "all" else code[masks[s]]
-            self.cms[s] += np.bincount(sel.ravel(), minlength=k2).reshape(g.NUM_CLASSES, g.NUM_CLASSES)
+            self.cms[s] += np.bincount(sel.ravel(), minlength=k2).reshape(
+                g.NUM_CLASSES, g.NUM_CLASSES
+            )
         ev = masks["evaluation"]
         band = np.broadcast_to(self._band, ev.shape)
         in_band = ev & (band >= 0)
-        self.bands += np.bincount((band[in_band] * k2 + code[in_band]).ravel(),
-                                  minlength=len(self.band_names) * k2).reshape(len(self.band_names), k2)
+        self.bands += np.bincount(
+            (band[in_band] * k2 + code[in_band]).ravel(), minlength=len(self.band_names) * k2
+        ).reshape(len(self.band_names), k2)
         self.paper_sum += per_map_confusion(t, p).sum(axis=0)  # the paper's per-map normalisation
         self.maps += len(t)
 
     def result(self) -> dict[str, Any]:
-        bands = {name: self.bands[k].reshape(g.NUM_CLASSES, g.NUM_CLASSES) for k, name in enumerate(self.band_names)}
-        return {"row": evaluation_cell_protocol(self.cms),
-                "paper": paper_protocol(self.paper_sum, self.maps),
-                "occupied_by_distance": occupied_f1_by_distance(bands),
-                "confusion": {s: self.cms[s].tolist() for s in CELL_SETS}}
+        bands = {
+            name: self.bands[k].reshape(g.NUM_CLASSES, g.NUM_CLASSES)
+            for k, name in enumerate(self.band_names)
+        }
+        return {
+            "row": evaluation_cell_protocol(self.cms),
+            "paper": paper_protocol(self.paper_sum, self.maps),
+            "occupied_by_distance": occupied_f1_by_distance(bands),
+            "confusion": {s: self.cms[s].tolist() for s in CELL_SETS},
+        }

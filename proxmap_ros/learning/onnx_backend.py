@@ -18,6 +18,7 @@ ONNX_SHA_KEY = "proxmap_checkpoint_sha256"
 
 def file_sha256(path: Path) -> str:
     import hashlib
+
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -37,19 +38,32 @@ def export_onnx_bytes(predictor, checkpoint: Path) -> bytes:
     import warnings
 
     import torch
+
     try:
         import onnx
     except ImportError as err:
-        raise RuntimeError("exporting to ONNX needs the 'onnx' package (pip install onnx)") from err
+        raise RuntimeError(
+            "exporting to ONNX needs the 'onnx' package (pip install onnx)"
+        ) from err
     from .variants import encode_inputs
 
-    example = encode_inputs(torch.zeros((1,) + predictor.geometry.shape, dtype=torch.int8), predictor.task)
+    example = encode_inputs(
+        torch.zeros((1,) + predictor.geometry.shape, dtype=torch.int8), predictor.task
+    )
     buffer = io.BytesIO()
     model = predictor.model.to("cpu").eval()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # tracer warnings about shape checks that are constant here
-        torch.onnx.export(model, (example,), buffer, dynamo=False, opset_version=17,  # type: ignore[arg-type]
-                          input_names=["inputs"], output_names=["outputs"])
+        # tracer warnings about shape checks that are constant here
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            model,
+            (example,),
+            buffer,  # type: ignore[arg-type]
+            dynamo=False,
+            opset_version=17,
+            input_names=["inputs"],
+            output_names=["outputs"],
+        )
     proto = onnx.load_from_string(buffer.getvalue())
     entry = proto.metadata_props.add()
     entry.key, entry.value = ONNX_SHA_KEY, file_sha256(checkpoint)
@@ -74,31 +88,43 @@ class OnnxGridPredictor:
 
         self.path = Path(path)
         base = GridPredictor(self.path, device="cpu", threads=threads)
-        self.config, self.name, self.task, self.geometry = base.config, base.name, base.task, base.geometry
+        self.config, self.name, self.task, self.geometry = (
+            base.config,
+            base.name,
+            base.task,
+            base.geometry,
+        )
         self.rule = base.rule
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = int(threads or 0)
         options.inter_op_num_threads = 1
         options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
-        # ORT's workers busy-wait for work by default: on a robot's few cores that steals the CPU the
-        # mapper and the other nodes need (measured: 2x slower end to end under load).
+        # ORT's workers busy-wait for work by default: on a robot's few cores that steals the CPU
+        # the mapper and the other nodes need (measured: 2x slower end to end under load).
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         sidecar = onnx_sidecar(self.path)
         if sidecar.is_file():
-            try:  # onnxruntime's errors are plain Exception subclasses (InvalidProtobuf, Fail, ...)
-                self.session = onnxruntime.InferenceSession(sidecar.read_bytes(), options,
-                                                            providers=["CPUExecutionProvider"])
+            # onnxruntime's errors are plain Exception subclasses (InvalidProtobuf, Fail, ...)
+            try:
+                self.session = onnxruntime.InferenceSession(
+                    sidecar.read_bytes(), options, providers=["CPUExecutionProvider"]
+                )
             except Exception as err:
-                raise ValueError(f"'{sidecar}' is not a usable ONNX file ({str(err).splitlines()[0]}); "
-                                 "re-export it with `proxmap export-onnx --force` or delete it") from err
+                raise ValueError(
+                    f"'{sidecar}' is not a usable ONNX file ({str(err).splitlines()[0]}); "
+                    "re-export it with `proxmap export-onnx --force` or delete it"
+                ) from err
             tag = self.session.get_modelmeta().custom_metadata_map.get(ONNX_SHA_KEY)
             if tag != file_sha256(self.path):
-                raise ValueError(f"'{sidecar}' was not exported from '{self.path}' (checkpoint hash differs); "
-                                 "re-export it with `proxmap export-onnx --force` or delete it")
+                raise ValueError(
+                    f"'{sidecar}' was not exported from '{self.path}' (checkpoint hash differs); "
+                    "re-export it with `proxmap export-onnx --force` or delete it"
+                )
             self.source = str(sidecar)
         else:
-            self.session = onnxruntime.InferenceSession(export_onnx_bytes(base, self.path), options,
-                                                        providers=["CPUExecutionProvider"])
+            self.session = onnxruntime.InferenceSession(
+                export_onnx_bytes(base, self.path), options, providers=["CPUExecutionProvider"]
+            )
             self.source = "in-memory export"
 
     def predict(self, counts: np.ndarray):
@@ -109,10 +135,15 @@ class OnnxGridPredictor:
 
         counts = np.asarray(counts)
         if counts.shape != self.geometry.shape:
-            raise InputRejected("grid_shape", f"model {self.name} expects a {self.geometry.shape} grid, "
-                                              f"got {counts.shape}")
+            raise InputRejected(
+                "grid_shape",
+                f"model {self.name} expects a {self.geometry.shape} grid, got {counts.shape}",
+            )
         tensor = torch.from_numpy(np.ascontiguousarray(counts, dtype=np.int8))[None]
         outputs = self.session.run(None, {"inputs": encode_inputs(tensor, self.task).numpy()})[0]
         classes, p_free, p_occ = decode_outputs(torch.from_numpy(outputs), self.task, self.rule)
-        return Prediction(classes=classes[0].numpy(), p_free=p_free[0].numpy().astype(np.float32, copy=False),
-                          p_occupied=p_occ[0].numpy().astype(np.float32, copy=False))
+        return Prediction(
+            classes=classes[0].numpy(),
+            p_free=p_free[0].numpy().astype(np.float32, copy=False),
+            p_occupied=p_occ[0].numpy().astype(np.float32, copy=False),
+        )

@@ -39,11 +39,30 @@ from ..data.shards import DatasetError, load_dataset, read_manifest
 from . import metrics as M
 from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from .unet import PatchDiscriminator
-from .variants import (CLASSIFICATION, GAN_L1_WEIGHT, build_model, encode_inputs, encode_targets,
-                       get_variant, mirror_left_right, output_probs, decode_outputs)
+from .variants import (
+    CLASSIFICATION,
+    GAN_L1_WEIGHT,
+    build_model,
+    encode_inputs,
+    encode_targets,
+    get_variant,
+    mirror_left_right,
+    output_probs,
+    decode_outputs,
+)
 
-LOG_FIELDS = ("epoch", "train_loss", "val_loss", "val_occupied_f1", "val_occupied_precision",
-              "val_free_f1", "val_accuracy", "lr", "seconds", "pairs_per_s")
+LOG_FIELDS = (
+    "epoch",
+    "train_loss",
+    "val_loss",
+    "val_occupied_f1",
+    "val_occupied_precision",
+    "val_free_f1",
+    "val_accuracy",
+    "lr",
+    "seconds",
+    "pairs_per_s",
+)
 
 
 @dataclass
@@ -72,7 +91,8 @@ class TrainSettings:
     progress: bool = True
     extra_config: dict[str, Any] = field(default_factory=dict)
     # class balance (classification variants only; module doc of ``LossSpec``)
-    class_weight_power: float = 0.0  # 0: plain loss; 0.5: inverse square-root frequency; 1: inverse
+    # 0: plain loss; 0.5: inverse square-root frequency; 1: inverse
+    class_weight_power: float = 0.0
     focal_gamma: float = 0.0  # 0: cross-entropy; > 0: focal loss (1 - p_t)^gamma
     inpaint_weight: float = 1.0  # weight of input-unknown cells relative to observed ones
     unknown_target_weight: float = 1.0  # weight of cells the target does not know (0: ignored)
@@ -115,24 +135,38 @@ class LossSpec:
 
     @property
     def plain(self) -> bool:
-        return (self.class_weights == (1.0, 1.0, 1.0) and self.focal_gamma == 0.0 and self.inpaint_weight == 1.0
-                and self.unknown_target_weight == 1.0)
+        return (
+            self.class_weights == (1.0, 1.0, 1.0)
+            and self.focal_gamma == 0.0
+            and self.inpaint_weight == 1.0
+            and self.unknown_target_weight == 1.0
+        )
 
     def to_config(self) -> dict[str, Any]:
-        return {"class_weights": list(self.class_weights), "focal_gamma": self.focal_gamma,
-                "inpaint_weight": self.inpaint_weight, "class_weight_power": self.power,
-                "class_frequencies": None if self.class_frequencies is None else list(self.class_frequencies),
-                "unknown_target_weight": self.unknown_target_weight}
+        return {
+            "class_weights": list(self.class_weights),
+            "focal_gamma": self.focal_gamma,
+            "inpaint_weight": self.inpaint_weight,
+            "class_weight_power": self.power,
+            "class_frequencies": None
+            if self.class_frequencies is None
+            else list(self.class_frequencies),
+            "unknown_target_weight": self.unknown_target_weight,
+        }
 
     @classmethod
     def from_config(cls, d: dict[str, Any] | None) -> "LossSpec":
         if not d:
             return cls()
         freq = d.get("class_frequencies")
-        return cls(_triple(d["class_weights"]), float(d.get("focal_gamma", 0.0)),
-                   float(d.get("inpaint_weight", 1.0)), float(d.get("class_weight_power", 0.0)),
-                   None if freq is None else _triple(freq),
-                   float(d.get("unknown_target_weight", 1.0)))
+        return cls(
+            _triple(d["class_weights"]),
+            float(d.get("focal_gamma", 0.0)),
+            float(d.get("inpaint_weight", 1.0)),
+            float(d.get("class_weight_power", 0.0)),
+            None if freq is None else _triple(freq),
+            float(d.get("unknown_target_weight", 1.0)),
+        )
 
 
 def _triple(values) -> tuple[float, float, float]:
@@ -151,7 +185,7 @@ def class_frequencies(targets) -> tuple[float, float, float]:
     free = 0
     occupied = 0
     for k in range(0, len(t), 256):  # chunks: a 6000-pair set is 400 M cells
-        chunk = t[k:k + 256]
+        chunk = t[k : k + 256]
         free += int((chunk < 0).sum())
         occupied += int((chunk > 0).sum())
     out = [0.0] * g.NUM_CLASSES
@@ -174,8 +208,13 @@ def class_weights(frequencies, power: float) -> tuple[float, float, float]:
     return _triple(round(float(x), 6) for x in w)
 
 
-def weighted_classification_loss(outputs: torch.Tensor, targets: torch.Tensor, unknown_in: torch.Tensor | None,
-                                 spec: LossSpec, loss: str = "ce") -> torch.Tensor:
+def weighted_classification_loss(
+    outputs: torch.Tensor,
+    targets: torch.Tensor,
+    unknown_in: torch.Tensor | None,
+    spec: LossSpec,
+    loss: str = "ce",
+) -> torch.Tensor:
     """``loss`` ("ce" or "l1", the pix2pix term) of 3-class logits, cells weighted by ``spec``."""
     w = torch.as_tensor(spec.class_weights, dtype=outputs.dtype, device=outputs.device)[targets]
     if spec.inpaint_weight != 1.0 and unknown_in is not None:
@@ -213,11 +252,22 @@ class GANLoss(nn.Module):
         return F.binary_cross_entropy_with_logits(logits, target)
 
 
-def reconstruction_loss(outputs: torch.Tensor, targets: torch.Tensor, loss: str, task: str,
-                        weighting: LossSpec | None = None, unknown_in: torch.Tensor | None = None) -> torch.Tensor:
+def reconstruction_loss(
+    outputs: torch.Tensor,
+    targets: torch.Tensor,
+    loss: str,
+    task: str,
+    weighting: LossSpec | None = None,
+    unknown_in: torch.Tensor | None = None,
+) -> torch.Tensor:
     """The discriminative loss (or pix2pix's L1 term) of raw outputs against encoded targets;
     classification losses are weighted by ``weighting`` when it is not plain."""
-    if weighting is not None and not weighting.plain and task == CLASSIFICATION and loss in ("ce", "l1"):
+    if (
+        weighting is not None
+        and not weighting.plain
+        and task == CLASSIFICATION
+        and loss in ("ce", "l1")
+    ):
         return weighted_classification_loss(outputs, targets, unknown_in, weighting, loss)
     if loss == "ce":
         return F.cross_entropy(outputs, targets)
@@ -235,8 +285,13 @@ def reconstruction_loss(outputs: torch.Tensor, targets: torch.Tensor, loss: str,
 
 # --- distributed helpers (all no-ops in a single process) ---------------------------------
 
+
 def _dist():
-    return torch.distributed if torch.distributed.is_available() and torch.distributed.is_initialized() else None
+    return (
+        torch.distributed
+        if torch.distributed.is_available() and torch.distributed.is_initialized()
+        else None
+    )
 
 
 def _rank() -> int:
@@ -279,40 +334,54 @@ def setup_distributed(device_kind: str) -> bool:
 
 # --- data ------------------------------------------------------------------------------------
 
+
 def dataset_geometry(manifest: dict[str, Any], size: int) -> g.GridGeometry:
     geo = manifest.get("geometry")
     if isinstance(geo, dict) and {"size", "resolution"} <= set(geo):
-        return g.GridGeometry(size=int(geo["size"]), resolution=float(geo["resolution"]),
-                              origin_x=float(geo.get("origin_x", 0.0)),
-                              origin_y=float(geo.get("origin_y", -geo["size"] * geo["resolution"] / 2)))
+        return g.GridGeometry(
+            size=int(geo["size"]),
+            resolution=float(geo["resolution"]),
+            origin_x=float(geo.get("origin_x", 0.0)),
+            origin_y=float(geo.get("origin_y", -geo["size"] * geo["resolution"] / 2)),
+        )
     if size == g.PROXIMAL_GRID.size:
         return g.PROXIMAL_GRID
     return g.GridGeometry.from_extent(size, g.PROXIMAL_GRID.extent)
 
 
-def load_pairs(directory, limit: int | None = None) -> tuple[torch.Tensor, torch.Tensor, dict[str, Any]]:
+def load_pairs(
+    directory, limit: int | None = None
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, Any]]:
     """(inputs, targets) int8 tensors (N, H, W) and a summary of the dataset for the config."""
     data = load_dataset(directory)
     manifest = read_manifest(directory)
     inputs, targets = data["inputs"], data["targets"]
     if inputs.shape != targets.shape or inputs.ndim != 3 or inputs.shape[1] != inputs.shape[2]:
-        raise DatasetError(f"{directory}: inputs {inputs.shape} and targets {targets.shape} are not "
-                           f"matching stacks of square grids")
+        raise DatasetError(
+            f"{directory}: inputs {inputs.shape} and targets {targets.shape} are not "
+            f"matching stacks of square grids"
+        )
     if limit is not None:
         inputs, targets = inputs[:limit], targets[:limit]
-    summary = {"path": str(directory), "pairs": int(len(inputs)),
-               "generator": manifest.get("generator"), "split": manifest.get("split"),
-               "protocol": manifest.get("protocol") or manifest.get("sensor")}
+    summary = {
+        "path": str(directory),
+        "pairs": int(len(inputs)),
+        "generator": manifest.get("generator"),
+        "split": manifest.get("split"),
+        "protocol": manifest.get("protocol") or manifest.get("sensor"),
+    }
     summary["geometry"] = dataset_geometry(manifest, inputs.shape[1])
     return torch.from_numpy(inputs), torch.from_numpy(targets), summary
 
 
-def epoch_batches(n: int, batch: int, epoch: int, seed: int, rank: int, world: int) -> list[np.ndarray]:
+def epoch_batches(
+    n: int, batch: int, epoch: int, seed: int, rank: int, world: int
+) -> list[np.ndarray]:
     """This rank's shuffled batches of one epoch; every rank gets the same number of batches."""
     order = np.random.default_rng([seed, epoch]).permutation(n)
     per_rank = n // world
-    mine = order[rank * per_rank:(rank + 1) * per_rank]
-    return [mine[k:k + batch] for k in range(0, len(mine) - batch + 1, batch)] or [mine]
+    mine = order[rank * per_rank : (rank + 1) * per_rank]
+    return [mine[k : k + batch] for k in range(0, len(mine) - batch + 1, batch)] or [mine]
 
 
 def make_batch(inputs, targets, idx, task, augment, rng, device):
@@ -329,6 +398,7 @@ def make_batch(inputs, targets, idx, task, augment, rng, device):
 
 # --- the loop --------------------------------------------------------------------------------
 
+
 def _device(settings: TrainSettings) -> torch.device:
     if settings.device:
         return torch.device(settings.device)
@@ -336,8 +406,11 @@ def _device(settings: TrainSettings) -> torch.device:
 
 
 @torch.inference_mode()
-def validate(model, inputs, targets, spec, batch, device, weighting: LossSpec | None = None) -> dict[str, float]:
-    """Validation loss (the discriminative / L1 term) and the table figures on this rank's share."""
+def validate(
+    model, inputs, targets, spec, batch, device, weighting: LossSpec | None = None
+) -> dict[str, float]:
+    """Validation loss (the discriminative / L1 term) and the table figures on this rank's
+    share."""
     model.eval()
     n = len(inputs)
     rank, world = _rank(), _world()
@@ -345,11 +418,14 @@ def validate(model, inputs, targets, spec, batch, device, weighting: LossSpec | 
     loss_sum, cells = 0.0, 0.0
     cm_e = np.zeros((3, 3), np.int64)
     for k in range(0, len(idx_all), batch):
-        idx = idx_all[k:k + batch]
+        idx = idx_all[k : k + batch]
         x, y, raw = make_batch(inputs, targets, idx, spec.task, False, None, device)
         out = model(x)
-        loss_sum += float(reconstruction_loss(out, y, spec.loss if not spec.gan else "l1", spec.task,
-                                              weighting, raw == 0)) * len(idx)
+        loss_sum += float(
+            reconstruction_loss(
+                out, y, spec.loss if not spec.gan else "l1", spec.task, weighting, raw == 0
+            )
+        ) * len(idx)
         cells += len(idx)
         pred, _, _ = decode_outputs(out, spec.task)
         in_cls = torch.as_tensor(M.count_classes_np(raw.cpu().numpy()))
@@ -360,17 +436,27 @@ def validate(model, inputs, targets, spec, batch, device, weighting: LossSpec | 
     cm = tot[2:].reshape(3, 3)
     occupied, free = M.class_scores(cm, g.OCCUPIED), M.class_scores(cm, g.FREE)
     model.train()
-    return {"val_loss": float(tot[0] / max(tot[1], 1)), "val_occupied_f1": occupied["f1"],
-            "val_occupied_precision": occupied["precision"], "val_free_f1": free["f1"],
-            "val_accuracy": float(np.trace(cm) / cm.sum()) if cm.sum() else float("nan")}
+    return {
+        "val_loss": float(tot[0] / max(tot[1], 1)),
+        "val_occupied_f1": occupied["f1"],
+        "val_occupied_precision": occupied["precision"],
+        "val_free_f1": free["f1"],
+        "val_accuracy": float(np.trace(cm) / cm.sum()) if cm.sum() else float("nan"),
+    }
 
 
 def _machine() -> str:
     return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cpus".strip()
 
 
-def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = False,
-          on_epoch: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+def train(
+    settings: TrainSettings,
+    train_dir,
+    val_dir,
+    out_dir,
+    resume: bool = False,
+    on_epoch: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
     """Train ``settings.variant``; see the module doc for what lands in ``out_dir``."""
     spec = get_variant(settings.variant)
     batch = settings.batch or spec.batch
@@ -395,17 +481,31 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         raise DatasetError(f"{val_dir} has another grid geometry than {train_dir}")
 
     weighting = LossSpec()
-    if spec.task == CLASSIFICATION and (settings.class_weight_power or settings.focal_gamma
-                                        or settings.inpaint_weight != 1.0 or settings.unknown_target_weight != 1.0):
+    if spec.task == CLASSIFICATION and (
+        settings.class_weight_power
+        or settings.focal_gamma
+        or settings.inpaint_weight != 1.0
+        or settings.unknown_target_weight != 1.0
+    ):
         freq = class_frequencies(tr_tg)
-        weighting = LossSpec(class_weights(freq, settings.class_weight_power), float(settings.focal_gamma),
-                             float(settings.inpaint_weight), float(settings.class_weight_power),
-                             _triple(round(f, 6) for f in freq), float(settings.unknown_target_weight))
+        weighting = LossSpec(
+            class_weights(freq, settings.class_weight_power),
+            float(settings.focal_gamma),
+            float(settings.inpaint_weight),
+            float(settings.class_weight_power),
+            _triple(round(f, 6) for f in freq),
+            float(settings.unknown_target_weight),
+        )
         if main_rank:
-            print(f"class frequencies free/unknown/occupied {', '.join(f'{100 * f:.2f}%' for f in freq)}; "
-                  f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
-                  f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}; target-unknown "
-                  f"weight {weighting.unknown_target_weight:g}", flush=True)
+            print(
+                "class frequencies free/unknown/occupied "
+                f"{', '.join(f'{100 * f:.2f}%' for f in freq)}; "
+                f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
+                f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}; "
+                "target-unknown "
+                f"weight {weighting.unknown_target_weight:g}",
+                flush=True,
+            )
 
     torch.manual_seed(settings.seed)
     training_info = {
@@ -423,8 +523,14 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         "machine": _machine(),
         **settings.extra_config,
     }
-    model, config = build_model(spec.name, width=settings.width, pool=settings.pool, geometry=geometry,
-                                name=settings.name or spec.name, training=training_info)
+    model, config = build_model(
+        spec.name,
+        width=settings.width,
+        pool=settings.pool,
+        geometry=geometry,
+        name=settings.name or spec.name,
+        training=training_info,
+    )
     model.to(device)
     disc: PatchDiscriminator | None = None
     gan_loss: GANLoss | None = None
@@ -436,19 +542,30 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         config["training"]["discriminator"] = disc.describe()
         gan_loss = GANLoss().to(device)
         opt_d = torch.optim.Adam(disc.parameters(), lr=lr, betas=(0.5, 0.999))
-    opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(0.5, 0.999) if spec.gan else (0.9, 0.999))
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=settings.lr_factor,
-                                                       patience=settings.lr_patience)
+    opt = torch.optim.Adam(
+        model.parameters(), lr=lr, betas=(0.5, 0.999) if spec.gan else (0.9, 0.999)
+    )
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        opt, factor=settings.lr_factor, patience=settings.lr_patience
+    )
 
-    state: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "bad_epochs": 0,
-                             "history": [], "seconds": 0.0}
+    state: dict[str, Any] = {
+        "epoch": 0,
+        "best_val": math.inf,
+        "best_epoch": 0,
+        "bad_epochs": 0,
+        "history": [],
+        "seconds": 0.0,
+    }
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
     if resume and last_path.exists():
         payload = read_checkpoint(last_path)
         saved = payload["config"]
         if saved["network"] != config["network"] or saved["variant"] != spec.name:
-            raise CheckpointError(f"{last_path} was trained as {saved['variant']} {saved['network']}, "
-                                  f"not {spec.name} {config['network']}: use another --out")
+            raise CheckpointError(
+                f"{last_path} was trained as {saved['variant']} {saved['network']}, "
+                f"not {spec.name} {config['network']}: use another --out"
+            )
         model.load_state_dict(payload["state_dict"])
         extra = payload["extra"]
         opt.load_state_dict(extra["optimizer"])
@@ -462,15 +579,22 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         payload = read_checkpoint(settings.init)
         saved = payload["config"]
         if saved.get("network") != config["network"] or saved.get("variant") != spec.name:
-            raise CheckpointError(f"--init {settings.init} is a {saved.get('variant')} {saved.get('network')}, "
-                                  f"not the {spec.name} {config['network']} being trained")
+            raise CheckpointError(
+                f"--init {settings.init} is a {saved.get('variant')} {saved.get('network')}, "
+                f"not the {spec.name} {config['network']} being trained"
+            )
         model.load_state_dict(payload["state_dict"])
-        config["training"]["init"] = {"path": str(settings.init), "name": saved.get("name"),
-                                      "data": saved.get("training", {}).get("data")}
+        config["training"]["init"] = {
+            "path": str(settings.init),
+            "name": saved.get("name"),
+            "data": saved.get("training", {}).get("data"),
+        }
 
     net = model
     if distributed:
-        net = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None
+        )
 
     started = time.monotonic() - state["seconds"]
     stop_reason = "epochs"
@@ -483,20 +607,34 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
         bar = None
         if settings.progress and main_rank:
             from tqdm import tqdm
-            bar = tqdm(total=len(batches) * len(batches[0]) * world, desc=f"{spec.name} epoch {epoch}",
-                       unit="map", dynamic_ncols=True, leave=False,
-                       mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets few lines
+
+            bar = tqdm(
+                total=len(batches) * len(batches[0]) * world,
+                desc=f"{spec.name} epoch {epoch}",
+                unit="map",
+                dynamic_ncols=True,
+                leave=False,
+                # a log file gets few lines
+                mininterval=0.5 if sys.stderr.isatty() else 30.0,
+            )
         for idx in batches:
             x, y, raw = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
             unknown_in = raw == 0
             out = net(x)
             if spec.gan:
-                assert disc is not None and gan_loss is not None and opt_d is not None  # made with spec.gan
+                # made with spec.gan
+                assert disc is not None and gan_loss is not None and opt_d is not None
                 probs = output_probs(out, spec.task)
-                real = y if spec.task != CLASSIFICATION else F.one_hot(y, 3).permute(0, 3, 1, 2).float()
+                real = (
+                    y
+                    if spec.task != CLASSIFICATION
+                    else F.one_hot(y, 3).permute(0, 3, 1, 2).float()
+                )
                 opt_d.zero_grad(set_to_none=True)
-                d_loss = 0.5 * (gan_loss(disc(torch.cat([x, real], 1)), True)
-                                + gan_loss(disc(torch.cat([x, probs.detach()], 1)), False))
+                d_loss = 0.5 * (
+                    gan_loss(disc(torch.cat([x, real], 1)), True)
+                    + gan_loss(disc(torch.cat([x, probs.detach()], 1)), False)
+                )
                 d_loss.backward()
                 average_gradients(disc)  # the discriminator is not DDP-wrapped: it runs 3x a step
                 opt_d.step()
@@ -516,20 +654,34 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
             seen += len(idx)
             if bar is not None:
                 bar.update(len(idx) * world)
-                bar.set_postfix(loss=f"{loss_sum / seen:.4f}",
-                                maps_s=f"{seen * world / max(time.monotonic() - t0, 1e-9):.1f}")
-            if (settings.strict_budget and world == 1 and settings.time_budget_s is not None
-                    and time.monotonic() - started >= settings.time_budget_s):
+                bar.set_postfix(
+                    loss=f"{loss_sum / seen:.4f}",
+                    maps_s=f"{seen * world / max(time.monotonic() - t0, 1e-9):.1f}",
+                )
+            if (
+                settings.strict_budget
+                and world == 1
+                and settings.time_budget_s is not None
+                and time.monotonic() - started >= settings.time_budget_s
+            ):
                 break
         if bar is not None:
             bar.close()
-        train_loss = float(_all_sum([loss_sum, seen], device)[0] / max(_all_sum([seen], device)[0], 1))
+        train_loss = float(
+            _all_sum([loss_sum, seen], device)[0] / max(_all_sum([seen], device)[0], 1)
+        )
         val = validate(model, va_in, va_tg, spec, max(batch, 8), device, weighting)
         sched.step(val["val_loss"])
         dt = time.monotonic() - t0
         state["seconds"] = time.monotonic() - started
-        row = {"epoch": epoch, "train_loss": train_loss, **val, "lr": opt.param_groups[0]["lr"],
-               "seconds": round(state["seconds"], 1), "pairs_per_s": round(seen * world / dt, 2)}
+        row = {
+            "epoch": epoch,
+            "train_loss": train_loss,
+            **val,
+            "lr": opt.param_groups[0]["lr"],
+            "seconds": round(state["seconds"], 1),
+            "pairs_per_s": round(seen * world / dt, 2),
+        }
         state["history"].append(row)
         state["epoch"] = epoch
         improved = val["val_loss"] < state["best_val"] * (1 - 1e-4)
@@ -551,16 +703,22 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
             )
             if improved:
                 save_checkpoint(best_path, model, config, extra={"epoch": epoch})
-            extra = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                     "state_json": json.dumps(state)}
+            extra = {
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "state_json": json.dumps(state),
+            }
             if disc is not None and opt_d is not None:
                 extra["discriminator"] = disc.state_dict()
                 extra["optimizer_d"] = opt_d.state_dict()
             save_checkpoint(last_path, model, config, extra=extra)
             write_log(out_dir, state["history"])
-            print(f"{spec.name} epoch {epoch}: train {train_loss:.4f} val {val['val_loss']:.4f} "
-                  f"occ F1 {100 * val['val_occupied_f1']:.1f}% lr {row['lr']:.2g} "
-                  f"{row['pairs_per_s']:.1f} maps/s", flush=True)
+            print(
+                f"{spec.name} epoch {epoch}: train {train_loss:.4f} val {val['val_loss']:.4f} "
+                f"occ F1 {100 * val['val_occupied_f1']:.1f}% lr {row['lr']:.2g} "
+                f"{row['pairs_per_s']:.1f} maps/s",
+                flush=True,
+            )
             if on_epoch:
                 on_epoch(row)
         if state["bad_epochs"] >= settings.patience:
@@ -571,9 +729,15 @@ def train(settings: TrainSettings, train_dir, val_dir, out_dir, resume: bool = F
             break
     if distributed:
         torch.distributed.barrier()
-    return {"history": state["history"], "best_epoch": state["best_epoch"], "best_val_loss": state["best_val"],
-            "stop_reason": stop_reason, "best_path": str(best_path), "last_path": str(last_path),
-            "seconds": state["seconds"]}
+    return {
+        "history": state["history"],
+        "best_epoch": state["best_epoch"],
+        "best_val_loss": state["best_val"],
+        "stop_reason": stop_reason,
+        "best_path": str(best_path),
+        "last_path": str(last_path),
+        "seconds": state["seconds"],
+    }
 
 
 def write_log(out_dir: Path, history: list[dict[str, Any]]) -> None:
@@ -586,6 +750,7 @@ def write_log(out_dir: Path, history: list[dict[str, Any]]) -> None:
 
 def plot_curves(path: Path, history: list[dict[str, Any]]) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

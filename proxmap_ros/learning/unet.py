@@ -86,18 +86,26 @@ class OutConv(nn.Module):
 
 def block_channels(width: int, blocks: int = ENCODER_BLOCKS) -> list[int]:
     """Channels of the stem and of each encoder block: width, 2w, 4w, 8w, 8w, 8w."""
-    return [width * min(2 ** k, MAX_WIDTH_FACTOR) for k in range(blocks + 1)]
+    return [width * min(2**k, MAX_WIDTH_FACTOR) for k in range(blocks + 1)]
 
 
 class UNet(nn.Module):
     """Encoder-decoder with skips. Returns raw outputs (logits); losses and inference add the
     softmax / sigmoid so the numerically stable fused losses can be used in training."""
 
-    def __init__(self, in_channels: int, out_channels: int, width: int = 16, pool: int = 1,
-                 blocks: int = ENCODER_BLOCKS):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        width: int = 16,
+        pool: int = 1,
+        blocks: int = ENCODER_BLOCKS,
+    ):
         super().__init__()
         if width < 1 or blocks < 1:
-            raise ValueError(f"UNet needs width >= 1 and blocks >= 1, got width={width}, blocks={blocks}")
+            raise ValueError(
+                f"UNet needs width >= 1 and blocks >= 1, got width={width}, blocks={blocks}"
+            )
         if pool not in (1, 2, 4):
             raise ValueError(f"UNet pool must be 1, 2 or 4, got {pool}")
         self.in_channels = in_channels
@@ -123,7 +131,7 @@ class UNet(nn.Module):
     @property
     def min_size(self) -> int:
         """Smallest grid side the encoder can halve ``blocks`` times (times the pooling)."""
-        return self.pool * 2 ** self.blocks
+        return self.pool * 2**self.blocks
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         full = x
@@ -143,8 +151,14 @@ class UNet(nn.Module):
 
     def describe(self) -> dict[str, Any]:
         """The constructor arguments, for the checkpoint config."""
-        return {"arch": "unet", "in_channels": self.in_channels, "out_channels": self.out_channels,
-                "width": self.width, "pool": self.pool, "blocks": self.blocks}
+        return {
+            "arch": "unet",
+            "in_channels": self.in_channels,
+            "out_channels": self.out_channels,
+            "width": self.width,
+            "pool": self.pool,
+            "blocks": self.blocks,
+        }
 
 
 class PatchDiscriminator(nn.Module):
@@ -153,15 +167,19 @@ class PatchDiscriminator(nn.Module):
 
     def __init__(self, in_channels: int, width: int = 16, layers: int = 3):
         super().__init__()
-        seq: list[nn.Module] = [nn.Conv2d(in_channels, width, 4, stride=2, padding=1),
-                                nn.LeakyReLU(0.2, inplace=True)]
+        seq: list[nn.Module] = [
+            nn.Conv2d(in_channels, width, 4, stride=2, padding=1),
+            nn.LeakyReLU(0.2, inplace=True),
+        ]
         mult = 1
         for n in range(1, layers + 1):
-            prev, mult = mult, min(2 ** n, 8)
+            prev, mult = mult, min(2**n, 8)
             stride = 2 if n < layers else 1
-            seq += [nn.Conv2d(width * prev, width * mult, 4, stride=stride, padding=1, bias=False),
-                    nn.BatchNorm2d(width * mult),
-                    nn.LeakyReLU(0.2, inplace=True)]
+            seq += [
+                nn.Conv2d(width * prev, width * mult, 4, stride=stride, padding=1, bias=False),
+                nn.BatchNorm2d(width * mult),
+                nn.LeakyReLU(0.2, inplace=True),
+            ]
         seq += [nn.Conv2d(width * mult, 1, 4, stride=1, padding=1)]
         self.model = nn.Sequential(*seq)
         self.in_channels = in_channels
@@ -172,8 +190,12 @@ class PatchDiscriminator(nn.Module):
         return self.model(x)
 
     def describe(self) -> dict[str, Any]:
-        return {"arch": "patchgan", "in_channels": self.in_channels, "width": self.width,
-                "layers": self.layers}
+        return {
+            "arch": "patchgan",
+            "in_channels": self.in_channels,
+            "width": self.width,
+            "layers": self.layers,
+        }
 
 
 # Sane bounds on an architecture read from a model file, checked before anything is allocated: a
@@ -181,8 +203,13 @@ class PatchDiscriminator(nn.Module):
 # it first would mean minutes of allocation, an out-of-memory kill or a 52-line traceback instead
 # of one line. The shipped models are width 4-32 with 5 blocks; the paper's is width 64.
 ARCH_LIMITS = {
-    "unet": {"in_channels": (1, 16), "out_channels": (1, 16), "width": (1, 256), "pool": (1, 4),
-             "blocks": (1, 7)},
+    "unet": {
+        "in_channels": (1, 16),
+        "out_channels": (1, 16),
+        "width": (1, 256),
+        "pool": (1, 4),
+        "blocks": (1, 7),
+    },
     "patchgan": {"in_channels": (1, 16), "width": (1, 256), "layers": (1, 6)},
 }
 #: 100 million parameters (400 MB of float32): three times the paper's width-64 UNet
@@ -190,7 +217,8 @@ MAX_PARAMETERS = 100_000_000
 
 
 def _conv_parameters(c_in: int, c_out: int, k: int = 3) -> int:
-    return k * k * c_in * c_out + 2 * c_out  # weights, plus a BatchNorm's scale and shift (or a bias)
+    # weights, plus a BatchNorm's scale and shift (or a bias)
+    return k * k * c_in * c_out + 2 * c_out
 
 
 def estimated_parameters(arch: dict[str, Any]) -> int:
@@ -199,7 +227,7 @@ def estimated_parameters(arch: dict[str, Any]) -> int:
         width, layers, total, mult = int(arch.get("width", 16)), int(arch.get("layers", 3)), 0, 1
         total = _conv_parameters(int(arch["in_channels"]), width, 4)
         for n in range(1, layers + 1):
-            prev, mult = mult, min(2 ** n, 8)
+            prev, mult = mult, min(2**n, 8)
             total += _conv_parameters(width * prev, width * mult, 4)
         return total + _conv_parameters(width * mult, 1, 4)
     c_in, c_out = int(arch["in_channels"]), int(arch["out_channels"])
@@ -207,6 +235,7 @@ def estimated_parameters(arch: dict[str, Any]) -> int:
 
     def double(a: int, b: int) -> int:
         return _conv_parameters(a, b) + _conv_parameters(b, b)
+
     total = double(c_in, ch[0]) + sum(double(ch[k], ch[k + 1]) for k in range(len(ch) - 1))
     total += sum(double(ch[k + 1] + ch[k], ch[k]) for k in range(len(ch) - 1))
     total += ch[0] * c_out + c_out
@@ -234,8 +263,11 @@ def check_architecture(arch: dict[str, Any]) -> None:
         raise ValueError(f"{kind} {', '.join(wrong)}")
     n = estimated_parameters(arch)
     if n > MAX_PARAMETERS:
-        raise ValueError(f"{kind} of {n / 1e6:.0f} million parameters is larger than the {MAX_PARAMETERS / 1e6:.0f} "
-                         "million allowed; refused before allocating it")
+        raise ValueError(
+            f"{kind} of {n / 1e6:.0f} million parameters is larger than the "
+            f"{MAX_PARAMETERS / 1e6:.0f} "
+            "million allowed; refused before allocating it"
+        )
 
 
 def build_network(arch: dict[str, Any]) -> nn.Module:

@@ -41,15 +41,18 @@ class Variant:
         return g.NUM_CLASSES if self.task == CLASSIFICATION else 1
 
 
-VARIANTS: dict[str, Variant] = {v.name: v for v in (
-    Variant("proxmap", "ProxMaP", CLASSIFICATION, "ce", False, 16),
-    Variant("reg-mse", "Reg-UNet (MSE)", REGRESSION, "mse", False, 16),
-    Variant("reg-bce", "Reg-UNet (BCE)", REGRESSION, "bce", False, 16),
-    Variant("class-gan", "Class-GAN", CLASSIFICATION, "l1", True, 4),
-    Variant("reg-gan", "Reg-GAN", REGRESSION, "l1", True, 4),
-    # Wei et al.: the regression UNet with MSE, trained on lower/higher-camera pairs
-    Variant("wei", "Wei et al. (MSE)", REGRESSION, "mse", False, 16),
-)}
+VARIANTS: dict[str, Variant] = {
+    v.name: v
+    for v in (
+        Variant("proxmap", "ProxMaP", CLASSIFICATION, "ce", False, 16),
+        Variant("reg-mse", "Reg-UNet (MSE)", REGRESSION, "mse", False, 16),
+        Variant("reg-bce", "Reg-UNet (BCE)", REGRESSION, "bce", False, 16),
+        Variant("class-gan", "Class-GAN", CLASSIFICATION, "l1", True, 4),
+        Variant("reg-gan", "Reg-GAN", REGRESSION, "l1", True, 4),
+        # Wei et al.: the regression UNet with MSE, trained on lower/higher-camera pairs
+        Variant("wei", "Wei et al. (MSE)", REGRESSION, "mse", False, 16),
+    )
+}
 
 GAN_L1_WEIGHT = 100.0  # pix2pix's lambda
 
@@ -85,7 +88,11 @@ def encode_inputs(counts: torch.Tensor, task: str) -> torch.Tensor:
     """(N, H, W) int8 counts -> (N, C, H, W) float32 network input."""
     if task == CLASSIFICATION:
         classes = count_classes(counts)
-        return torch.nn.functional.one_hot(classes, g.NUM_CLASSES).permute(0, 3, 1, 2).to(torch.float32)
+        return (
+            torch.nn.functional.one_hot(classes, g.NUM_CLASSES)
+            .permute(0, 3, 1, 2)
+            .to(torch.float32)
+        )
     if task == REGRESSION:
         return count_probs(counts).unsqueeze(1)
     raise ValueError(f"unknown task {task!r}")
@@ -107,8 +114,9 @@ def output_probs(outputs: torch.Tensor, task: str) -> torch.Tensor:
     return torch.sigmoid(outputs)
 
 
-def decode_outputs(outputs: torch.Tensor, task: str, rule: DecisionRule | None = None
-                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def decode_outputs(
+    outputs: torch.Tensor, task: str, rule: DecisionRule | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Raw outputs (N, C, H, W) -> (classes int64, p_free, p_occupied), each (N, H, W).
 
     The class comes from ``rule`` (``core.completion.DecisionRule``, the one home of the decision
@@ -137,13 +145,22 @@ def mirror_left_right(counts: torch.Tensor) -> torch.Tensor:
 
 
 def geometry_config(geometry: g.GridGeometry) -> dict[str, float | int]:
-    return {"size": geometry.size, "resolution": geometry.resolution,
-            "origin_x": geometry.origin_x, "origin_y": geometry.origin_y}
+    return {
+        "size": geometry.size,
+        "resolution": geometry.resolution,
+        "origin_x": geometry.origin_x,
+        "origin_y": geometry.origin_y,
+    }
 
 
-def build_model(variant: str, width: int = 8, pool: int = 2,
-                geometry: g.GridGeometry = g.PROXIMAL_GRID, name: str | None = None,
-                training: dict | None = None):
+def build_model(
+    variant: str,
+    width: int = 8,
+    pool: int = 2,
+    geometry: g.GridGeometry = g.PROXIMAL_GRID,
+    name: str | None = None,
+    training: dict | None = None,
+):
     """A fresh (untrained) generator of ``variant`` and the config its checkpoint will carry.
 
     ``save_checkpoint(path, *build_model(...))`` gives a valid model file, which is how tests of
@@ -154,8 +171,10 @@ def build_model(variant: str, width: int = 8, pool: int = 2,
     spec = get_variant(variant)
     model = UNet(spec.channels, spec.channels, width=width, pool=pool)
     if geometry.size < model.min_size:
-        raise ValueError(f"a grid of {geometry.size} cells is smaller than this UNet's minimum "
-                         f"{model.min_size} (pool {pool} x 2^{model.blocks})")
+        raise ValueError(
+            f"a grid of {geometry.size} cells is smaller than this UNet's minimum "
+            f"{model.min_size} (pool {pool} x 2^{model.blocks})"
+        )
     config = {
         "name": name or variant,
         "variant": spec.name,
@@ -163,9 +182,13 @@ def build_model(variant: str, width: int = 8, pool: int = 2,
         "task": spec.task,
         "network": model.describe(),
         "geometry": geometry_config(geometry),
-        "thresholds": {"free_max_p": g.FREE_MAX_P, "occupied_min_p": g.OCCUPIED_MIN_P,
-                       "log_odds_scale": g.LOG_ODDS_SCALE, "count_min": g.COUNT_MIN,
-                       "count_max": g.COUNT_MAX},
+        "thresholds": {
+            "free_max_p": g.FREE_MAX_P,
+            "occupied_min_p": g.OCCUPIED_MIN_P,
+            "log_odds_scale": g.LOG_ODDS_SCALE,
+            "count_min": g.COUNT_MIN,
+            "count_max": g.COUNT_MAX,
+        },
         "classes": list(g.CLASS_NAMES),
         "training": training or {},
     }

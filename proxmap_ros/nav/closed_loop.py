@@ -47,12 +47,18 @@ class UnicycleBase:
         lim = self.limits
         v_cmd = float(np.clip(v_cmd, -lim.max_speed, lim.max_speed))
         w_cmd = float(np.clip(w_cmd, -lim.max_angular_speed, lim.max_angular_speed))
-        self.v += float(np.clip(v_cmd - self.v, -lim.max_linear_accel * dt, lim.max_linear_accel * dt))
-        self.w += float(np.clip(w_cmd - self.w, -lim.max_angular_accel * dt, lim.max_angular_accel * dt))
+        self.v += float(
+            np.clip(v_cmd - self.v, -lim.max_linear_accel * dt, lim.max_linear_accel * dt)
+        )
+        self.w += float(
+            np.clip(w_cmd - self.w, -lim.max_angular_accel * dt, lim.max_angular_accel * dt)
+        )
         n = 4
         pts = [(self.x, self.y)]
         for _ in range(n):
-            self.yaw = math.atan2(math.sin(self.yaw + self.w * dt / n), math.cos(self.yaw + self.w * dt / n))
+            self.yaw = math.atan2(
+                math.sin(self.yaw + self.w * dt / n), math.cos(self.yaw + self.w * dt / n)
+            )
             self.x += self.v * dt / n * math.cos(self.yaw)
             self.y += self.v * dt / n * math.sin(self.yaw)
             pts.append((self.x, self.y))
@@ -63,8 +69,14 @@ class UnicycleBase:
 class Navigator:
     """Memory map + Dijkstra + the paper's motion rule, fed by grids as they arrive."""
 
-    def __init__(self, room: RoomNav, goal, params: NavParams = NavParams(), turn_gain: float = 2.0,
-                 turn_in_place_deg: float = 10.0):
+    def __init__(
+        self,
+        room: RoomNav,
+        goal,
+        params: NavParams = NavParams(),
+        turn_gain: float = 2.0,
+        turn_in_place_deg: float = 10.0,
+    ):
         self.room = room
         self.params = params
         self.memory = MemoryMap(room.frame)
@@ -75,7 +87,9 @@ class Navigator:
         self.turn_in_place = math.radians(turn_in_place_deg)
         self.replans = 0
 
-    def add_grids(self, pose, observed_wire: np.ndarray, predicted_wire: np.ndarray | None) -> None:
+    def add_grids(
+        self, pose, observed_wire: np.ndarray, predicted_wire: np.ndarray | None
+    ) -> None:
         observed = g.decode_counts(observed_wire)
         pred = predicted_counts(observed, predicted_wire) if predicted_wire is not None else None
         self.memory.update(pose, observed, pred)
@@ -102,17 +116,23 @@ class Navigator:
         return self.path_world
 
     def reached(self, pose) -> bool:
-        return math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1]) <= self.params.goal_tolerance + 1e-9
+        return (
+            math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1])
+            <= self.params.goal_tolerance + 1e-9
+        )
 
     def command(self, pose) -> tuple[float, float]:
-        """(v, w) towards the waypoint: turn on the spot while it is more than ``turn_in_place_deg``
+        """(v, w) towards the waypoint: turn on the spot while it is more than
+        ``turn_in_place_deg``
         off, else drive at full speed steering onto it (the governor scales this)."""
         if self.path_world is None or self.reached(pose):
             return 0.0, 0.0
         target = self.path_world[1]
         err = math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]
         err = math.atan2(math.sin(err), math.cos(err))
-        w = float(np.clip(self.turn_gain * err, -self.params.rotation_speed, self.params.rotation_speed))
+        w = float(
+            np.clip(self.turn_gain * err, -self.params.rotation_speed, self.params.rotation_speed)
+        )
         if abs(err) > self.turn_in_place:
             return 0.0, w
         return self.params.max_speed, w

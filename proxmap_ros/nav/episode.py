@@ -33,11 +33,23 @@ from ..sim.freespace import FreeSpaceMap, free_space_map, obstacle_clearance
 from ..sim.render import Renderer
 from ..sim.world import World, make_cluttered_world, make_world, split_rooms, stable_seed
 from . import methods as M
-from .planner import CostWeights, MapFrame, MemoryMap, segment_clear, shortest_path, truth_cost_map, waypoint
+from .planner import (
+    CostWeights,
+    MapFrame,
+    MemoryMap,
+    segment_clear,
+    shortest_path,
+    truth_cost_map,
+    waypoint,
+)
 
 #: setting -> (domain, split) of its rooms; "cluttered" is the one larger room of world.py
-SETTINGS = {"living": ("living", "test"), "living-train": ("living", "train"),
-            "cluttered": ("cluttered", "test"), "apartment": ("apartment", "test")}
+SETTINGS = {
+    "living": ("living", "test"),
+    "living-train": ("living", "train"),
+    "cluttered": ("cluttered", "test"),
+    "apartment": ("apartment", "test"),
+}
 
 #: the robot's own size: the simulator's data-collection robot (CollectionParams.robot_radius)
 ROBOT_RADIUS = CollectionParams.robot_radius
@@ -176,31 +188,65 @@ class RoomNav:
         tx = np.clip(gx - c0, 0.0, 1.0)
         ty = np.clip(gy - r0, 0.0, 1.0)
         d = f.clearance.astype(np.float64)
-        out = ((1 - tx) * (1 - ty) * d[r0, c0] + tx * (1 - ty) * d[r0, c0 + 1]
-               + (1 - tx) * ty * d[r0 + 1, c0] + tx * ty * d[r0 + 1, c0 + 1])
+        out = (
+            (1 - tx) * (1 - ty) * d[r0, c0]
+            + tx * (1 - ty) * d[r0, c0 + 1]
+            + (1 - tx) * ty * d[r0 + 1, c0]
+            + tx * ty * d[r0 + 1, c0 + 1]
+        )
         # off the room's floor (a doorway, the hall beyond) the map says nothing: measure the
         # footprints there directly (walls are boxes, so a wall still counts)
-        off = ~self.world.inside_floor(x, y) | (gx < 0) | (gy < 0) | (gx > cols - 1) | (gy > rows - 1)
+        off = (
+            ~self.world.inside_floor(x, y)
+            | (gx < 0)
+            | (gy < 0)
+            | (gx > cols - 1)
+            | (gy > rows - 1)
+        )
         if np.any(off):
             out = np.array(out, dtype=np.float64, copy=True)
             xs, ys = np.broadcast_to(x, out.shape), np.broadcast_to(y, out.shape)
             for k in zip(*np.nonzero(off)) if out.ndim else [()]:
-                out[k] = obstacle_clearance(self.world, np.array([[xs[k]]]), np.array([[ys[k]]]),
-                                            self.collect.max_obstacle_height, self.collect.floor_tolerance,
-                                            cap=float(d.max()))[0, 0]
+                out[k] = obstacle_clearance(
+                    self.world,
+                    np.array([[xs[k]]]),
+                    np.array([[ys[k]]]),
+                    self.collect.max_obstacle_height,
+                    self.collect.floor_tolerance,
+                    cap=float(d.max()),
+                )[0, 0]
         return out
 
 
 def room_nav(domain: str, room: int, params: NavParams = NavParams()) -> RoomNav:
-    return _room_nav(domain, room, params.robot_radius, params.weights.inflation, params.cell, params.map_resolution)
+    return _room_nav(
+        domain,
+        room,
+        params.robot_radius,
+        params.weights.inflation,
+        params.cell,
+        params.map_resolution,
+    )
 
 
 @lru_cache(maxsize=4)
-def _room_nav(domain: str, room: int, robot_radius: float, inflation: float, cell: float,
-              map_resolution: float) -> RoomNav:
-    return room_nav_of(world_of(domain, room), NavParams(cell=cell, map_resolution=map_resolution,
-                                                         robot_radius=robot_radius,
-                                                         weights=CostWeights(inflation=inflation)))
+def _room_nav(
+    domain: str,
+    room: int,
+    robot_radius: float,
+    inflation: float,
+    cell: float,
+    map_resolution: float,
+) -> RoomNav:
+    return room_nav_of(
+        world_of(domain, room),
+        NavParams(
+            cell=cell,
+            map_resolution=map_resolution,
+            robot_radius=robot_radius,
+            weights=CostWeights(inflation=inflation),
+        ),
+    )
 
 
 def room_nav_of(world: World, params: NavParams = NavParams()) -> RoomNav:
@@ -208,9 +254,12 @@ def room_nav_of(world: World, params: NavParams = NavParams()) -> RoomNav:
     robot_radius, inflation = params.robot_radius, params.weights.inflation
     cell, map_resolution = params.cell, params.map_resolution
     collect = CollectionParams()
-    truth_free = free_space_map(world, robot_radius, 0.05, collect.max_obstacle_height, collect.floor_tolerance)
-    reachable = free_space_map(world, robot_radius + inflation, 0.05, collect.max_obstacle_height,
-                               collect.floor_tolerance)
+    truth_free = free_space_map(
+        world, robot_radius, 0.05, collect.max_obstacle_height, collect.floor_tolerance
+    )
+    reachable = free_space_map(
+        world, robot_radius + inflation, 0.05, collect.max_obstacle_height, collect.floor_tolerance
+    )
     frame = MapFrame.around(world.bounds, cell, map_resolution)
     return RoomNav(world, Renderer(world), truth_free, reachable, frame, collect)
 
@@ -255,7 +304,9 @@ class Motion:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         return np.stack([self.x + c * t, self.y + s * t], axis=1), length
 
-    def move(self, length: float, limiter: speed_law.ScaleLimiter | None, target: float, immediate: bool) -> float:
+    def move(
+        self, length: float, limiter: speed_law.ScaleLimiter | None, target: float, immediate: bool
+    ) -> float:
         """Drive ``length`` metres straight ahead; returns the time taken. With a limiter the
         speed is max_speed x the limiter's scale as it ramps towards ``target`` (the node's ramp),
         without one at full speed."""
@@ -296,8 +347,13 @@ def first_contact(points: np.ndarray, gap: np.ndarray) -> tuple[float, float] | 
     return (float(points[k, 0]), float(points[k, 1]))
 
 
-def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), keep_trajectory: bool = True,
-                room: RoomNav | None = None) -> Result:
+def run_episode(
+    method_name: str,
+    ep: Episode,
+    params: NavParams = NavParams(),
+    keep_trajectory: bool = True,
+    room: RoomNav | None = None,
+) -> Result:
     """Drive one episode with one method; deterministic in (method, episode, params)."""
     m = M.method(method_name)
     room = room_nav(ep.domain, ep.room, params) if room is None else room
@@ -325,13 +381,23 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
         rng = np.random.default_rng([ep.seed, motion.steps])
         pose = motion.pose
         observed = M.sense(room.renderer, pose, m.sensor, room.collect, noise, rng)
-        predicted_wire, confidence = M.complete(m, observed, params.mapping, pose, truth, params.models_dir)
-        memory_map.update(pose, observed, M.predicted_counts(observed, predicted_wire) if m.fill != "none" else None)
+        predicted_wire, confidence = M.complete(
+            m, observed, params.mapping, pose, truth, params.models_dir
+        )
+        memory_map.update(
+            pose,
+            observed,
+            M.predicted_counts(observed, predicted_wire) if m.fill != "none" else None,
+        )
         stamp = int(round(motion.time * 1e9))
         grid_memory.add(stamp, pose, confidence, PROXIMAL_GRID)
         cost_map = memory_map.cost_map(params.weights, params.robot_radius)
         start_cell = tuple(int(v) for v in frame.cell_of(motion.x, motion.y))
-        path = shortest_path(cost_map.cost, start_cell, goal_cell) if frame.inside(*start_cell) else None
+        path = (
+            shortest_path(cost_map.cost, start_cell, goal_cell)
+            if frame.inside(*start_cell)
+            else None
+        )
         if path is None:
             motion.no_path += 1
             motion.rotate(math.pi / 2)  # look around: the way may be behind the robot
@@ -341,10 +407,16 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
             wp_index, target = 0, goal
         else:
             wp_index, target = waypoint(cost_map, path, (motion.x, motion.y))
-        if (params.keep_turn_target and turned_to is not None and abs(motion.heading_error(turned_to)) <= tolerance
-                and segment_clear(cost_map, (motion.x, motion.y), turned_to, math.inf)):
+        if (
+            params.keep_turn_target
+            and turned_to is not None
+            and abs(motion.heading_error(turned_to)) <= tolerance
+            and segment_clear(cost_map, (motion.x, motion.y), turned_to, math.inf)
+        ):
             target = turned_to
-            wp_index = min(range(len(path)), key=lambda k: math.dist(frame.centre(*path[k]), turned_to))
+            wp_index = min(
+                range(len(path)), key=lambda k: math.dist(frame.centre(*path[k]), turned_to)
+            )
         turned_to = None
         error = motion.heading_error(target)
         if abs(error) > tolerance:
@@ -355,8 +427,13 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
         plan = _path_world(frame, path, wp_index, (motion.x, motion.y))
         plan[1] = target
         local_plan = se2_inverse_apply(pose, plan)
-        decision = speed_law.evaluate(confidence, PROXIMAL_GRID, local_plan, params.law,
-                                      recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw))
+        decision = speed_law.evaluate(
+            confidence,
+            PROXIMAL_GRID,
+            local_plan,
+            params.law,
+            recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw),
+        )
         immediate = decision.reason == speed_law.OBSTACLE and decision.target == 0.0
         if decision.target <= 0.0:
             limiter.step(0.0, params.stall_time, True)
@@ -377,17 +454,31 @@ def run_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), 
     success = collision_at is None and done()
     sct = ep.reference_time / max(motion.time, ep.reference_time) if success else 0.0
     gaps = np.array(clearances)
-    return Result(method=method_name, episode=ep.index, success=bool(success), collision=collision_at is not None,
-                  time=motion.time, steps=motion.steps, moves=motion.moves, rotations=motion.rotations,
-                  stalls=motion.stalls, no_path=motion.no_path, length=motion.length,
-                  reference_time=ep.reference_time, sct=float(sct),
-                  mean_speed=motion.length / motion.time if motion.time > 0 else 0.0,
-                  mean_clearance=float(np.mean(gaps)), min_clearance=float(np.min(gaps)),
-                  collision_at=collision_at, trajectory=trajectory if keep_trajectory else [])
+    return Result(
+        method=method_name,
+        episode=ep.index,
+        success=bool(success),
+        collision=collision_at is not None,
+        time=motion.time,
+        steps=motion.steps,
+        moves=motion.moves,
+        rotations=motion.rotations,
+        stalls=motion.stalls,
+        no_path=motion.no_path,
+        length=motion.length,
+        reference_time=ep.reference_time,
+        sct=float(sct),
+        mean_speed=motion.length / motion.time if motion.time > 0 else 0.0,
+        mean_clearance=float(np.mean(gaps)),
+        min_clearance=float(np.min(gaps)),
+        collision_at=collision_at,
+        trajectory=trajectory if keep_trajectory else [],
+    )
 
 
-def reference_run(room: RoomNav, start, yaw: float, goal, params: NavParams = NavParams()
-                  ) -> tuple[bool, float, float, int]:
+def reference_run(
+    room: RoomNav, start, yaw: float, goal, params: NavParams = NavParams()
+) -> tuple[bool, float, float, int]:
     """(reached, time, length, steps) of the paper's l_i: the same planner and motion rules on
     the map of all reachable positions, at full speed, sensing nothing."""
     frame = room.frame
@@ -401,7 +492,11 @@ def reference_run(room: RoomNav, start, yaw: float, goal, params: NavParams = Na
         path = shortest_path(cost_map.cost, start_cell, goal_cell)
         if path is None:
             return False, motion.time, motion.length, motion.steps
-        wp_index, target = (0, np.asarray(goal)) if len(path) == 1 else waypoint(cost_map, path, (motion.x, motion.y))
+        wp_index, target = (
+            (0, np.asarray(goal))
+            if len(path) == 1
+            else waypoint(cost_map, path, (motion.x, motion.y))
+        )
         error = motion.heading_error(target)
         if abs(error) > math.radians(params.heading_tolerance_deg):
             motion.rotate(error)
@@ -414,8 +509,14 @@ def reference_run(room: RoomNav, start, yaw: float, goal, params: NavParams = Na
 # --- episode sampling ---------------------------------------------------------------------------
 
 
-def make_episodes(setting: str, n: int, seed: int = 0, params: NavParams = NavParams(),
-                  min_distance: float = 2.0, clearance: float = 0.3) -> list[Episode]:
+def make_episodes(
+    setting: str,
+    n: int,
+    seed: int = 0,
+    params: NavParams = NavParams(),
+    min_distance: float = 2.0,
+    clearance: float = 0.3,
+) -> list[Episode]:
     """``n`` episodes of a setting, rooms taken in turn; episode i depends only on (setting,
     seed, i): a random start and goal on planner-cell centres where the robot stands ``clearance``
     clear of obstacles, at least ``min_distance`` apart in a straight line, connected, and
@@ -428,7 +529,9 @@ def make_episodes(setting: str, n: int, seed: int = 0, params: NavParams = NavPa
         frame = room.frame
         rows, cols = np.indices((frame.rows, frame.cols))
         cx, cy = frame.centre(rows, cols)
-        ok = room.reachable.is_free(cx, cy) & (room.clearance(cx, cy) >= params.robot_radius + clearance)
+        ok = room.reachable.is_free(cx, cy) & (
+            room.clearance(cx, cy) >= params.robot_radius + clearance
+        )
         candidates = np.stack([cx[ok], cy[ok]], axis=1)
         rng = np.random.default_rng(stable_seed("nav-episode", setting, seed, i))
         for _ in range(200):
@@ -439,9 +542,20 @@ def make_episodes(setting: str, n: int, seed: int = 0, params: NavParams = NavPa
                 continue
             reached, t, length, steps = reference_run(room, start, yaw, goal, params)
             if reached and steps <= params.s_max // 2:
-                episodes.append(Episode(i, setting, domain, int(room_id), (float(start[0]), float(start[1])), yaw,
-                                        (float(goal[0]), float(goal[1])), stable_seed("nav-sense", setting, seed, i),
-                                        float(t), float(length)))
+                episodes.append(
+                    Episode(
+                        i,
+                        setting,
+                        domain,
+                        int(room_id),
+                        (float(start[0]), float(start[1])),
+                        yaw,
+                        (float(goal[0]), float(goal[1])),
+                        stable_seed("nav-sense", setting, seed, i),
+                        float(t),
+                        float(length),
+                    )
+                )
                 break
         else:
             raise RuntimeError(f"no episode found for {setting} room {room_id} (index {i})")

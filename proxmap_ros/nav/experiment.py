@@ -36,7 +36,10 @@ def machine() -> str:
     except OSError:
         pass
     gpu = "no GPU"
-    return f"{os.cpu_count()}-core {platform.machine()} CPU ({cpu or platform.processor() or 'unknown'}), {gpu}"
+    return (
+        f"{os.cpu_count()}-core {platform.machine()} CPU "
+        f"({cpu or platform.processor() or 'unknown'}), {gpu}"
+    )
 
 
 def sct(successes, reference_times, times) -> float:
@@ -49,8 +52,9 @@ def sct(successes, reference_times, times) -> float:
     return float(np.mean(s * ell / np.maximum(p, ell)))
 
 
-def paired_gain(method_sct: np.ndarray, baseline_sct: np.ndarray, resamples: int = 2000,
-                seed: int = 0) -> tuple[float, float, float]:
+def paired_gain(
+    method_sct: np.ndarray, baseline_sct: np.ndarray, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float, float]:
     """Relative gain mean(method) / mean(baseline) - 1 and its paired bootstrap 95% interval."""
     a = np.asarray(method_sct, dtype=np.float64)
     b = np.asarray(baseline_sct, dtype=np.float64)
@@ -71,6 +75,7 @@ _STATE: dict[str, Any] = {}
 
 def _init(params: NavParams, episodes: list[Episode], keep: set[int]) -> None:
     import torch
+
     torch.set_num_threads(1)
     _STATE.update(params=params, episodes=episodes, keep=keep)
 
@@ -85,14 +90,21 @@ def _work(task: tuple[str, int]) -> dict:
     return out
 
 
-def run_tasks(methods: list[str], episodes: list[Episode], params: NavParams, workers: int = 1,
-              progress: bool = True, keep: set[int] | None = None) -> list[dict]:
+def run_tasks(
+    methods: list[str],
+    episodes: list[Episode],
+    params: NavParams,
+    workers: int = 1,
+    progress: bool = True,
+    keep: set[int] | None = None,
+) -> list[dict]:
     """Results of every (method, episode), ordered by episode then method."""
     keep = set() if keep is None else set(keep)
     tasks = [(m, i) for i in range(len(episodes)) for m in methods]
     bar = None
     if progress:
         from tqdm import tqdm
+
         bar = tqdm(total=len(tasks), desc="episodes x methods", unit="run", dynamic_ncols=True)
     results = []
     try:
@@ -119,7 +131,10 @@ def run_tasks(methods: list[str], episodes: list[Episode], params: NavParams, wo
 
 
 def summarise(results: list[dict], methods: list[str]) -> dict[str, dict]:
-    by = {m: sorted((r for r in results if r["method"] == m), key=lambda r: r["episode"]) for m in methods}
+    by = {
+        m: sorted((r for r in results if r["method"] == m), key=lambda r: r["episode"])
+        for m in methods
+    }
     base = by.get(BASELINE)
     table = {}
     for m, rows in by.items():
@@ -127,7 +142,9 @@ def summarise(results: list[dict], methods: list[str]) -> dict[str, dict]:
             continue
         scts = np.array([r["sct"] for r in rows])
         row = {
-            "label": METHODS[m].label, "n": len(rows), "sct": float(scts.mean()),
+            "label": METHODS[m].label,
+            "n": len(rows),
+            "sct": float(scts.mean()),
             "success": float(np.mean([r["success"] for r in rows])),
             "collisions": int(sum(r["collision"] for r in rows)),
             "collisions_at": [(r["episode"], r["collision_at"]) for r in rows if r["collision"]],
@@ -161,15 +178,18 @@ def markdown(table: dict[str, dict], title: str) -> str:
             if "gain" not in r
             else f"{100 * r['gain']:+.1f}% [{100 * r['gain_lo']:+.1f}, {100 * r['gain_hi']:+.1f}]"
         )
-        lines.append(f"| {r['label']} | {r['n']} | {r['sct']:.3f} | {gain} | {100 * r['success']:.0f}% | "
-                     f"{r['collisions']} | {r['mean_clearance']:.2f} / {r['min_clearance']:.2f} | "
-                     f"{r['mean_speed']:.3f} | {r['stalls']} |")
+        lines.append(
+            f"| {r['label']} | {r['n']} | {r['sct']:.3f} | {gain} | {100 * r['success']:.0f}% | "
+            f"{r['collisions']} | {r['mean_clearance']:.2f} / {r['min_clearance']:.2f} | "
+            f"{r['mean_speed']:.3f} | {r['stalls']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, footer: str) -> None:
     """Every method's path over the true map of one episode, coloured by speed."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
@@ -180,13 +200,25 @@ def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, fo
     cols = min(n, 4)
     nrows = int(math.ceil(n / cols))
     fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.4 * nrows + 0.5), squeeze=False)
-    extent = (free.origin_x, free.origin_x + free.free.shape[1] * free.resolution,
-              free.origin_y, free.origin_y + free.free.shape[0] * free.resolution)
+    extent = (
+        free.origin_x,
+        free.origin_x + free.free.shape[1] * free.resolution,
+        free.origin_y,
+        free.origin_y + free.free.shape[0] * free.resolution,
+    )
     picture = np.where(free.clearance <= 0.0, 0.0, np.where(free.free, 1.0, 0.75))
     norm = plt.Normalize(0.0, params.max_speed)
     line = None
     for ax, r in zip(axes.ravel(), rows):
-        ax.imshow(picture, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+        ax.imshow(
+            picture,
+            origin="lower",
+            extent=extent,
+            cmap="gray",
+            vmin=0,
+            vmax=1,
+            interpolation="nearest",
+        )
         traj = np.array(r["trajectory"]) if r["trajectory"] else np.zeros((0, 4))
         if len(traj) > 1:
             seg = np.stack([traj[:-1, :2], traj[1:, :2]], axis=1)
@@ -196,23 +228,39 @@ def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, fo
         ax.plot(*episode.start, "o", color="tab:blue", ms=6)
         ax.plot(*episode.goal, "*", color="tab:red", ms=11)
         status = "success" if r["success"] else ("COLLISION" if r["collision"] else "failed")
-        ax.set_title(f"{METHODS[r['method']].label}\nSCT {r['sct']:.2f}, {r['time']:.0f} s, {status}", fontsize=8)
+        ax.set_title(
+            f"{METHODS[r['method']].label}\nSCT {r['sct']:.2f}, {r['time']:.0f} s, {status}",
+            fontsize=8,
+        )
         ax.set_xticks([])
         ax.set_yticks([])
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     if line is not None:
         fig.colorbar(line, ax=axes.ravel().tolist(), shrink=0.6, label="speed of the move (m/s)")
-    fig.suptitle(f"{episode.setting} episode {episode.index} (room {episode.room}): start o, goal *", fontsize=10)
+    fig.suptitle(
+        f"{episode.setting} episode {episode.index} (room {episode.room}): start o, goal *",
+        fontsize=10,
+    )
     import textwrap
+
     fig.text(0.01, 0.005, "\n".join(textwrap.wrap(footer, 150)), fontsize=6, va="bottom")
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
-def run_experiment(methods: list[str], setting: str, n: int, out_dir, seed: int = 0, workers: int = 1,
-                   params: NavParams = NavParams(), progress: bool = True, figures: int = 3,
-                   command: str | None = None) -> dict:
+def run_experiment(
+    methods: list[str],
+    setting: str,
+    n: int,
+    out_dir,
+    seed: int = 0,
+    workers: int = 1,
+    params: NavParams = NavParams(),
+    progress: bool = True,
+    figures: int = 3,
+    command: str | None = None,
+) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -225,18 +273,37 @@ def run_experiment(methods: list[str], setting: str, n: int, out_dir, seed: int 
     footer = f"{command or 'proxmap navigate'} | {who}"
     title = f"Table III, setting {setting}: {n} episodes (seed {seed})"
     md = markdown(table, title)
-    md += (f"\nWall time {wall:.0f} s with {workers} worker(s) on {who}; per method and 100 episodes "
-           + ", ".join(f"{m} {100 * r['wall_s'] / max(r['n'], 1):.0f} s" for m, r in table.items())
-           + " of one core.\n")
+    md += (
+        f"\nWall time {wall:.0f} s with {workers} worker(s) on {who}; per method and 100 episodes "
+        + ", ".join(f"{m} {100 * r['wall_s'] / max(r['n'], 1):.0f} s" for m, r in table.items())
+        + " of one core.\n"
+    )
     if command:
         md += f"\nCommand: `{command}`\n"
     (out / "results.md").write_text(md)
     episodes_json = [asdict(e) for e in episodes]
     rows = [{k: v for k, v in r.items() if k != "trajectory"} for r in results]
-    doc = {"setting": setting, "n": n, "seed": seed, "methods": methods, "machine": who, "command": command,
-           "workers": workers, "wall_s": wall, "params": params.to_dict(), "table": table,
-           "episodes": episodes_json, "results": rows}
+    doc = {
+        "setting": setting,
+        "n": n,
+        "seed": seed,
+        "methods": methods,
+        "machine": who,
+        "command": command,
+        "workers": workers,
+        "wall_s": wall,
+        "params": params.to_dict(),
+        "table": table,
+        "episodes": episodes_json,
+        "results": rows,
+    }
     (out / "results.json").write_text(json.dumps(doc, indent=1, default=float))
     for i in sorted(keep):
-        figure(out / f"episode_{i:03d}.png", episodes[i], [r for r in results if r["episode"] == i], params, footer)
+        figure(
+            out / f"episode_{i:03d}.png",
+            episodes[i],
+            [r for r in results if r["episode"] == i],
+            params,
+            footer,
+        )
     return doc

@@ -36,27 +36,35 @@ FILLS = ("none", "model", "nearest", "oracle")
 class Method:
     name: str
     label: str
-    sensor: str  # depth | laser | three (Cam_Center + Cam_Left + Cam_Right, Eq. 1) | wei (lower tilted camera)
+    # depth | laser | three (Cam_Center + Cam_Left + Cam_Right, Eq. 1) | wei (lower tilted camera)
+    sensor: str
     fill: str  # none | model | nearest | oracle
     model: str | None = None  # file under the package's models/
 
     def __post_init__(self) -> None:
-        if self.sensor not in SENSORS or self.fill not in FILLS or (self.fill == "model") != bool(self.model):
+        if (
+            self.sensor not in SENSORS
+            or self.fill not in FILLS
+            or (self.fill == "model") != bool(self.model)
+        ):
             raise ValueError(f"bad method definition {self}")
 
 
-METHODS: dict[str, Method] = {m.name: m for m in (
-    Method("baseline", "Baseline (no prediction)", "depth", "none"),
-    Method("wei", "Wei et al. (MSE)", "wei", "model", "variants/wei.pt"),
-    Method("reg-mse", "Reg-UNet (MSE)", "depth", "model", "variants/reg-mse.pt"),
-    Method("class-gan", "Class-GAN", "depth", "model", "variants/class-gan.pt"),
-    Method("nearest", "Nearest known cell", "depth", "nearest"),
-    Method("proxmap", "ProxMaP", "depth", "model", "proxmap.pt"),
-    Method("three-cameras", "3-Cameras (no prediction)", "three", "none"),
-    Method("oracle", "Oracle (true local map)", "depth", "oracle"),
-    Method("baseline-laser", "Baseline, 90 deg laser", "laser", "none"),
-    Method("proxmap-laser", "ProxMaP, 90 deg laser", "laser", "model", "proxmap_laser.pt"),
-)}
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("baseline", "Baseline (no prediction)", "depth", "none"),
+        Method("wei", "Wei et al. (MSE)", "wei", "model", "variants/wei.pt"),
+        Method("reg-mse", "Reg-UNet (MSE)", "depth", "model", "variants/reg-mse.pt"),
+        Method("class-gan", "Class-GAN", "depth", "model", "variants/class-gan.pt"),
+        Method("nearest", "Nearest known cell", "depth", "nearest"),
+        Method("proxmap", "ProxMaP", "depth", "model", "proxmap.pt"),
+        Method("three-cameras", "3-Cameras (no prediction)", "three", "none"),
+        Method("oracle", "Oracle (true local map)", "depth", "oracle"),
+        Method("baseline-laser", "Baseline, 90 deg laser", "laser", "none"),
+        Method("proxmap-laser", "ProxMaP, 90 deg laser", "laser", "model", "proxmap_laser.pt"),
+    )
+}
 
 
 def method(name: str) -> Method:
@@ -65,24 +73,44 @@ def method(name: str) -> Method:
     return METHODS[name]
 
 
-def sense(renderer: Renderer, pose, sensor: str, params: CollectionParams, noise: SensorNoise,
-          rng: np.random.Generator) -> np.ndarray:
+def sense(
+    renderer: Renderer,
+    pose,
+    sensor: str,
+    params: CollectionParams,
+    noise: SensorNoise,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """The observed counts of one step (what occupancy_mapper would publish, as counts)."""
     if sensor == "three":
-        _, views = view_counts(renderer, pose, CollectionParams(**{**params.to_dict(), "sensor": "depth"}), noise, rng)
+        _, views = view_counts(
+            renderer, pose, CollectionParams(**{**params.to_dict(), "sensor": "depth"}), noise, rng
+        )
         return g.fuse_views(*views)
     if sensor == "wei":
-        inp, _ = view_counts(renderer, pose, CollectionParams(**{**params.to_dict(), "sensor": "wei"}), noise, rng)
+        inp, _ = view_counts(
+            renderer, pose, CollectionParams(**{**params.to_dict(), "sensor": "wei"}), noise, rng
+        )
         return inp
     local = renderer.culled_to(grid_corners_world(pose))
     if sensor == "depth":
         spec = params.camera()
-        depth = local.depth_image(pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), spec, noise, rng)
+        depth = local.depth_image(
+            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), spec, noise, rng
+        )
         return depth_to_counts(depth, *spec.intrinsics(), params.depth_model())
     spec = params.laser()
     ranges = local.laser_scan(pose, (0.0, 0.0, 0.0), spec, noise, rng)
-    geometry = [float(np.float32(v)) for v in (spec.angle_min, spec.angle_max, spec.angle_increment,
-                                               spec.range_min, spec.range_max)]
+    geometry = [
+        float(np.float32(v))
+        for v in (
+            spec.angle_min,
+            spec.angle_max,
+            spec.angle_increment,
+            spec.range_min,
+            spec.range_max,
+        )
+    ]
     return scan_to_counts(ranges, *geometry, params.laser_model())
 
 
@@ -103,8 +131,9 @@ class TruthRaster:
         xs = np.arange(bx0 - m, bx1 + m, resolution) + resolution / 2
         ys = np.arange(by0 - m, by1 + m, resolution) + resolution / 2
         gx, gy = np.meshgrid(xs, ys)
-        dist = obstacle_clearance(world, gx, gy, params.max_obstacle_height, params.floor_tolerance,
-                                  cap=resolution)
+        dist = obstacle_clearance(
+            world, gx, gy, params.max_obstacle_height, params.floor_tolerance, cap=resolution
+        )
         classes = np.full(gx.shape, g.UNKNOWN, dtype=np.int64)
         classes[world.inside_floor(gx, gy)] = g.FREE
         classes[dist <= 0.0] = g.OCCUPIED
@@ -112,6 +141,7 @@ class TruthRaster:
 
     def local(self, pose) -> np.ndarray:
         from ..core.transforms import se2_apply
+
         if self._local is None:
             x, y = g.PROXIMAL_GRID.cell_centers()
             self._local = np.stack([x, y], axis=-1)
@@ -125,16 +155,19 @@ class TruthRaster:
 
 
 def model_file(model: str, models_dir: str = ""):
-    """A method's model: under ``models_dir`` if given, else the package's models/ (share directory)."""
+    """A method's model: under ``models_dir`` if given, else the package's models/ (share
+    directory)."""
     from pathlib import Path
 
     from ..resources import model_path
+
     return Path(models_dir) / model if models_dir else model_path(model)
 
 
 @lru_cache(maxsize=8)
 def _predictor(path: str):
     from ..learning.inference import GridPredictor
+
     return GridPredictor(path, threads=1)
 
 
@@ -142,8 +175,14 @@ def one_hot_probabilities(classes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (classes == g.FREE).astype(np.float32), (classes == g.OCCUPIED).astype(np.float32)
 
 
-def complete(m: Method, observed: np.ndarray, mapping: ConfidenceMapping, pose=None,
-             truth: TruthRaster | None = None, models_dir: str = "") -> tuple[np.ndarray, np.ndarray]:
+def complete(
+    m: Method,
+    observed: np.ndarray,
+    mapping: ConfidenceMapping,
+    pose=None,
+    truth: TruthRaster | None = None,
+    models_dir: str = "",
+) -> tuple[np.ndarray, np.ndarray]:
     """(predicted wire, free-confidence wire) of method ``m`` for one observed count grid."""
     observed = np.asarray(observed)
     if m.fill == "model":
@@ -154,6 +193,7 @@ def complete(m: Method, observed: np.ndarray, mapping: ConfidenceMapping, pose=N
             classes = g.counts_to_class(observed)
         elif m.fill == "nearest":
             from ..learning.metrics import nearest_known_fill
+
             classes = nearest_known_fill(g.counts_to_class(observed))
         else:
             if truth is None or pose is None:

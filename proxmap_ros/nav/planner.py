@@ -29,8 +29,16 @@ from ..core.transforms import se2_apply
 
 SQRT2 = math.sqrt(2.0)
 # 8-connected moves (di, dj, length in cells)
-_MOVES = ((0, 1, 1.0), (0, -1, 1.0), (1, 0, 1.0), (-1, 0, 1.0),
-          (1, 1, SQRT2), (1, -1, SQRT2), (-1, 1, SQRT2), (-1, -1, SQRT2))
+_MOVES = (
+    (0, 1, 1.0),
+    (0, -1, 1.0),
+    (1, 0, 1.0),
+    (-1, 0, 1.0),
+    (1, 1, SQRT2),
+    (1, -1, SQRT2),
+    (-1, 1, SQRT2),
+    (-1, -1, SQRT2),
+)
 
 
 @dataclass(frozen=True)
@@ -80,10 +88,14 @@ class MapFrame:
     k: int = 5
 
     @classmethod
-    def around(cls, bounds, cell: float = 0.2, resolution: float = 0.04, margin: float = 0.4) -> "MapFrame":
+    def around(
+        cls, bounds, cell: float = 0.2, resolution: float = 0.04, margin: float = 0.4
+    ) -> "MapFrame":
         k = int(round(cell / resolution))
         if k < 1 or k % 2 == 0 or abs(k * resolution - cell) > 1e-9:
-            raise ValueError(f"cell {cell} must be an odd multiple of the map resolution {resolution}")
+            raise ValueError(
+                f"cell {cell} must be an odd multiple of the map resolution {resolution}"
+            )
         bx0, by0, bx1, by1 = bounds
         x0 = math.floor((bx0 - margin) / cell) * cell
         y0 = math.floor((by0 - margin) / cell) * cell
@@ -101,12 +113,19 @@ class MapFrame:
 
     def cell_of(self, x, y):
         """Planner cell (r, c) of world points; may lie outside."""
-        c = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.cell).astype(np.int64)
-        r = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.cell).astype(np.int64)
+        c = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.cell).astype(
+            np.int64
+        )
+        r = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.cell).astype(
+            np.int64
+        )
         return r, c
 
     def centre(self, r, c):
-        return (self.origin_x + (np.asarray(c) + 0.5) * self.cell, self.origin_y + (np.asarray(r) + 0.5) * self.cell)
+        return (
+            self.origin_x + (np.asarray(c) + 0.5) * self.cell,
+            self.origin_y + (np.asarray(r) + 0.5) * self.cell,
+        )
 
     def fine_of(self, x, y):
         res = self.resolution
@@ -117,7 +136,10 @@ class MapFrame:
     def fine_centres(self):
         res = self.resolution
         rows, cols = self.fine_shape
-        return np.meshgrid(self.origin_x + (np.arange(cols) + 0.5) * res, self.origin_y + (np.arange(rows) + 0.5) * res)
+        return np.meshgrid(
+            self.origin_x + (np.arange(cols) + 0.5) * res,
+            self.origin_y + (np.arange(rows) + 0.5) * res,
+        )
 
     def inside(self, r, c) -> np.ndarray:
         return (r >= 0) & (r < self.rows) & (c >= 0) & (c < self.cols)
@@ -130,12 +152,12 @@ def dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
         return mask.copy()
     h, w = mask.shape
     padded = np.zeros((h + 2 * r, w + 2 * r), dtype=bool)
-    padded[r:r + h, r:r + w] = mask
+    padded[r : r + h, r : r + w] = mask
     out = np.zeros_like(mask)
     for di in range(-r, r + 1):
-        span = int(math.floor(math.sqrt(max(radius_cells ** 2 - di * di, 0.0))))
+        span = int(math.floor(math.sqrt(max(radius_cells**2 - di * di, 0.0))))
         for dj in range(-span, span + 1):
-            out |= padded[r + di:r + di + h, r + dj:r + dj + w]
+            out |= padded[r + di : r + di + h, r + dj : r + dj + w]
     return out
 
 
@@ -169,7 +191,9 @@ class MemoryMap:
         np.maximum.at(strongest, idx, np.abs(v))
         return (strongest * np.sign(total)).astype(np.int8).reshape(rows, cols)
 
-    def update(self, pose, observed_counts: np.ndarray, predicted_counts: np.ndarray | None = None) -> None:
+    def update(
+        self, pose, observed_counts: np.ndarray, predicted_counts: np.ndarray | None = None
+    ) -> None:
         self.sensed = fuse_views(self.sensed, self.project(observed_counts, pose))
         if predicted_counts is not None:
             self.predicted = fuse_views(self.predicted, self.project(predicted_counts, pose))
@@ -190,7 +214,9 @@ class MemoryMap:
         centre = (slice(k // 2, None, k), slice(k // 2, None, k))
         cost = np.where(near_pred[centre], np.maximum(cost, weights.predicted_occupied), cost)
         cost[near_sensed[centre]] = math.inf
-        fine_blocked = near_sensed | (near_pred if math.isinf(weights.predicted_occupied) else False)
+        fine_blocked = near_sensed | (
+            near_pred if math.isinf(weights.predicted_occupied) else False
+        )
         return CostMap(cost, fine_blocked, f)
 
 
@@ -204,7 +230,9 @@ def truth_cost_map(frame: MapFrame, is_free) -> CostMap:
     return CostMap(cost, ~fine_free, frame)
 
 
-def dijkstra(cost: np.ndarray, goal: tuple[int, int], start: tuple[int, int] | None = None) -> np.ndarray:
+def dijkstra(
+    cost: np.ndarray, goal: tuple[int, int], start: tuple[int, int] | None = None
+) -> np.ndarray:
     """Cost-to-go from every cell to ``goal`` on the 8-connected grid (edge = length in cells x
     the mean cost of its two cells; no diagonal past a blocked cell). Stops once ``start`` is
     settled. The goal and start cells are entered whatever their cost (a robot already standing
@@ -213,7 +241,9 @@ def dijkstra(cost: np.ndarray, goal: tuple[int, int], start: tuple[int, int] | N
     c = cost.copy()
     for cell in (goal, start):
         if cell is not None and not math.isfinite(c[cell]):
-            c[cell] = max(1.0, float(np.nanmax(np.where(np.isfinite(cost), cost, np.nan), initial=1.0)))
+            c[cell] = max(
+                1.0, float(np.nanmax(np.where(np.isfinite(cost), cost, np.nan), initial=1.0))
+            )
     dist = np.full(cost.shape, math.inf)
     dist[goal] = 0.0
     heap = [(0.0, goal[0], goal[1])]
@@ -244,7 +274,9 @@ def dijkstra(cost: np.ndarray, goal: tuple[int, int], start: tuple[int, int] | N
     return np.array(dl)
 
 
-def shortest_path(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]] | None:
+def shortest_path(
+    cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]
+) -> list[tuple[int, int]] | None:
     """Cells from ``start`` to ``goal`` (both included) of least cost, or None if unreachable."""
     dist = dijkstra(cost, goal, start)
     if not math.isfinite(dist[start]):
@@ -279,7 +311,8 @@ def shortest_path(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int
 
 def segment_clear(cost_map: CostMap, a, b, max_cost: float, step: float | None = None) -> bool:
     """True if the straight move a -> b keeps out of the inflated obstacles and crosses no
-    planner cell dearer than ``max_cost`` (so a shortcut never cuts through what the path avoided)."""
+    planner cell dearer than ``max_cost`` (so a shortcut never cuts through what the path
+    avoided)."""
     f = cost_map.frame
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -303,7 +336,9 @@ def waypoint(cost_map: CostMap, path: list[tuple[int, int]], position) -> tuple[
     (index into ``path``, world centre). Straight lines stop the 8-connected zig-zag from costing
     a rotation every cell; they never cut through blocked or dearer cells than the path's own."""
     f = cost_map.frame
-    centres = np.stack(f.centre(np.array([p[0] for p in path]), np.array([p[1] for p in path])), axis=1)
+    centres = np.stack(
+        f.centre(np.array([p[0] for p in path]), np.array([p[1] for p in path])), axis=1
+    )
     costs = np.array([cost_map.cost[p] for p in path])
     costs = np.where(np.isfinite(costs), costs, 0.0)
     running = np.maximum.accumulate(costs)

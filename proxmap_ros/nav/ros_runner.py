@@ -36,37 +36,69 @@ class RosResult:
     timeouts: int
 
 
-def node_parameters(m, ep: Episode, params: NavParams, world_file: str | None = None) -> dict[str, dict]:
+def node_parameters(
+    m, ep: Episode, params: NavParams, world_file: str | None = None
+) -> dict[str, dict]:
     from .methods import model_file
+
     scan = m.sensor == "laser"
     law = params.law
     return {
-        "occupancy_mapper": {"input": "scan" if scan else "depth", **({"laser.fov": math.pi / 2} if scan else {})},
-        "predictor": {"model": str(model_file(m.model, params.models_dir)), "device": "cpu", "threads": 1},
-        "speed_governor": {"use_sim_time": True, "robot_width": law.robot_width, "lookahead_dist": law.lookahead,
-                           "min_scale": law.min_scale, "full_speed_confidence": law.full_speed_confidence,
-                           "stop_dist": law.stop_distance, "slowdown_dist": law.slowdown_distance,
-                           "memory_time": params.memory_time,
-                           "sensed_memory_confidence": law.sensed_memory_confidence,
-                           "max_scale_increase_rate": params.rates.increase_rate,
-                           "max_scale_decrease_rate": params.rates.decrease_rate,
-                           # the offline runner turns on the spot at full rate (rotation time is its own
-                           # parameter); the node's default scale_angular=true slows a turn towards
-                           # min_scale, because the plan behind a turning robot lies in unknown cells
-                           # (measured: SCT 0.445 with it against 0.570 offline on 3 episodes, 0.630 without)
-                           "scale_angular": False},
-        "sim_robot": {"domain": ep.domain, "room": ep.room, "world_file": world_file or "",
-                      "start_x": ep.start[0], "start_y": ep.start[1], "start_yaw": ep.yaw,
-                      "goal_x": ep.goal[0], "goal_y": ep.goal[1], "input": "scan" if scan else "depth",
-                      "command_topic": "cmd_vel_in",  # straight into the governor (no launch remapping here)
-                      "max_speed": params.max_speed, "max_angular_speed": params.rotation_speed,
-                      "time_limit": 2.5 * params.s_max * params.step / params.max_speed},
+        "occupancy_mapper": {
+            "input": "scan" if scan else "depth",
+            **({"laser.fov": math.pi / 2} if scan else {}),
+        },
+        "predictor": {
+            "model": str(model_file(m.model, params.models_dir)),
+            "device": "cpu",
+            "threads": 1,
+        },
+        "speed_governor": {
+            "use_sim_time": True,
+            "robot_width": law.robot_width,
+            "lookahead_dist": law.lookahead,
+            "min_scale": law.min_scale,
+            "full_speed_confidence": law.full_speed_confidence,
+            "stop_dist": law.stop_distance,
+            "slowdown_dist": law.slowdown_distance,
+            "memory_time": params.memory_time,
+            "sensed_memory_confidence": law.sensed_memory_confidence,
+            "max_scale_increase_rate": params.rates.increase_rate,
+            "max_scale_decrease_rate": params.rates.decrease_rate,
+            # the offline runner turns on the spot at full rate (rotation time is its own
+            # parameter); the node's default scale_angular=true slows a turn towards
+            # min_scale, because the plan behind a turning robot lies in unknown cells
+            # (measured: SCT 0.445 with it against 0.570 offline on 3 episodes, 0.630 without)
+            "scale_angular": False,
+        },
+        "sim_robot": {
+            "domain": ep.domain,
+            "room": ep.room,
+            "world_file": world_file or "",
+            "start_x": ep.start[0],
+            "start_y": ep.start[1],
+            "start_yaw": ep.yaw,
+            "goal_x": ep.goal[0],
+            "goal_y": ep.goal[1],
+            "input": "scan" if scan else "depth",
+            # straight into the governor (no launch remapping here)
+            "command_topic": "cmd_vel_in",
+            "max_speed": params.max_speed,
+            "max_angular_speed": params.rotation_speed,
+            "time_limit": 2.5 * params.s_max * params.step / params.max_speed,
+        },
     }
 
 
-def run_ros_episode(method_name: str, ep: Episode, params: NavParams = NavParams(), wall_timeout: float = 600.0,
-                    domain_id: int | None = None, world_file: str | None = None,
-                    overrides: dict[str, dict] | None = None) -> RosResult:
+def run_ros_episode(
+    method_name: str,
+    ep: Episode,
+    params: NavParams = NavParams(),
+    wall_timeout: float = 600.0,
+    domain_id: int | None = None,
+    world_file: str | None = None,
+    overrides: dict[str, dict] | None = None,
+) -> RosResult:
     """Drive one episode through the real nodes; blocks until the sim robot is done."""
     import rclpy
     from rclpy.context import Context
@@ -79,18 +111,26 @@ def run_ros_episode(method_name: str, ep: Episode, params: NavParams = NavParams
 
     m = method_of(method_name)
     if m.name not in ROS_METHODS:
-        raise ValueError(f"--ros runs {', '.join(ROS_METHODS)} (the chain needs a model), not {method_name!r}")
+        raise ValueError(
+            f"--ros runs {', '.join(ROS_METHODS)} (the chain needs a model), not {method_name!r}"
+        )
     p = node_parameters(m, ep, params, world_file)
     for node, values in (overrides or {}).items():
         p.setdefault(node, {}).update(values)
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(context=context)
+    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(
+        context=context
+    )
     nodes = []
     started = time.monotonic()
     try:
-        robot = SimRobotNode(context=context, parameter_overrides=p["sim_robot"], nav_params=params)
+        robot = SimRobotNode(
+            context=context, parameter_overrides=p["sim_robot"], nav_params=params
+        )
         nodes.append(robot)
-        nodes.append(OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"]))
+        nodes.append(
+            OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"])
+        )
         nodes.append(PredictorNode(context=context, parameter_overrides=p["predictor"]))
         nodes.append(SpeedGovernor(context=context, parameter_overrides=p["speed_governor"]))
         executors = PerNodeExecutors(nodes, context=context)
@@ -109,6 +149,17 @@ def run_ros_episode(method_name: str, ep: Episode, params: NavParams = NavParams
     success = bool(s["success"])
     t = float(s["time"])
     sct = ep.reference_time / max(t, ep.reference_time) if success else 0.0
-    return RosResult(method_name, ep.index, success, bool(s["collision"]), t, float(s["distance"]), float(sct),
-                     ep.reference_time, wall, str(s["state"] if robot.done else "wall_timeout"),
-                     float(s["min_gap"]), int(s["timeouts"]))
+    return RosResult(
+        method_name,
+        ep.index,
+        success,
+        bool(s["collision"]),
+        t,
+        float(s["distance"]),
+        float(sct),
+        ep.reference_time,
+        wall,
+        str(s["state"] if robot.done else "wall_timeout"),
+        float(s["min_gap"]),
+        int(s["timeouts"]),
+    )

@@ -21,11 +21,16 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import shutdown
 from ..core.errors import InputRejected
@@ -39,6 +44,7 @@ class StartupError(Exception):
 
 # --- parameters ------------------------------------------------------------------------------
 
+
 def as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[Parameter]:
     """Parameter overrides given as a dict (composition, tests) or as rclpy Parameters."""
     if values is None:
@@ -48,8 +54,9 @@ def as_parameters(values: dict[str, Any] | Iterable[Parameter] | None) -> list[P
     return list(values)
 
 
-_DEFAULTS: contextvars.ContextVar[Mapping[str, Any]] = contextvars.ContextVar("proxmap_parameter_defaults",
-                                                                              default={})
+_DEFAULTS: contextvars.ContextVar[Mapping[str, Any]] = contextvars.ContextVar(
+    "proxmap_parameter_defaults", default={}
+)
 
 
 @contextlib.contextmanager
@@ -68,9 +75,19 @@ def parameter_defaults(values: Mapping[str, Any] | None) -> Iterator[None]:
         _DEFAULTS.reset(token)
 
 
-def declare(node: Node, name: str, default: Any, description: str, *, min_value=None, max_value=None,
-            choices: Iterable[str] | None = None, read_only: bool = False) -> Any:
-    """Declare a parameter with a descriptor (shown by ``ros2 param describe``) and return its value.
+def declare(
+    node: Node,
+    name: str,
+    default: Any,
+    description: str,
+    *,
+    min_value=None,
+    max_value=None,
+    choices: Iterable[str] | None = None,
+    read_only: bool = False,
+) -> Any:
+    """Declare a parameter with a descriptor (shown by ``ros2 param describe``) and return its
+    value.
 
     Numeric ranges go into the descriptor, so rclpy itself refuses out-of-range values at start-up
     and at every later set. ``choices`` are checked here and named in the error. A default given
@@ -85,13 +102,21 @@ def declare(node: Node, name: str, default: Any, description: str, *, min_value=
         if isinstance(default, bool):
             raise TypeError("ranges make no sense for booleans")
         if isinstance(default, int):
-            desc.integer_range = [IntegerRange(from_value=int(min_value if min_value is not None else -2**31),
-                                               to_value=int(max_value if max_value is not None else 2**31 - 1),
-                                               step=0)]
+            desc.integer_range = [
+                IntegerRange(
+                    from_value=int(min_value if min_value is not None else -(2**31)),
+                    to_value=int(max_value if max_value is not None else 2**31 - 1),
+                    step=0,
+                )
+            ]
         else:
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=float(min_value if min_value is not None else -1e300),
-                to_value=float(max_value if max_value is not None else 1e300), step=0.0)]
+            desc.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(min_value if min_value is not None else -1e300),
+                    to_value=float(max_value if max_value is not None else 1e300),
+                    step=0.0,
+                )
+            ]
     try:
         if node.has_parameter(name):  # a managed node configured again after cleanup
             value = node.get_parameter(name).value
@@ -101,7 +126,9 @@ def declare(node: Node, name: str, default: Any, description: str, *, min_value=
         raise StartupError(f"parameter '{name}': {err}") from err
     if choices is not None:
         if value not in choices:
-            raise StartupError(f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}")
+            raise StartupError(
+                f"parameter '{name}' is {value!r}; it must be one of {', '.join(choices)}"
+            )
         _choices_of(node)[name] = tuple(choices)
     return value
 
@@ -121,8 +148,11 @@ def _choices_of(node: Node) -> dict[str, tuple[str, ...]]:
             for p in params:
                 allowed = choices.get(p.name)
                 if allowed is not None and p.value not in allowed:
-                    return SetParametersResult(successful=False, reason=f"'{p.name}' is {p.value!r}; it "
-                                               f"must be one of {', '.join(allowed)}")
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f"'{p.name}' is {p.value!r}; it "
+                        f"must be one of {', '.join(allowed)}",
+                    )
             return SetParametersResult(successful=True)
 
         node.add_on_set_parameters_callback(check)
@@ -130,7 +160,8 @@ def _choices_of(node: Node) -> dict[str, tuple[str, ...]]:
 
 
 def refuse_runtime_changes(node: Node, names: Iterable[str]) -> None:
-    """Parameters that size buffers, shape sensor models or pick topics are fixed once the node runs.
+    """Parameters that size buffers, shape sensor models or pick topics are fixed once the node
+    runs.
 
     They are marked read-only in their descriptors, so ``ros2 param describe`` says so and rclpy
     itself refuses every later set ("Trying to set a read-only parameter"). Names the node did
@@ -149,28 +180,59 @@ def refuse_runtime_changes(node: Node, names: Iterable[str]) -> None:
 
 # --- QoS -------------------------------------------------------------------------------------
 
-_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
-_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+_RELIABILITY = {
+    "reliable": ReliabilityPolicy.RELIABLE,
+    "best_effort": ReliabilityPolicy.BEST_EFFORT,
+}
+_DURABILITY = {
+    "volatile": DurabilityPolicy.VOLATILE,
+    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
+}
 
 
-def declare_qos(node: Node, name: str, reliability: str, depth: int, durability: str = "volatile") -> QoSProfile:
+def declare_qos(
+    node: Node, name: str, reliability: str, depth: int, durability: str = "volatile"
+) -> QoSProfile:
     """QoS of one endpoint from read-only parameters ``qos.<name>.{reliability,depth,durability}``.
 
     Defaults follow INTERFACES.md (sensors best effort depth 5; grids reliable depth 1); users who
     hit a QoS mismatch with their driver or RViz change the parameter, not the code.
     """
-    rel = declare(node, f"qos.{name}.reliability", reliability,
-                  f"QoS reliability of '{name}'", choices=_RELIABILITY, read_only=True)
-    dep = declare(node, f"qos.{name}.depth", depth, f"QoS history depth of '{name}'",
-                  min_value=1, max_value=1000, read_only=True)
-    dur = declare(node, f"qos.{name}.durability", durability,
-                  f"QoS durability of '{name}' (transient_local lets late subscribers get the last message)",
-                  choices=_DURABILITY, read_only=True)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=dep,
-                      reliability=_RELIABILITY[rel], durability=_DURABILITY[dur])
+    rel = declare(
+        node,
+        f"qos.{name}.reliability",
+        reliability,
+        f"QoS reliability of '{name}'",
+        choices=_RELIABILITY,
+        read_only=True,
+    )
+    dep = declare(
+        node,
+        f"qos.{name}.depth",
+        depth,
+        f"QoS history depth of '{name}'",
+        min_value=1,
+        max_value=1000,
+        read_only=True,
+    )
+    dur = declare(
+        node,
+        f"qos.{name}.durability",
+        durability,
+        f"QoS durability of '{name}' (transient_local lets late subscribers get the last message)",
+        choices=_DURABILITY,
+        read_only=True,
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=dep,
+        reliability=_RELIABILITY[rel],
+        durability=_DURABILITY[dur],
+    )
 
 
 # --- diagnostics -----------------------------------------------------------------------------
+
 
 class NodeDiagnostics:
     """One DiagnosticStatus per node on ``/diagnostics`` at about 1 Hz, plus throttled warnings.
@@ -182,7 +244,9 @@ class NodeDiagnostics:
     whose good messages still get through is not silently OK while it loses the others.
     """
 
-    def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0, throttle_s: float = 5.0):
+    def __init__(
+        self, node: Node, hardware_id: str = "", period_s: float = 1.0, throttle_s: float = 5.0
+    ):
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._hardware_id = hardware_id
@@ -205,13 +269,18 @@ class NodeDiagnostics:
         self.warn_throttled(reason, f"dropped a message: {detail}")
 
     def note_loss(self, topic: str, missed: int, total: int) -> None:
-        """``missed`` messages of ``topic`` never arrived (seen in its stamps, ``TopicMonitor``)."""
+        """``missed`` messages of ``topic`` never arrived (seen in its stamps,
+        ``TopicMonitor``)."""
         self._last_loss[topic] = time.monotonic()
-        self.warn_throttled(f"lost.{topic}", f"{missed} message(s) on '{topic}' never arrived (a gap in the "
-                                             f"header stamps; {total} so far): the transport lost them")
+        self.warn_throttled(
+            f"lost.{topic}",
+            f"{missed} message(s) on '{topic}' never arrived (a gap in the "
+            f"header stamps; {total} so far): the transport lost them",
+        )
 
     def recent_drops(self, window_s: float | None = None) -> list[str]:
-        """Reasons something was dropped for in the last ``window_s`` (default: the log throttle)."""
+        """Reasons something was dropped for in the last ``window_s`` (default: the log
+        throttle)."""
         window = self._throttle_s if window_s is None else window_s
         now = time.monotonic()
         return sorted(r for r, t in self._last_drop.items() if now - t <= window)
@@ -224,7 +293,11 @@ class NodeDiagnostics:
         if now - self._last_log.get(key, -1e9) >= self._throttle_s:
             self._last_log[key] = now
             logger = self._node.get_logger()
-            suppressed = f" (reason '{key}' seen {self.dropped[key]} times)" if self.dropped[key] > 1 else ""
+            suppressed = (
+                f" (reason '{key}' seen {self.dropped[key]} times)"
+                if self.dropped[key] > 1
+                else ""
+            )
             # one call site per severity: rclpy fixes the severity of each call site, and raises
             # (crashing the node) if the same line logs at another one
             if error:
@@ -236,10 +309,12 @@ class NodeDiagnostics:
         self.level, self.message = level, message
 
     def status(self) -> DiagnosticStatus:
-        kv = {"input_rate_hz": f"{self.input_rate.rate():.2f}",
-              "output_rate_hz": f"{self.output_rate.rate():.2f}",
-              "messages_in": str(self.input_rate.total),
-              "messages_out": str(self.output_rate.total)}
+        kv = {
+            "input_rate_hz": f"{self.input_rate.rate():.2f}",
+            "output_rate_hz": f"{self.output_rate.rate():.2f}",
+            "messages_in": str(self.input_rate.total),
+            "messages_out": str(self.output_rate.total),
+        }
         if len(self.latency):
             s = self.latency.summary_ms()
             kv["processing_p50_ms"] = f"{s['p50_ms']:.2f}"
@@ -258,13 +333,22 @@ class NodeDiagnostics:
             if level == DiagnosticStatus.OK:
                 level = DiagnosticStatus.WARN
             if recent:
-                message = f"{message}; dropping input ({', '.join(recent)}) in the last {self._throttle_s:g} s"
+                message = (
+                    f"{message}; dropping input ({', '.join(recent)}) in the last "
+                    f"{self._throttle_s:g} s"
+                )
             if losing:
-                message = (f"{message}; input lost in transport on {', '.join(losing)} in the last "
-                           f"{self._throttle_s:g} s")
-        return DiagnosticStatus(level=level, name=f"{self._node.get_name()}", message=message,
-                                hardware_id=self._hardware_id,
-                                values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+                message = (
+                    f"{message}; input lost in transport on {', '.join(losing)} in the last "
+                    f"{self._throttle_s:g} s"
+                )
+        return DiagnosticStatus(
+            level=level,
+            name=f"{self._node.get_name()}",
+            message=message,
+            hardware_id=self._hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in kv.items()],
+        )
 
     def publish(self) -> None:
         msg = DiagnosticArray()
@@ -299,11 +383,16 @@ class TopicMonitor:
         def period() -> str:
             p = self.gaps.period_ns()
             return f"{p / 1e6:.1f}" if p else "n/a"
-        diag.values.update({f"{prefix}.rate_hz": lambda: f"{self.rate.rate():.2f}",
-                            f"{prefix}.period_ms": period,
-                            f"{prefix}.lost": lambda: str(self.gaps.lost),
-                            f"{prefix}.stamp_age_p50_ms": lambda: age("p50"),
-                            f"{prefix}.stamp_age_max_ms": lambda: age("max")})
+
+        diag.values.update(
+            {
+                f"{prefix}.rate_hz": lambda: f"{self.rate.rate():.2f}",
+                f"{prefix}.period_ms": period,
+                f"{prefix}.lost": lambda: str(self.gaps.lost),
+                f"{prefix}.stamp_age_p50_ms": lambda: age("p50"),
+                f"{prefix}.stamp_age_max_ms": lambda: age("max"),
+            }
+        )
 
     def on_message(self, stamp) -> int:
         """Record one message by its header stamp; returns how many were lost just before it.
@@ -321,6 +410,7 @@ class TopicMonitor:
 
 # --- grid messages ---------------------------------------------------------------------------
 
+
 def grid_msg(wire: np.ndarray, geometry: GridGeometry, header) -> OccupancyGrid:
     """An OccupancyGrid with ``wire`` values (int8, grid convention) and the given header."""
     msg = OccupancyGrid()
@@ -334,63 +424,117 @@ def grid_msg(wire: np.ndarray, geometry: GridGeometry, header) -> OccupancyGrid:
     msg.info.origin.orientation.w = 1.0
     # array.array('b') from bytes is the fast path rclpy accepts without per-element checks
     import array
+
     msg.data = array.array("b", np.ascontiguousarray(wire, dtype=np.int8).tobytes())
     return msg
 
 
 def check_grid_cells(msg: OccupancyGrid, max_cells: int) -> None:
-    """Refuse a grid larger than ``max_cells`` (``grid_too_large``) before any of its data is read."""
+    """Refuse a grid larger than ``max_cells`` (``grid_too_large``) before any of its data is
+    read."""
     cells = int(msg.info.width) * int(msg.info.height)
     if cells > max_cells:
-        raise InputRejected("grid_too_large", f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
-                            f"more than the {max_cells} allowed (max_grid_cells)")
+        raise InputRejected(
+            "grid_too_large",
+            f"grid is {msg.info.width}x{msg.info.height} = {cells} cells, "
+            f"more than the {max_cells} allowed (max_grid_cells)",
+        )
 
 
 def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
     """(wire values (H, W) int8, geometry) of a square, axis-aligned grid, else InputRejected."""
     info = msg.info
     if info.width != info.height or info.width == 0:
-        raise InputRejected("grid_shape", f"grid is {info.width}x{info.height}; a non-empty square grid is required")
+        raise InputRejected(
+            "grid_shape",
+            f"grid is {info.width}x{info.height}; a non-empty square grid is required",
+        )
     if len(msg.data) != info.width * info.height:
-        raise InputRejected("grid_shape", f"grid data has {len(msg.data)} cells, header says "
-                            f"{info.width}x{info.height}")
+        raise InputRejected(
+            "grid_shape",
+            f"grid data has {len(msg.data)} cells, header says {info.width}x{info.height}",
+        )
     q = info.origin.orientation
     origin = info.origin.position
     # finiteness first: NaN compares false, so a NaN orientation would pass the rotation test
     if not all(np.isfinite(v) for v in (origin.x, origin.y, origin.z, q.x, q.y, q.z, q.w)):
-        raise InputRejected("grid_origin", f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its "
-                            "orientation is not finite")
+        raise InputRejected(
+            "grid_origin",
+            f"grid origin ({origin.x}, {origin.y}, {origin.z}) or its orientation is not finite",
+        )
     if abs(q.x) > 1e-6 or abs(q.y) > 1e-6 or abs(q.z) > 1e-6:
-        raise InputRejected("grid_rotated", "grid origin is rotated; only axis-aligned grids are supported")
+        raise InputRejected(
+            "grid_rotated", "grid origin is rotated; only axis-aligned grids are supported"
+        )
     if not (info.resolution > 0 and np.isfinite(info.resolution)):
-        raise InputRejected("grid_resolution", f"grid resolution {info.resolution} is not positive")
-    geometry = GridGeometry(size=int(info.width), resolution=float(info.resolution),
-                            origin_x=float(origin.x), origin_y=float(origin.y))
+        raise InputRejected(
+            "grid_resolution", f"grid resolution {info.resolution} is not positive"
+        )
+    geometry = GridGeometry(
+        size=int(info.width),
+        resolution=float(info.resolution),
+        origin_x=float(origin.x),
+        origin_y=float(origin.y),
+    )
     wire = np.frombuffer(np.asarray(msg.data, dtype=np.int8).tobytes(), dtype=np.int8)
     low, high = int(wire.min()), int(wire.max())
     if low < WIRE_UNKNOWN or high > 100:
         # OccupancyGrid values are -1 or 0..100; anything else would wrap or read as certainty
         # downstream (a free confidence of 102, an occupancy of -27), so the grid is refused whole
-        raise InputRejected("grid_values", f"grid holds values in [{low}, {high}]; OccupancyGrid cells "
-                            "must be -1 (unknown) or 0..100")
+        raise InputRejected(
+            "grid_values",
+            f"grid holds values in [{low}, {high}]; OccupancyGrid cells "
+            "must be -1 (unknown) or 0..100",
+        )
     return wire.reshape(geometry.shape), geometry
 
 
 def geometry_parameters(node: Node) -> GridGeometry:
-    """The grid geometry parameters every grid-producing node shares (defaults: the paper's grid)."""
+    """The grid geometry parameters every grid-producing node shares (defaults: the paper's
+    grid)."""
     from ..core.grid import PROXIMAL_GRID as d
-    size = declare(node, "grid.size", d.size, "cells per side of the square grid", min_value=8, max_value=4096,
-                   read_only=True)
-    extent = declare(node, "grid.extent", d.extent, "side length of the grid [m]", min_value=0.1, max_value=100.0,
-                     read_only=True)
-    origin_x = declare(node, "grid.origin_x", d.origin_x, "base_link x of the grid's near edge [m]",
-                       min_value=-100.0, max_value=100.0, read_only=True)
-    origin_y = declare(node, "grid.origin_y", d.origin_y, "base_link y of the grid's right edge [m]",
-                       min_value=-100.0, max_value=100.0, read_only=True)
+
+    size = declare(
+        node,
+        "grid.size",
+        d.size,
+        "cells per side of the square grid",
+        min_value=8,
+        max_value=4096,
+        read_only=True,
+    )
+    extent = declare(
+        node,
+        "grid.extent",
+        d.extent,
+        "side length of the grid [m]",
+        min_value=0.1,
+        max_value=100.0,
+        read_only=True,
+    )
+    origin_x = declare(
+        node,
+        "grid.origin_x",
+        d.origin_x,
+        "base_link x of the grid's near edge [m]",
+        min_value=-100.0,
+        max_value=100.0,
+        read_only=True,
+    )
+    origin_y = declare(
+        node,
+        "grid.origin_y",
+        d.origin_y,
+        "base_link y of the grid's right edge [m]",
+        min_value=-100.0,
+        max_value=100.0,
+        read_only=True,
+    )
     return GridGeometry(size=size, resolution=extent / size, origin_x=origin_x, origin_y=origin_y)
 
 
 # --- executors -------------------------------------------------------------------------------
+
 
 class PerNodeExecutors:
     """Spins each node on its own SingleThreadedExecutor, each in its own thread.
@@ -441,7 +585,8 @@ class PerNodeExecutors:
                         raise
                     except Exception as err:  # noqa: BLE001 - one message lost, the node goes on
                         if self._stopping or not node.context.ok():
-                            break  # shutting down: rclpy fails on the dying context, that is no news
+                            # shutting down: rclpy fails on the dying context, that is no news
+                            break
                         report_callback_error(node, err)
         except (ExternalShutdownException, ShutdownException):
             pass
@@ -452,8 +597,15 @@ class PerNodeExecutors:
             self._done.set()  # one ended: spin() decides whether the rest should
 
     def spin(self) -> None:
-        self._threads = [threading.Thread(target=self._spin_one, args=(e,), daemon=True,
-                                          name=f"spin-{e.get_nodes()[0].get_name()}") for e in self._executors]
+        self._threads = [
+            threading.Thread(
+                target=self._spin_one,
+                args=(e,),
+                daemon=True,
+                name=f"spin-{e.get_nodes()[0].get_name()}",
+            )
+            for e in self._executors
+        ]
         for thread in self._threads:
             thread.start()
         try:
@@ -483,7 +635,8 @@ def report_callback_error(node: Node, err: BaseException) -> None:
     diag = getattr(node, "diag", None)
     where = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
     text = f"a callback failed and its message was dropped: {err!r}" + (
-        f" at {os.path.basename(where.filename)}:{where.lineno}" if where else "")
+        f" at {os.path.basename(where.filename)}:{where.lineno}" if where else ""
+    )
     if isinstance(diag, NodeDiagnostics):
         diag.dropped["callback_error"] += 1
         diag._last_drop["callback_error"] = time.monotonic()
@@ -493,6 +646,7 @@ def report_callback_error(node: Node, err: BaseException) -> None:
 
 
 # --- lifecycle (managed nodes) ---------------------------------------------------------------
+
 
 class ManagedNode:
     """Turns one of the package's nodes into a lifecycle (managed) node, as a thin layer.
@@ -522,9 +676,14 @@ class ManagedNode:
     lifecycle_manager (README, "Managed nodes").
     """
 
-    _ENTITIES = (("publishers", "destroy_publisher"), ("subscriptions", "destroy_subscription"),
-                 ("timers", "destroy_timer"), ("services", "destroy_service"), ("clients", "destroy_client"),
-                 ("guards", "destroy_guard_condition"))
+    _ENTITIES = (
+        ("publishers", "destroy_publisher"),
+        ("subscriptions", "destroy_subscription"),
+        ("timers", "destroy_timer"),
+        ("services", "destroy_service"),
+        ("clients", "destroy_client"),
+        ("guards", "destroy_guard_condition"),
+    )
 
     def __init__(self, *args: Any, **kwargs: Any):
         self._configuring = False  # setup() runs only inside on_configure
@@ -535,13 +694,19 @@ class ManagedNode:
         self.inactive_messages = 0
         super().__init__(*args, **kwargs)  # the node class's constructor; its setup() call waits
         self._answer_invalid_transitions()
-        self.autostart = declare(self, "autostart", True,  # type: ignore[arg-type]
-                                 "configure and activate at start-up (false: wait for a lifecycle manager)",
-                                 read_only=True)
+        self.autostart = declare(
+            self,
+            "autostart",
+            True,  # type: ignore[arg-type]
+            "configure and activate at start-up (false: wait for a lifecycle manager)",
+            read_only=True,
+        )
         if self.autostart:
             self.start()
         else:
-            self.get_logger().info("unconfigured: waiting for a lifecycle manager (autostart is false)")
+            self.get_logger().info(
+                "unconfigured: waiting for a lifecycle manager (autostart is false)"
+            )
 
     def _answer_invalid_transitions(self) -> None:
         """A ChangeState request for a transition the current state lacks gets success=false.
@@ -550,6 +715,7 @@ class ManagedNode:
         a script) waited for an answer that never came, and the executor counted a callback error.
         """
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
         service = self._service_change_state  # type: ignore[attr-defined]
         original = service.callback
 
@@ -570,7 +736,9 @@ class ManagedNode:
     def start(self) -> None:
         """Configure and activate now; the configure error is raised (StartupError: exit 2)."""
         from rclpy.lifecycle import TransitionCallbackReturn
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:  # type: ignore[attr-defined]
+
+        configured = self.trigger_configure()  # type: ignore[attr-defined]
+        if configured != TransitionCallbackReturn.SUCCESS:
             raise self.configure_error or StartupError("configure failed")
         self.trigger_activate()  # type: ignore[attr-defined]
 
@@ -582,7 +750,9 @@ class ManagedNode:
         # the node's own inputs; rclpy's (/clock, parameter events) stay open, and so do the
         # topics that carry state rather than work (tf, a node's LIFECYCLE_OPEN_TOPICS): a latched
         # /tf_static or a plan sent once while inactive must not be lost by the time of activation
-        open_topics = ("/tf", "/tf_static", "tf", "tf_static") + tuple(getattr(self, "LIFECYCLE_OPEN_TOPICS", ()))
+        open_topics = ("/tf", "/tf_static", "tf", "tf_static") + tuple(
+            getattr(self, "LIFECYCLE_OPEN_TOPICS", ())
+        )
         if self._configuring and topic not in open_topics:
             inner = callback
 
@@ -593,12 +763,15 @@ class ManagedNode:
                 hook = getattr(self, "on_inactive_message", None)
                 if hook is not None:
                     hook(_topic, msg)
-        return super().create_subscription(msg_type, topic, callback, *args, **kwargs)  # type: ignore[misc]
+
+        create = super().create_subscription  # type: ignore[misc]
+        return create(msg_type, topic, callback, *args, **kwargs)
 
     # -- transitions --
 
     def on_configure(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
+
         before = {attr: set(getattr(self, attr)) for attr, _ in self._ENTITIES}
         callbacks = list(self._on_set_parameters_callbacks)  # type: ignore[attr-defined]
         self.configure_error = None
@@ -612,10 +785,15 @@ class ManagedNode:
             ok = True
         finally:
             self._configuring = False
-            self._created = [(destroy, entity) for attr, destroy in self._ENTITIES
-                             for entity in getattr(self, attr) if entity not in before[attr]]
-            self._created_callbacks = [c for c in self._on_set_parameters_callbacks  # type: ignore[attr-defined]
-                                       if c not in callbacks]
+            self._created = [
+                (destroy, entity)
+                for attr, destroy in self._ENTITIES
+                for entity in getattr(self, attr)
+                if entity not in before[attr]
+            ]
+            self._created_callbacks = [  # type: ignore[attr-defined]
+                c for c in self._on_set_parameters_callbacks if c not in callbacks
+            ]
         if ok:
             if isinstance(getattr(self, "diag", None), NodeDiagnostics):
                 self.diag.values["lifecycle"] = lambda: self.lifecycle_state
@@ -628,11 +806,13 @@ class ManagedNode:
 
     def on_activate(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
+
         self._active = True
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
+
         self._active = False
         hook = getattr(self, "on_deactivated", None)
         if hook is not None:
@@ -641,11 +821,13 @@ class ManagedNode:
 
     def on_cleanup(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
+
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
+
         if self._active:
             self.on_deactivate(state)
         self._release()
@@ -653,6 +835,7 @@ class ManagedNode:
 
     def on_error(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
+
         self._active = False
         self._release()
         return TransitionCallbackReturn.SUCCESS  # back to unconfigured, ready to configure again
@@ -681,13 +864,21 @@ def managed(cls: type[Node]) -> type[Node]:
         return cls
     if cls not in _MANAGED:
         from rclpy.lifecycle import LifecycleNode
-        _MANAGED[cls] = type(cls.__name__, (ManagedNode, cls, LifecycleNode),
-                             {"__module__": cls.__module__, "__qualname__": cls.__qualname__,
-                              "__doc__": f"{cls.__doc__}\n\nManaged: see ``common.ManagedNode``."})
+
+        _MANAGED[cls] = type(
+            cls.__name__,
+            (ManagedNode, cls, LifecycleNode),
+            {
+                "__module__": cls.__module__,
+                "__qualname__": cls.__qualname__,
+                "__doc__": f"{cls.__doc__}\n\nManaged: see ``common.ManagedNode``.",
+            },
+        )
     return _MANAGED[cls]
 
 
 # --- main ------------------------------------------------------------------------------------
+
 
 def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) -> int:
     """rclpy.init -> build -> spin -> clean shutdown; a StartupError is one line and exit 2.
@@ -697,7 +888,8 @@ def run_node(make_node: Callable[[], Node], args=None, executor_factory=None) ->
     spin, and ``shutdown.handling`` keeps Python from raising ``KeyboardInterrupt`` in the middle
     of the clean-up.
     """
-    with shutdown.handling(shutdown.ignore):  # before rclpy.init, so that rclpy's handler chains to it
+    # before rclpy.init, so that rclpy's handler chains to it
+    with shutdown.handling(shutdown.ignore):
         return _run_node(make_node, args, executor_factory)
 
 
@@ -708,7 +900,8 @@ def _run_node(make_node: Callable[[], Node], args, executor_factory) -> int:
         if shutdown.requested():  # stopped before rclpy could notice
             return 0
         if isinstance(make_node, type) and hasattr(make_node, "setup"):
-            make_node = managed(make_node)  # a lifecycle node; it configures itself under autostart
+            # a lifecycle node; it configures itself under autostart
+            make_node = managed(make_node)
         node = make_node()
         if shutdown.requested():  # stopped while the node was being built (a model loading)
             return 0

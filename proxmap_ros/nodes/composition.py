@@ -27,13 +27,22 @@ from rclpy.node import Node
 from .. import shutdown
 from .common import PerNodeExecutors, StartupError, managed, parameter_defaults
 
-__all__ = ["Stage", "CHAIN", "CompositionError", "node_class", "build_chain", "make_executor", "main"]
+__all__ = [
+    "Stage",
+    "CHAIN",
+    "CompositionError",
+    "node_class",
+    "build_chain",
+    "make_executor",
+    "main",
+]
 
 
 @dataclass(frozen=True)
 class Stage:
     name: str  # node name and console script
-    node_class: str  # "module:Class" of the node, registered here rather than guessed from the name
+    # "module:Class" of the node, registered here rather than guessed from the name
+    node_class: str
     outputs: tuple[str, ...]  # topics worth recording, in chain order
     grid_output: str | None = None  # the grid this stage answers each sensor frame with
 
@@ -43,16 +52,29 @@ class Stage:
 
 
 CHAIN: tuple[Stage, ...] = (
-    Stage("occupancy_mapper", "proxmap_ros.nodes.occupancy_mapper:OccupancyMapperNode", ("/proxmap/observed",),
-          "/proxmap/observed"),
-    Stage("predictor", "proxmap_ros.nodes.predictor:PredictorNode",
-          ("/proxmap/predicted", "/proxmap/free_confidence"), "/proxmap/predicted"),
-    Stage("speed_governor", "proxmap_ros.nodes.speed_governor:SpeedGovernor", ("/proxmap/speed_scale", "/cmd_vel")),
+    Stage(
+        "occupancy_mapper",
+        "proxmap_ros.nodes.occupancy_mapper:OccupancyMapperNode",
+        ("/proxmap/observed",),
+        "/proxmap/observed",
+    ),
+    Stage(
+        "predictor",
+        "proxmap_ros.nodes.predictor:PredictorNode",
+        ("/proxmap/predicted", "/proxmap/free_confidence"),
+        "/proxmap/predicted",
+    ),
+    Stage(
+        "speed_governor",
+        "proxmap_ros.nodes.speed_governor:SpeedGovernor",
+        ("/proxmap/speed_scale", "/cmd_vel"),
+    ),
 )
 
 
 class CompositionError(StartupError):
-    """A stage cannot be built in-process (missing class, constructor without context/overrides)."""
+    """A stage cannot be built in-process (missing class, constructor without
+    context/overrides)."""
 
 
 def node_class(stage: Stage) -> type[Node] | None:
@@ -66,13 +88,21 @@ def node_class(stage: Stage) -> type[Node] | None:
         raise
     cls = getattr(module, class_name, None)
     if not (inspect.isclass(cls) and issubclass(cls, Node)):
-        raise CompositionError(f"stage '{stage.name}' names {stage.node_class}, which is not a Node class")
+        raise CompositionError(
+            f"stage '{stage.name}' names {stage.node_class}, which is not a Node class"
+        )
     return cls
 
 
-def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, Any] | None = None,
-                defaults: dict[str, Any] | None = None) -> Node:
-    """Build one node in ``context`` with parameter overrides, by the package's constructor convention.
+def instantiate(
+    cls: type[Node],
+    name: str,
+    context=None,
+    parameters: dict[str, Any] | None = None,
+    defaults: dict[str, Any] | None = None,
+) -> Node:
+    """Build one node in ``context`` with parameter overrides, by the package's constructor
+    convention.
 
     ``defaults`` replace the node's built-in defaults (what an input implies, ``inputs.PROFILES``)
     but, unlike ``parameters``, lose to the command line (``--ros-args -p``, ``--params-file``).
@@ -82,25 +112,34 @@ def instantiate(cls: type[Node], name: str, context=None, parameters: dict[str, 
     kwargs: dict[str, Any] = {}
     if context is not None:
         if "context" not in params and not takes_kwargs:
-            raise CompositionError(f"{cls.__name__}() takes no 'context'; it cannot join this composition")
+            raise CompositionError(
+                f"{cls.__name__}() takes no 'context'; it cannot join this composition"
+            )
         kwargs["context"] = context
     if parameters:
         if "parameter_overrides" not in params and not takes_kwargs:
-            raise CompositionError(f"{cls.__name__}() takes no 'parameter_overrides'; cannot set "
-                                   f"{', '.join(sorted(parameters))}")
+            raise CompositionError(
+                f"{cls.__name__}() takes no 'parameter_overrides'; cannot set "
+                f"{', '.join(sorted(parameters))}"
+            )
         kwargs["parameter_overrides"] = dict(parameters)
     if hasattr(cls, "setup"):
         cls = managed(cls)  # a lifecycle node that configures and activates itself (autostart)
     with parameter_defaults(defaults):
-        if "node_name" in params or any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()):
+        if "node_name" in params or any(
+            p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()
+        ):
             return cls(name, **kwargs)
         return cls(**kwargs)
 
 
-def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str, Any]] | None = None,
-                context=None, required: Sequence[str] = ("occupancy_mapper",),
-                defaults: dict[str, dict[str, Any]] | None = None
-                ) -> tuple[list[tuple[Stage, Node]], list[tuple[Stage, str]]]:
+def build_chain(
+    stages: Sequence[Stage] = CHAIN,
+    parameters: dict[str, dict[str, Any]] | None = None,
+    context=None,
+    required: Sequence[str] = ("occupancy_mapper",),
+    defaults: dict[str, dict[str, Any]] | None = None,
+) -> tuple[list[tuple[Stage, Node]], list[tuple[Stage, str]]]:
     """Build every stage that exists and starts; (built, skipped-with-reason).
 
     ``parameters`` and ``defaults`` are per stage name, as ``instantiate`` takes them.
@@ -123,8 +162,9 @@ def build_chain(stages: Sequence[Stage] = CHAIN, parameters: dict[str, dict[str,
                 skipped.append((stage, reason))
                 continue
             try:
-                node = instantiate(cls, stage.name, context, parameters.get(stage.name),
-                                   defaults.get(stage.name))
+                node = instantiate(
+                    cls, stage.name, context, parameters.get(stage.name), defaults.get(stage.name)
+                )
                 built.append((stage, node))
             except StartupError as err:
                 if stage.name in required:
@@ -168,14 +208,27 @@ def main(argv=None) -> int:
     """``python -m proxmap_ros.nodes.composition --input depth``: the live chain in one process."""
     from ..inputs import INPUTS
 
-    parser = argparse.ArgumentParser(description="run the proxmap chain in one process; --ros-args after "
-                                                 "the options apply to every node")
-    parser.add_argument("--input", choices=INPUTS, default="depth",
-                        help="occupancy_mapper input; it also picks the model and the laser field of view "
-                             "the model was trained on (proxmap_ros/inputs.py)")
-    parser.add_argument("--model", help="predictor model (default: the packaged model for --input)")
-    parser.add_argument("--only", nargs="+", metavar="NODE", choices=[s.name for s in CHAIN],
-                        help="stages to run (default: all available)")
+    parser = argparse.ArgumentParser(
+        description="run the proxmap chain in one process; --ros-args after "
+        "the options apply to every node"
+    )
+    parser.add_argument(
+        "--input",
+        choices=INPUTS,
+        default="depth",
+        help="occupancy_mapper input; it also picks the model and the laser field of view "
+        "the model was trained on (proxmap_ros/inputs.py)",
+    )
+    parser.add_argument(
+        "--model", help="predictor model (default: the packaged model for --input)"
+    )
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        metavar="NODE",
+        choices=[s.name for s in CHAIN],
+        help="stages to run (default: all available)",
+    )
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else list(argv))
     args = parser.parse_args(own)
     parameters: dict[str, dict[str, Any]] = {"occupancy_mapper": {"input": args.input}}
@@ -201,7 +254,9 @@ def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
     try:
         if shutdown.requested():
             return 0
-        built, skipped = build_chain(stages, parameters, defaults=profile(input_name).chain_defaults())
+        built, skipped = build_chain(
+            stages, parameters, defaults=profile(input_name).chain_defaults()
+        )
         for stage, reason in skipped:
             print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
         if not shutdown.requested():

@@ -21,9 +21,9 @@ Bad input never stops the node: each
 refused message is counted by reason on ``/diagnostics`` with a throttled warning, and the next
 good message is processed as usual.
 
-CameraInfo is matched to an image by stamp (the nearest within ``depth.camera_info_tolerance``), else
-the newest one is used (an image that comes before any CameraInfo waits for the first one, in a
-slot of one): drivers publish the two on separate topics, intrinsics rarely change, and
+CameraInfo is matched to an image by stamp (the nearest within ``depth.camera_info_tolerance``),
+else the newest one is used (an image that comes before any CameraInfo waits for the first one, in
+a slot of one): drivers publish the two on separate topics, intrinsics rarely change, and
 a lost CameraInfo must not cost an image. message_filters is not available on a pip install and
 an exact-time synchroniser would drop every frame of a driver that stamps them differently.
 """
@@ -43,15 +43,33 @@ from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
 from ..core.cache import GeometryCache
-from ..core.depth import (DepthCameraModel, FloorCheck, check_camera_info, check_image_size, check_intrinsics,
-                          decode_depth_image, depth_to_counts, lower_image_obstacle_share)
+from ..core.depth import (
+    DepthCameraModel,
+    FloorCheck,
+    check_camera_info,
+    check_image_size,
+    check_intrinsics,
+    decode_depth_image,
+    depth_to_counts,
+    lower_image_obstacle_share,
+)
 from ..core.errors import InputRejected
 from ..core.grid import encode_counts
 from ..core.laser import MODES as LASER_MODES
 from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
 from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, declare, declare_qos,
-                     geometry_parameters, grid_msg, refuse_runtime_changes, run_node)
+from .common import (
+    NodeDiagnostics,
+    StartupError,
+    TopicMonitor,
+    as_parameters,
+    declare,
+    declare_qos,
+    geometry_parameters,
+    grid_msg,
+    refuse_runtime_changes,
+    run_node,
+)
 
 INPUTS = ("scan", "depth")
 
@@ -74,7 +92,8 @@ def _stamp_ns(stamp) -> int:
 
 
 class CameraInfoMatcher:
-    """Recent CameraInfo messages; the one for an image is the nearest in stamp, else the newest."""
+    """Recent CameraInfo messages; the one for an image is the nearest in stamp, else the
+    newest."""
 
     def __init__(self, tolerance_s: float, keep: int = 20):
         self.tolerance_ns = int(tolerance_s * 1e9)
@@ -89,8 +108,11 @@ class CameraInfoMatcher:
 
     def match(self, stamp) -> CameraInfo:
         if not self._infos:
-            raise InputRejected("camera_info_missing", "no CameraInfo received yet on depth/camera_info; "
-                                                       "the image cannot be back-projected")
+            raise InputRejected(
+                "camera_info_missing",
+                "no CameraInfo received yet on depth/camera_info; "
+                "the image cannot be back-projected",
+            )
         t = _stamp_ns(stamp)
         nearest = min(self._infos, key=lambda info: abs(_stamp_ns(info.header.stamp) - t))
         if abs(_stamp_ns(nearest.header.stamp) - t) <= self.tolerance_ns:
@@ -107,13 +129,25 @@ class OccupancyMapperNode(Node):
     ``OccupancyMapperNode(parameter_overrides={'laser.fov': 1.57}, context=ctx)``.
     """
 
-    # intrinsics are state (the matcher keeps the recent ones), kept while a managed node is inactive
+    # intrinsics are state (the matcher keeps the recent ones), kept while a managed node is
+    # inactive
     LIFECYCLE_OPEN_TOPICS = ("depth/camera_info",)
 
-    def __init__(self, node_name: str = "occupancy_mapper", *, namespace: str | None = None, context=None,
-                 parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
-        super().__init__(node_name, namespace=namespace, context=context,
-                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+    def __init__(
+        self,
+        node_name: str = "occupancy_mapper",
+        *,
+        namespace: str | None = None,
+        context=None,
+        parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
+        **parameters: Any,
+    ):
+        super().__init__(
+            node_name,
+            namespace=namespace,
+            context=context,
+            parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters),
+        )
         self.setup()
 
     def setup(self) -> None:
@@ -129,33 +163,64 @@ class OccupancyMapperNode(Node):
             choices=INPUTS,
             read_only=True,
         )
-        self.frame_id = declare(self, "frame_id", "base_link",
-                                "frame of the published grid (the robot frame the sensor poses are given in)",
-                                read_only=True)
+        self.frame_id = declare(
+            self,
+            "frame_id",
+            "base_link",
+            "frame of the published grid (the robot frame the sensor poses are given in)",
+            read_only=True,
+        )
         self.geometry = geometry_parameters(self)
         if self.input == "scan":
             self.laser = self._laser_parameters()
         else:
             self.camera = self._camera_parameters()
-            tolerance = declare(self, "depth.camera_info_tolerance", 0.05,
-                                "max stamp difference for a CameraInfo to count as the image's own [s]; "
-                                "otherwise the newest CameraInfo is used", min_value=0.0, max_value=10.0)
+            tolerance = declare(
+                self,
+                "depth.camera_info_tolerance",
+                0.05,
+                "max stamp difference for a CameraInfo to count as the image's own [s]; "
+                "otherwise the newest CameraInfo is used",
+                min_value=0.0,
+                max_value=10.0,
+            )
             self.camera_infos = CameraInfoMatcher(tolerance)
-            self._waiting_image: Image | None = None  # the newest image that came before any CameraInfo
-        use_tf_static = declare(self, "use_tf_static", True,
-                                "take the sensor mount from /tf_static (frame_id -> the message's frame) where "
-                                "known, else from the mount parameters", read_only=True)
-        refuse_runtime_changes(self, ["input", "frame_id", "depth.camera_info_tolerance", "use_tf_static"])
+            # the newest image that came before any CameraInfo
+            self._waiting_image: Image | None = None
+        use_tf_static = declare(
+            self,
+            "use_tf_static",
+            True,
+            "take the sensor mount from /tf_static (frame_id -> the message's frame) where "
+            "known, else from the mount parameters",
+            read_only=True,
+        )
+        refuse_runtime_changes(
+            self, ["input", "frame_id", "depth.camera_info_tolerance", "use_tf_static"]
+        )
         self.tables = GeometryCache(
-            max_bytes=declare(self, "cache.max_bytes", CACHE_MAX_BYTES,
-                              "memory for the cached per-geometry tables (scan angles or camera K and image "
-                              "size) [bytes]; least recently used ones are evicted beyond it",
-                              min_value=0, max_value=1 << 40, read_only=True),
-            rebuilds_per_s=declare(self, "cache.max_rebuilds_per_s", MAX_REBUILDS_PER_S,
-                                   "new sensor geometries built per second on average (bursts of 4); messages "
-                                   "needing more are refused as geometry_churn [1/s]",
-                                   min_value=0.001, max_value=1e6, read_only=True),
-            what="scan geometry" if self.input == "scan" else "camera geometry")
+            max_bytes=declare(
+                self,
+                "cache.max_bytes",
+                CACHE_MAX_BYTES,
+                "memory for the cached per-geometry tables (scan angles or camera K and image "
+                "size) [bytes]; least recently used ones are evicted beyond it",
+                min_value=0,
+                max_value=1 << 40,
+                read_only=True,
+            ),
+            rebuilds_per_s=declare(
+                self,
+                "cache.max_rebuilds_per_s",
+                MAX_REBUILDS_PER_S,
+                "new sensor geometries built per second on average (bursts of 4); messages "
+                "needing more are refused as geometry_churn [1/s]",
+                min_value=0.001,
+                max_value=1e6,
+                read_only=True,
+            ),
+            what="scan geometry" if self.input == "scan" else "camera geometry",
+        )
         self.mounts = self._mount_resolver()
 
         observed_qos = declare_qos(self, "observed", "reliable", 1)
@@ -171,8 +236,12 @@ class OccupancyMapperNode(Node):
             self.info_monitor = TopicMonitor(self, self.diag, "camera_info")
             image_qos = declare_qos(self, "depth_image", "best_effort", 5)
             info_qos = declare_qos(self, "camera_info", "best_effort", 5)
-            self.sub_info = self.create_subscription(CameraInfo, "depth/camera_info", self._on_camera_info, info_qos)
-            self.sub = self.create_subscription(Image, "depth/image_raw", self._on_image, image_qos)
+            self.sub_info = self.create_subscription(
+                CameraInfo, "depth/camera_info", self._on_camera_info, info_qos
+            )
+            self.sub = self.create_subscription(
+                Image, "depth/image_raw", self._on_image, image_qos
+            )
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
             # a wrong mount turns the floor into obstacles silently: watched, warned (throttled)
             self.floor_check = FloorCheck()
@@ -181,11 +250,15 @@ class OccupancyMapperNode(Node):
         self.diag.values["input"] = self.input
         self.mount_source = "none yet"
         self.diag.values["mount"] = lambda: self.mount_source
-        self.diag.values["tf_static"] = self._subscribe_tf_static() if use_tf_static else "off (use_tf_static false)"
+        self.diag.values["tf_static"] = (
+            self._subscribe_tf_static() if use_tf_static else "off (use_tf_static false)"
+        )
         self.diag.values.update(self.tables.figures("geometry_cache"))
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for {self.input} input")
-        self.get_logger().info(f"mapping {source} -> '{self.pub.topic_name}' in '{self.frame_id}', "
-                               f"{self.geometry.size}x{self.geometry.size} cells of {self.geometry.resolution:.4f} m")
+        self.get_logger().info(
+            f"mapping {source} -> '{self.pub.topic_name}' in '{self.frame_id}', "
+            f"{self.geometry.size}x{self.geometry.size} cells of {self.geometry.resolution:.4f} m"
+        )
 
     # -- mounts --
 
@@ -193,21 +266,38 @@ class OccupancyMapperNode(Node):
         if self.input == "scan":
             d, model, names = LaserModel(), self.laser, ("x", "y", "yaw")
         else:
-            d, model, names = DepthCameraModel(), self.camera, ("x", "y", "z", "roll", "pitch", "yaw")
+            d, model, names = (
+                DepthCameraModel(),
+                self.camera,
+                ("x", "y", "z", "roll", "pitch", "yaw"),
+            )
         defaults = all(getattr(model, n) == getattr(d, n) for n in names)
-        return MountResolver(self.frame_id, model, "laser" if self.input == "scan" else "camera", defaults)
+        return MountResolver(
+            self.frame_id, model, "laser" if self.input == "scan" else "camera", defaults
+        )
 
     def _subscribe_tf_static(self) -> str:
         """Subscribe to /tf_static where its type exists; the diagnostics value says which."""
         try:
             from tf2_msgs.msg import TFMessage
         except ImportError:
-            return "not subscribed (tf2_msgs not installed: mount parameters, or bag tools' /tf_static)"
+            return (
+                "not subscribed (tf2_msgs not installed: mount parameters, or bag tools' "
+                "/tf_static)"
+            )
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)  # tf2's static QoS
+
+        qos = QoSProfile(
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )  # tf2's static QoS
         self.sub_tf_static = self.create_subscription(
-            TFMessage, "/tf_static", lambda msg: self.add_static_transforms(transforms_from_msg(msg)), qos)
+            TFMessage,
+            "/tf_static",
+            lambda msg: self.add_static_transforms(transforms_from_msg(msg)),
+            qos,
+        )
         return "subscribed"
 
     def add_static_transforms(self, transforms) -> None:
@@ -226,8 +316,22 @@ class OccupancyMapperNode(Node):
 
     def _laser_parameters(self) -> LaserModel:
         d = LaserModel()
-        x = declare(self, "laser.x", d.x, "laser origin in base_link, x [m]", min_value=-10.0, max_value=10.0)
-        y = declare(self, "laser.y", d.y, "laser origin in base_link, y [m]", min_value=-10.0, max_value=10.0)
+        x = declare(
+            self,
+            "laser.x",
+            d.x,
+            "laser origin in base_link, x [m]",
+            min_value=-10.0,
+            max_value=10.0,
+        )
+        y = declare(
+            self,
+            "laser.y",
+            d.y,
+            "laser origin in base_link, y [m]",
+            min_value=-10.0,
+            max_value=10.0,
+        )
         yaw = declare(
             self,
             "laser.yaw",
@@ -236,31 +340,84 @@ class OccupancyMapperNode(Node):
             min_value=-math.pi,
             max_value=math.pi,
         )
-        fov = declare(self, "laser.fov", 0.0, "use only beams within this field of view, centred on the laser's "
-                      "+x [rad]; 0 = every beam (models/proxmap_laser.pt is trained on 90-360 degree scans; "
-                      "the paper's robot: 1.5708)", min_value=0.0, max_value=2 * math.pi)
-        mode = declare(self, "laser.mode", d.mode, "free space: 'polygon' (visibility polygon, no gaps at range) or "
-                       "'beams' (only the cells the beams cross)", choices=LASER_MODES)
-        gap = declare(self, "laser.polygon_max_gap", d.polygon_max_gap,
-                      "adjacent beams whose ranges differ by less than this bound a free wedge [m]",
-                      min_value=0.0, max_value=100.0)
-        inf_clears = declare(self, "laser.inf_clears", d.inf_clears,
-                             "REP-117: a +inf reading (no return) clears the beam up to range_max")
-        min_returns = declare(self, "laser.min_returns", DEPLOYED_MIN_RETURNS,
-                              "scans with fewer finite returns (in range, in the fov) are refused as "
-                              "'no_returns' instead of clearing the grid with their +inf readings: a laser "
-                              "that sees nothing is more likely blinded than in an empty room; 0 = REP-117 "
-                              "literally (an all-+inf scan frees the whole field of view)",
-                              min_value=0, max_value=100000)
-        self.max_beams = declare(self, "laser.max_beams", MAX_BEAMS,
-                                 "scans with more beams are refused (too_many_beams): their tables and work "
-                                 "grow with the beam count", min_value=2, max_value=10**7, read_only=True)
-        refuse_runtime_changes(self, ["laser.x", "laser.y", "laser.yaw", "laser.fov", "laser.mode",
-                                      "laser.polygon_max_gap", "laser.inf_clears", "laser.min_returns"])
+        fov = declare(
+            self,
+            "laser.fov",
+            0.0,
+            "use only beams within this field of view, centred on the laser's "
+            "+x [rad]; 0 = every beam (models/proxmap_laser.pt is trained on 90-360 degree scans; "
+            "the paper's robot: 1.5708)",
+            min_value=0.0,
+            max_value=2 * math.pi,
+        )
+        mode = declare(
+            self,
+            "laser.mode",
+            d.mode,
+            "free space: 'polygon' (visibility polygon, no gaps at range) or "
+            "'beams' (only the cells the beams cross)",
+            choices=LASER_MODES,
+        )
+        gap = declare(
+            self,
+            "laser.polygon_max_gap",
+            d.polygon_max_gap,
+            "adjacent beams whose ranges differ by less than this bound a free wedge [m]",
+            min_value=0.0,
+            max_value=100.0,
+        )
+        inf_clears = declare(
+            self,
+            "laser.inf_clears",
+            d.inf_clears,
+            "REP-117: a +inf reading (no return) clears the beam up to range_max",
+        )
+        min_returns = declare(
+            self,
+            "laser.min_returns",
+            DEPLOYED_MIN_RETURNS,
+            "scans with fewer finite returns (in range, in the fov) are refused as "
+            "'no_returns' instead of clearing the grid with their +inf readings: a laser "
+            "that sees nothing is more likely blinded than in an empty room; 0 = REP-117 "
+            "literally (an all-+inf scan frees the whole field of view)",
+            min_value=0,
+            max_value=100000,
+        )
+        self.max_beams = declare(
+            self,
+            "laser.max_beams",
+            MAX_BEAMS,
+            "scans with more beams are refused (too_many_beams): their tables and work "
+            "grow with the beam count",
+            min_value=2,
+            max_value=10**7,
+            read_only=True,
+        )
+        refuse_runtime_changes(
+            self,
+            [
+                "laser.x",
+                "laser.y",
+                "laser.yaw",
+                "laser.fov",
+                "laser.mode",
+                "laser.polygon_max_gap",
+                "laser.inf_clears",
+                "laser.min_returns",
+            ],
+        )
         try:
-            return LaserModel(x=x, y=y, yaw=yaw, fov=fov if fov > 0.0 else None, inf_clears=inf_clears,
-                              mode=mode, polygon_max_gap=gap, min_returns=min_returns,
-                              geometry=self.geometry)
+            return LaserModel(
+                x=x,
+                y=y,
+                yaw=yaw,
+                fov=fov if fov > 0.0 else None,
+                inf_clears=inf_clears,
+                mode=mode,
+                polygon_max_gap=gap,
+                min_returns=min_returns,
+                geometry=self.geometry,
+            )
         except ValueError as err:
             raise StartupError(f"laser parameters: {err}") from err
 
@@ -268,36 +425,91 @@ class OccupancyMapperNode(Node):
         d = DepthCameraModel()
         pose = {}
         for axis in ("x", "y", "z"):
-            pose[axis] = declare(self, f"camera.{axis}", getattr(d, axis),
-                                 f"camera body frame origin in base_link, {axis} [m]", min_value=-10.0, max_value=10.0)
+            pose[axis] = declare(
+                self,
+                f"camera.{axis}",
+                getattr(d, axis),
+                f"camera body frame origin in base_link, {axis} [m]",
+                min_value=-10.0,
+                max_value=10.0,
+            )
         for angle in ("roll", "pitch", "yaw"):
-            pose[angle] = declare(self, f"camera.{angle}", getattr(d, angle),
-                                  f"camera body frame (x forward, not optical) {angle} in base_link [rad]",
-                                  min_value=-math.pi, max_value=math.pi)
-        floor = declare(self, "depth.floor_tolerance", d.floor_tolerance,
-                        "points within this height of the floor (z = 0 in base_link) are free floor [m]",
-                        min_value=0.0, max_value=1.0)
-        top = declare(self, "depth.max_obstacle_height", d.max_obstacle_height,
-                      "points higher than this are ignored (ceiling, things the robot passes under) [m]",
-                      min_value=0.0, max_value=10.0)
-        min_range = declare(self, "depth.min_range", d.min_range, "depth values below this are ignored [m]",
-                            min_value=0.0, max_value=100.0)
-        max_range = declare(self, "depth.max_range", d.max_range, "depth values above this are ignored [m]",
-                            min_value=0.0, max_value=100.0)
-        fill = declare(self, "depth.floor_fill", d.floor_fill,
-                       "also free the floor between neighbouring floor pixels (the image samples the floor "
-                       "in rows that land several cells apart at range); false = floor points only, as the paper")
-        self.max_pixels = declare(self, "depth.max_pixels", MAX_PIXELS,
-                                  "images with more pixels (width x height) are refused (image_too_large): "
-                                  "their tables and work grow with the pixel count", min_value=1,
-                                  max_value=10**9, read_only=True)
-        names = [f"camera.{k}" for k in pose] + ["depth.floor_tolerance", "depth.max_obstacle_height",
-                                                 "depth.min_range", "depth.max_range", "depth.floor_fill"]
+            pose[angle] = declare(
+                self,
+                f"camera.{angle}",
+                getattr(d, angle),
+                f"camera body frame (x forward, not optical) {angle} in base_link [rad]",
+                min_value=-math.pi,
+                max_value=math.pi,
+            )
+        floor = declare(
+            self,
+            "depth.floor_tolerance",
+            d.floor_tolerance,
+            "points within this height of the floor (z = 0 in base_link) are free floor [m]",
+            min_value=0.0,
+            max_value=1.0,
+        )
+        top = declare(
+            self,
+            "depth.max_obstacle_height",
+            d.max_obstacle_height,
+            "points higher than this are ignored (ceiling, things the robot passes under) [m]",
+            min_value=0.0,
+            max_value=10.0,
+        )
+        min_range = declare(
+            self,
+            "depth.min_range",
+            d.min_range,
+            "depth values below this are ignored [m]",
+            min_value=0.0,
+            max_value=100.0,
+        )
+        max_range = declare(
+            self,
+            "depth.max_range",
+            d.max_range,
+            "depth values above this are ignored [m]",
+            min_value=0.0,
+            max_value=100.0,
+        )
+        fill = declare(
+            self,
+            "depth.floor_fill",
+            d.floor_fill,
+            "also free the floor between neighbouring floor pixels (the image samples the floor "
+            "in rows that land several cells apart at range); false = floor points only, as the "
+            "paper",
+        )
+        self.max_pixels = declare(
+            self,
+            "depth.max_pixels",
+            MAX_PIXELS,
+            "images with more pixels (width x height) are refused (image_too_large): "
+            "their tables and work grow with the pixel count",
+            min_value=1,
+            max_value=10**9,
+            read_only=True,
+        )
+        names = [f"camera.{k}" for k in pose] + [
+            "depth.floor_tolerance",
+            "depth.max_obstacle_height",
+            "depth.min_range",
+            "depth.max_range",
+            "depth.floor_fill",
+        ]
         refuse_runtime_changes(self, names)
         try:
-            return DepthCameraModel(**pose, floor_tolerance=floor, max_obstacle_height=top,
-                                    min_range=min_range, max_range=max_range, floor_fill=fill,
-                                    geometry=self.geometry)
+            return DepthCameraModel(
+                **pose,
+                floor_tolerance=floor,
+                max_obstacle_height=top,
+                min_range=min_range,
+                max_range=max_range,
+                floor_fill=fill,
+                geometry=self.geometry,
+            )
         except ValueError as err:
             raise StartupError(f"camera parameters: {err}") from err
 
@@ -309,9 +521,20 @@ class OccupancyMapperNode(Node):
         ranges, angle_min, angle_max = msg.ranges, msg.angle_min, msg.angle_max
         if mount.flipped:
             ranges, angle_min, angle_max = flip_scan(ranges, angle_min, msg.angle_increment)
-        self._process(msg, lambda: scan_to_counts(ranges, angle_min, angle_max, msg.angle_increment,
-                                                  msg.range_min, msg.range_max, mount.model, cache=self.tables,
-                                                  max_beams=self.max_beams))
+        self._process(
+            msg,
+            lambda: scan_to_counts(
+                ranges,
+                angle_min,
+                angle_max,
+                msg.angle_increment,
+                msg.range_min,
+                msg.range_max,
+                mount.model,
+                cache=self.tables,
+                max_beams=self.max_beams,
+            ),
+        )
 
     def _on_camera_info(self, info: CameraInfo) -> None:
         self.info_monitor.on_message(info.header.stamp)
@@ -326,16 +549,24 @@ class OccupancyMapperNode(Node):
         waiting, self._waiting_image = self._waiting_image, None
         if waiting is None:
             return
-        if abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp)) <= self.camera_infos.tolerance_ns:
+        if (
+            abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp))
+            <= self.camera_infos.tolerance_ns
+        ):
             self._on_image(waiting, replayed=True)
         else:
             self._refuse_waiting(waiting, "the first CameraInfo is not the image's")
 
     def _refuse_waiting(self, image: Image, why: str) -> None:
         self.diag.input_rate.tick()
-        self.diag.reject(InputRejected("camera_info_missing", f"no CameraInfo for the image of "
-                                       f"{_stamp_ns(image.header.stamp) / 1e9:.3f} s on depth/camera_info ({why}); "
-                                       "it cannot be back-projected"))
+        self.diag.reject(
+            InputRejected(
+                "camera_info_missing",
+                f"no CameraInfo for the image of "
+                f"{_stamp_ns(image.header.stamp) / 1e9:.3f} s on depth/camera_info ({why}); "
+                "it cannot be back-projected",
+            )
+        )
         self.diag.set_status(DiagnosticStatus.WARN, "dropping input: camera_info_missing")
 
     def _on_image(self, msg: Image, replayed: bool = False) -> None:
@@ -352,16 +583,21 @@ class OccupancyMapperNode(Node):
         def counts():
             check_image_size(msg.width, msg.height, self.max_pixels)
             info = self.camera_infos.match(msg.header.stamp)
-            fx, fy, cx, cy = check_camera_info(info.k, info.width, info.height, msg.width, msg.height)
-            depth = decode_depth_image(msg.data, msg.encoding, msg.height, msg.width, msg.step,
-                                       bool(msg.is_bigendian))
+            fx, fy, cx, cy = check_camera_info(
+                info.k, info.width, info.height, msg.width, msg.height
+            )
+            depth = decode_depth_image(
+                msg.data, msg.encoding, msg.height, msg.width, msg.step, bool(msg.is_bigendian)
+            )
             model = self._mount(msg.header.frame_id).model
             counts = depth_to_counts(depth, fx, fy, cx, cy, model, cache=self.tables)
-            problem = self.floor_check.add(*lower_image_obstacle_share(depth, fx, fy, cx, cy, model,
-                                                                       cache=self.tables))
+            problem = self.floor_check.add(
+                *lower_image_obstacle_share(depth, fx, fy, cx, cy, model, cache=self.tables)
+            )
             if problem:
                 self.diag.warn_throttled("floor_check", problem)
             return counts
+
         self._process(msg, counts)
 
     def _process(self, msg, make_counts) -> None:

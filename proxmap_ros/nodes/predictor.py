@@ -48,8 +48,19 @@ from ..core.completion import ConfidenceMapping, GridResampler, complete, model_
 from ..core.errors import InputRejected
 from ..core.grid import MAX_GRID_CELLS, GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
-from .common import (NodeDiagnostics, StartupError, TopicMonitor, as_parameters, check_grid_cells, declare,
-                     declare_qos, geometry_parameters, grid_from_msg, grid_msg, run_node)
+from .common import (
+    NodeDiagnostics,
+    StartupError,
+    TopicMonitor,
+    as_parameters,
+    check_grid_cells,
+    declare,
+    declare_qos,
+    geometry_parameters,
+    grid_from_msg,
+    grid_msg,
+    run_node,
+)
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
@@ -63,16 +74,20 @@ RESAMPLE_REBUILDS_PER_S = 1.0
 def default_model_path() -> Path:
     """The packaged default model (share directory of an install, else the checkout's models/)."""
     from ..resources import model_path
+
     return model_path(DEFAULT_MODEL_FILE)
 
 
 def describe(geometry: GridGeometry) -> str:
-    return (f"{geometry.size}x{geometry.size} cells at {geometry.resolution:.6g} m, origin "
-            f"({geometry.origin_x:.6g}, {geometry.origin_y:.6g})")
+    return (
+        f"{geometry.size}x{geometry.size} cells at {geometry.resolution:.6g} m, origin "
+        f"({geometry.origin_x:.6g}, {geometry.origin_y:.6g})"
+    )
 
 
 class LatestGrid:
-    """A mailbox of one: the newest grid waits, a grid it replaces unprocessed counts as skipped."""
+    """A mailbox of one: the newest grid waits, a grid it replaces unprocessed counts as
+    skipped."""
 
     def __init__(self):
         self._ready = threading.Condition()
@@ -80,7 +95,8 @@ class LatestGrid:
         self.skipped = 0
 
     def put(self, msg: OccupancyGrid, received: float) -> bool:
-        """Store ``msg`` and wake the waiter; True if it replaced a grid that was never processed."""
+        """Store ``msg`` and wake the waiter; True if it replaced a grid that was never
+        processed."""
         with self._ready:
             replaced = self._item is not None
             if replaced:
@@ -111,8 +127,10 @@ class LatestGrid:
 
 # --- the node --------------------------------------------------------------------------------
 
+
 class PredictorNode(Node):
-    """Subscribes ``proxmap/observed``; publishes ``proxmap/predicted`` and ``proxmap/free_confidence``.
+    """Subscribes ``proxmap/observed``; publishes ``proxmap/predicted`` and
+    ``proxmap/free_confidence``.
 
     Constructible in-process for composition: ``PredictorNode(model='x.pt', device='cpu')`` or
     ``PredictorNode(parameter_overrides={'qos.input.depth': 1})``. Any executor spins it: grids
@@ -120,10 +138,21 @@ class PredictorNode(Node):
     ``destroy_node()`` stops that thread.
     """
 
-    def __init__(self, node_name: str = "predictor", *, namespace: str | None = None, context=None,
-                 parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None, **parameters: Any):
-        super().__init__(node_name, namespace=namespace, context=context,
-                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+    def __init__(
+        self,
+        node_name: str = "predictor",
+        *,
+        namespace: str | None = None,
+        context=None,
+        parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
+        **parameters: Any,
+    ):
+        super().__init__(
+            node_name,
+            namespace=namespace,
+            context=context,
+            parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters),
+        )
         self.setup()
 
     def setup(self) -> None:
@@ -132,56 +161,129 @@ class PredictorNode(Node):
         Run by the constructor, or on configure where the node is managed (``common.managed``).
         """
         default_model = default_model_path()
-        model = declare(self, "model", str(default_model),
-                        "model checkpoint (.pt); default: the packaged models/proxmap.pt", read_only=True)
-        device = declare(self, "device", "auto", "where the model runs (auto = cuda if available)",
-                         choices=("cpu", "cuda", "auto"), read_only=True)
-        threads = declare(self, "threads", 0, "intra-op threads of torch / ONNX Runtime (0 = their default)",
-                          min_value=0, max_value=256, read_only=True)
-        backend = declare(self, "backend", "torch",
-                          "what runs the network: torch, or onnxruntime (CPU only; needs the onnxruntime "
-                          "package, and onnx too unless `proxmap export-onnx` wrote the .onnx beside the model)",
-                          choices=("torch", "onnxruntime"), read_only=True)
-        self.publish_confidence = declare(self, "publish_confidence", True,
-                                          "also publish proxmap/free_confidence", read_only=True)
+        model = declare(
+            self,
+            "model",
+            str(default_model),
+            "model checkpoint (.pt); default: the packaged models/proxmap.pt",
+            read_only=True,
+        )
+        device = declare(
+            self,
+            "device",
+            "auto",
+            "where the model runs (auto = cuda if available)",
+            choices=("cpu", "cuda", "auto"),
+            read_only=True,
+        )
+        threads = declare(
+            self,
+            "threads",
+            0,
+            "intra-op threads of torch / ONNX Runtime (0 = their default)",
+            min_value=0,
+            max_value=256,
+            read_only=True,
+        )
+        backend = declare(
+            self,
+            "backend",
+            "torch",
+            "what runs the network: torch, or onnxruntime (CPU only; needs the onnxruntime "
+            "package, and onnx too unless `proxmap export-onnx` wrote the .onnx beside the model)",
+            choices=("torch", "onnxruntime"),
+            read_only=True,
+        )
+        self.publish_confidence = declare(
+            self,
+            "publish_confidence",
+            True,
+            "also publish proxmap/free_confidence",
+            read_only=True,
+        )
         self.resample_mismatched = declare(
-            self, "resample_mismatched", True,
+            self,
+            "resample_mismatched",
+            True,
             "resample grids whose geometry differs from the model's onto the model grid and back "
-            "(false: reject them)", read_only=True)
-        self.frame_id = declare(self, "frame_id", "base_link",
-                                "frame of the mapper's grids (its frame_id); grids in other frames are still "
-                                "predicted (the model is ego-centric) but must have the mapper's geometry",
-                                read_only=True)
+            "(false: reject them)",
+            read_only=True,
+        )
+        self.frame_id = declare(
+            self,
+            "frame_id",
+            "base_link",
+            "frame of the mapper's grids (its frame_id); grids in other frames are still "
+            "predicted (the model is ego-centric) but must have the mapper's geometry",
+            read_only=True,
+        )
         self.mapper_geometry = geometry_parameters(self)
-        self.max_grid_cells = declare(self, "max_grid_cells", MAX_GRID_CELLS,
-                                      "grids with more cells (width x height) are refused as grid_too_large "
-                                      "before any work", min_value=64, max_value=1 << 26, read_only=True)
+        self.max_grid_cells = declare(
+            self,
+            "max_grid_cells",
+            MAX_GRID_CELLS,
+            "grids with more cells (width x height) are refused as grid_too_large before any work",
+            min_value=64,
+            max_value=1 << 26,
+            read_only=True,
+        )
         self._resamplers = GeometryCache(
-            max_bytes=declare(self, "resample.cache_max_bytes", RESAMPLE_CACHE_BYTES,
-                              "memory for cached resampler tables (one per grid geometry) [bytes]; least "
-                              "recently used ones are evicted beyond it", min_value=0, max_value=1 << 40,
-                              read_only=True),
-            rebuilds_per_s=declare(self, "resample.max_rebuilds_per_s", RESAMPLE_REBUILDS_PER_S,
-                                   "resamplers for new grid geometries built per second on average (bursts "
-                                   "of 4); grids needing more are refused as geometry_churn [1/s]",
-                                   min_value=0.001, max_value=1e6, read_only=True),
-            what="grid geometry")
+            max_bytes=declare(
+                self,
+                "resample.cache_max_bytes",
+                RESAMPLE_CACHE_BYTES,
+                "memory for cached resampler tables (one per grid geometry) [bytes]; least "
+                "recently used ones are evicted beyond it",
+                min_value=0,
+                max_value=1 << 40,
+                read_only=True,
+            ),
+            rebuilds_per_s=declare(
+                self,
+                "resample.max_rebuilds_per_s",
+                RESAMPLE_REBUILDS_PER_S,
+                "resamplers for new grid geometries built per second on average (bursts "
+                "of 4); grids needing more are refused as geometry_churn [1/s]",
+                min_value=0.001,
+                max_value=1e6,
+                read_only=True,
+            ),
+            what="grid geometry",
+        )
         defaults = ConfidenceMapping()
         try:
             self.mapping = ConfidenceMapping(
-                sensed_free_min=declare(self, "confidence.sensed_free_min", defaults.sensed_free_min,
-                                        "free confidence of a cell sensed free by one point (COUNT_MIN points: "
-                                        "100); sensed cells are trusted at least as much as predicted ones",
-                                        min_value=52, max_value=100, read_only=True),
-                predicted_free_max=declare(self, "confidence.predicted_free_max", defaults.predicted_free_max,
-                                           "highest free confidence of a predicted free cell (the model's "
-                                           "P(free) in percent, capped here; <= confidence.sensed_free_min)",
-                                           min_value=52, max_value=100, read_only=True),
+                sensed_free_min=declare(
+                    self,
+                    "confidence.sensed_free_min",
+                    defaults.sensed_free_min,
+                    "free confidence of a cell sensed free by one point (COUNT_MIN points: "
+                    "100); sensed cells are trusted at least as much as predicted ones",
+                    min_value=52,
+                    max_value=100,
+                    read_only=True,
+                ),
+                predicted_free_max=declare(
+                    self,
+                    "confidence.predicted_free_max",
+                    defaults.predicted_free_max,
+                    "highest free confidence of a predicted free cell (the model's "
+                    "P(free) in percent, capped here; <= confidence.sensed_free_min)",
+                    min_value=52,
+                    max_value=100,
+                    read_only=True,
+                ),
                 predicted_obstacles_stop=declare(
-                    self, "confidence.predicted_obstacles_stop", defaults.predicted_obstacles_stop,
-                    "publish predicted obstacles as obstacles on free_confidence (the governor stops for "
-                    "them); false: as unknown (it slows, min_scale), so only sensed obstacles stop the robot",
-                    read_only=True))
+                    self,
+                    "confidence.predicted_obstacles_stop",
+                    defaults.predicted_obstacles_stop,
+                    "publish predicted obstacles as obstacles on free_confidence (the governor "
+                    "stops for "
+                    "them); false: as unknown (it slows, min_scale), so only sensed obstacles "
+                    "stop the robot",
+                    read_only=True,
+                ),
+            )
         except ValueError as err:
             raise StartupError(str(err)) from err
         # Depth 5 is only a transport buffer for intake hiccups: the one-grid mailbox decides what
@@ -194,9 +296,11 @@ class PredictorNode(Node):
         self.predictor = self._load_model(self.model_path, device, threads or None, backend)
         self.model_geometry: GridGeometry = self.predictor.geometry
         if not self.resample_mismatched and not self.mapper_geometry.matches(self.model_geometry):
-            raise StartupError(f"the grid parameters describe {describe(self.mapper_geometry)} but model "
-                               f"'{self.model_path}' was trained on {describe(self.model_geometry)}; "
-                               "set resample_mismatched:=true or use a model trained on this grid")
+            raise StartupError(
+                f"the grid parameters describe {describe(self.mapper_geometry)} but model "
+                f"'{self.model_path}' was trained on {describe(self.model_geometry)}; "
+                "set resample_mismatched:=true or use a model trained on this grid"
+            )
 
         self.diag = NodeDiagnostics(self, hardware_id=self.predictor.name)
         self.inference = LatencyStats()
@@ -205,32 +309,46 @@ class PredictorNode(Node):
         self.resampled = 0
         self.diag.values.update(self._resamplers.figures("resampler_cache"))
         self.monitor = TopicMonitor(self, self.diag, "observed")
-        self.diag.values.update({
-            "model": self.predictor.name,
-            "model_path": str(self.model_path),
-            "device": self.device,
-            "backend": self.backend,
-            "skipped_grids": lambda: self.mailbox.skipped,
-            "resampled_grids": lambda: self.resampled,
-            "inference_p50_ms": lambda: f"{1e3 * self.inference.percentile(50):.2f}",
-            "inference_p95_ms": lambda: f"{1e3 * self.inference.percentile(95):.2f}",
-        })
+        self.diag.values.update(
+            {
+                "model": self.predictor.name,
+                "model_path": str(self.model_path),
+                "device": self.device,
+                "backend": self.backend,
+                "skipped_grids": lambda: self.mailbox.skipped,
+                "resampled_grids": lambda: self.resampled,
+                "inference_p50_ms": lambda: f"{1e3 * self.inference.percentile(50):.2f}",
+                "inference_p95_ms": lambda: f"{1e3 * self.inference.percentile(95):.2f}",
+            }
+        )
 
-        self.pub_predicted = self.create_publisher(OccupancyGrid, "proxmap/predicted", predicted_qos)
-        self.pub_confidence = (self.create_publisher(OccupancyGrid, "proxmap/free_confidence", confidence_qos)
-                               if self.publish_confidence else None)
+        self.pub_predicted = self.create_publisher(
+            OccupancyGrid, "proxmap/predicted", predicted_qos
+        )
+        self.pub_confidence = (
+            self.create_publisher(OccupancyGrid, "proxmap/free_confidence", confidence_qos)
+            if self.publish_confidence
+            else None
+        )
         # Intake must keep running (and replacing the waiting grid) while the model is busy, so
         # the model runs on a thread of its own, woken through the mailbox.
         self._stopping = False
-        self.inference_thread = threading.Thread(target=self._inference_loop, daemon=True,
-                                                 name=f"{self.get_name()}-inference")
+        self.inference_thread = threading.Thread(
+            target=self._inference_loop, daemon=True, name=f"{self.get_name()}-inference"
+        )
         self.inference_thread.start()
-        self.sub = self.create_subscription(OccupancyGrid, "proxmap/observed", self._on_grid, input_qos)
-        self.diag.set_status(DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}")
-        self.get_logger().info(f"model '{self.model_path}' ({self.predictor.name}) on {self.device} with "
-                               f"{self.backend}"
-                               + (f" ({self.predictor.source})" if self.backend == "onnxruntime" else "")
-                               + f", {describe(self.model_geometry)}")
+        self.sub = self.create_subscription(
+            OccupancyGrid, "proxmap/observed", self._on_grid, input_qos
+        )
+        self.diag.set_status(
+            DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}"
+        )
+        self.get_logger().info(
+            f"model '{self.model_path}' ({self.predictor.name}) on {self.device} with "
+            f"{self.backend}"
+            + (f" ({self.predictor.source})" if self.backend == "onnxruntime" else "")
+            + f", {describe(self.model_geometry)}"
+        )
 
     # -- start-up --
 
@@ -243,24 +361,37 @@ class PredictorNode(Node):
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() and backend == "torch" else "cpu"
         elif device == "cuda" and backend != "torch":
-            raise StartupError(f"backend '{backend}' runs on the CPU only; use device:=cpu or backend:=torch")
+            raise StartupError(
+                f"backend '{backend}' runs on the CPU only; use device:=cpu or backend:=torch"
+            )
         elif device == "cuda" and not torch.cuda.is_available():
-            raise StartupError("device 'cuda' requested but torch sees no CUDA device; use device:=cpu or auto")
+            raise StartupError(
+                "device 'cuda' requested but torch sees no CUDA device; use device:=cpu or auto"
+            )
         self.device = device
         self.backend = backend
         if path.is_dir():
             raise StartupError(f"model file '{path}' is a directory, not a model file")
         if not path.is_file():
-            raise StartupError(f"model file '{path}' does not exist"
-                               + (" (the packaged default; train one with `proxmap train` or set the "
-                                  "'model' parameter)" if path == default_model_path() else ""))
+            raise StartupError(
+                f"model file '{path}' does not exist"
+                + (
+                    " (the packaged default; train one with `proxmap train` or set the "
+                    "'model' parameter)"
+                    if path == default_model_path()
+                    else ""
+                )
+            )
         try:
             if backend == "onnxruntime":
                 if importlib.util.find_spec("onnxruntime") is None:
-                    raise StartupError("backend 'onnxruntime' needs the onnxruntime package "
-                                       "(pip install onnxruntime) or backend:=torch")
+                    raise StartupError(
+                        "backend 'onnxruntime' needs the onnxruntime package "
+                        "(pip install onnxruntime) or backend:=torch"
+                    )
                 try:
                     from ..learning.onnx_backend import OnnxGridPredictor
+
                     predictor = OnnxGridPredictor(path, threads=threads)
                 except (RuntimeError, ValueError) as err:  # no onnx to export with, stale .onnx
                     raise StartupError(f"backend 'onnxruntime' for '{path}': {err}") from err
@@ -268,7 +399,8 @@ class PredictorNode(Node):
                 predictor = GridPredictor(str(path), device=device, threads=threads)
         except CheckpointError as err:
             raise StartupError(str(err)) from err
-        # The first forward pass allocates and picks kernels; pay for it now, not on the first grid.
+        # The first forward pass allocates and picks kernels; pay for it now, not on the first
+        # grid.
         empty = np.zeros(predictor.geometry.shape, dtype=np.int8)
         for _ in range(2):
             predictor.predict(empty)
@@ -322,36 +454,48 @@ class PredictorNode(Node):
         self.diag.output_rate.tick()
         self.diag.latency.add(time.monotonic() - received)
         if self.skip_rate.rate() > 0:
-            self.diag.set_status(DiagnosticStatus.WARN, "inference is slower than the input: skipping grids")
+            self.diag.set_status(
+                DiagnosticStatus.WARN, "inference is slower than the input: skipping grids"
+            )
         else:
-            self.diag.set_status(DiagnosticStatus.OK, f"predicting with {self.predictor.name} on {self.device}")
+            self.diag.set_status(
+                DiagnosticStatus.OK, f"predicting with {self.predictor.name} on {self.device}"
+            )
 
     # -- the work --
 
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
-        """(predicted wire, free confidence, geometry) for one grid message; InputRejected if refused."""
+        """(predicted wire, free confidence, geometry) for one grid message; InputRejected if
+        refused."""
         check_grid_cells(msg, self.max_grid_cells)
         observed, geometry = grid_from_msg(msg)
         if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):
             raise InputRejected(
                 "frame_geometry",
-                f"grid in frame '{msg.header.frame_id}' (not '{self.frame_id}') has {describe(geometry)}; "
-                f"grids in other frames must have the mapper's geometry, {describe(self.mapper_geometry)}")
+                f"grid in frame '{msg.header.frame_id}' (not '{self.frame_id}') has "
+                f"{describe(geometry)}; "
+                "grids in other frames must have the mapper's geometry, "
+                f"{describe(self.mapper_geometry)}",
+            )
         counts = decode_counts(observed)
         resampler = None
         if not geometry.matches(self.model_geometry):
             if not self.resample_mismatched:
                 raise InputRejected(
                     "geometry_mismatch",
-                    f"grid has {describe(geometry)} but the model was trained on {describe(self.model_geometry)} "
-                    "(set resample_mismatched:=true to resample)")
+                    f"grid has {describe(geometry)} but the model was trained on "
+                    f"{describe(self.model_geometry)} "
+                    "(set resample_mismatched:=true to resample)",
+                )
             resampler = self._resampler(geometry)
             counts = resampler.to_model(counts)
             self.resampled += 1
         started = time.perf_counter()
         prediction = self.predictor.predict(counts)
         self.inference.add(time.perf_counter() - started)
-        wire, confidence = model_wire(prediction.classes, prediction.p_free, prediction.p_occupied, self.mapping)
+        wire, confidence = model_wire(
+            prediction.classes, prediction.p_free, prediction.p_occupied, self.mapping
+        )
         if resampler is not None:
             wire, confidence = resampler.to_source(wire), resampler.to_source(confidence)
         predicted, free_confidence = complete(observed, wire, confidence, self.mapping)
@@ -361,11 +505,16 @@ class PredictorNode(Node):
         """The cached resampler of a geometry. Built at most ``resample.max_rebuilds_per_s`` times
         a second and kept within ``resample.cache_max_bytes``: a publisher whose geometry changes
         with every grid must neither cost a rebuild per grid nor grow the cache."""
+
         def build() -> GridResampler:
             # at most one line per 5 s, however many geometries come (was one INFO line per grid)
-            self.get_logger().info(f"resampling grids of {describe(geometry)} to the model's "
-                                   f"{describe(self.model_geometry)} and back", throttle_duration_sec=5.0)
+            self.get_logger().info(
+                f"resampling grids of {describe(geometry)} to the model's "
+                f"{describe(self.model_geometry)} and back",
+                throttle_duration_sec=5.0,
+            )
             return GridResampler(geometry, self.model_geometry)
+
         return self._resamplers.get(geometry, build)
 
 

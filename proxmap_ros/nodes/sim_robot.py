@@ -35,7 +35,15 @@ from ..core.transforms import quaternion_from_yaw
 from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
 from ..nav.episode import NavParams, room_nav, room_nav_of
 from ..sim.render import CameraSpec, LaserSpec
-from ..sim.simbags import _camera_info, _image, _odometry, _scan, _stamp, depth_to_mm, world_from_description
+from ..sim.simbags import (
+    _camera_info,
+    _image,
+    _odometry,
+    _scan,
+    _stamp,
+    depth_to_mm,
+    world_from_description,
+)
 from .common import StartupError, as_parameters, declare, grid_from_msg, run_node
 
 CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
@@ -45,11 +53,22 @@ class SimRobotNode(Node):
     """World + sensor + planner + controller + base. Built in-process like the package's nodes:
     ``SimRobotNode(parameter_overrides={'domain': 'living', 'room': 21, ...}, context=ctx)``."""
 
-    def __init__(self, node_name: str = "sim_robot", *, namespace: str | None = None, context=None,
-                 parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
-                 nav_params: NavParams | None = None, **parameters: Any):
-        super().__init__(node_name, namespace=namespace, context=context,
-                         parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters))
+    def __init__(
+        self,
+        node_name: str = "sim_robot",
+        *,
+        namespace: str | None = None,
+        context=None,
+        parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
+        nav_params: NavParams | None = None,
+        **parameters: Any,
+    ):
+        super().__init__(
+            node_name,
+            namespace=namespace,
+            context=context,
+            parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters),
+        )
         p = self._declare()
         self.params = nav_params or NavParams()
         try:
@@ -64,11 +83,25 @@ class SimRobotNode(Node):
         start = (p["start_x"], p["start_y"], p["start_yaw"])
         goal = (p["goal_x"], p["goal_y"])
         if not room.truth_free.is_free(np.array([start[0]]), np.array([start[1]]))[0]:
-            raise StartupError(f"sim_robot: start ({start[0]}, {start[1]}) is not a free position in the world")
-        self.base = UnicycleBase(start, BaseLimits(p["max_speed"], p["max_angular_speed"], p["max_linear_accel"],
-                                                   p["max_angular_accel"]))
-        nav = NavParams(**{**{f: getattr(self.params, f) for f in self.params.__dataclass_fields__},
-                           "max_speed": p["max_speed"], "rotation_speed": p["max_angular_speed"]})
+            raise StartupError(
+                f"sim_robot: start ({start[0]}, {start[1]}) is not a free position in the world"
+            )
+        self.base = UnicycleBase(
+            start,
+            BaseLimits(
+                p["max_speed"],
+                p["max_angular_speed"],
+                p["max_linear_accel"],
+                p["max_angular_accel"],
+            ),
+        )
+        nav = NavParams(
+            **{
+                **{f: getattr(self.params, f) for f in self.params.__dataclass_fields__},
+                "max_speed": p["max_speed"],
+                "rotation_speed": p["max_angular_speed"],
+            }
+        )
         self.navigator = Navigator(room, goal, nav)
         self.p = p
         self.input = p["input"]
@@ -92,9 +125,18 @@ class SimRobotNode(Node):
         self.predicted: dict[int, np.ndarray] = {}
         self.confidence_stamps: set[int] = set()
         self.done = False
-        self.status: dict[str, Any] = {"state": "running", "success": False, "collision": False, "time": 0.0,
-                                       "distance": 0.0, "collision_at": None, "min_gap": math.inf,
-                                       "governor_answers": 0, "timeouts": 0, "scale_sum": 0.0}
+        self.status: dict[str, Any] = {
+            "state": "running",
+            "success": False,
+            "collision": False,
+            "time": 0.0,
+            "distance": 0.0,
+            "collision_at": None,
+            "min_gap": math.inf,
+            "governor_answers": 0,
+            "timeouts": 0,
+            "scale_sum": 0.0,
+        }
 
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
@@ -113,38 +155,66 @@ class SimRobotNode(Node):
         self.create_timer(0.002, self.tick)
         self.create_timer(1.0, self.publish_status)
         self._publish_clock_and_odom()
-        self.get_logger().info(f"sim robot in {room.world.domain} {room.world.room_id}: start {start}, goal {goal}, "
-                               f"input {self.input}, {'lock-step' if p['lock_step'] else 'free-running'}")
+        self.get_logger().info(
+            f"sim robot in {room.world.domain} {room.world.room_id}: start {start}, goal {goal}, "
+            f"input {self.input}, {'lock-step' if p['lock_step'] else 'free-running'}"
+        )
 
     def _declare(self) -> dict[str, Any]:
         d = BaseLimits()
         spec = {
             "domain": ("living", "world domain (living, apartment, cluttered)"),
             "room": (21, "room id in the domain"),
-            "world_file": ("", "a world JSON (proxmap bags make's sim_living_world.json) instead of domain/room"),
-            "start_x": (0.0, "start x in the world [m]"), "start_y": (0.0, "start y [m]"),
+            "world_file": (
+                "",
+                "a world JSON (proxmap bags make's sim_living_world.json) instead of domain/room",
+            ),
+            "start_x": (0.0, "start x in the world [m]"),
+            "start_y": (0.0, "start y [m]"),
             "start_yaw": (0.0, "start heading [rad]"),
-            "goal_x": (0.0, "goal x [m]"), "goal_y": (0.0, "goal y [m]"),
+            "goal_x": (0.0, "goal x [m]"),
+            "goal_y": (0.0, "goal y [m]"),
             "input": ("depth", "sensor to publish: depth or scan"),
             "cmd_vel_type": ("twist", "type of cmd_vel_nav and cmd_vel: twist or twist_stamped"),
-            "command_topic": ("cmd_vel_nav", "where the controller's command goes (the governor's cmd_vel_in)"),
+            "command_topic": (
+                "cmd_vel_nav",
+                "where the controller's command goes (the governor's cmd_vel_in)",
+            ),
             "sensor_rate": (10.0, "sensor frames per simulated second [Hz]"),
             "control_rate": (20.0, "control steps per simulated second [Hz]"),
             "replan_period": (0.5, "simulated seconds between plans [s]"),
             "max_speed": (d.max_speed, "linear speed of the controller's command [m/s]"),
             "max_angular_speed": (d.max_angular_speed, "turn rate [rad/s]"),
             "max_linear_accel": (d.max_linear_accel, "base acceleration limit [m/s^2]"),
-            "max_angular_accel": (d.max_angular_accel, "base angular acceleration limit [rad/s^2]"),
+            "max_angular_accel": (
+                d.max_angular_accel,
+                "base angular acceleration limit [rad/s^2]",
+            ),
             "time_limit": (120.0, "simulated seconds before the run counts as failed [s]"),
-            "lock_step": (True, "wait for the chain's grid of each frame and the governor's answer to each command"),
-            "wait_timeout": (5.0, "wall seconds to wait in lock-step before going on regardless [s]"),
+            "lock_step": (
+                True,
+                "wait for the chain's grid of each frame and the governor's answer to each "
+                "command",
+            ),
+            "wait_timeout": (
+                5.0,
+                "wall seconds to wait in lock-step before going on regardless [s]",
+            ),
         }
         out = {}
         for name, (default, text) in spec.items():
             choices = {"input": ("depth", "scan"), "cmd_vel_type": tuple(CMD_VEL_TYPES)}.get(name)
             out[name] = declare(self, name, default, text, choices=choices, read_only=True)
-        for name in ("sensor_rate", "control_rate", "max_speed", "max_angular_speed", "max_linear_accel",
-                     "max_angular_accel", "replan_period", "time_limit"):
+        for name in (
+            "sensor_rate",
+            "control_rate",
+            "max_speed",
+            "max_angular_speed",
+            "max_linear_accel",
+            "max_angular_accel",
+            "replan_period",
+            "time_limit",
+        ):
             if not out[name] > 0.0:
                 raise StartupError(f"sim_robot: {name} must be positive, got {out[name]}")
         return out
@@ -181,23 +251,35 @@ class SimRobotNode(Node):
         rng = np.random.default_rng([self.p["room"], self.t_ns // 1_000_000])
         self.poses[self.t_ns] = pose
         if self.input == "scan":
-            ranges = self.room.renderer.laser_scan(pose, (0.0, 0.0, 0.0), self.laser, self.noise, rng)
+            ranges = self.room.renderer.laser_scan(
+                pose, (0.0, 0.0, 0.0), self.laser, self.noise, rng
+            )
             self.scan_pub.publish(_scan(self.t_ns, ranges, self.laser, self.p["sensor_rate"]))
         else:
-            depth = self.room.renderer.depth_image(pose, (0.0, 0.0, self.room.collect.camera_z, 0.0, 0.0, 0.0),
-                                                   self.camera, self.noise, rng)
+            depth = self.room.renderer.depth_image(
+                pose,
+                (0.0, 0.0, self.room.collect.camera_z, 0.0, 0.0, 0.0),
+                self.camera,
+                self.noise,
+                rng,
+            )
             self.info_pub.publish(_camera_info(self.t_ns, self.camera))
             self.image_pub.publish(_image(self.t_ns, depth_to_mm(depth)))
 
     def _publish_plan(self, path_world) -> None:
         msg = Path()
         _stamp(msg.header, self.t_ns, "odom")
-        for x, y in (path_world if path_world is not None else []):
+        for x, y in path_world if path_world is not None else []:
             ps = PoseStamped()
             ps.header = msg.header
             ps.pose.position.x, ps.pose.position.y = float(x), float(y)
             q = quaternion_from_yaw(0.0)
-            ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w = q
+            (
+                ps.pose.orientation.x,
+                ps.pose.orientation.y,
+                ps.pose.orientation.z,
+                ps.pose.orientation.w,
+            ) = q
             msg.poses.append(ps)
         self.plan_pub.publish(msg)
 
@@ -232,14 +314,17 @@ class SimRobotNode(Node):
         return False
 
     def _use_grids(self) -> None:
-        """Feed every frame whose observed (and, if any, predicted) grid has arrived to the planner."""
+        """Feed every frame whose observed (and, if any, predicted) grid has arrived to the
+        planner."""
         for stamp in sorted(self.observed):
             pose = self.poses.get(stamp)
             if pose is None:
                 continue
             if stamp not in self.predicted and stamp in self.confidence_stamps:
                 continue  # the predicted grid of this frame is still on its way
-            self.navigator.add_grids(pose, self.observed.pop(stamp), self.predicted.pop(stamp, None))
+            self.navigator.add_grids(
+                pose, self.observed.pop(stamp), self.predicted.pop(stamp, None)
+            )
         for stamp in [s for s in self.poses if s < self.t_ns - 5_000_000_000]:
             self.poses.pop(stamp, None)
 

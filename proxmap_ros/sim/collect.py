@@ -39,8 +39,12 @@ SENSORS = ("depth", "laser", "wei")
 #: the fraction of poses a split keeps unless told otherwise, so that the default sets come
 #: close to the paper's sizes (about 6000 living training pairs, 2000 living test pairs and
 #: 5000 HM3D test pairs): every training pose is used, the test rooms are subsampled
-DEFAULT_SCALE = {("living", "train"): 1.0, ("living", "val"): 1.0, ("living", "test"): 0.7,
-                 ("apartment", "test"): 1.0}
+DEFAULT_SCALE = {
+    ("living", "train"): 1.0,
+    ("living", "val"): 1.0,
+    ("living", "test"): 0.7,
+    ("apartment", "test"): 1.0,
+}
 
 
 def default_scale(domain: str, split: str) -> float:
@@ -80,7 +84,8 @@ class CollectionParams:
     max_obstacle_height: float = 1.0
     min_range: float = 0.1
     max_range: float = 10.0
-    depth_floor_fill: bool = True  # core.depth floor fill, as the occupancy_mapper node does by default
+    # core.depth floor fill, as the occupancy_mapper node does by default
+    depth_floor_fill: bool = True
     # laser (the paper's real robot: a 90 degree Hokuyo)
     laser_fov_deg: float = 90.0
     laser_beams: int = 361
@@ -96,7 +101,8 @@ class CollectionParams:
     laser_range_max_range: tuple[float, float] = (3.5, 12.0)
     laser_sigma_max: float = 0.03  # range noise sigma drawn in [0, this] m
     laser_dropout_max: float = 0.05  # share of beams with no reading (NaN), drawn in [0, this]
-    laser_spurious_max: float = 0.01  # share of beams with a spurious short return, drawn in [0, this]
+    # share of beams with a spurious short return, drawn in [0, this]
+    laser_spurious_max: float = 0.01
     # Wei et al. (the authors' baseline code: 1.5 m / 30 degrees and 2.0 m / 38 degrees down)
     wei_low_z: float = 1.5
     wei_low_pitch_deg: float = 30.0
@@ -138,7 +144,8 @@ class CollectionParams:
         # manifests written before depth floor fill existed were made without it, and those
         # written before world_version existed with version 1's worlds; they must still
         # regenerate bit for bit
-        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # JSON lists back to tuples
+        # JSON lists back to tuples
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return cls(**{"depth_floor_fill": False, "world_version": 1, **d})
 
     # -- derived sensor objects -----------------------------------------------------------
@@ -146,14 +153,25 @@ class CollectionParams:
         return CameraSpec(self.camera_width, self.camera_height, self.camera_hfov_deg)
 
     def laser(self) -> LaserSpec:
-        return LaserSpec(self.laser_fov_deg, self.laser_beams, self.laser_range_min, self.laser_range_max,
-                         self.laser_height)
+        return LaserSpec(
+            self.laser_fov_deg,
+            self.laser_beams,
+            self.laser_range_min,
+            self.laser_range_max,
+            self.laser_height,
+        )
 
     def sensor_noise(self, world: World) -> SensorNoise:
         if self.noise == "off" or (self.noise == "auto" and not world.noisy):
             return NO_NOISE
-        return SensorNoise(self.noise_depth_sigma0, self.noise_depth_sigma2, self.noise_depth_dropout,
-                           self.noise_depth_max_range, self.noise_laser_sigma, self.noise_laser_dropout)
+        return SensorNoise(
+            self.noise_depth_sigma0,
+            self.noise_depth_sigma2,
+            self.noise_depth_dropout,
+            self.noise_depth_max_range,
+            self.noise_laser_sigma,
+            self.noise_laser_dropout,
+        )
 
     def side_poses(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(x, y, yaw) in Cam_Center's base_link of Cam_Left and Cam_Right."""
@@ -161,14 +179,23 @@ class CollectionParams:
         return (0.0, self.side_offset, yaw), (0.0, -self.side_offset, -yaw)
 
     def depth_model(self, x=0.0, y=0.0, z=None, pitch=0.0, yaw=0.0) -> DepthCameraModel:
-        return DepthCameraModel(x=x, y=y, z=self.camera_z if z is None else z, pitch=pitch, yaw=yaw,
-                                floor_tolerance=self.floor_tolerance,
-                                max_obstacle_height=self.max_obstacle_height,
-                                min_range=self.min_range, max_range=self.max_range,
-                                floor_fill=self.depth_floor_fill)
+        return DepthCameraModel(
+            x=x,
+            y=y,
+            z=self.camera_z if z is None else z,
+            pitch=pitch,
+            yaw=yaw,
+            floor_tolerance=self.floor_tolerance,
+            max_obstacle_height=self.max_obstacle_height,
+            min_range=self.min_range,
+            max_range=self.max_range,
+            floor_fill=self.depth_floor_fill,
+        )
 
     def laser_model(self, x=0.0, y=0.0, yaw=0.0) -> LaserModel:
-        return LaserModel(x=x, y=y, yaw=yaw, mode=self.laser_mode, polygon_max_gap=self.laser_polygon_max_gap)
+        return LaserModel(
+            x=x, y=y, yaw=yaw, mode=self.laser_mode, polygon_max_gap=self.laser_polygon_max_gap
+        )
 
 
 @dataclass
@@ -185,10 +212,19 @@ class RoomContext:
 _DOMAIN_CODE = {"living": 1, "apartment": 2}
 
 
-def room_context(domain: str, room_id: int, params: CollectionParams, world: World | None = None) -> RoomContext:
-    world = make_world(domain, room_id, params.seed, params.world_version) if world is None else world
-    free = free_space_map(world, params.robot_radius, params.free_map_resolution, params.max_obstacle_height,
-                          params.floor_tolerance)
+def room_context(
+    domain: str, room_id: int, params: CollectionParams, world: World | None = None
+) -> RoomContext:
+    world = (
+        make_world(domain, room_id, params.seed, params.world_version) if world is None else world
+    )
+    free = free_space_map(
+        world,
+        params.robot_radius,
+        params.free_map_resolution,
+        params.max_obstacle_height,
+        params.floor_tolerance,
+    )
     bx0, by0, bx1, by1 = world.bounds
     xs = np.arange(bx0 + params.grid_step / 2, bx1, params.grid_step)
     ys = np.arange(by0 + params.grid_step / 2, by1, params.grid_step)
@@ -205,20 +241,33 @@ def _cached_context(domain: str, room_id: int, params_items: tuple) -> RoomConte
     return room_context(domain, room_id, CollectionParams(**dict(params_items)))
 
 
-def pose_rng(params: CollectionParams, domain: str, room_id: int, pose_index: int) -> np.random.Generator:
+def pose_rng(
+    params: CollectionParams, domain: str, room_id: int, pose_index: int
+) -> np.random.Generator:
     return np.random.default_rng([params.seed, _DOMAIN_CODE.get(domain, 0), room_id, pose_index])
 
 
 def grid_corners_world(pose) -> np.ndarray:
     """The proximal grid's four corners (CCW) in the world for a robot pose (x, y, yaw)."""
     g = PROXIMAL_GRID
-    local = np.array([[g.origin_x, g.origin_y], [g.origin_x + g.extent, g.origin_y],
-                      [g.origin_x + g.extent, g.origin_y + g.extent], [g.origin_x, g.origin_y + g.extent]])
+    local = np.array(
+        [
+            [g.origin_x, g.origin_y],
+            [g.origin_x + g.extent, g.origin_y],
+            [g.origin_x + g.extent, g.origin_y + g.extent],
+            [g.origin_x, g.origin_y + g.extent],
+        ]
+    )
     return se2_apply(pose, local)
 
 
-def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: SensorNoise,
-                rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
+def view_counts(
+    renderer: Renderer,
+    pose,
+    params: CollectionParams,
+    noise: SensorNoise,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, list[np.ndarray]]:
     """(input counts, [counts of every view that the target fuses]) at one robot pose.
 
     Sensor images go through the same core functions the occupancy_mapper node calls.
@@ -229,8 +278,12 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
         fx, fy, cx, cy = spec.intrinsics()
         views = []
         for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
-            depth = local.depth_image(pose, (x, y, params.camera_z, 0.0, 0.0, yaw), spec, noise, rng)
-            views.append(depth_to_counts(depth, fx, fy, cx, cy, params.depth_model(x=x, y=y, yaw=yaw)))
+            depth = local.depth_image(
+                pose, (x, y, params.camera_z, 0.0, 0.0, yaw), spec, noise, rng
+            )
+            views.append(
+                depth_to_counts(depth, fx, fy, cx, cy, params.depth_model(x=x, y=y, yaw=yaw))
+            )
         return views[0], views
     if params.sensor == "laser":
         spec = params.laser()
@@ -239,15 +292,27 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
             draw = draw_laser(params, rng)
             spec = draw.spec
         # LaserScan carries float32 angles and limits: use what a node would receive
-        scan_geometry = [float(np.float32(v)) for v in (spec.angle_min, spec.angle_max, spec.angle_increment,
-                                                        spec.range_min, spec.range_max)]
+        scan_geometry = [
+            float(np.float32(v))
+            for v in (
+                spec.angle_min,
+                spec.angle_max,
+                spec.angle_increment,
+                spec.range_min,
+                spec.range_max,
+            )
+        ]
         views = []
         for k, (x, y, yaw) in enumerate(((0.0, 0.0, 0.0),) + params.side_poses()):
             if draw is None:
                 ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
             elif k == 0:  # the input: the drawn sensor's noise, dropouts and spurious returns
-                ranges = spurious_returns(local.laser_scan(pose, (x, y, yaw), spec, draw.noise, rng),
-                                          spec, draw.spurious, rng)
+                ranges = spurious_returns(
+                    local.laser_scan(pose, (x, y, yaw), spec, draw.noise, rng),
+                    spec,
+                    draw.spurious,
+                    rng,
+                )
             else:  # the target's views: the same sensor, clean, so the target stays ground truth
                 ranges = local.laser_scan(pose, (x, y, yaw), spec, NO_NOISE, rng)
             views.append(scan_to_counts(ranges, *scan_geometry, params.laser_model(x, y, yaw)))
@@ -256,7 +321,10 @@ def view_counts(renderer: Renderer, pose, params: CollectionParams, noise: Senso
     spec = params.camera()
     fx, fy, cx, cy = spec.intrinsics()
     views = []
-    for z, pitch_deg in ((params.wei_low_z, params.wei_low_pitch_deg), (params.wei_high_z, params.wei_high_pitch_deg)):
+    for z, pitch_deg in (
+        (params.wei_low_z, params.wei_low_pitch_deg),
+        (params.wei_high_z, params.wei_high_pitch_deg),
+    ):
         pitch = math.radians(pitch_deg)
         depth = local.depth_image(pose, (0.0, 0.0, z, 0.0, pitch, 0.0), spec, noise, rng)
         views.append(depth_to_counts(depth, fx, fy, cx, cy, params.depth_model(z=z, pitch=pitch)))
@@ -281,19 +349,25 @@ def draw_laser(params: CollectionParams, rng: np.random.Generator) -> LaserDraw:
     beams = max(2, int(math.floor(fov / step)) + 1)
     range_max = float(rng.uniform(*params.laser_range_max_range))
     spec = LaserSpec(fov, beams, params.laser_range_min, range_max, params.laser_height)
-    noise = SensorNoise(laser_sigma=float(rng.uniform(0.0, params.laser_sigma_max)),
-                        laser_dropout=float(rng.uniform(0.0, params.laser_dropout_max)))
+    noise = SensorNoise(
+        laser_sigma=float(rng.uniform(0.0, params.laser_sigma_max)),
+        laser_dropout=float(rng.uniform(0.0, params.laser_dropout_max)),
+    )
     return LaserDraw(spec, noise, float(rng.uniform(0.0, params.laser_spurious_max)))
 
 
-def spurious_returns(ranges: np.ndarray, spec: LaserSpec, share: float, rng: np.random.Generator) -> np.ndarray:
+def spurious_returns(
+    ranges: np.ndarray, spec: LaserSpec, share: float, rng: np.random.Generator
+) -> np.ndarray:
     """Replace ``share`` of the beams by a return short of the true one (dust, glass, a cable):
     uniform between range_min and the true range (or range_max where there was none)."""
     out = np.array(ranges, dtype=np.float32, copy=True)
     pick = rng.random(out.shape) < share
     if pick.any():
         true = np.where(np.isfinite(out), out, spec.range_max)
-        out[pick] = rng.uniform(spec.range_min, np.maximum(true[pick], spec.range_min + 1e-3)).astype(np.float32)
+        out[pick] = rng.uniform(
+            spec.range_min, np.maximum(true[pick], spec.range_min + 1e-3)
+        ).astype(np.float32)
     return out
 
 
@@ -307,8 +381,13 @@ def occupied_fraction(counts, basis: str = "known") -> float:
     return occupied / known if known else 1.0
 
 
-def collect_room_yaw(domain: str, room_id: int, yaw_index: int, params: CollectionParams,
-                     context: RoomContext | None = None) -> dict:
+def collect_room_yaw(
+    domain: str,
+    room_id: int,
+    yaw_index: int,
+    params: CollectionParams,
+    context: RoomContext | None = None,
+) -> dict:
     """All pairs of one room at one of the yaw steps: a unit of work for one worker.
 
     Returns ``{"arrays": {name: stacked array} or None, "stats": {...}}``.
@@ -318,8 +397,9 @@ def collect_room_yaw(domain: str, room_id: int, yaw_index: int, params: Collecti
     n_yaw = len(ctx.yaws)
     yaw = float(ctx.yaws[yaw_index])
     stats = {"poses": 0, "sides_blocked": 0, "too_occupied": 0, "rejected": 0, "kept": 0}
-    rows: dict[str, list] = {k: [] for k in ("inputs", "targets", "room_id", "pose", "pose_index",
-                                             "occupied_fraction")}
+    rows: dict[str, list] = {
+        k: [] for k in ("inputs", "targets", "room_id", "pose", "pose_index", "occupied_fraction")
+    }
     if params.keep_views:
         rows["views"] = []
     left, right = params.side_poses()

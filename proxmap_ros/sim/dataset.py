@@ -47,20 +47,39 @@ def build_manifest(domain: str, split: str, params: CollectionParams, rooms) -> 
         "sensor": params.sensor,
         "rooms": list(rooms),
         "params": params.to_dict(),
-        "geometry": {"size": PROXIMAL_GRID.size, "resolution": PROXIMAL_GRID.resolution,
-                     "origin_x": PROXIMAL_GRID.origin_x, "origin_y": PROXIMAL_GRID.origin_y},
-        "arrays": {"inputs": "(N, H, W) int8 counts of the input view (Cam_Center, or Wei's lower camera)",
-                   "targets": "(N, H, W) int8 counts, core.grid.fuse_views of all views",
-                   "room_id": "(N,) int32", "pose": "(N, 3) float32 world x, y (m), yaw (rad)",
-                   "pose_index": "(N,) int32 position * yaw steps + yaw step, within the room",
-                   "occupied_fraction": "(N,) float32 of the target, on params.occupied_basis",
-                   "views": "(N, V, H, W) int8 the other views' counts (only with keep_views)"},
-        "world_digests": {str(r): make_world(domain, r, params.seed, params.world_version).digest() for r in rooms},
+        "geometry": {
+            "size": PROXIMAL_GRID.size,
+            "resolution": PROXIMAL_GRID.resolution,
+            "origin_x": PROXIMAL_GRID.origin_x,
+            "origin_y": PROXIMAL_GRID.origin_y,
+        },
+        "arrays": {
+            "inputs": "(N, H, W) int8 counts of the input view (Cam_Center, or Wei's lower "
+            "camera)",
+            "targets": "(N, H, W) int8 counts, core.grid.fuse_views of all views",
+            "room_id": "(N,) int32",
+            "pose": "(N, 3) float32 world x, y (m), yaw (rad)",
+            "pose_index": "(N,) int32 position * yaw steps + yaw step, within the room",
+            "occupied_fraction": "(N,) float32 of the target, on params.occupied_basis",
+            "views": "(N, V, H, W) int8 the other views' counts (only with keep_views)",
+        },
+        "world_digests": {
+            str(r): make_world(domain, r, params.seed, params.world_version).digest()
+            for r in rooms
+        },
     }
 
 
-def generate(out_dir, domain: str, split: str, params: CollectionParams, workers: int = 2,
-             progress: bool = True, overwrite: bool = False, rooms=None) -> dict[str, Any]:
+def generate(
+    out_dir,
+    domain: str,
+    split: str,
+    params: CollectionParams,
+    workers: int = 2,
+    progress: bool = True,
+    overwrite: bool = False,
+    rooms=None,
+) -> dict[str, Any]:
     """Generate a dataset into ``out_dir``; returns the manifest (with its ``stats``).
 
     ``rooms`` overrides the split's room list (tests, quick looks); the manifest records it.
@@ -89,17 +108,24 @@ def generate(out_dir, domain: str, split: str, params: CollectionParams, workers
             if arrays is not None:
                 per_room[str(result["room_id"])] += len(arrays["inputs"])
                 for n in range(len(arrays["inputs"])):
-                    writer.add(arrays["inputs"][n], arrays["targets"][n],
-                               **{k: v[n] for k, v in arrays.items() if k not in ("inputs", "targets")})
+                    writer.add(
+                        arrays["inputs"][n],
+                        arrays["targets"][n],
+                        **{k: v[n] for k, v in arrays.items() if k not in ("inputs", "targets")},
+                    )
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(pairs=stats["kept"])
         if stats["kept"] == 0:
             raise DatasetError(f"no pairs survived for {domain}/{split} (poses {stats['poses']})")
         considered = max(stats["poses"] - stats["sides_blocked"] - stats["rejected"], 1)
-        writer.manifest["stats"] = dict(stats, pairs_per_room=per_room,
-                                        dropped_occupied_fraction=stats["too_occupied"] / considered,
-                                        seconds=round(time.monotonic() - start, 1), workers=workers)
+        writer.manifest["stats"] = dict(
+            stats,
+            pairs_per_room=per_room,
+            dropped_occupied_fraction=stats["too_occupied"] / considered,
+            seconds=round(time.monotonic() - start, 1),
+            workers=workers,
+        )
         writer.close()
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -131,6 +157,7 @@ def _run(tasks, workers: int):
     # workers leave stop signals to the parent (shutdown.worker_init): a signal to the process
     # group must unwind the parent once, not print a traceback per worker or hang the pool
     from ..shutdown import worker_init
+
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(workers, initializer=worker_init) as pool:
         yield from pool.imap(_work, tasks, chunksize=1)
@@ -140,35 +167,50 @@ def _progress(total: int, desc: str, enabled: bool):
     if not enabled:
         return None
     from tqdm import tqdm
+
     return tqdm(total=total, desc=desc, unit="room-yaw", dynamic_ncols=True)
 
 
-def regenerate(manifest_source, out_dir, workers: int = 2, progress: bool = True,
-               overwrite: bool = False) -> dict[str, Any]:
+def regenerate(
+    manifest_source, out_dir, workers: int = 2, progress: bool = True, overwrite: bool = False
+) -> dict[str, Any]:
     """Rebuild a dataset from its manifest (a dataset directory or a manifest.json path)."""
     source = Path(manifest_source)
     directory = source.parent if source.is_file() else source
     manifest = read_manifest(directory)
     if manifest.get("generator") != GENERATOR:
-        raise DatasetError(f"{directory} was not made by the simulator (generator {manifest.get('generator')!r})")
+        raise DatasetError(
+            f"{directory} was not made by the simulator (generator {manifest.get('generator')!r})"
+        )
     version = manifest.get("generator_version")
     if version not in SUPPORTED_VERSIONS:
-        raise DatasetError(f"{directory} was made by simulator version {version}, this build makes "
-                           f"{', '.join(map(str, SUPPORTED_VERSIONS))}: the worlds differ, it cannot be rebuilt")
+        raise DatasetError(
+            f"{directory} was made by simulator version {version}, this build makes "
+            f"{', '.join(map(str, SUPPORTED_VERSIONS))}: the worlds differ, it cannot be rebuilt"
+        )
     try:
         params = CollectionParams.from_dict(manifest["params"])
     except (KeyError, TypeError, ValueError) as err:
         raise DatasetError(f"{directory}: bad parameters in the manifest: {err}") from err
     if params.world_version != version:  # an old manifest's params lack it: from_dict said 1
         params = dataclasses.replace(params, world_version=version)
-    return generate(out_dir, manifest["domain"], manifest["split"], params, workers, progress, overwrite,
-                    rooms=manifest["rooms"])
+    return generate(
+        out_dir,
+        manifest["domain"],
+        manifest["split"],
+        params,
+        workers,
+        progress,
+        overwrite,
+        rooms=manifest["rooms"],
+    )
 
 
 def dataset_digest(directory) -> str:
     """Hash of every array of a dataset (the content, independent of compression)."""
     import hashlib
     from ..data.shards import iter_shards
+
     h = hashlib.sha256()
     for shard in iter_shards(directory):
         for key in sorted(shard):

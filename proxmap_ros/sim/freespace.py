@@ -29,8 +29,12 @@ class FreeSpaceMap:
     robot_radius: float
 
     def cell_of(self, x, y):
-        c = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution).astype(np.int64)
-        r = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution).astype(np.int64)
+        c = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution).astype(
+            np.int64
+        )
+        r = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution).astype(
+            np.int64
+        )
         return r, c
 
     def is_free(self, x, y) -> np.ndarray:
@@ -49,13 +53,23 @@ class FreeSpaceMap:
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """For an .npz next to a bag or a dataset."""
-        return {"free": self.free, "clearance": self.clearance.astype(np.float32),
-                "resolution": np.float64(self.resolution),
-                "origin": np.array([self.origin_x, self.origin_y]), "robot_radius": np.float64(self.robot_radius)}
+        return {
+            "free": self.free,
+            "clearance": self.clearance.astype(np.float32),
+            "resolution": np.float64(self.resolution),
+            "origin": np.array([self.origin_x, self.origin_y]),
+            "robot_radius": np.float64(self.robot_radius),
+        }
 
 
-def obstacle_clearance(world: World, xs: np.ndarray, ys: np.ndarray, obstacle_height: float = 1.0,
-                       floor_tolerance: float = 0.05, cap: float = 1.0) -> np.ndarray:
+def obstacle_clearance(
+    world: World,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    obstacle_height: float = 1.0,
+    floor_tolerance: float = 0.05,
+    cap: float = 1.0,
+) -> np.ndarray:
     """Distance (m, capped at ``cap``) from grid points (meshgrid ``xs``, ``ys``) to the nearest
     footprint of anything the robot would hit: primitives reaching below ``obstacle_height`` and
     above ``floor_tolerance`` (the same height classes as the sensor models, so the map calls
@@ -123,8 +137,13 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     return best
 
 
-def free_space_map(world: World, robot_radius: float = 0.2, resolution: float = 0.05,
-                   obstacle_height: float = 1.0, floor_tolerance: float = 0.05) -> FreeSpaceMap:
+def free_space_map(
+    world: World,
+    robot_radius: float = 0.2,
+    resolution: float = 0.05,
+    obstacle_height: float = 1.0,
+    floor_tolerance: float = 0.05,
+) -> FreeSpaceMap:
     """All positions where a disc robot of ``robot_radius`` fits on the floor, keeping the
     largest connected region (the one the robot can actually drive around in)."""
     if robot_radius < 0 or resolution <= 0:
@@ -135,9 +154,16 @@ def free_space_map(world: World, robot_radius: float = 0.2, resolution: float = 
     xs = bx0 + (np.arange(cols) + 0.5) * resolution
     ys = by0 + (np.arange(rows) + 0.5) * resolution
     gx, gy = np.meshgrid(xs, ys)
-    clearance = obstacle_clearance(world, gx, gy, obstacle_height, floor_tolerance,
-                                   cap=max(1.0, robot_radius + resolution))
+    clearance = obstacle_clearance(
+        world, gx, gy, obstacle_height, floor_tolerance, cap=max(1.0, robot_radius + resolution)
+    )
     inside = world.inside_floor(gx, gy)
     fits = inside & (clearance > robot_radius)
-    return FreeSpaceMap(free=largest_component(fits), clearance=clearance.astype(np.float32),
-                        resolution=resolution, origin_x=bx0, origin_y=by0, robot_radius=robot_radius)
+    return FreeSpaceMap(
+        free=largest_component(fits),
+        clearance=clearance.astype(np.float32),
+        resolution=resolution,
+        origin_x=bx0,
+        origin_y=by0,
+        robot_radius=robot_radius,
+    )

@@ -38,7 +38,9 @@ class CameraSpec:
         if self.width < 2 or self.height < 2:
             raise ValueError(f"camera must be at least 2x2 pixels, got {self.width}x{self.height}")
         if not 0.0 < self.hfov_deg < 179.0:
-            raise ValueError(f"camera field of view must be in (0, 179) degrees, got {self.hfov_deg}")
+            raise ValueError(
+                f"camera field of view must be in (0, 179) degrees, got {self.hfov_deg}"
+            )
 
     def intrinsics(self) -> tuple[float, float, float, float]:
         """(fx, fy, cx, cy); pixel (u, v) looks along ((u - cx) / fx, (v - cy) / fy, 1)."""
@@ -65,7 +67,9 @@ class LaserSpec:
         if self.beams < 2:
             raise ValueError(f"a laser needs at least 2 beams, got {self.beams}")
         if not 0.0 < self.fov_deg <= 360.0:
-            raise ValueError(f"laser field of view must be in (0, 360] degrees, got {self.fov_deg}")
+            raise ValueError(
+                f"laser field of view must be in (0, 360] degrees, got {self.fov_deg}"
+            )
         if not 0.0 <= self.range_min < self.range_max:
             raise ValueError("laser range_min must be >= 0 and below range_max")
 
@@ -135,10 +139,18 @@ class Renderer:
         b = self.world.boxes
         c = self.world.cylinders
         rb = np.hypot(b[:, 3], b[:, 4])
-        keep_b = ((b[:, 0] + rb >= lo[0]) & (b[:, 0] - rb <= hi[0]) & (b[:, 1] + rb >= lo[1])
-                  & (b[:, 1] - rb <= hi[1]))
-        keep_c = ((c[:, 0] + c[:, 2] >= lo[0]) & (c[:, 0] - c[:, 2] <= hi[0]) & (c[:, 1] + c[:, 2] >= lo[1])
-                  & (c[:, 1] - c[:, 2] <= hi[1]))
+        keep_b = (
+            (b[:, 0] + rb >= lo[0])
+            & (b[:, 0] - rb <= hi[0])
+            & (b[:, 1] + rb >= lo[1])
+            & (b[:, 1] - rb <= hi[1])
+        )
+        keep_c = (
+            (c[:, 0] + c[:, 2] >= lo[0])
+            & (c[:, 0] - c[:, 2] <= hi[0])
+            & (c[:, 1] + c[:, 2] >= lo[1])
+            & (c[:, 1] - c[:, 2] <= hi[1])
+        )
         # separating axes of the region's edges (it is a rotated rectangle in practice)
         n = len(corners)
         for k in range(n):
@@ -286,7 +298,9 @@ class Renderer:
 
     def _nearest_distance(self, ox: float, oy: float) -> np.ndarray:
         """A lower bound of the horizontal distance from (ox, oy) to every footprint."""
-        b = np.hypot(self._box_c[:, 0] - ox, self._box_c[:, 1] - oy) - np.hypot(self._box_h[:, 0], self._box_h[:, 1])
+        b = np.hypot(self._box_c[:, 0] - ox, self._box_c[:, 1] - oy) - np.hypot(
+            self._box_h[:, 0], self._box_h[:, 1]
+        )
         c = np.hypot(self._cyl_c[:, 0] - ox, self._cyl_c[:, 1] - oy) - np.sqrt(self._cyl_r2)
         return np.concatenate([b, c]) - 1e-6
 
@@ -297,10 +311,16 @@ class Renderer:
         cos_b, sin_b = self._box_cos, self._box_sin
         hxb, hyb = self._box_h[:, 0], self._box_h[:, 1]
         b_centre = np.arctan2(bc[:, 1] - oy, bc[:, 0] - ox)
-        corners_x = bc[:, 0:1] + np.array([-1, 1, 1, -1]) * hxb[:, None] * cos_b[:, None] \
+        corners_x = (
+            bc[:, 0:1]
+            + np.array([-1, 1, 1, -1]) * hxb[:, None] * cos_b[:, None]
             - np.array([-1, -1, 1, 1]) * hyb[:, None] * sin_b[:, None]
-        corners_y = bc[:, 1:2] + np.array([-1, 1, 1, -1]) * hxb[:, None] * sin_b[:, None] \
+        )
+        corners_y = (
+            bc[:, 1:2]
+            + np.array([-1, 1, 1, -1]) * hxb[:, None] * sin_b[:, None]
             + np.array([-1, -1, 1, 1]) * hyb[:, None] * cos_b[:, None]
+        )
         rel = np.arctan2(corners_y - oy, corners_x - ox) - b_centre[:, None]
         rel = (rel + np.pi) % (2 * np.pi) - np.pi
         b_half = np.abs(rel).max(axis=1) + 1e-9
@@ -311,10 +331,14 @@ class Renderer:
         c_centre = np.arctan2(cc[:, 1] - oy, cc[:, 0] - ox)
         r = np.sqrt(self._cyl_r2)
         with np.errstate(invalid="ignore", divide="ignore"):
-            c_half = np.where(dist > r + 1e-6, np.arcsin(np.clip(r / dist, 0.0, 1.0)) + 1e-9, np.pi)
+            c_half = np.where(
+                dist > r + 1e-6, np.arcsin(np.clip(r / dist, 0.0, 1.0)) + 1e-9, np.pi
+            )
         return np.concatenate([b_centre, c_centre]), np.concatenate([b_half, c_half])
 
-    def _pair_intervals(self, ox: float, oy: float, m_idx: np.ndarray, hx: np.ndarray, hy: np.ndarray):
+    def _pair_intervals(
+        self, ox: float, oy: float, m_idx: np.ndarray, hx: np.ndarray, hy: np.ndarray
+    ):
         """Entry/exit parameters of ray k into primitive m_idx[k] (1-D over the pairs).
 
         Per-primitive terms are computed once for this origin and gathered as rows.
@@ -327,8 +351,17 @@ class Renderer:
             dx = ox - self._box_c[:, 0]
             dy = oy - self._box_c[:, 1]
             cb, sb = self._box_cos, self._box_sin
-            table = np.stack([cb, sb, cb * dx + sb * dy, -sb * dx + cb * dy, self._box_h[:, 0], self._box_h[:, 1]],
-                             axis=1)
+            table = np.stack(
+                [
+                    cb,
+                    sb,
+                    cb * dx + sb * dy,
+                    -sb * dx + cb * dy,
+                    self._box_h[:, 0],
+                    self._box_h[:, 1],
+                ],
+                axis=1,
+            )
             rows = table[m_idx[is_box]]
             bx, by = hx[is_box], hy[is_box]
             ux = rows[:, 0] * bx + rows[:, 1] * by
@@ -359,9 +392,14 @@ class Renderer:
         return s_in, s_out
 
     # -- sensors ----------------------------------------------------------------------------
-    def depth_image(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
-                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
-                    rng: np.random.Generator | None = None) -> np.ndarray:
+    def depth_image(
+        self,
+        robot_pose,
+        camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
+        spec: CameraSpec = CameraSpec(),
+        noise: SensorNoise | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """(H, W) float32 depth (optical z, metres; NaN = no return) seen from a camera at
         ``camera_pose`` = (x, y, z, roll, pitch, yaw) in base_link (body frame, x forward, the
         DepthCameraModel convention) of a robot at world ``robot_pose`` = (x, y, yaw)."""
@@ -383,17 +421,30 @@ class Renderer:
             depth = self.cast_rays(origin, dirs).reshape(spec.height, spec.width)
         depth = depth.astype(np.float32)
         if noise is not None and noise != NO_NOISE:
-            depth = _noisy_depth(depth, noise, rng if rng is not None else np.random.default_rng(0))
+            depth = _noisy_depth(
+                depth, noise, rng if rng is not None else np.random.default_rng(0)
+            )
         return depth
 
-    def depth_frame(self, robot_pose, camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
-                    spec: CameraSpec = CameraSpec(), noise: SensorNoise | None = None,
-                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, list[float]]:
+    def depth_frame(
+        self,
+        robot_pose,
+        camera_pose=(0.0, 0.0, 0.5, 0.0, 0.0, 0.0),
+        spec: CameraSpec = CameraSpec(),
+        noise: SensorNoise | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> tuple[np.ndarray, list[float]]:
         """(depth in metres, CameraInfo.k): what an Image + CameraInfo pair carries."""
         return self.depth_image(robot_pose, camera_pose, spec, noise, rng), spec.k_matrix()
 
-    def laser_scan(self, robot_pose, laser_pose=(0.0, 0.0, 0.0), spec: LaserSpec = LaserSpec(),
-                   noise: SensorNoise | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
+    def laser_scan(
+        self,
+        robot_pose,
+        laser_pose=(0.0, 0.0, 0.0),
+        spec: LaserSpec = LaserSpec(),
+        noise: SensorNoise | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """LaserScan.ranges (float32, metres) of a laser at ``laser_pose`` = (x, y, yaw) in
         base_link, ``spec.height`` above the floor; +inf where nothing is within range_max."""
         px, py, pyaw = robot_pose

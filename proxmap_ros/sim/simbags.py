@@ -68,6 +68,7 @@ class SimBagSettings:
 
 # --- the path -------------------------------------------------------------------------------
 
+
 def plan_path(free: FreeSpaceMap, clearance: float) -> np.ndarray:
     """A long collision-free drive between two cells far apart along the floor (the ends of a
     double sweep from the roomiest cell), shortest on the cells with at least ``clearance`` (or
@@ -89,8 +90,13 @@ def plan_path(free: FreeSpaceMap, clearance: float) -> np.ndarray:
     while cells[-1] != start:
         cells.append(parent[cells[-1]])
     cells = np.array(cells[::-1], dtype=np.float64)
-    xy = np.stack([free.origin_x + (cells[:, 1] + 0.5) * free.resolution,
-                   free.origin_y + (cells[:, 0] + 0.5) * free.resolution], axis=1)
+    xy = np.stack(
+        [
+            free.origin_x + (cells[:, 1] + 0.5) * free.resolution,
+            free.origin_y + (cells[:, 0] + 0.5) * free.resolution,
+        ],
+        axis=1,
+    )
     # smooth (moving average over ~0.5 m), keeping only versions that stay on free cells
     for window in (21, 11, 5, 1):
         if window == 1:
@@ -109,8 +115,16 @@ def _dijkstra(ok: np.ndarray, start):
     dist[start] = 0.0
     parent = {}
     heap = [(0.0, start)]
-    steps = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-             (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (1, 1, math.sqrt(2))]
+    steps = [
+        (-1, 0, 1.0),
+        (1, 0, 1.0),
+        (0, -1, 1.0),
+        (0, 1, 1.0),
+        (-1, -1, math.sqrt(2)),
+        (-1, 1, math.sqrt(2)),
+        (1, -1, math.sqrt(2)),
+        (1, 1, math.sqrt(2)),
+    ]
     while heap:
         d, (r, c) = heapq.heappop(heap)
         if d > dist[r, c]:
@@ -152,6 +166,7 @@ class PathDrive:
 
 # --- messages ---------------------------------------------------------------------------------
 
+
 def _stamp(header, t_ns: int, frame: str) -> None:
     header.stamp.sec, header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
     header.frame_id = frame
@@ -159,6 +174,7 @@ def _stamp(header, t_ns: int, frame: str) -> None:
 
 def _odometry(t_ns, pose, twist):
     from nav_msgs.msg import Odometry
+
     msg = Odometry()
     _stamp(msg.header, t_ns, "odom")
     msg.child_frame_id = "base_link"
@@ -174,6 +190,7 @@ def _tf_static(t_ns: int, mounts) -> bytes:
     through rosbags' typestore (tf2_msgs has no pip wheel, so rclpy cannot make one here)."""
     from ..bag.io import typestore
     from ..core.tf_tree import quaternion_from_matrix
+
     ts = typestore()
     T = ts.types
     sec, nanosec = divmod(int(t_ns), 1_000_000_000)
@@ -181,13 +198,19 @@ def _tf_static(t_ns: int, mounts) -> bytes:
     for parent, child, m in mounts:
         x, y, z = (float(v) for v in m[:3, 3])
         qx, qy, qz, qw = quaternion_from_matrix(m[:3, :3])
-        transforms.append(T["geometry_msgs/msg/TransformStamped"](
-            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                                            frame_id=parent),
-            child_frame_id=child,
-            transform=T["geometry_msgs/msg/Transform"](
-                translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
-                rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))))
+        transforms.append(
+            T["geometry_msgs/msg/TransformStamped"](
+                header=T["std_msgs/msg/Header"](
+                    stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                    frame_id=parent,
+                ),
+                child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+                    rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+                ),
+            )
+        )
     msg = T["tf2_msgs/msg/TFMessage"](transforms=transforms)
     return bytes(ts.serialize_cdr(msg, "tf2_msgs/msg/TFMessage"))
 
@@ -196,14 +219,18 @@ def sensor_mounts(camera_z: float, laser_z: float) -> dict[str, tuple[str, str, 
     """The bags' static transforms: the camera's optical frame and the laser at base_link's
     origin, ``camera_z`` / ``laser_z`` up (what the truth and the mapper's defaults assume)."""
     from ..core.transforms import BODY_FROM_OPTICAL, pose_matrix
+
     optical = pose_matrix(0.0, 0.0, camera_z)
     optical[:3, :3] = optical[:3, :3] @ BODY_FROM_OPTICAL
-    return {"depth": ("base_link", "camera_depth_optical_frame", optical),
-            "scan": ("base_link", "laser", pose_matrix(0.0, 0.0, laser_z))}
+    return {
+        "depth": ("base_link", "camera_depth_optical_frame", optical),
+        "scan": ("base_link", "laser", pose_matrix(0.0, 0.0, laser_z)),
+    }
 
 
 def _twist(twist):
     from geometry_msgs.msg import Twist
+
     msg = Twist()
     msg.linear.x, msg.angular.z = twist
     return msg
@@ -212,6 +239,7 @@ def _twist(twist):
 def _plan(t_ns, drive: PathDrive, t: float, horizon_s: float = 10.0):
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path as PathMsg
+
     msg = PathMsg()
     _stamp(msg.header, t_ns, "odom")
     xs, ys, yaws = drive.pose(t + np.arange(0.0, horizon_s, 0.4))
@@ -227,9 +255,14 @@ def _plan(t_ns, drive: PathDrive, t: float, horizon_s: float = 10.0):
 
 def _scan(t_ns, ranges, spec: LaserSpec, rate):
     from sensor_msgs.msg import LaserScan
+
     msg = LaserScan()
     _stamp(msg.header, t_ns, "laser")
-    msg.angle_min, msg.angle_max, msg.angle_increment = spec.angle_min, spec.angle_max, spec.angle_increment
+    msg.angle_min, msg.angle_max, msg.angle_increment = (
+        spec.angle_min,
+        spec.angle_max,
+        spec.angle_increment,
+    )
     msg.scan_time = 1.0 / rate
     msg.range_min, msg.range_max = spec.range_min, spec.range_max
     msg.ranges = array.array("f", np.asarray(ranges, dtype=np.float32).tobytes())
@@ -238,6 +271,7 @@ def _scan(t_ns, ranges, spec: LaserSpec, rate):
 
 def _camera_info(t_ns, spec: CameraSpec):
     from sensor_msgs.msg import CameraInfo
+
     fx, fy, cx, cy = spec.intrinsics()
     msg = CameraInfo()
     _stamp(msg.header, t_ns, "camera_depth_optical_frame")
@@ -252,6 +286,7 @@ def _camera_info(t_ns, spec: CameraSpec):
 
 def _image(t_ns, depth_mm: np.ndarray):
     from sensor_msgs.msg import Image
+
     msg = Image()
     _stamp(msg.header, t_ns, "camera_depth_optical_frame")
     msg.height, msg.width = depth_mm.shape
@@ -270,13 +305,35 @@ def depth_to_mm(depth: np.ndarray, max_m: float = 10.0) -> np.ndarray:
 
 def world_description(world: World, world_version: int = 1) -> dict:
     """Obstacle footprints (oriented boxes and circles, in odom) a robot at floor level hits."""
-    boxes = [{"kind": k, "cx": b[0], "cy": b[1], "yaw": b[2], "hx": b[3], "hy": b[4], "z0": b[5], "z1": b[6]}
-             for b, k in zip(world.boxes.tolist(), world.box_kinds)]
-    cyls = [{"kind": k, "cx": c[0], "cy": c[1], "r": c[2], "z0": c[3], "z1": c[4]}
-            for c, k in zip(world.cylinders.tolist(), world.cylinder_kinds)]
-    return {"kind": "sim_world", "frame": "odom", "domain": world.domain, "room_id": world.room_id,
-            "generator_version": world_version, "digest": world.digest(), "ceiling": world.ceiling,
-            "floor_rects": world.floor_rects.tolist(), "boxes": boxes, "cylinders": cyls}
+    boxes = [
+        {
+            "kind": k,
+            "cx": b[0],
+            "cy": b[1],
+            "yaw": b[2],
+            "hx": b[3],
+            "hy": b[4],
+            "z0": b[5],
+            "z1": b[6],
+        }
+        for b, k in zip(world.boxes.tolist(), world.box_kinds)
+    ]
+    cyls = [
+        {"kind": k, "cx": c[0], "cy": c[1], "r": c[2], "z0": c[3], "z1": c[4]}
+        for c, k in zip(world.cylinders.tolist(), world.cylinder_kinds)
+    ]
+    return {
+        "kind": "sim_world",
+        "frame": "odom",
+        "domain": world.domain,
+        "room_id": world.room_id,
+        "generator_version": world_version,
+        "digest": world.digest(),
+        "ceiling": world.ceiling,
+        "floor_rects": world.floor_rects.tolist(),
+        "boxes": boxes,
+        "cylinders": cyls,
+    }
 
 
 def world_from_description(description: dict) -> World:
@@ -284,16 +341,25 @@ def world_from_description(description: dict) -> World:
     primitives, kinds and floor, so ``digest()`` matches the recorded one. The world's sensor-noise
     flag is not part of the description (False)."""
     w = description.get("world", description)
-    boxes = np.array([[b[k] for k in ("cx", "cy", "yaw", "hx", "hy", "z0", "z1")] for b in w["boxes"]],
-                     dtype=np.float64).reshape(-1, 7)
-    cyls = np.array([[c[k] for k in ("cx", "cy", "r", "z0", "z1")] for c in w["cylinders"]],
-                    dtype=np.float64).reshape(-1, 5)
+    boxes = np.array(
+        [[b[k] for k in ("cx", "cy", "yaw", "hx", "hy", "z0", "z1")] for b in w["boxes"]],
+        dtype=np.float64,
+    ).reshape(-1, 7)
+    cyls = np.array(
+        [[c[k] for k in ("cx", "cy", "r", "z0", "z1")] for c in w["cylinders"]], dtype=np.float64
+    ).reshape(-1, 5)
     seed = int(description.get("settings", {}).get("seed", 0))
-    return World(domain=w["domain"], room_id=int(w["room_id"]), seed=seed,
-                 boxes=boxes, box_kinds=[b["kind"] for b in w["boxes"]],
-                 cylinders=cyls, cylinder_kinds=[c["kind"] for c in w["cylinders"]],
-                 floor_rects=np.asarray(w["floor_rects"], dtype=np.float64).reshape(-1, 4),
-                 ceiling=float(w["ceiling"]))
+    return World(
+        domain=w["domain"],
+        room_id=int(w["room_id"]),
+        seed=seed,
+        boxes=boxes,
+        box_kinds=[b["kind"] for b in w["boxes"]],
+        cylinders=cyls,
+        cylinder_kinds=[c["kind"] for c in w["cylinders"]],
+        floor_rects=np.asarray(w["floor_rects"], dtype=np.float64).reshape(-1, 4),
+        ceiling=float(w["ceiling"]),
+    )
 
 
 # --- the recording ------------------------------------------------------------------------------
@@ -314,40 +380,65 @@ def make_sim_bags(
     st = settings or SimBagSettings()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {"depth": out_dir / f"{st.name}_depth", "scan": out_dir / f"{st.name}_scan",
-             "truth": out_dir / f"{st.name}_truth.npz", "world": out_dir / f"{st.name}_world.json"}
+    paths = {
+        "depth": out_dir / f"{st.name}_depth",
+        "scan": out_dir / f"{st.name}_scan",
+        "truth": out_dir / f"{st.name}_truth.npz",
+        "world": out_dir / f"{st.name}_world.json",
+    }
     for p in paths.values():
         if p.exists():
             if not force:
-                raise BagError(f"'{p}' already exists; pass force (--force) to regenerate the simulator bags")
+                raise BagError(
+                    f"'{p}' already exists; pass force (--force) to regenerate the simulator bags"
+                )
             shutil.rmtree(p) if p.is_dir() else p.unlink()
 
     params = CollectionParams()
     world = make_world(st.domain, st.room, st.seed, st.world_version)
     renderer = Renderer(world)
-    free = free_space_map(world, params.robot_radius, params.free_map_resolution, params.max_obstacle_height,
-                          params.floor_tolerance)
+    free = free_space_map(
+        world,
+        params.robot_radius,
+        params.free_map_resolution,
+        params.max_obstacle_height,
+        params.floor_tolerance,
+    )
     drive = PathDrive(plan_path(free, st.path_clearance), st.speed)
     duration = min(st.duration_s, drive.length / st.speed)
     cam = params.camera()
     fx, fy, cx, cy = cam.intrinsics()
-    laser = LaserSpec(st.laser_fov_deg, st.laser_beams, 0.05, st.laser_range_max, params.laser_height)
+    laser = LaserSpec(
+        st.laser_fov_deg, st.laser_beams, 0.05, st.laser_range_max, params.laser_height
+    )
     truth_fov = math.radians(st.truth_laser_fov_deg)
     left, right = params.side_poses()
     views = ((0.0, 0.0, 0.0), left, right)
 
     events = []
-    for what, rate in (("odom", st.odom_rate_hz), ("plan", st.plan_rate_hz), ("sensor", st.sensor_rate_hz)):
+    for what, rate in (
+        ("odom", st.odom_rate_hz),
+        ("plan", st.plan_rate_hz),
+        ("sensor", st.sensor_rate_hz),
+    ):
         n = int(math.floor(duration * rate + 1e-9))
         events += [(int(round(k * 1e9 / rate)), what) for k in range(n)]
     order = {"odom": 0, "plan": 1, "sensor": 2}
     events.sort(key=lambda e: (e[0], order[e[1]]))
 
-    truth = {k: [] for k in ("stamp_ns", "pose", "depth_input", "depth_target", "laser_input", "laser_target")}
+    truth = {
+        k: []
+        for k in ("stamp_ns", "pose", "depth_input", "depth_target", "laser_input", "laser_target")
+    }
     mounts = sensor_mounts(params.camera_z, params.laser_height)
     with BagWriter(paths["depth"]) as depth_bag, BagWriter(paths["scan"]) as scan_bag:
         for bag, kind in ((depth_bag, "depth"), (scan_bag, "scan")):
-            bag.write("/tf_static", "tf2_msgs/msg/TFMessage", EPOCH_NS, _tf_static(EPOCH_NS, [mounts[kind]]))
+            bag.write(
+                "/tf_static",
+                "tf2_msgs/msg/TFMessage",
+                EPOCH_NS,
+                _tf_static(EPOCH_NS, [mounts[kind]]),
+            )
         for offset, what in events:
             t_ns = EPOCH_NS + offset
             t = offset / 1e9
@@ -370,23 +461,61 @@ def make_sim_bags(
                 depth = renderer.depth_image(pose, (vx, vy, params.camera_z, 0.0, 0.0, vyaw), cam)
                 mm = depth_to_mm(depth, params.max_range)
                 if k == 0:
-                    depth_bag.write("/depth/camera_info", "sensor_msgs/msg/CameraInfo", t_ns,
-                                    serialize(_camera_info(t_ns, cam)))
-                    depth_bag.write("/depth/image_raw", "sensor_msgs/msg/Image", t_ns, serialize(_image(t_ns, mm)))
-                metres = decode_depth_image(mm.astype("<u2").tobytes(), "16UC1", cam.height, cam.width,
-                                            cam.width * 2, False)
-                depth_views.append(depth_to_counts(metres, fx, fy, cx, cy,
-                                                   params.depth_model(x=vx, y=vy, yaw=vyaw)))
+                    depth_bag.write(
+                        "/depth/camera_info",
+                        "sensor_msgs/msg/CameraInfo",
+                        t_ns,
+                        serialize(_camera_info(t_ns, cam)),
+                    )
+                    depth_bag.write(
+                        "/depth/image_raw",
+                        "sensor_msgs/msg/Image",
+                        t_ns,
+                        serialize(_image(t_ns, mm)),
+                    )
+                metres = decode_depth_image(
+                    mm.astype("<u2").tobytes(),
+                    "16UC1",
+                    cam.height,
+                    cam.width,
+                    cam.width * 2,
+                    False,
+                )
+                depth_views.append(
+                    depth_to_counts(
+                        metres, fx, fy, cx, cy, params.depth_model(x=vx, y=vy, yaw=vyaw)
+                    )
+                )
                 ranges = renderer.laser_scan(pose, (vx, vy, vyaw), laser)
                 if k == 0:
-                    scan_bag.write("/scan", "sensor_msgs/msg/LaserScan", t_ns,
-                                   serialize(_scan(t_ns, ranges, laser, st.sensor_rate_hz)))
-                model = LaserModel(x=vx, y=vy, yaw=vyaw, fov=truth_fov, mode=params.laser_mode,
-                                   polygon_max_gap=params.laser_polygon_max_gap)
+                    scan_bag.write(
+                        "/scan",
+                        "sensor_msgs/msg/LaserScan",
+                        t_ns,
+                        serialize(_scan(t_ns, ranges, laser, st.sensor_rate_hz)),
+                    )
+                model = LaserModel(
+                    x=vx,
+                    y=vy,
+                    yaw=vyaw,
+                    fov=truth_fov,
+                    mode=params.laser_mode,
+                    polygon_max_gap=params.laser_polygon_max_gap,
+                )
                 # the message carries float32 angles and limits: map what the node will receive
-                a_min, a_max, a_inc, r_min, r_max = (float(np.float32(v)) for v in (
-                    laser.angle_min, laser.angle_max, laser.angle_increment, laser.range_min, laser.range_max))
-                laser_views.append(scan_to_counts(ranges, a_min, a_max, a_inc, r_min, r_max, model))
+                a_min, a_max, a_inc, r_min, r_max = (
+                    float(np.float32(v))
+                    for v in (
+                        laser.angle_min,
+                        laser.angle_max,
+                        laser.angle_increment,
+                        laser.range_min,
+                        laser.range_max,
+                    )
+                )
+                laser_views.append(
+                    scan_to_counts(ranges, a_min, a_max, a_inc, r_min, r_max, model)
+                )
             truth["stamp_ns"].append(t_ns)
             truth["pose"].append(pose)
             truth["depth_input"].append(depth_views[0])
@@ -396,23 +525,42 @@ def make_sim_bags(
             if progress is not None:
                 progress(1)
     fm = free.to_arrays()
-    np.savez_compressed(paths["truth"], stamp_ns=np.array(truth["stamp_ns"], dtype=np.int64),
-                        pose=np.array(truth["pose"], dtype=np.float64),
-                        depth_input=np.stack(truth["depth_input"]), depth_target=np.stack(truth["depth_target"]),
-                        laser_input=np.stack(truth["laser_input"]), laser_target=np.stack(truth["laser_target"]),
-                        **{f"free_{k}": v for k, v in fm.items()})
+    np.savez_compressed(
+        paths["truth"],
+        stamp_ns=np.array(truth["stamp_ns"], dtype=np.int64),
+        pose=np.array(truth["pose"], dtype=np.float64),
+        depth_input=np.stack(truth["depth_input"]),
+        depth_target=np.stack(truth["depth_target"]),
+        laser_input=np.stack(truth["laser_input"]),
+        laser_target=np.stack(truth["laser_target"]),
+        **{f"free_{k}": v for k, v in fm.items()},
+    )
     description = {
         "world": world_description(world, st.world_version),
         "settings": asdict(st),
-        "sensors": {"camera": asdict(cam), "camera_z": params.camera_z, "camera_frame": "camera_depth_optical_frame",
-                    "laser": asdict(laser), "laser_frame": "laser",
-                    "truth": "inputs/targets as occupancy_mapper counts in base_link; laser with laser.fov = "
-                             f"{st.truth_laser_fov_deg} deg; targets fuse Cam_Center and Cam_Left/Right "
-                             "(0.3 m, 30 deg outward) as the datasets do"},
+        "sensors": {
+            "camera": asdict(cam),
+            "camera_z": params.camera_z,
+            "camera_frame": "camera_depth_optical_frame",
+            "laser": asdict(laser),
+            "laser_frame": "laser",
+            "truth": "inputs/targets as occupancy_mapper counts in base_link; laser with "
+            "laser.fov = "
+            f"{st.truth_laser_fov_deg} deg; targets fuse Cam_Center and Cam_Left/Right "
+            "(0.3 m, 30 deg outward) as the datasets do",
+        },
         "path": {"length_m": drive.length, "duration_s": duration, "speed": st.speed},
-        "bags": {paths["depth"].name: ["/depth/image_raw", "/depth/camera_info", "/odom", "/cmd_vel_nav", "/plan",
-                                       "/tf_static"],
-                 paths["scan"].name: ["/scan", "/odom", "/cmd_vel_nav", "/plan", "/tf_static"]},
+        "bags": {
+            paths["depth"].name: [
+                "/depth/image_raw",
+                "/depth/camera_info",
+                "/odom",
+                "/cmd_vel_nav",
+                "/plan",
+                "/tf_static",
+            ],
+            paths["scan"].name: ["/scan", "/odom", "/cmd_vel_nav", "/plan", "/tf_static"],
+        },
         "note": "odom is the world frame; made by proxmap_ros.sim.simbags.make_sim_bags",
     }
     paths["world"].write_text(json.dumps(description, indent=1) + "\n")

@@ -96,7 +96,12 @@ class World:
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         r = self.floor_rects
-        return (float(r[:, 0].min()), float(r[:, 1].min()), float(r[:, 2].max()), float(r[:, 3].max()))
+        return (
+            float(r[:, 0].min()),
+            float(r[:, 1].min()),
+            float(r[:, 2].max()),
+            float(r[:, 3].max()),
+        )
 
     def inside_floor(self, x, y) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)[..., None]
@@ -137,7 +142,9 @@ class _Builder:
     def place(self, piece: "_Piece", x: float, y: float, yaw: float) -> None:
         c, s = math.cos(yaw), math.sin(yaw)
         for (lx, ly, lyaw, hx, hy, z0, z1), kind in zip(piece.boxes, piece.box_kinds):
-            self.box(x + c * lx - s * ly, y + s * lx + c * ly, _wrap(yaw + lyaw), hx, hy, z0, z1, kind)
+            self.box(
+                x + c * lx - s * ly, y + s * lx + c * ly, _wrap(yaw + lyaw), hx, hy, z0, z1, kind
+            )
         for (lx, ly, r, z0, z1), kind in zip(piece.cyls, piece.cyl_kinds):
             self.cyl(x + c * lx - s * ly, y + s * lx + c * ly, r, z0, z1, kind)
 
@@ -172,8 +179,15 @@ def _table(rng, name, w, d, h, round_legs=None) -> _Piece:
     top = rng.uniform(0.025, 0.05)
     p.box(0.0, 0.0, 0.0, w / 2, d / 2, h - top, h, "table_top")
     thick = rng.uniform(0.03, 0.06)
-    _legs(p, w / 2, d / 2, rng.uniform(0.03, 0.12), h - top, thick,
-          bool(rng.random() < 0.5) if round_legs is None else round_legs)
+    _legs(
+        p,
+        w / 2,
+        d / 2,
+        rng.uniform(0.03, 0.12),
+        h - top,
+        thick,
+        bool(rng.random() < 0.5) if round_legs is None else round_legs,
+    )
     return p
 
 
@@ -199,7 +213,16 @@ def _sofa(rng, l_shaped: bool, scale: float = 1.0) -> _Piece:
     p.box(0, 0, 0, w / 2, d / 2, base, seat, "sofa_seat")
     p.box(0, -d / 2 + back_t / 2, 0, w / 2, back_t / 2, base, rng.uniform(0.75, 0.9), "sofa_back")
     for sx in (-1, 1):
-        p.box(sx * (w / 2 - arm_t / 2), 0, 0, arm_t / 2, d / 2, base, rng.uniform(0.55, 0.65), "sofa_arm")
+        p.box(
+            sx * (w / 2 - arm_t / 2),
+            0,
+            0,
+            arm_t / 2,
+            d / 2,
+            base,
+            rng.uniform(0.55, 0.65),
+            "sofa_arm",
+        )
     if legs:
         _legs(p, w / 2, d / 2, 0.05, base, 0.05, False)
     if l_shaped:
@@ -207,7 +230,16 @@ def _sofa(rng, l_shaped: bool, scale: float = 1.0) -> _Piece:
         side = 1 if rng.random() < 0.5 else -1
         cx = side * (w / 2 - d / 2)
         p.box(cx, d / 2 + ext / 2, 0, d / 2, ext / 2, base, seat, "sofa_seat")
-        p.box(cx + side * (d / 2 - arm_t / 2), d / 2 + ext / 2, 0, arm_t / 2, ext / 2, base, 0.6, "sofa_arm")
+        p.box(
+            cx + side * (d / 2 - arm_t / 2),
+            d / 2 + ext / 2,
+            0,
+            arm_t / 2,
+            ext / 2,
+            base,
+            0.6,
+            "sofa_arm",
+        )
         # footprint grows forward; recentre so the footprint stays centred on the origin
         shift = ext / 2
         p.boxes = [(b[0], b[1] - shift) + b[2:] for b in p.boxes]
@@ -295,7 +327,9 @@ def _plant(rng) -> _Piece:
     p = _Piece("plant", pot_r + 0.15, pot_r + 0.15)
     pot_h = rng.uniform(0.25, 0.5)
     p.cyl(0, 0, pot_r, 0.0, pot_h, "plant_pot")
-    p.cyl(0, 0, pot_r + rng.uniform(0.05, 0.15), pot_h, pot_h + rng.uniform(0.4, 1.0), "plant_leaves")
+    p.cyl(
+        0, 0, pot_r + rng.uniform(0.05, 0.15), pot_h, pot_h + rng.uniform(0.4, 1.0), "plant_leaves"
+    )
     p.hx = p.hy = pot_r + 0.15
     return p
 
@@ -317,8 +351,12 @@ def _low_item(rng) -> _Piece:
         p.cyl(0, 0, r, 0.0, rng.uniform(0.3, 0.45), "ottoman")
         return p
     if kind == 1:
-        return _solid("box", "box", rng.uniform(0.3, 0.6), rng.uniform(0.3, 0.5), 0.0, rng.uniform(0.1, 0.35))
-    return _table(rng, "side_table", rng.uniform(0.4, 0.55), rng.uniform(0.4, 0.55), rng.uniform(0.45, 0.6))
+        return _solid(
+            "box", "box", rng.uniform(0.3, 0.6), rng.uniform(0.3, 0.5), 0.0, rng.uniform(0.1, 0.35)
+        )
+    return _table(
+        rng, "side_table", rng.uniform(0.4, 0.55), rng.uniform(0.4, 0.55), rng.uniform(0.45, 0.6)
+    )
 
 
 def _dining_set(rng, w=None, d=None, chairs=True) -> _Piece:
@@ -440,8 +478,12 @@ class _Room:
         r = self._rects
         x = pts[:, 0:1]
         y = pts[:, 1:2]
-        ok = ((x >= r[:, 0] + margin - 1e-9) & (x <= r[:, 2] - margin + 1e-9)
-              & (y >= r[:, 1] + margin - 1e-9) & (y <= r[:, 3] - margin + 1e-9)).any(axis=1)
+        ok = (
+            (x >= r[:, 0] + margin - 1e-9)
+            & (x <= r[:, 2] - margin + 1e-9)
+            & (y >= r[:, 1] + margin - 1e-9)
+            & (y <= r[:, 3] - margin + 1e-9)
+        ).any(axis=1)
         return bool(ok.all())
 
     def _fits(self, fp, wall_margin: float, walkway: float, ignore: int | None = None) -> bool:
@@ -457,7 +499,13 @@ class _Room:
             if _obb_overlap(fp, other, walkway):
                 return False
         for d in self.space.doors:
-            door = ((d[0] + d[2]) / 2, (d[1] + d[3]) / 2, 0.0, (d[2] - d[0]) / 2, (d[3] - d[1]) / 2)
+            door = (
+                (d[0] + d[2]) / 2,
+                (d[1] + d[3]) / 2,
+                0.0,
+                (d[2] - d[0]) / 2,
+                (d[3] - d[1]) / 2,
+            )
             if _obb_overlap(fp, door, 0.05):
                 return False
         return True
@@ -468,8 +516,13 @@ class _Room:
         self.names.append(piece.name)
         return len(self.footprints) - 1
 
-    def against_wall(self, piece: _Piece, tries: int = 40, gap: tuple[float, float] = (0.0, 0.05),
-                     walkway: float | None = None):
+    def against_wall(
+        self,
+        piece: _Piece,
+        tries: int = 40,
+        gap: tuple[float, float] = (0.0, 0.05),
+        walkway: float | None = None,
+    ):
         """Back to a wall, front (+y of the piece) facing into the room."""
         walkway = self.walkway if walkway is None else walkway
         edges = self.space.edges
@@ -507,8 +560,13 @@ class _Room:
                 return self._commit(piece, fp)
         return self.against_wall(piece, tries)
 
-    def in_open(self, piece: _Piece, tries: int = 40, wall_margin: float | None = None,
-                walkway: float | None = None):
+    def in_open(
+        self,
+        piece: _Piece,
+        tries: int = 40,
+        wall_margin: float | None = None,
+        walkway: float | None = None,
+    ):
         """Anywhere on the floor, ``wall_margin`` from the walls and ``walkway`` (default: the
         room's) from other pieces; clutter passes a smaller walkway than furniture."""
         wall_margin = self.walkway if wall_margin is None else wall_margin
@@ -529,7 +587,9 @@ class _Room:
                 return self._commit(piece, fp)
         return None
 
-    def in_front_of(self, parent: int, piece: _Piece, distance: tuple[float, float], tries: int = 10):
+    def in_front_of(
+        self, parent: int, piece: _Piece, distance: tuple[float, float], tries: int = 10
+    ):
         """A coffee table in front of a sofa: closer than the walkway rule allows elsewhere."""
         px, py, pyaw, phx, phy = self.footprints[parent]
         for _ in range(tries):
@@ -541,14 +601,19 @@ class _Room:
             fp = (cx, cy, pyaw, piece.hx, piece.hy)
             if not self._fits(fp, 0.3, 0.0, ignore=None):
                 continue
-            others_ok = all(not _obb_overlap(fp, o, self.walkway) for k, o in enumerate(self.footprints)
-                            if k != parent) and not _obb_overlap(fp, self.footprints[parent], 0.25)
+            others_ok = all(
+                not _obb_overlap(fp, o, self.walkway)
+                for k, o in enumerate(self.footprints)
+                if k != parent
+            ) and not _obb_overlap(fp, self.footprints[parent], 0.25)
             if others_ok:
                 return self._commit(piece, fp)
         return None
 
 
-def _walls(builder: _Builder, space: _Space, door_gaps: list[tuple], thickness: float, height: float):
+def _walls(
+    builder: _Builder, space: _Space, door_gaps: list[tuple], thickness: float, height: float
+):
     """Wall boxes just outside every edge, with the door gaps left open."""
     for (x0, y0), (x1, y1) in space.edges:
         L = math.dist((x0, y0), (x1, y1))
@@ -560,8 +625,8 @@ def _walls(builder: _Builder, space: _Space, door_gaps: list[tuple], thickness: 
             cxg, cyg = (gx0 + gx1) / 2, (gy0 + gy1) / 2
             dist_n = (cxg - x0) * nx + (cyg - y0) * ny
             if -thickness * 1.5 - 1e-6 <= dist_n <= 1e-6 + 0.5 * thickness:
-                ta = ((gx0 - x0) * ux + (gy0 - y0) * uy)
-                tb = ((gx1 - x0) * ux + (gy1 - y0) * uy)
+                ta = (gx0 - x0) * ux + (gy0 - y0) * uy
+                tb = (gx1 - x0) * ux + (gy1 - y0) * uy
                 lo, hi = min(ta, tb), max(ta, tb)
                 if min(hi, L) - max(lo, 0.0) > 0.05:
                     cuts.append((max(lo, 0.0), min(hi, L)))
@@ -580,21 +645,34 @@ def _walls(builder: _Builder, space: _Space, door_gaps: list[tuple], thickness: 
             t = (a + b) / 2
             cx = x0 + ux * t - nx * thickness / 2
             cy = y0 + uy * t - ny * thickness / 2
-            builder.box(cx, cy, math.atan2(uy, ux), (b - a) / 2, thickness / 2, 0.0, height, "wall")
+            builder.box(
+                cx, cy, math.atan2(uy, ux), (b - a) / 2, thickness / 2, 0.0, height, "wall"
+            )
 
 
 def _door_lintels(builder: _Builder, gaps, height: float):
     """Door openings are 2.05 m high: a lintel box above each gap, above every sensor's care."""
     for gx0, gy0, gx1, gy1 in gaps:
-        builder.box((gx0 + gx1) / 2, (gy0 + gy1) / 2, 0.0, (gx1 - gx0) / 2, (gy1 - gy0) / 2, 2.05, height,
-                    "lintel")
+        builder.box(
+            (gx0 + gx1) / 2,
+            (gy0 + gy1) / 2,
+            0.0,
+            (gx1 - gx0) / 2,
+            (gy1 - gy0) / 2,
+            2.05,
+            height,
+            "lintel",
+        )
 
 
 def _shell(builder: _Builder, bounds, margin: float, height: float):
     """Outer walls beyond the doors (a hallway), so rays through a door end on something."""
     x0, y0, x1, y1 = bounds
-    sp = _Space("shell", [(x0 - margin, y0 - margin, x1 + margin, y1 + margin)],
-                _rect_edges(x0 - margin, y0 - margin, x1 + margin, y1 + margin))
+    sp = _Space(
+        "shell",
+        [(x0 - margin, y0 - margin, x1 + margin, y1 + margin)],
+        _rect_edges(x0 - margin, y0 - margin, x1 + margin, y1 + margin),
+    )
     _walls(builder, sp, [], 0.2, height)
 
 
@@ -629,9 +707,18 @@ def _living_space(rng) -> tuple[_Space, list[tuple]]:
         ax, ay = x0 + ux * t, y0 + uy * t
         bx, by = ax + ux * w, ay + uy * w
         # gap rectangle spanning the wall band (outside the edge)
-        pts = np.array([[ax, ay], [bx, by], [ax - nx * 0.15, ay - ny * 0.15], [bx - nx * 0.15, by - ny * 0.15]])
+        pts = np.array(
+            [
+                [ax, ay],
+                [bx, by],
+                [ax - nx * 0.15, ay - ny * 0.15],
+                [bx - nx * 0.15, by - ny * 0.15],
+            ]
+        )
         gaps.append((pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()))
-        kp = np.array([[ax, ay], [bx, by], [ax + nx * 0.9, ay + ny * 0.9], [bx + nx * 0.9, by + ny * 0.9]])
+        kp = np.array(
+            [[ax, ay], [bx, by], [ax + nx * 0.9, ay + ny * 0.9], [bx + nx * 0.9, by + ny * 0.9]]
+        )
         keep.append((kp[:, 0].min(), kp[:, 1].min(), kp[:, 0].max(), kp[:, 1].max()))
     return _Space(kind, rects, edges, keep), gaps
 
@@ -642,8 +729,11 @@ def _furnish_living(rng, room: _Room, area: float, stats: str = "living"):
     sofa = room.against_wall(_sofa(rng, l_shaped=bool(rng.random() < 0.3)), gap=(0.02, 0.1))
     if sofa is not None and rng.random() < 0.85:
         w = rng.uniform(0.8, 1.3)
-        room.in_front_of(sofa, _table(rng, "coffee_table", w, rng.uniform(0.5, 0.7), rng.uniform(0.38, 0.46)),
-                         (0.3, 0.5))
+        room.in_front_of(
+            sofa,
+            _table(rng, "coffee_table", w, rng.uniform(0.5, 0.7), rng.uniform(0.38, 0.46)),
+            (0.3, 0.5),
+        )
     if rng.random() < 0.85:
         room.against_wall(_tv_stand(rng))
     if big and rng.random() < 0.6 or rng.random() < 0.25:
@@ -663,8 +753,16 @@ def _furnish_living(rng, room: _Room, area: float, stats: str = "living"):
     for _ in range(int(rng.integers(0, 3))):
         room.against_wall(_wall_shelf(rng))
     for _ in range(int(rng.integers(0, 3))):
-        room.in_open(_table(rng, "side_table", rng.uniform(0.4, 0.6), rng.uniform(0.4, 0.6),
-                            rng.uniform(0.5, 0.65)), wall_margin=0.3)
+        room.in_open(
+            _table(
+                rng,
+                "side_table",
+                rng.uniform(0.4, 0.6),
+                rng.uniform(0.4, 0.6),
+                rng.uniform(0.5, 0.65),
+            ),
+            wall_margin=0.3,
+        )
 
 
 def _furnish_apartment_room(rng, room: _Room, kind: str, area: float):
@@ -672,21 +770,47 @@ def _furnish_apartment_room(rng, room: _Room, kind: str, area: float):
     if kind == "bedroom":
         room.against_wall(_bed(rng), gap=(0.0, 0.02))
         for _ in range(int(rng.integers(0, 3))):
-            room.against_wall(_cabinet(rng, "nightstand", rng.uniform(0.4, 0.5), 0.4, rng.uniform(0.5, 0.6)))
-        room.against_wall(_solid("wardrobe", "wardrobe", rng.uniform(1.0, 2.0), rng.uniform(0.55, 0.62),
-                                 0.0, rng.uniform(1.9, 2.3)))
+            room.against_wall(
+                _cabinet(rng, "nightstand", rng.uniform(0.4, 0.5), 0.4, rng.uniform(0.5, 0.6))
+            )
+        room.against_wall(
+            _solid(
+                "wardrobe",
+                "wardrobe",
+                rng.uniform(1.0, 2.0),
+                rng.uniform(0.55, 0.62),
+                0.0,
+                rng.uniform(1.9, 2.3),
+            )
+        )
         if rng.random() < 0.5:
             room.against_wall(_desk(rng))
     elif kind == "kitchen":
         for _ in range(int(rng.integers(1, 3))):
             room.against_wall(_counter(rng, rng.uniform(1.5, 3.0)), gap=(0.0, 0.01))
-        room.against_wall(_solid("fridge", "fridge", rng.uniform(0.6, 0.75), rng.uniform(0.6, 0.7), 0.0,
-                                 rng.uniform(1.7, 2.0)))
+        room.against_wall(
+            _solid(
+                "fridge",
+                "fridge",
+                rng.uniform(0.6, 0.75),
+                rng.uniform(0.6, 0.7),
+                0.0,
+                rng.uniform(1.7, 2.0),
+            )
+        )
         if rng.random() < 0.7:
             room.in_open(_dining_set(rng, w=rng.uniform(0.8, 1.4), d=rng.uniform(0.7, 0.9)))
         else:
-            room.in_open(_table(rng, "kitchen_island", rng.uniform(1.2, 2.0), rng.uniform(0.6, 0.9), 0.9,
-                                round_legs=False))
+            room.in_open(
+                _table(
+                    rng,
+                    "kitchen_island",
+                    rng.uniform(1.2, 2.0),
+                    rng.uniform(0.6, 0.9),
+                    0.9,
+                    round_legs=False,
+                )
+            )
     elif kind == "office":
         for _ in range(int(rng.integers(1, 3))):
             room.against_wall(_desk(rng))
@@ -721,7 +845,14 @@ def _clutter(rng) -> _Piece:
     """Floor clutter a robot has to go around: boxes, baskets, toys, shoes, bags, cushions."""
     kind = int(rng.integers(6))
     if kind == 0:  # a storage / moving box
-        return _solid("box", "box", rng.uniform(0.25, 0.6), rng.uniform(0.25, 0.5), 0.0, rng.uniform(0.2, 0.45))
+        return _solid(
+            "box",
+            "box",
+            rng.uniform(0.25, 0.6),
+            rng.uniform(0.25, 0.5),
+            0.0,
+            rng.uniform(0.2, 0.45),
+        )
     if kind == 1:  # a basket or bin
         r = rng.uniform(0.15, 0.25)
         p = _Piece("basket", r, r)
@@ -734,14 +865,30 @@ def _clutter(rng) -> _Piece:
             if rng.random() < 0.5:
                 p.cyl(x, y, rng.uniform(0.04, 0.09), 0.0, rng.uniform(0.05, 0.3), "toy")
             else:
-                p.box(x, y, rng.uniform(-math.pi, math.pi), rng.uniform(0.03, 0.08), rng.uniform(0.03, 0.08),
-                      0.0, rng.uniform(0.05, 0.25), "toy")
+                p.box(
+                    x,
+                    y,
+                    rng.uniform(-math.pi, math.pi),
+                    rng.uniform(0.03, 0.08),
+                    rng.uniform(0.03, 0.08),
+                    0.0,
+                    rng.uniform(0.05, 0.25),
+                    "toy",
+                )
         return p
     if kind == 3:  # shoes / a bag
         p = _Piece("shoes", 0.2, 0.2)
         for sx in (-1, 1):
-            p.box(sx * 0.06, rng.uniform(-0.05, 0.05), rng.uniform(-0.3, 0.3), 0.045, 0.13, 0.0,
-                  rng.uniform(0.08, 0.14), "shoe")
+            p.box(
+                sx * 0.06,
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-0.3, 0.3),
+                0.045,
+                0.13,
+                0.0,
+                rng.uniform(0.08, 0.14),
+                "shoe",
+            )
         return p
     if kind == 4:  # a floor cushion / pouffe
         r = rng.uniform(0.25, 0.35)
@@ -752,8 +899,16 @@ def _clutter(rng) -> _Piece:
     w, d = rng.uniform(0.3, 0.5), rng.uniform(0.3, 0.45)
     p = _solid("box_stack", "box", w, d, 0.0, rng.uniform(0.25, 0.4))
     top = float(p.boxes[0][6])
-    p.box(rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(-0.3, 0.3), w * 0.4, d * 0.4,
-          top, top + rng.uniform(0.2, 0.35), "box")
+    p.box(
+        rng.uniform(-0.05, 0.05),
+        rng.uniform(-0.05, 0.05),
+        rng.uniform(-0.3, 0.3),
+        w * 0.4,
+        d * 0.4,
+        top,
+        top + rng.uniform(0.2, 0.35),
+        "box",
+    )
     return p
 
 
@@ -794,18 +949,30 @@ def _furnish_living_v2(rng, room: _Room, area: float):
         room.in_open(_stool(rng), wall_margin=0.3, walkway=narrow)
     for _ in range(int(round(per * rng.uniform(1, 4)))):
         room.against_wall(_plant(rng), walkway=tight) if rng.random() < 0.6 else room.in_open(
-            _plant(rng), wall_margin=0.1, walkway=narrow)
+            _plant(rng), wall_margin=0.1, walkway=narrow
+        )
     for _ in range(int(round(per * rng.uniform(1, 3)))):
         room.against_wall(_bench(rng), walkway=tight)
     for _ in range(int(round(per * rng.uniform(1, 3)))):  # low open shelves, toy racks
         room.against_wall(_shelf(rng, tall=False), walkway=tight)
     for _ in range(int(round(per * rng.uniform(2, 5)))):  # small tables: tops seen from below
-        room.in_open(_table(rng, "side_table", rng.uniform(0.4, 0.8), rng.uniform(0.4, 0.6),
-                            rng.uniform(0.5, 0.75)), wall_margin=0.1, walkway=narrow)
+        room.in_open(
+            _table(
+                rng,
+                "side_table",
+                rng.uniform(0.4, 0.8),
+                rng.uniform(0.4, 0.6),
+                rng.uniform(0.5, 0.75),
+            ),
+            wall_margin=0.1,
+            walkway=narrow,
+        )
     for _ in range(int(round(per * rng.uniform(3, 8)))):
         room.against_wall(_clutter(rng), walkway=tight, gap=(0.0, 0.3))
     for _ in range(int(round(per * rng.uniform(6, 14)))):
-        room.in_open(_clutter(rng), wall_margin=0.1, walkway=tight if rng.random() < 0.5 else narrow)
+        room.in_open(
+            _clutter(rng), wall_margin=0.1, walkway=tight if rng.random() < 0.5 else narrow
+        )
 
 
 def _build_living(rng, room_id: int, version: int = GENERATOR_VERSION) -> World:
@@ -817,7 +984,12 @@ def _build_living(rng, room_id: int, version: int = GENERATOR_VERSION) -> World:
     bounds = (rects[:, 0].min(), rects[:, 1].min(), rects[:, 2].max(), rects[:, 3].max())
     _shell(b, bounds, 1.6, CEILING_HEIGHT)
     area = float(((rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1])).sum())
-    room = _Room(rng, space, b, walkway=float(rng.uniform(0.5, 0.7) if version < 2 else rng.uniform(0.45, 0.6)))
+    room = _Room(
+        rng,
+        space,
+        b,
+        walkway=float(rng.uniform(0.5, 0.7) if version < 2 else rng.uniform(0.45, 0.6)),
+    )
     if version >= 2:
         _furnish_living_v2(rng, room, area)
     else:
@@ -850,7 +1022,9 @@ def _build_apartment(rng, room_id: int) -> World:
     floor_rects = []
     door_gaps = []
     h = t / 2
-    corridor = _Space("corridor", [(h, yc0 + h, L - h, yc1 - h)], _rect_edges(h, yc0 + h, L - h, yc1 - h))
+    corridor = _Space(
+        "corridor", [(h, yc0 + h, L - h, yc1 - h)], _rect_edges(h, yc0 + h, L - h, yc1 - h)
+    )
     k = 0
     for side, ws, (ya, yb) in (("low", wl, (0.0, yc0)), ("high", wh, (yc1, ytop))):
         x = 0.0
@@ -890,7 +1064,10 @@ def _build_apartment(rng, room_id: int) -> World:
         if sp.kind == "corridor":
             for _ in range(int(rng.integers(0, 3))):
                 room.in_corner(_plant(rng)) if rng.random() < 0.5 else room.against_wall(
-                    _cabinet(rng, "shoe_cabinet", rng.uniform(0.6, 1.0), 0.3, rng.uniform(0.5, 1.0)))
+                    _cabinet(
+                        rng, "shoe_cabinet", rng.uniform(0.6, 1.0), 0.3, rng.uniform(0.5, 1.0)
+                    )
+                )
         else:
             _furnish_apartment_room(rng, room, sp.kind, area)
         names += room.names
@@ -898,14 +1075,23 @@ def _build_apartment(rng, room_id: int) -> World:
 
 
 def _finish(b: _Builder, domain, room_id, rects, noisy, names, version) -> World:
-    return World(domain=domain, room_id=room_id, seed=stable_seed(domain, room_id, version),
-                 boxes=np.array(b.boxes, dtype=np.float64).reshape(-1, 7), box_kinds=list(b.box_kinds),
-                 cylinders=np.array(b.cyls, dtype=np.float64).reshape(-1, 5), cylinder_kinds=list(b.cyl_kinds),
-                 floor_rects=np.asarray(rects, dtype=np.float64).reshape(-1, 4), noisy=noisy,
-                 furniture=list(names))
+    return World(
+        domain=domain,
+        room_id=room_id,
+        seed=stable_seed(domain, room_id, version),
+        boxes=np.array(b.boxes, dtype=np.float64).reshape(-1, 7),
+        box_kinds=list(b.box_kinds),
+        cylinders=np.array(b.cyls, dtype=np.float64).reshape(-1, 5),
+        cylinder_kinds=list(b.cyl_kinds),
+        floor_rects=np.asarray(rects, dtype=np.float64).reshape(-1, 4),
+        noisy=noisy,
+        furniture=list(names),
+    )
 
 
-def make_world(domain: str, room_id: int, seed: int = 0, version: int = GENERATOR_VERSION) -> World:
+def make_world(
+    domain: str, room_id: int, seed: int = 0, version: int = GENERATOR_VERSION
+) -> World:
     """The world of a domain and room id; the same arguments give the same world everywhere.
 
     ``seed`` selects another family of worlds (the manifests record it); 0 is the default set.
@@ -913,8 +1099,10 @@ def make_world(domain: str, room_id: int, seed: int = 0, version: int = GENERATO
     bundled bags name theirs, so they keep their worlds when the generator moves on.
     """
     if version not in SUPPORTED_VERSIONS:
-        raise WorldError(f"generator version {version} is not one this build makes "
-                         f"({', '.join(map(str, SUPPORTED_VERSIONS))})")
+        raise WorldError(
+            f"generator version {version} is not one this build makes "
+            f"({', '.join(map(str, SUPPORTED_VERSIONS))})"
+        )
     if domain == "living":
         if not 0 <= room_id < LIVING_ROOMS:
             raise WorldError(f"living room ids are 0-{LIVING_ROOMS - 1}, got {room_id}")
@@ -929,15 +1117,29 @@ def make_world(domain: str, room_id: int, seed: int = 0, version: int = GENERATO
     raise WorldError(f"unknown domain {domain!r} (choose from {', '.join(DOMAINS)})")
 
 
-def world_from_primitives(boxes=(), cylinders=(), floor_rects=((-5.0, -5.0, 5.0, 5.0),), domain="custom",
-                          room_id=0, noisy=False) -> World:
+def world_from_primitives(
+    boxes=(),
+    cylinders=(),
+    floor_rects=((-5.0, -5.0, 5.0, 5.0),),
+    domain="custom",
+    room_id=0,
+    noisy=False,
+) -> World:
     """A hand-made world (tests, examples): boxes (cx, cy, yaw, hx, hy, z0, z1), cylinders
     (cx, cy, r, z0, z1)."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     cylinders = np.asarray(cylinders, dtype=np.float64).reshape(-1, 5)
-    return World(domain=domain, room_id=room_id, seed=0, boxes=boxes, box_kinds=["box"] * len(boxes),
-                 cylinders=cylinders, cylinder_kinds=["cylinder"] * len(cylinders),
-                 floor_rects=np.asarray(floor_rects, dtype=np.float64).reshape(-1, 4), noisy=noisy)
+    return World(
+        domain=domain,
+        room_id=room_id,
+        seed=0,
+        boxes=boxes,
+        box_kinds=["box"] * len(boxes),
+        cylinders=cylinders,
+        cylinder_kinds=["cylinder"] * len(cylinders),
+        floor_rects=np.asarray(floor_rects, dtype=np.float64).reshape(-1, 4),
+        noisy=noisy,
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -955,7 +1157,9 @@ def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
     number of obstacles, and therefore, more possible paths"). Built from the living domain's
     furniture so that the models trained on living rooms apply; a function of its own, so the
     living rooms' generation is untouched. Walkways of 0.7-0.9 m keep every island passable."""
-    rng = np.random.default_rng(stable_seed("world", "cluttered", room_id, seed, CLUTTERED_VERSION))
+    rng = np.random.default_rng(
+        stable_seed("world", "cluttered", room_id, seed, CLUTTERED_VERSION)
+    )
     b = _Builder()
     W, D = 9.0, 7.5
     verts = [(0.0, 0.0), (W, 0.0), (W, D), (0.0, D)]
@@ -979,8 +1183,16 @@ def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
     for _ in range(3):
         room.in_open(_armchair(rng))
     for _ in range(3):
-        room.in_open(_table(rng, "side_table", rng.uniform(0.4, 0.6), rng.uniform(0.4, 0.6),
-                            rng.uniform(0.5, 0.65)), wall_margin=0.8)
+        room.in_open(
+            _table(
+                rng,
+                "side_table",
+                rng.uniform(0.4, 0.6),
+                rng.uniform(0.4, 0.6),
+                rng.uniform(0.5, 0.65),
+            ),
+            wall_margin=0.8,
+        )
     for _ in range(3):
         room.in_open(_plant(rng), wall_margin=0.8)
     for _ in range(3):
@@ -988,4 +1200,6 @@ def make_cluttered_world(room_id: int = 0, seed: int = 0) -> World:
     for _ in range(3):
         room.in_corner(_plant(rng))
     room.in_corner(_floor_lamp(rng))
-    return _finish(b, "cluttered", room_id, np.array(space.rects), False, room.names, CLUTTERED_VERSION)
+    return _finish(
+        b, "cluttered", room_id, np.array(space.rects), False, room.names, CLUTTERED_VERSION
+    )
