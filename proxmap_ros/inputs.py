@@ -9,7 +9,7 @@ proxmap.launch.py`` and ``python -m proxmap_ros.nodes.composition`` all read thi
 
 The values are chain *defaults*: they replace the nodes' built-in defaults, while a parameter
 file, a ``-p`` on the command line or an explicit override still wins (see
-``nodes.common.parameter_defaults`` and ``launch_plan``).
+``ros.parameters.parameter_defaults`` and ``launch_plan``).
 
 This module imports neither rclpy nor torch: the launch file imports it too.
 """

@@ -14,6 +14,7 @@ import json
 import math
 
 import numpy as np
+from conftest import REPO
 
 from proxmap_ros.core.depth import DepthCameraModel
 from proxmap_ros.core.grid import PROXIMAL_GRID, GridGeometry
@@ -21,8 +22,6 @@ from proxmap_ros.core.transforms import se2_inverse_apply
 from proxmap_ros.sim.freespace import obstacle_clearance
 from proxmap_ros.sim.simbags import SimBagSettings, frame_count, world_from_description
 from proxmap_ros.sim.world import World, world_from_primitives
-
-from conftest import REPO
 
 BAGS = REPO / "bags"
 NAME = SimBagSettings().name

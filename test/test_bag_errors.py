@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import pytest
 
-
 # --- bags the tools cannot use: one clear line each, before any work
 # ------------------------------
 
@@ -37,6 +36,7 @@ def test_bags_the_tools_cannot_use_are_one_error_naming_what_is_missing_and_what
     import time
 
     from bag_world import SCAN_BAG
+
     from proxmap_ros.cli.main import main
 
     if case == "no odometry":

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from learning_data import write_rooms
+
 from proxmap_ros.core import grid as g
 from proxmap_ros.learning.checkpoint import read_checkpoint
 from proxmap_ros.learning.training import LossSpec, TrainSettings, reconstruction_loss, train

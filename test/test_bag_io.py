@@ -7,6 +7,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_world import (
+    DEPTH_BAG,
+    DEPTH_TOPICS,
+    SCAN_BAG,
+    SCAN_TOPICS,
+    TRUTH_FILE,
+    description,
+    first_door_jamb,
+    sensor_frames,
+)
 from mcap.reader import make_reader
 
 from proxmap_ros.bag.codec import deserialize, message_class, serialize
@@ -21,17 +31,6 @@ from proxmap_ros.bag.io import (
 )
 from proxmap_ros.bag.replay import parse_remaps
 from proxmap_ros.core.depth import check_camera_info, decode_depth_image
-
-from bag_world import (
-    DEPTH_BAG,
-    DEPTH_TOPICS,
-    SCAN_BAG,
-    SCAN_TOPICS,
-    TRUTH_FILE,
-    description,
-    first_door_jamb,
-    sensor_frames,
-)
 
 
 def _scan(sec: int, nanosec: int, ranges):

@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import REPO
+from test_real_bags import _proxmap, intel_slice, needs_intel
 
 from proxmap_ros.bag.dataset import SplitSettings, split_by_time
 from proxmap_ros.data.shards import load_dataset, read_manifest
-
-from conftest import REPO
-from test_real_bags import _proxmap, intel_slice, needs_intel
 
 
 def test_the_time_split_drops_test_frames_where_the_drive_revisits_training_places():

@@ -12,6 +12,7 @@ import threading
 import time
 
 import numpy as np
+from conftest import REPO, spin_until, wait_for_subscribers
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
@@ -20,8 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Header
 
-from conftest import REPO, spin_until, wait_for_subscribers
-from proxmap_ros.nodes.common import PerNodeExecutors
+from proxmap_ros.ros.executors import PerNodeExecutors
 
 N_BEAMS = 1081  # the bundled bag's 270 degree laser
 

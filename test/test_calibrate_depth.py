@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from bag_world import DEPTH_BAG, world
+from test_real_bags import _proxmap
 
 from proxmap_ros.core.depth import (
     FLOOR_CHECK_FRAMES,
@@ -21,19 +23,17 @@ from proxmap_ros.core.depth import (
 from proxmap_ros.core.floor_plane import fit_floor, mount_from_floor
 from proxmap_ros.core.transforms import OPTICAL_FROM_BODY, rotation_rpy
 
-from bag_world import DEPTH_BAG, world
-from test_real_bags import _proxmap
-
 TILTED = (0.1, 0.0, 1.35, math.radians(2.0), math.radians(15.0), 0.0)  # x, y, z, roll, pitch, yaw
 
 
 def _tilted_bag(path, frames=4):
     """A depth bag rendered from the bundled drive's first poses with the camera at ``TILTED``."""
+    from bag_world import TRUTH_FILE
+
     from proxmap_ros.bag.codec import serialize
     from proxmap_ros.bag.io import BagWriter
     from proxmap_ros.sim.render import CameraSpec, Renderer
     from proxmap_ros.sim.simbags import EPOCH_NS, _camera_info, _image, depth_to_mm
-    from bag_world import TRUTH_FILE
 
     spec = CameraSpec(160, 120, 90.0)
     renderer = Renderer(world())

@@ -7,8 +7,8 @@ import os
 import subprocess
 
 import pytest
-
 from conftest import REPO, executable, flatten
+
 from proxmap_ros.bag.io import BagReader, header_stamp_ns
 from proxmap_ros.cli.demo import SAMPLE_BAG
 
@@ -32,10 +32,11 @@ def _demo(*args, cwd=None, timeout=120):
 def untrained_model(tmp_path_factory):
     """A width-4 UNet with random weights: the demo's plumbing does not depend on what it
     learned."""
+    import torch
+
     from proxmap_ros.core.grid import PROXIMAL_GRID
     from proxmap_ros.learning.checkpoint import save_checkpoint
     from proxmap_ros.learning.variants import build_model
-    import torch
 
     torch.manual_seed(0)
     model, config = build_model(
@@ -137,8 +138,9 @@ def test_chain_config_files_name_real_parameters_at_their_defaults(untrained_mod
     """config/<node>.yaml (used by the launch file) must not drift from the nodes."""
     import rclpy
     import yaml
-    from proxmap_ros.nodes.common import StartupError
+
     from proxmap_ros.nodes.composition import CHAIN, instantiate, node_class
+    from proxmap_ros.ros.errors import StartupError
 
     rclpy.init()  # the default context: every node class can be built in it
     try:

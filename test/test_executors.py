@@ -10,7 +10,7 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 
 from proxmap_ros.bag.replay import spinning
-from proxmap_ros.nodes.common import PerNodeExecutors
+from proxmap_ros.ros.executors import PerNodeExecutors
 
 PING, PONG = f"/executors_test_{os.getpid()}/ping", f"/executors_test_{os.getpid()}/pong"
 
@@ -88,7 +88,7 @@ def test_a_callback_that_raises_ends_every_node_and_spin_reraises_it(context):
 
 def test_deployed_nodes_survive_a_raising_callback_and_count_it(context):
     """survive_errors (console scripts, composition): one message is lost, the node goes on."""
-    from proxmap_ros.nodes.common import NodeDiagnostics
+    from proxmap_ros.ros.diagnostics import NodeDiagnostics
 
     echo, pinger, ping, answers, answered = echo_and_pinger(context, fail_on="bad")
     echo.diag = NodeDiagnostics(echo)

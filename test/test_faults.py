@@ -13,16 +13,16 @@ import signal
 import time
 
 import numpy as np
+from conftest import spin_until, wait_for_publishers, wait_for_subscribers
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from conftest import spin_until, wait_for_publishers, wait_for_subscribers
 from proxmap_ros.core.grid import PROXIMAL_GRID as G
 from proxmap_ros.core.grid import encode_counts
-from proxmap_ros.nodes.common import grid_msg
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 GRID_TIMEOUT = 0.5
 #: margin on top of grid_timeout for the time to zero: the 20 Hz command period, the 10 Hz grid

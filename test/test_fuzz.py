@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
+from conftest import spin_until, wait_for_subscribers
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -42,10 +43,10 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
-from conftest import spin_until, wait_for_subscribers
 from proxmap_ros.core.grid import PROXIMAL_GRID as G
 from proxmap_ros.core.grid import GridGeometry
-from proxmap_ros.nodes.common import PerNodeExecutors, grid_msg
+from proxmap_ros.ros.executors import PerNodeExecutors
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 NAN, INF = math.nan, math.inf
 PID = os.getpid()

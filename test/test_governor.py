@@ -14,7 +14,7 @@ from proxmap_ros.core.errors import InputRejected
 from proxmap_ros.core.governor import Governor, GovernorSettings
 from proxmap_ros.core.grid import PROXIMAL_GRID as G
 from proxmap_ros.core.transforms import planar_yaw, quaternion_from_yaw, se2_apply
-from proxmap_ros.nodes.common import grid_from_msg, grid_msg
+from proxmap_ros.ros.grid_msgs import grid_from_msg, grid_msg
 
 SEC = 1_000_000_000
 T0 = 1000.0  # the governor's clock [s]

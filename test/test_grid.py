@@ -28,7 +28,7 @@ from proxmap_ros.core.grid import (
     one_hot,
     prob_to_class,
 )
-from proxmap_ros.nodes.common import grid_msg
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 RES = 5.0 / 256.0
 

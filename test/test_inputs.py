@@ -14,8 +14,8 @@ import py_compile
 
 import pytest
 import yaml
-
 from conftest import REPO
+
 from proxmap_ros.inputs import PROFILES, profile
 from proxmap_ros.launch_plan import ARGUMENTS, chain_nodes, flag
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from learning_data import write_rooms
+
 from proxmap_ros.core import grid as g
 from proxmap_ros.learning.checkpoint import read_checkpoint
 from proxmap_ros.learning.training import (

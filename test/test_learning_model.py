@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from proxmap_ros.core import grid as g
+from proxmap_ros.core.completion import completed_classes
 from proxmap_ros.core.errors import InputRejected
 from proxmap_ros.learning.checkpoint import (
     CheckpointError,
@@ -19,7 +20,6 @@ from proxmap_ros.learning.checkpoint import (
 )
 from proxmap_ros.learning.inference import GridPredictor
 from proxmap_ros.learning.unet import PatchDiscriminator, UNet, fuse_batchnorm
-from proxmap_ros.core.completion import completed_classes
 from proxmap_ros.learning.variants import (
     build_model,
     decode_outputs,

@@ -10,8 +10,8 @@ import sys
 
 import pytest
 import torch
-
 from learning_data import TINY, write_rooms
+
 from proxmap_ros.cli.main import main as proxmap
 from proxmap_ros.learning.checkpoint import load_checkpoint, read_checkpoint
 from proxmap_ros.learning.training import GANLoss, TrainSettings, reconstruction_loss, train

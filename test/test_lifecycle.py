@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from conftest import spin_until, wait_for_subscribers
 from geometry_msgs.msg import Twist
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -18,10 +19,9 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from conftest import spin_until, wait_for_subscribers
 from proxmap_ros.core.grid import PROXIMAL_GRID
 from proxmap_ros.inputs import profile
-from proxmap_ros.nodes.common import grid_msg
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -106,14 +106,14 @@ def test_governor_process_transitions_and_passes_zero_unless_active(start_node, 
 def test_predictor_loads_its_model_on_configure_and_publishes_only_when_active(context, ros_node):
     """In-process (its own executor thread), still driven through the services; and a mapper whose
     parameters are refused fails configure and stays unconfigured, ready for another try."""
-    from proxmap_ros.nodes.common import PerNodeExecutors, managed
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
     from proxmap_ros.nodes.predictor import PredictorNode
+    from proxmap_ros.ros.executors import PerNodeExecutors
 
-    predictor = managed(PredictorNode)(
+    predictor = PredictorNode(
         context=context, autostart=False, device="cpu", model=str(profile("depth").model_path())
     )
-    mapper = managed(OccupancyMapperNode)(
+    mapper = OccupancyMapperNode(
         context=context,
         autostart=False,
         parameter_overrides={"depth.min_range": 5.0, "depth.max_range": 1.0},
@@ -161,10 +161,10 @@ def test_an_inactive_governor_keeps_its_state_inputs_and_drops_only_commands(con
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path
 
-    from proxmap_ros.nodes.common import PerNodeExecutors, managed
     from proxmap_ros.nodes.speed_governor import SpeedGovernor
+    from proxmap_ros.ros.executors import PerNodeExecutors
 
-    governor = managed(SpeedGovernor)(context=context, autostart=False)
+    governor = SpeedGovernor(context=context, autostart=False)
     executors = PerNodeExecutors([governor], context=context)
     spinner = threading.Thread(target=executors.spin, daemon=True)
     spinner.start()
@@ -193,3 +193,20 @@ def test_an_inactive_governor_keeps_its_state_inputs_and_drops_only_commands(con
         executors.shutdown()
         spinner.join(timeout=10.0)
         governor.destroy_node()
+
+
+def test_the_two_private_rclpy_members_the_lifecycle_base_relies_on_still_exist(context):
+    """ros.lifecycle reaches into rclpy in two functions; this fails first if rclpy moves them."""
+    from rclpy.lifecycle import LifecycleNode
+
+    from proxmap_ros.ros.lifecycle import answer_invalid_transitions, current_state_label
+
+    node = LifecycleNode("private_api_probe", context=context)
+    try:
+        assert callable(node._service_change_state.callback)
+        assert current_state_label(node) == "unconfigured"
+        before = node._service_change_state.callback
+        answer_invalid_transitions(node)
+        assert node._service_change_state.callback is not before
+    finally:
+        node.destroy_node()

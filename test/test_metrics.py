@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-
 from learning_data import TINY, write_rooms
+
 from proxmap_ros.cli.main import main as proxmap
 from proxmap_ros.core import grid as g
 from proxmap_ros.learning import metrics as M

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from bag_world import SCAN_BAG, footprint_distance, in_band, laser_height, selected, world
+from test_real_bags import INTEL, intel_slice, needs_intel
 
 from proxmap_ros.bag.io import BagError, BagReader, BagWriter, typestore
 from proxmap_ros.bag.motion_truth import (
@@ -16,9 +18,6 @@ from proxmap_ros.bag.motion_truth import (
 )
 from proxmap_ros.bag.selfsup import bag_pairs
 from proxmap_ros.core import grid as g
-
-from bag_world import SCAN_BAG, footprint_distance, in_band, laser_height, selected, world
-from test_real_bags import INTEL, intel_slice, needs_intel
 
 
 def test_resampling_moves_evidence_by_the_relative_pose():

@@ -1,5 +1,5 @@
 """One short closed-loop episode through the real nodes: sim_robot -> occupancy_mapper ->
-predictor -> speed_governor -> sim_robot, in one process (nav.ros_runner), lock-stepped on the
+predictor -> speed_governor -> sim_robot, in one process (nodes.ros_runner), lock-stepped on the
 sim robot's /clock. The offline runner drives the same episode; both must reach the goal."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import os
 import pytest
 
 from proxmap_ros.nav.episode import Episode, NavParams, reference_run, room_nav_of, run_episode
-from proxmap_ros.nav.ros_runner import run_ros_episode
+from proxmap_ros.nodes.ros_runner import run_ros_episode
 from proxmap_ros.resources import model_path
 from proxmap_ros.sim.simbags import world_description
 from proxmap_ros.sim.world import world_from_primitives

@@ -11,9 +11,9 @@ from __future__ import annotations
 import threading
 
 import pytest
+from conftest import spin_until
 from rclpy.parameter import Parameter
 
-from conftest import spin_until
 from proxmap_ros.inputs import profile
 
 # what may change while the governor runs (README: law, rate, timeout and behaviour parameters;
@@ -80,8 +80,8 @@ def test_governor_refuses_bad_choices_and_read_only_parameters_through_the_servi
     """The path ``ros2 param set`` takes: the SetParameters service of a spinning node."""
     from rclpy.parameter_client import AsyncParameterClient
 
-    from proxmap_ros.nodes.common import PerNodeExecutors
     from proxmap_ros.nodes.speed_governor import SpeedGovernor
+    from proxmap_ros.ros.executors import PerNodeExecutors
 
     governor = SpeedGovernor(context=context)
     executors = PerNodeExecutors([governor], context=context)

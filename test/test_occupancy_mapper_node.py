@@ -10,21 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from proxmap_ros.bag.codec import deserialize
-from proxmap_ros.bag.io import BagReader, header_stamp_ns
-from proxmap_ros.bag.replay import ReplayOptions, replay_bag
-from proxmap_ros.core import grid as g
-from proxmap_ros.core.depth import (
-    DepthCameraModel,
-    check_camera_info,
-    decode_depth_image,
-    depth_to_counts,
-)
-from proxmap_ros.core.laser import LaserModel, scan_to_counts
-from proxmap_ros.core.transforms import yaw_from_quaternion
-from proxmap_ros.nodes.common import grid_from_msg
-
 from bag_world import (
     DEPTH_BAG,
     DEPTH_BAND,
@@ -42,6 +27,19 @@ from bag_world import (
 )
 from conftest import REPO, flatten, spin_until, wait_for_subscribers
 
+from proxmap_ros.bag.codec import deserialize
+from proxmap_ros.bag.io import BagReader, header_stamp_ns
+from proxmap_ros.bag.replay import ReplayOptions, replay_bag
+from proxmap_ros.core import grid as g
+from proxmap_ros.core.depth import (
+    DepthCameraModel,
+    check_camera_info,
+    decode_depth_image,
+    depth_to_counts,
+)
+from proxmap_ros.core.laser import LaserModel, scan_to_counts
+from proxmap_ros.core.transforms import yaw_from_quaternion
+from proxmap_ros.ros.grid_msgs import grid_from_msg
 
 # Best-effort sensor subscriptions (the default) may lose a 51 kB image on a loaded machine; these
 # tests are about what the mapper makes of every message, so its inputs are made reliable here.
@@ -483,6 +481,7 @@ def test_bad_parameters_stop_the_node_with_one_line(start_node):
 
 def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
     import yaml
+
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
 
     text = (REPO / "config" / "occupancy_mapper.yaml").read_text()

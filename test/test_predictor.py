@@ -14,11 +14,19 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from builtin_interfaces.msg import Time
+from conftest import spin_until, wait_for_subscribers
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
+from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Header
+from test_predictor_models import (
+    corridor_counts,
+    cpu_seconds,
+    isolated_names,
+    slow_model,
+    tiny_trained_model,
+)
 
 from proxmap_ros.core.completion import ConfidenceMapping
 from proxmap_ros.core.grid import (
@@ -29,17 +37,9 @@ from proxmap_ros.core.grid import (
     encode_counts,
     prob_to_class,
 )
-from proxmap_ros.nodes.common import StartupError, grid_from_msg, grid_msg
 from proxmap_ros.nodes.predictor import PredictorNode
-from conftest import spin_until, wait_for_subscribers
-
-from test_predictor_models import (
-    corridor_counts,
-    cpu_seconds,
-    isolated_names,
-    slow_model,
-    tiny_trained_model,
-)
+from proxmap_ros.ros.errors import StartupError
+from proxmap_ros.ros.grid_msgs import grid_from_msg, grid_msg
 
 
 @pytest.fixture(scope="module")

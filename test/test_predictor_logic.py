@@ -4,7 +4,6 @@ and resampling between grid geometries. No rclpy, no model: fast and exact."""
 from __future__ import annotations
 
 import numpy as np
-
 import pytest
 
 from proxmap_ros.core.completion import (

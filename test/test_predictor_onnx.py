@@ -11,15 +11,16 @@ import numpy as np
 import pytest
 import rclpy
 from std_msgs.msg import Header
+from test_predictor_models import corridor_counts, isolated_names, tiny_trained_model
 
 from proxmap_ros.core.grid import PROXIMAL_GRID, UNKNOWN
 from proxmap_ros.learning.checkpoint import save_checkpoint
 from proxmap_ros.learning.inference import GridPredictor
-from proxmap_ros.learning.variants import build_model
-from proxmap_ros.nodes.common import StartupError, grid_msg
 from proxmap_ros.learning.onnx_backend import OnnxGridPredictor, onnx_sidecar
+from proxmap_ros.learning.variants import build_model
 from proxmap_ros.nodes.predictor import PredictorNode
-from test_predictor_models import corridor_counts, isolated_names, tiny_trained_model
+from proxmap_ros.ros.errors import StartupError
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 pytest.importorskip("onnxruntime")
 pytest.importorskip("onnx")

@@ -3,21 +3,20 @@ a thread per node as the demo runs them, with a real (tiny, trained-here) model.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import rclpy
-
 from bag_world import SCAN_BAG, sensor_frames
+from test_predictor_models import isolated_names, tiny_trained_model
+
 from proxmap_ros.bag.codec import deserialize
 from proxmap_ros.bag.io import BagReader
 from proxmap_ros.bag.replay import ReplayOptions, replay_bag
 from proxmap_ros.core.grid import WIRE_UNKNOWN
-from proxmap_ros.nodes.common import grid_from_msg
 from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
 from proxmap_ros.nodes.predictor import PredictorNode
 from proxmap_ros.resources import model_path
-from test_predictor_models import isolated_names, tiny_trained_model
+from proxmap_ros.ros.grid_msgs import grid_from_msg
 
 GRID = "nav_msgs/msg/OccupancyGrid"
 

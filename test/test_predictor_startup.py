@@ -9,15 +9,15 @@ import json
 import numpy as np
 import pytest
 import torch
-from nav_msgs.msg import OccupancyGrid
-
 from conftest import spin_until, wait_for_subscribers
+from nav_msgs.msg import OccupancyGrid
+from std_msgs.msg import Header
+from test_predictor_models import isolated_names
+
 from proxmap_ros.core.grid import PROXIMAL_GRID, encode_counts
 from proxmap_ros.learning.checkpoint import save_checkpoint
 from proxmap_ros.learning.variants import build_model
-from proxmap_ros.nodes.common import grid_msg
-from std_msgs.msg import Header
-from test_predictor_models import isolated_names
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 
 @pytest.fixture(scope="module")
@@ -114,8 +114,8 @@ def test_an_oversized_architecture_is_one_line_before_any_allocation(
 
 
 def test_a_directory_as_the_model_is_named_a_directory(context, tmp_path):
-    from proxmap_ros.nodes.common import StartupError
     from proxmap_ros.nodes.predictor import PredictorNode
+    from proxmap_ros.ros.errors import StartupError
 
     with pytest.raises(StartupError, match="is a directory, not a model file"):
         PredictorNode(

@@ -138,8 +138,8 @@ def test_calibrated_rule_is_what_grid_predictor_and_evaluate_apply(tmp_path):
     import json
 
     import torch
-
     from learning_data import TINY, write_rooms
+
     from proxmap_ros.cli.main import main as proxmap
     from proxmap_ros.data.shards import load_dataset
     from proxmap_ros.learning.checkpoint import read_checkpoint, save_checkpoint
@@ -198,6 +198,7 @@ def test_merged_evaluations_are_one_table(tmp_path):
     import json
 
     from learning_data import TINY, write_rooms
+
     from proxmap_ros.cli.main import main as proxmap
     from proxmap_ros.learning.checkpoint import save_checkpoint
     from proxmap_ros.learning.evaluation import merge_results

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import REPO, spin_until
 
 from proxmap_ros.bag.io import BagError, BagReader, BagWriter
 from proxmap_ros.bag.mcap_storage import verify_mcap
@@ -24,8 +25,6 @@ from proxmap_ros.core.tf_tree import (
     laser_mount,
 )
 from proxmap_ros.core.transforms import BODY_FROM_OPTICAL, pose_matrix
-
-from conftest import REPO, spin_until
 
 INTEL = REPO.parent / "shared" / "data" / "intel_lab" / "intel"
 needs_intel = pytest.mark.skipif(
@@ -86,8 +85,8 @@ def test_written_bags_have_crcs_and_compressed_chunks_and_a_flipped_byte_is_caug
     # each message holds 160+ bytes of text: zstd shows
     assert mcap.stat().st_size < 3000 * 160 / 4
     data = mcap.read_bytes()
-    from mcap.stream_reader import StreamReader
     from mcap.records import Chunk, Footer
+    from mcap.stream_reader import StreamReader
 
     records = list(StreamReader(str(mcap)).records)
     assert all(r.uncompressed_crc != 0 for r in records if isinstance(r, Chunk))
@@ -193,8 +192,8 @@ def test_the_mapper_takes_the_mount_from_static_transforms_and_flags_unknown_fra
     from sensor_msgs.msg import LaserScan
 
     from proxmap_ros.bag.replay import spinning
-    from proxmap_ros.nodes.common import grid_from_msg
     from proxmap_ros.nodes.occupancy_mapper import OccupancyMapperNode
+    from proxmap_ros.ros.grid_msgs import grid_from_msg
 
     ns = f"/mount_test_{id(context)}"
     mapper = OccupancyMapperNode(

@@ -6,6 +6,7 @@ import os
 import time
 
 import pytest
+from bag_world import SCAN_BAG
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
@@ -13,8 +14,6 @@ from sensor_msgs.msg import LaserScan
 from proxmap_ros.bag.codec import serialize
 from proxmap_ros.bag.io import BagError, BagReader, BagWriter, header_stamp_ns
 from proxmap_ros.bag.replay import ReplayError, ReplayOptions, replay_bag
-
-from bag_world import SCAN_BAG
 
 # names of our own: another test run on this machine may share the ROS domain
 SCAN = f"/replay_test_{os.getpid()}/scan"

@@ -22,7 +22,7 @@ from proxmap_ros.bag.replay import ReplayOptions, replay_bag
 from proxmap_ros.core import speed_law as law
 from proxmap_ros.core.grid import PROXIMAL_GRID as G
 from proxmap_ros.core.transforms import quaternion_from_yaw, se2_apply, se2_inverse_apply
-from proxmap_ros.nodes.common import grid_msg
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 PARAMS = {
     "max_scale_increase_rate": 1000.0,

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import spin_until, wait_for_publishers, wait_for_subscribers
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -18,11 +19,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from std_msgs.msg import Float32, Header
 
-from conftest import spin_until, wait_for_publishers, wait_for_subscribers
 from proxmap_ros.core import speed_law as law
 from proxmap_ros.core.grid import PROXIMAL_GRID as G
 from proxmap_ros.core.transforms import quaternion_from_yaw, se2_apply
-from proxmap_ros.nodes.common import grid_msg
+from proxmap_ros.ros.grid_msgs import grid_msg
 
 FAST = {
     "max_scale_increase_rate": 1000.0,
@@ -528,6 +528,7 @@ def test_very_long_plans_do_not_stall_cmd_vel_and_too_long_ones_are_refused(star
     """20,000-100,000 poses held the governor's thread 0.6-3 s per plan (rclpy built every pose as
     a Python object) and no command came out meanwhile; now the plan is read from its bytes."""
     import time
+
     from rclpy.serialization import deserialize_message
 
     assert [

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.stamps import stamp_ns
 from ..core.tf_tree import StaticTree, transforms_from_msg
 from ..core.transforms import yaw_from_quaternion
 from .io import BagError, BagReader, typestore
@@ -131,7 +132,7 @@ def poses(
             for m in reader.messages(odom[:1]):
                 msg = _decode(m.data, ODOM_TYPE)
                 p, q = msg.pose.pose.position, msg.pose.pose.orientation
-                stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+                stamps.append(stamp_ns(msg.header.stamp))
                 values.append((p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
                 frame = msg.header.frame_id
             return _trajectory(stamps, values, f"odometry {odom[0]}", frame, max_gap_s)
@@ -142,7 +143,7 @@ def poses(
                     if ts.child_frame_id.lstrip("/") != base_frame:
                         continue
                     tr, q = ts.transform.translation, ts.transform.rotation
-                    stamps.append(ts.header.stamp.sec * 1_000_000_000 + ts.header.stamp.nanosec)
+                    stamps.append(stamp_ns(ts.header.stamp))
                     values.append((tr.x, tr.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
                     frame = ts.header.frame_id
             if stamps:

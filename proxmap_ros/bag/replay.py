@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator, Mapping, Sequence
 
+from ..core.stamps import set_stamp
 from .codec import message_class
 from .io import (
     BagError,
@@ -534,7 +535,7 @@ class BagReplayer:
             from rosgraph_msgs.msg import Clock
 
             clock = Clock()
-            clock.clock.sec, clock.clock.nanosec = divmod(clock_ns, 1_000_000_000)
+            set_stamp(clock.clock, clock_ns)
             self._clock_pub.publish(clock)
         if remember_stamp:
             with self._lock:
@@ -592,7 +593,7 @@ def replay_bag(
     """
     from rclpy.node import Node
 
-    from ..nodes.common import PerNodeExecutors
+    from ..ros.executors import PerNodeExecutors
 
     node = Node("proxmap_replay", context=context)
     try:

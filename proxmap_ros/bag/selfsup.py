@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import InputRejected
 from ..core.grid import COUNT_DTYPE, PROXIMAL_GRID, GridGeometry
 from ..core.laser import LaserModel, scan_to_counts
-from ..core.errors import InputRejected
+from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver, flip_scan
 from .frames import Trajectory, poses, static_tree
 from .io import BagError, BagReader, typestore
@@ -192,7 +193,7 @@ def bag_pairs(
             finally:
                 if progress is not None:
                     progress(1)
-            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            stamps.append(stamp_ns(msg.header.stamp))
             inputs.append(view if fov is None else inp)
             views.append(view)
     if not stamps:

@@ -114,7 +114,7 @@ def main(args: argparse.Namespace) -> int:
     from ..learning import metrics as M
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor, predict_batch
-    from ..nodes.common import grid_from_msg
+    from ..ros.grid_msgs import grid_from_msg
     from . import demo
 
     if not 0.0 <= args.start_fraction < 1.0:

@@ -264,7 +264,7 @@ def _read_outputs(bag: Path, ns: str = ""):
 
 def _sheet(grids, frames: int, path: Path, footer: str) -> Path | None:
     from .. import viz
-    from ..nodes.common import grid_from_msg
+    from ..ros.grid_msgs import grid_from_msg
 
     observed = grids.get("/proxmap/observed", {})
     if not observed:
@@ -324,8 +324,8 @@ def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..bag.replay import BagReplayer, ReplayOptions, spinning
-    from ..nodes.common import StartupError
     from ..nodes.composition import CHAIN, build_chain, make_executor
+    from ..ros.errors import StartupError
 
     stages = [s for s in CHAIN if s.name not in args.skip]
     ros_init(["--ros-args", "-r", f"__ns:={ns}"] if ns else [])

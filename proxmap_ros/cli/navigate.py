@@ -153,7 +153,7 @@ def _ros(args, methods, params, command) -> int:
 
     from ..nav.episode import make_episodes, run_episode
     from ..nav.experiment import machine
-    from ..nav.ros_runner import ROS_METHODS, run_ros_episode
+    from ..nodes.ros_runner import ROS_METHODS, run_ros_episode
 
     bad = [m for m in methods if m not in ROS_METHODS]
     if bad:

@@ -17,10 +17,10 @@ import numpy as np
 import torch
 
 from ..core import grid as g
+from ..core.completion import DecisionRule
 from ..data.shards import load_dataset, read_manifest
 from . import metrics as M
 from .checkpoint import CheckpointError, load_checkpoint
-from ..core.completion import DecisionRule
 from .inference import geometry_from_config, predict_batch
 from .training import dataset_geometry
 from .unet import fuse_batchnorm

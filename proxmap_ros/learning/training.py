@@ -43,12 +43,12 @@ from .variants import (
     CLASSIFICATION,
     GAN_L1_WEIGHT,
     build_model,
+    decode_outputs,
     encode_inputs,
     encode_targets,
     get_variant,
     mirror_left_right,
     output_probs,
-    decode_outputs,
 )
 
 LOG_FIELDS = (

@@ -19,14 +19,13 @@ from functools import lru_cache
 import numpy as np
 
 from ..core import grid as g
+from ..core.completion import ConfidenceMapping, complete_counts
 from ..core.depth import depth_to_counts
 from ..core.laser import scan_to_counts
 from ..sim.collect import CollectionParams, grid_corners_world, view_counts
 from ..sim.freespace import obstacle_clearance
 from ..sim.render import Renderer, SensorNoise
 from ..sim.world import World
-
-from ..core.completion import ConfidenceMapping, complete_counts
 
 SENSORS = ("depth", "laser", "three", "wei")
 FILLS = ("none", "model", "nearest", "oracle")

@@ -1,7 +1,7 @@
 """The whole chain in one process: occupancy_mapper -> predictor -> speed_governor.
 
 rclpy's form of composition: several nodes in one process, each spun by its own single-threaded
-executor on its own thread (``common.PerNodeExecutors``, which says why not one
+executor on its own thread (``ros.executors.PerNodeExecutors``, which says why not one
 ``MultiThreadedExecutor``). It is how the
 pip install runs the chain without a launch system, and how ``proxmap demo`` replays a bag
 through it. ``CHAIN`` lists the stages in order, each naming its node class explicitly
@@ -25,7 +25,9 @@ from typing import Any, Sequence
 from rclpy.node import Node
 
 from .. import shutdown
-from .common import PerNodeExecutors, StartupError, managed, parameter_defaults
+from ..ros.errors import StartupError
+from ..ros.executors import PerNodeExecutors
+from ..ros.parameters import parameter_defaults
 
 __all__ = [
     "Stage",
@@ -123,8 +125,6 @@ def instantiate(
                 f"{', '.join(sorted(parameters))}"
             )
         kwargs["parameter_overrides"] = dict(parameters)
-    if hasattr(cls, "setup"):
-        cls = managed(cls)  # a lifecycle node that configures and activates itself (autostart)
     with parameter_defaults(defaults):
         if "node_name" in params or any(
             p.kind is inspect.Parameter.VAR_POSITIONAL for p in params.values()
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
             return 2
         parameters["predictor"] = {"model": os.path.abspath(args.model)}
     stages = [s for s in CHAIN if args.only is None or s.name in args.only]
-    # as common.run_node: SIGINT/SIGTERM end it with 0, no traceback
+    # as ros.run.run_node: SIGINT/SIGTERM end it with 0, no traceback
     with shutdown.handling(shutdown.ignore):
         return _run_chain(stages, parameters, args.input, ros_args)
 

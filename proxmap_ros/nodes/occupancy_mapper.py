@@ -33,12 +33,9 @@ from __future__ import annotations
 import collections
 import math
 import time
-from typing import Any, Iterable
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
@@ -55,21 +52,17 @@ from ..core.depth import (
 )
 from ..core.errors import InputRejected
 from ..core.grid import encode_counts
-from ..core.laser import MODES as LASER_MODES
 from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
+from ..core.laser import MODES as LASER_MODES
+from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
-from .common import (
-    NodeDiagnostics,
-    StartupError,
-    TopicMonitor,
-    as_parameters,
-    declare,
-    declare_qos,
-    geometry_parameters,
-    grid_msg,
-    refuse_runtime_changes,
-    run_node,
-)
+from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
+from ..ros.errors import StartupError
+from ..ros.grid_msgs import geometry_parameters, grid_msg
+from ..ros.lifecycle import ManagedNode
+from ..ros.parameters import declare, refuse_runtime_changes
+from ..ros.qos import declare_qos
+from ..ros.run import run_node
 
 INPUTS = ("scan", "depth")
 
@@ -85,10 +78,6 @@ CACHE_MAX_BYTES = 128 << 20
 #: second on average (bursts of four: start-up, a second camera) keeps a churning publisher from
 #: taking more than a fraction of a core, and its other messages are refused and counted
 MAX_REBUILDS_PER_S = 1.0
-
-
-def _stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class CameraInfoMatcher:
@@ -113,15 +102,15 @@ class CameraInfoMatcher:
                 "no CameraInfo received yet on depth/camera_info; "
                 "the image cannot be back-projected",
             )
-        t = _stamp_ns(stamp)
-        nearest = min(self._infos, key=lambda info: abs(_stamp_ns(info.header.stamp) - t))
-        if abs(_stamp_ns(nearest.header.stamp) - t) <= self.tolerance_ns:
+        t = stamp_ns(stamp)
+        nearest = min(self._infos, key=lambda info: abs(stamp_ns(info.header.stamp) - t))
+        if abs(stamp_ns(nearest.header.stamp) - t) <= self.tolerance_ns:
             return nearest
         self.fallbacks += 1
         return self._infos[-1]
 
 
-class OccupancyMapperNode(Node):
+class OccupancyMapperNode(ManagedNode):
     """Sensor messages -> ``proxmap/observed``.
 
     Constructible in-process for composition, like every node of the package:
@@ -129,31 +118,16 @@ class OccupancyMapperNode(Node):
     ``OccupancyMapperNode(parameter_overrides={'laser.fov': 1.57}, context=ctx)``.
     """
 
+    NODE_NAME = "occupancy_mapper"
+
     # intrinsics are state (the matcher keeps the recent ones), kept while a managed node is
     # inactive
     LIFECYCLE_OPEN_TOPICS = ("depth/camera_info",)
 
-    def __init__(
-        self,
-        node_name: str = "occupancy_mapper",
-        *,
-        namespace: str | None = None,
-        context=None,
-        parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
-        **parameters: Any,
-    ):
-        super().__init__(
-            node_name,
-            namespace=namespace,
-            context=context,
-            parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters),
-        )
-        self.setup()
-
     def setup(self) -> None:
         """Parameters, the sensor model, the publisher and subscriptions.
 
-        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        Run by the configure transition (``ros.lifecycle.ManagedNode``).
         """
         self.input = declare(
             self,
@@ -550,7 +524,7 @@ class OccupancyMapperNode(Node):
         if waiting is None:
             return
         if (
-            abs(_stamp_ns(waiting.header.stamp) - _stamp_ns(info.header.stamp))
+            abs(stamp_ns(waiting.header.stamp) - stamp_ns(info.header.stamp))
             <= self.camera_infos.tolerance_ns
         ):
             self._on_image(waiting, replayed=True)
@@ -563,7 +537,7 @@ class OccupancyMapperNode(Node):
             InputRejected(
                 "camera_info_missing",
                 f"no CameraInfo for the image of "
-                f"{_stamp_ns(image.header.stamp) / 1e9:.3f} s on depth/camera_info ({why}); "
+                f"{stamp_ns(image.header.stamp) / 1e9:.3f} s on depth/camera_info ({why}); "
                 "it cannot be back-projected",
             )
         )

@@ -6,7 +6,7 @@ mailbox and wakes the node's inference thread. A grid that arrives while the mod
 replaces the waiting one, and the replaced grid is counted as skipped, so a slow CPU costs rate,
 never latency or memory. The model runs on a thread of the node's own, not in an executor
 callback, so the node needs no MultiThreadedExecutor (whose wake-up stalls cost tens to hundreds
-of milliseconds, see ``nodes.common.PerNodeExecutors``): ``rclpy.spin`` serves it.
+of milliseconds, see ``ros.executors.PerNodeExecutors``): ``rclpy.spin`` serves it.
 
 What is published (both with the input's header, so stamps and frames pass through unchanged):
 
@@ -34,12 +34,9 @@ import importlib.util
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Callable
 
 import numpy as np
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
 
@@ -48,19 +45,13 @@ from ..core.completion import ConfidenceMapping, GridResampler, complete, model_
 from ..core.errors import InputRejected
 from ..core.grid import MAX_GRID_CELLS, GridGeometry, decode_counts
 from ..core.stats import LatencyStats, RateMeter
-from .common import (
-    NodeDiagnostics,
-    StartupError,
-    TopicMonitor,
-    as_parameters,
-    check_grid_cells,
-    declare,
-    declare_qos,
-    geometry_parameters,
-    grid_from_msg,
-    grid_msg,
-    run_node,
-)
+from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
+from ..ros.errors import StartupError
+from ..ros.grid_msgs import check_grid_cells, geometry_parameters, grid_from_msg, grid_msg
+from ..ros.lifecycle import ManagedNode
+from ..ros.parameters import declare
+from ..ros.qos import declare_qos
+from ..ros.run import run_node
 
 DEFAULT_MODEL_FILE = "proxmap.pt"
 
@@ -128,7 +119,7 @@ class LatestGrid:
 # --- the node --------------------------------------------------------------------------------
 
 
-class PredictorNode(Node):
+class PredictorNode(ManagedNode):
     """Subscribes ``proxmap/observed``; publishes ``proxmap/predicted`` and
     ``proxmap/free_confidence``.
 
@@ -138,27 +129,12 @@ class PredictorNode(Node):
     ``destroy_node()`` stops that thread.
     """
 
-    def __init__(
-        self,
-        node_name: str = "predictor",
-        *,
-        namespace: str | None = None,
-        context=None,
-        parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
-        **parameters: Any,
-    ):
-        super().__init__(
-            node_name,
-            namespace=namespace,
-            context=context,
-            parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters),
-        )
-        self.setup()
+    NODE_NAME = "predictor"
 
     def setup(self) -> None:
         """Parameters, the model, publishers, the inference thread and the subscription.
 
-        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        Run by the configure transition (``ros.lifecycle.ManagedNode``).
         """
         default_model = default_model_path()
         model = declare(

@@ -23,7 +23,7 @@ import time
 from typing import Any, Iterable
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -31,9 +31,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
+from ..core.stamps import set_stamp, stamp_ns
 from ..core.transforms import quaternion_from_yaw
 from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
 from ..nav.episode import NavParams, room_nav, room_nav_of
+from ..ros.cmd_vel import CMD_VEL_TYPES
+from ..ros.errors import StartupError
+from ..ros.grid_msgs import grid_from_msg
+from ..ros.parameters import as_parameters, declare
+from ..ros.run import run_node
 from ..sim.render import CameraSpec, LaserSpec
 from ..sim.simbags import (
     _camera_info,
@@ -44,9 +50,6 @@ from ..sim.simbags import (
     depth_to_mm,
     world_from_description,
 )
-from .common import StartupError, as_parameters, declare, grid_from_msg, run_node
-
-CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
 
 
 class SimRobotNode(Node):
@@ -221,28 +224,24 @@ class SimRobotNode(Node):
 
     # --- inputs ---------------------------------------------------------------------------
 
-    @staticmethod
-    def _ns(stamp) -> int:
-        return stamp.sec * 1_000_000_000 + stamp.nanosec
-
     def on_cmd_vel(self, msg) -> None:
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
         self.cmd = (float(twist.linear.x), float(twist.angular.z))
 
     def on_observed(self, msg: OccupancyGrid) -> None:
-        self.observed[self._ns(msg.header.stamp)] = grid_from_msg(msg)[0]
+        self.observed[stamp_ns(msg.header.stamp)] = grid_from_msg(msg)[0]
 
     def on_predicted(self, msg: OccupancyGrid) -> None:
-        self.predicted[self._ns(msg.header.stamp)] = grid_from_msg(msg)[0]
+        self.predicted[stamp_ns(msg.header.stamp)] = grid_from_msg(msg)[0]
 
     def on_confidence(self, msg: OccupancyGrid) -> None:
-        self.confidence_stamps.add(self._ns(msg.header.stamp))
+        self.confidence_stamps.add(stamp_ns(msg.header.stamp))
 
     # --- outputs --------------------------------------------------------------------------
 
     def _publish_clock_and_odom(self) -> None:
         clock = Clock()
-        clock.clock.sec, clock.clock.nanosec = divmod(self.t_ns, 1_000_000_000)
+        set_stamp(clock.clock, self.t_ns)
         self.clock_pub.publish(clock)
         self.odom_pub.publish(_odometry(self.t_ns, self.base.pose, (self.base.v, self.base.w)))
 

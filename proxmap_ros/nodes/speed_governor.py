@@ -11,15 +11,12 @@ from __future__ import annotations
 import math
 import re
 import time
-from typing import Any, Iterable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.time import Time
 from std_msgs.msg import Float32
 
@@ -29,25 +26,20 @@ from ..core.governor import NO_PLAN_BEHAVIOURS, Governor, GovernorSettings
 from ..core.grid import MAX_GRID_CELLS
 from ..core.path_cdr import read_path
 from ..core.transforms import planar_yaw
-from .common import (
-    NodeDiagnostics,
-    StartupError,
-    TopicMonitor,
-    as_parameters,
-    check_grid_cells,
-    declare,
-    declare_qos,
-    grid_from_msg,
-    refuse_runtime_changes,
-    run_node,
-)
+from ..ros.cmd_vel import CMD_VEL_TYPES
+from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
+from ..ros.errors import StartupError
+from ..ros.grid_msgs import check_grid_cells, grid_from_msg
+from ..ros.lifecycle import ManagedNode
+from ..ros.parameters import declare, refuse_runtime_changes
+from ..ros.qos import declare_qos
+from ..ros.run import run_node
 
 try:  # a full ROS 2 install relates any frames; the pip install relies on odometry alone
     import tf2_ros
 except ImportError:  # pragma: no cover - depends on the installation
     tf2_ros = None
 
-CMD_VEL_TYPES = {"twist": Twist, "twist_stamped": TwistStamped}
 #: 200,000 poses: 10 km of plan at nav2's 5 cm spacing, a 16 MB message; read in milliseconds
 #: (benchmarks/bench_plan.py), where rclpy's own deserialisation took 3 s for 100,000
 MAX_PLAN_POSES = 200_000
@@ -85,34 +77,19 @@ _POLICY_PARAMETERS = (
 )
 
 
-class SpeedGovernor(Node):
+class SpeedGovernor(ManagedNode):
     """cmd_vel_in x speed law -> cmd_vel. Constructible in-process for composition like every node
     of the package: ``SpeedGovernor(parameter_overrides={'min_scale': 0.3}, context=ctx)``."""
+
+    NODE_NAME = "speed_governor"
 
     # state kept current while a managed governor is inactive, so that it is right on activation
     LIFECYCLE_OPEN_TOPICS = ("plan", "proxmap/free_confidence", "odom")
 
-    def __init__(
-        self,
-        node_name: str = "speed_governor",
-        *,
-        namespace: str | None = None,
-        context=None,
-        parameter_overrides: dict[str, Any] | Iterable[Parameter] | None = None,
-        **parameters: Any,
-    ):
-        super().__init__(
-            node_name,
-            namespace=namespace,
-            context=context,
-            parameter_overrides=as_parameters(parameter_overrides) + as_parameters(parameters),
-        )
-        self.setup()
-
     def setup(self) -> None:
         """Parameters, the speed policy, publishers, subscriptions and the stop timer.
 
-        Run by the constructor, or on configure where the node is managed (``common.managed``).
+        Run by the configure transition (``ros.lifecycle.ManagedNode``).
         """
         self.diag = NodeDiagnostics(self)
         self.monitors = {
@@ -648,7 +625,7 @@ class SpeedGovernor(Node):
         self.scale_pub.publish(Float32(data=float(scale)))
         self.diag.output_rate.tick()
 
-    # --- managed (lifecycle) node: common.ManagedNode calls these while it is not active -----
+    # --- managed (lifecycle) node: ros.lifecycle.ManagedNode calls these while inactive ---
 
     def on_inactive_message(self, topic: str, msg) -> None:
         """Not active: each command in is answered with a zero (the governor passes zero)."""

@@ -209,6 +209,7 @@ def regenerate(
 def dataset_digest(directory) -> str:
     """Hash of every array of a dataset (the content, independent of compression)."""
     import hashlib
+
     from ..data.shards import iter_shards
 
     h = hashlib.sha256()

@@ -36,6 +36,7 @@ import numpy as np
 from ..core.depth import decode_depth_image, depth_to_counts
 from ..core.grid import fuse_views
 from ..core.laser import LaserModel, scan_to_counts
+from ..core.stamps import set_stamp, split_ns
 from ..core.transforms import quaternion_from_yaw
 from .collect import CollectionParams
 from .freespace import FreeSpaceMap, free_space_map
@@ -168,7 +169,7 @@ class PathDrive:
 
 
 def _stamp(header, t_ns: int, frame: str) -> None:
-    header.stamp.sec, header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+    set_stamp(header.stamp, t_ns)
     header.frame_id = frame
 
 
@@ -193,7 +194,7 @@ def _tf_static(t_ns: int, mounts) -> bytes:
 
     ts = typestore()
     T = ts.types
-    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    sec, nanosec = split_ns(t_ns)
     transforms = []
     for parent, child, m in mounts:
         x, y, z = (float(v) for v in m[:3, 3])

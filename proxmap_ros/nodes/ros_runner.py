@@ -14,8 +14,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-from .episode import Episode, NavParams
-from .methods import method as method_of
+from ..nav.episode import Episode, NavParams
+from ..nav.methods import method as method_of
 
 ROS_METHODS = ("proxmap", "proxmap-laser")
 
@@ -39,7 +39,7 @@ class RosResult:
 def node_parameters(
     m, ep: Episode, params: NavParams, world_file: str | None = None
 ) -> dict[str, dict]:
-    from .methods import model_file
+    from ..nav.methods import model_file
 
     scan = m.sensor == "laser"
     law = params.law
@@ -103,11 +103,11 @@ def run_ros_episode(
     import rclpy
     from rclpy.context import Context
 
-    from ..nodes.common import PerNodeExecutors
-    from ..nodes.occupancy_mapper import OccupancyMapperNode
-    from ..nodes.predictor import PredictorNode
-    from ..nodes.sim_robot import SimRobotNode
-    from ..nodes.speed_governor import SpeedGovernor
+    from ..ros.executors import PerNodeExecutors
+    from .occupancy_mapper import OccupancyMapperNode
+    from .predictor import PredictorNode
+    from .sim_robot import SimRobotNode
+    from .speed_governor import SpeedGovernor
 
     m = method_of(method_name)
     if m.name not in ROS_METHODS:
