@@ -96,7 +96,7 @@ def in_process(kind: str, messages: int):
     from rclpy.executors import MultiThreadedExecutor
 
     from proxmap_ros.bag.replay import spinning
-    from proxmap_ros.nodes.common import PerNodeExecutors
+    from proxmap_ros.ros.executors import PerNodeExecutors
 
     context = rclpy.Context()
     rclpy.init(context=context)
