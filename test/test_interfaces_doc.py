@@ -198,7 +198,7 @@ def _snapshot(node) -> dict[str, Any]:
 
 # Two graphs cover every `when` of the topic table: depth + Twist, and scan + TwistStamped
 # (the second without the predictor, whose model load is the one slow step).
-CONFIGS = (
+CONFIGS: tuple[dict[str, Any], ...] = (
     {"input": "depth", "cmd_vel_type": "twist", "predictor": True},
     {"input": "scan", "cmd_vel_type": "twist_stamped", "predictor": False},
 )
