@@ -24,22 +24,36 @@ from proxmap_ros.core import grid as g
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 INTERFACES = DOCS / "interfaces.md"
-NODE_DOCS = {name: DOCS / "nodes" / f"{name}.md"
-             for name in ("occupancy_mapper", "predictor", "speed_governor", "sim_robot")}
+NODE_DOCS = {
+    name: DOCS / "nodes" / f"{name}.md"
+    for name in ("occupancy_mapper", "predictor", "speed_governor", "sim_robot")
+}
 README_MAX_LINES = 250
 
 # rclpy's own endpoints and services, which every node has and the contract does not list
 RCLPY_TOPICS = {"/parameter_events", "/rosout"}
-RCLPY_SERVICES = {"describe_parameters", "get_parameters", "get_parameter_types",
-                  "list_parameters", "set_parameters", "set_parameters_atomically",
-                  "get_type_description"}
+RCLPY_SERVICES = {
+    "describe_parameters",
+    "get_parameters",
+    "get_parameter_types",
+    "list_parameters",
+    "set_parameters",
+    "set_parameters_atomically",
+    "get_type_description",
+}
 RCLPY_PARAMETERS = {"use_sim_time", "start_type_description_service"}
 # sim_robot needs a start on free floor: the bundled drive's world and first pose
-SIM_WORLD = {"world_file": str(REPO / "bags" / "sim_living_world.json"),
-             "start_x": 0.956, "start_y": 4.275, "goal_x": 3.0, "goal_y": 4.275}
+SIM_WORLD = {
+    "world_file": str(REPO / "bags" / "sim_living_world.json"),
+    "start_x": 0.956,
+    "start_y": 4.275,
+    "goal_x": 3.0,
+    "goal_y": 4.275,
+}
 
 
 # --- reading markdown --------------------------------------------------------------------------
+
 
 def _cells(line: str) -> list[str]:
     """The cells of one table row; ``\\|`` is a literal bar inside a cell."""
@@ -68,7 +82,7 @@ def tables(text: str) -> list[list[dict[str, str]]]:
 
 def table(text: str, *columns: str) -> list[dict[str, str]]:
     """The one table whose header starts with ``columns``."""
-    found = [t for t in tables(text) if t and list(t[0])[:len(columns)] == list(columns)]
+    found = [t for t in tables(text) if t and list(t[0])[: len(columns)] == list(columns)]
     assert len(found) == 1, f"expected one table with columns {columns}, found {len(found)}"
     return found[0]
 
@@ -105,6 +119,7 @@ def doc() -> str:
 
 # --- the grid ----------------------------------------------------------------------------------
 
+
 def test_grid_constants_are_core_grids(doc):
     rows = table(doc, "constant", "value")
     assert {code(r["constant"]) for r in rows} >= {"COUNT_MIN", "COUNT_MAX", "WIRE_UNKNOWN"}
@@ -117,9 +132,15 @@ def test_grid_constants_are_core_grids(doc):
 def test_geometry_is_the_proximal_grid(doc):
     rows = {code(r["quantity"]): number(r["value"]) for r in table(doc, "quantity", "value")}
     grid = g.PROXIMAL_GRID
-    assert rows == pytest.approx({"size": grid.size, "resolution": grid.resolution,
-                                  "extent": grid.extent, "origin_x": grid.origin_x,
-                                  "origin_y": grid.origin_y})
+    assert rows == pytest.approx(
+        {
+            "size": grid.size,
+            "resolution": grid.resolution,
+            "extent": grid.extent,
+            "origin_x": grid.origin_x,
+            "origin_y": grid.origin_y,
+        }
+    )
 
 
 def test_every_count_its_wire_value_class_and_sensed_confidence(doc):
@@ -139,6 +160,7 @@ def test_every_count_its_wire_value_class_and_sensed_confidence(doc):
 
 # --- free confidence ---------------------------------------------------------------------------
 
+
 def test_confidence_mapping_defaults(doc):
     rows = table(doc, "field", "parameter", "default")
     mapping = comp.ConfidenceMapping()
@@ -156,13 +178,18 @@ def test_worked_cells_are_what_the_predictor_publishes(doc):
         observed = np.array([[int(row["observed"])]], dtype=g.COUNT_DTYPE)
         classes = np.array([[g.CLASS_NAMES.index(row["model class"])]])
         predicted, confidence = comp.complete_counts(
-            observed, classes, np.array([[float(row["P(free)"])]]),
-            np.array([[float(row["P(occupied)"])]]), mapping)
+            observed,
+            classes,
+            np.array([[float(row["P(free)"])]]),
+            np.array([[float(row["P(occupied)"])]]),
+            mapping,
+        )
         got = (int(predicted[0, 0]), int(confidence[0, 0]))
         assert got == (int(row["predicted wire"]), int(row["free confidence"])), row
 
 
 # --- nodes: endpoints, QoS, parameters, services -----------------------------------------------
+
 
 def _type_name(cls) -> str:
     """``sensor_msgs/msg/LaserScan`` for a generated rclpy message or service class."""
@@ -184,8 +211,16 @@ def _snapshot(node) -> dict[str, Any]:
             if e.topic_name in RCLPY_TOPICS:
                 continue
             qos = e.qos_profile
-            endpoints.add((direction, e.topic_name, _type_name(e.msg_type),
-                           _policy(qos.reliability), qos.depth, _policy(qos.durability)))
+            endpoints.add(
+                (
+                    direction,
+                    e.topic_name,
+                    _type_name(e.msg_type),
+                    _policy(qos.reliability),
+                    qos.depth,
+                    _policy(qos.durability),
+                )
+            )
     return {
         "name": node.get_name(),
         "values": {n: p.value for n, p in params.items()},
@@ -221,16 +256,28 @@ def graphs() -> list[dict[str, dict[str, Any]]]:
         # the chain's model for the predictor; without it the nodes' own defaults
         defaults = profile(config["input"]).chain_defaults() if config["predictor"] else None
         try:
-            stages = [s for s in composition.CHAIN
-                      if config["predictor"] or s.name != "predictor"]
+            stages = [s for s in composition.CHAIN if config["predictor"] or s.name != "predictor"]
             built, skipped = composition.build_chain(
-                stages, context=context, required=[s.name for s in stages],
-                parameters={"occupancy_mapper": {"input": config["input"]},
-                            "speed_governor": {"cmd_vel_type": config["cmd_vel_type"]}},
-                defaults=defaults)
+                stages,
+                context=context,
+                required=[s.name for s in stages],
+                parameters={
+                    "occupancy_mapper": {"input": config["input"]},
+                    "speed_governor": {"cmd_vel_type": config["cmd_vel_type"]},
+                },
+                defaults=defaults,
+            )
             nodes = [node for _, node in built]
-            nodes.append(SimRobotNode(context=context, parameter_overrides={
-                **SIM_WORLD, "input": config["input"], "cmd_vel_type": config["cmd_vel_type"]}))
+            nodes.append(
+                SimRobotNode(
+                    context=context,
+                    parameter_overrides={
+                        **SIM_WORLD,
+                        "input": config["input"],
+                        "cmd_vel_type": config["cmd_vel_type"],
+                    },
+                )
+            )
             out.append({node.get_name(): _snapshot(node) for node in nodes})
         finally:
             for node in nodes:
@@ -244,7 +291,7 @@ def _applies(when: str, node: dict[str, Any]) -> bool:
     if when == "-":
         return True
     if when.startswith("import:"):
-        return importlib.util.find_spec(when[len("import:"):]) is not None
+        return importlib.util.find_spec(when[len("import:") :]) is not None
     name, _, value = when.partition("=")
     return str(node["values"][name]).lower() == value
 
@@ -257,13 +304,23 @@ def test_topic_table_is_every_endpoint_of_every_node(doc, graphs):
     rows = _topic_rows(doc)
     for graph in graphs:
         for name, node in graph.items():
-            expected = {(r["dir"], "/" + code(r["topic"]).lstrip("/"), code(r["type"]),
-                         r["reliability"], int(r["depth"]), r["durability"])
-                        for r in rows if r["node"] == name and _applies(r["when"], node)}
+            expected = {
+                (
+                    r["dir"],
+                    "/" + code(r["topic"]).lstrip("/"),
+                    code(r["type"]),
+                    r["reliability"],
+                    int(r["depth"]),
+                    r["durability"],
+                )
+                for r in rows
+                if r["node"] == name and _applies(r["when"], node)
+            }
             got = node["endpoints"]
             assert got == expected, (
                 f"{name}: endpoints the doc lacks: {sorted(got - expected)}; "
-                f"doc rows the node lacks: {sorted(expected - got)}")
+                f"doc rows the node lacks: {sorted(expected - got)}"
+            )
 
 
 def test_qos_parameters_are_the_documented_defaults(doc, graphs):
@@ -278,9 +335,11 @@ def test_qos_parameters_are_the_documented_defaults(doc, graphs):
                 if r["node"] != name or qos == "-" or not _applies(r["when"], node):
                     continue
                 values = node["values"]
-                assert (values[f"{qos}.reliability"], values[f"{qos}.depth"],
-                        values[f"{qos}.durability"]) == (
-                    r["reliability"], int(r["depth"]), r["durability"]), (name, qos)
+                assert (
+                    values[f"{qos}.reliability"],
+                    values[f"{qos}.depth"],
+                    values[f"{qos}.durability"],
+                ) == (r["reliability"], int(r["depth"]), r["durability"]), (name, qos)
                 assert node["descriptors"][f"{qos}.depth"].read_only, (name, qos)
 
 
@@ -301,8 +360,11 @@ def test_lifecycle_services_and_autostart(doc, graphs):
     for graph in graphs:
         assert set(graph) <= set(nodes)
         for name, node in graph.items():
-            own = {(srv, kind) for srv, kind in node["services"]
-                   if srv.rsplit("/", 1)[-1] not in RCLPY_SERVICES}
+            own = {
+                (srv, kind)
+                for srv, kind in node["services"]
+                if srv.rsplit("/", 1)[-1] not in RCLPY_SERVICES
+            }
             if nodes[name]["lifecycle"] == "yes":
                 assert own == {(f"/{name}/{srv}", kind) for srv, kind in services.items()}
                 ok, autostart = literal(nodes[name]["autostart"])
@@ -314,6 +376,7 @@ def test_lifecycle_services_and_autostart(doc, graphs):
 
 
 # --- the node reference: parameter blocks ------------------------------------------------------
+
 
 def _parameter_block(path: Path) -> list[dict[str, str]]:
     text = path.read_text()
@@ -331,7 +394,7 @@ def _range(descriptor) -> tuple[str, Any]:
         r = descriptor.floating_point_range[0]
         return "range", (r.from_value, r.to_value)
     if descriptor.additional_constraints.startswith("one of: "):
-        return "choices", set(descriptor.additional_constraints[len("one of: "):].split(", "))
+        return "choices", set(descriptor.additional_constraints[len("one of: ") :].split(", "))
     return "none", None
 
 
@@ -351,11 +414,15 @@ def test_node_parameter_tables_match_the_node(node_name, graphs):
     for node in (graph[node_name] for graph in graphs if node_name in graph):
         for name in node["values"]:
             if _listed(name):
-                declared[name] = (node["types"][name], node["values"][name],
-                                  node["descriptors"][name])
+                declared[name] = (
+                    node["types"][name],
+                    node["values"][name],
+                    node["descriptors"][name],
+                )
     assert set(documented) == set(declared), (
         f"{node_name}: undocumented {sorted(set(declared) - set(documented))}, "
-        f"not declared {sorted(set(documented) - set(declared))}")
+        f"not declared {sorted(set(documented) - set(declared))}"
+    )
     overridden = set(SIM_WORLD) if node_name == "sim_robot" else set()
     overridden |= {"input", "cmd_vel_type", "model"}  # set by the test graphs
     for name, row in documented.items():
@@ -379,6 +446,7 @@ def test_node_parameter_tables_match_the_node(node_name, graphs):
 
 
 # --- README and links --------------------------------------------------------------------------
+
 
 def test_readme_is_short_and_keeps_the_two_commands():
     text = (REPO / "README.md").read_text()
@@ -433,4 +501,5 @@ def test_relative_links_point_at_files(path):
 def test_slugs_follow_github():
     assert _slug(" Topics and QoS") == "topics-and-qos"
     assert _slug(" ProxMaP on a real robot's bag: the Intel Research Lab drive") == (
-        "proxmap-on-a-real-robots-bag-the-intel-research-lab-drive")
+        "proxmap-on-a-real-robots-bag-the-intel-research-lab-drive"
+    )
