@@ -491,7 +491,9 @@ def test_config_file_lists_every_parameter_with_the_nodes_defaults(context):
         node = OccupancyMapperNode(context=context, input=mode)
         try:
             for name in node.list_parameters([], 0).names:
-                if name not in ("use_sim_time", "start_type_description_service", "input"):
+                # autostart is the lifecycle base's (launch sets it), not a mapper setting
+                skip = ("use_sim_time", "start_type_description_service", "input", "autostart")
+                if name not in skip:
                     declared[name] = node.get_parameter(name).value
         finally:
             node.destroy_node()
