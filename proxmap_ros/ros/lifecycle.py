@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 from .diagnostics import NodeDiagnostics
 from .errors import StartupError
 from .parameters import as_parameters, declare
+from .time_jumps import watch_time_jumps
 
 
 def answer_invalid_transitions(node: LifecycleNode) -> None:
@@ -112,6 +113,8 @@ class ManagedNode(LifecycleNode):
             parameter_overrides=overrides,
         )
         answer_invalid_transitions(self)
+        self.time_jumps = 0
+        self._jump_handle = watch_time_jumps(self, self._time_jumped)
         self.autostart = declare(
             self,
             "autostart",
@@ -125,6 +128,15 @@ class ManagedNode(LifecycleNode):
             self.get_logger().info(
                 "unconfigured: waiting for a lifecycle manager (autostart is false)"
             )
+
+    def _time_jumped(self, delta_s: float) -> None:
+        self.time_jumps += 1
+        direction = "back" if delta_s < 0 else "forward"
+        self.get_logger().warning(
+            f"the clock jumped {direction} by {abs(delta_s):.2f} s (a looped bag, a simulator "
+            "reset): history keyed by time is cleared"
+        )
+        self.on_time_jump(delta_s)
 
     @property
     def lifecycle_state(self) -> str:
@@ -174,6 +186,12 @@ class ManagedNode(LifecycleNode):
     def teardown(self) -> None:
         """Stop what ``setup()`` started besides rclpy entities (the predictor's thread)."""
 
+    def before_exit(self) -> None:
+        """The process is about to end, the context still lives (the governor sends a zero)."""
+
+    def on_time_jump(self, delta_s: float) -> None:
+        """The node's clock jumped by ``delta_s``: forget history keyed by time."""
+
     # -- transitions --
 
     def on_configure(self, state):
@@ -199,6 +217,7 @@ class ManagedNode(LifecycleNode):
         if ok:
             if isinstance(getattr(self, "diag", None), NodeDiagnostics):
                 self.diag.values["lifecycle"] = lambda: self.lifecycle_state
+                self.diag.values["time_jumps"] = lambda: self.time_jumps
                 self.diag.values["inactive_messages"] = lambda: self.inactive_messages
             return TransitionCallbackReturn.SUCCESS
         if not getattr(self, "autostart", False):  # under autostart the caller reports it, once
