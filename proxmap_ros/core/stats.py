@@ -85,6 +85,11 @@ class StampGaps:
         # stamps not after the previous one (duplicates, reordering, time going back)
         self.out_of_order = 0
 
+    def restart(self) -> None:
+        """The next stamp starts afresh: whatever gap precedes it is nobody's loss (the
+        producer was down, or the receiver was not listening)."""
+        self._last = None
+
     def period_ns(self) -> float | None:
         if len(self._deltas) < self._min_samples:
             return None

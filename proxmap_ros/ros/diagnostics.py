@@ -17,6 +17,9 @@ from ..core import stamps
 from ..core.errors import InputRejected
 from ..core.stats import LatencyStats, RateMeter, StampAges, StampGaps
 
+#: the shortest silence on a topic that counts as its producer's outage, not transport loss
+OUTAGE_MIN_S = 1.0
+
 
 class NodeDiagnostics:
     """One DiagnosticStatus per node on ``/diagnostics`` at about 1 Hz, plus throttled warnings.
@@ -43,6 +46,7 @@ class NodeDiagnostics:
         self.output_rate = RateMeter()
         self.latency = LatencyStats()
         self.values: dict[str, Callable[[], Any] | Any] = {}
+        self.monitors: list[TopicMonitor] = []
         self.level = DiagnosticStatus.OK
         self.message = "starting"
         self._timer = node.create_timer(period_s, self.publish)
@@ -158,6 +162,9 @@ class TopicMonitor:
         self.rate = RateMeter()
         self.gaps = StampGaps()
         self.ages = StampAges()
+        self.outages = 0  # silences longer than an outage: the producer was down, not the wire
+        self._last_arrival: float | None = None
+        diag.monitors.append(self)
         prefix = f"topic.{name}"
 
         def age(which: str) -> str:
@@ -173,10 +180,21 @@ class TopicMonitor:
                 f"{prefix}.rate_hz": lambda: f"{self.rate.rate():.2f}",
                 f"{prefix}.period_ms": period,
                 f"{prefix}.lost": lambda: str(self.gaps.lost),
+                f"{prefix}.outages": lambda: str(self.outages),
                 f"{prefix}.stamp_age_p50_ms": lambda: age("p50"),
                 f"{prefix}.stamp_age_max_ms": lambda: age("max"),
             }
         )
+
+    def outage_s(self) -> float:
+        """A silence longer than this (ten periods, at least ``OUTAGE_MIN_S``) is an outage."""
+        period = self.gaps.period_ns()
+        return max(OUTAGE_MIN_S, 10.0 * period * 1e-9) if period else OUTAGE_MIN_S
+
+    def restart(self) -> None:
+        """The node was not listening (inactive, or time jumped): the next gap is no loss."""
+        self.gaps.restart()
+        self._last_arrival = None
 
     def on_message(self, stamp) -> int:
         """Record one message by its header stamp; returns how many were lost just before it.
@@ -186,6 +204,13 @@ class TopicMonitor:
         stamp_ns = stamps.stamp_ns(stamp)
         self.rate.tick()
         self.ages.add((self._node.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+        arrival = time.monotonic()
+        if self._last_arrival is not None and arrival - self._last_arrival > self.outage_s():
+            # nothing arrived for a long while: a producer that was down (or restarted), whose
+            # stamps then jump ahead; the transport did not lose what was never sent
+            self.outages += 1
+            self.gaps.restart()
+        self._last_arrival = arrival
         missed = self.gaps.add(stamp_ns)
         if missed:
             self._diag.note_loss(self.name, missed, self.gaps.lost)

@@ -136,7 +136,14 @@ class ManagedNode(LifecycleNode):
             f"the clock jumped {direction} by {abs(delta_s):.2f} s (a looped bag, a simulator "
             "reset): history keyed by time is cleared"
         )
+        self._restart_monitors()
         self.on_time_jump(delta_s)
+
+    def _restart_monitors(self) -> None:
+        diag = getattr(self, "diag", None)
+        if isinstance(diag, NodeDiagnostics):
+            for monitor in diag.monitors:
+                monitor.restart()
 
     @property
     def lifecycle_state(self) -> str:
@@ -227,6 +234,7 @@ class ManagedNode(LifecycleNode):
 
     def on_activate(self, state):
         self._active = True
+        self._restart_monitors()  # what arrived while inactive was dropped here, not lost
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state):
