@@ -288,7 +288,7 @@ class Governor:
             self.grid_wire, self.grid_geometry, path, s.law, recall=recall
         )
         d = self.decision
-        return d.target, d.reason, d.reason == speed_law.OBSTACLE and d.target == 0.0, ""
+        return d.target, d.reason, speed_law.stops_at_once(d), ""
 
     def step(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None) -> Step:
         """The scale for one velocity command arriving at ``now``."""

@@ -513,3 +513,12 @@ class ScaleLimiter:
 
     def reset(self, scale: float = 0.0) -> None:
         self.scale = float(scale)
+
+
+def stops_at_once(decision: SpeedDecision) -> bool:
+    """True when ``decision`` is a stop for an obstacle within the stop distance.
+
+    Such a stop skips the rate limits (``ScaleLimiter.step``'s ``immediate``): the ramp shapes
+    comfort and must never delay a stop. A slow-down for an obstacle farther away still ramps.
+    """
+    return decision.reason == OBSTACLE and decision.target == 0.0

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import grid as g
-from .episode import NavParams, RoomNav, first_contact
 from .methods import predicted_counts
-from .planner import MemoryMap, shortest_path, waypoint
+from .motion import first_contact, goal_reached, wrap_angle
+from .params import NavParams
+from .planner import MemoryMap, next_waypoint, path_to, plan_world
+from .rooms import RoomNav
 
 
 @dataclass(frozen=True)
@@ -56,9 +58,7 @@ class UnicycleBase:
         n = 4
         pts = [(self.x, self.y)]
         for _ in range(n):
-            self.yaw = math.atan2(
-                math.sin(self.yaw + self.w * dt / n), math.cos(self.yaw + self.w * dt / n)
-            )
+            self.yaw = wrap_angle(self.yaw + self.w * dt / n)
             self.x += self.v * dt / n * math.cos(self.yaw)
             self.y += self.v * dt / n * math.sin(self.yaw)
             pts.append((self.x, self.y))
@@ -81,7 +81,7 @@ class Navigator:
         self.params = params
         self.memory = MemoryMap(room.frame)
         self.goal = np.asarray(goal, dtype=np.float64)
-        self.goal_cell = tuple(int(v) for v in room.frame.cell_of(*goal))
+        self.goal_cell = room.frame.cell_index(*goal)
         self.path_world: np.ndarray | None = None
         self.turn_gain = turn_gain
         self.turn_in_place = math.radians(turn_in_place_deg)
@@ -96,40 +96,27 @@ class Navigator:
 
     def replan(self, pose) -> np.ndarray | None:
         """World polyline from the robot through the waypoint to the goal, or None."""
-        f = self.room.frame
         cost_map = self.memory.cost_map(self.params.weights, self.params.robot_radius)
-        start = tuple(int(v) for v in f.cell_of(pose[0], pose[1]))
-        path = shortest_path(cost_map.cost, start, self.goal_cell) if f.inside(*start) else None
+        path = path_to(cost_map, pose, self.goal_cell)
         self.replans += 1
         if path is None:
             self.path_world = None
             return None
-        if len(path) == 1:
-            self.path_world = np.array([pose[:2], self.goal])
-            return self.path_world
-        k, target = waypoint(cost_map, path, pose[:2])
-        cells = np.array(path[k:])
-        xs, ys = f.centre(cells[:, 0], cells[:, 1])
-        pts = np.stack([xs, ys], axis=1)
-        pts[0] = target
-        self.path_world = np.vstack([np.asarray(pose[:2])[None, :], pts])
+        k, target = next_waypoint(cost_map, path, pose[:2], self.goal)
+        self.path_world = plan_world(self.room.frame, path, k, pose[:2], target)
         return self.path_world
 
     def reached(self, pose) -> bool:
-        return (
-            math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1])
-            <= self.params.goal_tolerance + 1e-9
-        )
+        return goal_reached(pose, self.goal, self.params.goal_tolerance)
 
     def command(self, pose) -> tuple[float, float]:
         """(v, w) towards the waypoint: turn on the spot while it is more than
-        ``turn_in_place_deg``
-        off, else drive at full speed steering onto it (the governor scales this)."""
+        ``turn_in_place_deg`` off, else drive at full speed steering onto it (the governor scales
+        this)."""
         if self.path_world is None or self.reached(pose):
             return 0.0, 0.0
         target = self.path_world[1]
-        err = math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]
-        err = math.atan2(math.sin(err), math.cos(err))
+        err = wrap_angle(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2])
         w = float(
             np.clip(self.turn_gain * err, -self.params.rotation_speed, self.params.rotation_speed)
         )

@@ -20,83 +20,44 @@ speed (``reference_time``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
-from functools import lru_cache
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..core import speed_law
 from ..core.grid import PROXIMAL_GRID
 from ..core.transforms import se2_inverse_apply
-from ..sim.collect import CollectionParams
-from ..sim.freespace import FreeSpaceMap, free_space_map, obstacle_clearance
-from ..sim.render import Renderer
-from ..sim.world import World, make_cluttered_world, make_world, split_rooms, stable_seed
+from ..sim.world import stable_seed
 from . import methods as M
+from .motion import Motion, first_contact
+from .params import NavParams, with_params
 from .planner import (
-    CostWeights,
-    MapFrame,
     MemoryMap,
+    next_waypoint,
+    path_to,
+    plan_world,
     segment_clear,
     shortest_path,
     truth_cost_map,
-    waypoint,
 )
+from .rooms import SETTINGS, RoomNav, room_nav, room_nav_of, setting_rooms
 
-#: setting -> (domain, split) of its rooms; "cluttered" is the one larger room of world.py
-SETTINGS = {
-    "living": ("living", "test"),
-    "living-train": ("living", "train"),
-    "cluttered": ("cluttered", "test"),
-    "apartment": ("apartment", "test"),
-}
-
-#: the robot's own size: the simulator's data-collection robot (CollectionParams.robot_radius)
-ROBOT_RADIUS = CollectionParams.robot_radius
-
-
-#: the governor's memory (core.speed_law, chosen on the training rooms: docs/navigation.md)
-MEMORY_TIME_S = speed_law.MEMORY_TIME_S
-
-
-def default_law() -> speed_law.SpeedLawParams:
-    """The node's law with the corridor as wide as this robot (0.4 m, the simulator's robot):
-    the node's 0.6 m default would see the furniture beside every 0.5 m walkway as an obstacle
-    on the plan and stop."""
-    return speed_law.SpeedLawParams(robot_width=2 * ROBOT_RADIUS)
-
-
-@dataclass(frozen=True)
-class NavParams:
-    """Everything that decides an episode's outcome besides the method and the episode."""
-
-    cell: float = 0.2  # planner cell (paper: 0.2 m)
-    map_resolution: float = 0.04  # memory map (5 x 5 per planner cell)
-    step: float = 0.2  # metres per move (paper: 20 cm)
-    heading_tolerance_deg: float = 1.0  # paper: move only within 1 degree of the waypoint
-    max_speed: float = 0.5  # m/s at scale 1
-    rotation_speed: float = 1.0  # rad/s; a rotation's time is |angle| / rotation_speed
-    stall_time: float = 0.5  # s lost when the law says stop (obstacle within stop_dist)
-    s_max: int = 100  # moves + rotations (paper: 100)
-    goal_tolerance: float = 0.2 * math.sqrt(2.0)  # one diagonal cell
-    robot_radius: float = ROBOT_RADIUS
-    memory_time: float = MEMORY_TIME_S  # the governor's memory_time
-    substep: float = 0.05  # s, integration of the scale ramp within a move
-    weights: CostWeights = field(default_factory=CostWeights)
-    law: speed_law.SpeedLawParams = field(default_factory=default_law)
-    rates: speed_law.RateLimits = field(default_factory=speed_law.RateLimits)
-    mapping: M.ConfidenceMapping = field(default_factory=M.ConfidenceMapping)
-    models_dir: str = ""  # where the methods' model files are; "" = the package's models/
-    # After a turn, drive to the waypoint the robot turned to while the straight way there is
-    # still clear, rather than re-choosing it from the new view. Off in the tables of
-    # docs/navigation.md (made before it existed): there 3-4 of 100 living episodes ended in a
-    # turn-back-and-forth livelock for every method, because Eq. 1 applied over time flips a cell
-    # seen occupied from one heading and free from the other between occupied and unknown
-    # (max |c| x sign of a zero sum), and with it the path. Recommended on for the next run.
-    keep_turn_target: bool = False
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+#: what callers take from here; the settings, rooms and motion rules have modules of their own
+__all__ = [
+    "SETTINGS",
+    "Episode",
+    "Motion",
+    "NavParams",
+    "Result",
+    "RoomNav",
+    "first_contact",
+    "make_episodes",
+    "reference_run",
+    "room_nav",
+    "room_nav_of",
+    "run_episode",
+    "with_params",
+]
 
 
 @dataclass(frozen=True)
@@ -135,216 +96,7 @@ class Result:
     trajectory: list = field(default_factory=list)  # (x, y, yaw, speed m/s of the move into it)
 
 
-# --- worlds -------------------------------------------------------------------------------------
-
-
-#: Navigation runs in the version-1 living rooms, the ones its tables were measured in: version 2's
-#: denser clutter (more obstacles for the prediction datasets) leaves many rooms without a start
-#: and goal that the episode rules accept (0.3 m clear of furniture, 2 m apart, connected).
-NAV_WORLD_VERSION = 1
-
-
-def world_of(domain: str, room: int) -> World:
-    if domain == "cluttered":
-        return make_cluttered_world(room)
-    return make_world(domain, room, version=NAV_WORLD_VERSION)
-
-
-def setting_rooms(setting: str) -> tuple[str, tuple[int, ...]]:
-    if setting not in SETTINGS:
-        raise ValueError(f"unknown setting {setting!r} (choose from {', '.join(SETTINGS)})")
-    domain, split = SETTINGS[setting]
-    if domain == "cluttered":
-        return domain, (0,)
-    return domain, split_rooms(domain, split)
-
-
-@dataclass
-class RoomNav:
-    """Per world: renderer, true free space (robot-sized, for collisions and clearance), the
-    reachable map at the planner's inflation (for l_i and episode sampling), oracle raster."""
-
-    world: World
-    renderer: Renderer
-    truth_free: FreeSpaceMap
-    reachable: FreeSpaceMap
-    frame: MapFrame
-    collect: CollectionParams
-    _truth: M.TruthRaster | None = None
-
-    def truth(self) -> M.TruthRaster:
-        if self._truth is None:
-            self._truth = M.TruthRaster.of(self.world, self.collect)
-        return self._truth
-
-    def clearance(self, x, y) -> np.ndarray:
-        """Bilinear distance (m, capped) from robot centres to the nearest obstacle footprint."""
-        f = self.truth_free
-        gx = (np.asarray(x, dtype=np.float64) - f.origin_x) / f.resolution - 0.5
-        gy = (np.asarray(y, dtype=np.float64) - f.origin_y) / f.resolution - 0.5
-        rows, cols = f.clearance.shape
-        c0 = np.clip(np.floor(gx).astype(np.int64), 0, cols - 2)
-        r0 = np.clip(np.floor(gy).astype(np.int64), 0, rows - 2)
-        tx = np.clip(gx - c0, 0.0, 1.0)
-        ty = np.clip(gy - r0, 0.0, 1.0)
-        d = f.clearance.astype(np.float64)
-        out = (
-            (1 - tx) * (1 - ty) * d[r0, c0]
-            + tx * (1 - ty) * d[r0, c0 + 1]
-            + (1 - tx) * ty * d[r0 + 1, c0]
-            + tx * ty * d[r0 + 1, c0 + 1]
-        )
-        # off the room's floor (a doorway, the hall beyond) the map says nothing: measure the
-        # footprints there directly (walls are boxes, so a wall still counts)
-        off = (
-            ~self.world.inside_floor(x, y)
-            | (gx < 0)
-            | (gy < 0)
-            | (gx > cols - 1)
-            | (gy > rows - 1)
-        )
-        if np.any(off):
-            out = np.array(out, dtype=np.float64, copy=True)
-            xs, ys = np.broadcast_to(x, out.shape), np.broadcast_to(y, out.shape)
-            for k in zip(*np.nonzero(off)) if out.ndim else [()]:
-                out[k] = obstacle_clearance(
-                    self.world,
-                    np.array([[xs[k]]]),
-                    np.array([[ys[k]]]),
-                    self.collect.max_obstacle_height,
-                    self.collect.floor_tolerance,
-                    cap=float(d.max()),
-                )[0, 0]
-        return out
-
-
-def room_nav(domain: str, room: int, params: NavParams = NavParams()) -> RoomNav:
-    return _room_nav(
-        domain,
-        room,
-        params.robot_radius,
-        params.weights.inflation,
-        params.cell,
-        params.map_resolution,
-    )
-
-
-@lru_cache(maxsize=4)
-def _room_nav(
-    domain: str,
-    room: int,
-    robot_radius: float,
-    inflation: float,
-    cell: float,
-    map_resolution: float,
-) -> RoomNav:
-    return room_nav_of(
-        world_of(domain, room),
-        NavParams(
-            cell=cell,
-            map_resolution=map_resolution,
-            robot_radius=robot_radius,
-            weights=CostWeights(inflation=inflation),
-        ),
-    )
-
-
-def room_nav_of(world: World, params: NavParams = NavParams()) -> RoomNav:
-    """A RoomNav for any world (tests use hand-made ones)."""
-    robot_radius, inflation = params.robot_radius, params.weights.inflation
-    cell, map_resolution = params.cell, params.map_resolution
-    collect = CollectionParams()
-    truth_free = free_space_map(
-        world, robot_radius, 0.05, collect.max_obstacle_height, collect.floor_tolerance
-    )
-    reachable = free_space_map(
-        world, robot_radius + inflation, 0.05, collect.max_obstacle_height, collect.floor_tolerance
-    )
-    frame = MapFrame.around(world.bounds, cell, map_resolution)
-    return RoomNav(world, Renderer(world), truth_free, reachable, frame, collect)
-
-
 # --- the loop -----------------------------------------------------------------------------------
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-class Motion:
-    """The robot's pose, clock and step budget under the paper's motion rules."""
-
-    def __init__(self, start, yaw: float, params: NavParams):
-        self.x, self.y = float(start[0]), float(start[1])
-        self.yaw = float(yaw)
-        self.p = params
-        self.time = 0.0
-        self.steps = self.moves = self.rotations = self.stalls = self.no_path = 0
-        self.length = 0.0
-
-    @property
-    def pose(self) -> tuple[float, float, float]:
-        return (self.x, self.y, self.yaw)
-
-    def heading_error(self, target) -> float:
-        return _wrap(math.atan2(target[1] - self.y, target[0] - self.x) - self.yaw)
-
-    def rotate(self, angle: float) -> None:
-        self.yaw = _wrap(self.yaw + angle)
-        self.time += abs(angle) / self.p.rotation_speed
-        self.steps += 1
-        self.rotations += 1
-
-    def move_plan(self, target) -> tuple[np.ndarray, float]:
-        """Sample points of the next move towards ``target`` (at most one step) and its length."""
-        d = math.hypot(target[0] - self.x, target[1] - self.y)
-        length = min(self.p.step, d)
-        n = max(2, int(math.ceil(length / 0.02)) + 1)
-        t = np.linspace(0.0, length, n)
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return np.stack([self.x + c * t, self.y + s * t], axis=1), length
-
-    def move(
-        self, length: float, limiter: speed_law.ScaleLimiter | None, target: float, immediate: bool
-    ) -> float:
-        """Drive ``length`` metres straight ahead; returns the time taken. With a limiter the
-        speed is max_speed x the limiter's scale as it ramps towards ``target`` (the node's ramp),
-        without one at full speed."""
-        if limiter is None:
-            dt = length / self.p.max_speed
-        else:
-            dt, left = 0.0, length
-            while left > 1e-12:
-                scale = limiter.step(target, self.p.substep, immediate)
-                v = self.p.max_speed * scale
-                if v * self.p.substep >= left:
-                    dt += left / v
-                    break
-                left -= v * self.p.substep
-                dt += self.p.substep
-        self.x += math.cos(self.yaw) * length
-        self.y += math.sin(self.yaw) * length
-        self.time += dt
-        self.length += length
-        self.steps += 1
-        self.moves += 1
-        return dt
-
-
-def _path_world(frame: MapFrame, path, wp_index: int, position) -> np.ndarray:
-    cells = np.array(path[wp_index:])
-    xs, ys = frame.centre(cells[:, 0], cells[:, 1])
-    return np.vstack([np.asarray(position, dtype=np.float64)[None, :], np.stack([xs, ys], axis=1)])
-
-
-def first_contact(points: np.ndarray, gap: np.ndarray) -> tuple[float, float] | None:
-    """The first sample point of a move where the robot's disc overlaps an obstacle of the true
-    world (``gap`` = clearance - radius < 0), or None."""
-    hit = np.asarray(gap) < 0.0
-    if not hit.any():
-        return None
-    k = int(np.argmax(hit))
-    return (float(points[k, 0]), float(points[k, 1]))
 
 
 def run_episode(
@@ -365,19 +117,15 @@ def run_episode(
     truth = room.truth() if m.fill == "oracle" else None
     motion = Motion(ep.start, ep.yaw, params)
     goal = np.array(ep.goal)
-    goal_cell = tuple(int(v) for v in frame.cell_of(*ep.goal))
+    goal_cell = frame.cell_index(*ep.goal)
     trajectory = [(motion.x, motion.y, motion.yaw, 0.0)]
-    speeds_time = 0.0
     collision_at = None
     clearances = [float(room.clearance(motion.x, motion.y))]
-
-    def done() -> bool:
-        return math.hypot(motion.x - goal[0], motion.y - goal[1]) <= params.goal_tolerance + 1e-9
 
     tolerance = math.radians(params.heading_tolerance_deg)
     turned_to = None
 
-    while not done() and motion.steps < params.s_max:
+    while not motion.reached(goal) and motion.steps < params.s_max:
         rng = np.random.default_rng([ep.seed, motion.steps])
         pose = motion.pose
         observed = M.sense(room.renderer, pose, m.sensor, room.collect, noise, rng)
@@ -392,21 +140,13 @@ def run_episode(
         stamp = int(round(motion.time * 1e9))
         grid_memory.add(stamp, pose, confidence, PROXIMAL_GRID)
         cost_map = memory_map.cost_map(params.weights, params.robot_radius)
-        start_cell = tuple(int(v) for v in frame.cell_of(motion.x, motion.y))
-        path = (
-            shortest_path(cost_map.cost, start_cell, goal_cell)
-            if frame.inside(*start_cell)
-            else None
-        )
+        path = path_to(cost_map, motion.pose, goal_cell)
         if path is None:
             motion.no_path += 1
             motion.rotate(math.pi / 2)  # look around: the way may be behind the robot
             trajectory.append((motion.x, motion.y, motion.yaw, 0.0))
             continue
-        if len(path) == 1:
-            wp_index, target = 0, goal
-        else:
-            wp_index, target = waypoint(cost_map, path, (motion.x, motion.y))
+        wp_index, target = next_waypoint(cost_map, path, (motion.x, motion.y), goal)
         if (
             params.keep_turn_target
             and turned_to is not None
@@ -424,8 +164,7 @@ def run_episode(
             turned_to = np.asarray(target, dtype=np.float64)
             trajectory.append((motion.x, motion.y, motion.yaw, 0.0))
             continue
-        plan = _path_world(frame, path, wp_index, (motion.x, motion.y))
-        plan[1] = target
+        plan = plan_world(frame, path, wp_index, (motion.x, motion.y), target)
         local_plan = se2_inverse_apply(pose, plan)
         decision = speed_law.evaluate(
             confidence,
@@ -434,7 +173,7 @@ def run_episode(
             params.law,
             recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw),
         )
-        immediate = decision.reason == speed_law.OBSTACLE and decision.target == 0.0
+        immediate = speed_law.stops_at_once(decision)
         if decision.target <= 0.0:
             limiter.step(0.0, params.stall_time, True)
             motion.time += params.stall_time
@@ -448,10 +187,9 @@ def run_episode(
             motion.steps += 1
             break
         dt = motion.move(length, limiter, decision.target, immediate)
-        speeds_time += length
         clearances.extend(gap[1:].tolist())
         trajectory.append((motion.x, motion.y, motion.yaw, length / dt if dt > 0 else 0.0))
-    success = collision_at is None and done()
+    success = collision_at is None and motion.reached(goal)
     sct = ep.reference_time / max(motion.time, ep.reference_time) if success else 0.0
     gaps = np.array(clearances)
     return Result(
@@ -484,19 +222,15 @@ def reference_run(
     frame = room.frame
     cost_map = truth_cost_map(frame, room.reachable.is_free)
     motion = Motion(start, yaw, params)
-    goal_cell = tuple(int(v) for v in frame.cell_of(*goal))
-    while math.hypot(motion.x - goal[0], motion.y - goal[1]) > params.goal_tolerance + 1e-9:
+    goal_cell = frame.cell_index(*goal)
+    while not motion.reached(goal):
         if motion.steps >= params.s_max:
             return False, motion.time, motion.length, motion.steps
-        start_cell = tuple(int(v) for v in frame.cell_of(motion.x, motion.y))
+        start_cell = frame.cell_index(motion.x, motion.y)
         path = shortest_path(cost_map.cost, start_cell, goal_cell)
         if path is None:
             return False, motion.time, motion.length, motion.steps
-        wp_index, target = (
-            (0, np.asarray(goal))
-            if len(path) == 1
-            else waypoint(cost_map, path, (motion.x, motion.y))
-        )
+        _, target = next_waypoint(cost_map, path, (motion.x, motion.y), goal)
         error = motion.heading_error(target)
         if abs(error) > math.radians(params.heading_tolerance_deg):
             motion.rotate(error)
@@ -560,18 +294,3 @@ def make_episodes(
         else:
             raise RuntimeError(f"no episode found for {setting} room {room_id} (index {i})")
     return episodes
-
-
-def with_params(params: NavParams, **changes) -> NavParams:
-    """``params`` with some fields (also ``weights.x``, ``law.x``, ``mapping.x``) replaced."""
-    groups: dict[str, dict] = {}
-    top = {}
-    for key, value in changes.items():
-        if "." in key:
-            group, name = key.split(".", 1)
-            groups.setdefault(group, {})[name] = value
-        else:
-            top[key] = value
-    for group, values in groups.items():
-        top[group] = replace(getattr(params, group), **values)
-    return replace(params, **top)

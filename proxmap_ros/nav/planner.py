@@ -121,6 +121,11 @@ class MapFrame:
         )
         return r, c
 
+    def cell_index(self, x: float, y: float) -> tuple[int, int]:
+        """Planner cell (r, c) of one world point, as the planner's cell keys; may lie outside."""
+        r, c = self.cell_of(x, y)
+        return int(r), int(c)
+
     def centre(self, r, c):
         return (
             self.origin_x + (np.asarray(c) + 0.5) * self.cell,
@@ -348,3 +353,35 @@ def waypoint(cost_map: CostMap, path: list[tuple[int, int]], position) -> tuple[
             return idx, centres[idx]
     first = 1 if len(path) > 1 else 0
     return first, centres[first]
+
+
+def next_waypoint(
+    cost_map: CostMap, path: list[tuple[int, int]], position, goal
+) -> tuple[int, np.ndarray]:
+    """``waypoint``, except on a path of one cell (the robot is in the goal's cell): then the goal
+    itself, so that the robot still closes the last part of a cell."""
+    if len(path) == 1:
+        return 0, np.asarray(goal, dtype=np.float64)
+    return waypoint(cost_map, path, position)
+
+
+def path_to(
+    cost_map: CostMap, position, goal_cell: tuple[int, int]
+) -> list[tuple[int, int]] | None:
+    """``shortest_path`` from the cell at ``position``, or None when that lies off the map."""
+    start = cost_map.frame.cell_index(position[0], position[1])
+    if not cost_map.frame.inside(*start):
+        return None
+    return shortest_path(cost_map.cost, start, goal_cell)
+
+
+def plan_world(
+    frame: MapFrame, path: list[tuple[int, int]], index: int, position, target
+) -> np.ndarray:
+    """The plan as a world polyline: the robot's ``position``, the ``target`` it drives to (in
+    place of the centre of ``path[index]``), then the centres of the cells after it."""
+    cells = np.array(path[index:])
+    xs, ys = frame.centre(cells[:, 0], cells[:, 1])
+    points = np.stack([xs, ys], axis=1)
+    points[0] = target
+    return np.vstack([np.asarray(position, dtype=np.float64)[None, :], points])

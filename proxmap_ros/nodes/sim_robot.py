@@ -34,7 +34,8 @@ from std_msgs.msg import String
 from ..core.stamps import set_stamp, stamp_ns
 from ..core.transforms import quaternion_from_yaw
 from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
-from ..nav.episode import NavParams, room_nav, room_nav_of
+from ..nav.params import NavParams
+from ..nav.rooms import room_nav, room_nav_of
 from ..ros.cmd_vel import CMD_VEL_TYPES
 from ..ros.errors import StartupError
 from ..ros.grid_msgs import grid_from_msg
