@@ -2,9 +2,9 @@
 it.
 
 The world comes from ``bags/<name>_world.json``
-(``proxmap_ros.sim.simbags.world_from_description``); distances to footprints are the simulator's
-own ``sim.freespace.obstacle_clearance``, evaluated on the proximal grid's cell centres after the
-world is expressed in the robot's frame.
+(``proxmap_ros.sim.world_file.world_from_description``); distances to footprints are the
+simulator's own ``sim.freespace.obstacle_clearance``, evaluated on the proximal grid's cell centres
+after the world is expressed in the robot's frame.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ from proxmap_ros.core.depth import DepthCameraModel
 from proxmap_ros.core.grid import PROXIMAL_GRID, GridGeometry
 from proxmap_ros.core.transforms import se2_inverse_apply
 from proxmap_ros.sim.freespace import obstacle_clearance
-from proxmap_ros.sim.simbags import SimBagSettings, frame_count, world_from_description
+from proxmap_ros.sim.simbags import SimBagSettings, frame_count
+from proxmap_ros.sim.world_file import world_from_description
 from proxmap_ros.sim.world import World, world_from_primitives
 
 BAGS = REPO / "bags"

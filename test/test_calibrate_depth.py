@@ -33,7 +33,7 @@ def _tilted_bag(path, frames=4):
     from proxmap_ros.bag.codec import serialize
     from proxmap_ros.bag.io import BagWriter
     from proxmap_ros.sim.render import CameraSpec, Renderer
-    from proxmap_ros.sim.simbags import EPOCH_NS, _camera_info, _image, depth_to_mm
+    from proxmap_ros.sim.simbags import EPOCH_NS, camera_info_msg, depth_to_mm, image_msg
 
     spec = CameraSpec(160, 120, 90.0)
     renderer = Renderer(world())
@@ -46,13 +46,13 @@ def _tilted_bag(path, frames=4):
                 "/camera/depth/camera_info",
                 "sensor_msgs/msg/CameraInfo",
                 t,
-                serialize(_camera_info(t, spec)),
+                serialize(camera_info_msg(t, spec)),
             )
             bag.write(
                 "/camera/depth/image_rect_raw",
                 "sensor_msgs/msg/Image",
                 t,
-                serialize(_image(t, mm)),
+                serialize(image_msg(t, mm)),
             )
     return path
 

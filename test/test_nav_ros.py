@@ -12,7 +12,7 @@ import pytest
 from proxmap_ros.nav.episode import Episode, NavParams, reference_run, room_nav_of, run_episode
 from proxmap_ros.nodes.ros_runner import run_ros_episode
 from proxmap_ros.resources import model_path
-from proxmap_ros.sim.simbags import world_description
+from proxmap_ros.sim.world_file import world_description
 from proxmap_ros.sim.world import world_from_primitives
 
 pytestmark = pytest.mark.skipif(not model_path("proxmap.pt").is_file(), reason="no packaged model")

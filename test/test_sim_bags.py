@@ -158,7 +158,7 @@ def test_scans_map_to_the_truth_inputs_with_the_datasets_field_of_view(sim_bags)
 def test_the_bundled_world_file_gives_back_the_simulator_world():
     from bag_world import WORLD_FILE
 
-    from proxmap_ros.sim.simbags import world_from_description
+    from proxmap_ros.sim.world_file import world_from_description
     from proxmap_ros.sim.world import make_world
 
     description = json.loads(WORLD_FILE.read_text())

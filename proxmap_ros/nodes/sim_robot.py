@@ -23,7 +23,7 @@ import time
 from typing import Any, Iterable
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, TwistStamped
+from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,7 +32,6 @@ from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
 from ..core.stamps import set_stamp, stamp_ns
-from ..core.transforms import quaternion_from_yaw
 from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
 from ..nav.params import NavParams
 from ..nav.rooms import room_nav, room_nav_of
@@ -41,16 +40,19 @@ from ..ros.errors import StartupError
 from ..ros.grid_msgs import grid_from_msg
 from ..ros.parameters import as_parameters, declare
 from ..ros.run import run_node
+from ..sim.lockstep import LockStep, LockStepSettings
 from ..sim.render import CameraSpec, LaserSpec
 from ..sim.simbags import (
-    _camera_info,
-    _image,
-    _odometry,
-    _scan,
-    _stamp,
+    BASE_FRAME,
+    camera_info_msg,
     depth_to_mm,
-    world_from_description,
+    image_msg,
+    odometry_msg,
+    path_msg,
+    scan_msg,
+    set_header,
 )
+from ..sim.world_file import world_from_description
 
 
 class SimRobotNode(Node):
@@ -114,21 +116,17 @@ class SimRobotNode(Node):
         self.noise = room.collect.sensor_noise(room.world)
         self.msg_type = CMD_VEL_TYPES[p["cmd_vel_type"]]
 
-        self.t_ns = 0
-        self.dt_ns = int(round(1e9 / p["control_rate"]))
-        self.sensor_period_ns = int(round(1e9 / p["sensor_rate"]))
-        self.replan_period_ns = int(round(1e9 * p["replan_period"]))
-        self.next_sensor_ns = 0
-        self.next_replan_ns = 0
-        self.waiting_grid: int | None = None
-        self.waiting_cmd = False
-        self.wait_started = 0.0
-        self.cmd: tuple[float, float] | None = None
-        self.poses: dict[int, tuple[float, float, float]] = {}
-        self.observed: dict[int, np.ndarray] = {}
-        self.predicted: dict[int, np.ndarray] = {}
-        self.confidence_stamps: set[int] = set()
-        self.done = False
+        self.loop = LockStep(
+            LockStepSettings.of_rates(
+                p["control_rate"],
+                p["sensor_rate"],
+                p["replan_period"],
+                p["time_limit"],
+                p["lock_step"],
+                p["wait_timeout"],
+            )
+        )
+        self.frames = self.loop.frames
         self.status: dict[str, Any] = {
             "state": "running",
             "success": False,
@@ -227,34 +225,34 @@ class SimRobotNode(Node):
 
     def on_cmd_vel(self, msg) -> None:
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
-        self.cmd = (float(twist.linear.x), float(twist.angular.z))
+        self.loop.command_received(twist.linear.x, twist.angular.z)
 
     def on_observed(self, msg: OccupancyGrid) -> None:
-        self.observed[stamp_ns(msg.header.stamp)] = grid_from_msg(msg)[0]
+        self.frames.observed[stamp_ns(msg.header.stamp)] = grid_from_msg(msg)[0]
 
     def on_predicted(self, msg: OccupancyGrid) -> None:
-        self.predicted[stamp_ns(msg.header.stamp)] = grid_from_msg(msg)[0]
+        self.frames.predicted[stamp_ns(msg.header.stamp)] = grid_from_msg(msg)[0]
 
     def on_confidence(self, msg: OccupancyGrid) -> None:
-        self.confidence_stamps.add(stamp_ns(msg.header.stamp))
+        self.frames.confidence.add(stamp_ns(msg.header.stamp))
 
     # --- outputs --------------------------------------------------------------------------
 
     def _publish_clock_and_odom(self) -> None:
+        t_ns = self.loop.t_ns
         clock = Clock()
-        set_stamp(clock.clock, self.t_ns)
+        set_stamp(clock.clock, t_ns)
         self.clock_pub.publish(clock)
-        self.odom_pub.publish(_odometry(self.t_ns, self.base.pose, (self.base.v, self.base.w)))
+        self.odom_pub.publish(odometry_msg(t_ns, self.base.pose, (self.base.v, self.base.w)))
 
-    def _publish_sensor(self) -> None:
+    def _publish_sensor(self, t_ns: int) -> None:
         pose = self.base.pose
-        rng = np.random.default_rng([self.p["room"], self.t_ns // 1_000_000])
-        self.poses[self.t_ns] = pose
+        rng = np.random.default_rng([self.p["room"], t_ns // 1_000_000])
         if self.input == "scan":
             ranges = self.room.renderer.laser_scan(
                 pose, (0.0, 0.0, 0.0), self.laser, self.noise, rng
             )
-            self.scan_pub.publish(_scan(self.t_ns, ranges, self.laser, self.p["sensor_rate"]))
+            self.scan_pub.publish(scan_msg(t_ns, ranges, self.laser, self.p["sensor_rate"]))
         else:
             depth = self.room.renderer.depth_image(
                 pose,
@@ -263,38 +261,30 @@ class SimRobotNode(Node):
                 self.noise,
                 rng,
             )
-            self.info_pub.publish(_camera_info(self.t_ns, self.camera))
-            self.image_pub.publish(_image(self.t_ns, depth_to_mm(depth)))
+            self.info_pub.publish(camera_info_msg(t_ns, self.camera))
+            self.image_pub.publish(image_msg(t_ns, depth_to_mm(depth)))
 
-    def _publish_plan(self, path_world) -> None:
-        msg = Path()
-        _stamp(msg.header, self.t_ns, "odom")
-        for x, y in path_world if path_world is not None else []:
-            ps = PoseStamped()
-            ps.header = msg.header
-            ps.pose.position.x, ps.pose.position.y = float(x), float(y)
-            q = quaternion_from_yaw(0.0)
-            (
-                ps.pose.orientation.x,
-                ps.pose.orientation.y,
-                ps.pose.orientation.z,
-                ps.pose.orientation.w,
-            ) = q
-            msg.poses.append(ps)
-        self.plan_pub.publish(msg)
+    def _publish_plan(self, path_world: np.ndarray | None, t_ns: int) -> None:
+        points = np.zeros((0, 2)) if path_world is None else np.asarray(path_world)
+        self.plan_pub.publish(path_msg(t_ns, points[:, 0], points[:, 1], np.zeros(len(points))))
 
-    def _command(self, v: float, w: float):
+    def _command(self, v: float, w: float, t_ns: int) -> Any:
         out = self.msg_type()
         if isinstance(out, TwistStamped):
-            _stamp(out.header, self.t_ns, "base_link")
+            set_header(out.header, t_ns, BASE_FRAME)
             t = out.twist
         else:
             t = out
         t.linear.x, t.angular.z = float(v), float(w)
         return out
 
+    @property
+    def done(self) -> bool:
+        """The run is over (success, timeout or collision)."""
+        return self.loop.done
+
     def publish_status(self) -> None:
-        self.status["time"] = self.t_ns / 1e9
+        self.status["time"] = self.loop.t_ns / 1e9
         self.status["distance"] = self.base.distance
         self.status_pub.publish(String(data=json.dumps(self.status, default=float)))
 
@@ -303,77 +293,36 @@ class SimRobotNode(Node):
     def _finish(self, state: str) -> None:
         self.status["state"] = state
         self.status["success"] = state == "success"
-        self.done = True
-        self.cmd_pub.publish(self._command(0.0, 0.0))
+        self.loop.finish()
+        self.cmd_pub.publish(self._command(0.0, 0.0, self.loop.t_ns))
         self.publish_status()
 
-    def _waited_too_long(self) -> bool:
-        if time.monotonic() - self.wait_started > self.p["wait_timeout"]:
-            self.status["timeouts"] += 1
-            return True
-        return False
-
-    def _use_grids(self) -> None:
-        """Feed every frame whose observed (and, if any, predicted) grid has arrived to the
-        planner."""
-        for stamp in sorted(self.observed):
-            pose = self.poses.get(stamp)
-            if pose is None:
-                continue
-            if stamp not in self.predicted and stamp in self.confidence_stamps:
-                continue  # the predicted grid of this frame is still on its way
-            self.navigator.add_grids(
-                pose, self.observed.pop(stamp), self.predicted.pop(stamp, None)
-            )
-        for stamp in [s for s in self.poses if s < self.t_ns - 5_000_000_000]:
-            self.poses.pop(stamp, None)
-
     def tick(self) -> None:
-        if self.done:
+        """Do what the lock-step loop says is due (``sim.lockstep``)."""
+        pose = self.base.pose
+        step = self.loop.tick(time.monotonic(), pose, self.navigator.reached(pose))
+        self.status["timeouts"] = self.loop.timeouts
+        if step.finish is not None:
+            self._finish(step.finish)
             return
-        if self.waiting_grid is not None:
-            if self.waiting_grid not in self.confidence_stamps and not self._waited_too_long():
-                return
-            self.waiting_grid = None
-        if self.waiting_cmd:
-            if self.cmd is None and not self._waited_too_long():
-                return
-            self.waiting_cmd = False
-            self._advance(*(self.cmd or (0.0, 0.0)))
-            return
-        if self.navigator.reached(self.base.pose):
-            self._finish("success")
-            return
-        if self.t_ns >= self.p["time_limit"] * 1e9:
-            self._finish("timeout")
-            return
-        if self.t_ns >= self.next_sensor_ns:
-            self._publish_sensor()
-            self.next_sensor_ns += self.sensor_period_ns
-            if self.p["lock_step"]:
-                self.waiting_grid = self.t_ns
-                self.wait_started = time.monotonic()
-                return
-        if self.t_ns >= self.next_replan_ns:
-            self._use_grids()
-            self._publish_plan(self.navigator.replan(self.base.pose))
-            self.next_replan_ns += self.replan_period_ns
-        v, w = self.navigator.command(self.base.pose)
-        self.cmd = None
-        self.cmd_pub.publish(self._command(v, w))
-        if self.p["lock_step"]:
-            self.waiting_cmd = True
-            self.wait_started = time.monotonic()
-        else:
-            self._advance(*(self.cmd or (0.0, 0.0)))
+        if step.sense:
+            self._publish_sensor(step.stamp_ns)
+        if step.replan:
+            for frame_pose, observed, predicted in self.frames.complete(step.stamp_ns):
+                self.navigator.add_grids(frame_pose, observed, predicted)
+            self._publish_plan(self.navigator.replan(pose), step.stamp_ns)
+        if step.command:
+            v, w = self.navigator.command(pose)
+            self.cmd_pub.publish(self._command(v, w, step.stamp_ns))
+        if step.advance is not None:
+            self._advance(*step.advance)
 
     def _advance(self, v: float, w: float) -> None:
-        points = self.base.step(v, w, self.dt_ns / 1e9)
+        points = self.base.step(v, w, self.loop.settings.control_period_ns / 1e9)
         self.status["governor_answers"] += 1
         self.status["scale_sum"] += min(1.0, abs(v) / self.p["max_speed"]) if v else 0.0
         hit, gap = collision(self.room, points, self.params.robot_radius)
         self.status["min_gap"] = min(self.status["min_gap"], gap)
-        self.t_ns += self.dt_ns
         self._publish_clock_and_odom()
         if hit is not None:
             self.status["collision"] = True

@@ -25,11 +25,11 @@ module of ``sim`` that imports rclpy (for the message classes and their serialis
 from __future__ import annotations
 
 import array
-import heapq
 import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
@@ -39,11 +39,21 @@ from ..core.laser import LaserModel, scan_to_counts
 from ..core.stamps import set_stamp, split_ns
 from ..core.transforms import quaternion_from_yaw
 from .collect import CollectionParams
-from .freespace import FreeSpaceMap, free_space_map
+from .drive import PathDrive, plan_path
+from .freespace import free_space_map
 from .render import CameraSpec, LaserSpec, Renderer
-from .world import World, make_world
+from .world import make_world
+from .world_file import world_description
+
+if TYPE_CHECKING:
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Path as PathMsg
+    from sensor_msgs.msg import CameraInfo, Image, LaserScan
 
 EPOCH_NS = 1_700_000_000 * 1_000_000_000  # fixed start: every run writes the same bytes
+#: the plan ahead of the robot: a pose every 0.4 s of the drive, 10 s ahead
+PLAN_TIMES = np.arange(0.0, 10.0, 0.4)
 
 
 @dataclass(frozen=True)
@@ -67,118 +77,30 @@ class SimBagSettings:
     name: str = "sim_living"
 
 
-# --- the path -------------------------------------------------------------------------------
-
-
-def plan_path(free: FreeSpaceMap, clearance: float) -> np.ndarray:
-    """A long collision-free drive between two cells far apart along the floor (the ends of a
-    double sweep from the roomiest cell), shortest on the cells with at least ``clearance`` (or
-    the most the room offers), then smoothed. Returns (N, 2) world points."""
-    clear = free.clearance
-    need = clearance
-    while True:
-        ok = free.free & (clear >= need)
-        if ok.sum() > 50 or need <= free.robot_radius + 1e-6:
-            break
-        need = max(free.robot_radius, need - 0.05)
-    roomiest = np.unravel_index(int(np.argmax(np.where(ok, clear, -1.0))), ok.shape)
-    # two sweeps: the cell farthest from the roomiest one, then the cell farthest from that
-    dist, _ = _dijkstra(ok, roomiest)
-    start = np.unravel_index(int(np.argmax(np.where(np.isfinite(dist), dist, -1.0))), ok.shape)
-    dist, parent = _dijkstra(ok, start)
-    far = np.unravel_index(int(np.argmax(np.where(np.isfinite(dist), dist, -1.0))), ok.shape)
-    cells = [far]
-    while cells[-1] != start:
-        cells.append(parent[cells[-1]])
-    cells = np.array(cells[::-1], dtype=np.float64)
-    xy = np.stack(
-        [
-            free.origin_x + (cells[:, 1] + 0.5) * free.resolution,
-            free.origin_y + (cells[:, 0] + 0.5) * free.resolution,
-        ],
-        axis=1,
-    )
-    # smooth (moving average over ~0.5 m), keeping only versions that stay on free cells
-    for window in (21, 11, 5, 1):
-        if window == 1:
-            return xy
-        pad = np.pad(xy, ((window // 2, window // 2), (0, 0)), mode="edge")
-        kernel = np.ones(window) / window
-        smooth = np.stack([np.convolve(pad[:, k], kernel, mode="valid") for k in (0, 1)], axis=1)
-        if free.is_free(smooth[:, 0], smooth[:, 1]).all():
-            return smooth
-    return xy
-
-
-def _dijkstra(ok: np.ndarray, start):
-    rows, cols = ok.shape
-    dist = np.full(ok.shape, np.inf)
-    dist[start] = 0.0
-    parent = {}
-    heap = [(0.0, start)]
-    steps = [
-        (-1, 0, 1.0),
-        (1, 0, 1.0),
-        (0, -1, 1.0),
-        (0, 1, 1.0),
-        (-1, -1, math.sqrt(2)),
-        (-1, 1, math.sqrt(2)),
-        (1, -1, math.sqrt(2)),
-        (1, 1, math.sqrt(2)),
-    ]
-    while heap:
-        d, (r, c) = heapq.heappop(heap)
-        if d > dist[r, c]:
-            continue
-        for dr, dc, w in steps:
-            rr, cc = r + dr, c + dc
-            if 0 <= rr < rows and 0 <= cc < cols and ok[rr, cc] and d + w < dist[rr, cc]:
-                dist[rr, cc] = d + w
-                parent[(rr, cc)] = (r, c)
-                heapq.heappush(heap, (d + w, (rr, cc)))
-    return dist, parent
-
-
-class PathDrive:
-    """Constant speed along a polyline; heading along the path (smoothed), twist by difference."""
-
-    def __init__(self, points: np.ndarray, speed: float):
-        seg = np.hypot(*np.diff(points, axis=0).T)
-        keep = np.r_[True, seg > 1e-9]
-        self.points = points[keep]
-        self.s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(self.points, axis=0).T))]
-        self.length = float(self.s[-1])
-        self.speed = speed
-        tangents = np.gradient(self.points, self.s, axis=0)
-        self.heading = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
-
-    def pose(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s = np.clip(np.asarray(t, dtype=np.float64) * self.speed, 0.0, self.length)
-        x = np.interp(s, self.s, self.points[:, 0])
-        y = np.interp(s, self.s, self.points[:, 1])
-        yaw = np.interp(s, self.s, self.heading)
-        return x, y, yaw
-
-    def twist(self, t: float, dt: float = 0.05) -> tuple[float, float]:
-        x0, y0, a0 = self.pose(t)
-        x1, y1, a1 = self.pose(t + dt)
-        return float(np.hypot(x1 - x0, y1 - y0) / dt), float((a1 - a0) / dt)
-
-
 # --- messages ---------------------------------------------------------------------------------
+# What the simulator publishes, as the bags and the sim_robot node both send it. The message
+# packages are imported on use, so that the world files and settings load without them.
+
+ODOM_FRAME = "odom"  # the world frame: odometry is perfect
+BASE_FRAME = "base_link"
+CAMERA_FRAME = "camera_depth_optical_frame"
+LASER_FRAME = "laser"
 
 
-def _stamp(header, t_ns: int, frame: str) -> None:
+def set_header(header: Any, t_ns: int, frame: str) -> None:
+    """Stamp a std_msgs/Header with ``t_ns`` (nanoseconds) in ``frame``."""
     set_stamp(header.stamp, t_ns)
     header.frame_id = frame
 
 
-def _odometry(t_ns, pose, twist):
+def odometry_msg(t_ns: int, pose: Sequence[float], twist: tuple[float, float]) -> Odometry:
+    """nav_msgs/Odometry of ``base_link`` at ``pose`` (x, y, yaw) in ``odom``, moving at
+    ``twist`` (v, w)."""
     from nav_msgs.msg import Odometry
 
     msg = Odometry()
-    _stamp(msg.header, t_ns, "odom")
-    msg.child_frame_id = "base_link"
+    set_header(msg.header, t_ns, ODOM_FRAME)
+    msg.child_frame_id = BASE_FRAME
     msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
     o = msg.pose.pose.orientation
     o.x, o.y, o.z, o.w = quaternion_from_yaw(float(pose[2]))
@@ -186,7 +108,83 @@ def _odometry(t_ns, pose, twist):
     return msg
 
 
-def _tf_static(t_ns: int, mounts) -> bytes:
+def twist_msg(twist: tuple[float, float]) -> Twist:
+    """geometry_msgs/Twist of (v, w)."""
+    from geometry_msgs.msg import Twist
+
+    msg = Twist()
+    msg.linear.x, msg.angular.z = twist
+    return msg
+
+
+def path_msg(
+    t_ns: int, xs: Iterable[float], ys: Iterable[float], yaws: Iterable[float]
+) -> PathMsg:
+    """nav_msgs/Path in ``odom`` through the poses (xs, ys, yaws), every pose stamped ``t_ns``."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
+
+    msg = PathMsg()
+    set_header(msg.header, t_ns, ODOM_FRAME)
+    for x, y, yaw in zip(xs, ys, yaws):
+        p = PoseStamped()
+        p.header = msg.header
+        p.pose.position.x, p.pose.position.y = float(x), float(y)
+        q = quaternion_from_yaw(float(yaw))
+        p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w = q
+        msg.poses.append(p)
+    return msg
+
+
+def scan_msg(t_ns: int, ranges: np.ndarray, spec: LaserSpec, rate: float) -> LaserScan:
+    """sensor_msgs/LaserScan of ``ranges`` [m] from the laser ``spec``, one scan per 1/``rate``
+    seconds."""
+    from sensor_msgs.msg import LaserScan
+
+    msg = LaserScan()
+    set_header(msg.header, t_ns, LASER_FRAME)
+    msg.angle_min, msg.angle_max, msg.angle_increment = (
+        spec.angle_min,
+        spec.angle_max,
+        spec.angle_increment,
+    )
+    msg.scan_time = 1.0 / rate
+    msg.range_min, msg.range_max = spec.range_min, spec.range_max
+    msg.ranges = array.array("f", np.asarray(ranges, dtype=np.float32).tobytes())
+    return msg
+
+
+def camera_info_msg(t_ns: int, spec: CameraSpec) -> CameraInfo:
+    """sensor_msgs/CameraInfo of the pinhole camera ``spec`` (no distortion)."""
+    from sensor_msgs.msg import CameraInfo
+
+    fx, fy, cx, cy = spec.intrinsics()
+    msg = CameraInfo()
+    set_header(msg.header, t_ns, CAMERA_FRAME)
+    msg.width, msg.height = spec.width, spec.height
+    msg.distortion_model = "plumb_bob"
+    msg.d = [0.0] * 5
+    msg.k = spec.k_matrix()
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+def image_msg(t_ns: int, depth_mm: np.ndarray) -> Image:
+    """sensor_msgs/Image, 16UC1, of a depth image in millimetres (``depth_to_mm``)."""
+    from sensor_msgs.msg import Image
+
+    msg = Image()
+    set_header(msg.header, t_ns, CAMERA_FRAME)
+    msg.height, msg.width = depth_mm.shape
+    msg.encoding = "16UC1"
+    msg.is_bigendian = 0
+    msg.step = depth_mm.shape[1] * 2
+    msg.data = depth_mm.astype("<u2").tobytes()
+    return msg
+
+
+def _tf_static(t_ns: int, mounts: Iterable[tuple[str, str, np.ndarray]]) -> bytes:
     """CDR bytes of a tf2_msgs/TFMessage of ``(parent, child, 4x4 child -> parent)`` mounts,
     through rosbags' typestore (tf2_msgs has no pip wheel, so rclpy cannot make one here)."""
     from ..bag.io import typestore
@@ -224,143 +222,16 @@ def sensor_mounts(camera_z: float, laser_z: float) -> dict[str, tuple[str, str, 
     optical = pose_matrix(0.0, 0.0, camera_z)
     optical[:3, :3] = optical[:3, :3] @ BODY_FROM_OPTICAL
     return {
-        "depth": ("base_link", "camera_depth_optical_frame", optical),
-        "scan": ("base_link", "laser", pose_matrix(0.0, 0.0, laser_z)),
+        "depth": (BASE_FRAME, CAMERA_FRAME, optical),
+        "scan": (BASE_FRAME, LASER_FRAME, pose_matrix(0.0, 0.0, laser_z)),
     }
-
-
-def _twist(twist):
-    from geometry_msgs.msg import Twist
-
-    msg = Twist()
-    msg.linear.x, msg.angular.z = twist
-    return msg
-
-
-def _plan(t_ns, drive: PathDrive, t: float, horizon_s: float = 10.0):
-    from geometry_msgs.msg import PoseStamped
-    from nav_msgs.msg import Path as PathMsg
-
-    msg = PathMsg()
-    _stamp(msg.header, t_ns, "odom")
-    xs, ys, yaws = drive.pose(t + np.arange(0.0, horizon_s, 0.4))
-    for x, y, yaw in zip(xs, ys, yaws):
-        p = PoseStamped()
-        p.header = msg.header
-        p.pose.position.x, p.pose.position.y = float(x), float(y)
-        q = quaternion_from_yaw(float(yaw))
-        p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w = q
-        msg.poses.append(p)
-    return msg
-
-
-def _scan(t_ns, ranges, spec: LaserSpec, rate):
-    from sensor_msgs.msg import LaserScan
-
-    msg = LaserScan()
-    _stamp(msg.header, t_ns, "laser")
-    msg.angle_min, msg.angle_max, msg.angle_increment = (
-        spec.angle_min,
-        spec.angle_max,
-        spec.angle_increment,
-    )
-    msg.scan_time = 1.0 / rate
-    msg.range_min, msg.range_max = spec.range_min, spec.range_max
-    msg.ranges = array.array("f", np.asarray(ranges, dtype=np.float32).tobytes())
-    return msg
-
-
-def _camera_info(t_ns, spec: CameraSpec):
-    from sensor_msgs.msg import CameraInfo
-
-    fx, fy, cx, cy = spec.intrinsics()
-    msg = CameraInfo()
-    _stamp(msg.header, t_ns, "camera_depth_optical_frame")
-    msg.width, msg.height = spec.width, spec.height
-    msg.distortion_model = "plumb_bob"
-    msg.d = [0.0] * 5
-    msg.k = spec.k_matrix()
-    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    msg.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-    return msg
-
-
-def _image(t_ns, depth_mm: np.ndarray):
-    from sensor_msgs.msg import Image
-
-    msg = Image()
-    _stamp(msg.header, t_ns, "camera_depth_optical_frame")
-    msg.height, msg.width = depth_mm.shape
-    msg.encoding = "16UC1"
-    msg.is_bigendian = 0
-    msg.step = depth_mm.shape[1] * 2
-    msg.data = depth_mm.astype("<u2").tobytes()
-    return msg
 
 
 def depth_to_mm(depth: np.ndarray, max_m: float = 10.0) -> np.ndarray:
+    """Metres to the millimetres of a 16UC1 image; no return (NaN, inf, beyond ``max_m``) is 0."""
     mm = np.rint(np.nan_to_num(depth, nan=0.0) * 1000.0)
     mm[~np.isfinite(depth) | (depth > max_m)] = 0
     return mm.astype(np.uint16)
-
-
-def world_description(world: World, world_version: int = 1) -> dict:
-    """Obstacle footprints (oriented boxes and circles, in odom) a robot at floor level hits."""
-    boxes = [
-        {
-            "kind": k,
-            "cx": b[0],
-            "cy": b[1],
-            "yaw": b[2],
-            "hx": b[3],
-            "hy": b[4],
-            "z0": b[5],
-            "z1": b[6],
-        }
-        for b, k in zip(world.boxes.tolist(), world.box_kinds)
-    ]
-    cyls = [
-        {"kind": k, "cx": c[0], "cy": c[1], "r": c[2], "z0": c[3], "z1": c[4]}
-        for c, k in zip(world.cylinders.tolist(), world.cylinder_kinds)
-    ]
-    return {
-        "kind": "sim_world",
-        "frame": "odom",
-        "domain": world.domain,
-        "room_id": world.room_id,
-        "generator_version": world_version,
-        "digest": world.digest(),
-        "ceiling": world.ceiling,
-        "floor_rects": world.floor_rects.tolist(),
-        "boxes": boxes,
-        "cylinders": cyls,
-    }
-
-
-def world_from_description(description: dict) -> World:
-    """The ``World`` back from ``world_description`` (or a whole ``<name>_world.json``): the same
-    primitives, kinds and floor, so ``digest()`` matches the recorded one. The world's sensor-noise
-    flag is not part of the description (False)."""
-    w = description.get("world", description)
-    boxes = np.array(
-        [[b[k] for k in ("cx", "cy", "yaw", "hx", "hy", "z0", "z1")] for b in w["boxes"]],
-        dtype=np.float64,
-    ).reshape(-1, 7)
-    cyls = np.array(
-        [[c[k] for k in ("cx", "cy", "r", "z0", "z1")] for c in w["cylinders"]], dtype=np.float64
-    ).reshape(-1, 5)
-    seed = int(description.get("settings", {}).get("seed", 0))
-    return World(
-        domain=w["domain"],
-        room_id=int(w["room_id"]),
-        seed=seed,
-        boxes=boxes,
-        box_kinds=[b["kind"] for b in w["boxes"]],
-        cylinders=cyls,
-        cylinder_kinds=[c["kind"] for c in w["cylinders"]],
-        floor_rects=np.asarray(w["floor_rects"], dtype=np.float64).reshape(-1, 4),
-        ceiling=float(w["ceiling"]),
-    )
 
 
 # --- the recording ------------------------------------------------------------------------------
@@ -447,13 +318,13 @@ def make_sim_bags(
             pose = (x, y, yaw)
             if what == "odom":
                 tw = drive.twist(t)
-                odom, cmd = serialize(_odometry(t_ns, pose, tw)), serialize(_twist(tw))
+                odom, cmd = serialize(odometry_msg(t_ns, pose, tw)), serialize(twist_msg(tw))
                 for bag in (depth_bag, scan_bag):
                     bag.write("/odom", "nav_msgs/msg/Odometry", t_ns, odom)
                     bag.write("/cmd_vel_nav", "geometry_msgs/msg/Twist", t_ns, cmd)
                 continue
             if what == "plan":
-                data = serialize(_plan(t_ns, drive, t))
+                data = serialize(path_msg(t_ns, *drive.pose(t + PLAN_TIMES)))
                 depth_bag.write("/plan", "nav_msgs/msg/Path", t_ns, data)
                 scan_bag.write("/plan", "nav_msgs/msg/Path", t_ns, data)
                 continue
@@ -466,13 +337,13 @@ def make_sim_bags(
                         "/depth/camera_info",
                         "sensor_msgs/msg/CameraInfo",
                         t_ns,
-                        serialize(_camera_info(t_ns, cam)),
+                        serialize(camera_info_msg(t_ns, cam)),
                     )
                     depth_bag.write(
                         "/depth/image_raw",
                         "sensor_msgs/msg/Image",
                         t_ns,
-                        serialize(_image(t_ns, mm)),
+                        serialize(image_msg(t_ns, mm)),
                     )
                 metres = decode_depth_image(
                     mm.astype("<u2").tobytes(),
@@ -493,7 +364,7 @@ def make_sim_bags(
                         "/scan",
                         "sensor_msgs/msg/LaserScan",
                         t_ns,
-                        serialize(_scan(t_ns, ranges, laser, st.sensor_rate_hz)),
+                        serialize(scan_msg(t_ns, ranges, laser, st.sensor_rate_hz)),
                     )
                 model = LaserModel(
                     x=vx,
@@ -542,9 +413,9 @@ def make_sim_bags(
         "sensors": {
             "camera": asdict(cam),
             "camera_z": params.camera_z,
-            "camera_frame": "camera_depth_optical_frame",
+            "camera_frame": CAMERA_FRAME,
             "laser": asdict(laser),
-            "laser_frame": "laser",
+            "laser_frame": LASER_FRAME,
             "truth": "inputs/targets as occupancy_mapper counts in base_link; laser with "
             "laser.fov = "
             f"{st.truth_laser_fov_deg} deg; targets fuse Cam_Center and Cam_Left/Right "
