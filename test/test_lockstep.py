@@ -125,13 +125,15 @@ def test_a_finish_from_outside_stops_the_loop():
     assert loop.tick(0.0, POSE, False) == Tick(0)
 
 
-def test_free_running_never_waits():
+def test_free_running_never_waits_and_drives_with_the_latest_answer():
     loop = _loop(lock_step=False)
     step = loop.tick(0.0, POSE, False)
-    assert step.sense and step.replan and step.command and step.advance is not None
+    assert step == Tick(0, sense=True, replan=True, command=True, advance=(0.0, 0.0))
     assert loop.t_ns == 50 * MS
-    assert loop.tick(0.0, POSE, False).advance is not None
-    assert loop.t_ns == 100 * MS
+    loop.command_received(0.3, 0.1)
+    assert loop.tick(0.0, POSE, False) == Tick(50 * MS, command=True, advance=(0.3, 0.1))
+    assert loop.tick(0.0, POSE, False).advance == (0.3, 0.1)  # no new answer: the last one
+    assert loop.t_ns == 150 * MS
 
 
 def test_a_frame_is_fed_once_with_its_predicted_grid():

@@ -6,7 +6,8 @@ With ``lock_step`` the simulated clock waits, after each sensor frame, until the
 ``free_confidence`` grid for that frame has arrived, and after each command until the governor has
 answered. A slow CPU then changes the wall time of a run but not its outcome. A wait that lasts
 longer than ``wait_timeout_s`` of wall time gives up (counted in ``timeouts``), so that a chain
-that has died cannot hang the run.
+that has died cannot hang the run. Free-running, the base steps with the latest answer the
+governor has sent (before the first, a stop) and nothing waits.
 
 ``FrameQueue`` pairs the grids that come back with the poses their frames were sensed at.
 """
@@ -151,8 +152,8 @@ class LockStep:
         if replan:
             self.next_replan_ns += s.replan_period_ns
         step = Tick(self.t_ns, sense=sense, replan=replan, command=True)
-        self.cmd = None
         if s.lock_step:
+            self.cmd = None
             self.waiting_cmd = True
             self.wait_started = wall_s
             return step
