@@ -153,10 +153,8 @@ def run_episode(
             and abs(motion.heading_error(turned_to)) <= tolerance
             and segment_clear(cost_map, (motion.x, motion.y), turned_to, math.inf)
         ):
-            target = turned_to
-            wp_index = min(
-                range(len(path)), key=lambda k: math.dist(frame.centre(*path[k]), turned_to)
-            )
+            target = kept = turned_to
+            wp_index = min(range(len(path)), key=lambda k: math.dist(frame.centre(*path[k]), kept))
         turned_to = None
         error = motion.heading_error(target)
         if abs(error) > tolerance:

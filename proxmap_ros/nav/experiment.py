@@ -222,7 +222,7 @@ def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, fo
         traj = np.array(r["trajectory"]) if r["trajectory"] else np.zeros((0, 4))
         if len(traj) > 1:
             seg = np.stack([traj[:-1, :2], traj[1:, :2]], axis=1)
-            line = LineCollection(seg, cmap="viridis", norm=norm, linewidths=2.5)
+            line = LineCollection(list(seg), cmap="viridis", norm=norm, linewidths=2.5)
             line.set_array(traj[1:, 3])
             ax.add_collection(line)
         ax.plot(*episode.start, "o", color="tab:blue", ms=6)

@@ -286,35 +286,25 @@ def view_counts(
             )
         return views[0], views
     if params.sensor == "laser":
-        spec = params.laser()
+        laser = params.laser()
         draw = None
         if params.laser_randomize:
             draw = draw_laser(params, rng)
-            spec = draw.spec
-        # LaserScan carries float32 angles and limits: use what a node would receive
-        scan_geometry = [
-            float(np.float32(v))
-            for v in (
-                spec.angle_min,
-                spec.angle_max,
-                spec.angle_increment,
-                spec.range_min,
-                spec.range_max,
-            )
-        ]
+            laser = draw.spec
+        scan_geometry = laser.as_received()
         views = []
         for k, (x, y, yaw) in enumerate(((0.0, 0.0, 0.0),) + params.side_poses()):
             if draw is None:
-                ranges = local.laser_scan(pose, (x, y, yaw), spec, noise, rng)
+                ranges = local.laser_scan(pose, (x, y, yaw), laser, noise, rng)
             elif k == 0:  # the input: the drawn sensor's noise, dropouts and spurious returns
                 ranges = spurious_returns(
-                    local.laser_scan(pose, (x, y, yaw), spec, draw.noise, rng),
-                    spec,
+                    local.laser_scan(pose, (x, y, yaw), laser, draw.noise, rng),
+                    laser,
                     draw.spurious,
                     rng,
                 )
             else:  # the target's views: the same sensor, clean, so the target stays ground truth
-                ranges = local.laser_scan(pose, (x, y, yaw), spec, NO_NOISE, rng)
+                ranges = local.laser_scan(pose, (x, y, yaw), laser, NO_NOISE, rng)
             views.append(scan_to_counts(ranges, *scan_geometry, params.laser_model(x, y, yaw)))
         return views[0], views
     # Wei et al.: the same pose, a lower and a higher camera tilted down

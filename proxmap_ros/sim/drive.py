@@ -28,10 +28,10 @@ def plan_path(free: FreeSpaceMap, clearance: float) -> np.ndarray:
     start = np.unravel_index(int(np.argmax(np.where(np.isfinite(dist), dist, -1.0))), ok.shape)
     dist, parent = _dijkstra(ok, start)
     far = np.unravel_index(int(np.argmax(np.where(np.isfinite(dist), dist, -1.0))), ok.shape)
-    cells = [far]
-    while cells[-1] != start:
-        cells.append(parent[cells[-1]])
-    cells = np.array(cells[::-1], dtype=np.float64)
+    route = [far]
+    while route[-1] != start:
+        route.append(parent[route[-1]])
+    cells = np.array(route[::-1], dtype=np.float64)
     xy = np.stack(
         [
             free.origin_x + (cells[:, 1] + 0.5) * free.resolution,

@@ -56,9 +56,9 @@ class FreeSpaceMap:
         return {
             "free": self.free,
             "clearance": self.clearance.astype(np.float32),
-            "resolution": np.float64(self.resolution),
+            "resolution": np.asarray(self.resolution, dtype=np.float64),
             "origin": np.array([self.origin_x, self.origin_y]),
-            "robot_radius": np.float64(self.robot_radius),
+            "robot_radius": np.asarray(self.robot_radius, dtype=np.float64),
         }
 
 

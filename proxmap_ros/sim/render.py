@@ -88,6 +88,21 @@ class LaserSpec:
     def angles(self) -> np.ndarray:
         return self.angle_min + self.angle_increment * np.arange(self.beams)
 
+    def as_received(self) -> tuple[float, float, float, float, float]:
+        """(angle_min, angle_max, angle_increment, range_min, range_max) as a node receives
+        them: a LaserScan carries them as float32, so targets and truth map those values."""
+        a_min, a_max, a_inc, r_min, r_max = (
+            float(np.float32(v))
+            for v in (
+                self.angle_min,
+                self.angle_max,
+                self.angle_increment,
+                self.range_min,
+                self.range_max,
+            )
+        )
+        return a_min, a_max, a_inc, r_min, r_max
+
 
 @dataclass(frozen=True)
 class SensorNoise:
@@ -262,17 +277,17 @@ class Renderer:
         lo = centre - half
         hi = centre + half
         # up to two index ranges per primitive (its extent may wrap past +-pi)
-        starts, stops, owners = [], [], []
+        start_parts, stop_parts, owner_parts = [], [], []
         for shift in (-2 * np.pi, 0.0, 2 * np.pi):
             a = np.searchsorted(az_sorted, lo + shift, side="left")
             b = np.searchsorted(az_sorted, hi + shift, side="right")
             keep = b > a
-            starts.append(a[keep])
-            stops.append(b[keep])
-            owners.append(np.flatnonzero(keep))
-        starts = np.concatenate(starts)
-        stops = np.concatenate(stops)
-        owners = np.concatenate(owners)
+            start_parts.append(a[keep])
+            stop_parts.append(b[keep])
+            owner_parts.append(np.flatnonzero(keep))
+        starts = np.concatenate(start_parts)
+        stops = np.concatenate(stop_parts)
+        owners = np.concatenate(owner_parts)
         lengths = stops - starts
         total = int(lengths.sum())
         if total == 0:

@@ -298,7 +298,7 @@ def make_sim_bags(
     order = {"odom": 0, "plan": 1, "sensor": 2}
     events.sort(key=lambda e: (e[0], order[e[1]]))
 
-    truth = {
+    truth: dict[str, list[Any]] = {
         k: []
         for k in ("stamp_ns", "pose", "depth_input", "depth_target", "laser_input", "laser_target")
     }
@@ -374,20 +374,7 @@ def make_sim_bags(
                     mode=params.laser_mode,
                     polygon_max_gap=params.laser_polygon_max_gap,
                 )
-                # the message carries float32 angles and limits: map what the node will receive
-                a_min, a_max, a_inc, r_min, r_max = (
-                    float(np.float32(v))
-                    for v in (
-                        laser.angle_min,
-                        laser.angle_max,
-                        laser.angle_increment,
-                        laser.range_min,
-                        laser.range_max,
-                    )
-                )
-                laser_views.append(
-                    scan_to_counts(ranges, a_min, a_max, a_inc, r_min, r_max, model)
-                )
+                laser_views.append(scan_to_counts(ranges, *laser.as_received(), model))
             truth["stamp_ns"].append(t_ns)
             truth["pose"].append(pose)
             truth["depth_input"].append(depth_views[0])
@@ -397,16 +384,16 @@ def make_sim_bags(
             if progress is not None:
                 progress(1)
     fm = free.to_arrays()
-    np.savez_compressed(
-        paths["truth"],
-        stamp_ns=np.array(truth["stamp_ns"], dtype=np.int64),
-        pose=np.array(truth["pose"], dtype=np.float64),
-        depth_input=np.stack(truth["depth_input"]),
-        depth_target=np.stack(truth["depth_target"]),
-        laser_input=np.stack(truth["laser_input"]),
-        laser_target=np.stack(truth["laser_target"]),
+    arrays: dict[str, Any] = {
+        "stamp_ns": np.array(truth["stamp_ns"], dtype=np.int64),
+        "pose": np.array(truth["pose"], dtype=np.float64),
+        **{
+            k: np.stack(truth[k])
+            for k in ("depth_input", "depth_target", "laser_input", "laser_target")
+        },
         **{f"free_{k}": v for k, v in fm.items()},
-    )
+    }
+    np.savez_compressed(paths["truth"], **arrays)
     description = {
         "world": world_description(world, st.world_version),
         "settings": asdict(st),
