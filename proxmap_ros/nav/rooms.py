@@ -24,9 +24,9 @@ SETTINGS = {
     "apartment": ("apartment", "test"),
 }
 
-#: Navigation runs in the version-1 living rooms, the ones its tables were measured in: version
-#: 2's denser clutter (more obstacles for the prediction datasets) leaves many rooms without a
-#: start and goal that the episode rules accept (0.3 m clear of furniture, 2 m apart, connected).
+#: Navigation runs in the version-1 living rooms: version 2's denser clutter (more obstacles for
+#: the prediction datasets) leaves many rooms without a start and goal that the episode rules
+#: accept (0.3 m clear of furniture, 2 m apart, connected).
 NAV_WORLD_VERSION = 1
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 #: Bumped whenever a change alters any generated world; stored in dataset manifests.
 #: 2: cluttered living rooms (more and smaller furniture, stools, floor clutter, partitions,
-#: narrower walkways), so that targets carry >= 5% occupied cells as AI2THOR's do (v1: ~1%).
+#: narrower walkways), so that targets carry as many occupied cells as AI2THOR's do.
 #: The apartment domain is the same in both versions.
 GENERATOR_VERSION = 2
 #: every version ``make_world`` still builds, so a manifest of any of them regenerates bit for bit
