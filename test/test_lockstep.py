@@ -11,17 +11,11 @@ POSE = (1.0, 2.0, 0.5)
 MS = 1_000_000
 
 
-def _loop(lock_step: bool = True, **changes) -> LockStep:
-    settings = dict(
-        control_rate=20.0,
-        sensor_rate=10.0,
-        replan_period=0.5,
-        time_limit=120.0,
-        lock_step=lock_step,
-        wait_timeout=5.0,
+def _loop(lock_step: bool = True, time_limit: float = 120.0, wait_timeout: float = 5.0):
+    """20 Hz control, 10 Hz sensor frames, a plan every 0.5 s."""
+    return LockStep(
+        LockStepSettings.of_rates(20.0, 10.0, 0.5, time_limit, lock_step, wait_timeout)
     )
-    settings.update(changes)
-    return LockStep(LockStepSettings.of_rates(**settings))
 
 
 def test_settings_from_rates_are_periods_in_nanoseconds():
