@@ -3,6 +3,7 @@
 proxmap dataset generate --domain living --split train --sensor depth --out data/living_depth_train
 proxmap dataset generate --from-manifest data/living_depth_train --out /tmp/again
 proxmap dataset preview data/living_depth_train --out preview.png
+proxmap dataset stats data/living_depth_train
 proxmap dataset world --domain living --room 3 --out world.png
 """
 
@@ -13,6 +14,22 @@ import argparse
 from . import CliError
 
 HELP = "generate / preview simulator datasets (ProxMaP three-view pairs)"
+
+#: the path views new datasets get (CollectionParams.path_views / path_turns_deg): from 1 and
+#: 0.5 m behind with the pose's heading and with the heading of a robot that turned on the spot
+#: by 45 or 90 degrees to it (these see the camera's blind floor ahead, x < 0.5 m), and from 1
+#: and 2 m ahead (what the next seconds of driving show)
+DEFAULT_PATH_VIEWS = (-1.0, -0.5, 1.0, 2.0)
+DEFAULT_PATH_TURNS = (45.0, -45.0, 90.0, -90.0)
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from err
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -109,6 +126,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="draw the laser per pair: FoV 90-360 deg, step 0.25-1 deg, range 3.5-12 m, noise, "
         "dropouts and spurious returns (the input only; the target views stay clean)",
     )
+    gen.add_argument(
+        "--path-views",
+        type=_floats,
+        default=None,
+        metavar="METRES",
+        help="views from the robot's own way fused into the target, metres along the heading "
+        "(negative = behind), comma-separated (default for depth and laser: "
+        f"{','.join(f'{v:g}' for v in DEFAULT_PATH_VIEWS)}; wei: none)",
+    )
+    gen.add_argument(
+        "--path-turns",
+        type=_floats,
+        default=None,
+        metavar="DEGREES",
+        help="each view from behind also with the heading turned by these angles (a robot that "
+        "turned on the spot at the pose; default "
+        f"{','.join(f'{v:g}' for v in DEFAULT_PATH_TURNS)})",
+    )
+    gen.add_argument(
+        "--no-path-views",
+        action="store_true",
+        help="the paper's three views only (Cam_Center, Cam_Left, Cam_Right): targets that never "
+        "know the camera's blind floor just ahead",
+    )
     gen.add_argument("--keep-views", action="store_true", help="also store the side views' counts")
     gen.add_argument(
         "--from-manifest",
@@ -127,6 +168,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     pre.add_argument("--pairs", type=int, default=6)
     pre.add_argument("--seed", type=int, default=0, help="which pairs to pick")
 
+    sta = sub.add_parser(
+        "stats", help="how much of the floor just ahead of the robot the inputs and targets know"
+    )
+    sta.add_argument("directory")
+    sta.add_argument(
+        "--recount",
+        action="store_true",
+        help="count from the shards even where the manifest has the figures",
+    )
+
     wor = sub.add_parser("world", help="top-down picture of a world with its sampled poses")
     wor.add_argument("--domain", choices=("living", "apartment"), default="living")
     wor.add_argument("--room", type=int, default=0)
@@ -143,6 +194,8 @@ def main(args) -> int:
         path = preview_pairs(args.directory, args.out, pairs=args.pairs, seed=args.seed)
         print(f"wrote {path}")
         return 0
+    if args.action == "stats":
+        return _stats(args)
     if args.action == "world":
         from ..sim.pictures import world_picture
         from ..sim.world import WorldError
@@ -190,6 +243,7 @@ def _generate(args) -> int:
                     "--laser-fov must be in (0, 360], --laser-step and --laser-range-max positive"
                 )
             laser_beams = int(round(args.laser_fov / args.laser_step)) + 1
+            path_views, path_turns = _path_views(args)
             version = {} if args.world_version is None else {"world_version": args.world_version}
             params = CollectionParams(
                 sensor=args.sensor,
@@ -207,6 +261,8 @@ def _generate(args) -> int:
                 laser_beams=laser_beams,
                 laser_range_max=args.laser_range_max,
                 laser_randomize=args.laser_randomize,
+                path_views=path_views,
+                path_turns_deg=path_turns,
                 **version,
             )
         except (WorldError, ValueError) as err:
@@ -240,4 +296,49 @@ def _generate(args) -> int:
         "over the "
         f"occupied limit, {s['rejected']} rejected)"
     )
+    if "near_field" in s:
+        from ..sim.nearfield import format_summary
+
+        print(format_summary(s["near_field"]))
+    return 0
+
+
+def _path_views(args) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The path views of a new dataset: the defaults for depth and laser, none for wei (its
+    pairs are the authors' two cameras at one pose) or with --no-path-views."""
+    if args.no_path_views:
+        if args.path_views or args.path_turns:
+            raise CliError("--no-path-views cannot be combined with --path-views/--path-turns")
+        return (), ()
+    if args.sensor == "wei" and args.path_views is None:
+        return (), ()
+    views = DEFAULT_PATH_VIEWS if args.path_views is None else args.path_views
+    turns = DEFAULT_PATH_TURNS if args.path_turns is None else args.path_turns
+    if not any(v < 0 for v in views):
+        turns = ()
+    return tuple(views), tuple(turns)
+
+
+def _stats(args) -> int:
+    from ..data.shards import DatasetError, read_manifest
+    from ..sim.nearfield import format_summary, tally_dataset
+
+    try:
+        manifest = read_manifest(args.directory)
+        summary = manifest.get("stats", {}).get("near_field")
+        if summary is None or args.recount:
+            summary = tally_dataset(args.directory)
+    except DatasetError as err:
+        raise CliError(str(err)) from err
+    params = manifest.get("params", {})
+    views = params.get("path_views") or []
+    turns = params.get("path_turns_deg") or []
+    print(
+        f"{args.directory}: {manifest.get('num_pairs', summary['pairs'])} pairs, "
+        f"{manifest.get('domain', '?')}/{manifest.get('split', '?')}/"
+        f"{manifest.get('sensor', '?')}; path views {list(views) or 'none'}"
+        + (f", turned by {list(turns)} degrees" if turns else "")
+    )
+    print(format_summary(summary))
+    print(summary["definition"])
     return 0

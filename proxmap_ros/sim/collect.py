@@ -1,4 +1,4 @@
-"""The paper's self-supervised pairs: one view in, three views fused out.
+"""The paper's self-supervised pairs: one view in, three views (and the robot's path) fused out.
 
 At every pose (a 0.5 m grid over the reachable floor, yaw in 45 degree steps) Cam_Center looks
 from the robot, Cam_Left and Cam_Right from 0.3 m to its left and right, turned 30 degrees
@@ -6,6 +6,14 @@ outward. All three images are turned into counts in Cam_Center's ``base_link`` b
 ``core.depth.depth_to_counts`` (each side camera simply is a camera mounted at (0, +-0.3) with a
 yaw of +-30 degrees), the target is ``core.grid.fuse_views`` of the three, and pairs whose target
 is more than 20% occupied are dropped (the robot is facing a wall; nothing to learn).
+
+The three cameras stand at the robot's own x, so none of them sees the floor a 0.5 m high camera
+misses just ahead (x < 0.5 m), and a model trained on them learns to leave that strip unknown;
+yet that strip is where a robot that has just turned on the spot loses its speed. Path views
+(``CollectionParams.path_views``) add views from the robot's own way: from behind, with the
+heading of the pose or, where the robot turned on the spot to it, the heading it came with
+(``path_turns_deg``), which see the strip; and further ahead, which see what the next seconds of
+driving show.
 
 The laser variant is the same with a 90 degree laser through ``core.laser.scan_to_counts`` (its
 default visibility-polygon mode, as the node runs it); the Wei et al. baseline pairs a lower and
@@ -31,6 +39,8 @@ from ..core.grid import OCCUPIED, PROXIMAL_GRID, UNKNOWN, counts_to_class, fuse_
 from ..core.laser import LaserModel, scan_to_counts
 from ..core.transforms import se2_apply
 from .freespace import FreeSpaceMap, free_space_map
+from .laser_draw import draw_laser, spurious_returns
+from .nearfield import NearFieldTally
 from .render import NO_NOISE, CameraSpec, LaserSpec, Renderer, SensorNoise
 from .world import GENERATOR_VERSION, World, make_world
 
@@ -117,6 +127,15 @@ class CollectionParams:
     noise_laser_sigma: float = SensorNoise.laser_sigma
     noise_laser_dropout: float = SensorNoise.laser_dropout
     keep_views: bool = False  # also store the left/right (or higher camera) counts
+    # views from the robot's own way, fused into the target: metres along the heading (negative
+    # = behind), the same camera. A view counts only where a robot could stand
+    # (``usable_path_views``). () = the paper's three views; manifests made before the field
+    # existed have none
+    path_views: tuple[float, ...] = ()
+    # each view from behind also from a robot that came with its heading turned by these angles
+    # (degrees) and turned on the spot at the pose: the strip ahead after such a turn was in
+    # front of it on the way there
+    path_turns_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.sensor not in SENSORS:
@@ -131,6 +150,13 @@ class CollectionParams:
             raise ValueError(f"occupied_basis must be known or all, got {self.occupied_basis!r}")
         if self.noise not in ("auto", "on", "off"):
             raise ValueError(f"noise must be auto, on or off, got {self.noise!r}")
+        if any(not math.isfinite(d) or d == 0.0 for d in self.path_views):
+            raise ValueError(f"path_views must be finite and non-zero, got {self.path_views}")
+        if self.path_turns_deg and not any(d < 0 for d in self.path_views):
+            raise ValueError("path_turns_deg turns the views from behind: path_views has none")
+        if self.path_views and self.sensor == "wei":
+            # Wei et al.'s pairs are two cameras at one pose; path views would change the baseline
+            raise ValueError("path_views apply to the depth and laser pairs, not to wei")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -177,6 +203,17 @@ class CollectionParams:
         """(x, y, yaw) in Cam_Center's base_link of Cam_Left and Cam_Right."""
         yaw = math.radians(self.side_yaw_deg) * (1.0 if self.side_outward else -1.0)
         return (0.0, self.side_offset, yaw), (0.0, -self.side_offset, -yaw)
+
+    def path_mounts(self) -> tuple[tuple[float, float, float], ...]:
+        """(x, y, yaw) in the pose's base_link of every path view, in the order they are fused:
+        per offset of ``path_views``, behind ones with the pose's heading then each turn."""
+        mounts = []
+        for d in self.path_views:
+            turns = (0.0,) + tuple(self.path_turns_deg) if d < 0 else (0.0,)
+            for turn in turns:
+                b = math.radians(turn)
+                mounts.append((d * math.cos(b), d * math.sin(b), b))
+        return tuple(mounts)
 
     def depth_model(self, x=0.0, y=0.0, z=None, pitch=0.0, yaw=0.0) -> DepthCameraModel:
         return DepthCameraModel(
@@ -247,18 +284,32 @@ def pose_rng(
     return np.random.default_rng([params.seed, _DOMAIN_CODE.get(domain, 0), room_id, pose_index])
 
 
-def grid_corners_world(pose) -> np.ndarray:
-    """The proximal grid's four corners (CCW) in the world for a robot pose (x, y, yaw)."""
+def grid_corners_world(pose, behind: float = 0.0) -> np.ndarray:
+    """The proximal grid's four corners (CCW) in the world for a robot pose (x, y, yaw),
+    stretched ``behind`` metres backwards: the culled renderer is exact only for rays that start
+    inside the region, and a path view from behind starts behind the grid."""
     g = PROXIMAL_GRID
+    x0 = g.origin_x - max(behind, 0.0)
     local = np.array(
         [
-            [g.origin_x, g.origin_y],
+            [x0, g.origin_y],
             [g.origin_x + g.extent, g.origin_y],
             [g.origin_x + g.extent, g.origin_y + g.extent],
-            [g.origin_x, g.origin_y + g.extent],
+            [x0, g.origin_y + g.extent],
         ]
     )
     return se2_apply(pose, local)
+
+
+def usable_path_views(free_map: FreeSpaceMap, pose, params: CollectionParams) -> list[bool]:
+    """Which of ``params.path_mounts()`` a robot at ``pose`` could have had: those whose position
+    is reachable floor (the robot fits there and can drive there), as the side views must be. The
+    way between need not be straight: what stands between is seen, as it would be."""
+    mounts = params.path_mounts()
+    if not mounts:
+        return []
+    xy = se2_apply(pose, np.array([m[:2] for m in mounts]))
+    return [bool(v) for v in free_map.is_free(xy[:, 0], xy[:, 1])]
 
 
 def view_counts(
@@ -267,17 +318,23 @@ def view_counts(
     params: CollectionParams,
     noise: SensorNoise,
     rng: np.random.Generator,
+    path_mounts: tuple[tuple[float, float, float], ...] = (),
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """(input counts, [counts of every view that the target fuses]) at one robot pose.
+    """(input counts, [counts of every view that the target fuses]) at one robot pose: the
+    input, Cam_Left, Cam_Right, then a view from each of ``path_mounts`` ((x, y, yaw) in
+    base_link; the caller picks them from ``params.path_mounts()`` with ``usable_path_views``).
 
-    Sensor images go through the same core functions the occupancy_mapper node calls.
+    Sensor images go through the same core functions the occupancy_mapper node calls. The path
+    views come last, so the input and the side views draw the same noise as without them.
     """
-    local = renderer.culled_to(grid_corners_world(pose))
+    behind = -min((0.0,) + tuple(m[0] for m in path_mounts))
+    local = renderer.culled_to(grid_corners_world(pose, behind))
+    mounts = ((0.0, 0.0, 0.0),) + params.side_poses() + tuple(path_mounts)
     if params.sensor == "depth":
         spec = params.camera()
         fx, fy, cx, cy = spec.intrinsics()
         views = []
-        for x, y, yaw in ((0.0, 0.0, 0.0),) + params.side_poses():
+        for x, y, yaw in mounts:
             depth = local.depth_image(
                 pose, (x, y, params.camera_z, 0.0, 0.0, yaw), spec, noise, rng
             )
@@ -293,7 +350,7 @@ def view_counts(
             laser = draw.spec
         scan_geometry = laser.as_received()
         views = []
-        for k, (x, y, yaw) in enumerate(((0.0, 0.0, 0.0),) + params.side_poses()):
+        for k, (x, y, yaw) in enumerate(mounts):
             if draw is None:
                 ranges = local.laser_scan(pose, (x, y, yaw), laser, noise, rng)
             elif k == 0:  # the input: the drawn sensor's noise, dropouts and spurious returns
@@ -321,46 +378,6 @@ def view_counts(
     return views[0], views
 
 
-@dataclass(frozen=True)
-class LaserDraw:
-    spec: LaserSpec
-    noise: SensorNoise
-    spurious: float  # share of beams with a spurious return
-
-
-def draw_laser(params: CollectionParams, rng: np.random.Generator) -> LaserDraw:
-    """One pair's laser: field of view (a fifth each exactly at the range's ends, 90 and 360
-    degrees by default, the rest uniform between), angular step, maximum range, range noise,
-    dropouts and spurious returns, each uniform in its ``CollectionParams`` range."""
-    lo, hi = params.laser_fov_range_deg
-    u = rng.random()
-    fov = lo if u < 0.2 else hi if u < 0.4 else float(rng.uniform(lo, hi))
-    step = float(rng.uniform(*params.laser_step_range_deg))
-    beams = max(2, int(math.floor(fov / step)) + 1)
-    range_max = float(rng.uniform(*params.laser_range_max_range))
-    spec = LaserSpec(fov, beams, params.laser_range_min, range_max, params.laser_height)
-    noise = SensorNoise(
-        laser_sigma=float(rng.uniform(0.0, params.laser_sigma_max)),
-        laser_dropout=float(rng.uniform(0.0, params.laser_dropout_max)),
-    )
-    return LaserDraw(spec, noise, float(rng.uniform(0.0, params.laser_spurious_max)))
-
-
-def spurious_returns(
-    ranges: np.ndarray, spec: LaserSpec, share: float, rng: np.random.Generator
-) -> np.ndarray:
-    """Replace ``share`` of the beams by a return short of the true one (dust, glass, a cable):
-    uniform between range_min and the true range (or range_max where there was none)."""
-    out = np.array(ranges, dtype=np.float32, copy=True)
-    pick = rng.random(out.shape) < share
-    if pick.any():
-        true = np.where(np.isfinite(out), out, spec.range_max)
-        out[pick] = rng.uniform(
-            spec.range_min, np.maximum(true[pick], spec.range_min + 1e-3)
-        ).astype(np.float32)
-    return out
-
-
 def occupied_fraction(counts, basis: str = "known") -> float:
     """Fraction of occupied cells, of the known (free or occupied) cells or of all cells."""
     classes = counts_to_class(counts)
@@ -380,7 +397,9 @@ def collect_room_yaw(
 ) -> dict:
     """All pairs of one room at one of the yaw steps: a unit of work for one worker.
 
-    Returns ``{"arrays": {name: stacked array} or None, "stats": {...}}``.
+    Returns ``{"arrays": {name: stacked array} or None, "stats": {...}, "near_field": sums}``.
+    The occupied filter looks at the paper's three views only, so path views change what a
+    target knows, never which poses are kept.
     """
     ctx = context or _cached_context(domain, room_id, tuple(sorted(params.to_dict().items())))
     noise = params.sensor_noise(ctx.world)
@@ -392,6 +411,9 @@ def collect_room_yaw(
     }
     if params.keep_views:
         rows["views"] = []
+    if params.path_views:
+        rows["path_views"] = []
+    tally = NearFieldTally()
     left, right = params.side_poses()
     for p, (x, y) in enumerate(ctx.positions):
         pose_index = p * n_yaw + yaw_index
@@ -405,24 +427,42 @@ def collect_room_yaw(
             if not ctx.free_map.is_free(sides[:, 0], sides[:, 1]).all():
                 stats["sides_blocked"] += 1
                 continue
+        usable = usable_path_views(ctx.free_map, pose, params)
+        mounts = tuple(m for m, ok in zip(params.path_mounts(), usable) if ok)
         try:
-            inp, views = view_counts(ctx.renderer, pose, params, noise, rng)
+            inp, views = view_counts(ctx.renderer, pose, params, noise, rng, mounts)
         except InputRejected:
             stats["rejected"] += 1
             continue
+        three = views[: len(views) - len(mounts)]
         target = fuse_views(*views)
-        frac = occupied_fraction(target, params.occupied_basis)
+        frac = occupied_fraction(fuse_views(*three) if mounts else target, params.occupied_basis)
         if frac > params.max_occupied_fraction:
             stats["too_occupied"] += 1
             continue
         stats["kept"] += 1
+        tally.add(inp, target)
         rows["inputs"].append(inp)
         rows["targets"].append(target)
         rows["room_id"].append(np.int32(room_id))
         rows["pose"].append(np.array(pose, dtype=np.float32))
         rows["pose_index"].append(np.int32(pose_index))
         rows["occupied_fraction"].append(np.float32(frac))
+        if params.path_views:
+            rows["path_views"].append(np.array(usable, dtype=bool))
         if params.keep_views:
-            rows["views"].append(np.stack(views[1:]))
+            # one slot per configured view; a path view the robot could not have had stays all
+            # zero counts, which Eq. 1 ignores, so the target is still the fusion of the stack
+            path = iter(views[len(three) :])
+            empty = np.zeros_like(inp)
+            rows["views"].append(
+                np.stack(list(three[1:]) + [next(path) if ok else empty for ok in usable])
+            )
     arrays = {k: np.stack(v) for k, v in rows.items()} if stats["kept"] else None
-    return {"arrays": arrays, "stats": stats, "room_id": room_id, "yaw_index": yaw_index}
+    return {
+        "arrays": arrays,
+        "stats": stats,
+        "near_field": tally.to_sums(),
+        "room_id": room_id,
+        "yaw_index": yaw_index,
+    }

@@ -26,6 +26,7 @@ from .. import __version__
 from ..core.grid import PROXIMAL_GRID
 from ..data.shards import MANIFEST, DatasetError, ShardWriter, read_manifest
 from .collect import CollectionParams, collect_room_yaw
+from .nearfield import NearFieldTally
 from .world import SUPPORTED_VERSIONS, make_world, split_rooms
 
 GENERATOR = "proxmap_ros.sim"
@@ -56,12 +57,17 @@ def build_manifest(domain: str, split: str, params: CollectionParams, rooms) -> 
         "arrays": {
             "inputs": "(N, H, W) int8 counts of the input view (Cam_Center, or Wei's lower "
             "camera)",
-            "targets": "(N, H, W) int8 counts, core.grid.fuse_views of all views",
+            "targets": "(N, H, W) int8 counts, core.grid.fuse_views of all views (the paper's "
+            "three and the usable path views)",
             "room_id": "(N,) int32",
             "pose": "(N, 3) float32 world x, y (m), yaw (rad)",
             "pose_index": "(N,) int32 position * yaw steps + yaw step, within the room",
-            "occupied_fraction": "(N,) float32 of the target, on params.occupied_basis",
-            "views": "(N, V, H, W) int8 the other views' counts (only with keep_views)",
+            "occupied_fraction": "(N,) float32 of the paper's three-view target, on "
+            "params.occupied_basis (the filter's figure)",
+            "views": "(N, V, H, W) int8 the other views' counts (only with keep_views): the side "
+            "views, then one per params.path_views (all zero where that view was not usable)",
+            "path_views": "(N, P) bool which of params.path_views each target fuses (only with "
+            "path views)",
         },
         "world_digests": {
             str(r): make_world(domain, r, params.seed, params.world_version).digest()
@@ -97,6 +103,7 @@ def generate(
         shutil.rmtree(tmp)
     stats = {"poses": 0, "sides_blocked": 0, "too_occupied": 0, "rejected": 0, "kept": 0}
     per_room: dict[str, int] = {str(r): 0 for r in rooms}
+    near_field = NearFieldTally()
     start = time.monotonic()
     writer = ShardWriter(tmp, manifest, shard_size=SHARD_SIZE)
     bar = _progress(len(tasks), f"{domain}/{split}/{params.sensor}", progress)
@@ -104,6 +111,7 @@ def generate(
         for result in _run(tasks, workers):
             for key in stats:
                 stats[key] += result["stats"][key]
+            near_field.merge(result["near_field"])
             arrays = result["arrays"]
             if arrays is not None:
                 per_room[str(result["room_id"])] += len(arrays["inputs"])
@@ -125,6 +133,7 @@ def generate(
             dropped_occupied_fraction=stats["too_occupied"] / considered,
             seconds=round(time.monotonic() - start, 1),
             workers=workers,
+            near_field=near_field.summary(),
         )
         writer.close()
     except BaseException:

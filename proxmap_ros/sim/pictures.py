@@ -46,11 +46,20 @@ def preview_pairs(directory, out, pairs: int = 6, seed: int = 0, per_row: int = 
         labels.append(" | ".join(label))
     if manifest.get("sensor") == "wei":
         titles = ["input (lower camera)", "target (lower + higher)"] * per_row
+    elif manifest.get("params", {}).get("path_views"):
+        titles = ["input (Cam_Center)", "target (3 views + path views)"] * per_row
     else:
         titles = ["input (Cam_Center)", "target (3 views fused)"] * per_row
+    near = manifest.get("stats", {}).get("near_field")
+    strip = (
+        f"; targets know {100 * near['target']['corridor_0.5']:.0f}% of the robot-wide strip "
+        "0-0.5 m ahead"
+        if near
+        else ""
+    )
     footer = (
         f"{manifest['domain']}/{manifest['split']}/{manifest.get('sensor', '?')}: "
-        f"{manifest['num_pairs']} pairs; "
+        f"{manifest['num_pairs']} pairs{strip}; "
         "red occupied, green unknown, blue free; robot at the bottom centre looking up"
     )
     return viz.save_sheet(rows, out, titles=titles, row_labels=labels, footer=footer)
