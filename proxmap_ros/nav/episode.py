@@ -29,6 +29,7 @@ from ..core.grid import PROXIMAL_GRID
 from ..core.transforms import se2_inverse_apply
 from ..sim.world import stable_seed
 from . import methods as M
+from .low_obstacles import LOW_SETTINGS, LowObstacles, episode_room, place_low_obstacles
 from .motion import Motion, first_contact
 from .params import NavParams, with_params
 from .planner import (
@@ -72,6 +73,8 @@ class Episode:
     seed: int
     reference_time: float
     reference_length: float
+    #: low things on the floor added to the room for this episode (``nav.low_obstacles``)
+    obstacles: LowObstacles = LowObstacles()
 
 
 @dataclass
@@ -108,7 +111,7 @@ def run_episode(
 ) -> Result:
     """Drive one episode with one method; deterministic in (method, episode, params)."""
     m = M.method(method_name)
-    room = room_nav(ep.domain, ep.room, params) if room is None else room
+    room = episode_room(ep.domain, ep.room, ep.obstacles, params) if room is None else room
     frame = room.frame
     memory_map = MemoryMap(frame)
     grid_memory = speed_law.GridMemory(horizon_s=params.memory_time)
@@ -213,14 +216,23 @@ def run_episode(
 
 
 def reference_run(
-    room: RoomNav, start, yaw: float, goal, params: NavParams = NavParams()
+    room: RoomNav,
+    start,
+    yaw: float,
+    goal,
+    params: NavParams = NavParams(),
+    trace: list | None = None,
 ) -> tuple[bool, float, float, int]:
     """(reached, time, length, steps) of the paper's l_i: the same planner and motion rules on
-    the map of all reachable positions, at full speed, sensing nothing."""
+    the map of all reachable positions, at full speed, sensing nothing. ``trace``, if given,
+    receives ("start" | "rotate" | "move", pose after it) per step: the way the low-obstacle
+    family puts things beside and after the turns of."""
     frame = room.frame
     cost_map = truth_cost_map(frame, room.reachable.is_free)
     motion = Motion(start, yaw, params)
     goal_cell = frame.cell_index(*goal)
+    if trace is not None:
+        trace.append(("start", motion.pose))
     while not motion.reached(goal):
         if motion.steps >= params.s_max:
             return False, motion.time, motion.length, motion.steps
@@ -232,9 +244,13 @@ def reference_run(
         error = motion.heading_error(target)
         if abs(error) > math.radians(params.heading_tolerance_deg):
             motion.rotate(error)
+            if trace is not None:
+                trace.append(("rotate", motion.pose))
             continue
         _, length = motion.move_plan(target)
         motion.move(length, None, 1.0, False)
+        if trace is not None:
+            trace.append(("move", motion.pose))
     return True, motion.time, motion.length, motion.steps
 
 
@@ -252,7 +268,9 @@ def make_episodes(
     """``n`` episodes of a setting, rooms taken in turn; episode i depends only on (setting,
     seed, i): a random start and goal on planner-cell centres where the robot stands ``clearance``
     clear of obstacles, at least ``min_distance`` apart in a straight line, connected, and
-    reachable by the reference run in at most half the step budget; a random initial yaw."""
+    reachable by the reference run in at most half the step budget; a random initial yaw. In a
+    low-obstacle setting (``LOW_SETTINGS``) the episode's room gets low obstacles along its
+    reference way, and the reference is run again in that room (l_i goes round them)."""
     domain, rooms = setting_rooms(setting)
     episodes = []
     for i in range(n):
@@ -266,13 +284,26 @@ def make_episodes(
         )
         candidates = np.stack([cx[ok], cy[ok]], axis=1)
         rng = np.random.default_rng(stable_seed("nav-episode", setting, seed, i))
-        for _ in range(200):
+        for attempt in range(200):
             a, b = rng.choice(len(candidates), size=2, replace=False)
             start, goal = candidates[a], candidates[b]
             yaw = float(rng.uniform(-math.pi, math.pi))
             if math.hypot(*(goal - start)) < min_distance:
                 continue
-            reached, t, length, steps = reference_run(room, start, yaw, goal, params)
+            trace: list | None = [] if setting in LOW_SETTINGS else None
+            reached, t, length, steps = reference_run(room, start, yaw, goal, params, trace)
+            extra = LowObstacles()
+            if reached and trace is not None:
+                extra = place_low_obstacles(
+                    room,
+                    trace,
+                    start,
+                    goal,
+                    params.robot_radius,
+                    np.random.default_rng(stable_seed("nav-low", setting, seed, i, attempt)),
+                )
+                low_room = episode_room(domain, int(room_id), extra, params)
+                reached, t, length, steps = reference_run(low_room, start, yaw, goal, params)
             if reached and steps <= params.s_max // 2:
                 episodes.append(
                     Episode(
@@ -286,6 +317,7 @@ def make_episodes(
                         stable_seed("nav-sense", setting, seed, i),
                         float(t),
                         float(length),
+                        extra,
                     )
                 )
                 break

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from .episode import Episode, NavParams, make_episodes, room_nav, run_episode
+from .episode import Episode, NavParams, make_episodes, run_episode
+from .low_obstacles import episode_room
 from .methods import METHODS
 
 BASELINE = "baseline"
@@ -194,7 +195,7 @@ def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, fo
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
-    room = room_nav(episode.domain, episode.room, params)
+    room = episode_room(episode.domain, episode.room, episode.obstacles, params)
     free = room.truth_free
     n = len(rows)
     cols = min(n, 4)
@@ -225,6 +226,7 @@ def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, fo
             line = LineCollection(list(seg), cmap="viridis", norm=norm, linewidths=2.5)
             line.set_array(traj[1:, 3])
             ax.add_collection(line)
+        _draw_low_obstacles(ax, episode)
         ax.plot(*episode.start, "o", color="tab:blue", ms=6)
         ax.plot(*episode.goal, "*", color="tab:red", ms=11)
         status = "success" if r["success"] else ("COLLISION" if r["collision"] else "failed")
@@ -247,6 +249,19 @@ def figure(path: Path, episode: Episode, rows: list[dict], params: NavParams, fo
     fig.text(0.01, 0.005, "\n".join(textwrap.wrap(footer, 150)), fontsize=6, va="bottom")
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _draw_low_obstacles(ax, episode: Episode) -> None:
+    """The episode's low obstacles in orange (they are black in the map, and small)."""
+    from matplotlib.patches import Circle, Polygon
+
+    for cx, cy, yaw, hx, hy, _, _ in episode.obstacles.boxes:
+        c, s = math.cos(yaw), math.sin(yaw)
+        corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        pts = corners @ np.array([[c, s], [-s, c]]) + (cx, cy)
+        ax.add_patch(Polygon(pts, closed=True, facecolor="tab:orange", edgecolor="none"))
+    for cx, cy, r, _, _ in episode.obstacles.cylinders:
+        ax.add_patch(Circle((cx, cy), r, facecolor="tab:orange", edgecolor="none"))
 
 
 def run_experiment(
