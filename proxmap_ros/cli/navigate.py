@@ -115,11 +115,8 @@ def main(args: argparse.Namespace) -> int:
         from ..nav.episode import with_params
 
         params = with_params(params, models_dir=str(args.models.resolve()))
-        missing = [
-            METHODS[m].model
-            for m in args.methods
-            if m in METHODS and METHODS[m].model and not (args.models / METHODS[m].model).is_file()
-        ]
+        models = [METHODS[m].model for m in args.methods if m in METHODS]
+        missing = [f for f in models if f is not None and not (args.models / f).is_file()]
         if missing:
             raise CliError(f"--models '{args.models}' lacks {', '.join(missing)}")
     methods = list(dict.fromkeys(args.methods))

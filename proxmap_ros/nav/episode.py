@@ -29,7 +29,13 @@ from ..core.grid import PROXIMAL_GRID
 from ..core.transforms import se2_inverse_apply
 from ..sim.world import stable_seed
 from . import methods as M
-from .low_obstacles import LOW_SETTINGS, LowObstacles, episode_room, place_low_obstacles
+from .low_obstacles import (
+    LOW_SETTINGS,
+    LowObstacles,
+    episode_room,
+    place_low_obstacles,
+    plannable,
+)
 from .motion import Motion, first_contact
 from .params import NavParams, with_params
 from .planner import (
@@ -304,6 +310,7 @@ def make_episodes(
                 )
                 low_room = episode_room(domain, int(room_id), extra, params)
                 reached, t, length, steps = reference_run(low_room, start, yaw, goal, params)
+                reached = reached and plannable(low_room, start, goal, params)
             if reached and steps <= params.s_max // 2:
                 episodes.append(
                     Episode(

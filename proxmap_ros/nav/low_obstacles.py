@@ -31,11 +31,12 @@ import numpy as np
 
 from ..core import grid as g
 from ..core.transforms import se2_inverse_apply
+from ..sim.freespace import obstacle_clearance
 from ..sim.render import NO_NOISE, Renderer
 from ..sim.world import World
 from . import methods as M
 from .params import NavParams
-from .planner import CostWeights
+from .planner import CostWeights, MemoryMap, path_to
 from .rooms import RoomNav, room_nav, room_nav_of, world_of
 
 #: settings of this family -> the setting whose rooms and episode rules they take
@@ -53,7 +54,9 @@ class LowObstacleParams:
     strip_gap: tuple[float, float] = (0.03, 0.2)
     strip_in_corridor: float = 0.5  # share of strip obstacles in the new corridor, not beside
     min_turn_deg: float = 20.0  # turns smaller than this keep the strip in view
-    keep_clear: float = 0.5  # of the goal [m], so that it stays reachable
+    # of the start and the goal [m]: the episodes' own rule (the robot starts 0.3 m clear of
+    # furniture), so that the planner's 0.2 m cells around them stay open
+    keep_clear: float = 0.5
     visible_from: int = 8  # poses before a turn from which a strip obstacle must be seen
 
 
@@ -149,6 +152,30 @@ def _low_room(
     return room_nav_of(with_obstacles(world_of(domain, room), extra), params)
 
 
+def plannable(room: RoomNav, start, goal, params: NavParams) -> bool:
+    """Whether the navigation planner finds a way from ``start`` to ``goal`` when it has sensed
+    the whole room: the reference l_i drives on a 5 cm map of where the robot fits, the
+    planner on 0.2 m cells that keep clear of what it saw, and low obstacles beside a narrow
+    walkway can close it for the second while the first still passes."""
+    frame = room.frame
+    fx, fy = frame.fine_centres()
+    gap = obstacle_clearance(
+        room.world,
+        fx,
+        fy,
+        room.collect.max_obstacle_height,
+        room.collect.floor_tolerance,
+        cap=frame.resolution,
+    )
+    memory = MemoryMap(frame)
+    memory.sensed = np.where(gap <= 0.0, 1, -1).astype(np.int8)
+    cost_map = memory.cost_map(params.weights, params.robot_radius)
+    return (
+        path_to(cost_map, (float(start[0]), float(start[1]), 0.0), frame.cell_index(*goal))
+        is not None
+    )
+
+
 def _draw_shape(rng: np.random.Generator, heading: float, cable_ok: bool) -> _Shape:
     """A shoe, a toy, a box or (beside a path) a cable lying along ``heading``."""
     kind = int(rng.integers(4 if cable_ok else 3))
@@ -219,9 +246,7 @@ def place_low_obstacles(
     """
     placed = LowObstacles()
     keep: list[tuple[float, float, float]] = []
-    # the start only keeps the robot's own footprint clear: the strip after its first turn is
-    # one of the places this family is about
-    clear = [(tuple(start), robot_radius + 0.02), (tuple(goal), params.keep_clear)]
+    clear = [(tuple(start), params.keep_clear), (tuple(goal), params.keep_clear)]
     poses = [p for _, p in trace]
     # beside the path, every beside_spacing metres of it, alternating sides at random
     travelled, next_at = 0.0, float(rng.uniform(*params.beside_spacing))
