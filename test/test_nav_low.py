@@ -20,7 +20,12 @@ from proxmap_ros.nav.episode import (
     room_nav_of,
     run_episode,
 )
-from proxmap_ros.nav.low_obstacles import LowObstacles, episode_room, with_obstacles
+from proxmap_ros.nav.low_obstacles import (
+    LowObstacles,
+    episode_room,
+    plannable,
+    with_obstacles,
+)
 from proxmap_ros.sim.freespace import obstacle_clearance
 from proxmap_ros.sim.world import world_from_primitives
 
@@ -50,6 +55,25 @@ def test_a_shoe_in_the_blind_strip_that_was_never_seen_is_hit():
     ep = Episode(0, "custom", "custom", 0, (0.0, 1.0), 0.0, (3.5, 1.0), 1, 7.0, 3.5)
     r = run_episode("baseline", ep, NavParams(), room=room)
     assert r.collision and r.moves == 0 and r.collision_at[0] < 0.12
+    # it bumps at the speed the governor allows where it cannot see: min_scale, from standstill
+    law = NavParams().law
+    assert 0.0 < r.collision_speed <= law.min_scale * NavParams().max_speed + 1e-9
+
+
+def test_plannable_asks_the_planner_with_the_whole_room_sensed():
+    """A walkway between two walls, open, then crossed by a cable: with everything sensed the
+    planner finds its way along the open one from every position given, and none across the
+    cable (it is an obstacle, not floor)."""
+    walls = [(2.0, 0.5, 0.0, 2.0, 0.05, 0.0, 1.0), (2.0, 1.5, 0.0, 2.0, 0.05, 0.0, 1.0)]
+    cable = (2.0, 1.0, math.pi / 2, 0.5, 0.02, 0.0, 0.07)
+    floor = [(0.0, 0.55, 4.0, 1.45)]
+    params = NavParams()
+    open_room = room_nav_of(world_from_primitives(boxes=walls, floor_rects=floor))
+    crossed = room_nav_of(world_from_primitives(boxes=walls + [cable], floor_rects=floor))
+    goal = (3.5, 1.0)
+    assert plannable(open_room, [(0.5, 1.0), (1.5, 1.0), (3.0, 1.0)], goal, params)
+    assert not plannable(crossed, [(0.5, 1.0)], goal, params)
+    assert plannable(crossed, [(3.0, 1.0)], goal, params)  # beyond the cable the way is open
 
 
 @pytest.fixture(scope="module")

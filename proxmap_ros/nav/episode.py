@@ -36,7 +36,7 @@ from .low_obstacles import (
     place_low_obstacles,
     plannable,
 )
-from .motion import Motion, first_contact
+from .motion import Motion, first_contact, speed_at
 from .params import NavParams, with_params
 from .planner import (
     MemoryMap,
@@ -103,6 +103,7 @@ class Result:
     min_clearance: float
     collision_at: tuple[float, float] | None
     trajectory: list = field(default_factory=list)  # (x, y, yaw, speed m/s of the move into it)
+    collision_speed: float = 0.0  # m/s at the contact (0 without a collision)
 
 
 # --- the loop -----------------------------------------------------------------------------------
@@ -129,6 +130,7 @@ def run_episode(
     goal_cell = frame.cell_index(*ep.goal)
     trajectory = [(motion.x, motion.y, motion.yaw, 0.0)]
     collision_at = None
+    collision_speed = 0.0
     clearances = [float(room.clearance(motion.x, motion.y))]
 
     tolerance = math.radians(params.heading_tolerance_deg)
@@ -191,6 +193,8 @@ def run_episode(
         gap = room.clearance(points[:, 0], points[:, 1]) - params.robot_radius
         collision_at = first_contact(points, gap)
         if collision_at is not None:
+            reach = math.dist(points[0], collision_at)
+            collision_speed = speed_at(reach, limiter, decision.target, immediate, params)
             motion.steps += 1
             break
         dt = motion.move(length, limiter, decision.target, immediate)
@@ -218,6 +222,7 @@ def run_episode(
         min_clearance=float(np.min(gaps)),
         collision_at=collision_at,
         trajectory=trajectory if keep_trajectory else [],
+        collision_speed=float(collision_speed),
     )
 
 
@@ -307,10 +312,14 @@ def make_episodes(
                     goal,
                     params.robot_radius,
                     np.random.default_rng(stable_seed("nav-low", setting, seed, i, attempt)),
+                    LOW_SETTINGS[setting],
                 )
                 low_room = episode_room(domain, int(room_id), extra, params)
-                reached, t, length, steps = reference_run(low_room, start, yaw, goal, params)
-                reached = reached and plannable(low_room, start, goal, params)
+                low_trace: list = []
+                reached, t, length, steps = reference_run(
+                    low_room, start, yaw, goal, params, low_trace
+                )
+                reached = reached and plannable(low_room, [p for _, p in low_trace], goal, params)
             if reached and steps <= params.s_max // 2:
                 episodes.append(
                     Episode(

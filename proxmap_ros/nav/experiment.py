@@ -149,6 +149,7 @@ def summarise(results: list[dict], methods: list[str]) -> dict[str, dict]:
             "success": float(np.mean([r["success"] for r in rows])),
             "collisions": int(sum(r["collision"] for r in rows)),
             "collisions_at": [(r["episode"], r["collision_at"]) for r in rows if r["collision"]],
+            "collision_speeds": [r.get("collision_speed", 0.0) for r in rows if r["collision"]],
             "mean_clearance": float(np.mean([r["mean_clearance"] for r in rows])),
             "min_clearance": float(np.min([r["min_clearance"] for r in rows])),
             "mean_speed": float(np.mean([r["mean_speed"] for r in rows])),
@@ -184,6 +185,18 @@ def markdown(table: dict[str, dict], title: str) -> str:
             f"{r['collisions']} | {r['mean_clearance']:.2f} / {r['min_clearance']:.2f} | "
             f"{r['mean_speed']:.3f} | {r['stalls']} |"
         )
+    hits = {m: r["collision_speeds"] for m, r in table.items() if r.get("collision_speeds")}
+    if hits:
+        # a collision ends an episode whatever its speed; how hard it hits is what the
+        # governor's slowing where it cannot see is for
+        lines += [
+            "",
+            "Speed at contact (m/s, mean / max): "
+            + "; ".join(
+                f"{table[m]['label']} {np.mean(v):.2f} / {np.max(v):.2f}" for m, v in hits.items()
+            )
+            + ".",
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -1,20 +1,24 @@
-"""Low things on the floor where the robot drives: the episode family that tests a filled strip.
+"""Low things on the floor where the robot drives: the episode families that test a filled strip.
 
 A depth camera 0.5 m up sees the floor only from 0.5 m ahead, so a robot that has just turned on
 the spot does not see a shoe 0.3 m in front of it now, though it may have seen it on the way
 there. A fill that copies the floor beyond the strip into it (the nearest known cell) is nearly
 always right in rooms whose floor is clear near the walkways, and that is why it looks fast.
-This family puts the exceptions in: shoes, toys, boxes and cables, 0.06-0.3 m high, placed
+These families put the exceptions in: shoes, toys, boxes and cables, 0.06-0.3 m high, placed
 
-- beside the reference path (0.07-0.2 m from the robot's edge as it drives past), and
-- in the blind strip after the reference path's turns on the spot (0.3-0.45 m ahead of where
-  the robot turns, in its new corridor or just beside it), where the robot on the reference
-  path saw them before the turn (the depth camera marks part of them occupied from one of the
-  poses on the way there), so a robot that remembers what it saw can avoid them.
+- beside the reference path (0.1-0.25 m from the robot's edge as it drives past), and
+- in the blind strip after the reference path's turns on the spot (its near side 0.03-0.2 m
+  from the turning robot's edge, in its new corridor or just beside it). In ``living-low`` only
+  where the robot on the reference path saw it before the turn (the depth camera marks part of
+  it occupied from one of the poses on the way there), so that a robot that remembers what it
+  saw can avoid it; in ``living-low-blind`` wherever it fits, so that no forward camera sees it
+  and the methods differ only in how fast they hit it (``Result.collision_speed``).
 
 Anything up to 5 cm high is floor to the sensor models (``CollectionParams.floor_tolerance``) and
 to the collision test alike: the robot's body clears 5 cm and hits everything above it up to 1 m
-(``sim.freespace.obstacle_clearance``), so every obstacle here can be hit.
+(``sim.freespace.obstacle_clearance``), so every obstacle here can be hit. An episode is kept
+only if the navigation planner, with the whole room sensed, can still plan from every pose of the
+reference way (``plannable``): obstacles test the methods, not the planner's 0.2 m cells.
 
 Every draw comes from a generator seeded by (setting, seed, episode, attempt): the same
 arguments give the same obstacles.
@@ -39,16 +43,15 @@ from .params import NavParams
 from .planner import CostWeights, MemoryMap, path_to
 from .rooms import RoomNav, room_nav, room_nav_of, world_of
 
-#: settings of this family -> the setting whose rooms and episode rules they take
-LOW_SETTINGS = {"living-low": "living"}
-
 
 @dataclass(frozen=True)
 class LowObstacleParams:
     """How many low obstacles, where and how big."""
 
     beside_spacing: tuple[float, float] = (0.3, 0.7)  # metres of path between two beside it
-    beside_gap: tuple[float, float] = (0.07, 0.2)  # from the robot's edge to the obstacle [m]
+    # from the robot's edge to the obstacle [m]: close, yet clear of the planner's inflation
+    # (0.05 m beyond the robot) for a robot a little off the path
+    beside_gap: tuple[float, float] = (0.1, 0.25)
     # from the turning robot's edge to the near side of a strip obstacle [m]: inside the
     # camera's blind 0.5 m
     strip_gap: tuple[float, float] = (0.03, 0.2)
@@ -58,6 +61,16 @@ class LowObstacleParams:
     # furniture), so that the planner's 0.2 m cells around them stay open
     keep_clear: float = 0.5
     visible_from: int = 8  # poses before a turn from which a strip obstacle must be seen
+    # False: a strip obstacle stands there whether or not the way there showed it; no forward
+    # camera sees it then, and what differs between methods is how fast they hit it
+    strip_must_be_seen: bool = True
+
+
+#: the settings of this family (living test rooms, rooms.SETTINGS) and how they place obstacles
+LOW_SETTINGS = {
+    "living-low": LowObstacleParams(),
+    "living-low-blind": LowObstacleParams(strip_must_be_seen=False),
+}
 
 
 Primitive = tuple[float, ...]
@@ -152,11 +165,12 @@ def _low_room(
     return room_nav_of(with_obstacles(world_of(domain, room), extra), params)
 
 
-def plannable(room: RoomNav, start, goal, params: NavParams) -> bool:
-    """Whether the navigation planner finds a way from ``start`` to ``goal`` when it has sensed
-    the whole room: the reference l_i drives on a 5 cm map of where the robot fits, the
-    planner on 0.2 m cells that keep clear of what it saw, and low obstacles beside a narrow
-    walkway can close it for the second while the first still passes."""
+def plannable(room: RoomNav, positions, goal, params: NavParams) -> bool:
+    """Whether the navigation planner finds a way to ``goal`` from each of ``positions`` when
+    it has sensed the whole room. The reference l_i drives on a 5 cm map of where the robot fits,
+    the planner on 0.2 m cells that keep clear of what it saw: a low obstacle beside a narrow
+    walkway can close it for the second while the first still passes, and a robot standing
+    there can then not plan at all, whatever its method."""
     frame = room.frame
     fx, fy = frame.fine_centres()
     gap = obstacle_clearance(
@@ -168,12 +182,12 @@ def plannable(room: RoomNav, start, goal, params: NavParams) -> bool:
         cap=frame.resolution,
     )
     memory = MemoryMap(frame)
-    memory.sensed = np.where(gap <= 0.0, 1, -1).astype(np.int8)
+    # off the room's floor counts as an obstacle: no way of an episode leaves the room
+    blocked = (gap <= 0.0) | ~room.world.inside_floor(fx, fy)
+    memory.sensed = np.where(blocked, 1, -1).astype(np.int8)
     cost_map = memory.cost_map(params.weights, params.robot_radius)
-    return (
-        path_to(cost_map, (float(start[0]), float(start[1]), 0.0), frame.cell_index(*goal))
-        is not None
-    )
+    goal_cell = frame.cell_index(*goal)
+    return all(path_to(cost_map, p, goal_cell) is not None for p in positions)
 
 
 def _draw_shape(rng: np.random.Generator, heading: float, cable_ok: bool) -> _Shape:
@@ -293,7 +307,8 @@ def place_low_obstacles(
             continue
         item = shape.at(cx, cy)
         renderer = Renderer(with_obstacles(room.world, placed.plus(item)))
-        if _seen(renderer, room.collect, item, poses[max(0, k - params.visible_from) : k]):
+        way_there = poses[max(0, k - params.visible_from) : k]
+        if not params.strip_must_be_seen or _seen(renderer, room.collect, item, way_there):
             placed = placed.plus(item)
             keep.append((cx, cy, shape.radius))
     return placed

@@ -88,6 +88,25 @@ class Motion:
         return dt
 
 
+def speed_at(
+    distance: float,
+    limiter: speed_law.ScaleLimiter,
+    target: float,
+    immediate: bool,
+    params: NavParams,
+) -> float:
+    """Speed [m/s] after ``distance`` metres of a move under the governor's ramp, as
+    ``Motion.move`` would drive it (``limiter`` is left as it was): how hard a move that ends in
+    a collision hits. A robot that slows where it cannot see bumps; one at full speed crashes."""
+    ramp = speed_law.ScaleLimiter(limiter.limits, limiter.scale)
+    left = max(distance, 0.0)
+    v = params.max_speed * ramp.step(target, params.substep, immediate)
+    while v > 0.0 and v * params.substep < left:
+        left -= v * params.substep
+        v = params.max_speed * ramp.step(target, params.substep, immediate)
+    return v
+
+
 def first_contact(points: np.ndarray, gap: np.ndarray) -> tuple[float, float] | None:
     """The first sample point of a move where the robot's disc overlaps an obstacle of the true
     world (``gap`` = clearance - radius < 0), or None."""

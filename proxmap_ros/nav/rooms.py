@@ -17,11 +17,12 @@ from .params import NavParams
 from .planner import CostWeights, MapFrame
 
 #: setting -> (domain, split) of its rooms; "cluttered" is the one larger room of world.py;
-#: "living-low" is the living test rooms with low obstacles along each episode's way
-#: (``nav.low_obstacles``)
+#: "living-low" and "living-low-blind" are the living test rooms with low obstacles along each
+#: episode's way (``nav.low_obstacles``)
 SETTINGS = {
     "living": ("living", "test"),
     "living-low": ("living", "test"),
+    "living-low-blind": ("living", "test"),
     "living-train": ("living", "train"),
     "cluttered": ("cluttered", "test"),
     "apartment": ("apartment", "test"),
