@@ -130,3 +130,17 @@ def test_the_low_setting_runs_offline_only(tmp_path, capsys):
     args = ["navigate", "--setting", "living-low", "--episodes", "1", "--ros"]
     assert proxmap(args + ["--out", str(tmp_path)]) == 2
     assert "offline only" in capsys.readouterr().err
+
+
+def test_the_blind_family_hides_flat_things_in_the_strip_after_the_first_turn():
+    """living-low-blind also puts obstacles where the robot has seen nothing: straight ahead of
+    it after its first turn at the start, too flat for the camera to see from there."""
+    eps = make_episodes("living-low-blind", 3, seed=1)
+    assert eps == make_episodes("living-low-blind", 3, seed=1)
+    near_start = [
+        b[6] if len(b) == 7 else b[4]
+        for e in eps
+        for b in e.obstacles.boxes + e.obstacles.cylinders
+        if math.hypot(b[0] - e.start[0], b[1] - e.start[1]) < 0.45
+    ]
+    assert near_start and max(near_start) <= 0.1

@@ -57,19 +57,24 @@ class LowObstacleParams:
     strip_gap: tuple[float, float] = (0.03, 0.2)
     strip_in_corridor: float = 0.5  # share of strip obstacles in the new corridor, not beside
     min_turn_deg: float = 20.0  # turns smaller than this keep the strip in view
-    # of the start and the goal [m]: the episodes' own rule (the robot starts 0.3 m clear of
-    # furniture), so that the planner's 0.2 m cells around them stay open
+    # of the goal and the start [m]: the episodes' own rule (the robot starts 0.3 m clear of
+    # furniture); the blind family keeps only the robot's footprint clear at the start, since the
+    # strip after its first turn is where the robot has seen nothing yet
     keep_clear: float = 0.5
+    start_clear: float = 0.5
     visible_from: int = 8  # poses before a turn from which a strip obstacle must be seen
-    # False: a strip obstacle stands there whether or not the way there showed it; no forward
-    # camera sees it then, and what differs between methods is how fast they hit it
-    strip_must_be_seen: bool = True
+    # "seen": a strip obstacle only where the way there showed it; "hidden": a flat one (a
+    # cable, a shoe lying across, a small toy) straight ahead, which the camera cannot see from
+    # where the robot turned, whatever it saw before: every forward camera runs into it, and
+    # what differs between methods is how fast
+    strip: str = "seen"
+    hidden_gap: tuple[float, float] = (0.02, 0.06)  # robot's edge to a hidden obstacle [m]
 
 
 #: the settings of this family (living test rooms, rooms.SETTINGS) and how they place obstacles
 LOW_SETTINGS = {
     "living-low": LowObstacleParams(),
-    "living-low-blind": LowObstacleParams(strip_must_be_seen=False),
+    "living-low-blind": LowObstacleParams(strip="hidden", start_clear=0.22),
 }
 
 
@@ -121,6 +126,7 @@ class _Shape:
     dims: tuple[float, ...]  # box: yaw, hx, hy, height; cylinder: r, height
     across: float
     radius: float
+    along: float = 0.0  # half extent along the heading it was drawn for (flat shapes)
 
     def at(self, x: float, y: float) -> LowObstacles:
         if self.kind == "toy":
@@ -208,6 +214,22 @@ def _draw_shape(rng: np.random.Generator, heading: float, cable_ok: bool) -> _Sh
     return _Shape("cable", (heading, half, w, float(rng.uniform(0.06, 0.08))), w, half)
 
 
+def _draw_flat(rng: np.random.Generator, heading: float) -> _Shape:
+    """Something too flat for a camera 0.5 m up to see just in front of the robot, lying
+    across ``heading``: a cable, a shoe on its side, a small toy (6-10 cm high)."""
+    kind = int(rng.integers(3))
+    h = float(rng.uniform(0.06, 0.1))
+    across_yaw = heading + math.pi / 2
+    if kind == 0:
+        half, w = float(rng.uniform(0.2, 0.35)), float(rng.uniform(0.015, 0.025))
+        return _Shape("cable", (across_yaw, half, w, h), half, half, along=w)
+    if kind == 1:
+        r = math.hypot(0.13, 0.045)
+        return _Shape("shoe", (across_yaw, 0.13, 0.045, h), 0.13, r, along=0.045)
+    r = float(rng.uniform(0.03, 0.05))
+    return _Shape("toy", (r, h), r, r, along=r)
+
+
 def _footprint_points(item: LowObstacles, step: float = 0.02) -> np.ndarray:
     """World points covering the obstacle's footprint (for the visibility check)."""
     pts = []
@@ -260,7 +282,7 @@ def place_low_obstacles(
     """
     placed = LowObstacles()
     keep: list[tuple[float, float, float]] = []
-    clear = [(tuple(start), params.keep_clear), (tuple(goal), params.keep_clear)]
+    clear = [(tuple(start), params.start_clear), (tuple(goal), params.keep_clear)]
     poses = [p for _, p in trace]
     # beside the path, every beside_spacing metres of it, alternating sides at random
     travelled, next_at = 0.0, float(rng.uniform(*params.beside_spacing))
@@ -292,14 +314,19 @@ def place_low_obstacles(
         turn = math.atan2(math.sin(after - before), math.cos(after - before))
         if abs(turn) < math.radians(params.min_turn_deg):
             continue
-        shape = _draw_shape(rng, after, cable_ok=False)
-        ahead = robot_radius + float(rng.uniform(*params.strip_gap)) + shape.radius
-        if rng.random() < params.strip_in_corridor:
+        if params.strip == "hidden":
+            shape = _draw_flat(rng, after)
+            ahead = robot_radius + float(rng.uniform(*params.hidden_gap)) + shape.along
             lateral = float(rng.uniform(-0.1, 0.1))
         else:
-            lateral = (1.0 if rng.random() < 0.5 else -1.0) * (
-                robot_radius + shape.across + float(rng.uniform(0.03, 0.15))
-            )
+            shape = _draw_shape(rng, after, cable_ok=False)
+            ahead = robot_radius + float(rng.uniform(*params.strip_gap)) + shape.radius
+            if rng.random() < params.strip_in_corridor:
+                lateral = float(rng.uniform(-0.1, 0.1))
+            else:
+                lateral = (1.0 if rng.random() < 0.5 else -1.0) * (
+                    robot_radius + shape.across + float(rng.uniform(0.03, 0.15))
+                )
         c, s = math.cos(after), math.sin(after)
         cx, cy = x + c * ahead - s * lateral, y + s * ahead + c * lateral
         stand = [((x, y), robot_radius + 0.02)]  # not under the robot where it turns
@@ -307,8 +334,12 @@ def place_low_obstacles(
             continue
         item = shape.at(cx, cy)
         renderer = Renderer(with_obstacles(room.world, placed.plus(item)))
-        way_there = poses[max(0, k - params.visible_from) : k]
-        if not params.strip_must_be_seen or _seen(renderer, room.collect, item, way_there):
+        if params.strip == "hidden":
+            # out of sight from where the robot stands after the turn
+            ok = not _seen(renderer, room.collect, item, [poses[k]])
+        else:
+            ok = _seen(renderer, room.collect, item, poses[max(0, k - params.visible_from) : k])
+        if ok:
             placed = placed.plus(item)
             keep.append((cx, cy, shape.radius))
     return placed
