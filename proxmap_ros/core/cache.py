@@ -24,7 +24,7 @@ from __future__ import annotations
 import collections
 import math
 import time
-from typing import Any, Callable, Hashable, TypeVar
+from typing import Any, Callable, Hashable, TypeVar, cast
 
 import numpy as np
 
@@ -119,7 +119,8 @@ class GeometryCache:
         hit = self._entries.get(key)
         if hit is not None:
             self._entries.move_to_end(key)
-            return hit[0]
+            # one key is always built by the same caller, so its entry holds that build's type
+            return cast(T, hit[0])
         if not self.budget.take():
             self.refused += 1
             raise InputRejected(

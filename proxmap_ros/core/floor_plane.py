@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .transforms import BODY_FROM_OPTICAL
 
@@ -49,7 +50,7 @@ class FloorFit:
 
 
 def optical_points(
-    depth_m,
+    depth_m: ArrayLike,
     fx: float,
     fy: float,
     cx: float,
@@ -68,7 +69,7 @@ def optical_points(
     return np.stack([(u[ok] - cx) / fx * z, (v[ok] - cy) / fy * z, z], axis=1)
 
 
-def mount_from_floor(normal_optical, height: float) -> tuple[float, float, float]:
+def mount_from_floor(normal_optical: ArrayLike, height: float) -> tuple[float, float, float]:
     """(height, pitch, roll) of the camera body frame from the floor's up normal (optical
     frame)."""
     u = BODY_FROM_OPTICAL @ (
@@ -136,7 +137,7 @@ def fit_floor(
     )
 
 
-def combine_fits(fits: list[FloorFit], min_inlier_fraction: float = 0.2) -> dict:
+def combine_fits(fits: list[FloorFit], min_inlier_fraction: float = 0.2) -> dict[str, float]:
     """The mount over many frames: the median height, pitch and roll of the frames whose floor
     holds at least ``min_inlier_fraction`` of their points (a frame looking at a wall close up has
     little floor), with the spread (median absolute deviation) of each."""

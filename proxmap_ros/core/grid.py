@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 # --- evidence scale (paper, Data Collection) -------------------------------------------------
 COUNT_MIN = -10
@@ -88,7 +89,9 @@ class GridGeometry:
             origin_y = -extent / 2.0
         return cls(size=size, resolution=extent / size, origin_x=origin_x, origin_y=origin_y)
 
-    def world_to_cell(self, x, y):
+    def world_to_cell(
+        self, x: ArrayLike, y: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cell indices (i, j) containing base_link points (x, y), and a mask of points inside.
 
         Indices of points outside the grid are returned but must be masked by the caller.
@@ -100,7 +103,7 @@ class GridGeometry:
         inside = (i >= 0) & (i < self.size) & (j >= 0) & (j < self.size)
         return i, j, inside
 
-    def cell_center(self, i, j):
+    def cell_center(self, i: ArrayLike, j: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """base_link (x, y) of the centre of cell (i, j)."""
         i = np.asarray(i, dtype=np.float64)
         j = np.asarray(j, dtype=np.float64)
@@ -109,12 +112,12 @@ class GridGeometry:
             self.origin_y + (i + 0.5) * self.resolution,
         )
 
-    def cell_centers(self):
+    def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
         """(x, y) arrays of shape ``shape`` with every cell's centre."""
         ii, jj = np.indices(self.shape)
         return self.cell_center(ii, jj)
 
-    def contains(self, x, y):
+    def contains(self, x: ArrayLike, y: ArrayLike) -> np.ndarray:
         return self.world_to_cell(x, y)[2]
 
     def matches(self, other: "GridGeometry", tol: float = 1e-6) -> bool:
@@ -140,12 +143,19 @@ def empty_counts(geometry: GridGeometry = PROXIMAL_GRID) -> np.ndarray:
     return np.zeros(geometry.shape, dtype=COUNT_DTYPE)
 
 
-def clip_counts(counts) -> np.ndarray:
+def clip_counts(counts: ArrayLike) -> np.ndarray:
     """Clip any integer evidence array into the count range and the count dtype."""
-    return np.clip(np.asarray(counts), COUNT_MIN, COUNT_MAX).astype(COUNT_DTYPE)
+    clipped: np.ndarray = np.clip(np.asarray(counts), COUNT_MIN, COUNT_MAX).astype(COUNT_DTYPE)
+    return clipped
 
 
-def accumulate(i, j, delta, geometry: GridGeometry = PROXIMAL_GRID, counts=None) -> np.ndarray:
+def accumulate(
+    i: ArrayLike,
+    j: ArrayLike,
+    delta: ArrayLike,
+    geometry: GridGeometry = PROXIMAL_GRID,
+    counts: ArrayLike | None = None,
+) -> np.ndarray:
     """Add ``delta`` (+1 hit / -1 free, scalar or per point) at cells (i, j), then clip.
 
     Cells outside the grid are ignored. Summation is done in int32 before clipping so that,
@@ -163,16 +173,17 @@ def accumulate(i, j, delta, geometry: GridGeometry = PROXIMAL_GRID, counts=None)
     return clip_counts(total)
 
 
-def counts_to_log_odds(counts) -> np.ndarray:
+def counts_to_log_odds(counts: ArrayLike) -> np.ndarray:
     return LOG_ODDS_SCALE * np.asarray(counts, dtype=np.float32)
 
 
-def counts_to_prob(counts) -> np.ndarray:
+def counts_to_prob(counts: ArrayLike) -> np.ndarray:
     """P(occupied) per cell; 0.5 where there is no evidence."""
-    return (1.0 / (1.0 + np.exp(-counts_to_log_odds(counts)))).astype(np.float32)
+    prob: np.ndarray = (1.0 / (1.0 + np.exp(-counts_to_log_odds(counts)))).astype(np.float32)
+    return prob
 
 
-def prob_to_class(prob) -> np.ndarray:
+def prob_to_class(prob: ArrayLike) -> np.ndarray:
     """FREE / UNKNOWN / OCCUPIED per cell from P(occupied), by the paper's thresholds.
 
     NaN (no evidence) is unknown.
@@ -184,7 +195,7 @@ def prob_to_class(prob) -> np.ndarray:
     return cls
 
 
-def counts_to_class(counts) -> np.ndarray:
+def counts_to_class(counts: ArrayLike) -> np.ndarray:
     """FREE / UNKNOWN / OCCUPIED per cell of evidence counts (int64).
 
     int8 counts (the dtype everything stores) go through a 256-entry table made from this same
@@ -200,7 +211,7 @@ def counts_to_class(counts) -> np.ndarray:
 _CLASS_OF_INT8 = prob_to_class(counts_to_prob(np.arange(256, dtype=np.uint8).view(np.int8)))
 
 
-def one_hot(classes) -> np.ndarray:
+def one_hot(classes: ArrayLike) -> np.ndarray:
     """(..., H, W) class indices -> (..., 3, H, W) float32 one-hot in FREE/UNKNOWN/OCCUPIED
     order."""
     classes = np.asarray(classes)
@@ -210,7 +221,7 @@ def one_hot(classes) -> np.ndarray:
     return out
 
 
-def encode_counts(counts) -> np.ndarray:
+def encode_counts(counts: ArrayLike) -> np.ndarray:
     """Counts -> OccupancyGrid.data values (int8): -1 for no evidence, else round(100 p)."""
     counts = np.asarray(counts)
     wire = np.rint(100.0 * counts_to_prob(counts)).astype(np.int8)
@@ -218,10 +229,12 @@ def encode_counts(counts) -> np.ndarray:
     return wire
 
 
-def encode_prob(prob, known=None) -> np.ndarray:
+def encode_prob(prob: ArrayLike, known: ArrayLike | None = None) -> np.ndarray:
     """Probabilities in [0, 1] -> OccupancyGrid.data values; NaN or ``~known`` -> -1."""
     prob = np.asarray(prob, dtype=np.float32)
-    wire = np.rint(100.0 * np.clip(np.nan_to_num(prob, nan=0.5), 0.0, 1.0)).astype(np.int8)
+    wire: np.ndarray = np.rint(100.0 * np.clip(np.nan_to_num(prob, nan=0.5), 0.0, 1.0)).astype(
+        np.int8
+    )
     unknown = np.isnan(prob)
     if known is not None:
         unknown |= ~np.asarray(known, dtype=bool)
@@ -255,7 +268,7 @@ SENSED_FREE_CONFIDENCE_MIN = 90
 PREDICTED_FREE_CONFIDENCE_MAX = 89
 
 
-def decode_counts(wire, strict: bool = False) -> np.ndarray:
+def decode_counts(wire: ArrayLike, strict: bool = False) -> np.ndarray:
     """OccupancyGrid.data values -> counts; the exact inverse of ``encode_counts``.
 
     A value that no count encodes to (e.g. a predicted probability) maps to the nearest count
@@ -265,7 +278,8 @@ def decode_counts(wire, strict: bool = False) -> np.ndarray:
     idx = wire + 128
     exact = _WIRE_IS_COUNT[idx]
     if exact.all():
-        return _COUNT_OF_WIRE[idx].astype(COUNT_DTYPE)
+        counts_exact: np.ndarray = _COUNT_OF_WIRE[idx].astype(COUNT_DTYPE)
+        return counts_exact
     if strict:
         bad = np.unique(wire[~exact])[:5]
         raise ValueError(f"grid values {bad.tolist()} are not count encodings")
@@ -275,7 +289,7 @@ def decode_counts(wire, strict: bool = False) -> np.ndarray:
     return clip_counts(np.rint(counts))
 
 
-def decode_prob(wire) -> np.ndarray:
+def decode_prob(wire: ArrayLike) -> np.ndarray:
     """OccupancyGrid.data values -> P(occupied) (or whatever 0..100 means) with NaN for -1."""
     wire = np.asarray(wire).astype(np.float32)
     prob = wire / 100.0
@@ -283,7 +297,7 @@ def decode_prob(wire) -> np.ndarray:
     return prob
 
 
-def fuse_views(*views) -> np.ndarray:
+def fuse_views(*views: ArrayLike) -> np.ndarray:
     """The paper's Eq. 1 ground truth from several views' counts of the same grid.
 
     O* = max(|O_1|, ..., |O_n|) * sign(O_1 + ... + O_n): the strongest evidence any view has,

@@ -79,7 +79,7 @@ def read_path(data: bytes, max_poses: int) -> PathPositions:
         chars)."""
         if offset + 4 > size:
             raise _malformed("a string runs past the end")
-        length = u32.unpack_from(body, offset)[0]
+        length: int = u32.unpack_from(body, offset)[0]
         end = offset + 4 + length
         if length < 1 or end > size:
             raise _malformed(f"a string of {length} bytes does not fit")

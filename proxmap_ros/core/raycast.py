@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .grid import PROXIMAL_GRID, GridGeometry
 
@@ -66,7 +67,9 @@ def _clip_to_box(
     np.minimum(t_hi, t_far, out=t_hi)
 
 
-def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
+def traverse_cells(
+    u0: ArrayLike, v0: ArrayLike, u1: ArrayLike, v1: ArrayLike, size: int
+) -> Traversal:
     """Cells of a ``size`` x ``size`` grid crossed by segments given in cell units.
 
     ``u`` is the column coordinate (cell j spans u in [j, j + 1)), ``v`` the row coordinate.
@@ -167,7 +170,13 @@ def traverse_cells(u0, v0, u1, v1, size: int) -> Traversal:
     )
 
 
-def traverse_segments(x0, y0, x1, y1, geometry: GridGeometry = PROXIMAL_GRID) -> Traversal:
+def traverse_segments(
+    x0: ArrayLike,
+    y0: ArrayLike,
+    x1: ArrayLike,
+    y1: ArrayLike,
+    geometry: GridGeometry = PROXIMAL_GRID,
+) -> Traversal:
     """Cells of ``geometry`` crossed by base_link segments (x0, y0) -> (x1, y1)."""
     res = geometry.resolution
     return traverse_cells(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -32,7 +33,7 @@ class LatencyStats:
 class RateMeter:
     """Events per second over a sliding time window (wall clock, monotonic)."""
 
-    def __init__(self, window_s: float = 5.0, clock=time.monotonic):
+    def __init__(self, window_s: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:
         self._window = window_s
         self._clock = clock
         self._times: collections.deque[float] = collections.deque()

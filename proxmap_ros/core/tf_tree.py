@@ -17,11 +17,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable
+from typing import TYPE_CHECKING, Any, Generic, Iterable, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .transforms import OPTICAL_FROM_BODY
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 __all__ = [
     "StaticTransform",
@@ -42,6 +46,10 @@ __all__ = [
 #: 2D floor scanner: the mount is still used, but the caller is told
 LEVEL_TOLERANCE = math.radians(5.0)
 
+#: the sensor model a mount fills in: ``LaserModel`` or ``DepthCameraModel`` (a dataclass with
+#: the mount's fields, x, y, yaw and for a camera z, roll, pitch)
+ModelT = TypeVar("ModelT", bound="DataclassInstance")
+
 
 @dataclass(frozen=True)
 class StaticTransform:
@@ -50,7 +58,7 @@ class StaticTransform:
     matrix: np.ndarray  # 4x4, child -> parent
 
 
-def matrix_from_tq(translation, quaternion_xyzw) -> np.ndarray:
+def matrix_from_tq(translation: Iterable[float], quaternion_xyzw: Iterable[float]) -> np.ndarray:
     """4x4 homogeneous matrix from a translation (x, y, z) and a unit quaternion (x, y, z, w)."""
     x, y, z, w = (float(v) for v in quaternion_xyzw)
     n = math.sqrt(x * x + y * y + z * z + w * w)
@@ -69,7 +77,7 @@ def matrix_from_tq(translation, quaternion_xyzw) -> np.ndarray:
     return t
 
 
-def quaternion_from_matrix(rotation) -> tuple[float, float, float, float]:
+def quaternion_from_matrix(rotation: ArrayLike) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w) of a 3x3 rotation, ``w >= 0`` (the inverse of
     ``matrix_from_tq``)."""
     r = np.asarray(rotation, dtype=np.float64)
@@ -90,7 +98,7 @@ def quaternion_from_matrix(rotation) -> tuple[float, float, float, float]:
     return (sign * float(q[0]), sign * float(q[1]), sign * float(q[2]), sign * float(q[3]))
 
 
-def rpy_from_matrix(rotation) -> tuple[float, float, float]:
+def rpy_from_matrix(rotation: ArrayLike) -> tuple[float, float, float]:
     """(roll, pitch, yaw) with R = Rz(yaw) Ry(pitch) Rx(roll), the inverse of ``rotation_rpy``."""
     r = np.asarray(rotation, dtype=np.float64)
     pitch = -math.asin(max(-1.0, min(1.0, r[2, 0])))
@@ -112,7 +120,7 @@ class StaticTree:
     here too, as in tf2.
     """
 
-    def __init__(self, transforms: Iterable[StaticTransform] = ()):
+    def __init__(self, transforms: Iterable[StaticTransform] = ()) -> None:
         self._parent: dict[str, tuple[str, np.ndarray]] = {}
         for t in transforms:
             self.add(t)
@@ -154,10 +162,11 @@ class StaticTree:
         chain_t, root_from_t = self._to_root(target)
         if chain_s[-1] != chain_t[-1]:
             return None
-        return np.linalg.inv(root_from_t) @ root_from_s
+        source_in_target: np.ndarray = np.linalg.inv(root_from_t) @ root_from_s
+        return source_in_target
 
 
-def transforms_from_msg(msg) -> list[StaticTransform]:
+def transforms_from_msg(msg: Any) -> list[StaticTransform]:
     """The transforms of a tf2_msgs/TFMessage, live (rclpy) or decoded by rosbags: both have
     the same field names. A transform with a broken quaternion is left out (its frame then
     counts as unknown, which the caller reports)."""
@@ -181,7 +190,7 @@ class LaserMount:
     upside_down: bool  # the scan plane's normal points down: beam angles run the other way
 
 
-def laser_mount(base_from_laser) -> LaserMount:
+def laser_mount(base_from_laser: ArrayLike) -> LaserMount:
     """The 2D mount of a laser frame (its x-y plane is the scan plane) in the grid frame."""
     t = np.asarray(base_from_laser, dtype=np.float64)
     r = t[:3, :3]
@@ -194,7 +203,7 @@ def laser_mount(base_from_laser) -> LaserMount:
     )
 
 
-def camera_mount(base_from_optical) -> dict[str, float]:
+def camera_mount(base_from_optical: ArrayLike) -> dict[str, float]:
     """``DepthCameraModel`` pose parameters (camera body frame: x forward, pitch > 0 looks down)
     of an optical frame (z forward, x right, y down; REP-103: depth images are stamped in it)."""
     t = np.asarray(base_from_optical, dtype=np.float64)
@@ -210,7 +219,9 @@ def camera_mount(base_from_optical) -> dict[str, float]:
     }
 
 
-def flip_scan(ranges, angle_min: float, angle_increment: float):
+def flip_scan(
+    ranges: ArrayLike, angle_min: float, angle_increment: float
+) -> tuple[np.ndarray, float, float]:
     """A scan from an upside-down laser as the same scan from a level one: beam angles change
     sign, so the beams are reversed and the first angle becomes -(angle_min + (n - 1) inc)."""
     r = np.asarray(ranges)[::-1]
@@ -219,16 +230,16 @@ def flip_scan(ranges, angle_min: float, angle_increment: float):
 
 
 @dataclass(frozen=True)
-class Mount:
+class Mount(Generic[ModelT]):
     """The sensor model to use for one frame_id, where its mount came from, and any doubt."""
 
-    model: object  # LaserModel or DepthCameraModel with the mount filled in
+    model: ModelT  # the sensor model with the mount filled in
     source: str  # 'tf_static base_link -> laser' | 'parameters' | 'parameters (default; ...)'
     flipped: bool = False  # upside-down laser: use flip_scan on the readings
     problem: str | None = None  # one line for a throttled warning and /diagnostics
 
 
-class MountResolver:
+class MountResolver(Generic[ModelT]):
     """Which mount a sensor message's ``frame_id`` gets: ``/tf_static`` first, else parameters.
 
     The occupancy_mapper owns one; the bag tools fill its tree from the bag file, the live node
@@ -238,7 +249,9 @@ class MountResolver:
     too, that is almost certainly wrong on a real robot, so ``problem`` says so.
     """
 
-    def __init__(self, grid_frame: str, model, kind: str, parameters_are_defaults: bool):
+    def __init__(
+        self, grid_frame: str, model: ModelT, kind: str, parameters_are_defaults: bool
+    ) -> None:
         if kind not in ("laser", "camera"):
             raise ValueError(f"kind must be 'laser' or 'camera', got {kind!r}")
         self.grid_frame = _strip(grid_frame)
@@ -246,20 +259,20 @@ class MountResolver:
         self.kind = kind
         self.defaults = parameters_are_defaults
         self.tree = StaticTree()
-        self._cache: dict[str, Mount] = {}
+        self._cache: dict[str, Mount[ModelT]] = {}
 
     def add(self, transforms: Iterable[StaticTransform]) -> None:
         for t in transforms:
             self.tree.add(t)
         self._cache.clear()
 
-    def resolve(self, frame_id: str) -> Mount:
+    def resolve(self, frame_id: str) -> Mount[ModelT]:
         mount = self._cache.get(frame_id)
         if mount is None:
             mount = self._cache[frame_id] = self._resolve(_strip(frame_id))
         return mount
 
-    def _resolve(self, frame: str) -> Mount:
+    def _resolve(self, frame: str) -> Mount[ModelT]:
         import dataclasses
 
         if frame == self.grid_frame:

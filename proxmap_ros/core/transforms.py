@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -25,7 +26,14 @@ def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
-def pose_matrix(x=0.0, y=0.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray:
+def pose_matrix(
+    x: float = 0.0,
+    y: float = 0.0,
+    z: float = 0.0,
+    roll: float = 0.0,
+    pitch: float = 0.0,
+    yaw: float = 0.0,
+) -> np.ndarray:
     """4x4 homogeneous transform of a frame placed at (x, y, z) with the given roll/pitch/yaw."""
     t = np.eye(4)
     t[:3, :3] = rotation_rpy(roll, pitch, yaw)
@@ -72,7 +80,7 @@ def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
 
 
-def se2_inverse_apply(pose_xyyaw, points_xy) -> np.ndarray:
+def se2_inverse_apply(pose_xyyaw: tuple[float, float, float], points_xy: ArrayLike) -> np.ndarray:
     """Express world points (N, 2) in the frame of a planar pose (x, y, yaw) given in that
     world."""
     px, py, yaw = pose_xyyaw
@@ -81,7 +89,7 @@ def se2_inverse_apply(pose_xyyaw, points_xy) -> np.ndarray:
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
 
 
-def se2_apply(pose_xyyaw, points_xy) -> np.ndarray:
+def se2_apply(pose_xyyaw: tuple[float, float, float], points_xy: ArrayLike) -> np.ndarray:
     """Map points (N, 2) given in the frame of a planar pose into the pose's parent frame."""
     px, py, yaw = pose_xyyaw
     c, s = math.cos(yaw), math.sin(yaw)
