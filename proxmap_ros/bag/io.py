@@ -14,8 +14,9 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, Literal
 
+from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader, ReaderError, WriterError
 from rosbags.typesys import Stores, get_typestore
 
@@ -34,7 +35,7 @@ __all__ = [
     "typestore",
 ]
 
-ROSBAG2_VERSION = 9  # what rosbag2 on Jazzy writes
+ROSBAG2_VERSION: Literal[8, 9] = 9  # what rosbag2 on Jazzy writes
 
 
 @dataclass(frozen=True)
@@ -156,7 +157,10 @@ class BagReader:
     def topics(self) -> dict[str, TopicInfo]:
         out: dict[str, TopicInfo] = {}
         for name, info in self._open.topics.items():
-            out[name] = TopicInfo(name=name, msgtype=info.msgtype, count=info.msgcount)
+            # rosbags gives no type for a topic recorded with several: name them all, so no
+            # tool mistakes it for any one of them
+            msgtype = info.msgtype or " | ".join(sorted({c.msgtype for c in info.connections}))
+            out[name] = TopicInfo(name=name, msgtype=msgtype, count=info.msgcount)
         return out
 
     @property
@@ -234,7 +238,7 @@ class BagWriter:
                 f"cannot write bag '{self.path}': folder '{self.path.parent}' does not exist"
             )
         self._writer: CheckedWriter | None = None
-        self._connections: dict[str, object] = {}
+        self._connections: dict[str, Connection] = {}
         self.counts: dict[str, int] = {}
 
     def open(self) -> "BagWriter":

@@ -21,6 +21,7 @@ import zlib
 from collections import defaultdict
 from io import BytesIO
 from pathlib import Path
+from typing import Literal
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
@@ -129,7 +130,7 @@ class CheckedWriter(Writer):
 
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _CheckedMcapWriter}
 
-    def __init__(self, path: Path | str, *, version: int = 9):
+    def __init__(self, path: Path | str, *, version: Literal[8, 9] = 9) -> None:
         super().__init__(path, version=version, storage_plugin=StoragePlugin.MCAP)
         self.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
 

@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 from . import CliError
 
@@ -62,7 +63,7 @@ def calibrate_bag(
     stride: int = 4,
     inlier_m: float = 0.02,
     seed: int = 0,
-) -> dict:
+) -> dict[str, Any]:
     """The mount the floor of ``bag`` implies (``core.floor_plane.combine_fits``), with the topics,
     the image size and the bag's own ``/tf_static`` mount for the image frame where it has one."""
     import numpy as np
@@ -71,7 +72,7 @@ def calibrate_bag(
     from ..bag.io import BagReader, typestore
     from ..core.depth import check_camera_info, decode_depth_image
     from ..core.errors import InputRejected
-    from ..core.floor_plane import combine_fits, fit_floor, optical_points
+    from ..core.floor_plane import FloorFit, combine_fits, fit_floor, optical_points
     from ..core.tf_tree import camera_mount
     from .demo import input_topics
 
@@ -84,7 +85,11 @@ def calibrate_bag(
     wanted = set(np.linspace(0, n_images - 1, min(frames, n_images)).round().astype(int).tolist())
     store = typestore()
     rng = np.random.default_rng(seed)
-    info, fits, refused, frame_id, size = None, [], {}, None, None
+    info = None  # the latest CameraInfo
+    fits: list[FloorFit] = []
+    refused: dict[str, int] = {}
+    frame_id: str | None = None
+    size: tuple[int, int] | None = None
     with BagReader(bag) as reader:
         k = -1
         for m in reader.messages([image_t, info_t]):
@@ -119,7 +124,7 @@ def calibrate_bag(
             )
             if fit is not None:
                 fits.append(fit)
-    result = {
+    result: dict[str, Any] = {
         "bag": str(bag),
         "image_topic": image_t,
         "camera_info_topic": info_t,
@@ -156,7 +161,7 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def format_result(r: dict) -> str:
+def format_result(r: dict[str, Any]) -> str:
     deg = math.degrees
     w, h = r["image_size"]
     lines = [

@@ -76,7 +76,9 @@ class ShardWriter:
 
     def _write(self, arrays: dict[str, np.ndarray]) -> None:
         name = f"shard-{len(self._shards):05d}.npz"
-        np.savez_compressed(self.directory / name, **arrays)
+        # allow_pickle named, so that mypy does not match the arrays against it: shards hold
+        # numbers only
+        np.savez_compressed(self.directory / name, allow_pickle=False, **arrays)
         self._shards.append({"file": name, "count": int(len(arrays["inputs"]))})
 
     def close(self) -> Path:
