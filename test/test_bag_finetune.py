@@ -11,7 +11,8 @@ from learning_data import write_rooms
 
 from proxmap_ros.core import grid as g
 from proxmap_ros.learning.checkpoint import read_checkpoint
-from proxmap_ros.learning.training import LossSpec, TrainSettings, reconstruction_loss, train
+from proxmap_ros.learning.losses import LossSpec, reconstruction_loss
+from proxmap_ros.learning.training import TrainSettings, train
 
 
 def test_cells_the_target_does_not_know_leave_the_loss_or_count_their_weight():

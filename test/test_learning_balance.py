@@ -12,14 +12,13 @@ from learning_data import write_rooms
 
 from proxmap_ros.core import grid as g
 from proxmap_ros.learning.checkpoint import read_checkpoint
-from proxmap_ros.learning.training import (
+from proxmap_ros.learning.losses import (
     LossSpec,
-    TrainSettings,
     class_frequencies,
     class_weights,
     reconstruction_loss,
-    train,
 )
+from proxmap_ros.learning.training import TrainSettings, train
 
 
 def test_class_frequencies_count_signs_over_all_cells():

@@ -14,7 +14,8 @@ from learning_data import TINY, write_rooms
 
 from proxmap_ros.cli.main import main as proxmap
 from proxmap_ros.learning.checkpoint import load_checkpoint, read_checkpoint
-from proxmap_ros.learning.training import GANLoss, TrainSettings, reconstruction_loss, train
+from proxmap_ros.learning.losses import GANLoss, reconstruction_loss
+from proxmap_ros.learning.training import TrainSettings, train
 
 
 @pytest.fixture(scope="module")

@@ -301,7 +301,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _machine() -> str:
-    from ..learning.training import _machine as machine
+    from ..learning.training import machine
 
     return machine() + " (bag-eval runs on the CPU)"
 

@@ -5,5 +5,9 @@
 - ``checkpoint``  model files: state_dict + JSON config
 - ``inference``   ``GridPredictor`` for one grid at a time (the predictor node uses it)
 - ``training``    ``train()``: one function for every variant, CPU, CUDA or torchrun/DDP
+- ``pairs``       training pairs: loading a dataset, shuffled and augmented batches
+- ``losses``      the loss terms (discriminative, pix2pix) and their class balance
+- ``distributed`` the collective calls of a torchrun run (no-ops in one process)
+- ``train_log``   a run's ``log.csv`` and loss curves
 - ``metrics``     the paper's evaluation cells, confusion matrices, P/R/F1, baseline fills
 """

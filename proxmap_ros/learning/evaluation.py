@@ -22,7 +22,7 @@ from ..data.shards import load_dataset, read_manifest
 from . import metrics as M
 from .checkpoint import CheckpointError, load_checkpoint
 from .inference import geometry_from_config, predict_batch
-from .training import dataset_geometry
+from .pairs import dataset_geometry
 from .unet import fuse_batchnorm
 
 NO_PREDICTION = "No prediction (input)"
