@@ -10,4 +10,6 @@
 - ``distributed`` the collective calls of a torchrun run (no-ops in one process)
 - ``train_log``   a run's ``log.csv`` and loss curves
 - ``metrics``     the paper's evaluation cells, confusion matrices, P/R/F1, baseline fills
+- ``cards``       model cards, and the command line that writes them and docs/results.md
+- ``results_page`` docs/results.md from the evaluation JSON and the model files
 """
