@@ -1,6 +1,6 @@
 """rosbag2 MCAP bags: raw reading/writing (``io``, no rclpy), message (de)serialisation through
-rclpy (``codec``), live replay with recording (``replay``, rclpy). The bundled bags come from the
-simulator (``proxmap_ros.sim.simbags``)."""
+rclpy (``codec``), live replay (``replay``, rclpy) with its recording side (``recorder``). The
+bundled bags come from the simulator (``proxmap_ros.sim.simbags``)."""
 
 from .io import BagError, BagMessage, BagReader, BagWriter, TopicInfo
 

@@ -30,9 +30,9 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..core import grid as g
 from ..core.grid import PROXIMAL_GRID, GridGeometry, fuse_views
@@ -217,7 +217,7 @@ def select_views(
 def motion_truth(
     view_counts: np.ndarray,
     poses: np.ndarray,
-    stamps_ns: Sequence[int],
+    stamps_ns: ArrayLike,
     known: np.ndarray,
     settings: MotionTruthSettings = MotionTruthSettings(),
     inputs: np.ndarray | None = None,

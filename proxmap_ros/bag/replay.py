@@ -42,19 +42,21 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Mapping, Sequence
 
 from ..core.stamps import set_stamp
 from .codec import message_class
-from .io import (
-    BagError,
-    BagMessage,
-    BagReader,
-    BagWriter,
-    has_header,
-    header_stamp_ns,
-    normalise_topic,
-)
+from .errors import ReplayError
+from .io import BagError, BagMessage, BagReader, has_header, header_stamp_ns, normalise_topic
+from .recorder import DIAGNOSTICS, LiveRecorder
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.executors import Executor
+    from rclpy.node import Node
+    from rclpy.publisher import Publisher
+
+    from ..ros.executors import PerNodeExecutors
 
 __all__ = [
     "ReplayError",
@@ -74,10 +76,6 @@ SENSOR_TYPES = (
     "sensor_msgs/msg/PointCloud2",
     "sensor_msgs/msg/CompressedImage",
 )
-
-
-class ReplayError(BagError):
-    """The live graph did not come up (no subscriber / publisher matched before the deadline)."""
 
 
 @dataclass
@@ -138,7 +136,7 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def spinning(executor) -> Iterator[None]:
+def spinning(executor: Executor | PerNodeExecutors) -> Iterator[None]:
     """Spin ``executor`` in a background thread for the duration of the block.
 
     The context ending under it (a signal, another thread's shutdown) ends the thread quietly;
@@ -183,8 +181,12 @@ class BagReplayer:
     """
 
     def __init__(
-        self, node, bag: str | Path, out: str | Path | None, options: ReplayOptions | None = None
-    ):
+        self,
+        node: Node,
+        bag: str | Path,
+        out: str | Path | None,
+        options: ReplayOptions | None = None,
+    ) -> None:
         self.node = node
         self.options = options or ReplayOptions()
         if self.options.rate < 0:
@@ -227,20 +229,13 @@ class BagReplayer:
         self.pace_output = (
             normalise_topic(self.options.pace_output)
             if self.options.pace_output
-            else next((t for t in self.record if t != "/diagnostics"), None)
+            else next((t for t in self.record if t != DIAGNOSTICS), None)
         )
         if self.pace_output is not None and self.pace_output not in self.record:
             self.record.append(self.pace_output)
-        self._lock = threading.Condition()
-        self._received: dict[str, int] = {t: 0 for t in self.record}
-        self._last_receive = time.monotonic()
-        self._receive_stamps: dict[str, list[tuple[int, float]]] = {t: [] for t in self.record}
-        self._publish_times: dict[int, float] = {}
-        self._writer: BagWriter | None = None
-        self._closed = False
-        self._publishers: dict[str, object] = {}
-        self._subscriptions: dict[str, object] = {}
-        self._clock_pub = None
+        self.recorder = LiveRecorder(node, self.record)
+        self._publishers: dict[str, Publisher] = {}
+        self._clock_pub: Publisher | None = None
         self._passes_done = 0
 
     # --- set-up ----------------------------------------------------------------------------
@@ -309,73 +304,6 @@ class BagReplayer:
 
             self._clock_pub = self.node.create_publisher(Clock, "/clock", 10)
 
-    def _discover_types(self, deadline: float) -> dict[str, str]:
-        """Types of the recorded topics, from the graph (their publishers must exist)."""
-        types: dict[str, str] = {}
-        while True:
-            graph = dict(self.node.get_topic_names_and_types())
-            for t in self.record:
-                if t not in types and graph.get(t):
-                    types[t] = graph[t][0]
-            if len(types) == len(self.record):
-                return types
-            if time.monotonic() > deadline:
-                missing = [t for t in self.record if t not in types]
-                raise ReplayError(
-                    f"no publisher of {', '.join(missing)} appeared within "
-                    f"{self.options.discovery_timeout_s:g} s; is the node running and "
-                    "are its topics remapped as expected?"
-                )
-            time.sleep(0.05)  # graph polling interval (the graph has no wait-for-topic call)
-
-    def _record_qos(self, topic: str):
-        """Reliable unless a publisher of the topic is best effort (then reliable would not
-        match)."""
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        infos = self.node.get_publishers_info_by_topic(topic)
-        best_effort = any(
-            i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos
-        )
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=100,
-            reliability=ReliabilityPolicy.BEST_EFFORT
-            if best_effort
-            else ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.VOLATILE,
-        )
-
-    def _create_subscriptions(self, types: dict[str, str]) -> None:
-        for topic in self.record:
-            msgtype = types[topic]
-            stamped = has_header(msgtype)
-            self._subscriptions[topic] = self.node.create_subscription(
-                message_class(msgtype),
-                topic,
-                self._make_callback(topic, msgtype, stamped),
-                self._record_qos(topic),
-                raw=True,
-            )
-
-    def _make_callback(self, topic: str, msgtype: str, stamped: bool) -> Callable[[bytes], None]:
-        def on_message(data: bytes) -> None:
-            now_wall = time.monotonic()
-            receive_ns = time.time_ns()
-            with self._lock:
-                if self._closed:
-                    return  # after the end: neither recorded nor counted
-                if self._writer is not None:
-                    self._writer.write(topic, msgtype, receive_ns, data)
-                self._received[topic] += 1
-                if topic != "/diagnostics":
-                    self._last_receive = now_wall
-                if stamped:
-                    self._receive_stamps[topic].append((header_stamp_ns(data), now_wall))
-                self._lock.notify_all()
-
-        return on_message
-
     def _wait_matched(self, deadline: float) -> None:
         wanted = dict(self.options.wait_subscribers or {})
         if self.options.wait_subscribers is None and self.pace_input is not None:
@@ -401,11 +329,7 @@ class BagReplayer:
                 if t not in wanted
                 and pub.get_subscription_count() < self.node.count_subscribers(t)
             ]
-            short += [
-                f"{t} (no publisher matched)"
-                for t, s in self._subscriptions.items()
-                if s.get_publisher_count() < 1
-            ]
+            short += self.recorder.unmatched()
             if not short:
                 return
             if time.monotonic() > deadline:
@@ -424,27 +348,17 @@ class BagReplayer:
         start = time.monotonic()
         deadline = start + self.options.discovery_timeout_s
         self._create_publishers()
-        types = self._discover_types(deadline) if self.record else {}
-        self._create_subscriptions(types)
+        timeout_s = self.options.discovery_timeout_s
+        types = self.recorder.discover_types(deadline, timeout_s) if self.record else {}
+        self.recorder.subscribe(types)
         self._wait_matched(deadline)
-        with contextlib.ExitStack() as stack:
-            if self.out is not None:
-                self._writer = stack.enter_context(BagWriter(self.out))
-                for topic in self.record:
-                    self._writer.add_topic(topic, types[topic])
-            try:
-                published, timeouts = self._publish_all(progress)
-                settled = self._settle(published)
-            finally:
-                with self._lock:
-                    self._closed = True  # late callbacks must not touch a closed (or removed) bag
-                    self._writer = None
-        for sub in self._subscriptions.values():
-            self.node.destroy_subscription(sub)
-        self._subscriptions.clear()
-        with self._lock:
-            recorded = dict(self._received)
-            latencies = self._latencies()
+        with self.recorder.writing(self.out, types):
+            published, timeouts = self._publish_all(progress)
+            expected = published.get(self.live(self.pace_input), 0) if self.pace_input else 0
+            settled = self.recorder.settle(
+                self.pace_output, expected, self.options.settle_s, self.options.settle_timeout_s
+            )
+        recorded, latencies = self.recorder.finish()
         return ReplayResult(
             published=published,
             recorded=recorded,
@@ -459,7 +373,7 @@ class BagReplayer:
             passes=self._passes_done,
         )
 
-    def _publish_all(self, progress) -> tuple[dict[str, int], int]:
+    def _publish_all(self, progress: Callable[[int], None] | None) -> tuple[dict[str, int], int]:
         published = {self.live(t): 0 for t in self.play}
         lock_step = (
             self.options.rate == 0 and self.pace_input is not None and self.pace_output is not None
@@ -520,10 +434,10 @@ class BagReplayer:
             delay = t0 + elapsed_ns / 1e9 / opts.rate - time.monotonic()
             if delay > 0:
                 time.sleep(delay)  # the bag's own spacing, not a wait for the graph
-        elif lock_step and is_pace:
+        elif lock_step and is_pace and self.pace_output is not None:
             sent = published[self.live(msg.topic)]
-            if not self._wait_answers(
-                sent - state["lost"] - opts.pace_window + 1, opts.pace_timeout_s
+            if not self.recorder.wait_count(
+                self.pace_output, sent - state["lost"] - opts.pace_window + 1, opts.pace_timeout_s
             ):
                 state["timeouts"] += 1
                 state["lost"] += 1
@@ -538,44 +452,8 @@ class BagReplayer:
             set_stamp(clock.clock, clock_ns)
             self._clock_pub.publish(clock)
         if remember_stamp:
-            with self._lock:
-                self._publish_times[header_stamp_ns(msg.data)] = time.monotonic()
+            self.recorder.remember_publish(header_stamp_ns(msg.data))
         self._publishers[self.live(msg.topic)].publish(msg.data)
-
-    def _wait_answers(self, needed: int, timeout: float) -> bool:
-        """Block until the pace output has ``needed`` messages (condition wait, with deadline)."""
-        if needed <= 0:
-            return True
-        with self._lock:
-            return self._lock.wait_for(lambda: self._received[self.pace_output] >= needed, timeout)
-
-    def _settle(self, published: dict[str, int]) -> str:
-        opts = self.options
-        deadline = time.monotonic() + opts.settle_timeout_s
-        expected = published.get(self.live(self.pace_input), 0) if self.pace_input else 0
-        with self._lock:
-            self._last_receive = max(self._last_receive, time.monotonic())
-            while True:
-                now = time.monotonic()
-                if self.pace_output is not None and self._received[self.pace_output] >= expected:
-                    return "every expected output arrived"
-                if now - self._last_receive >= opts.settle_s:
-                    return f"outputs quiet for {opts.settle_s:g} s"
-                if now >= deadline:
-                    return f"settle deadline of {opts.settle_timeout_s:g} s"
-                self._lock.wait(timeout=min(deadline, self._last_receive + opts.settle_s) - now)
-
-    def _latencies(self) -> dict[str, list[float]]:
-        out: dict[str, list[float]] = {}
-        for topic, stamps in self._receive_stamps.items():
-            lat = [
-                received - self._publish_times[stamp]
-                for stamp, received in stamps
-                if stamp in self._publish_times
-            ]
-            if lat:
-                out[topic] = lat
-        return out
 
 
 def replay_bag(
@@ -583,9 +461,9 @@ def replay_bag(
     out: str | Path | None,
     options: ReplayOptions | None = None,
     *,
-    nodes: Sequence = (),
-    context=None,
-    progress=None,
+    nodes: Sequence[Node] = (),
+    context: Context | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> ReplayResult:
     """Replay with a node of our own; ``nodes`` (e.g. a composed chain) share its executor.
 
