@@ -116,6 +116,7 @@ def main(args: argparse.Namespace) -> int:
     from ..learning.inference import GridPredictor, predict_batch
     from ..ros.grid_msgs import grid_from_msg
     from . import demo
+    from .demo_report import read_outputs
 
     if not 0.0 <= args.start_fraction < 1.0:
         raise CliError(f"--start-fraction must be in [0, 1), got {args.start_fraction}")
@@ -140,7 +141,7 @@ def main(args: argparse.Namespace) -> int:
     if rc != 0:
         raise CliError(f"the chain did not answer (see {out / 'demo' / 'summary.txt'})")
     chain = json.loads((out / "demo" / "summary.json").read_text())
-    grids, _ = demo._read_outputs(out / "demo" / "grids", demo._namespace(args.namespace))
+    grids, _ = read_outputs(out / "demo" / "grids", demo.parse_namespace(args.namespace))
     t_chain = time.monotonic() - t0
 
     # 2. the ground truth of the robot's motion

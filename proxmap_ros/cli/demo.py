@@ -4,7 +4,7 @@ replay -> occupancy_mapper -> predictor -> speed_governor (whichever of them thi
 can start), all composed into one executor (``nodes.composition``). The outputs are recorded into
 ``OUT/grids`` (rosbag2 MCAP), a few frames are drawn into ``OUT/sheet.png`` in the paper's
 colours, and ``OUT/summary.txt`` (+ ``summary.json``) says what went in, what came out, how fast,
-and what was dropped or skipped.
+and what was dropped or skipped (``demo_report`` writes those three).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..inputs import INPUTS, PROFILES
 from . import CliError, ros_init
+from . import demo_report as report
 
 HELP = (
     "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
@@ -111,7 +112,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _namespace(text: str) -> str:
+def parse_namespace(text: str) -> str:
     """'' or an absolute namespace without a trailing slash ('/demo')."""
     import re
 
@@ -226,74 +227,6 @@ def _prepare_out(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def _percentiles_ms(values) -> dict[str, float]:
-    import numpy as np
-
-    if not values:
-        return {}
-    p50, p95 = np.percentile(np.asarray(values) * 1e3, [50, 95])
-    return {"p50_ms": round(float(p50), 2), "p95_ms": round(float(p95), 2), "n": len(values)}
-
-
-def _node_figures(node) -> dict[str, str]:
-    diag = getattr(node, "diag", None)
-    if diag is None:
-        return {}
-    return {kv.key: kv.value for kv in diag.status().values}
-
-
-def _read_outputs(bag: Path, ns: str = ""):
-    """Recorded grids by topic (namespace removed) and stamp, and the speed scales, from the output
-    bag."""
-    from ..bag.codec import deserialize
-    from ..bag.io import BagReader
-
-    grids: dict[str, dict[int, object]] = {}
-    scales: list[float] = []
-    with BagReader(bag) as reader:
-        for m in reader.messages():
-            topic = m.topic[len(ns) :]
-            if m.msgtype == "nav_msgs/msg/OccupancyGrid":
-                msg = deserialize(m.data, m.msgtype)
-                stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-                grids.setdefault(topic, {})[stamp] = msg
-            elif topic == "/proxmap/speed_scale":
-                scales.append(float(deserialize(m.data, m.msgtype).data))
-    return grids, scales
-
-
-def _sheet(grids, frames: int, path: Path, footer: str) -> Path | None:
-    from .. import viz
-    from ..ros.grid_msgs import grid_from_msg
-
-    observed = grids.get("/proxmap/observed", {})
-    if not observed:
-        return None
-    stamps = sorted(observed)
-    picks = [
-        stamps[round(k * (len(stamps) - 1) / max(1, frames - 1))]
-        for k in range(min(frames, len(stamps)))
-    ]
-    columns = [
-        ("/proxmap/observed", "observed", viz.wire_rgb),
-        ("/proxmap/predicted", "predicted", viz.wire_rgb),
-        ("/proxmap/free_confidence", "free confidence", viz.confidence_rgb),
-    ]
-    columns = [c for c in columns if grids.get(c[0])]
-    # one row per output, one column per frame: wide sheets read like a film strip
-    rows = []
-    for topic, _, draw in columns:
-        row = []
-        for stamp in picks:
-            msg = grids[topic].get(stamp)
-            row.append(draw(grid_from_msg(msg)[0]) if msg is not None else None)
-        rows.append(row)
-    titles = [f"t = {(stamp - stamps[0]) / 1e9:.1f} s" for stamp in picks]
-    return viz.save_sheet(
-        rows, path, titles=titles, row_labels=[c[1] for c in columns], footer=footer
-    )
-
-
 def main(args: argparse.Namespace) -> int:
     from ..resources import bag_path
 
@@ -301,7 +234,7 @@ def main(args: argparse.Namespace) -> int:
         raise CliError(f"--rate must be >= 0, got {args.rate}")
     if args.frames < 1:
         raise CliError(f"--frames must be at least 1, got {args.frames}")
-    ns = _namespace(args.namespace)
+    ns = parse_namespace(args.namespace)
     optional = ("predictor", "speed_governor")
     unknown = set(args.skip) - set(optional)
     if unknown:
@@ -321,15 +254,18 @@ def main(args: argparse.Namespace) -> int:
     _prepare_out(out)
 
     import rclpy
+    from rclpy.node import Node
     from tqdm import tqdm
 
-    from ..bag.replay import BagReplayer, ReplayOptions, spinning
-    from ..nodes.composition import CHAIN, build_chain, make_executor
+    from ..bag.io import BagReader
+    from ..bag.replay import BagReplayer, ReplayOptions, parse_remaps, spinning
+    from ..nodes.composition import CHAIN, Stage, build_chain, make_executor
     from ..ros.errors import StartupError
 
     stages = [s for s in CHAIN if s.name not in args.skip]
     ros_init(["--ros-args", "-r", f"__ns:={ns}"] if ns else [])
-    built = []
+    built: list[tuple[Stage, Node]] = []
+    own: list[Node] = []  # the replay's node
     try:
         try:
             built, skipped = build_chain(stages, parameters, defaults=chosen.chain_defaults())
@@ -341,8 +277,6 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {stage.name} left out: {reason}")
         grid_outputs = [s.grid_output for s, _ in built if s.grid_output]
         record = [ns + t for s, _ in built for t in s.outputs]
-        from ..bag.io import BagReader
-        from ..bag.replay import parse_remaps
 
         with BagReader(bag) as reader:
             topics = reader.topics
@@ -357,7 +291,10 @@ def main(args: argparse.Namespace) -> int:
         play = list(args.play_topics) if args.play_topics else None
         if play is not None:
             play += [t for t in inputs if t not in play]  # the chain cannot run without its input
+        from ..nodes.occupancy_mapper import OccupancyMapperNode
+
         mapper = next(n for s, n in built if s.name == "occupancy_mapper")
+        assert isinstance(mapper, OccupancyMapperNode)  # CHAIN's occupancy_mapper stage
         mapper.add_static_transforms(static_transforms_of(bag))
         options = ReplayOptions(
             rate=args.rate,
@@ -370,84 +307,43 @@ def main(args: argparse.Namespace) -> int:
             settle_s=2.0,
             clock=True,
         )
-        from rclpy.node import Node
-
         replay_node = Node("proxmap_demo_replay")
-        built.append((None, replay_node))
+        own.append(replay_node)
         replayer = BagReplayer(replay_node, bag, out / "grids", options)
         if replayer.left_out_line():
             print(replayer.left_out_line())
-        executor = make_executor([n for _, n in built])
+        executor = make_executor([n for _, n in built] + own)
         with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
             result = replayer.run(bar.update)
-        figures = {stage.name: _node_figures(node) for stage, node in built if stage is not None}
-        stage_outputs = {stage.name: stage.outputs for stage, _ in built if stage is not None}
+        figures = {stage.name: report.node_figures(node) for stage, node in built}
+        stage_outputs = {stage.name: stage.outputs for stage, _ in built}
         mount = mapper.mount_source
     finally:
-        for _, node in built:
+        for node in [n for _, n in built] + own:
             node.destroy_node()
         rclpy.try_shutdown()
 
-    grids, scales = _read_outputs(out / "grids", ns)
+    grids, scales = report.read_outputs(out / "grids", ns)
     frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
     print(f"mount:   {mount}")
-    summary = {
-        "bag": str(bag),
-        "input": args.input,
-        "rate": args.rate,
-        "out": str(out),
-        "chain": names,
-        "left_out": {s.name: r for s, r in skipped},
-        "frames_in": frames_in,
-        "sensor_topic": sensor_topic,
-        "mount": mount,
-        "not_published": result.left_out,
-        "namespace": ns or "/",
-        "outputs": {t[len(ns) :]: n for t, n in sorted(result.recorded.items())},
-        "latency_from_sensor": {
-            t[len(ns) :]: _percentiles_ms(v) for t, v in sorted(result.latencies_s.items())
-        },
-        "unanswered_frames": result.expected_missing(),
-        "dropped_by_mapper": {
-            k: int(v)
-            for k, v in figures.get("occupancy_mapper", {}).items()
-            if k.startswith("dropped")
-        },
-        "skipped_by_predictor": int(figures["predictor"]["skipped_grids"])
-        if "predictor" in figures
-        else None,
-        "mapper_processing_ms": {
-            k: float(v)
-            for k, v in figures.get("occupancy_mapper", {}).items()
-            if k.startswith("processing_")
-        },
-        "speed_scale": (
-            {
-                "min": min(scales),
-                "mean": sum(scales) / len(scales),
-                "max": max(scales),
-                "n": len(scales),
-            }
-            if scales
-            else None
-        ),
-        "delivery": delivery(
-            figures,
-            stage_outputs,
-            {t[len(ns) :]: n for t, n in result.recorded.items()},
-            frames_in,
-            SENSOR_TYPES_IN.get(args.input),
-        ),
-        "ended": result.settled,
-        "wall_s": round(result.wall_s, 2),
-    }
-    if "predictor" in figures:
-        summary["predictor_inference_ms"] = {
-            k: figures["predictor"].get(k) for k in ("inference_p50_ms", "inference_p95_ms")
-        }
-        summary["model"] = figures["predictor"].get("model")
-    text = format_summary(summary)
-    sheet = _sheet(
+    summary = report.summarise(
+        bag=bag,
+        input_kind=args.input,
+        rate=args.rate,
+        out=out,
+        ns=ns,
+        chain=names,
+        skipped=skipped,
+        frames_in=frames_in,
+        sensor_topic=sensor_topic,
+        mount=mount,
+        result=result,
+        figures=figures,
+        stage_outputs=stage_outputs,
+        scales=scales,
+    )
+    text = report.format_summary(summary)
+    sheet = report.sheet(
         grids,
         args.frames,
         out / "sheet.png",
@@ -466,104 +362,3 @@ def main(args: argparse.Namespace) -> int:
         print(f"proxmap demo: error: no {grid_outputs[-1]} came out of the chain")
         return 1
     return 0
-
-
-# the mapper's input monitor of each input
-SENSOR_TYPES_IN = {"scan": "scan", "depth": "depth_image"}
-
-
-def delivery(
-    figures: dict[str, dict[str, str]],
-    outputs: dict[str, tuple[str, ...]],
-    recorded: dict[str, int],
-    frames_in: int,
-    mapper_topic: str | None,
-) -> dict:
-    """What each node published against what the recorder got, and what the mapper received of
-    the frames the replay published: loss that no queue reports (issue 10, item 11; one demo at
-    ``--rate 5`` recorded 197 of 200 cmd_vel and said nothing)."""
-    topics = {}
-    for name, names in outputs.items():
-        published = figures.get(name, {}).get("messages_out")
-        for topic in names:
-            if published is not None and topic in recorded:
-                topics[topic] = {
-                    "published": int(published),
-                    "recorded": int(recorded[topic]),
-                    "missing": max(0, int(published) - int(recorded[topic])),
-                }
-    mapper = figures.get("occupancy_mapper", {})
-    received = mapper.get("messages_in")
-    return {
-        "topics": topics,
-        "sensor_frames": {
-            "published": frames_in,
-            "received_by_mapper": int(received) if received else None,
-            "lost_by_stamps": int(mapper.get(f"topic.{mapper_topic}.lost", 0)),
-        },
-        "missing_total": (
-            sum(t["missing"] for t in topics.values())
-            + (max(0, frames_in - int(received)) if received is not None else 0)
-        ),
-    }
-
-
-def format_summary(s: dict) -> str:
-    lines = [
-        f"proxmap demo: {s['bag']} ({s['input']}, rate {s['rate']:g}) -> {s['out']}",
-        f"chain:   replay -> {' -> '.join(s['chain'])}",
-    ]
-    for name, reason in s["left_out"].items():
-        lines.append(f"         left out {name}: {reason}")
-    lines.append(f"in:      {s['frames_in']} frames on {s['sensor_topic']}")
-    lines.append("out:     " + ", ".join(f"{t} {n}" for t, n in s["outputs"].items()))
-    for topic, p in s["latency_from_sensor"].items():
-        if p:
-            lines.append(
-                f"latency: sensor -> {topic}: p50 {p['p50_ms']:.1f} ms, p95 {p['p95_ms']:.1f} ms"
-            )
-    if s["mapper_processing_ms"]:
-        m = s["mapper_processing_ms"]
-        lines.append(
-            f"mapper:  processing p50 {m.get('processing_p50_ms', float('nan')):.2f} ms, "
-            f"p95 {m.get('processing_p95_ms', float('nan')):.2f} ms"
-        )
-    if s.get("predictor_inference_ms"):
-        p = s["predictor_inference_ms"]
-        lines.append(
-            f"model:   {s.get('model')} inference p50 {p['inference_p50_ms']} ms, "
-            f"p95 {p['inference_p95_ms']} ms"
-        )
-    dropped = s["dropped_by_mapper"]
-    reasons = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in dropped.items() if "." in k)
-    lines.append(
-        f"dropped: {dropped.get('dropped_total', 0)} by occupancy_mapper"
-        + (f" ({reasons})" if reasons else "")
-    )
-    if s["skipped_by_predictor"] is not None:
-        lines.append(f"skipped: {s['skipped_by_predictor']} grids by predictor")
-    lines.append(f"unanswered: {s['unanswered_frames']} of {s['frames_in']} frames")
-    d = s.get("delivery")
-    if d:
-        frames = d["sensor_frames"]
-        parts = [
-            f"{t} {v['recorded']} of {v['published']}"
-            + (f" ({v['missing']} lost)" if v["missing"] else "")
-            for t, v in d["topics"].items()
-        ]
-        if frames["received_by_mapper"] is not None:
-            lost = frames["published"] - frames["received_by_mapper"]
-            parts.insert(
-                0,
-                f"mapper got {frames['received_by_mapper']} of {frames['published']} frames"
-                + (f" ({lost} lost)" if lost > 0 else ""),
-            )
-        lines.append("recorded: " + ", ".join(parts))
-    if s["speed_scale"]:
-        v = s["speed_scale"]
-        lines.append(
-            f"speed:   scale min {v['min']:.2f}, mean {v['mean']:.2f}, max {v['max']:.2f} "
-            f"(n={v['n']})"
-        )
-    lines.append(f"ended:   {s['ended']} after {s['wall_s']:.1f} s")
-    return "\n".join(lines)
