@@ -14,8 +14,8 @@ context down, waking every executor) then chains to this one instead of to Pytho
 
 On leaving the block after a stop signal, both signals are ignored for the rest of the process:
 the interpreter's finalization puts SIG_DFL back in place of any Python handler, and a second
-SIGINT in those last milliseconds (the predictor's torch threads take a while to go) killed the
-process with -2 after a clean shutdown (measured: main() had returned 0). Without a signal the
+SIGINT in those last milliseconds (the predictor's torch threads take a while to go) would kill
+the process with -2 after a clean shutdown, after main() had returned 0. Without a signal the
 previous handlers come back, so a caller in the same process (a test) keeps its own.
 
 This module imports no rclpy.
@@ -100,10 +100,9 @@ def worker_init() -> None:
     its ``Pool.terminate`` ends the workers with SIGTERM, whose default they keep. Why not let
     them take the group's signal: forked workers inherit the parent's handler and would each
     print a ``KeyboardInterrupt`` traceback, and a worker killed while it holds the pool's
-    task-queue lock (an idle worker waits holding it) deadlocks ``Pool.terminate`` for good
-    (seen: ``dataset generate`` hung on SIGTERM to its group). A parent killed outright still
-    ends them: their task pipe closes. (systemd's default KillMode signals every process of the
-    unit, not a group; there the deadlock remains possible.)
+    task-queue lock (an idle worker waits holding it) deadlocks ``Pool.terminate`` for good. A
+    parent killed outright still ends them: their task pipe closes. (systemd's default KillMode
+    signals every process of the unit, not a group; there the deadlock remains possible.)
     """
     os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)

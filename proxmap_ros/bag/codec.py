@@ -3,8 +3,8 @@
 rclpy's serialiser is the one the middleware uses, so bytes made here hold exactly what a
 publisher would have put on the wire and what ``ros2 bag record`` would have stored, with one
 difference: ``serialize`` zeroes the CDR alignment padding. rclpy leaves those bytes as whatever
-was in memory (the padding after a frame_id differed between two runs), so without this, a bag
-made twice from the same values would differ in its bytes.
+was in memory (the padding after a frame_id, say), so without this, a bag made twice from the
+same values could differ in its bytes.
 """
 
 from __future__ import annotations

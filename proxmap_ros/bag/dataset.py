@@ -17,9 +17,8 @@ anything.
 Training and validation frames are thinned by motion: a frame is kept when the robot has moved
 ``spacing_m`` or turned ``turn`` since the last kept one. At 10 Hz and 0.4 m/s consecutive scans
 are 4 cm apart and nearly the same grid; without thinning a 10-minute drive would be 4000 pairs
-that cost an hour of CPU training per epoch and teach what 1000 would. The Intel Lab drive (a
-scan every ~0.7 m or ~20 degrees) loses 9 of its 637 training and validation frames to it. The
-test part keeps every frame.
+that cost an hour of CPU training per epoch and teach what 1000 would. The test part keeps every
+frame.
 
 The manifest names each bag by the sha256 of its files, with the frame counts, the ground-truth
 settings and the split rule, so a dataset can be traced back to the drive it came from.

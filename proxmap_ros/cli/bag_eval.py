@@ -163,8 +163,8 @@ def main(args: argparse.Namespace) -> int:
     first = int(round(args.start_fraction * len(pairs.stamps_ns)))
     frames = [k for k in range(first, len(pairs.stamps_ns)) if pairs.usable[k]]
 
-    # 3. scores, in batches. One torch thread: small ops on 256 x 256 grids, where a second thread
-    # on a loaded 2-core machine made each call up to 5x slower
+    # 3. scores, in batches. One torch thread: on small ops (256 x 256 grids) a second thread
+    # mostly waits for the first, and on a loaded machine it slows every call
     import torch
 
     torch.set_num_threads(1)

@@ -1,9 +1,9 @@
 """A depth camera's mount from the floor it sees: RANSAC plane fit -> height, pitch and roll. Pure
 numpy.
 
-A wrong mount is silent in the counts: real hand-held frames (camera ~1.35 m up, pitched ~15
-degrees down) read with the defaults (0.5 m, level) put the floor 0.3-0.8 m below the grid's
-floor plane, so it all counts as obstacle. The floor itself says where the camera is: in the
+A wrong mount is silent in the counts: frames from a camera held higher and pitched further down
+than the defaults (0.5 m, level) say put the floor below the grid's floor plane, so it all counts
+as obstacle. The floor itself says where the camera is: in the
 optical frame it is a plane ``n . p + d = 0``; with ``n`` the floor's up normal, ``d`` is the
 camera's height above it and ``n`` fixes pitch and roll (yaw, x and y are not observable from a
 floor and stay as they are).

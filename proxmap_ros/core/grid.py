@@ -2,7 +2,7 @@
 
 Every other module (sensor models, simulator, networks, nodes, bag tools) takes these numbers
 from here, so a change of grid size or threshold is a change in one file. The conventions are
-those of ``shared/INTERFACES.md``:
+those of ``docs/interfaces.md``:
 
 - The grid is a square patch of ``base_link`` in front of the robot, 5 m x 5 m, x in [0, 5),
   y in [-2.5, 2.5), 256 x 256 cells.

@@ -1,8 +1,8 @@
 """nav_msgs/Path positions straight from its CDR bytes, with the pose count checked first.
 
-rclpy turns a Path into Python objects pose by pose: about 30 us a pose here, so a 100,000-pose
-plan held the speed governor's only thread for 3 s, with no cmd_vel out (issue 10, item 8). The
-governor needs only the positions. It subscribes the plan raw (``raw=True``: the serialized
+rclpy turns a Path into Python objects pose by pose, so a long plan would hold the speed
+governor's only thread for seconds, with no cmd_vel out meanwhile. The governor needs only the
+positions. It subscribes the plan raw (``raw=True``: the serialized
 bytes), reads the pose count from the bytes before anything else, refuses a plan longer than it
 allows, and reads the positions with numpy: a strided view when every pose's frame_id has the
 same length (as every planner writes them), else a loop over the poses, which is still bounded

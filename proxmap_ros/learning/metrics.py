@@ -106,7 +106,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     """Every unknown cell takes the class of the nearest known cell (exact Euclidean distance).
 
     Two passes, vectorised with torch: per column the nearest known row, then per row the best
-    column over all columns (O(H W^2), ~0.05 s for 256 x 256 on one core). A grid with no known
+    column over all columns (O(H W^2)). A grid with no known
     cell stays unknown. Ties go to the lower column, then the upper row.
     """
     classes = torch.as_tensor(np.asarray(input_classes), dtype=torch.int64)
@@ -130,7 +130,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     dx2 = (cols.unsqueeze(1) - cols.unsqueeze(0)) ** 2  # (j, j')
     best = torch.empty((h, w), dtype=torch.int64)
     dy2 = dy**2
-    # 8 rows at a time: a (8, W, W) block stays in the CPU cache, 2-3x faster than 128 rows
+    # 8 rows at a time: a (8, W, W) block stays in the CPU cache, where many rows would not
     chunk = 8
     for r0 in range(0, h, chunk):
         d = dx2.unsqueeze(0) + dy2[r0 : r0 + chunk].unsqueeze(1)  # (rows, j, j')

@@ -100,7 +100,7 @@ class OnnxGridPredictor:
         options.inter_op_num_threads = 1
         options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
         # ORT's workers busy-wait for work by default: on a robot's few cores that steals the CPU
-        # the mapper and the other nodes need (measured: 2x slower end to end under load).
+        # the mapper and the other nodes need
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         sidecar = onnx_sidecar(self.path)
         if sidecar.is_file():

@@ -288,7 +288,8 @@ def build_network(arch: dict[str, Any]) -> nn.Module:
 def fuse_batchnorm(model: nn.Module) -> nn.Module:
     """Fold every eval-mode BatchNorm into the convolution before it (inference only).
 
-    Same outputs (to float rounding), fewer passes over memory: worth ~20 % on CPU.
+    Same outputs (to float rounding), fewer passes over memory, which a CPU forward pass is
+    bound by.
     """
     for module in model.modules():
         if not isinstance(module, nn.Sequential):
