@@ -31,28 +31,6 @@ PAPER_TABLE_II: dict[str, tuple[float, ...]] = {
 }
 
 
-def paper_table(table: dict[str, tuple[float, ...]]) -> str:
-    cols = (
-        "F1 free",
-        "F1 unknown",
-        "F1 occupied",
-        "P free",
-        "P unknown",
-        "P occupied",
-        "R free",
-        "R unknown",
-        "R occupied",
-        "Accuracy",
-    )
-    lines = [
-        "| Method (paper's numbers) | " + " | ".join(cols) + " |",
-        "| --- |" + " ---: |" * len(cols),
-    ]
-    for name, vals in table.items():
-        lines.append(f"| {name} | " + " | ".join(f"{v:.2f}%" for v in vals) + " |")
-    return "\n".join(lines)
-
-
 def class_mix(directories) -> dict[str, Any]:
     """Target class mix of datasets: occupied share of all cells, of known cells, and of the
     evaluation cells (unknown in the input, known in the target)."""
