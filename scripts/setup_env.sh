@@ -22,3 +22,7 @@ touch .venv/share/ament_index/resource_index/packages/proxmap_ros
 # ...and put the executables where `ros2 run proxmap_ros <node>` looks, <prefix>/lib/proxmap_ros/
 # (colcon does it from setup.cfg; the editable install ignores that)
 .venv/bin/python scripts/link_executables.py .venv
+# tf2_msgs and nav2_msgs have no wheel: build the minimal ones in interfaces/ into .venv with the
+# rosidl and ament_cmake wheels (about 30 s once; a no-op after that, or where a ROS install
+# provides them)
+.venv/bin/python scripts/build_interfaces.py .venv
