@@ -67,7 +67,7 @@ def cpu_name() -> str:
 
 
 def sweep(threads: int, repeats: int) -> None:
-    from proxmap_ros.learning.training import reconstruction_loss
+    from proxmap_ros.learning.losses import reconstruction_loss
     from proxmap_ros.learning.unet import UNet, fuse_batchnorm
 
     print(

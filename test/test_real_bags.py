@@ -287,10 +287,9 @@ def test_a_real_bag_with_tf_replays_through_the_demo_with_its_mount_from_tf_stat
         "speed_governor",
     )
     assert rc == 0, err[-2000:]
-    assert (
-        "not published (message type not installed here): /tf, /tf_static (tf2_msgs/msg/TFMessage)"
-        in out
-    )
+    # /tf and /tf_static go over the graph now (tf2_msgs generated at set-up), and the mapper
+    # takes its mount from the live, transient-local /tf_static
+    assert "not published" not in out
     assert "mount:   tf_static base_link -> laser" in out
     assert "/proxmap/observed 30" in out
 

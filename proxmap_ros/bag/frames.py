@@ -1,8 +1,8 @@
 """Frames and poses read from the bag file itself: ``/tf_static``, ``/tf`` and odometry. No rclpy.
 
-``tf2_msgs`` has no pip wheel, so ``/tf`` and ``/tf_static`` cannot be published or decoded
-through rclpy on a pip install; rosbags' Jazzy typestore knows the type, so the bag tools decode
-them from the file. Odometry is decoded the same way, so this module works without ROS.
+The offline bag tools need no ROS graph: rosbags' Jazzy typestore knows ``tf2_msgs``, so they
+decode ``/tf`` and ``/tf_static`` straight from the file, and odometry the same way, so this
+module works without rclpy (and without the generated tf2_msgs of a pip install).
 
 - ``static_tree(bag)``: every ``tf2_msgs/msg/TFMessage`` on ``/tf_static`` as a ``StaticTree``.
 - ``poses(bag, odom_frame, base_frame)``: the robot's planar trajectory (stamp, x, y, yaw) from

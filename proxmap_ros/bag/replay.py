@@ -173,6 +173,10 @@ def spinning(executor: Executor | PerNodeExecutors) -> Iterator[None]:
         raise errors[0]
 
 
+#: /tf_static messages kept for late subscribers (tf2's static listener keeps 100)
+STATIC_TF_DEPTH = 100
+
+
 class BagReplayer:
     """Publishes a bag through ``node`` and records the answers; ``run()`` blocks until settled.
 
@@ -292,12 +296,23 @@ class BagReplayer:
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.VOLATILE,
         )
+        # /tf_static as tf2's static broadcaster offers it: transient local, so a node that
+        # subscribes late (tf2's listener, the mapper) still gets the mounts; it matches volatile
+        # subscribers too
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=STATIC_TF_DEPTH,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         for topic in self.play:
             live = self.live(topic)
             if live in self._publishers:
                 continue
             self._publishers[live] = self.node.create_publisher(
-                message_class(self.bag_topics[topic].msgtype), live, qos
+                message_class(self.bag_topics[topic].msgtype),
+                live,
+                latched if normalise_topic(topic) == "/tf_static" else qos,
             )
         if self.options.clock:
             from rosgraph_msgs.msg import Clock

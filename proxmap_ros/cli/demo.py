@@ -197,8 +197,16 @@ def _listing(topics: dict) -> str:
     )
 
 
+def tf2_msgs_installed() -> bool:
+    """Whether /tf and /tf_static can go over the ROS graph (scripts/setup_env.sh builds them)."""
+    import importlib.util
+
+    return importlib.util.find_spec("tf2_msgs") is not None
+
+
 def static_transforms_of(bag: Path):
-    """The bag's /tf_static as StaticTransforms (read from the file: tf2_msgs has no pip wheel)."""
+    """The bag's /tf_static as StaticTransforms, read from the file (where the replay cannot
+    publish them: no tf2_msgs installed)."""
     from ..bag.frames import static_tree
 
     return static_tree(bag).transforms()
@@ -295,7 +303,8 @@ def main(args: argparse.Namespace) -> int:
 
         mapper = next(n for s, n in built if s.name == "occupancy_mapper")
         assert isinstance(mapper, OccupancyMapperNode)  # CHAIN's occupancy_mapper stage
-        mapper.add_static_transforms(static_transforms_of(bag))
+        if not tf2_msgs_installed():  # else the replay publishes /tf_static to the live mapper
+            mapper.add_static_transforms(static_transforms_of(bag))
         options = ReplayOptions(
             rate=args.rate,
             remap=remap,
