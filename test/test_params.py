@@ -74,6 +74,20 @@ def test_rows_refuse_what_cannot_be_declared():
 
 def test_markdown_rows_name_range_and_read_only():
     rows = markdown_rows(TABLE)
-    assert rows[0].startswith("| parameter | type | default")
-    assert "| `gain` | double | `0.5` | [0, 1] |  | how much |" in rows
-    assert "| `topic` | string | `'x'` |  | yes | a node-only parameter |" in rows
+    assert rows[0] == "| parameter | type | default | range/choices | meaning |"
+    assert "| `gain` | double | 0.5 | [0, 1] | how much |" in rows
+    assert "| `mode` | string | `a` | `a` \\| `b` | which |" in rows
+    assert "| `topic` | string | `x` | - | read-only; a node-only parameter |" in rows
+
+
+@dataclass(frozen=True)
+class Optional_:
+    fov: float | None = None
+
+
+def test_none_fields_take_a_stand_in_value():
+    table = ParamTable((from_field(Optional_, "fov", "fov", "d", none_value=0.0),), Optional_)
+    assert table.defaults() == {"fov": 0.0}
+    assert table.settings({"fov": 0.0}) == Optional_(None)
+    assert table.settings({"fov": 1.5}) == Optional_(1.5)
+    assert table.values_of(Optional_(None)) == {"fov": 0.0}

@@ -7,8 +7,11 @@ towards zero, never towards speed. An input that is missing, too old (by arrival
 stamp), stamped in the future, or in a frame that cannot be related gives ``fallback_scale``
 (0 by default) at once, and the reason says which input and why, so the node can log it.
 
-The node turns messages into ``Governor.grid / plan / odom`` calls and each ``cmd_vel_in`` into
-``Governor.step(now, ros_now_ns)``; tests drive the same object with plain numbers.
+The node turns messages into ``Governor.grid / plan / odom`` calls, each ``cmd_vel_in`` into
+``Governor.command(now, ros_now_ns, twist)`` (which returns the command to send) and its stop
+timer into ``Governor.check_input(now)``; tests drive the same object with plain numbers. The
+node's parameters fill ``GovernorSettings`` through ``GOVERNOR_PARAMETERS``
+(``core.governor_settings``, the one table of their names, defaults, ranges and meanings).
 
 Two clocks, on purpose:
 
@@ -21,54 +24,37 @@ Two clocks, on purpose:
 
 from __future__ import annotations
 
-import collections
 import math
-from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
 import numpy as np
 
 from . import speed_law
 from .grid import GridGeometry
+from .governor_settings import GOVERNOR_PARAMETERS as GOVERNOR_PARAMETERS
+from .governor_settings import NO_PLAN_BEHAVIOURS as NO_PLAN_BEHAVIOURS
+from .governor_settings import GovernorSettings as GovernorSettings
+from .odometry import OdometryHistory
 from .transforms import se2_apply, se2_inverse_apply
 
-NO_PLAN_BEHAVIOURS = ("min_scale", "stop", "unscaled")
+__all__ = [
+    "GOVERNOR_PARAMETERS",
+    "NO_PLAN_BEHAVIOURS",
+    "Command",
+    "FrameLookup",
+    "Governor",
+    "GovernorSettings",
+    "InputStop",
+    "OdometryHistory",
+    "Step",
+    "Twist",
+    "ZERO",
+    "scaled",
+]
 
 #: A lookup (frame, stamp_ns) -> pose (x, y, yaw) of that frame in base_link, or None: tf2 where
 #: the node has it.
 FrameLookup = Callable[[str, int], "tuple[float, float, float] | None"]
-
-
-@dataclass(frozen=True)
-class GovernorSettings:
-    """Everything the policy needs besides the law; seconds unless said otherwise."""
-
-    law: speed_law.SpeedLawParams = field(default_factory=speed_law.SpeedLawParams)
-    rates: speed_law.RateLimits = field(default_factory=speed_law.RateLimits)
-    base_frame: str = "base_link"
-    fallback_scale: float = 0.0
-    no_plan_behavior: str = "min_scale"
-    grid_timeout: float = 1.0
-    plan_timeout: float = 5.0  # 0 = a plan never goes stale
-    odom_timeout: float = 0.5
-    cmd_vel_timeout: float = 0.5
-    memory_time: float = speed_law.MEMORY_TIME_S
-    stamp_tolerance: float = 0.25  # clock offset allowed between the grid's stamp and our clock
-
-    def __post_init__(self) -> None:
-        if self.no_plan_behavior not in NO_PLAN_BEHAVIOURS:
-            raise ValueError(
-                f"no_plan_behavior is {self.no_plan_behavior!r}; it must be one of "
-                f"{', '.join(NO_PLAN_BEHAVIOURS)}"
-            )
-        if not 0.0 <= self.fallback_scale <= 1.0:
-            raise ValueError(f"fallback_scale {self.fallback_scale} is outside [0, 1]")
-        for name in ("grid_timeout", "odom_timeout", "cmd_vel_timeout"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be positive")
-        for name in ("plan_timeout", "memory_time", "stamp_tolerance"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0")
 
 
 class Step(NamedTuple):
@@ -82,40 +68,33 @@ class Step(NamedTuple):
     detail: str  # which input and why, for the log ('' when the inputs are fine)
 
 
-class OdometryHistory:
-    """Recent odometry poses, so a path in the odometry frame is related at the grid's own
-    stamp."""
+#: A velocity command: linear x, y, z, then angular x, y, z
+Twist = tuple[float, float, float, float, float, float]
+ZERO: Twist = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def __init__(self, maxlen: int = 200):
-        self._stamps: collections.deque[int] = collections.deque(maxlen=maxlen)
-        self._poses: collections.deque[tuple[float, float, float]] = collections.deque(
-            maxlen=maxlen
-        )
-        self.frame_id = ""
 
-    def add(self, stamp_ns: int, frame_id: str, pose: tuple[float, float, float]) -> None:
-        if self._stamps and stamp_ns < self._stamps[-1]:  # time went back (bag loop, sim reset)
-            self._stamps.clear()
-            self._poses.clear()
-        self.frame_id = frame_id
-        self._stamps.append(stamp_ns)
-        self._poses.append(pose)
+class Command(NamedTuple):
+    """What goes out for one command in: the twist, its scale, and why."""
 
-    def __len__(self) -> int:
-        return len(self._stamps)
+    twist: Twist
+    scale: float
+    step: Step | None  # the policy's verdict; None when the command was refused
+    dropped: str  # why the command was replaced by zero ('' when it was not)
+    detail: str
 
-    def pose_at(self, stamp_ns: int) -> tuple[float, float, float]:
-        """Pose interpolated at ``stamp_ns``; the nearest end outside the recorded span."""
-        stamps = np.fromiter(self._stamps, dtype=np.int64)
-        k = int(np.searchsorted(stamps, stamp_ns))
-        if k <= 0:
-            return self._poses[0]
-        if k >= len(stamps):
-            return self._poses[-1]
-        (x0, y0, a0), (x1, y1, a1) = self._poses[k - 1], self._poses[k]
-        t = (stamp_ns - stamps[k - 1]) / max(1, stamps[k] - stamps[k - 1])
-        da = math.atan2(math.sin(a1 - a0), math.cos(a1 - a0))
-        return (x0 + t * (x1 - x0), y0 + t * (y1 - y0), a0 + t * da)
+
+def scaled(twist: Twist, step: Step, scale_angular: bool) -> Twist:
+    """The command scaled by ``step``; a blind robot (stale input, unknown frame) must not keep
+    turning either, so the turn rate is scaled then whatever ``scale_angular`` says."""
+    k = step.scale if scale_angular or step.blind else 1.0
+    lx, ly, lz, ax, ay, az = twist
+    s = step.scale
+    return (s * lx, s * ly, s * lz, k * ax, k * ay, k * az)
+
+
+class InputStop(NamedTuple):
+    stopped: bool  # cmd_vel_in has just gone quiet: the ramp starts again from zero
+    send_zero: bool  # the last command out moved the robot: send one zero, once
 
 
 class Governor:
@@ -136,6 +115,8 @@ class Governor:
         self.received: dict[str, float] = {}  # input -> arrival time on the ``now`` clock
         self.last_step: float | None = None
         self.decision: speed_law.SpeedDecision | None = None
+        self.owes_zero = False  # the last command out was not zero
+        self.nonfinite = 0  # commands in with NaN or infinite components
 
     def configure(self, settings: GovernorSettings) -> None:
         """New settings at run time; the state (inputs, memory, applied scale) is kept."""
@@ -305,11 +286,44 @@ class Governor:
             scale, target, reason, reason in (speed_law.STALE, speed_law.NO_TRANSFORM), detail
         )
 
+    def command(
+        self, now: float, ros_now_ns: int, twist: Twist, lookup: FrameLookup | None = None
+    ) -> Command:
+        """The command to send for ``twist`` arriving at ``now``.
+
+        A command with NaN or infinite components becomes zero without a step (the base would do
+        anything with it), and so does every command while the policy itself fails: a bug must
+        stop the robot, not the node.
+        """
+        if not all(math.isfinite(c) for c in twist):
+            self.nonfinite += 1
+            return Command(
+                ZERO, 0.0, None, "nonfinite_cmd_vel", "cmd_vel_in has NaN or infinite components"
+            )
+        try:
+            step = self.step(now, ros_now_ns, lookup)
+        except Exception as err:  # noqa: BLE001 - see the docstring
+            return Command(ZERO, 0.0, None, "internal_error", f"the speed policy failed ({err!r})")
+        return Command(scaled(twist, step, self.settings.scale_angular), step.scale, step, "", "")
+
+    def sent(self, twist: Twist) -> None:
+        """A command went out (any, including the zeros of an inactive node)."""
+        self.owes_zero = any(c != 0.0 for c in twist)
+
     def input_stopped(self, now: float) -> bool:
         """True once when cmd_vel_in has gone quiet for cmd_vel_timeout: the ramp starts again
-        from zero, and the node owes the base one zero command."""
+        from zero."""
         if self.last_step is None or self.age("cmd_vel_in", now) <= self.settings.cmd_vel_timeout:
             return False
         self.limiter.reset(0.0)
         self.last_step = None
         return True
+
+    def check_input(self, now: float) -> InputStop:
+        """The stop timer's question: has the input gone quiet, and is one zero owed for it?
+
+        The governor never invents motion: when the input stops it sends one zero (if the last
+        command moved the robot) and goes quiet, never repeating an old command.
+        """
+        stopped = self.input_stopped(now)
+        return InputStop(stopped, stopped and self.owes_zero)

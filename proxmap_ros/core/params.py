@@ -11,6 +11,7 @@ and the docs (``docs/nodes/<node>.md``), the composition and the real-node runne
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass
 from typing import Any, Iterable, Iterator, Mapping
 
@@ -30,6 +31,10 @@ class Param:
     choices: tuple[str, ...] | None = None
     read_only: bool = False
     field: str | None = None
+    #: the value that stands for the field's None (a ROS parameter cannot be None)
+    none_value: ParamValue | None = None
+    #: what the docs show as the default when the value depends on the installation
+    doc_default: str | None = None
 
     def __post_init__(self) -> None:
         if self.choices is not None and self.default not in self.choices:
@@ -47,15 +52,32 @@ class Param:
         """The ROS parameter type, as ``ros2 param describe`` names it."""
         return {bool: "bool", int: "integer", float: "double", str: "string"}[type(self.default)]
 
+    def default_text(self) -> str:
+        """The default as the docs show it: true, 2.0, `twist`, `""`."""
+        if self.doc_default is not None:
+            return self.doc_default
+        if isinstance(self.default, bool):
+            return "true" if self.default else "false"
+        if isinstance(self.default, str):
+            return f"`{self.default}`" if self.default else '`""`'
+        return repr(self.default)
+
     def range_text(self) -> str:
-        """The range or the choices, for docs ('' when unbounded)."""
+        """The range or the choices, for docs ('-' when unbounded)."""
         if self.choices is not None:
-            return ", ".join(self.choices)
+            return " \\| ".join(f"`{c}`" for c in self.choices)
         if self.min_value is None and self.max_value is None:
-            return ""
-        low = "" if self.min_value is None else f"{self.min_value:g}"
-        high = "" if self.max_value is None else f"{self.max_value:g}"
-        return f"[{low}, {high}]"
+            return "-"
+        return f"[{_number(self.min_value)}, {_number(self.max_value)}]"
+
+
+def _number(value: float | None) -> str:
+    """A bound for the docs: integral values in full (2**40 stays exact), others to 6 digits."""
+    if value is None:
+        return ""
+    if float(value).is_integer() and abs(value) < 1e16:
+        return str(int(value))
+    return f"{value:g}"
 
 
 def field_default(settings_type: type, path: str) -> Any:
@@ -69,6 +91,8 @@ def field_default(settings_type: type, path: str) -> Any:
 def from_field(settings_type: type, path: str, name: str, description: str, **kw: Any) -> Param:
     """A row whose default is the dataclass field's own (written there, nowhere else)."""
     default = field_default(settings_type, path)
+    if default is None:
+        default = kw.get("none_value")
     if isinstance(default, (int, float)) and not isinstance(default, bool):
         # an integer-valued float field stays a double parameter (ROS types are strict)
         default = type(default)(default)
@@ -133,10 +157,28 @@ class ParamTable:
         if self.settings_type is None:
             raise TypeError("this table fills no settings dataclass")
         out = self.settings_type() if base is None else base
-        for p in self.params:
-            if p.field is not None and p.name in values:
-                out = _replace_path(out, p.field.split("."), values[p.name])
+        try:
+            for p in self.params:
+                if p.field is not None and p.name in values:
+                    value = values[p.name]
+                    if p.none_value is not None and value == p.none_value:
+                        value = None
+                    out = _replace_path(out, p.field.split("."), value)
+        except ValueError as err:
+            raise ValueError(self.in_ros_names(str(err))) from err
         return out
+
+    def in_ros_names(self, text: str) -> str:
+        """``text`` (a dataclass's refusal) with each field named as its ROS parameter.
+
+        Choice values are left alone ('percentile' is an aggregation as well as a field).
+        """
+        words = {c for p in self.params for c in (p.choices or ())}
+        for p in self.params:
+            leaf = p.field.rsplit(".", 1)[-1] if p.field else None
+            if leaf and leaf != p.name and leaf not in words:
+                text = re.sub(rf"(?<![\w.]){re.escape(leaf)}\b", p.name, text)
+        return text
 
     def values_of(self, settings: Any) -> dict[str, ParamValue]:
         """ROS values of every field row, read from a settings object (the reverse of settings)."""
@@ -147,7 +189,12 @@ class ParamTable:
             value: Any = settings
             for part in p.field.split("."):
                 value = getattr(value, part)
-            out[p.name] = type(p.default)(value)
+            if value is None:
+                if p.none_value is None:
+                    raise ValueError(f"{p.name}: the field is None and the row has no none_value")
+                out[p.name] = p.none_value
+            else:
+                out[p.name] = type(p.default)(value)
         return out
 
     def field_of(self, name: str) -> str | None:
@@ -165,16 +212,56 @@ class ParamTable:
 
 
 def markdown_rows(params: Iterable[Param]) -> list[str]:
-    """Docs table rows: parameter | type | default | range / choices | read-only | meaning."""
+    """Docs table rows: parameter | type | default | range/choices | meaning.
+
+    A read-only parameter's meaning starts with "read-only;" (fixed once the node runs).
+    """
     rows = [
-        "| parameter | type | default | range / choices | read-only | meaning |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| parameter | type | default | range/choices | meaning |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for p in params:
-        default = repr(p.default) if isinstance(p.default, str) else f"{p.default}"
-        meaning = p.description.replace("|", "\\|")
+        meaning = ("read-only; " if p.read_only else "") + p.description.replace("|", "\\|")
         rows.append(
-            f"| `{p.name}` | {p.type_name} | `{default}` | {p.range_text()} "
-            f"| {'yes' if p.read_only else ''} | {meaning} |"
+            f"| `{p.name}` | {p.type_name} | {p.default_text()} | {p.range_text()} | {meaning} |"
         )
     return rows
+
+
+#: QoS policy names a ``qos.<endpoint>.*`` parameter takes (``ros.qos`` maps them to rclpy's)
+RELIABILITIES = ("reliable", "best_effort")
+DURABILITIES = ("volatile", "transient_local")
+
+
+def qos_rows(
+    endpoint: str, reliability: str, depth: int, durability: str = "volatile"
+) -> tuple[Param, Param, Param]:
+    """The read-only ``qos.<endpoint>.{reliability,depth,durability}`` rows of one endpoint.
+
+    QoS comes from parameters so that a mismatch with a driver or RViz is fixed without code.
+    """
+    return (
+        Param(
+            f"qos.{endpoint}.reliability",
+            reliability,
+            f"QoS reliability of '{endpoint}'",
+            choices=RELIABILITIES,
+            read_only=True,
+        ),
+        Param(
+            f"qos.{endpoint}.depth",
+            depth,
+            f"QoS history depth of '{endpoint}'",
+            min_value=1,
+            max_value=1000,
+            read_only=True,
+        ),
+        Param(
+            f"qos.{endpoint}.durability",
+            durability,
+            f"QoS durability of '{endpoint}' (transient_local lets late subscribers get the last "
+            "message)",
+            choices=DURABILITIES,
+            read_only=True,
+        ),
+    )

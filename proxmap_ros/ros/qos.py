@@ -1,11 +1,19 @@
-"""Endpoint QoS from read-only parameters, so a mismatch with a driver is fixed without code."""
+"""Endpoint QoS from read-only parameters, so a mismatch with a driver is fixed without code.
+
+The rows themselves (``qos.<endpoint>.{reliability,depth,durability}``) are in each node's
+parameter table, made by ``core.params.qos_rows``; this module turns their values into rclpy's
+``QoSProfile``.
+"""
 
 from __future__ import annotations
+
+from typing import Any, Mapping
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .parameters import declare
+from ..core.params import DURABILITIES, RELIABILITIES, qos_rows
+from .parameters import declare_table
 
 _RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
@@ -15,44 +23,25 @@ _DURABILITY = {
     "volatile": DurabilityPolicy.VOLATILE,
     "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
 }
+assert tuple(_RELIABILITY) == RELIABILITIES and tuple(_DURABILITY) == DURABILITIES
+
+
+def qos_profile(values: Mapping[str, Any], endpoint: str) -> QoSProfile:
+    """The QoS of ``endpoint`` from the declared values of its ``qos.<endpoint>.*`` rows."""
+    prefix = f"qos.{endpoint}."
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=int(values[prefix + "depth"]),
+        reliability=_RELIABILITY[values[prefix + "reliability"]],
+        durability=_DURABILITY[values[prefix + "durability"]],
+    )
 
 
 def declare_qos(
     node: Node, name: str, reliability: str, depth: int, durability: str = "volatile"
 ) -> QoSProfile:
-    """QoS of one endpoint from read-only parameters ``qos.<name>.{reliability,depth,durability}``.
+    """Declare one endpoint's QoS rows on ``node`` (a node without a table) and return its QoS.
 
-    Defaults follow INTERFACES.md (sensors best effort depth 5; grids reliable depth 1); users who
-    hit a QoS mismatch with their driver or RViz change the parameter, not the code.
+    Defaults follow docs/interfaces.md: sensors best effort depth 5, grids reliable depth 1.
     """
-    rel = declare(
-        node,
-        f"qos.{name}.reliability",
-        reliability,
-        f"QoS reliability of '{name}'",
-        choices=_RELIABILITY,
-        read_only=True,
-    )
-    dep = declare(
-        node,
-        f"qos.{name}.depth",
-        depth,
-        f"QoS history depth of '{name}'",
-        min_value=1,
-        max_value=1000,
-        read_only=True,
-    )
-    dur = declare(
-        node,
-        f"qos.{name}.durability",
-        durability,
-        f"QoS durability of '{name}' (transient_local lets late subscribers get the last message)",
-        choices=_DURABILITY,
-        read_only=True,
-    )
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=dep,
-        reliability=_RELIABILITY[rel],
-        durability=_DURABILITY[dur],
-    )
+    return qos_profile(declare_table(node, qos_rows(name, reliability, depth, durability)), name)
