@@ -21,7 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["InputProfile", "INPUTS", "PROFILES", "profile"]
+__all__ = [
+    "DEFAULT_INPUT",
+    "InputProfile",
+    "INPUTS",
+    "LASER_TRAINING_FOV_DEG",
+    "PROFILES",
+    "profile",
+]
 
 
 @dataclass(frozen=True)
@@ -51,15 +58,15 @@ class InputProfile:
 
 
 # The field of view the chain crops scans to. The shipped laser model is trained on 90-360 degree
-# scans (models/proxmap_laser.md), so 0.0 (= every beam) is within its training and scores better
-# on wider lasers (living test, evaluation cells: occupied F1 29.9% at 90 degrees, 49.9% at 180,
-# 50.1% at 360); 90 (the paper's real robot, exactly as the simulator crops it: math.radians(90.0)
-# == pi / 2) stays the default because the bag tools' results (docs/real_bags.md) and figures were
-# measured with it. Changing it here changes demo, launch, composition and bag-eval together.
+# scans, so 0.0 (= every beam) is within its training and scores better on wider lasers
+# (models/proxmap_laser.md scores it at 90, 180 and 360 degrees); 90 (the paper's real robot,
+# exactly as the simulator crops it: math.radians(90.0) == pi / 2) stays the default because the
+# bag tools' results and figures were made with it. Changing it here changes demo, launch,
+# composition, bag-eval and ``navigate --ros`` together.
 LASER_TRAINING_FOV_DEG = 90.0
 
+# scan first: the order choices are listed in (``occupancy_mapper``'s ``input`` parameter)
 PROFILES: dict[str, InputProfile] = {
-    "depth": InputProfile("depth", "proxmap.pt", "/depth/image_raw", "sim_living_depth"),
     "scan": InputProfile(
         "scan",
         "proxmap_laser.pt",
@@ -67,8 +74,11 @@ PROFILES: dict[str, InputProfile] = {
         "sim_living_scan",
         {"laser.fov": math.radians(LASER_TRAINING_FOV_DEG)},
     ),
+    "depth": InputProfile("depth", "proxmap.pt", "/depth/image_raw", "sim_living_depth"),
 }
 INPUTS: tuple[str, ...] = tuple(PROFILES)
+#: the input a chain maps when nobody says otherwise
+DEFAULT_INPUT = "depth"
 
 
 def profile(input_name: str) -> InputProfile:
@@ -76,4 +86,6 @@ def profile(input_name: str) -> InputProfile:
     try:
         return PROFILES[input_name]
     except KeyError:
-        raise ValueError(f"input '{input_name}' is not one of {', '.join(INPUTS)}") from None
+        raise ValueError(
+            f"input '{input_name}' is not one of {', '.join(sorted(INPUTS))}"
+        ) from None

@@ -24,10 +24,12 @@ from typing import Any
 import numpy as np
 
 from . import grid as g
+from .params import ParamTable, from_field
 
 __all__ = [
     "DecisionRule",
     "ConfidenceMapping",
+    "CONFIDENCE_PARAMETERS",
     "model_wire",
     "complete",
     "complete_counts",
@@ -139,11 +141,11 @@ class ConfidenceMapping:
     - sensed occupied: ``100 - value`` (<= 48), so the governor's obstacle test stops for it;
     - predicted occupied: -1 by default (``predicted_obstacles_stop`` False), so the governor slows
       for it as for an unknown cell (min_scale) but does not stop: a guessed obstacle is trusted
-      less than a sensed one in the speed too. Closed-loop navigation measured why: the
-      class-balanced depth model calls obstacles generously (its threshold favours recall), and
-      with predicted obstacles stopping the robot, ProxMaP drove 12.5% slower than no prediction
-      (325 stops, docs/navigation.md). With True, P(free) held <= 48: the obstacle test fires on
-      predicted obstacles as well (the cost map, ``proxmap/predicted``, shows them either way);
+      less than a sensed one in the speed too, because the class-balanced depth model calls
+      obstacles generously (its threshold favours recall) and a robot that stops for each of them
+      drives slower than one without prediction (docs/navigation.md). With True, P(free) held
+      <= 48: the obstacle test fires on predicted obstacles as well (the cost map,
+      ``proxmap/predicted``, shows them either way);
     - predicted unknown: -1, so the governor slows for it (unknown) rather than stopping for it.
     """
 
@@ -170,6 +172,44 @@ class ConfidenceMapping:
         free = self.sensed_free_min + np.rint((100 - self.sensed_free_min) * (-counts - 1) / steps)
         out = np.where(counts < 0, free, 100 - wire).astype(np.int16)
         return np.where(wire == g.WIRE_UNKNOWN, g.WIRE_UNKNOWN, out).astype(np.int16)
+
+
+#: The predictor's ``confidence.*`` parameters that fill ``ConfidenceMapping``; fixed at start-up
+#: (the governor downstream is tuned against them).
+CONFIDENCE_PARAMETERS = ParamTable(
+    (
+        from_field(
+            ConfidenceMapping,
+            "sensed_free_min",
+            "confidence.sensed_free_min",
+            "free confidence of a cell sensed free by one point (COUNT_MIN points: 100); sensed "
+            "cells are trusted at least as much as predicted ones",
+            min_value=52,
+            max_value=100,
+            read_only=True,
+        ),
+        from_field(
+            ConfidenceMapping,
+            "predicted_free_max",
+            "confidence.predicted_free_max",
+            "highest free confidence of a predicted free cell (the model's P(free) in percent, "
+            "capped here; <= confidence.sensed_free_min)",
+            min_value=52,
+            max_value=100,
+            read_only=True,
+        ),
+        from_field(
+            ConfidenceMapping,
+            "predicted_obstacles_stop",
+            "confidence.predicted_obstacles_stop",
+            "publish predicted obstacles as obstacles on free_confidence (the governor stops for "
+            "them); false: as unknown (it slows, min_scale), so only sensed obstacles stop the "
+            "robot",
+            read_only=True,
+        ),
+    ),
+    ConfidenceMapping,
+)
 
 
 def model_wire(

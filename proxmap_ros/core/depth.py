@@ -50,111 +50,46 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .cache import MIB, GeometryCache
+from .depth_image import ENCODINGS as ENCODINGS
+from .depth_image import FOCAL_LENGTH_RANGE_PX as FOCAL_LENGTH_RANGE_PX
+from .depth_image import check_camera_info as check_camera_info
+from .depth_image import check_image_size as check_image_size
+from .depth_image import check_intrinsics as check_intrinsics
+from .depth_image import decode_depth_image as decode_depth_image
 from .errors import InputRejected
+from .floor_check import FLOOR_CHECK_FRAMES as FLOOR_CHECK_FRAMES
+from .floor_check import FLOOR_CHECK_ROWS as FLOOR_CHECK_ROWS
+from .floor_check import FLOOR_CHECK_SHARE as FLOOR_CHECK_SHARE
+from .floor_check import FloorCheck as FloorCheck
 from .grid import PROXIMAL_GRID, GridGeometry, clip_counts
+from .params import Param, ParamTable, from_field
 from .transforms import BODY_FROM_OPTICAL, pose_matrix
 
-ENCODINGS = ("16UC1", "32FC1")
-
-_MM_TO_M = np.float32(0.001)
-
-
-def decode_depth_image(
-    data, encoding: str, height: int, width: int, step: int, is_bigendian: bool
-) -> np.ndarray:
-    """A sensor_msgs/Image payload as (height, width) float32 metres, NaN where invalid.
-
-    16UC1 is millimetres with 0 = no reading; 32FC1 is metres with NaN/+-inf = no reading
-    (REP-118), and 0 or negative metres, which some drivers write for "no reading", too.
-    ``step`` (bytes per row, may include padding) and the byte order are honoured.
-    """
-    if encoding not in ENCODINGS:
-        raise InputRejected(
-            "encoding",
-            f"depth encoding {encoding!r} is not supported (use {' or '.join(ENCODINGS)})",
-        )
-    bpp = 2 if encoding == "16UC1" else 4
-    height, width, step = int(height), int(width), int(step)
-    if height <= 0 or width <= 0:
-        raise InputRejected("image_size", f"image is {width}x{height}")
-    if step < width * bpp:
-        raise InputRejected(
-            "image_size", f"step {step} is shorter than a row of {width} {encoding} pixels"
-        )
-    buf = (
-        np.frombuffer(data, dtype=np.uint8)
-        if not isinstance(data, np.ndarray)
-        else data.reshape(-1).view(np.uint8)
-    )
-    if buf.size < height * step:
-        raise InputRejected(
-            "image_size",
-            f"{buf.size} bytes of data for a {width}x{height} image "
-            f"with step {step} (needs {height * step})",
-        )
-    order = ">" if is_bigendian else "<"
-    dtype = np.dtype(f"{order}u2" if bpp == 2 else f"{order}f4")
-    pixels = np.ndarray((height, width), dtype=dtype, buffer=buf, offset=0, strides=(step, bpp))
-    if bpp == 2:
-        depth = pixels.astype(np.float32)
-        depth *= _MM_TO_M
-        depth[pixels == 0] = np.nan
-        return depth
-    depth = pixels.astype(np.float32)
-    # zero or negative depth is no measurement either (several drivers write 0 for "no reading")
-    depth[~(depth > 0.0) | (depth == np.inf)] = np.nan
-    return depth
-
-
-#: focal lengths a real camera can have, in pixels. Below 1 px a pixel spans more than 45 degrees
-#: (fx = 1e-30 sends every ray off to infinity: an all-unknown grid without a word); above 1e6 px
-#: a 640-pixel image would see less than 0.04 degrees. Outside this, K is garbage, not a lens.
-FOCAL_LENGTH_RANGE_PX = (1.0, 1e6)
-
-
-def check_intrinsics(k) -> tuple[float, float, float, float]:
-    """(fx, fy, cx, cy) of a CameraInfo K, or InputRejected('camera_info') if no camera has it."""
-    return check_camera_info(k, 0, 0, 0, 0)
-
-
-def check_camera_info(k, width: int, height: int, image_width: int, image_height: int):
-    """(fx, fy, cx, cy) from CameraInfo K (row-major 3x3), checked against the image it serves.
-
-    A CameraInfo whose width/height are 0 (unset by some drivers) is not checked for size.
-    """
-    k = np.asarray(k, dtype=np.float64).ravel()
-    if k.size != 9 or not np.isfinite(k).all():
-        raise InputRejected("camera_info", f"K must be 9 finite numbers, got {k.size} values")
-    fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
-    if fx <= 0.0 or fy <= 0.0:
-        raise InputRejected(
-            "camera_info",
-            f"focal lengths fx={fx}, fy={fy} must be positive "
-            "(an all-zero K means the camera is uncalibrated)",
-        )
-    if not (
-        FOCAL_LENGTH_RANGE_PX[0] <= fx <= FOCAL_LENGTH_RANGE_PX[1]
-        and FOCAL_LENGTH_RANGE_PX[0] <= fy <= FOCAL_LENGTH_RANGE_PX[1]
-    ):
-        raise InputRejected(
-            "camera_info",
-            f"focal lengths fx={fx:g}, fy={fy:g} px are outside "
-            f"[{FOCAL_LENGTH_RANGE_PX[0]:g}, {FOCAL_LENGTH_RANGE_PX[1]:g}] px: "
-            "no real camera has them (K is garbage)",
-        )
-    if (int(width), int(height)) != (0, 0) and (int(width), int(height)) != (
-        int(image_width),
-        int(image_height),
-    ):
-        raise InputRejected(
-            "size_mismatch",
-            f"CameraInfo is for {width}x{height} but the image is {image_width}x{image_height}",
-        )
-    return fx, fy, cx, cy
+# the image decoding and the mount check live in their own modules; their names stay importable
+# from here, where the mapper's callers have always found them
+__all__ = [
+    "DEFAULT_CACHE",
+    "DEPTH_PARAMETERS",
+    "ENCODINGS",
+    "FLOOR_CHECK_FRAMES",
+    "FLOOR_CHECK_ROWS",
+    "FLOOR_CHECK_SHARE",
+    "FOCAL_LENGTH_RANGE_PX",
+    "DepthCameraModel",
+    "FloorCheck",
+    "check_camera_info",
+    "check_image_size",
+    "check_intrinsics",
+    "decode_depth_image",
+    "depth_to_counts",
+    "depth_to_points",
+    "lower_image_obstacle_share",
+]
 
 
 @dataclass(frozen=True)
@@ -185,6 +120,64 @@ class DepthCameraModel:
         t = pose_matrix(self.x, self.y, self.z, self.roll, self.pitch, self.yaw)
         t[:3, :3] = t[:3, :3] @ BODY_FROM_OPTICAL
         return t
+
+
+def _row(path: str, name: str, description: str, **kw: Any) -> Param:
+    return from_field(DepthCameraModel, path, name, description, read_only=True, **kw)
+
+
+_MOUNT = "camera body frame (x forward, y left, z up; not the optical frame) in base_link"
+
+#: The occupancy_mapper's ``camera.*`` and ``depth.*`` parameters (``input: depth``) that fill
+#: ``DepthCameraModel``; all fixed at start-up, since they shape the cached per-pixel rays.
+DEPTH_PARAMETERS = ParamTable(
+    (
+        *(
+            _row(a, f"camera.{a}", f"{_MOUNT}, {a} [m]", min_value=-10.0, max_value=10.0)
+            for a in ("x", "y", "z")
+        ),
+        *(
+            _row(a, f"camera.{a}", f"{_MOUNT}, {a} [rad]", min_value=-math.pi, max_value=math.pi)
+            for a in ("roll", "pitch", "yaw")
+        ),
+        _row(
+            "floor_tolerance",
+            "depth.floor_tolerance",
+            "points within this height of the floor (z = 0 in base_link) are free floor [m]",
+            min_value=0.0,
+            max_value=1.0,
+        ),
+        _row(
+            "max_obstacle_height",
+            "depth.max_obstacle_height",
+            "points higher than this are ignored (ceiling, things the robot passes under) [m]",
+            min_value=0.0,
+            max_value=10.0,
+        ),
+        _row(
+            "min_range",
+            "depth.min_range",
+            "depth values below this are ignored [m]",
+            min_value=0.0,
+            max_value=100.0,
+        ),
+        _row(
+            "max_range",
+            "depth.max_range",
+            "depth values above this are ignored [m]",
+            min_value=0.0,
+            max_value=100.0,
+        ),
+        _row(
+            "floor_fill",
+            "depth.floor_fill",
+            "also free the floor between neighbouring floor pixels (the image samples the floor "
+            "in rows that land several cells apart at range); false = floor points only, as the "
+            "paper",
+        ),
+    ),
+    DepthCameraModel,
+)
 
 
 @dataclass(frozen=True)
@@ -244,16 +237,6 @@ _EDGE_MARGIN = 1e-3
 
 #: callers that pass no cache of their own (the simulator, tools) share this one
 DEFAULT_CACHE = GeometryCache(max_bytes=256 * MIB, what="camera geometry")
-
-
-def check_image_size(width: int, height: int, max_pixels: int | None) -> None:
-    """Refuse an image whose per-geometry tables and per-frame work would stall the node."""
-    if max_pixels is not None and int(width) * int(height) > max_pixels:
-        raise InputRejected(
-            "image_too_large",
-            f"image is {width}x{height} = {int(width) * int(height)} pixels, "
-            f"more than the {max_pixels} allowed (depth.max_pixels)",
-        )
 
 
 def _pixel_rays(
@@ -464,20 +447,6 @@ def depth_to_counts(
     return clip_counts(net.reshape(model.geometry.shape))
 
 
-# --- the mount check: a floor that lands as obstacle ---------------------------------------------
-
-#: the image rows the check looks at: the lowest quarter, which on any forward-looking camera
-#: mounted as configured sees mostly floor
-FLOOR_CHECK_ROWS = 0.25
-#: warn when, averaged over FLOOR_CHECK_FRAMES frames, more than this share of those rows' kept
-#: pixels count as obstacle. On the bundled simulator drive (correct mount) the mean over 10
-#: frames is at most 0.08 (one frame 0.12); frames from a camera 1.35 m up and 15 degrees down
-#: (real hand-held frames) read with the defaults give 0.93 (test/test_calibrate_depth.py checks
-#: both)
-FLOOR_CHECK_SHARE = 0.6
-FLOOR_CHECK_FRAMES = 10
-
-
 def lower_image_obstacle_share(
     depth_m,
     fx: float,
@@ -503,42 +472,3 @@ def lower_image_obstacle_share(
         return 0.0, 0
     obstacle = keep & ((d <= rays.floor_lo[start:]) | (d >= rays.floor_hi[start:]))
     return float(obstacle.sum()) / kept, kept
-
-
-class FloorCheck:
-    """The mapper's mount check over a window of frames (constants above); pure, no ROS."""
-
-    def __init__(self, frames: int = FLOOR_CHECK_FRAMES, share: float = FLOOR_CHECK_SHARE):
-        from collections import deque
-
-        self.share = share
-        self.recent: "deque[float]" = deque(maxlen=frames)
-
-    def add(self, share: float, pixels: int) -> str | None:
-        """Record one frame; the problem, worded for a warning, while the window's mean is over the
-        bar."""
-        if pixels:
-            self.recent.append(share)
-        if len(self.recent) < (self.recent.maxlen or 0):
-            return None
-        mean = sum(self.recent) / len(self.recent)
-        if mean <= self.share:
-            return None
-        return (
-            f"{100 * mean:.0f}% of the lowest {100 * FLOOR_CHECK_ROWS:.0f}% of the depth image "
-            "lands as "
-            f"obstacle over the last {len(self.recent)} frames: the floor is not where the camera "
-            "mount "
-            "(camera.z/pitch/roll or /tf_static) puts it; run 'proxmap calibrate-depth' on a bag "
-            "of this camera"
-        )
-
-    def status(self) -> str:
-        if not self.recent:
-            return "no frames yet"
-        mean = sum(self.recent) / len(self.recent)
-        return (
-            f"{100 * mean:.0f}% of the lower image is obstacle (last {len(self.recent)} frames; "
-            "warns above "
-            f"{100 * self.share:.0f}%)"
-        )

@@ -54,12 +54,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .cache import MIB, GeometryCache
 from .errors import InputRejected
 from .grid import PROXIMAL_GRID, GridGeometry, clip_counts
+from .params import Param, ParamTable, from_field
 from .raycast import traverse_segments
 
 MODES = ("polygon", "beams")
@@ -98,6 +100,75 @@ class LaserModel:
             raise ValueError("laser pose must be finite")
         if self.min_returns < 0:
             raise ValueError(f"min_returns must be >= 0, got {self.min_returns}")
+
+
+def _row(path: str, name: str, description: str, **kw: Any) -> Param:
+    return from_field(LaserModel, path, name, description, read_only=True, **kw)
+
+
+#: The occupancy_mapper's ``laser.*`` parameters (``input: scan``) that fill ``LaserModel``; all
+#: fixed at start-up, since they shape the cached per-geometry tables.
+LASER_PARAMETERS = ParamTable(
+    (
+        _row(
+            "x",
+            "laser.x",
+            "laser origin in base_link, x, where /tf_static does not know the scan's frame [m]",
+            min_value=-10.0,
+            max_value=10.0,
+        ),
+        _row("y", "laser.y", "laser origin in base_link, y [m]", min_value=-10.0, max_value=10.0),
+        _row(
+            "yaw",
+            "laser.yaw",
+            "laser heading in base_link [rad]",
+            min_value=-math.pi,
+            max_value=math.pi,
+        ),
+        _row(
+            "fov",
+            "laser.fov",
+            "use only beams within this field of view, centred on the laser's +x [rad]; 0 = "
+            "every beam. The chain launchers set the field of view the laser model was trained "
+            "with (proxmap_ros/inputs.py)",
+            none_value=0.0,
+            min_value=0.0,
+            max_value=2 * math.pi,
+        ),
+        _row(
+            "mode",
+            "laser.mode",
+            "free space: 'polygon' (visibility polygon, no gaps at range) or 'beams' (only the "
+            "cells the beams cross)",
+            choices=MODES,
+        ),
+        _row(
+            "polygon_max_gap",
+            "laser.polygon_max_gap",
+            "adjacent beams whose ranges differ by less than this bound a free wedge [m]",
+            min_value=0.0,
+            max_value=100.0,
+        ),
+        _row(
+            "inf_clears",
+            "laser.inf_clears",
+            "REP-117: a +inf reading (no return) clears the beam up to range_max",
+        ),
+        Param(
+            "laser.min_returns",
+            DEPLOYED_MIN_RETURNS,
+            "scans with fewer finite returns (in range, in the fov) are refused as 'no_returns' "
+            "instead of clearing the grid with their +inf readings: a laser that sees nothing "
+            "is more likely blinded than in an empty room; 0 = REP-117 literally (an all-+inf "
+            "scan frees the whole field of view)",
+            min_value=0,
+            max_value=100000,
+            read_only=True,
+            field="min_returns",
+        ),
+    ),
+    LaserModel,
+)
 
 
 @dataclass(frozen=True)

@@ -204,6 +204,9 @@ class ParamTable:
     def __add__(self, other: ParamTable) -> ParamTable:
         if self.settings_type is not None and other.settings_type is not None:
             raise ValueError("two tables that each fill a dataclass are kept apart")
+        for table in (self, other):
+            if table.settings_type is None and any(p.field for p in table.params):
+                raise ValueError("rows with a field need their table's dataclass")
         return ParamTable(self.params + other.params, self.settings_type or other.settings_type)
 
     def only(self, names: Iterable[str]) -> ParamTable:

@@ -31,7 +31,6 @@ an exact-time synchroniser would drop every frame of a driver that stamps them d
 from __future__ import annotations
 
 import collections
-import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -40,34 +39,29 @@ from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import Header
 
 from ..core.cache import GeometryCache
-from ..core.depth import (
-    DepthCameraModel,
-    FloorCheck,
-    check_camera_info,
-    check_image_size,
-    check_intrinsics,
-    decode_depth_image,
-    depth_to_counts,
-    lower_image_obstacle_share,
-)
+from ..core.depth import DEPTH_PARAMETERS, DepthCameraModel, depth_to_counts
+from ..core.depth import lower_image_obstacle_share
+from ..core.depth_image import check_camera_info, check_image_size, check_intrinsics
+from ..core.depth_image import decode_depth_image
 from ..core.errors import InputRejected
+from ..core.floor_check import FloorCheck
 from ..core.grid import encode_counts
-from ..core.laser import DEPLOYED_MIN_RETURNS, LaserModel, scan_to_counts
-from ..core.laser import MODES as LASER_MODES
+from ..core.grid_params import GRID_PARAMETERS, geometry_of
+from ..core.laser import LASER_PARAMETERS, LaserModel, scan_to_counts
+from ..core.params import Param, ParamTable, qos_rows
 from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
+from ..inputs import DEFAULT_INPUT, INPUTS
 from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
 from ..ros.errors import StartupError
-from ..ros.grid_msgs import geometry_parameters, grid_msg
+from ..ros.grid_msgs import grid_msg
 from ..ros.lifecycle import ManagedNode
-from ..ros.parameters import declare, refuse_runtime_changes
-from ..ros.qos import declare_qos
+from ..ros.parameters import declare_param, declare_table
+from ..ros.qos import qos_profile
 from ..ros.run import run_node
 
-INPUTS = ("scan", "depth")
-
-# Bounded work (issue 10, item 7). The per-geometry tables grow with the beam / pixel count
-# (about 3 kB per beam, 40 B per pixel on the paper's grid) and so does the work per message.
+# Bounded work. The per-geometry tables grow with the beam / pixel count (about 3 kB per beam,
+# 40 B per pixel on the paper's grid) and so does the work per message.
 #: 8192 beams: every 2D laser on the market (a 0.05 degree, 360 degree scan has 7200)
 MAX_BEAMS = 8192
 #: 1280x720: the largest depth mode of common robot depth cameras (RealSense D4xx, Orbbec)
@@ -78,6 +72,113 @@ CACHE_MAX_BYTES = 128 << 20
 #: second on average (bursts of four: start-up, a second camera) keeps a churning publisher from
 #: taking more than a fraction of a core, and its other messages are refused and counted
 MAX_REBUILDS_PER_S = 1.0
+
+
+INPUT = Param(
+    "input",
+    DEFAULT_INPUT,
+    "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
+    choices=INPUTS,
+    read_only=True,
+)
+#: parameters of either input; every one of the mapper's parameters is fixed at start-up
+COMMON_PARAMETERS = (
+    ParamTable(
+        (
+            INPUT,
+            Param(
+                "frame_id",
+                "base_link",
+                "frame of the published grid (the robot frame the sensor poses are given in)",
+                read_only=True,
+            ),
+            Param(
+                "use_tf_static",
+                True,
+                "take the sensor mount from /tf_static (frame_id -> the message's frame) where "
+                "known, else from the mount parameters",
+                read_only=True,
+            ),
+        )
+    )
+    + GRID_PARAMETERS
+    + ParamTable(
+        (
+            Param(
+                "cache.max_bytes",
+                CACHE_MAX_BYTES,
+                "memory for the cached per-geometry tables (scan angles or camera K and image "
+                "size) [bytes]; least recently used ones are evicted beyond it",
+                min_value=0,
+                max_value=1 << 40,
+                read_only=True,
+            ),
+            Param(
+                "cache.max_rebuilds_per_s",
+                MAX_REBUILDS_PER_S,
+                "new sensor geometries built per second on average (bursts of 4); messages "
+                "needing more are refused as geometry_churn [1/s]",
+                min_value=0.001,
+                max_value=1e6,
+                read_only=True,
+            ),
+            *qos_rows("observed", "reliable", 1),
+        )
+    )
+)
+#: the parameters only one input has: the other input's names do not exist on the node
+INPUT_PARAMETERS = {
+    "depth": DEPTH_PARAMETERS
+    + ParamTable(
+        (
+            Param(
+                "depth.camera_info_tolerance",
+                0.05,
+                "max stamp difference for a CameraInfo to count as the image's own [s]; "
+                "otherwise the newest CameraInfo is used",
+                min_value=0.0,
+                max_value=10.0,
+                read_only=True,
+            ),
+            Param(
+                "depth.max_pixels",
+                MAX_PIXELS,
+                "images with more pixels (width x height) are refused (image_too_large): their "
+                "tables and work grow with the pixel count",
+                min_value=1,
+                max_value=10**9,
+                read_only=True,
+            ),
+            *qos_rows("depth_image", "best_effort", 5),
+            *qos_rows("camera_info", "best_effort", 5),
+        )
+    ),
+    "scan": LASER_PARAMETERS
+    + ParamTable(
+        (
+            Param(
+                "laser.max_beams",
+                MAX_BEAMS,
+                "scans with more beams are refused (too_many_beams): their tables and work grow "
+                "with the beam count",
+                min_value=2,
+                max_value=10**7,
+                read_only=True,
+            ),
+            *qos_rows("scan", "best_effort", 5),
+        )
+    ),
+}
+assert set(INPUT_PARAMETERS) == set(INPUTS)
+#: every parameter the mapper may have, for the docs: the common ones, then each input's
+PARAMETERS = ParamTable(
+    COMMON_PARAMETERS.params + INPUT_PARAMETERS["depth"].params + INPUT_PARAMETERS["scan"].params
+)
+
+
+def parameters(input_name: str) -> ParamTable:
+    """The parameters a mapper of ``input_name`` declares."""
+    return COMMON_PARAMETERS + INPUT_PARAMETERS[input_name]
 
 
 class CameraInfoMatcher:
@@ -129,92 +230,53 @@ class OccupancyMapperNode(ManagedNode):
 
         Run by the configure transition (``ros.lifecycle.ManagedNode``).
         """
-        self.input = declare(
-            self,
-            "input",
-            "depth",
-            "sensor to map: 'scan' (LaserScan) or 'depth' (Image + CameraInfo)",
-            choices=INPUTS,
-            read_only=True,
-        )
-        self.frame_id = declare(
-            self,
-            "frame_id",
-            "base_link",
-            "frame of the published grid (the robot frame the sensor poses are given in)",
-            read_only=True,
-        )
-        self.geometry = geometry_parameters(self)
+        self.input = declare_param(self, INPUT)
+        table = parameters(self.input)
+        values = declare_table(self, table)
+        self.frame_id = values["frame_id"]
+        self.geometry = geometry_of(values)
+        model = LaserModel if self.input == "scan" else DepthCameraModel
+        try:
+            sensor = table.settings(values, model(geometry=self.geometry))
+        except ValueError as err:
+            what = "laser" if self.input == "scan" else "camera"
+            raise StartupError(f"{what} parameters: {err}") from err
         if self.input == "scan":
-            self.laser = self._laser_parameters()
+            self.laser, self.max_beams = sensor, values["laser.max_beams"]
         else:
-            self.camera = self._camera_parameters()
-            tolerance = declare(
-                self,
-                "depth.camera_info_tolerance",
-                0.05,
-                "max stamp difference for a CameraInfo to count as the image's own [s]; "
-                "otherwise the newest CameraInfo is used",
-                min_value=0.0,
-                max_value=10.0,
-            )
-            self.camera_infos = CameraInfoMatcher(tolerance)
+            self.camera, self.max_pixels = sensor, values["depth.max_pixels"]
+        if self.input == "depth":
+            self.camera_infos = CameraInfoMatcher(values["depth.camera_info_tolerance"])
             # the newest image that came before any CameraInfo
             self._waiting_image: Image | None = None
-        use_tf_static = declare(
-            self,
-            "use_tf_static",
-            True,
-            "take the sensor mount from /tf_static (frame_id -> the message's frame) where "
-            "known, else from the mount parameters",
-            read_only=True,
-        )
-        refuse_runtime_changes(
-            self, ["input", "frame_id", "depth.camera_info_tolerance", "use_tf_static"]
-        )
         self.tables = GeometryCache(
-            max_bytes=declare(
-                self,
-                "cache.max_bytes",
-                CACHE_MAX_BYTES,
-                "memory for the cached per-geometry tables (scan angles or camera K and image "
-                "size) [bytes]; least recently used ones are evicted beyond it",
-                min_value=0,
-                max_value=1 << 40,
-                read_only=True,
-            ),
-            rebuilds_per_s=declare(
-                self,
-                "cache.max_rebuilds_per_s",
-                MAX_REBUILDS_PER_S,
-                "new sensor geometries built per second on average (bursts of 4); messages "
-                "needing more are refused as geometry_churn [1/s]",
-                min_value=0.001,
-                max_value=1e6,
-                read_only=True,
-            ),
+            max_bytes=values["cache.max_bytes"],
+            rebuilds_per_s=values["cache.max_rebuilds_per_s"],
             what="scan geometry" if self.input == "scan" else "camera geometry",
         )
         self.mounts = self._mount_resolver()
 
-        observed_qos = declare_qos(self, "observed", "reliable", 1)
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
-        self.pub = self.create_publisher(OccupancyGrid, "proxmap/observed", observed_qos)
+        self.pub = self.create_publisher(
+            OccupancyGrid, "proxmap/observed", qos_profile(values, "observed")
+        )
         if self.input == "scan":
             self.monitor = TopicMonitor(self, self.diag, "scan")
-            scan_qos = declare_qos(self, "scan", "best_effort", 5)
-            self.sub = self.create_subscription(LaserScan, "scan", self._on_scan, scan_qos)
+            self.sub = self.create_subscription(
+                LaserScan, "scan", self._on_scan, qos_profile(values, "scan")
+            )
             source = f"'{self.sub.topic_name}'"
         else:
             self.monitor = TopicMonitor(self, self.diag, "depth_image")
             self.info_monitor = TopicMonitor(self, self.diag, "camera_info")
-            image_qos = declare_qos(self, "depth_image", "best_effort", 5)
-            info_qos = declare_qos(self, "camera_info", "best_effort", 5)
             self.sub_info = self.create_subscription(
-                CameraInfo, "depth/camera_info", self._on_camera_info, info_qos
+                CameraInfo,
+                "depth/camera_info",
+                self._on_camera_info,
+                qos_profile(values, "camera_info"),
             )
             self.sub = self.create_subscription(
-                Image, "depth/image_raw", self._on_image, image_qos
+                Image, "depth/image_raw", self._on_image, qos_profile(values, "depth_image")
             )
             self.diag.values["camera_info_fallbacks"] = lambda: self.camera_infos.fallbacks
             # a wrong mount turns the floor into obstacles silently: watched, warned (throttled)
@@ -225,7 +287,7 @@ class OccupancyMapperNode(ManagedNode):
         self.mount_source = "none yet"
         self.diag.values["mount"] = lambda: self.mount_source
         self.diag.values["tf_static"] = (
-            self._subscribe_tf_static() if use_tf_static else "off (use_tf_static false)"
+            self._subscribe_tf_static() if values["use_tf_static"] else "off (use_tf_static false)"
         )
         self.diag.values.update(self.tables.figures("geometry_cache"))
         self.diag.set_status(DiagnosticStatus.OK, f"waiting for {self.input} input")
@@ -285,207 +347,6 @@ class OccupancyMapperNode(ManagedNode):
             self.diag.warn_throttled("mount", mount.problem)
             self.mount_source = f"{mount.source}: {mount.problem}"
         return mount
-
-    # -- parameters --
-
-    def _laser_parameters(self) -> LaserModel:
-        d = LaserModel()
-        x = declare(
-            self,
-            "laser.x",
-            d.x,
-            "laser origin in base_link, x [m]",
-            min_value=-10.0,
-            max_value=10.0,
-        )
-        y = declare(
-            self,
-            "laser.y",
-            d.y,
-            "laser origin in base_link, y [m]",
-            min_value=-10.0,
-            max_value=10.0,
-        )
-        yaw = declare(
-            self,
-            "laser.yaw",
-            d.yaw,
-            "laser heading in base_link [rad]",
-            min_value=-math.pi,
-            max_value=math.pi,
-        )
-        fov = declare(
-            self,
-            "laser.fov",
-            0.0,
-            "use only beams within this field of view, centred on the laser's "
-            "+x [rad]; 0 = every beam (models/proxmap_laser.pt is trained on 90-360 degree scans; "
-            "the paper's robot: 1.5708)",
-            min_value=0.0,
-            max_value=2 * math.pi,
-        )
-        mode = declare(
-            self,
-            "laser.mode",
-            d.mode,
-            "free space: 'polygon' (visibility polygon, no gaps at range) or "
-            "'beams' (only the cells the beams cross)",
-            choices=LASER_MODES,
-        )
-        gap = declare(
-            self,
-            "laser.polygon_max_gap",
-            d.polygon_max_gap,
-            "adjacent beams whose ranges differ by less than this bound a free wedge [m]",
-            min_value=0.0,
-            max_value=100.0,
-        )
-        inf_clears = declare(
-            self,
-            "laser.inf_clears",
-            d.inf_clears,
-            "REP-117: a +inf reading (no return) clears the beam up to range_max",
-        )
-        min_returns = declare(
-            self,
-            "laser.min_returns",
-            DEPLOYED_MIN_RETURNS,
-            "scans with fewer finite returns (in range, in the fov) are refused as "
-            "'no_returns' instead of clearing the grid with their +inf readings: a laser "
-            "that sees nothing is more likely blinded than in an empty room; 0 = REP-117 "
-            "literally (an all-+inf scan frees the whole field of view)",
-            min_value=0,
-            max_value=100000,
-        )
-        self.max_beams = declare(
-            self,
-            "laser.max_beams",
-            MAX_BEAMS,
-            "scans with more beams are refused (too_many_beams): their tables and work "
-            "grow with the beam count",
-            min_value=2,
-            max_value=10**7,
-            read_only=True,
-        )
-        refuse_runtime_changes(
-            self,
-            [
-                "laser.x",
-                "laser.y",
-                "laser.yaw",
-                "laser.fov",
-                "laser.mode",
-                "laser.polygon_max_gap",
-                "laser.inf_clears",
-                "laser.min_returns",
-            ],
-        )
-        try:
-            return LaserModel(
-                x=x,
-                y=y,
-                yaw=yaw,
-                fov=fov if fov > 0.0 else None,
-                inf_clears=inf_clears,
-                mode=mode,
-                polygon_max_gap=gap,
-                min_returns=min_returns,
-                geometry=self.geometry,
-            )
-        except ValueError as err:
-            raise StartupError(f"laser parameters: {err}") from err
-
-    def _camera_parameters(self) -> DepthCameraModel:
-        d = DepthCameraModel()
-        pose = {}
-        for axis in ("x", "y", "z"):
-            pose[axis] = declare(
-                self,
-                f"camera.{axis}",
-                getattr(d, axis),
-                f"camera body frame origin in base_link, {axis} [m]",
-                min_value=-10.0,
-                max_value=10.0,
-            )
-        for angle in ("roll", "pitch", "yaw"):
-            pose[angle] = declare(
-                self,
-                f"camera.{angle}",
-                getattr(d, angle),
-                f"camera body frame (x forward, not optical) {angle} in base_link [rad]",
-                min_value=-math.pi,
-                max_value=math.pi,
-            )
-        floor = declare(
-            self,
-            "depth.floor_tolerance",
-            d.floor_tolerance,
-            "points within this height of the floor (z = 0 in base_link) are free floor [m]",
-            min_value=0.0,
-            max_value=1.0,
-        )
-        top = declare(
-            self,
-            "depth.max_obstacle_height",
-            d.max_obstacle_height,
-            "points higher than this are ignored (ceiling, things the robot passes under) [m]",
-            min_value=0.0,
-            max_value=10.0,
-        )
-        min_range = declare(
-            self,
-            "depth.min_range",
-            d.min_range,
-            "depth values below this are ignored [m]",
-            min_value=0.0,
-            max_value=100.0,
-        )
-        max_range = declare(
-            self,
-            "depth.max_range",
-            d.max_range,
-            "depth values above this are ignored [m]",
-            min_value=0.0,
-            max_value=100.0,
-        )
-        fill = declare(
-            self,
-            "depth.floor_fill",
-            d.floor_fill,
-            "also free the floor between neighbouring floor pixels (the image samples the floor "
-            "in rows that land several cells apart at range); false = floor points only, as the "
-            "paper",
-        )
-        self.max_pixels = declare(
-            self,
-            "depth.max_pixels",
-            MAX_PIXELS,
-            "images with more pixels (width x height) are refused (image_too_large): "
-            "their tables and work grow with the pixel count",
-            min_value=1,
-            max_value=10**9,
-            read_only=True,
-        )
-        names = [f"camera.{k}" for k in pose] + [
-            "depth.floor_tolerance",
-            "depth.max_obstacle_height",
-            "depth.min_range",
-            "depth.max_range",
-            "depth.floor_fill",
-        ]
-        refuse_runtime_changes(self, names)
-        try:
-            return DepthCameraModel(
-                **pose,
-                floor_tolerance=floor,
-                max_obstacle_height=top,
-                min_range=min_range,
-                max_range=max_range,
-                floor_fill=fill,
-                geometry=self.geometry,
-            )
-        except ValueError as err:
-            raise StartupError(f"camera parameters: {err}") from err
 
     # -- callbacks --
 
