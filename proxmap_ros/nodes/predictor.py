@@ -41,19 +41,20 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import OccupancyGrid
 
 from ..core.cache import GeometryCache
-from ..core.completion import ConfidenceMapping, GridResampler, complete, model_wire
+from ..core.completion import CONFIDENCE_PARAMETERS, GridResampler, complete, model_wire
 from ..core.errors import InputRejected
 from ..core.grid import MAX_GRID_CELLS, GridGeometry, decode_counts
+from ..core.grid_params import GRID_PARAMETERS, geometry_of
+from ..core.params import Param, ParamTable, qos_rows
 from ..core.stats import LatencyStats, RateMeter
+from ..inputs import DEFAULT_INPUT, profile
 from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
 from ..ros.errors import StartupError
-from ..ros.grid_msgs import check_grid_cells, geometry_parameters, grid_from_msg, grid_msg
+from ..ros.grid_msgs import check_grid_cells, grid_from_msg, grid_msg
 from ..ros.lifecycle import ManagedNode
-from ..ros.parameters import declare
-from ..ros.qos import declare_qos
+from ..ros.parameters import declare_table
+from ..ros.qos import qos_profile
 from ..ros.run import run_node
-
-DEFAULT_MODEL_FILE = "proxmap.pt"
 
 #: 64 MiB of resampler tables: two of the largest allowed geometries, dozens of ordinary ones
 RESAMPLE_CACHE_BYTES = 64 << 20
@@ -63,10 +64,114 @@ RESAMPLE_REBUILDS_PER_S = 1.0
 
 
 def default_model_path() -> Path:
-    """The packaged default model (share directory of an install, else the checkout's models/)."""
-    from ..resources import model_path
+    """The packaged model of the default input (share directory of an install, else the
+    checkout's models/); the chain launchers pick the model of their input (``inputs.py``)."""
+    return profile(DEFAULT_INPUT).model_path()
 
-    return model_path(DEFAULT_MODEL_FILE)
+
+#: The predictor's parameters, all fixed at start-up: its own rows, the grid it expects from the
+#: mapper (``core.grid_params``) and the free-confidence mapping (``core.completion``).
+PARAMETERS = (
+    ParamTable(
+        (
+            Param(
+                "model",
+                str(default_model_path()),
+                "model checkpoint (.pt); the chain launchers pick the model of their input "
+                "(proxmap_ros/inputs.py)",
+                read_only=True,
+                doc_default=f"packaged `models/{profile(DEFAULT_INPUT).model_file}` "
+                "(share directory)",
+            ),
+            Param(
+                "device",
+                "auto",
+                "where the model runs (auto = cuda if available)",
+                choices=("cpu", "cuda", "auto"),
+                read_only=True,
+            ),
+            Param(
+                "threads",
+                0,
+                "intra-op threads of torch / ONNX Runtime (0 = their default)",
+                min_value=0,
+                max_value=256,
+                read_only=True,
+            ),
+            Param(
+                "backend",
+                "torch",
+                "what runs the network: torch, or onnxruntime (CPU only; needs the onnxruntime "
+                "package, and onnx too unless `proxmap export-onnx` wrote the .onnx beside the "
+                "model)",
+                choices=("torch", "onnxruntime"),
+                read_only=True,
+            ),
+            Param(
+                "publish_confidence",
+                True,
+                "also publish proxmap/free_confidence",
+                read_only=True,
+            ),
+            Param(
+                "resample_mismatched",
+                True,
+                "resample grids whose geometry differs from the model's onto the model grid and "
+                "back (false: reject them)",
+                read_only=True,
+            ),
+            Param(
+                "frame_id",
+                "base_link",
+                "frame of the mapper's grids (its frame_id); grids in other frames are still "
+                "predicted (the model is ego-centric) but must have the mapper's geometry",
+                read_only=True,
+            ),
+        )
+    )
+    + GRID_PARAMETERS
+    + ParamTable(
+        (
+            Param(
+                "max_grid_cells",
+                MAX_GRID_CELLS,
+                "grids with more cells (width x height) are refused as grid_too_large before any "
+                "work",
+                min_value=64,
+                max_value=1 << 26,
+                read_only=True,
+            ),
+            Param(
+                "resample.cache_max_bytes",
+                RESAMPLE_CACHE_BYTES,
+                "memory for cached resampler tables (one per grid geometry) [bytes]; least "
+                "recently used ones are evicted beyond it",
+                min_value=0,
+                max_value=1 << 40,
+                read_only=True,
+            ),
+            Param(
+                "resample.max_rebuilds_per_s",
+                RESAMPLE_REBUILDS_PER_S,
+                "resamplers for new grid geometries built per second on average (bursts of 4); "
+                "grids needing more are refused as geometry_churn [1/s]",
+                min_value=0.001,
+                max_value=1e6,
+                read_only=True,
+            ),
+        )
+    )
+    + CONFIDENCE_PARAMETERS
+    + ParamTable(
+        (
+            # Depth 5 is only a transport buffer for intake hiccups: the one-grid mailbox decides
+            # what is processed and counts every grid it drops (a DDS-side drop could not be)
+            *qos_rows("input", "reliable", 5),
+            *qos_rows("predicted", "reliable", 1),
+            *qos_rows("free_confidence", "reliable", 1),
+        )
+    )
+)
 
 
 def describe(geometry: GridGeometry) -> str:
@@ -136,140 +241,26 @@ class PredictorNode(ManagedNode):
 
         Run by the configure transition (``ros.lifecycle.ManagedNode``).
         """
-        default_model = default_model_path()
-        model = declare(
-            self,
-            "model",
-            str(default_model),
-            "model checkpoint (.pt); default: the packaged models/proxmap.pt",
-            read_only=True,
-        )
-        device = declare(
-            self,
-            "device",
-            "auto",
-            "where the model runs (auto = cuda if available)",
-            choices=("cpu", "cuda", "auto"),
-            read_only=True,
-        )
-        threads = declare(
-            self,
-            "threads",
-            0,
-            "intra-op threads of torch / ONNX Runtime (0 = their default)",
-            min_value=0,
-            max_value=256,
-            read_only=True,
-        )
-        backend = declare(
-            self,
-            "backend",
-            "torch",
-            "what runs the network: torch, or onnxruntime (CPU only; needs the onnxruntime "
-            "package, and onnx too unless `proxmap export-onnx` wrote the .onnx beside the model)",
-            choices=("torch", "onnxruntime"),
-            read_only=True,
-        )
-        self.publish_confidence = declare(
-            self,
-            "publish_confidence",
-            True,
-            "also publish proxmap/free_confidence",
-            read_only=True,
-        )
-        self.resample_mismatched = declare(
-            self,
-            "resample_mismatched",
-            True,
-            "resample grids whose geometry differs from the model's onto the model grid and back "
-            "(false: reject them)",
-            read_only=True,
-        )
-        self.frame_id = declare(
-            self,
-            "frame_id",
-            "base_link",
-            "frame of the mapper's grids (its frame_id); grids in other frames are still "
-            "predicted (the model is ego-centric) but must have the mapper's geometry",
-            read_only=True,
-        )
-        self.mapper_geometry = geometry_parameters(self)
-        self.max_grid_cells = declare(
-            self,
-            "max_grid_cells",
-            MAX_GRID_CELLS,
-            "grids with more cells (width x height) are refused as grid_too_large before any work",
-            min_value=64,
-            max_value=1 << 26,
-            read_only=True,
-        )
+        values = declare_table(self, PARAMETERS)
+        self.publish_confidence = values["publish_confidence"]
+        self.resample_mismatched = values["resample_mismatched"]
+        self.frame_id = values["frame_id"]
+        self.mapper_geometry = geometry_of(values)
+        self.max_grid_cells = values["max_grid_cells"]
         self._resamplers = GeometryCache(
-            max_bytes=declare(
-                self,
-                "resample.cache_max_bytes",
-                RESAMPLE_CACHE_BYTES,
-                "memory for cached resampler tables (one per grid geometry) [bytes]; least "
-                "recently used ones are evicted beyond it",
-                min_value=0,
-                max_value=1 << 40,
-                read_only=True,
-            ),
-            rebuilds_per_s=declare(
-                self,
-                "resample.max_rebuilds_per_s",
-                RESAMPLE_REBUILDS_PER_S,
-                "resamplers for new grid geometries built per second on average (bursts "
-                "of 4); grids needing more are refused as geometry_churn [1/s]",
-                min_value=0.001,
-                max_value=1e6,
-                read_only=True,
-            ),
+            max_bytes=values["resample.cache_max_bytes"],
+            rebuilds_per_s=values["resample.max_rebuilds_per_s"],
             what="grid geometry",
         )
-        defaults = ConfidenceMapping()
         try:
-            self.mapping = ConfidenceMapping(
-                sensed_free_min=declare(
-                    self,
-                    "confidence.sensed_free_min",
-                    defaults.sensed_free_min,
-                    "free confidence of a cell sensed free by one point (COUNT_MIN points: "
-                    "100); sensed cells are trusted at least as much as predicted ones",
-                    min_value=52,
-                    max_value=100,
-                    read_only=True,
-                ),
-                predicted_free_max=declare(
-                    self,
-                    "confidence.predicted_free_max",
-                    defaults.predicted_free_max,
-                    "highest free confidence of a predicted free cell (the model's "
-                    "P(free) in percent, capped here; <= confidence.sensed_free_min)",
-                    min_value=52,
-                    max_value=100,
-                    read_only=True,
-                ),
-                predicted_obstacles_stop=declare(
-                    self,
-                    "confidence.predicted_obstacles_stop",
-                    defaults.predicted_obstacles_stop,
-                    "publish predicted obstacles as obstacles on free_confidence (the governor "
-                    "stops for "
-                    "them); false: as unknown (it slows, min_scale), so only sensed obstacles "
-                    "stop the robot",
-                    read_only=True,
-                ),
-            )
+            self.mapping = PARAMETERS.settings(values)
         except ValueError as err:
             raise StartupError(str(err)) from err
-        # Depth 5 is only a transport buffer for intake hiccups: the one-grid mailbox decides what
-        # is processed and counts every grid it drops (a DDS-side drop could not be counted).
-        input_qos = declare_qos(self, "input", "reliable", 5)
-        predicted_qos = declare_qos(self, "predicted", "reliable", 1)
-        confidence_qos = declare_qos(self, "free_confidence", "reliable", 1)
 
-        self.model_path = Path(model).expanduser()
-        self.predictor = self._load_model(self.model_path, device, threads or None, backend)
+        self.model_path = Path(values["model"]).expanduser()
+        self.predictor = self._load_model(
+            self.model_path, values["device"], values["threads"] or None, values["backend"]
+        )
         self.model_geometry: GridGeometry = self.predictor.geometry
         if not self.resample_mismatched and not self.mapper_geometry.matches(self.model_geometry):
             raise StartupError(
@@ -299,10 +290,12 @@ class PredictorNode(ManagedNode):
         )
 
         self.pub_predicted = self.create_publisher(
-            OccupancyGrid, "proxmap/predicted", predicted_qos
+            OccupancyGrid, "proxmap/predicted", qos_profile(values, "predicted")
         )
         self.pub_confidence = (
-            self.create_publisher(OccupancyGrid, "proxmap/free_confidence", confidence_qos)
+            self.create_publisher(
+                OccupancyGrid, "proxmap/free_confidence", qos_profile(values, "free_confidence")
+            )
             if self.publish_confidence
             else None
         )
@@ -314,7 +307,7 @@ class PredictorNode(ManagedNode):
         )
         self.inference_thread.start()
         self.sub = self.create_subscription(
-            OccupancyGrid, "proxmap/observed", self._on_grid, input_qos
+            OccupancyGrid, "proxmap/observed", self._on_grid, qos_profile(values, "input")
         )
         self.diag.set_status(
             DiagnosticStatus.OK, f"waiting for grids; model {self.predictor.name} on {self.device}"
