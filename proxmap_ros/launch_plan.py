@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Union
 
-from .inputs import INPUTS, profile
+from .inputs import DEFAULT_INPUT, INPUTS, profile
 
 __all__ = ["NodeSpec", "chain_nodes", "flag", "ARGUMENTS"]
 
@@ -28,7 +28,7 @@ ParameterSource = Union[str, dict]  # a parameter file path or a dict, as launch
 # launch argument -> (default, description); the launch file declares exactly these
 ARGUMENTS: dict[str, tuple[str, str]] = {
     "input": (
-        "depth",
+        DEFAULT_INPUT,
         "occupancy_mapper input: depth (Image + CameraInfo) or scan (LaserScan); it also picks "
         "the model and the laser field of view the model was trained on",
     ),

@@ -37,7 +37,7 @@ def share_dir() -> Path:
     return _SOURCE_ROOT
 
 
-def model_path(name: str = "proxmap.pt") -> Path:
+def model_path(name: str) -> Path:
     return share_dir() / "models" / name
 
 

@@ -5,9 +5,9 @@ rclpy.
 into counts with ``core.laser`` exactly as the occupancy_mapper does (the mount from the bag's
 ``/tf_static`` through the static tree, the same ``MountResolver``), takes each scan's pose from
 the bag's odometry (or ``/tf``) and fuses the motion ground truth (``motion_truth``). Two counts
-per scan: the *input* with the mapper's field of view (what the predictor sees live; the shipped
-laser model is trained on 90 degrees), and the *view* with every beam (what the scan contributes
-to other frames' targets and its own: the robot did see it).
+per scan: the *input* with the mapper's field of view (what the predictor sees live: by default
+the chain's crop, ``inputs.LASER_TRAINING_FOV_DEG``), and the *view* with every beam (what the
+scan contributes to other frames' targets and its own: the robot did see it).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from ..core.grid import COUNT_DTYPE, PROXIMAL_GRID, GridGeometry
 from ..core.laser import LaserModel, scan_to_counts
 from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver, flip_scan
+from ..inputs import LASER_TRAINING_FOV_DEG
 from .frames import Trajectory, poses, static_tree
 from .io import BagError, BagReader, typestore
 from .motion_truth import MotionTruth, MotionTruthSettings, motion_truth
@@ -31,8 +32,8 @@ from .motion_truth import MotionTruth, MotionTruthSettings, motion_truth
 __all__ = ["BagPairs", "bag_pairs", "bag_digest", "DEFAULT_FOV", "SCAN_TYPE"]
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
-#: the field of view the shipped laser model is trained on (the paper's robot), as ``proxmap demo``
-DEFAULT_FOV = math.pi / 2
+#: the field of view the chain crops scans to (``inputs.py``), as ``proxmap demo`` does
+DEFAULT_FOV = math.radians(LASER_TRAINING_FOV_DEG)
 
 
 @dataclass

@@ -10,15 +10,16 @@ import shlex
 import sys
 from pathlib import Path
 
+from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
 from . import CliError
 
 HELP = (
     "training pairs (input scan grid, motion ground truth) from your own laser bags, split by time"
 )
 
-EPILOG = """\
+EPILOG = f"""\
 writes DIR/train, DIR/val and DIR/test in the dataset format (data.shards), then fine-tune with
-  proxmap train --init models/proxmap_laser.pt --data DIR --out runs/mine
+  proxmap train --init models/{PROFILES["scan"].model_file} --data DIR --out runs/mine
 (--data DIR takes DIR/train and DIR/val) and score with proxmap evaluate --data DIR/test or proxmap
 bag-eval.
 """
@@ -42,9 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fov",
         type=float,
-        default=math.degrees(math.pi / 2),
-        help="input field of view in degrees, as the mapper's laser.fov (default 90, what the "
-        "shipped laser model is trained on; 0 = every beam)",
+        default=LASER_TRAINING_FOV_DEG,
+        help="input field of view in degrees, as the mapper's laser.fov (default: the chain's "
+        "crop, proxmap_ros/inputs.py; 0 = every beam)",
     )
     parser.add_argument(
         "--train-fraction",

@@ -22,6 +22,7 @@ from ..core import grid as g
 from ..core.completion import ConfidenceMapping, complete_counts
 from ..core.depth import depth_to_counts
 from ..core.laser import scan_to_counts
+from ..inputs import PROFILES
 from ..sim.collect import CollectionParams, grid_corners_world, view_counts
 from ..sim.freespace import obstacle_clearance
 from ..sim.render import Renderer, SensorNoise
@@ -57,11 +58,13 @@ METHODS: dict[str, Method] = {
         Method("reg-mse", "Reg-UNet (MSE)", "depth", "model", "variants/reg-mse.pt"),
         Method("class-gan", "Class-GAN", "depth", "model", "variants/class-gan.pt"),
         Method("nearest", "Nearest known cell", "depth", "nearest"),
-        Method("proxmap", "ProxMaP", "depth", "model", "proxmap.pt"),
+        Method("proxmap", "ProxMaP", "depth", "model", PROFILES["depth"].model_file),
         Method("three-cameras", "3-Cameras (no prediction)", "three", "none"),
         Method("oracle", "Oracle (true local map)", "depth", "oracle"),
         Method("baseline-laser", "Baseline, 90 deg laser", "laser", "none"),
-        Method("proxmap-laser", "ProxMaP, 90 deg laser", "laser", "model", "proxmap_laser.pt"),
+        Method(
+            "proxmap-laser", "ProxMaP, 90 deg laser", "laser", "model", PROFILES["scan"].model_file
+        ),
     )
 }
 

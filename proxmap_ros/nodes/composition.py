@@ -206,7 +206,7 @@ def make_executor(nodes: Sequence[Node], context=None) -> PerNodeExecutors:
 
 def main(argv=None) -> int:
     """``python -m proxmap_ros.nodes.composition --input depth``: the live chain in one process."""
-    from ..inputs import INPUTS
+    from ..inputs import DEFAULT_INPUT, INPUTS
 
     parser = argparse.ArgumentParser(
         description="run the proxmap chain in one process; --ros-args after "
@@ -215,7 +215,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--input",
         choices=INPUTS,
-        default="depth",
+        default=DEFAULT_INPUT,
         help="occupancy_mapper input; it also picks the model and the laser field of view "
         "the model was trained on (proxmap_ros/inputs.py)",
     )

@@ -9,7 +9,6 @@ robot's time is simulated. The SCT uses the episode's l_i from the offline refer
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass
@@ -39,38 +38,35 @@ class RosResult:
 def node_parameters(
     m, ep: Episode, params: NavParams, world_file: str | None = None
 ) -> dict[str, dict]:
+    """Each node's parameters for one episode: the input's chain defaults (``inputs.py``), and
+    every navigation setting a node has a parameter for, forwarded through the nodes' tables."""
+    from ..core.completion import CONFIDENCE_PARAMETERS
+    from ..core.governor import GOVERNOR_PARAMETERS, GovernorSettings
+    from ..inputs import profile
     from ..nav.methods import model_file
 
     scan = m.sensor == "laser"
-    law = params.law
+    chain = profile("scan" if scan else "depth").chain_defaults(
+        model=str(model_file(m.model, params.models_dir))
+    )
+    governor = GovernorSettings(
+        law=params.law,
+        rates=params.rates,
+        memory_time=params.memory_time,
+        # the offline runner turns on the spot at full rate (rotation time is its own
+        # parameter); the node's default scale_angular=true slows a turn towards min_scale,
+        # because the plan behind a turning robot lies in unknown cells (docs/navigation.md)
+        scale_angular=False,
+    )
     return {
-        "occupancy_mapper": {
-            "input": "scan" if scan else "depth",
-            **({"laser.fov": math.pi / 2} if scan else {}),
-        },
+        "occupancy_mapper": chain["occupancy_mapper"],
         "predictor": {
-            "model": str(model_file(m.model, params.models_dir)),
+            **chain["predictor"],
+            **CONFIDENCE_PARAMETERS.values_of(params.mapping),
             "device": "cpu",
             "threads": 1,
         },
-        "speed_governor": {
-            "use_sim_time": True,
-            "robot_width": law.robot_width,
-            "lookahead_dist": law.lookahead,
-            "min_scale": law.min_scale,
-            "full_speed_confidence": law.full_speed_confidence,
-            "stop_dist": law.stop_distance,
-            "slowdown_dist": law.slowdown_distance,
-            "memory_time": params.memory_time,
-            "sensed_memory_confidence": law.sensed_memory_confidence,
-            "max_scale_increase_rate": params.rates.increase_rate,
-            "max_scale_decrease_rate": params.rates.decrease_rate,
-            # the offline runner turns on the spot at full rate (rotation time is its own
-            # parameter); the node's default scale_angular=true slows a turn towards
-            # min_scale, because the plan behind a turning robot lies in unknown cells
-            # (measured: SCT 0.445 with it against 0.570 offline on 3 episodes, 0.630 without)
-            "scale_angular": False,
-        },
+        "speed_governor": {"use_sim_time": True, **GOVERNOR_PARAMETERS.values_of(governor)},
         "sim_robot": {
             "domain": ep.domain,
             "room": ep.room,

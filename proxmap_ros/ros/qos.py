@@ -12,7 +12,7 @@ from typing import Any, Mapping
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.params import DURABILITIES, RELIABILITIES, qos_rows
+from ..core.params import qos_rows
 from .parameters import declare_table
 
 _RELIABILITY = {
@@ -23,7 +23,6 @@ _DURABILITY = {
     "volatile": DurabilityPolicy.VOLATILE,
     "transient_local": DurabilityPolicy.TRANSIENT_LOCAL,
 }
-assert tuple(_RELIABILITY) == RELIABILITIES and tuple(_DURABILITY) == DURABILITIES
 
 
 def qos_profile(values: Mapping[str, Any], endpoint: str) -> QoSProfile:
