@@ -126,19 +126,36 @@ def _row(path: str, name: str, description: str, **kw: Any) -> Param:
     return from_field(DepthCameraModel, path, name, description, read_only=True, **kw)
 
 
-_MOUNT = "camera body frame (x forward, y left, z up; not the optical frame) in base_link"
+_TURNS = {
+    "roll": "roll",
+    "pitch": "pitch (positive looks down)",
+    "yaw": "yaw",
+}
 
 #: The occupancy_mapper's ``camera.*`` and ``depth.*`` parameters (``input: depth``) that fill
-#: ``DepthCameraModel``; all fixed at start-up, since they shape the cached per-pixel rays.
+#: ``DepthCameraModel``; all fixed at start-up, since they shape the cached per-pixel rays. The
+#: mount is the camera's body frame (x forward, y left, z up), not its optical frame.
 DEPTH_PARAMETERS = ParamTable(
     (
         *(
-            _row(a, f"camera.{a}", f"{_MOUNT}, {a} [m]", min_value=-10.0, max_value=10.0)
+            _row(
+                a,
+                f"camera.{a}",
+                f"camera body frame origin in base_link, {a} [m]",
+                min_value=-10.0,
+                max_value=10.0,
+            )
             for a in ("x", "y", "z")
         ),
         *(
-            _row(a, f"camera.{a}", f"{_MOUNT}, {a} [rad]", min_value=-math.pi, max_value=math.pi)
-            for a in ("roll", "pitch", "yaw")
+            _row(
+                a,
+                f"camera.{a}",
+                f"camera body frame (x forward, not optical) {text} in base_link [rad]",
+                min_value=-math.pi,
+                max_value=math.pi,
+            )
+            for a, text in _TURNS.items()
         ),
         _row(
             "floor_tolerance",
