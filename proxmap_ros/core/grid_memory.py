@@ -1,0 +1,86 @@
+"""Recent free-confidence grids, so the speed law can recall what the robot saw moments ago.
+
+A forward sensor cannot see the floor just ahead of the robot, so every single grid is unknown
+there; ``GridMemory`` keeps the grids of the last seconds with the robot's odometry pose, and the
+governor's law (``core.speed_law.evaluate``) recalls unknown corridor cells from them.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import numpy as np
+
+from .grid import GridGeometry
+from .transforms import se2_apply, se2_inverse_apply
+
+#: seconds of past grids the governor recalls unknown corridor cells from: long enough for a
+#: 0.5 m high, 90 degree camera's 0.5 m blind floor at min_scale speed (0.5 m / (0.2 x 0.5 m/s)
+#: = 5 s), with room to spare, since a shorter memory held the depth robot at min_scale in closed
+#: loop (docs/navigation.md)
+MEMORY_TIME_S = 10.0
+
+
+class GridMemory:
+    """Recent free-confidence grids, each with the odometry pose of the robot when it was made.
+
+    A forward sensor cannot see the floor just ahead of the robot (a 0.5 m high depth camera with a
+    90 degree field of view sees the floor from 0.5 m on), so every single grid is unknown there
+    and the law alone would hold the robot at ``min_scale`` for ever. But the robot saw that floor
+    a moment ago, while approaching it. ``recall`` looks a point up in the grids of the last
+    ``horizon_s`` seconds, newest first, moved into the current pose by odometry. Something that
+    has since stepped into the blind zone is in view above it (a leg, a box), so it shows as
+    occupied in the current grid, which always wins; only cells the current grid does not know
+    are recalled.
+    """
+
+    def __init__(self, horizon_s: float = MEMORY_TIME_S, spacing_s: float = 0.1):
+        self.horizon_ns = int(horizon_s * 1e9)
+        # Kept grids are at least spacing_s apart, and only those within the horizon are kept, so
+        # the memory spans its whole horizon at any grid rate (a fixed count of grids would span
+        # less than a second at the rates a lock-step replay or a fast camera reaches) and holds
+        # at most horizon / spacing + 1 grids.
+        self.spacing_ns = int(spacing_s * 1e9)
+        self._grids: collections.deque = collections.deque()
+
+    def __len__(self) -> int:
+        return len(self._grids)
+
+    def add(self, stamp_ns: int, pose, wire: np.ndarray, geometry: GridGeometry) -> None:
+        if self._grids and stamp_ns < self._grids[-1][0]:  # time went back (bag loop, sim reset)
+            self._grids.clear()
+        if self._grids and stamp_ns - self._grids[-1][0] < self.spacing_ns:
+            return
+        self._grids.append(
+            (int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry)
+        )
+        while stamp_ns - self._grids[0][0] > self.horizon_ns:
+            self._grids.popleft()
+
+    def recall(self, x, y, pose, stamp_ns: int, at_least: float | None = None) -> np.ndarray:
+        """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
+        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does.
+        With ``at_least``, only values of at least that count as known (the newest grid that
+        sensed the cell free, say, rather than the newest that guessed it)."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        out = np.full(x.shape, np.nan)
+        if not len(self._grids) or x.size == 0:
+            return out
+        world = se2_apply(pose, np.stack([x, y], axis=-1))
+        for t, then, wire, geometry in reversed(self._grids):
+            if t > stamp_ns or stamp_ns - t > self.horizon_ns:
+                continue
+            todo = np.isnan(out)
+            if not todo.any():
+                break
+            local = se2_inverse_apply(then, world[todo])
+            i, j, inside = geometry.world_to_cell(local[:, 0], local[:, 1])
+            values = np.full(i.shape, -1, dtype=np.int16)
+            values[inside] = wire[i[inside], j[inside]]
+            known = values >= 0
+            if at_least is not None:
+                known &= values >= int(math.ceil(100.0 * at_least - 1e-9))
+            idx = np.flatnonzero(todo)[known]
+            out[idx] = np.minimum(values[known], 100) / 100.0
+        return out
