@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import grid as g
 from .params import ParamTable, from_field
@@ -115,14 +116,14 @@ class DecisionRule:
             "free_min_p": float(self.free_min_p),
         }
 
-    def classify(self, p_free, p_occupied) -> np.ndarray:
+    def classify(self, p_free: ArrayLike, p_occupied: ArrayLike) -> np.ndarray:
         """FREE / UNKNOWN / OCCUPIED (int64) per cell."""
         p_free = np.asarray(p_free, dtype=np.float32)
         p_occupied = np.asarray(p_occupied, dtype=np.float32)
         if self.is_argmax:
             p_unknown = 1.0 - p_free - p_occupied
             stack = np.stack([p_free, p_unknown, p_occupied])  # FREE, UNKNOWN, OCCUPIED order
-            return np.argmax(stack, axis=0).astype(np.int64)
+            return np.asarray(np.argmax(stack, axis=0), dtype=np.int64)
         classes = np.full(p_free.shape, g.UNKNOWN, dtype=np.int64)
         classes[p_free >= self.free_min_p] = g.FREE
         classes[p_occupied >= self.occupied_min_p] = g.OCCUPIED
@@ -164,7 +165,7 @@ class ConfidenceMapping:
                 "trusted more than a sensed one"
             )
 
-    def sensed(self, observed_wire) -> np.ndarray:
+    def sensed(self, observed_wire: ArrayLike) -> np.ndarray:
         """Free confidence of sensed cells (int16; -1 where the wire says unknown)."""
         wire = np.asarray(observed_wire).astype(np.int16)
         counts = g.decode_counts(wire).astype(np.int16)
@@ -213,7 +214,10 @@ CONFIDENCE_PARAMETERS = ParamTable(
 
 
 def model_wire(
-    classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
+    classes: ArrayLike,
+    p_free: ArrayLike,
+    p_occupied: ArrayLike,
+    mapping: ConfidenceMapping = ConfidenceMapping(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """The model's own grid values: (predicted wire values, free confidence 0..100), both int8.
 
@@ -248,7 +252,10 @@ def model_wire(
 
 
 def complete(
-    observed_wire, predicted_wire, confidence, mapping: ConfidenceMapping = ConfidenceMapping()
+    observed_wire: ArrayLike,
+    predicted_wire: ArrayLike,
+    confidence: ArrayLike,
+    mapping: ConfidenceMapping = ConfidenceMapping(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Overlay the sensed cells of ``observed_wire`` on the model's grids (all int8 wire values).
 
@@ -263,7 +270,11 @@ def complete(
 
 
 def complete_counts(
-    observed_counts, classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
+    observed_counts: ArrayLike,
+    classes: ArrayLike,
+    p_free: ArrayLike,
+    p_occupied: ArrayLike,
+    mapping: ConfidenceMapping = ConfidenceMapping(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """(predicted wire, free confidence wire) for observed counts and a model's output on the
     same grid: exactly what the predictor node publishes."""
@@ -271,7 +282,7 @@ def complete_counts(
     return complete(g.encode_counts(observed_counts), wire, confidence, mapping)
 
 
-def completed_classes(observed_counts, classes) -> np.ndarray:
+def completed_classes(observed_counts: ArrayLike, classes: ArrayLike) -> np.ndarray:
     """Class per cell after completion: sensed cells keep their class, the rest the model's."""
     observed_counts = np.asarray(observed_counts)
     return np.where(observed_counts != 0, g.counts_to_class(observed_counts), np.asarray(classes))

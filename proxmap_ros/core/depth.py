@@ -50,9 +50,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .cache import MIB, GeometryCache
 from .depth_image import ENCODINGS as ENCODINGS
@@ -228,7 +229,9 @@ class _PixelRays:
     fill_weights: np.ndarray  # (4, F) bilinear weights of the corners at the centre's image point
 
 
-def _depth_interval(offset: np.ndarray, rate: np.ndarray, lower: float, upper: float):
+def _depth_interval(
+    offset: np.ndarray, rate: np.ndarray, lower: float, upper: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Depths d with lower <= offset + rate * d <= upper (empty where rate = 0 and it fails)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         a = (lower - offset) / rate
@@ -361,7 +364,10 @@ def _floor_blocks(
     return cells, corners, (z[ok] - _FILL_DEPTH_SLACK).astype(np.float32), weights
 
 
-def _frozen(tables):
+_T = TypeVar("_T")
+
+
+def _frozen(tables: _T) -> _T:
     """Make a cached table's arrays read-only: every caller shares them."""
     for value in vars(tables).values():
         if isinstance(value, np.ndarray):
@@ -370,8 +376,14 @@ def _frozen(tables):
 
 
 def _checked_depth(
-    depth_m, fx, fy, cx, cy, model: DepthCameraModel, cache: GeometryCache | None = None
-):
+    depth_m: ArrayLike,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    model: DepthCameraModel,
+    cache: GeometryCache | None = None,
+) -> tuple[np.ndarray, _PixelRays]:
     depth = np.asarray(depth_m, dtype=np.float32)
     if depth.ndim != 2:
         raise InputRejected("image_size", f"depth must be a 2-D image, got shape {depth.shape}")
@@ -385,12 +397,14 @@ def _checked_depth(
     ):
         raise InputRejected("camera_info", f"bad intrinsics fx={fx} fy={fy} cx={cx} cy={cy}")
     key = (float(fx), float(fy), float(cx), float(cy), depth.shape[0], depth.shape[1], model)
-    rays = (cache if cache is not None else DEFAULT_CACHE).get(key, lambda: _pixel_rays(*key))
+    rays: _PixelRays = (cache if cache is not None else DEFAULT_CACHE).get(
+        key, lambda: _pixel_rays(*key)
+    )
     return depth.ravel(), rays
 
 
 def depth_to_points(
-    depth_m,
+    depth_m: ArrayLike,
     fx: float,
     fy: float,
     cx: float,
@@ -418,7 +432,7 @@ def depth_to_points(
 
 
 def depth_to_counts(
-    depth_m,
+    depth_m: ArrayLike,
     fx: float,
     fy: float,
     cx: float,
@@ -465,7 +479,7 @@ def depth_to_counts(
 
 
 def lower_image_obstacle_share(
-    depth_m,
+    depth_m: ArrayLike,
     fx: float,
     fy: float,
     cx: float,

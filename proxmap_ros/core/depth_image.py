@@ -7,7 +7,10 @@ camera), so every refusal here is an ``InputRejected`` with a reason the mapper 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputRejected
 
@@ -26,7 +29,12 @@ _MM_TO_M = np.float32(0.001)
 
 
 def decode_depth_image(
-    data, encoding: str, height: int, width: int, step: int, is_bigendian: bool
+    data: Any,  # the message's bytes-like data, or an array of it
+    encoding: str,
+    height: int,
+    width: int,
+    step: int,
+    is_bigendian: bool,
 ) -> np.ndarray:
     """A sensor_msgs/Image payload as (height, width) float32 metres, NaN where invalid.
 
@@ -78,20 +86,25 @@ def decode_depth_image(
 FOCAL_LENGTH_RANGE_PX = (1.0, 1e6)
 
 
-def check_intrinsics(k) -> tuple[float, float, float, float]:
+Intrinsics = tuple[float, float, float, float]
+
+
+def check_intrinsics(k: ArrayLike) -> Intrinsics:
     """(fx, fy, cx, cy) of a CameraInfo K, or InputRejected('camera_info') if no camera has it."""
     return check_camera_info(k, 0, 0, 0, 0)
 
 
-def check_camera_info(k, width: int, height: int, image_width: int, image_height: int):
+def check_camera_info(
+    k: ArrayLike, width: int, height: int, image_width: int, image_height: int
+) -> Intrinsics:
     """(fx, fy, cx, cy) from CameraInfo K (row-major 3x3), checked against the image it serves.
 
     A CameraInfo whose width/height are 0 (unset by some drivers) is not checked for size.
     """
-    k = np.asarray(k, dtype=np.float64).ravel()
-    if k.size != 9 or not np.isfinite(k).all():
-        raise InputRejected("camera_info", f"K must be 9 finite numbers, got {k.size} values")
-    fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
+    m = np.asarray(k, dtype=np.float64).ravel()
+    if m.size != 9 or not np.isfinite(m).all():
+        raise InputRejected("camera_info", f"K must be 9 finite numbers, got {m.size} values")
+    fx, fy, cx, cy = float(m[0]), float(m[4]), float(m[2]), float(m[5])
     if fx <= 0.0 or fy <= 0.0:
         raise InputRejected(
             "camera_info",

@@ -260,10 +260,16 @@ class Governor:
         path, why, detail = self._path_in_base(now, lookup)
         if path is None:
             return s.fallback_scale, why, True, detail
-        recall = None
+        recall: speed_law.Recall | None = None
         if len(self.memory) and self.age("odom", now) <= s.odom_timeout:
             pose, stamp = self.odometry.pose_at(self.grid_stamp_ns), self.grid_stamp_ns
-            recall = lambda x, y, **kw: self.memory.recall(x, y, pose, stamp, **kw)  # noqa: E731
+
+            def remembered(
+                x: np.ndarray, y: np.ndarray, at_least: float | None = None
+            ) -> np.ndarray:
+                return self.memory.recall(x, y, pose, stamp, at_least)
+
+            recall = remembered
         assert self.grid_wire is not None and self.grid_geometry is not None
         self.decision = speed_law.evaluate(
             self.grid_wire, self.grid_geometry, path, s.law, recall=recall

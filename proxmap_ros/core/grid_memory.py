@@ -10,6 +10,7 @@ from __future__ import annotations
 import collections
 import math
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .grid import GridGeometry
 from .transforms import se2_apply, se2_inverse_apply
@@ -19,6 +20,15 @@ from .transforms import se2_apply, se2_inverse_apply
 #: = 5 s), with room to spare, since a shorter memory held the depth robot at min_scale in closed
 #: loop (docs/navigation.md)
 MEMORY_TIME_S = 10.0
+
+Pose = tuple[float, float, float]
+#: (stamp_ns, the robot's odometry pose then, wire values, their geometry)
+_Remembered = tuple[int, Pose, np.ndarray, GridGeometry]
+
+
+def _pose(pose: ArrayLike) -> Pose:
+    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
+    return (x, y, yaw)
 
 
 class GridMemory:
@@ -41,23 +51,28 @@ class GridMemory:
         # less than a second at the rates a lock-step replay or a fast camera reaches) and holds
         # at most horizon / spacing + 1 grids.
         self.spacing_ns = int(spacing_s * 1e9)
-        self._grids: collections.deque = collections.deque()
+        self._grids: collections.deque[_Remembered] = collections.deque()
 
     def __len__(self) -> int:
         return len(self._grids)
 
-    def add(self, stamp_ns: int, pose, wire: np.ndarray, geometry: GridGeometry) -> None:
+    def add(self, stamp_ns: int, pose: ArrayLike, wire: ArrayLike, geometry: GridGeometry) -> None:
         if self._grids and stamp_ns < self._grids[-1][0]:  # time went back (bag loop, sim reset)
             self._grids.clear()
         if self._grids and stamp_ns - self._grids[-1][0] < self.spacing_ns:
             return
-        self._grids.append(
-            (int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry)
-        )
+        self._grids.append((int(stamp_ns), _pose(pose), np.asarray(wire), geometry))
         while stamp_ns - self._grids[0][0] > self.horizon_ns:
             self._grids.popleft()
 
-    def recall(self, x, y, pose, stamp_ns: int, at_least: float | None = None) -> np.ndarray:
+    def recall(
+        self,
+        x: ArrayLike,
+        y: ArrayLike,
+        pose: Pose,
+        stamp_ns: int,
+        at_least: float | None = None,
+    ) -> np.ndarray:
         """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
         ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does.
         With ``at_least``, only values of at least that count as known (the newest grid that

@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .cache import MIB, GeometryCache
 from .errors import InputRejected
@@ -287,7 +288,7 @@ def _check_scan(
 
 
 def scan_to_counts(
-    ranges,
+    ranges: ArrayLike,
     angle_min: float,
     angle_max: float,
     angle_increment: float,

@@ -33,8 +33,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .grid import OCCUPIED_MIN_P, SENSED_FREE_CONFIDENCE_MIN, GridGeometry
 from .grid_memory import MEMORY_TIME_S as MEMORY_TIME_S
@@ -55,6 +57,7 @@ __all__ = [
     "Corridor",
     "GridMemory",
     "PlanIndex",
+    "Recall",
     "RateLimits",
     "ScaleLimiter",
     "SpeedDecision",
@@ -163,6 +166,15 @@ class RateLimits:
             raise ValueError("scale rate limits must be positive")
 
 
+class Recall(Protocol):
+    """P(free) in [0, 1] of base_link points from recent grids, NaN where none knows them
+    (``GridMemory.recall`` bound to the robot's pose and the grid's stamp)."""
+
+    def __call__(
+        self, x: np.ndarray, y: np.ndarray, at_least: float | None = None
+    ) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class SpeedDecision:
     """What the law concluded, with the figures /diagnostics shows."""
@@ -187,7 +199,7 @@ class Corridor:
     path_length: float
 
 
-def prune_path(path_xy, lookahead: float) -> np.ndarray:
+def prune_path(path_xy: ArrayLike, lookahead: float) -> np.ndarray:
     """The path from the robot (base_link origin) forward, cut after ``lookahead`` metres.
 
     It starts at the point of the path nearest the robot (a projection onto a segment, so a pose
@@ -245,7 +257,7 @@ def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarra
         0.0,
     )
     feet = a + t[:, None] * ab
-    return np.einsum("ij,ij->i", feet, feet)
+    return np.asarray(np.einsum("ij,ij->i", feet, feet))
 
 
 class PlanIndex:
@@ -262,7 +274,7 @@ class PlanIndex:
 
     CHUNK = 256
 
-    def __init__(self, xy):
+    def __init__(self, xy: ArrayLike):
         self.xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         n = len(self.xy)
         self._small = n <= 2 * self.CHUNK
@@ -279,7 +291,7 @@ class PlanIndex:
     def __len__(self) -> int:
         return len(self.xy)
 
-    def window(self, robot_xy, lookahead: float) -> np.ndarray:
+    def window(self, robot_xy: ArrayLike, lookahead: float) -> np.ndarray:
         """The part of the plan ``prune_path`` uses for a robot at ``robot_xy`` (plan frame)."""
         if self._small:
             return self.xy
@@ -297,7 +309,7 @@ class PlanIndex:
         return self.xy[k : min(end, len(self.xy) - 1) + 1]
 
 
-def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
+def corridor_cells(path_xy: ArrayLike, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
     """Cells within robot_width / 2 of the pruned path, each with the arc length it is reached
     at."""
     poly = prune_path(path_xy, params.lookahead)
@@ -371,22 +383,22 @@ def obstacle_scale(distance: float, params: SpeedLawParams) -> float:
     )
 
 
-def fade(s, params: SpeedLawParams) -> np.ndarray:
+def fade(s: ArrayLike, params: SpeedLawParams) -> np.ndarray:
     """How much of a doubtful cell's shortfall is forgiven at arc length ``s`` (0 near, 1 at
     lookahead)."""
     span = params.lookahead - params.slowdown_distance
-    s = np.asarray(s, dtype=np.float64)
+    d = np.asarray(s, dtype=np.float64)
     if span <= 0:
-        return np.zeros_like(s)
-    return np.clip((s - params.slowdown_distance) / span, 0.0, 1.0)
+        return np.zeros_like(d)
+    return np.asarray(np.clip((d - params.slowdown_distance) / span, 0.0, 1.0))
 
 
 def evaluate(
     wire: np.ndarray,
     geometry: GridGeometry,
-    path_xy,
+    path_xy: ArrayLike,
     params: SpeedLawParams = SpeedLawParams(),
-    recall=None,
+    recall: Recall | None = None,
 ) -> SpeedDecision:
     """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2).
 
