@@ -299,15 +299,14 @@ class OccupancyMapperNode(ManagedNode):
     # -- mounts --
 
     def _mount_resolver(self) -> MountResolver:
+        model: LaserModel | DepthCameraModel
+        names: tuple[str, ...]
         if self.input == "scan":
-            d, model, names = LaserModel(), self.laser, ("x", "y", "yaw")
+            model, names = self.laser, ("x", "y", "yaw")
         else:
-            d, model, names = (
-                DepthCameraModel(),
-                self.camera,
-                ("x", "y", "z", "roll", "pitch", "yaw"),
-            )
-        defaults = all(getattr(model, n) == getattr(d, n) for n in names)
+            model, names = self.camera, ("x", "y", "z", "roll", "pitch", "yaw")
+        default = type(model)()
+        defaults = all(getattr(model, n) == getattr(default, n) for n in names)
         return MountResolver(
             self.frame_id, model, "laser" if self.input == "scan" else "camera", defaults
         )

@@ -34,7 +34,7 @@ import importlib.util
 import threading
 import time
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -55,6 +55,9 @@ from ..ros.lifecycle import ManagedNode
 from ..ros.parameters import declare_table
 from ..ros.qos import qos_profile
 from ..ros.run import run_node
+
+if TYPE_CHECKING:  # onnxruntime is imported when it runs a model, not with the module
+    from ..learning.onnx_backend import OnnxGridPredictor
 
 #: 64 MiB of resampler tables: two of the largest allowed geometries, dozens of ordinary ones
 RESAMPLE_CACHE_BYTES = 64 << 20
@@ -351,6 +354,7 @@ class PredictorNode(ManagedNode):
                     else ""
                 )
             )
+        predictor: GridPredictor | OnnxGridPredictor
         try:
             if backend == "onnxruntime":
                 if importlib.util.find_spec("onnxruntime") is None:
@@ -359,9 +363,9 @@ class PredictorNode(ManagedNode):
                         "(pip install onnxruntime) or backend:=torch"
                     )
                 try:
-                    from ..learning.onnx_backend import OnnxGridPredictor
+                    from ..learning import onnx_backend
 
-                    predictor = OnnxGridPredictor(path, threads=threads)
+                    predictor = onnx_backend.OnnxGridPredictor(path, threads=threads)
                 except (RuntimeError, ValueError) as err:  # no onnx to export with, stale .onnx
                     raise StartupError(f"backend 'onnxruntime' for '{path}': {err}") from err
             else:

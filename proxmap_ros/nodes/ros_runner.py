@@ -98,6 +98,7 @@ def run_ros_episode(
     """Drive one episode through the real nodes; blocks until the sim robot is done."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.node import Node
 
     from ..ros.executors import PerNodeExecutors
     from .occupancy_mapper import OccupancyMapperNode
@@ -117,7 +118,7 @@ def run_ros_episode(
     rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(
         context=context
     )
-    nodes = []
+    nodes: list[Node] = []
     started = time.monotonic()
     try:
         robot = SimRobotNode(

@@ -8,6 +8,7 @@ input stops it publishes one zero and goes quiet, and a stale input stops the ro
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -16,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import ROSClock
 from rclpy.time import Time
 from std_msgs.msg import Float32
 
@@ -173,7 +175,7 @@ class SpeedGovernor(ManagedNode):
             }
         )
         for name in ("cmd_vel_in", "plan", "free_confidence", "odom"):
-            self.diag.values[f"age.{name}_s"] = lambda n=name: self._age_text(n)
+            self.diag.values[f"age.{name}_s"] = functools.partial(self._age_text, name)
         self.diag.set_status(DiagnosticStatus.WARN, "waiting for inputs")
         self.get_logger().info(
             f"governing {self.cmd_vel_type} cmd_vel_in -> cmd_vel; lookahead "
@@ -212,7 +214,7 @@ class SpeedGovernor(ManagedNode):
         (a replayed bag's ``/clock``, so a lock-step or slowed replay keeps the robot's timing),
         else the monotonic clock, which no NTP step can move."""
         clock = self.get_clock()
-        if clock.ros_time_is_active:
+        if isinstance(clock, ROSClock) and clock.ros_time_is_active:
             return clock.now().nanoseconds * 1e-9
         return time.monotonic()
 
@@ -290,8 +292,9 @@ class SpeedGovernor(ManagedNode):
         )
         self._touch()
 
-    def _lookup(self, frame: str, stamp_ns: int):
+    def _lookup(self, frame: str, stamp_ns: int) -> tuple[float, float, float] | None:
         """tf2's pose of ``frame`` in base_link at ``stamp_ns`` (else the latest), or None."""
+        assert self.tf_buffer is not None  # only handed to the governor when tf2 is there
         for stamp in (Time(nanoseconds=stamp_ns), Time()):
             try:
                 t = self.tf_buffer.lookup_transform(self.base_frame, frame, stamp)

@@ -119,7 +119,8 @@ def _choices_of(node: Node) -> dict[str, tuple[str, ...]]:
     """
     choices = getattr(node, "_proxmap_choices", None)
     if choices is None:
-        choices = node._proxmap_choices = {}
+        choices = {}
+        setattr(node, "_proxmap_choices", choices)
 
         def check(params) -> SetParametersResult:
             for p in params:
