@@ -264,12 +264,13 @@ class PlanIndex:
     """A plan of any length, cut down near the robot in time that hardly grows with its length.
 
     ``prune_path`` looks for the segment nearest the robot among all of them, at every velocity
-    command: 38 ms for a 100,000-pose plan here, at 20 Hz. The plan only changes when a new one
-    arrives, so this index is built once per plan (cumulative arc length, and a bounding box per
-    chunk of ``CHUNK`` segments). ``window`` then measures only the chunks whose box is no farther
-    than the nearest chunk's first vertex, finds the same nearest segment ``prune_path`` would
-    (the first of the nearest, in plan order), and returns the plan from there to one lookahead
-    beyond it: ``prune_path(window(p, L), L)`` equals ``prune_path(plan, L)`` for a robot at p.
+    command, in time that grows with the plan (benchmarks/bench_plan.py). The plan only changes
+    when a new one arrives, so this index is built once per plan (cumulative arc length, and a
+    bounding box per chunk of ``CHUNK`` segments). ``window`` then measures only the chunks whose
+    box is no farther than the nearest chunk's first vertex, finds the same nearest segment
+    ``prune_path`` would (the first of the nearest, in plan order), and returns the plan from there
+    to one lookahead beyond it: ``prune_path(window(p, L), L)`` equals ``prune_path(plan, L)`` for
+    a robot at p.
     """
 
     CHUNK = 256

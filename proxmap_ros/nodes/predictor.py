@@ -480,7 +480,7 @@ class PredictorNode(ManagedNode):
         with every grid must neither cost a rebuild per grid nor grow the cache."""
 
         def build() -> GridResampler:
-            # at most one line per 5 s, however many geometries come (was one INFO line per grid)
+            # at most one line per 5 s, however many geometries come
             self.get_logger().info(
                 f"resampling grids of {describe(geometry)} to the model's "
                 f"{describe(self.model_geometry)} and back",
