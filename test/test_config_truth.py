@@ -256,3 +256,28 @@ def test_qos_rows_speak_the_runtime_layers_policies():
 
     assert tuple(qos._RELIABILITY) == RELIABILITIES
     assert tuple(qos._DURABILITY) == DURABILITIES
+
+
+def test_navigate_ros_forwards_every_navigation_setting_the_nodes_have():
+    from proxmap_ros.core.completion import CONFIDENCE_PARAMETERS, ConfidenceMapping
+    from proxmap_ros.core.governor import GOVERNOR_PARAMETERS
+    from proxmap_ros.core.speed_law import RateLimits, SpeedLawParams
+    from proxmap_ros.nav.episode import Episode, NavParams
+    from proxmap_ros.nav.methods import method
+    from proxmap_ros.nodes.ros_runner import node_parameters
+
+    params = NavParams(
+        law=SpeedLawParams(robot_width=0.5, min_scale=0.3, unknown_confidence=0.1, percentile=7.0),
+        rates=RateLimits(0.7, 1.5),
+        memory_time=4.0,
+        mapping=ConfidenceMapping(95, 80, True),
+    )
+    ep = Episode(0, "custom", "living", 0, (0.0, 0.0), 0.0, (1.0, 0.0), 1, 1.0, 1.0)
+    p = node_parameters(method("proxmap-laser"), ep, params)
+    governor = GOVERNOR_PARAMETERS.settings(p["speed_governor"])
+    assert governor.law == params.law and governor.rates == params.rates
+    assert governor.memory_time == 4.0 and not governor.scale_angular
+    assert CONFIDENCE_PARAMETERS.settings(p["predictor"]) == params.mapping
+    scan = profile("scan")
+    assert p["occupancy_mapper"] == scan.chain_defaults()["occupancy_mapper"]
+    assert Path(p["predictor"]["model"]).name == scan.model_file

@@ -3,9 +3,9 @@
 ``input: scan`` turns each ``scan`` (sensor_msgs/LaserScan) into evidence counts with
 ``core.laser``; ``input: depth`` turns each ``depth/image_raw`` (16UC1 mm or 32FC1 m) with its
 ``depth/camera_info`` into counts with ``core.depth``. Either way ``proxmap/observed``
-(nav_msgs/OccupancyGrid, INTERFACES.md encoding) carries the input's stamp in ``frame_id``
-(``base_link``): the grid is the sensor's view at the moment it was taken, nothing is fused over
-time here, so no odometry or tf is needed.
+(nav_msgs/OccupancyGrid, the encoding of docs/interfaces.md) carries the input's stamp in
+``frame_id`` (``base_link``): the grid is the sensor's view at the moment it was taken, nothing is
+fused over time here, so no odometry or tf is needed.
 
 Sensor mounts follow the message's ``frame_id``: the transform grid frame -> sensor frame from
 ``/tf_static`` (composed through the static tree by ``core.tf_tree``) where it is known, else the
