@@ -56,8 +56,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .cache import MIB, GeometryCache
-from .depth_image import ENCODINGS as ENCODINGS
-from .depth_image import FOCAL_LENGTH_RANGE_PX as FOCAL_LENGTH_RANGE_PX
 from .depth_image import check_camera_info as check_camera_info
 from .depth_image import check_image_size as check_image_size
 from .depth_image import check_intrinsics as check_intrinsics
@@ -65,7 +63,6 @@ from .depth_image import decode_depth_image as decode_depth_image
 from .errors import InputRejected
 from .floor_check import FLOOR_CHECK_FRAMES as FLOOR_CHECK_FRAMES
 from .floor_check import FLOOR_CHECK_ROWS as FLOOR_CHECK_ROWS
-from .floor_check import FLOOR_CHECK_SHARE as FLOOR_CHECK_SHARE
 from .floor_check import FloorCheck as FloorCheck
 from .grid import PROXIMAL_GRID, GridGeometry, clip_counts
 from .params import Param, ParamTable, from_field
@@ -76,11 +73,8 @@ from .transforms import BODY_FROM_OPTICAL, pose_matrix
 __all__ = [
     "DEFAULT_CACHE",
     "DEPTH_PARAMETERS",
-    "ENCODINGS",
     "FLOOR_CHECK_FRAMES",
     "FLOOR_CHECK_ROWS",
-    "FLOOR_CHECK_SHARE",
-    "FOCAL_LENGTH_RANGE_PX",
     "DepthCameraModel",
     "FloorCheck",
     "check_camera_info",
@@ -127,11 +121,7 @@ def _row(path: str, name: str, description: str, **kw: Any) -> Param:
     return from_field(DepthCameraModel, path, name, description, read_only=True, **kw)
 
 
-_TURNS = {
-    "roll": "roll",
-    "pitch": "pitch (positive looks down)",
-    "yaw": "yaw",
-}
+_TURNS = {"roll": "roll", "pitch": "pitch (positive looks down)", "yaw": "yaw"}
 
 #: The occupancy_mapper's ``camera.*`` and ``depth.*`` parameters (``input: depth``) that fill
 #: ``DepthCameraModel``; all fixed at start-up, since they shape the cached per-pixel rays. The

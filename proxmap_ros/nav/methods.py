@@ -96,24 +96,14 @@ def sense(
         return inp
     local = renderer.culled_to(grid_corners_world(pose))
     if sensor == "depth":
-        spec = params.camera()
+        camera = params.camera()
         depth = local.depth_image(
-            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), spec, noise, rng
+            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), camera, noise, rng
         )
-        return depth_to_counts(depth, *spec.intrinsics(), params.depth_model())
-    spec = params.laser()
-    ranges = local.laser_scan(pose, (0.0, 0.0, 0.0), spec, noise, rng)
-    geometry = [
-        float(np.float32(v))
-        for v in (
-            spec.angle_min,
-            spec.angle_max,
-            spec.angle_increment,
-            spec.range_min,
-            spec.range_max,
-        )
-    ]
-    return scan_to_counts(ranges, *geometry, params.laser_model())
+        return depth_to_counts(depth, *camera.intrinsics(), params.depth_model())
+    laser = params.laser()
+    ranges = local.laser_scan(pose, (0.0, 0.0, 0.0), laser, noise, rng)
+    return scan_to_counts(ranges, *laser.as_received(), params.laser_model())
 
 
 @dataclass
@@ -124,7 +114,7 @@ class TruthRaster:
     classes: np.ndarray
     origin: tuple[float, float]
     resolution: float
-    _local: np.ndarray = field(default=None, repr=False)
+    _local: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, world: World, params: CollectionParams, resolution: float = 0.02) -> "TruthRaster":
@@ -188,6 +178,7 @@ def complete(
     """(predicted wire, free-confidence wire) of method ``m`` for one observed count grid."""
     observed = np.asarray(observed)
     if m.fill == "model":
+        assert m.model is not None  # a model method names its file (Method.__post_init__)
         p = _predictor(str(model_file(m.model, models_dir))).predict(observed)
         classes, p_free, p_occ = p.classes, p.p_free, p.p_occupied
     else:
