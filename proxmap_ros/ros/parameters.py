@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import copy
 from typing import Any, Iterable, Iterator, Mapping
 
 from rcl_interfaces.msg import (
@@ -135,25 +134,6 @@ def _choices_of(node: Node) -> dict[str, tuple[str, ...]]:
 
         node.add_on_set_parameters_callback(check)
     return choices
-
-
-def refuse_runtime_changes(node: Node, names: Iterable[str]) -> None:
-    """Parameters that size buffers, shape sensor models or pick topics are fixed once the node
-    runs.
-
-    They are marked read-only in their descriptors, so ``ros2 param describe`` says so and rclpy
-    itself refuses every later set ("Trying to set a read-only parameter"). Names the node did
-    not declare (the other input's parameters) and names already read-only are skipped.
-    """
-    for name in names:
-        if not node.has_parameter(name):
-            continue
-        desc = node.describe_parameter(name)
-        if desc.read_only:
-            continue
-        fixed = copy.deepcopy(desc)
-        fixed.read_only = True
-        node.set_descriptor(name, fixed)
 
 
 def declare_param(node: Node, param: Param) -> Any:

@@ -9,11 +9,8 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.params import qos_rows
-from .parameters import declare_table
 
 _RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
@@ -34,13 +31,3 @@ def qos_profile(values: Mapping[str, Any], endpoint: str) -> QoSProfile:
         reliability=_RELIABILITY[values[prefix + "reliability"]],
         durability=_DURABILITY[values[prefix + "durability"]],
     )
-
-
-def declare_qos(
-    node: Node, name: str, reliability: str, depth: int, durability: str = "volatile"
-) -> QoSProfile:
-    """Declare one endpoint's QoS rows on ``node`` (a node without a table) and return its QoS.
-
-    Defaults follow docs/interfaces.md: sensors best effort depth 5, grids reliable depth 1.
-    """
-    return qos_profile(declare_table(node, qos_rows(name, reliability, depth, durability)), name)
