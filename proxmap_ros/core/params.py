@@ -1,11 +1,13 @@
 """Parameter tables: each node parameter's name, type, default, range and meaning, declared once.
 
-A table lives next to the settings dataclass it fills (``core.governor.GOVERNOR_PARAMETERS``
-beside ``GovernorSettings``, for example). A row that fills a dataclass field takes its default
-from that field, so a default is written in one place only. The node declares the table
-(``ros.parameters.declare_table``), builds its settings from the values (``ParamTable.settings``),
-and the docs (``docs/nodes/<node>.md``), the composition and the real-node runner
-(``ParamTable.values_of``) read the same rows. Pure Python: no rclpy.
+A table lives next to the settings dataclass it fills (``core.governor_settings``'s
+``GOVERNOR_PARAMETERS`` beside ``GovernorSettings``, for example); a node's rows that fill no
+dataclass sit at the top of the node module, whose ``PARAMETERS`` is the node's whole table. A
+row that fills a dataclass field takes its default from that field, so a default is written in
+one place only. The node declares the table (``ros.parameters.declare_table``) and builds its
+settings from the values (``ParamTable.settings``); the docs (``docs/nodes/<node>.md``, written by
+``scripts/param_docs.py``) and the real-node runner (``ParamTable.values_of``) read the same
+rows. Pure Python: no rclpy.
 """
 
 from __future__ import annotations
