@@ -11,8 +11,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parent.parent / "proxmap_ros"
 RANK = {
     "core": 0,
@@ -78,7 +76,6 @@ def test_every_package_has_a_layer():
     assert tops <= set(RANK), tops - set(RANK)
 
 
-@pytest.mark.xfail(strict=True, reason="the modules named in the failure are being split")
 def test_modules_stay_under_500_lines():
     long = [
         f"{p.relative_to(PACKAGE)}: {len(p.read_text().splitlines())}"

@@ -172,7 +172,10 @@ def bag_pairs(
     resolver = MountResolver(base_frame, base_model, "laser", defaults)
     resolver.add(tree.transforms())
     store = typestore()
-    stamps, inputs, views, dropped = [], [], [], {}
+    stamps: list[int] = []
+    inputs: list[np.ndarray] = []
+    views: list[np.ndarray] = []
+    dropped: dict[str, int] = {}
     mount_text = "none"
     with BagReader(bag) as reader:
         for m in reader.messages([topic]):

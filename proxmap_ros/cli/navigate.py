@@ -116,9 +116,9 @@ def main(args: argparse.Namespace) -> int:
 
         params = with_params(params, models_dir=str(args.models.resolve()))
         missing = [
-            METHODS[m].model
+            model
             for m in args.methods
-            if m in METHODS and METHODS[m].model and not (args.models / METHODS[m].model).is_file()
+            if m in METHODS and (model := METHODS[m].model) and not (args.models / model).is_file()
         ]
         if missing:
             raise CliError(f"--models '{args.models}' lacks {', '.join(missing)}")

@@ -164,13 +164,11 @@ def run_episode(
             continue
         plan = plan_world(frame, path, wp_index, (motion.x, motion.y), target)
         local_plan = se2_inverse_apply(pose, plan)
-        decision = speed_law.evaluate(
-            confidence,
-            PROXIMAL_GRID,
-            local_plan,
-            params.law,
-            recall=lambda x, y, **kw: grid_memory.recall(x, y, pose, stamp, **kw),
-        )
+
+        def recall(x: np.ndarray, y: np.ndarray, at_least: float | None = None) -> np.ndarray:
+            return grid_memory.recall(x, y, pose, stamp, at_least=at_least)
+
+        decision = speed_law.evaluate(confidence, PROXIMAL_GRID, local_plan, params.law, recall)
         immediate = speed_law.stops_at_once(decision)
         if decision.target <= 0.0:
             limiter.step(0.0, params.stall_time, True)
