@@ -231,11 +231,11 @@ def _snapshot(node) -> dict[str, Any]:
     }
 
 
-# Two graphs cover every `when` of the topic table: depth + Twist, and scan + TwistStamped
-# (the second without the predictor, whose model load is the one slow step).
+# Two graphs cover every `when` of the topic table: depth + Twist (commands out), and scan +
+# TwistStamped with both outputs (without the predictor, whose model load is the slow step).
 CONFIGS: tuple[dict[str, Any], ...] = (
     {"input": "depth", "cmd_vel_type": "twist", "predictor": True},
-    {"input": "scan", "cmd_vel_type": "twist_stamped", "predictor": False},
+    {"input": "scan", "cmd_vel_type": "twist_stamped", "predictor": False, "output": "both"},
 )
 
 
@@ -263,7 +263,10 @@ def graphs() -> list[dict[str, dict[str, Any]]]:
                 required=[s.name for s in stages],
                 parameters={
                     "occupancy_mapper": {"input": config["input"]},
-                    "speed_governor": {"cmd_vel_type": config["cmd_vel_type"]},
+                    "speed_governor": {
+                        "cmd_vel_type": config["cmd_vel_type"],
+                        "output": config.get("output", "cmd_vel"),
+                    },
                 },
                 defaults=defaults,
             )
@@ -292,6 +295,11 @@ def _applies(when: str, node: dict[str, Any]) -> bool:
         return True
     if when.startswith("import:"):
         return importlib.util.find_spec(when[len("import:") :]) is not None
+    if " & " in when:
+        return all(_applies(part, node) for part in when.split(" & "))
+    if "!=" in when:
+        name, _, value = when.partition("!=")
+        return str(node["values"][name]).lower() != value
     name, _, value = when.partition("=")
     return str(node["values"][name]).lower() == value
 
@@ -424,7 +432,7 @@ def test_node_parameter_tables_match_the_node(node_name, graphs):
         f"not declared {sorted(set(documented) - set(declared))}"
     )
     overridden = set(SIM_WORLD) if node_name == "sim_robot" else set()
-    overridden |= {"input", "cmd_vel_type", "model"}  # set by the test graphs
+    overridden |= {"input", "cmd_vel_type", "model", "output"}  # set by the test graphs
     for name, row in documented.items():
         kind, value, descriptor = declared[name]
         assert row["type"] == kind, (node_name, name)

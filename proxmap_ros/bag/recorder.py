@@ -8,6 +8,7 @@ to each input in lock-step, and for the outputs to settle at the end.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import time
 from pathlib import Path
@@ -37,7 +38,8 @@ class LiveRecorder:
         self._received: dict[str, int] = {t: 0 for t in self.topics}
         self._last_receive = time.monotonic()
         self._receive_stamps: dict[str, list[tuple[int, float]]] = {t: [] for t in self.topics}
-        self._publish_times: dict[int, float] = {}
+        # stamp -> every time it went out: a looped bag publishes the same stamps once a pass
+        self._publish_times: dict[int, list[float]] = collections.defaultdict(list)
         self._writer: BagWriter | None = None
         self._closed = False
         self._subscriptions: dict[str, Subscription] = {}
@@ -135,7 +137,7 @@ class LiveRecorder:
     def remember_publish(self, stamp_ns: int) -> None:
         """An input with this header stamp went out now: answers to it give the latency."""
         with self._lock:
-            self._publish_times[stamp_ns] = time.monotonic()
+            self._publish_times[stamp_ns].append(time.monotonic())
 
     def wait_count(self, topic: str, needed: int, timeout: float) -> bool:
         """Block until ``topic`` has ``needed`` messages (condition wait, with deadline)."""
@@ -172,13 +174,15 @@ class LiveRecorder:
             return dict(self._received), self._latencies()
 
     def _latencies(self) -> dict[str, list[float]]:
+        """Each answer against the latest publish of its stamp before it arrived (a looped bag
+        sends a stamp once a pass; an answer is to the pass it came after)."""
         out: dict[str, list[float]] = {}
         for topic, stamps in self._receive_stamps.items():
-            lat = [
-                received - self._publish_times[stamp]
-                for stamp, received in stamps
-                if stamp in self._publish_times
-            ]
+            lat = []
+            for stamp, received in stamps:
+                sent = [t for t in self._publish_times.get(stamp, ()) if t <= received]
+                if sent:
+                    lat.append(received - max(sent))
             if lat:
                 out[topic] = lat
         return out

@@ -19,14 +19,15 @@ Start and end
     after the last input.
 
 Types that are not installed
-    A topic whose message type cannot be imported here (``tf2_msgs/msg/TFMessage`` has no pip
-    wheel, and every real bag has ``/tf``) cannot be published; it is left out and named in
+    A topic whose message type cannot be imported here (``tf2_msgs/msg/TFMessage`` where
+    scripts/setup_env.sh could not build it) cannot be published; it is left out and named in
     ``left_out`` (one line for the user), and the replay goes on. Tools that need such a topic
     read it from the bag file, where rosbags' typestore decodes it (``proxmap_ros.bag.frames``).
 
 Loop
-    ``loop`` plays the bag that many times (0 = until interrupted, as ``ros2 bag play --loop``);
-    ``/clock`` keeps running forward across passes, the stored messages replay unchanged.
+    ``loop`` plays the bag that many times (0 = until interrupted), as ``ros2 bag play --loop``
+    does: the stored messages replay unchanged and ``/clock`` starts again from the bag's start
+    at every pass, so the nodes see time jump back, as after a simulator reset.
 
 Clock
     No ``/clock`` is published by default: the mapper and predictor work on header stamps, which
@@ -399,7 +400,7 @@ class BagReplayer:
         state = {"timeouts": 0, "lost": 0}
         self._passes_done = 0
         first_ns: int | None = None
-        offset_ns = 0  # bag time added per pass, so /clock and the pacing keep running forward
+        offset_ns = 0  # bag time added per pass to the pacing schedule (not to /clock)
         t0 = time.monotonic()
         try:
             while self.passes == 0 or self._passes_done < self.passes:
@@ -411,7 +412,6 @@ class BagReplayer:
                         last_ns = msg.timestamp_ns
                         self._publish_one(
                             msg,
-                            offset_ns,
                             msg.timestamp_ns + offset_ns - first_ns,
                             t0,
                             lock_step,
@@ -424,7 +424,7 @@ class BagReplayer:
                 self._passes_done += 1
                 if last_ns is None or first_ns is None:
                     break  # nothing to play: looping would spin
-                # 1 ms between passes keeps /clock strictly increasing
+                # the next pass starts 1 ms after this one ended, on the wall-clock schedule
                 offset_ns += last_ns - first_ns + 1_000_000
         except KeyboardInterrupt:
             if self.passes != 0:
@@ -435,7 +435,6 @@ class BagReplayer:
     def _publish_one(
         self,
         msg: BagMessage,
-        offset_ns: int,
         elapsed_ns: int,
         t0: float,
         lock_step: bool,
@@ -456,7 +455,7 @@ class BagReplayer:
             ):
                 state["timeouts"] += 1
                 state["lost"] += 1
-        self._publish(msg, is_pace and pace_stamped, clock_ns=msg.timestamp_ns + offset_ns)
+        self._publish(msg, is_pace and pace_stamped, clock_ns=msg.timestamp_ns)
         published[self.live(msg.topic)] += 1
 
     def _publish(self, msg: BagMessage, remember_stamp: bool, clock_ns: int) -> None:

@@ -103,6 +103,20 @@ class Governor:
 
     def __init__(self, settings: GovernorSettings = GovernorSettings()):
         self.settings = settings
+        self.owes_zero = False  # the last command out was not zero
+        self.nonfinite = 0  # commands in with NaN or infinite components
+        self.forget()
+
+    def forget(self) -> None:
+        """Drop every input, the odometry, the grid memory and the ramp: time jumped.
+
+        After a jump back, arrival times and stamps lie in the future of the new clock, so a
+        plan or grid from before would pass for fresh for as long as the jump, and nothing newer
+        could replace the odometry. Starting empty fails towards zero (every input is missing)
+        and drives again as soon as fresh inputs arrive. What the robot was last told (the owed
+        zero) is kept: it is about the wire, not about time.
+        """
+        settings = self.settings
         self.limiter = speed_law.ScaleLimiter(settings.rates)
         self.odometry = OdometryHistory()
         self.memory = speed_law.GridMemory(horizon_s=settings.memory_time)
@@ -114,9 +128,8 @@ class Governor:
         self.plan_frame = ""
         self.received: dict[str, float] = {}  # input -> arrival time on the ``now`` clock
         self.last_step: float | None = None
+        self.hearing_commands = False  # a command arrived since the input last went quiet
         self.decision: speed_law.SpeedDecision | None = None
-        self.owes_zero = False  # the last command out was not zero
-        self.nonfinite = 0  # commands in with NaN or infinite components
 
     def configure(self, settings: GovernorSettings) -> None:
         """New settings at run time; the state (inputs, memory, applied scale) is kept."""
@@ -280,6 +293,12 @@ class Governor:
     def step(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None) -> Step:
         """The scale for one velocity command arriving at ``now``."""
         self.received["cmd_vel_in"] = now
+        self.hearing_commands = True
+        return self.tick(now, ros_now_ns, lookup)
+
+    def tick(self, now: float, ros_now_ns: int, lookup: FrameLookup | None = None) -> Step:
+        """The scale at ``now`` with no command (a timer: the published scale, nav2's speed
+        limit); the ramp advances as for a command, the input is not marked as heard."""
         dt = (
             0.0
             if self.last_step is None
@@ -319,8 +338,12 @@ class Governor:
     def input_stopped(self, now: float) -> bool:
         """True once when cmd_vel_in has gone quiet for cmd_vel_timeout: the ramp starts again
         from zero."""
-        if self.last_step is None or self.age("cmd_vel_in", now) <= self.settings.cmd_vel_timeout:
+        if (
+            not self.hearing_commands
+            or self.age("cmd_vel_in", now) <= self.settings.cmd_vel_timeout
+        ):
             return False
+        self.hearing_commands = False  # once per silence, also while a timer ticks the ramp
         self.limiter.reset(0.0)
         self.last_step = None
         return True

@@ -211,6 +211,11 @@ class ParamTable:
                 raise ValueError("rows with a field need their table's dataclass")
         return ParamTable(self.params + other.params, self.settings_type or other.settings_type)
 
+    def detached(self) -> ParamTable:
+        """The rows without their dataclass, to declare beside another table's (a node fills
+        two settings dataclasses); this table's own ``settings()`` still builds its dataclass."""
+        return ParamTable(tuple(dataclasses.replace(p, field=None) for p in self.params))
+
     def only(self, names: Iterable[str]) -> ParamTable:
         keep = set(names)
         return ParamTable(tuple(p for p in self.params if p.name in keep), self.settings_type)

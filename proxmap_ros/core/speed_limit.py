@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .params import Param, ParamTable, from_field
+
 OUTPUTS = ("cmd_vel", "speed_limit", "both")
 
 
@@ -70,3 +72,51 @@ class SpeedLimitOutput:
             return None
         self.last_percent, self.last_sent = percent, now
         return percent
+
+
+def _row(path: str, name: str, description: str, **kw: float) -> Param:
+    return from_field(SpeedLimitSettings, path, name, description, read_only=True, **kw)
+
+
+#: The governor's nav2 output: which outputs, and how the scale becomes a percentage.
+SPEED_LIMIT_PARAMETERS = ParamTable(
+    (
+        Param(
+            "output",
+            OUTPUTS[0],
+            "what the governor publishes: cmd_vel (the scaled command), speed_limit (nav2's "
+            "SpeedLimit percentage, which can slow but never stop) or both",
+            choices=OUTPUTS,
+            read_only=True,
+        ),
+        _row(
+            "min_percent",
+            "speed_limit.min_percent",
+            "the percentage a stop becomes (0 would mean 'no limit' to nav2) [%]",
+            min_value=0.1,
+            max_value=100.0,
+        ),
+        _row(
+            "deadband_percent",
+            "speed_limit.deadband_percent",
+            "a new limit goes out when it differs from the last by more than this [%]",
+            min_value=0.0,
+            max_value=50.0,
+        ),
+        _row(
+            "min_period_s",
+            "speed_limit.min_period",
+            "limits go out at most this often, a drop to the floor at once [s]",
+            min_value=0.0,
+            max_value=10.0,
+        ),
+        _row(
+            "heartbeat_s",
+            "speed_limit.heartbeat",
+            "the last limit again after this long, for a controller that restarted [s]",
+            min_value=0.1,
+            max_value=60.0,
+        ),
+    ),
+    SpeedLimitSettings,
+)

@@ -50,6 +50,7 @@ from ..core.grid_params import GRID_PARAMETERS, geometry_of
 from ..core.laser import LASER_PARAMETERS, LaserModel, scan_to_counts
 from ..core.params import Param, ParamTable, qos_rows
 from ..core.stamps import stamp_ns
+from ..core.time_jumps import StampJumpDetector
 from ..core.tf_tree import MountResolver, flip_scan, transforms_from_msg
 from ..inputs import DEFAULT_INPUT, INPUTS
 from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
@@ -196,6 +197,11 @@ class CameraInfoMatcher:
     def __len__(self) -> int:
         return len(self._infos)
 
+    def forget_all_but_newest(self) -> None:
+        """Time jumped: stamps from before match nothing; the newest still knows the lens."""
+        while len(self._infos) > 1:
+            self._infos.popleft()
+
     def match(self, stamp) -> CameraInfo:
         if not self._infos:
             raise InputRejected(
@@ -257,6 +263,7 @@ class OccupancyMapperNode(ManagedNode):
         self.mounts = self._mount_resolver()
 
         self.diag = NodeDiagnostics(self, hardware_id=self.input)
+        self.stamp_jumps = StampJumpDetector()
         self.pub = self.create_publisher(
             OccupancyGrid, "proxmap/observed", qos_profile(values, "observed")
         )
@@ -349,7 +356,20 @@ class OccupancyMapperNode(ManagedNode):
 
     # -- callbacks --
 
+    def _stamp_jumped(self, stamp) -> None:
+        """The sensor's stamps went back although our clock did not: time jumped all the same."""
+        delta = self.stamp_jumps.observe(stamp_ns(stamp))
+        if delta is not None:
+            self._time_jumped(delta)
+
+    def on_time_jump(self, delta_s: float) -> None:
+        """CameraInfo kept for stamp matching is from before the jump (the newest stays)."""
+        if self.input == "depth":
+            self.camera_infos.forget_all_but_newest()
+        self.stamp_jumps.reset()
+
     def _on_scan(self, msg: LaserScan) -> None:
+        self._stamp_jumped(msg.header.stamp)
         self.monitor.on_message(msg.header.stamp)
         mount = self._mount(msg.header.frame_id)
         ranges, angle_min, angle_max = msg.ranges, msg.angle_min, msg.angle_max
@@ -405,6 +425,7 @@ class OccupancyMapperNode(ManagedNode):
 
     def _on_image(self, msg: Image, replayed: bool = False) -> None:
         if not replayed:
+            self._stamp_jumped(msg.header.stamp)
             self.monitor.on_message(msg.header.stamp)
         if not len(self.camera_infos):
             # The two topics are not ordered with respect to each other: at start-up an image can

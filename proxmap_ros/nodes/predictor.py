@@ -185,8 +185,7 @@ def describe(geometry: GridGeometry) -> str:
 
 
 class LatestGrid:
-    """A mailbox of one: the newest grid waits, a grid it replaces unprocessed counts as
-    skipped."""
+    """A mailbox of one: the newest grid waits; one it replaces unprocessed counts as skipped."""
 
     def __init__(self):
         self._ready = threading.Condition()
@@ -194,8 +193,7 @@ class LatestGrid:
         self.skipped = 0
 
     def put(self, msg: OccupancyGrid, received: float) -> bool:
-        """Store ``msg`` and wake the waiter; True if it replaced a grid that was never
-        processed."""
+        """Store ``msg`` and wake the waiter; True if it replaced one never processed."""
         with self._ready:
             replaced = self._item is not None
             if replaced:
@@ -401,6 +399,9 @@ class PredictorNode(ManagedNode):
                     return  # shutting down: publishing fails, and that is no news
                 self.diag.drop("inference_error", f"prediction failed, grid dropped: {err!r}")
 
+    def on_time_jump(self, delta_s: float) -> None:
+        self.mailbox.take()  # a grid from before the jump is not worth predicting after it
+
     def teardown(self) -> None:
         """Stop the inference thread: on destroy_node, and on a managed node's cleanup."""
         thread = getattr(self, "inference_thread", None)
@@ -438,8 +439,7 @@ class PredictorNode(ManagedNode):
     # -- the work --
 
     def process(self, msg: OccupancyGrid) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
-        """(predicted wire, free confidence, geometry) for one grid message; InputRejected if
-        refused."""
+        """(predicted wire, free confidence, geometry) of one grid; InputRejected if refused."""
         check_grid_cells(msg, self.max_grid_cells)
         observed, geometry = grid_from_msg(msg)
         if msg.header.frame_id != self.frame_id and not geometry.matches(self.mapper_geometry):

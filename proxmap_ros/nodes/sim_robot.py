@@ -23,15 +23,17 @@ import time
 from typing import Any, Iterable
 
 import numpy as np
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import TransformStamped, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
 from ..core.stamps import set_stamp, stamp_ns
+from ..core.tf_tree import quaternion_from_matrix
 from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
 from ..nav.params import NavParams
 from ..nav.rooms import room_nav, room_nav_of
@@ -50,6 +52,7 @@ from ..sim.simbags import (
     odometry_msg,
     path_msg,
     scan_msg,
+    sensor_mounts,
     set_header,
 )
 from ..sim.world_file import world_from_description
@@ -150,6 +153,7 @@ class SimRobotNode(Node):
         else:
             self.image_pub = self.create_publisher(Image, "depth/image_raw", 5)
             self.info_pub = self.create_publisher(CameraInfo, "depth/camera_info", 5)
+        self._frames_publishers()
         self.create_subscription(self.msg_type, "cmd_vel", self.on_cmd_vel, 5)
         self.create_subscription(OccupancyGrid, "proxmap/observed", self.on_observed, 5)
         self.create_subscription(OccupancyGrid, "proxmap/predicted", self.on_predicted, 5)
@@ -238,12 +242,53 @@ class SimRobotNode(Node):
 
     # --- outputs --------------------------------------------------------------------------
 
+    def _frames_publishers(self) -> None:
+        """/tf (odom -> base_link) and /tf_static (the sensor's mount), as a robot's drivers and
+        robot_state_publisher send them, where tf2_msgs is installed."""
+        self.tf_pub = None
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            return
+        latched = QoSProfile(
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.tf_type = TFMessage
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
+        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", latched)
+        mounts = sensor_mounts(self.room.collect.camera_z, self.laser.height)
+        parent, child, matrix = mounts["scan" if self.input == "scan" else "depth"]
+        x, y, z = (float(v) for v in matrix[:3, 3])
+        qx, qy, qz, qw = quaternion_from_matrix(matrix[:3, :3])
+        self.tf_static_pub.publish(
+            TFMessage(transforms=[self._transform(0, parent, child, (x, y, z), (qx, qy, qz, qw))])
+        )
+
+    @staticmethod
+    def _transform(t_ns: int, parent: str, child: str, xyz, quaternion) -> TransformStamped:
+        t = TransformStamped()
+        set_stamp(t.header.stamp, t_ns)
+        t.header.frame_id, t.child_frame_id = parent, child
+        tr, q = t.transform.translation, t.transform.rotation
+        tr.x, tr.y, tr.z = xyz
+        q.x, q.y, q.z, q.w = quaternion
+        return t
+
     def _publish_clock_and_odom(self) -> None:
         t_ns = self.loop.t_ns
         clock = Clock()
         set_stamp(clock.clock, t_ns)
         self.clock_pub.publish(clock)
+        x, y, yaw = self.base.pose
         self.odom_pub.publish(odometry_msg(t_ns, self.base.pose, (self.base.v, self.base.w)))
+        if self.tf_pub is not None:
+            half = 0.5 * yaw
+            odom = self._transform(
+                t_ns, "odom", "base_link", (x, y, 0.0), (0.0, 0.0, math.sin(half), math.cos(half))
+            )
+            self.tf_pub.publish(self.tf_type(transforms=[odom]))
 
     def _publish_sensor(self, t_ns: int) -> None:
         pose = self.base.pose

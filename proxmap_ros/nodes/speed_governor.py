@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -18,6 +19,7 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import ROSClock
+from rclpy.duration import Duration
 from rclpy.time import Time
 from std_msgs.msg import Float32
 
@@ -27,6 +29,9 @@ from ..core.governor import GOVERNOR_PARAMETERS, ZERO, Governor, Twist
 from ..core.grid import MAX_GRID_CELLS
 from ..core.params import Param, ParamTable, qos_rows
 from ..core.path_cdr import read_path
+from ..core.speed_limit import SPEED_LIMIT_PARAMETERS, SpeedLimitOutput
+from ..core.stamps import stamp_ns
+from ..core.time_jumps import StampJumpDetector
 from ..core.transforms import planar_yaw
 from ..ros.cmd_vel import CMD_VEL_TYPES
 from ..ros.diagnostics import NodeDiagnostics, TopicMonitor
@@ -86,6 +91,7 @@ PARAMETERS = (
         )
     )
     + GOVERNOR_PARAMETERS
+    + SPEED_LIMIT_PARAMETERS.detached()
     + ParamTable(
         (
             *qos_rows("cmd_vel_in", "reliable", 5),
@@ -94,9 +100,15 @@ PARAMETERS = (
             *qos_rows("odom", "best_effort", 5),
             *qos_rows("cmd_vel", "reliable", 1),
             *qos_rows("speed_scale", "reliable", 1),
+            # nav2's controller_server subscribes speed_limit with rclcpp's default QoS
+            *qos_rows("speed_limit", "reliable", 10),
         )
     )
 )
+#: the published scale (and nav2's limit) goes out at least this often, commands or not [s]
+SCALE_PERIOD_S = 0.1
+#: how long the last words before exit may wait for the subscribers' acknowledgement [s]
+EXIT_ACK_TIMEOUT_S = 0.5
 #: what the node applies again at every parameter change
 RUNTIME = tuple(p.name for p in PARAMETERS if not p.read_only)
 
@@ -147,16 +159,36 @@ class SpeedGovernor(ManagedNode):
         def qos(endpoint: str):
             return qos_profile(self.declared, endpoint)
 
-        self.cmd_pub = self.create_publisher(self.msg_type, "cmd_vel", qos("cmd_vel"))
+        self.output = self.declared["output"]
+        self.cmd_pub = None
+        if self.output in ("cmd_vel", "both"):
+            self.cmd_pub = self.create_publisher(self.msg_type, "cmd_vel", qos("cmd_vel"))
+            self.create_subscription(
+                self.msg_type, "cmd_vel_in", self.on_cmd_vel, qos("cmd_vel_in")
+            )
+        self.limit_pub = None
+        self.limit_out = SpeedLimitOutput(SPEED_LIMIT_PARAMETERS.settings(self.declared))
+        if self.output in ("speed_limit", "both"):
+            try:
+                from nav2_msgs.msg import SpeedLimit
+            except ImportError as err:
+                raise StartupError(
+                    f"output {self.output} needs nav2_msgs (scripts/setup_env.sh builds its "
+                    "SpeedLimit message on a pip install)"
+                ) from err
+            self.limit_pub = self.create_publisher(SpeedLimit, "speed_limit", qos("speed_limit"))
         self.scale_pub = self.create_publisher(Float32, "proxmap/speed_scale", qos("speed_scale"))
-        self.create_subscription(self.msg_type, "cmd_vel_in", self.on_cmd_vel, qos("cmd_vel_in"))
+        self.last_scale_out = -math.inf
+        self.stamp_jumps = {"free_confidence": StampJumpDetector(), "odom": StampJumpDetector()}
         # raw: the pose count is read from the bytes and limited before any pose is (core.path_cdr)
         self.create_subscription(Path, "plan", self.on_plan, qos("plan"), raw=True)
         self.create_subscription(
             OccupancyGrid, "proxmap/free_confidence", self.on_grid, qos("free_confidence")
         )
         self.create_subscription(Odometry, "odom", self.on_odom, qos("odom"))
-        self.create_timer(0.05, self.check_input_stopped)
+        if self.cmd_pub is not None:
+            self.create_timer(0.05, self.check_input_stopped)
+        self.create_timer(SCALE_PERIOD_S, self.on_scale_timer)
 
         self.diag.values.update(
             {
@@ -178,7 +210,7 @@ class SpeedGovernor(ManagedNode):
             self.diag.values[f"age.{name}_s"] = functools.partial(self._age_text, name)
         self.diag.set_status(DiagnosticStatus.WARN, "waiting for inputs")
         self.get_logger().info(
-            f"governing {self.cmd_vel_type} cmd_vel_in -> cmd_vel; lookahead "
+            f"governing {self.output} ({self.cmd_vel_type}); lookahead "
             f"{self.settings.law.lookahead} m, "
             f"stop {self.settings.law.stop_distance} m, min_scale {self.settings.law.min_scale}, "
             "tf "
@@ -233,7 +265,14 @@ class SpeedGovernor(ManagedNode):
     def decision(self) -> law.SpeedDecision | None:
         return self.governor.decision
 
+    def _stamp_jumped(self, stream: str, stamp) -> None:
+        """A stream's stamps went back although our clock did not: time jumped all the same."""
+        delta = self.stamp_jumps[stream].observe(stamp_ns(stamp))
+        if delta is not None:
+            self._time_jumped(delta)
+
     def on_grid(self, msg: OccupancyGrid) -> None:
+        self._stamp_jumped("free_confidence", msg.header.stamp)
         self.monitors["free_confidence"].on_message(msg.header.stamp)
         if msg.header.frame_id != self.base_frame:
             self.diag.drop(
@@ -267,6 +306,7 @@ class SpeedGovernor(ManagedNode):
         self._touch()
 
     def on_odom(self, msg: Odometry) -> None:
+        self._stamp_jumped("odom", msg.header.stamp)
         self.monitors["odom"].on_message(msg.header.stamp)
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         if not all(math.isfinite(v) for v in (p.x, p.y)):
@@ -350,15 +390,76 @@ class SpeedGovernor(ManagedNode):
         self.governor.sent(
             (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
         )
-        self.cmd_pub.publish(out)
-        self.scale_pub.publish(Float32(data=float(scale)))
+        if self.cmd_pub is not None:
+            self.cmd_pub.publish(out)
+        self._publish_scale(scale)
         self.diag.output_rate.tick()
+
+    def _publish_scale(self, scale: float) -> None:
+        """The scale on proxmap/speed_scale, and as nav2's speed limit where that is an output."""
+        self.last_scale_out = self._now()
+        self.scale_pub.publish(Float32(data=float(scale)))
+        if self.limit_pub is not None:
+            percent = self.limit_out.step(self.last_scale_out, scale)
+            if percent is not None:
+                self._publish_limit(percent)
+
+    def _publish_limit(self, percent: float) -> None:
+        assert self.limit_pub is not None  # only called with a speed-limit output
+        msg: Any = self.limit_pub.msg_type()  # type: ignore[operator]  # rclpy types it object
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.base_frame
+        msg.percentage = True
+        msg.speed_limit = float(percent)
+        self.limit_pub.publish(msg)
+
+    def on_scale_timer(self) -> None:
+        """The scale at least every SCALE_PERIOD_S, commands or not: a dashboard tells an idle
+        governor from a dead one. With a speed-limit output the policy runs here (there may be
+        no command); with commands alone the applied scale is repeated, so an idle ramp stays
+        where the input stop put it."""
+        now = self._now()
+        if 0.0 <= now - self.last_scale_out < SCALE_PERIOD_S:
+            return  # a command just published it
+        if self.limit_pub is None:
+            self._publish_scale(self.limiter.scale)
+            return
+        lookup = self._lookup if self.tf_buffer is not None else None
+        try:
+            step = self.governor.tick(now, self._ros_now_ns(), lookup)
+        except Exception as err:  # noqa: BLE001 - a failing policy limits to the floor
+            self.diag.warn_throttled("internal_error", f"the speed policy failed ({err!r})")
+            self._publish_scale(0.0)
+            return
+        self.target, self.reason, self.detail = step.target, step.reason, step.detail
+        self._publish_scale(step.scale)
+        self._update_status()
+
+    def before_exit(self) -> None:
+        """The process ends: a zero command and the floor as nav2's limit, acknowledged. A base
+        keeps its last command (unless it times out) and nav2 its last limit."""
+        if self.cmd_pub is not None:
+            self.cmd_pub.publish(self._message(ZERO))
+        if self.limit_pub is not None:
+            self._publish_limit(self.limit_out.settings.min_percent)
+        for pub in (self.cmd_pub, self.limit_pub):
+            if pub is not None:
+                pub.wait_for_all_acked(Duration(seconds=EXIT_ACK_TIMEOUT_S))
+
+    def on_time_jump(self, delta_s: float) -> None:
+        """Odometry, grid memory, ramp and input ages are from another timeline: start empty."""
+        self.governor.forget()
+        self.limiter = self.governor.limiter
+        self.limit_out.reset()
+        self.last_scale_out = -math.inf
+        for detector in self.stamp_jumps.values():
+            detector.reset()
 
     # --- managed (lifecycle) node: ros.lifecycle.ManagedNode calls these while inactive ---
 
     def on_inactive_message(self, topic: str, msg) -> None:
         """Not active: each command in is answered with a zero (the governor passes zero)."""
-        if isinstance(msg, self.msg_type):
+        if isinstance(msg, self.msg_type) and topic == "cmd_vel_in":
             self._publish(self._message(ZERO, msg), 0.0)
 
     def on_deactivated(self) -> None:
