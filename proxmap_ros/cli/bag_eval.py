@@ -114,6 +114,7 @@ def main(args: argparse.Namespace) -> int:
     from ..learning import metrics as M
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor, predict_batch
+    from ..learning.near_field import markdown_near_field
     from ..ros.grid_msgs import grid_from_msg
     from . import demo
     from .demo_report import read_outputs
@@ -263,6 +264,7 @@ def main(args: argparse.Namespace) -> int:
                 "paper": r["paper"],
                 "evaluation_cells": r["row"],
                 "occupied_by_distance": r["occupied_by_distance"],
+                "near_field": r["near_field"],
                 "confusion": r["confusion"],
                 "ms_per_grid": round(1e3 * seconds[n] / max(len(scored), 1), 2),
             }
@@ -297,6 +299,7 @@ def main(args: argparse.Namespace) -> int:
     report["seconds"]["total"] = round(time.monotonic() - t0, 1)  # with the sheet
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
     print(_summary_lines(report))
+    print(markdown_near_field({n: s["near_field"] for n, s in report["scores"].items()}))
     print(f"report:  {out / 'report.md'}")
     return 0
 
@@ -349,6 +352,7 @@ def _summary_lines(report) -> str:
 
 def _markdown(report) -> str:
     from ..learning import metrics as M
+    from ..learning.near_field import markdown_near_field
 
     t = report["truth"]
     scores = report["scores"]
@@ -392,6 +396,10 @@ def _markdown(report) -> str:
         "## Occupied F1 by distance from the robot (evaluation cells)",
         "",
         M.markdown_distance_table({n: s["occupied_by_distance"] for n, s in scores.items()}),
+        "",
+        "## Near field ahead of the robot (learning.near_field)",
+        "",
+        markdown_near_field({n: s["near_field"] for n, s in scores.items()}),
     ]
     c = report["chain"]
     parts += ["", "## The chain", "", "```", json.dumps(c, indent=1, default=float), "```"]

@@ -62,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from ..learning.evaluation import evaluate
     from ..learning.metrics import markdown_paper_table, markdown_table
+    from ..learning.near_field import markdown_near_field
 
     if (
         args.stride < 1
@@ -97,6 +98,8 @@ def main(args: argparse.Namespace) -> int:
     print(markdown_paper_table({m: v["paper"] for m, v in result["methods"].items()}))
     print("(b) evaluation cells")
     print(markdown_table({m: v["row"] for m, v in result["methods"].items()}))
+    print("near field ahead of the robot")
+    print(markdown_near_field({m: v["near_field"] for m, v in result["methods"].items()}))
     print(
         f"written: {args.out / 'results.md'}, {args.out / 'results.json'}"
         + (f", {args.out / 'sheet.png'}" if args.examples else "")

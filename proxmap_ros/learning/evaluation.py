@@ -1,7 +1,8 @@
 """The paper's Tables I / II on a dataset: every model and the three non-learned fills.
 
 ``evaluate(data_dir, model_paths, out_dir)`` writes ``results.md`` (the table, the cell-set
-definitions, the all-cells confusion matrix of every method), ``results.json`` (everything,
+definitions, the near-field report of ``near_field``, the all-cells confusion matrix of every
+method), ``results.json`` (everything,
 machine-readable) and ``sheet.png`` (input / target / each method on a few grids, the paper's
 colours). Cell sets and scores are defined in ``metrics``.
 """
@@ -17,9 +18,10 @@ import numpy as np
 import torch
 
 from ..core import grid as g
-from ..core.completion import DecisionRule
+from ..core.completion import DecisionRule, completed_classes
 from ..data.shards import load_dataset, read_manifest
 from . import metrics as M
+from .near_field import markdown_near_field
 from .checkpoint import CheckpointError, load_checkpoint
 from .inference import geometry_from_config, predict_batch
 from .pairs import dataset_geometry
@@ -55,8 +57,9 @@ def forced_choice(model, counts: torch.Tensor, task: str) -> np.ndarray:
 
 
 def sensed_over(input_classes: np.ndarray, predicted: np.ndarray) -> np.ndarray:
-    """The classes of the completed grid: every cell the input knows keeps the input's class,
-    the rest the model's (``core.completion.complete``: sensed cells win)."""
+    """The classes of the completed grid from class grids: every cell the input knows keeps the
+    input's class, the rest the model's (``core.completion.completed_classes`` on counts, which
+    ``evaluate`` applies: a count is non-zero exactly where its class is known)."""
     return np.where(np.asarray(input_classes) != g.UNKNOWN, input_classes, predicted)
 
 
@@ -78,10 +81,11 @@ def evaluate(
 ) -> dict[str, Any]:
     """Score every model (with the decision rule its checkpoint carries) and the non-learned
     fills under both protocols (``metrics``): (a) the paper's per-map normalised confusion over
-    all cells, (b) the evaluation cells with "left unknown", and occupied F1 by distance band.
+    all cells, (b) the evaluation cells with "left unknown", occupied F1 by distance band, and
+    the near field ahead of the robot (``near_field``).
     ``forced`` / ``argmax`` add diagnostic rows: each model forced to free/occupied, or read by
     the argmax instead of its stored thresholds. Model rows are scored as the predictor
-    publishes them, sensed cells laid over the model's (``sensed_over``); ``raw`` scores the
+    publishes them, sensed cells laid over the model's (``completed_classes``); ``raw`` scores the
     network's own classes everywhere instead (only the paper's protocol can differ: the
     evaluation cells are unknown in the input)."""
     data_dir, out_dir = Path(data_dir), Path(out_dir)
@@ -158,7 +162,7 @@ def evaluate(
                     DecisionRule.from_config(config),
                 )[0].numpy()
             if name not in BASELINES and not raw:
-                preds[name] = sensed_over(in_cls, preds[name])
+                preds[name] = completed_classes(in_counts, preds[name])
             seconds[name] += time.perf_counter() - t0
             scores[name].add(in_cls, tg_cls, preds[name])
         for k in map(int, idx):
@@ -179,6 +183,7 @@ def evaluate(
     rows = {m: results[m]["row"] for m in methods}
     paper_rows = {m: results[m]["paper"] for m in methods}
     band_rows = {m: results[m]["occupied_by_distance"] for m in methods}
+    near_rows = {m: results[m]["near_field"] for m in methods}
     result = {
         "dataset": {
             "path": str(data_dir),
@@ -202,12 +207,15 @@ def evaluate(
             "(free/occupied, "
             "accuracy, left unknown) and inpainting cells (unknown)",
             "distance": "occupied F1 on evaluation cells by distance from the robot",
+            "near_field": "all cells of the completed grid in the bands and the robot-width "
+            "corridor ahead: free precision / recall, false free (learning.near_field)",
         },
         "methods": {
             m: {
                 "row": rows[m],
                 "paper": paper_rows[m],
                 "occupied_by_distance": band_rows[m],
+                "near_field": near_rows[m],
                 "decision": (
                     DecisionRule().to_config()
                     if m.endswith(ARGMAX)
@@ -239,14 +247,16 @@ def evaluate(
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     (out_dir / "results.md").write_text(
-        markdown_report(result, rows, cms, paper_rows, band_rows) + "\n"
+        markdown_report(result, rows, cms, paper_rows, band_rows, near_rows) + "\n"
     )
     if sheet:
         write_sheet(out_dir / "sheet.png", sheet, methods)
     return result
 
 
-def markdown_report(result: dict[str, Any], rows, cms, paper_rows=None, band_rows=None) -> str:
+def markdown_report(
+    result: dict[str, Any], rows, cms, paper_rows=None, band_rows=None, near_rows=None
+) -> str:
     ds = result["dataset"]
     every = f", every {ds['stride']}th pair" if ds.get("stride", 1) > 1 else ""
     parts = [f"# Evaluation on `{ds['path']}` ({ds['pairs']} pairs{every})", ""]
@@ -278,6 +288,8 @@ def markdown_report(result: dict[str, Any], rows, cms, paper_rows=None, band_row
             M.markdown_distance_table(band_rows),
             "",
         ]
+    if near_rows:
+        parts += ["## Near field ahead of the robot", "", markdown_near_field(near_rows), ""]
     first = next(iter(rows.values()))["cells"]
     parts += [
         f"Cells: {first['evaluation']} evaluation, {first['inpainting']} inpainting, "
@@ -342,10 +354,15 @@ def merge_results(result_dirs, out_dir) -> dict[str, Any]:
     }
     paper = {m: v["paper"] for m, v in merged["methods"].items()}
     bands = {m: v["occupied_by_distance"] for m, v in merged["methods"].items()}
+    # runs written before the near-field report have none: the report then leaves it out
+    near = {m: v.get("near_field") for m, v in merged["methods"].items()}
+    near_rows = near if all(near.values()) else None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(merged, indent=2, default=float) + "\n")
-    (out_dir / "results.md").write_text(markdown_report(merged, rows, cms, paper, bands) + "\n")
+    (out_dir / "results.md").write_text(
+        markdown_report(merged, rows, cms, paper, bands, near_rows) + "\n"
+    )
     import shutil
 
     for d in result_dirs:  # the qualitative sheet of the run that drew one (the model's)

@@ -337,14 +337,20 @@ class ProtocolAccumulator:
     ``add(input_classes, target_classes, predicted_classes)`` takes (N, H, W) or (H, W) class
     grids; ``result()`` gives ``"row"`` (protocol (b), ``evaluation_cell_protocol``), ``"paper"``
     (protocol (a), ``paper_protocol`` of the ``per_map_confusion`` sums) and
-    ``"occupied_by_distance"`` (``occupied_f1_by_distance``), plus the summed confusion counts per
-    cell set. One accumulator, so that ``proxmap evaluate`` and ``proxmap bag-eval`` score a method
+    ``"occupied_by_distance"`` (``occupied_f1_by_distance``), ``"near_field"`` (the regions ahead
+    of the robot, ``near_field.NearFieldAccumulator``), plus the summed confusion counts per cell
+    set. One accumulator, so that ``proxmap evaluate`` and ``proxmap bag-eval`` score a method
     identically; a handful of ``bincount`` calls per batch give the same counts as ``confusions``
     and ``band_confusions`` (the tests compare them), so that scoring a few methods on a thousand
     grids stays a matter of seconds on a loaded CPU.
     """
 
-    def __init__(self, geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS):
+    def __init__(
+        self, geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS, field=None
+    ):
+        from .near_field import NearField, NearFieldAccumulator  # it builds on this module
+
+        self.near_field = NearFieldAccumulator(geometry, field or NearField())
         masks = distance_masks(geometry, bands)
         self.band_names = list(masks)
         self._band = np.full(geometry.shape, -1, dtype=np.int64)
@@ -382,6 +388,7 @@ class ProtocolAccumulator:
             (band[in_band] * k2 + code[in_band]).ravel(), minlength=len(self.band_names) * k2
         ).reshape(len(self.band_names), k2)
         self.paper_sum += per_map_confusion(t, p).sum(axis=0)  # the paper's per-map normalisation
+        self.near_field.add(t, p)
         self.maps += len(t)
 
     def result(self) -> dict[str, Any]:
@@ -393,5 +400,6 @@ class ProtocolAccumulator:
             "row": evaluation_cell_protocol(self.cms),
             "paper": paper_protocol(self.paper_sum, self.maps),
             "occupied_by_distance": occupied_f1_by_distance(bands),
+            "near_field": self.near_field.result(),
             "confusion": {s: self.cms[s].tolist() for s in CELL_SETS},
         }
