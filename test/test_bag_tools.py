@@ -113,10 +113,12 @@ def test_bag_dataset_then_a_fine_tune_then_bag_eval_on_a_real_drive(tmp_path):
     }
     # both protocols of proxmap evaluate, from the same functions
     for s in report["scores"].values():
-        assert {"paper", "evaluation_cells", "occupied_by_distance"} <= set(s)
+        assert {"paper", "evaluation_cells", "occupied_by_distance", "near_field"} <= set(s)
         assert s["paper"]["maps"] == report["frames_scored"]
         assert sum(map(sum, s["paper"]["confusion"])) == pytest.approx(1.0)
     assert report["scores"]["Unknown -> free"]["evaluation_cells"]["left_unknown"] == 0.0
     assert report["scores"]["No prediction (input)"]["evaluation_cells"]["left_unknown"] == 1.0
-    assert (tmp_path / "eval" / "report.md").read_text().count("| Nearest known cell |") == 3
+    # the paper's, the evaluation cells', by distance, and the near field's two tables
+    assert (tmp_path / "eval" / "report.md").read_text().count("| Nearest known cell |") == 5
+    assert "| proxmap_laser (predictor node) |" in out  # the near-field table on the terminal
     assert (tmp_path / "eval" / "sheet.png").stat().st_size > 1000
