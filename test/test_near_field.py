@@ -226,3 +226,29 @@ def test_evaluate_reports_the_near_field_of_every_method(tmp_path, capsys):
     got = methods["ProxMaP"]["near_field"]["regions"]["corridor 0-0.3 m"]
     assert got["confusion"] == model.result()["regions"]["corridor 0-0.3 m"]["confusion"]
     assert "## Near field ahead of the robot" in (out / "results.md").read_text()
+
+
+def test_a_merge_with_a_run_made_before_the_report_leaves_the_near_field_out(tmp_path):
+    from learning_data import write_rooms
+
+    from proxmap_ros.cli.main import main as proxmap
+    from proxmap_ros.learning.evaluation import merge_results
+
+    data = write_rooms(tmp_path / "test", 3, seed=9)
+    common = ["--data", str(data), "--quiet", "--threads", "1", "--examples", "0"]
+    for name in ("old", "new"):
+        assert proxmap(["evaluate", *common, "--out", str(tmp_path / name)]) == 0
+    merged = merge_results([tmp_path / "new", tmp_path / "new"], tmp_path / "both")
+    assert all("near_field" in v for v in merged["methods"].values())
+    assert "## Near field" in (tmp_path / "both" / "results.md").read_text()
+    old = json.loads((tmp_path / "old" / "results.json").read_text())
+    for v in old["methods"].values():
+        del v["near_field"]
+    (tmp_path / "old" / "results.json").write_text(json.dumps(old))
+    merge_results([tmp_path / "old", tmp_path / "new"], tmp_path / "mixed")
+    assert "## Near field" not in (tmp_path / "mixed" / "results.md").read_text()
+
+
+def test_lengths_must_be_positive():
+    with pytest.raises(ValueError, match="positive"):
+        NearField(stop_distance=0.0)
