@@ -111,6 +111,7 @@ def test_stop_distance_figures_by_hand():
     assert s["free"]["support"] == 2
     assert s["truth_known"] == pytest.approx(5 / 6)
     assert s["left_unknown"] == pytest.approx(1 / 6)
+    assert s["called_occupied"] == pytest.approx(2 / 6)
 
 
 def test_free_precision_and_recall_per_band_and_corridor_by_hand():
@@ -186,7 +187,7 @@ def test_the_markdown_tables_show_the_figures():
     row = [line for line in text.splitlines() if line.startswith("| hand |")]
     assert row[0].startswith("| hand | 50.00% / 100.00% | 50.00% / 100.00% | 66.67% / 50.00% |")
     assert row[1] == (
-        "| hand | 33.33% (1 / 3) | 100.00% (1 / 1) | 50.00% | 50.00% / 50.00% | 16.67% |"
+        "| hand | 33.33% (1 / 3) | 100.00% (1 / 1) | 50.00% | 50.00% / 50.00% | 16.67% | 33.33% |"
     )
     assert markdown_near_field({}) == ""
 

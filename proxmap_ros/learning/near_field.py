@@ -26,8 +26,9 @@ Per region, from the confusion ``C[target, predicted]`` summed over maps:
 - **unknown truth called free** ``C[U, F] / C[U, :]``: of the cells the truth does not know, the
   share called free; **not free called free** ``(C[O, F] + C[U, F]) / (C[O, :] + C[U, :])`` is
   the pessimistic bound that counts every unverified free call as wrong;
-- **truth known**, **left unknown**: the share of the region the target knows, and the share
-  the method does not fill.
+- **truth known**, **left unknown**, **called occupied**: the shares of the region the target
+  knows, the method does not fill, and the method calls occupied (the robot slows for the last
+  two).
 """
 
 from __future__ import annotations
@@ -120,6 +121,7 @@ def region_scores(cm) -> dict[str, Any]:
         "not_free_called_free": _ratio(cm[O, F] + cm[U, F], cm[O].sum() + cm[U].sum()),
         "truth_known": _ratio(cm[F].sum() + cm[O].sum(), cm.sum()),
         "left_unknown": _ratio(cm[:, U].sum(), cm.sum()),
+        "called_occupied": _ratio(cm[:, O].sum(), cm.sum()),
         "cells": int(cm.sum()),
         "confusion": cm.tolist(),
     }
@@ -191,8 +193,8 @@ def markdown_near_field(rows: dict[str, dict[str, Any]]) -> str:
         f"Within the stop distance ({stop}): occupied or unknown in the truth, called free",
         "",
         "| Method | False free (occupied) | Truth unknown, called free | Not free, called free "
-        "| Free P / R | Left unknown |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        "| Free P / R | Left unknown | Called occupied |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, nf in rows.items():
         s = nf["regions"][stop]
@@ -209,6 +211,7 @@ def markdown_near_field(rows: dict[str, dict[str, Any]]) -> str:
                     pct(s["not_free_called_free"]),
                     f"{pct(s['free']['precision'])} / {pct(s['free']['recall'])}",
                     pct(s["left_unknown"]),
+                    pct(s["called_occupied"]),
                 ]
             )
             + " |"
