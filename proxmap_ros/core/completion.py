@@ -22,12 +22,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import grid as g
+from .params import ParamTable, from_field
 
 __all__ = [
     "DecisionRule",
     "ConfidenceMapping",
+    "CONFIDENCE_PARAMETERS",
     "model_wire",
     "complete",
     "complete_counts",
@@ -113,14 +116,14 @@ class DecisionRule:
             "free_min_p": float(self.free_min_p),
         }
 
-    def classify(self, p_free, p_occupied) -> np.ndarray:
+    def classify(self, p_free: ArrayLike, p_occupied: ArrayLike) -> np.ndarray:
         """FREE / UNKNOWN / OCCUPIED (int64) per cell."""
         p_free = np.asarray(p_free, dtype=np.float32)
         p_occupied = np.asarray(p_occupied, dtype=np.float32)
         if self.is_argmax:
             p_unknown = 1.0 - p_free - p_occupied
             stack = np.stack([p_free, p_unknown, p_occupied])  # FREE, UNKNOWN, OCCUPIED order
-            return np.argmax(stack, axis=0).astype(np.int64)
+            return np.asarray(np.argmax(stack, axis=0), dtype=np.int64)
         classes = np.full(p_free.shape, g.UNKNOWN, dtype=np.int64)
         classes[p_free >= self.free_min_p] = g.FREE
         classes[p_occupied >= self.occupied_min_p] = g.OCCUPIED
@@ -139,11 +142,11 @@ class ConfidenceMapping:
     - sensed occupied: ``100 - value`` (<= 48), so the governor's obstacle test stops for it;
     - predicted occupied: -1 by default (``predicted_obstacles_stop`` False), so the governor slows
       for it as for an unknown cell (min_scale) but does not stop: a guessed obstacle is trusted
-      less than a sensed one in the speed too. Closed-loop navigation measured why: the
-      class-balanced depth model calls obstacles generously (its threshold favours recall), and
-      with predicted obstacles stopping the robot, ProxMaP drove 12.5% slower than no prediction
-      (325 stops, docs/navigation.md). With True, P(free) held <= 48: the obstacle test fires on
-      predicted obstacles as well (the cost map, ``proxmap/predicted``, shows them either way);
+      less than a sensed one in the speed too, because the class-balanced depth model calls
+      obstacles generously (its threshold favours recall) and a robot that stops for each of them
+      drives slower than one without prediction (docs/navigation.md). With True, P(free) held
+      <= 48: the obstacle test fires on predicted obstacles as well (the cost map,
+      ``proxmap/predicted``, shows them either way);
     - predicted unknown: -1, so the governor slows for it (unknown) rather than stopping for it.
     """
 
@@ -162,7 +165,7 @@ class ConfidenceMapping:
                 "trusted more than a sensed one"
             )
 
-    def sensed(self, observed_wire) -> np.ndarray:
+    def sensed(self, observed_wire: ArrayLike) -> np.ndarray:
         """Free confidence of sensed cells (int16; -1 where the wire says unknown)."""
         wire = np.asarray(observed_wire).astype(np.int16)
         counts = g.decode_counts(wire).astype(np.int16)
@@ -172,8 +175,49 @@ class ConfidenceMapping:
         return np.where(wire == g.WIRE_UNKNOWN, g.WIRE_UNKNOWN, out).astype(np.int16)
 
 
+#: The predictor's ``confidence.*`` parameters that fill ``ConfidenceMapping``; fixed at start-up
+#: (the governor downstream is tuned against them).
+CONFIDENCE_PARAMETERS = ParamTable(
+    (
+        from_field(
+            ConfidenceMapping,
+            "sensed_free_min",
+            "confidence.sensed_free_min",
+            "free confidence of a cell sensed free by one point (COUNT_MIN points: 100); sensed "
+            "cells are trusted at least as much as predicted ones",
+            min_value=52,
+            max_value=100,
+            read_only=True,
+        ),
+        from_field(
+            ConfidenceMapping,
+            "predicted_free_max",
+            "confidence.predicted_free_max",
+            "highest free confidence of a predicted free cell (the model's P(free) in percent, "
+            "capped here; <= confidence.sensed_free_min)",
+            min_value=52,
+            max_value=100,
+            read_only=True,
+        ),
+        from_field(
+            ConfidenceMapping,
+            "predicted_obstacles_stop",
+            "confidence.predicted_obstacles_stop",
+            "publish predicted obstacles as obstacles on free_confidence (the governor stops for "
+            "them); false: as unknown (it slows, min_scale), so only sensed obstacles stop the "
+            "robot",
+            read_only=True,
+        ),
+    ),
+    ConfidenceMapping,
+)
+
+
 def model_wire(
-    classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
+    classes: ArrayLike,
+    p_free: ArrayLike,
+    p_occupied: ArrayLike,
+    mapping: ConfidenceMapping = ConfidenceMapping(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """The model's own grid values: (predicted wire values, free confidence 0..100), both int8.
 
@@ -208,7 +252,10 @@ def model_wire(
 
 
 def complete(
-    observed_wire, predicted_wire, confidence, mapping: ConfidenceMapping = ConfidenceMapping()
+    observed_wire: ArrayLike,
+    predicted_wire: ArrayLike,
+    confidence: ArrayLike,
+    mapping: ConfidenceMapping = ConfidenceMapping(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Overlay the sensed cells of ``observed_wire`` on the model's grids (all int8 wire values).
 
@@ -223,7 +270,11 @@ def complete(
 
 
 def complete_counts(
-    observed_counts, classes, p_free, p_occupied, mapping: ConfidenceMapping = ConfidenceMapping()
+    observed_counts: ArrayLike,
+    classes: ArrayLike,
+    p_free: ArrayLike,
+    p_occupied: ArrayLike,
+    mapping: ConfidenceMapping = ConfidenceMapping(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """(predicted wire, free confidence wire) for observed counts and a model's output on the
     same grid: exactly what the predictor node publishes."""
@@ -231,7 +282,7 @@ def complete_counts(
     return complete(g.encode_counts(observed_counts), wire, confidence, mapping)
 
 
-def completed_classes(observed_counts, classes) -> np.ndarray:
+def completed_classes(observed_counts: ArrayLike, classes: ArrayLike) -> np.ndarray:
     """Class per cell after completion: sensed cells keep their class, the rest the model's."""
     observed_counts = np.asarray(observed_counts)
     return np.where(observed_counts != 0, g.counts_to_class(observed_counts), np.asarray(classes))

@@ -22,6 +22,7 @@ from ..core import grid as g
 from ..core.completion import ConfidenceMapping, complete_counts
 from ..core.depth import depth_to_counts
 from ..core.laser import scan_to_counts
+from ..inputs import PROFILES
 from ..sim.collect import CollectionParams, grid_corners_world, view_counts
 from ..sim.freespace import obstacle_clearance
 from ..sim.render import Renderer, SensorNoise
@@ -57,11 +58,13 @@ METHODS: dict[str, Method] = {
         Method("reg-mse", "Reg-UNet (MSE)", "depth", "model", "variants/reg-mse.pt"),
         Method("class-gan", "Class-GAN", "depth", "model", "variants/class-gan.pt"),
         Method("nearest", "Nearest known cell", "depth", "nearest"),
-        Method("proxmap", "ProxMaP", "depth", "model", "proxmap.pt"),
+        Method("proxmap", "ProxMaP", "depth", "model", PROFILES["depth"].model_file),
         Method("three-cameras", "3-Cameras (no prediction)", "three", "none"),
         Method("oracle", "Oracle (true local map)", "depth", "oracle"),
         Method("baseline-laser", "Baseline, 90 deg laser", "laser", "none"),
-        Method("proxmap-laser", "ProxMaP, 90 deg laser", "laser", "model", "proxmap_laser.pt"),
+        Method(
+            "proxmap-laser", "ProxMaP, 90 deg laser", "laser", "model", PROFILES["scan"].model_file
+        ),
     )
 }
 
@@ -93,24 +96,14 @@ def sense(
         return inp
     local = renderer.culled_to(grid_corners_world(pose))
     if sensor == "depth":
-        spec = params.camera()
+        camera = params.camera()
         depth = local.depth_image(
-            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), spec, noise, rng
+            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), camera, noise, rng
         )
-        return depth_to_counts(depth, *spec.intrinsics(), params.depth_model())
-    spec = params.laser()
-    ranges = local.laser_scan(pose, (0.0, 0.0, 0.0), spec, noise, rng)
-    geometry = [
-        float(np.float32(v))
-        for v in (
-            spec.angle_min,
-            spec.angle_max,
-            spec.angle_increment,
-            spec.range_min,
-            spec.range_max,
-        )
-    ]
-    return scan_to_counts(ranges, *geometry, params.laser_model())
+        return depth_to_counts(depth, *camera.intrinsics(), params.depth_model())
+    laser = params.laser()
+    ranges = local.laser_scan(pose, (0.0, 0.0, 0.0), laser, noise, rng)
+    return scan_to_counts(ranges, *laser.as_received(), params.laser_model())
 
 
 @dataclass
@@ -121,7 +114,7 @@ class TruthRaster:
     classes: np.ndarray
     origin: tuple[float, float]
     resolution: float
-    _local: np.ndarray = field(default=None, repr=False)
+    _local: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, world: World, params: CollectionParams, resolution: float = 0.02) -> "TruthRaster":
@@ -185,6 +178,7 @@ def complete(
     """(predicted wire, free-confidence wire) of method ``m`` for one observed count grid."""
     observed = np.asarray(observed)
     if m.fill == "model":
+        assert m.model is not None  # a model method names its file (Method.__post_init__)
         p = _predictor(str(model_file(m.model, models_dir))).predict(observed)
         classes, p_free, p_occ = p.classes, p.p_free, p.p_occupied
     else:
