@@ -128,10 +128,16 @@ class Robot:
             "cmd": n.create_publisher(Twist, "cmd_vel_in", 5),
             "clock": n.create_publisher(Clock, "/clock", 10),
         }
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        from tf2_msgs.msg import TFMessage
+
+        latched = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.tf_static = n.create_publisher(TFMessage, "/tf_static", latched)
         self.types = {"Clock": Clock, "Odometry": Odometry, "Path": PathMsg, "Twist": Twist}
         self.jump_back_ns = int(jump_back_s * 1e9)
         self.lock = threading.Lock()
-        self.offset_ns = 1_800_000_000 * 1_000_000_000  # sim time = wall + offset
+        # sim time = wall + offset, starting at 1e9 s (a stamp's sec is an int32)
+        self.offset_ns = 1_000_000_000 * 1_000_000_000 - time.time_ns()
         self.sent_wall: dict[int, float] = {}
         self.latencies: list[float] = []
         self.scales: list[tuple[float, float]] = []  # (wall, scale)
@@ -261,11 +267,15 @@ def main() -> int:
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
-    bags = {
-        **load_bag(REPO / "bags" / "sim_living_depth", ["/depth/image_raw", "/depth/camera_info"]),
-        **load_bag(REPO / "bags" / "sim_living_scan", ["/scan"]),
-    }
+    depth = load_bag(
+        REPO / "bags" / "sim_living_depth",
+        ["/depth/image_raw", "/depth/camera_info", "/tf_static"],
+    )
+    scan = load_bag(REPO / "bags" / "sim_living_scan", ["/scan", "/tf_static"])
+    bags = {**depth, "/scan": scan["/scan"]}
     robot = Robot(args.jump_back)
+    for mounts in depth["/tf_static"] + scan["/tf_static"]:  # the robot's sensor mounts
+        robot.tf_static.publish(mounts)
     procs = [
         Process("mapper_depth", "occupancy_mapper", {"input": "depth"}, args.out),
         Process(

@@ -128,8 +128,9 @@ class SpeedGovernor(ManagedNode):
         Run by the configure transition (``ros.lifecycle.ManagedNode``).
         """
         self.diag = NodeDiagnostics(self)
-        self.monitors = {
-            name: TopicMonitor(self, self.diag, name) for name in ("free_confidence", "odom")
+        self.monitors = {  # the predictor skips grids when behind: no loss from their stamps
+            "free_confidence": TopicMonitor(self, self.diag, "free_confidence", counts_loss=False),
+            "odom": TopicMonitor(self, self.diag, "odom"),
         }
         self.declared = declare_table(self, PARAMETERS)
         self.cmd_vel_type = self.declared["cmd_vel_type"]

@@ -155,7 +155,10 @@ class TopicMonitor:
     Ages are measured on the node's clock (ROS time, so simulated time under use_sim_time).
     """
 
-    def __init__(self, node: Node, diag: NodeDiagnostics, name: str):
+    def __init__(self, node: Node, diag: NodeDiagnostics, name: str, counts_loss: bool = True):
+        """``counts_loss`` False: the producer skips messages by design (the predictor keeps only
+        the newest grid when behind), so gaps in the stamps say nothing about the transport."""
+        self.counts_loss = counts_loss
         self._node = node
         self._diag = diag
         self.name = name
@@ -211,7 +214,7 @@ class TopicMonitor:
             self.outages += 1
             self.gaps.restart()
         self._last_arrival = arrival
-        missed = self.gaps.add(stamp_ns)
+        missed = self.gaps.add(stamp_ns) if self.counts_loss else 0
         if missed:
             self._diag.note_loss(self.name, missed, self.gaps.lost)
         return missed
