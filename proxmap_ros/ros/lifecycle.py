@@ -130,6 +130,8 @@ class ManagedNode(LifecycleNode):
             )
 
     def _time_jumped(self, delta_s: float) -> None:
+        if self.get_clock().now().nanoseconds - delta_s * 1e9 <= 0:
+            return  # simulated time starting (the first /clock): no timeline to leave yet
         self.time_jumps += 1
         direction = "back" if delta_s < 0 else "forward"
         self.get_logger().warning(
