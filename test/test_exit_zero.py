@@ -19,17 +19,26 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 
 
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["int", "term"])
-def test_the_last_command_after_a_stop_signal_is_zero(start_node, ros_node, stop_signal):
+@pytest.mark.parametrize(
+    "stop_signal, composed",
+    [(signal.SIGINT, False), (signal.SIGTERM, False), (signal.SIGINT, True)],
+    ids=["int", "term", "composition-int"],
+)
+def test_the_last_command_after_a_stop_signal_is_zero(start_node, ros_node, stop_signal, composed):
     # fallback_scale 1: with no grid the governor passes commands on, so 0.1 goes out first
-    governor = start_node(
-        "speed_governor",
-        params={
-            "fallback_scale": 1.0,
-            "max_scale_increase_rate": 1000.0,
-            "cmd_vel_timeout": 30.0,  # the input never counts as stopped during the test
-        },
-    )
+    params = {
+        "fallback_scale": 1.0,
+        "max_scale_increase_rate": 1000.0,
+        "cmd_vel_timeout": 30.0,  # the input never counts as stopped during the test
+    }
+    if composed:  # the governor inside python -m proxmap_ros.nodes.composition
+        governor = start_node(
+            "python",
+            extra_args=["-m", "proxmap_ros.nodes.composition", "--only", "speed_governor"],
+            params=params,
+        )
+    else:
+        governor = start_node("speed_governor", params=params)
     out: list[Twist] = []
     ros_node.create_subscription(Twist, "cmd_vel", out.append, RELIABLE)
     cmd = ros_node.create_publisher(Twist, "cmd_vel_in", RELIABLE)

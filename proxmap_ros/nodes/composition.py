@@ -238,18 +238,31 @@ def main(argv=None) -> int:
             return 2
         parameters["predictor"] = {"model": os.path.abspath(args.model)}
     stages = [s for s in CHAIN if args.only is None or s.name in args.only]
-    # as ros.run.run_node: SIGINT/SIGTERM end it with 0, no traceback
-    with shutdown.handling(shutdown.ignore):
-        return _run_chain(stages, parameters, args.input, ros_args)
+    # as ros.run.run_node: SIGINT/SIGTERM end it with 0, no traceback, after each node's last
+    # words (the governor's zero) while the context still lives
+    import rclpy
+
+    from ..ros.run import say_goodbye
+
+    alive: list[Node] = []
+
+    def stop() -> None:
+        say_goodbye(alive)
+        rclpy.try_shutdown()
+
+    with shutdown.handling(stop):
+        return _run_chain(stages, parameters, args.input, ros_args, alive)
 
 
-def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
+def _run_chain(stages, parameters, input_name: str, ros_args, alive: list[Node]) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     from ..inputs import profile
+    from ..ros.run import say_goodbye
 
-    rclpy.init(args=ros_args)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     built: list[tuple[Stage, Node]] = []
     try:
         if shutdown.requested():
@@ -257,6 +270,7 @@ def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
         built, skipped = build_chain(
             stages, parameters, defaults=profile(input_name).chain_defaults()
         )
+        alive.extend(node for _, node in built)
         for stage, reason in skipped:
             print(f"[composition] {stage.name} not started: {reason}", file=sys.stderr)
         if not shutdown.requested():
@@ -272,6 +286,7 @@ def _run_chain(stages, parameters, input_name: str, ros_args) -> int:
         if not shutdown.requested():
             raise
     finally:
+        say_goodbye(alive)
         for _, node in built:
             node.destroy_node()
         rclpy.try_shutdown()
