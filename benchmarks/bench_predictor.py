@@ -62,8 +62,10 @@ def console_script(name: str) -> str:
 
 
 class NodeProcess:
-    def __init__(self, name: str, params: dict, cores: set[int], log: Path):
-        args = [console_script(name), "--ros-args"]
+    def __init__(
+        self, name: str, params: dict, cores: set[int], log: Path, ros_args: tuple[str, ...] = ()
+    ):
+        args = [console_script(name), "--ros-args", *ros_args]
         for k, v in params.items():
             args += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
         self.name = name

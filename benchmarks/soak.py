@@ -26,8 +26,6 @@ import collections
 import json
 import os
 import random
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -42,7 +40,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(100, 200)))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 
-from bench_predictor import console_script, rss_mib  # noqa: E402
+from bench_predictor import NodeProcess, rss_mib  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 #: reasons a node may drop input for during a clock jump, by design (the rest are unexplained)
@@ -56,38 +54,21 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS
 
 
-class Process:
-    """One node from its console script, in a session of its own, stopped by SIGINT."""
+class Process(NodeProcess):
+    """One node from its console script on simulated time, in a session of its own."""
 
     def __init__(self, label: str, script: str, params: dict, log_dir: Path, ns: str = ""):
-        args = [console_script(script), "--ros-args", "-p", "use_sim_time:=true"]
-        for key, value in params.items():
-            args += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
-        if ns:
-            args += ["-r", f"__ns:={ns}"]
-        self.label = label
-        self.log_path = log_dir / f"{label}.log"
-        self._log = open(self.log_path, "w", encoding="utf-8")
-        self.proc = subprocess.Popen(
-            args,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        super().__init__(
+            script,
+            {"use_sim_time": True, **params},
+            set(range(os.cpu_count() or 1)),
+            log_dir / f"{label}.log",
+            ("-r", f"__ns:={ns}") if ns else (),
         )
+        self.label = label
 
     def alive(self) -> bool:
         return self.proc.poll() is None
-
-    def stop(self) -> None:
-        if self.alive():
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
-        self._log.close()
 
 
 def load_bag(path: Path, topics: list[str]) -> dict[str, list]:
