@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_dataset.py            # per-pose p50/p95, extrapolated
     .venv/bin/python benchmarks/bench_dataset.py --scale 0.05 --workers 2   # also time a real run
 
-Target (issue 3): the default living train + test depth sets (about 8000 pairs) in <= 15 min on
+Target: the default living train + test depth sets (about 8000 pairs) in <= 15 min on
 2 cores. Per-pose figures are single-process; the extrapolation divides by the worker count.
 """
 

@@ -10,7 +10,7 @@ Phases:
 2. a sweep of higher rates (``--sweep``, ``--sweep-duration`` each): the highest input rate with
    no skipped and no lost grid.
 
-Targets (issue 5, default model, 2 CPU cores): p50 <= 50 ms, p95 <= 80 ms at 10 Hz, zero skipped
+Targets (default model, 2 CPU cores): p50 <= 50 ms, p95 <= 80 ms at 10 Hz, zero skipped
 over 60 s, memory steady.
 
     .venv/bin/python benchmarks/bench_predictor.py [--duration 60] [--model models/proxmap.pt]

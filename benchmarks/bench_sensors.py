@@ -1,6 +1,6 @@
 """Sensor models' per-message cost: p50/p95 of depth image -> counts and LaserScan -> counts.
 
-Targets (issue 2, on 2 CPU cores): a 640x480 16UC1 depth image -> grid <= 5 ms p50 (decoding
+Targets (on 2 CPU cores): a 640x480 16UC1 depth image -> grid <= 5 ms p50 (decoding
 included), a 1081-beam 270 degree scan -> grid <= 2 ms p50. The first call of each geometry
 builds its cached tables; that one-off cost is printed separately and not in the percentiles.
 

@@ -1,4 +1,4 @@
-"""A blinded laser through the whole chain (issue 10, item 6): mapper, predictor (the packaged
+"""A blinded laser through the whole chain: mapper, predictor (the packaged
 laser model) and governor in one process, as the composition runs them. A laser that sees a
 corridor lets the robot drive; the same laser covered (every reading +inf) must not make the
 corridor look free: the mapper refuses the scans (no_returns), the governor's grid goes stale,

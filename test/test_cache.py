@@ -1,5 +1,5 @@
 """core.cache: per-geometry tables bounded in bytes, and a rebuild budget against churning
-geometries (issue 10, item 7). A fake clock steps time, so nothing sleeps."""
+geometries. A fake clock steps time, so nothing sleeps."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Faults while the robot drives (issue 10, "Tests"): the predictor frozen (SIGSTOP), resumed
+"""Faults while the robot drives: the predictor frozen (SIGSTOP), resumed
 (SIGCONT), killed (SIGKILL) and restarted, with the speed governor running and a controller
 sending commands at 20 Hz. The governor must reach zero within its grid_timeout (plus a margin
 for a loaded machine), send nothing but zero while it is blind, and drive again once fresh grids
@@ -154,7 +154,7 @@ def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_
     os.kill(predictor.proc.pid, signal.SIGCONT)
     recover("SIGCONT", t_cont, 20.0)
     # what the transport did with the grids sent while it was frozen, as the predictor counts it
-    # from their stamps (issue 10, item 11): on one machine Fast DDS's shared memory usually keeps
+    # from their stamps: on one machine Fast DDS's shared memory usually keeps
     # the backlog, which then arrives stale and is refused by its stamps; a figure, not a check
     name = f"predictor_{pid}"
     assert drive.until(lambda: "topic.observed.lost" in drive.diagnostics.get(name, {}), 10.0)
@@ -177,7 +177,7 @@ def test_the_governor_stops_when_the_predictor_freezes_or_dies_and_drives_again_
         print(f"  {key}: {value:.2f} s" if isinstance(value, float) else f"  {key}: {value}")
     for key in ("SIGSTOP: time to zero", "SIGKILL: time to zero"):
         assert figures[key] <= GRID_TIMEOUT + MARGIN_S, figures
-    # the governor said why it stopped, once per 5 s, not only on /diagnostics (issue 10, item 12)
+    # the governor said why it stopped, once per 5 s, not only on /diagnostics
     log = governor.stop()
     assert "(stale): the last free-confidence grid arrived" in log and "Traceback" not in log, log[
         -2000:

@@ -1,4 +1,4 @@
-"""A corpus of malformed messages for every input of every node (issue 10, "Tests").
+"""A corpus of malformed messages for every input of every node.
 
 Every field of each input type gets NaN, infinities, huge and negative values, empty or
 mismatched lengths, wrong encodings and frames, and, for the plan that the governor reads raw,

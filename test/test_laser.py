@@ -371,7 +371,7 @@ def test_bad_model_settings_are_refused():
         LaserModel(fov=0.0)
 
 
-# --- a blinded laser is not a free room (issue 10, item 6) --------------------------------------
+# --- a blinded laser is not a free room --------------------------------------
 
 
 def _blinded_chain(min_returns: int):

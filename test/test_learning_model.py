@@ -200,7 +200,7 @@ def test_build_model_refuses_a_grid_too_small_for_the_encoder():
         build_model("proxmap", pool=2, geometry=g.GridGeometry.from_extent(32, 1.0))
 
 
-# --- model files that ask for too much (issue 10, item 9) ---------------------------------------
+# --- model files that ask for too much ---------------------------------------
 
 
 def test_parameter_estimates_match_the_built_networks():

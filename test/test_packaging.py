@@ -95,7 +95,7 @@ def test_proxmap_cli_reports_bad_verbs_without_traceback():
 
 
 def test_ros_env_sets_what_a_jazzy_setup_sets():
-    """`ros2 doctor` said "ROS_DISTRO is not set" on the pip install (issue 10, item 16)."""
+    """`ros2 doctor` said "ROS_DISTRO is not set" on the pip install."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")}
     out = subprocess.run(
         ["bash", "-c", f"source '{REPO}/scripts/ros_env.sh' && env"],

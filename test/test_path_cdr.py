@@ -1,5 +1,5 @@
 """core.path_cdr: a Path's positions from its serialized bytes, checked against rclpy's own
-serializer; the pose count is read and limited before any pose (issue 10, item 8)."""
+serializer; the pose count is read and limited before any pose."""
 
 from __future__ import annotations
 

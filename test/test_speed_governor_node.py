@@ -382,7 +382,7 @@ def test_memory_recalls_the_floor_a_forward_camera_no_longer_sees(
         assert abs(rig.last()[0] - CMD[0] * 0.2) < 1e-4
 
 
-# --- the governor fails towards zero (issue 10, items 1-4) -------------------------------------
+# --- the governor fails towards zero -------------------------------------
 
 
 def dropped(rig: Rig, reason: str) -> int:
@@ -487,7 +487,7 @@ def test_grids_stamped_long_ago_or_in_the_future_stop_the_robot(start_node, ros_
     assert rig.run_until(settled_at(rig, CMD[0], CMD[1]), timeout=5.0)
 
 
-# --- bounded work: very long plans (issue 10, item 8) ----------------------------------------
+# --- bounded work: very long plans ----------------------------------------
 
 
 def long_plan_bytes(n: int, frame: str = "base_link", spacing: float = 0.05) -> bytes:

@@ -272,7 +272,7 @@ def test_grid_memory_spans_its_horizon_at_any_grid_rate():
     assert memory.recall([1.0], [0.0], (0.0, 0.0, 0.0), 4_990_000_000)[0] == pytest.approx(0.9)
 
 
-# --- long plans (issue 10, item 8) ---------------------------------------------------------------
+# --- long plans ---------------------------------------------------------------
 
 
 def test_a_plan_index_window_prunes_exactly_as_the_whole_plan_does():

@@ -1,4 +1,4 @@
-"""core.stats: loss counted from header stamps, stamp ages (issue 10, item 11)."""
+"""core.stats: loss counted from header stamps, stamp ages."""
 
 from __future__ import annotations
 

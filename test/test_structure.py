@@ -1,4 +1,4 @@
-"""Structure the safety policy relies on (issue 10, "Structure"): explicit wiring, no string
+"""Structure the safety policy relies on: explicit wiring, no string
 lookups.
 
 Node classes are registered by name in ``composition.CHAIN`` (not guessed from the stage name),
