@@ -65,3 +65,37 @@ def test_speed_limit_output_is_a_percentage_that_follows_the_scale(context, ros_
     assert all(m.percentage for m in got)
     assert all(0.0 < m.speed_limit <= 100.0 for m in got)
     assert {m.header.frame_id for m in got} == {"base_link"}
+
+
+def test_the_scale_goes_out_at_10_hz_without_any_command(context, ros_node):
+    """A dashboard (``ros2 topic hz /proxmap/speed_scale``) must tell an idle governor from a dead
+    one: the scale is published on a timer, commands or not."""
+    import threading
+    import time
+
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float32
+
+    from proxmap_ros.nodes.speed_governor import SpeedGovernor
+    from proxmap_ros.ros.executors import PerNodeExecutors
+
+    governor = SpeedGovernor(context=context)
+    stamps: list[float] = []
+    ros_node.create_subscription(
+        Float32,
+        "proxmap/speed_scale",
+        lambda m: stamps.append(time.monotonic()),
+        QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
+    )
+    executors = PerNodeExecutors([governor], context=context)
+    threading.Thread(target=executors.spin, daemon=True).start()
+    try:
+        assert spin_until(ros_node, lambda: len(stamps) >= 3, 10.0)
+        start = len(stamps)
+        t0 = time.monotonic()
+        spin_until(ros_node, lambda: time.monotonic() - t0 > 2.0, 3.0)
+        rate = (len(stamps) - start) / (time.monotonic() - t0)
+    finally:
+        executors.shutdown()
+        governor.destroy_node()
+    assert rate >= 7.0, f"{rate:.1f} Hz"

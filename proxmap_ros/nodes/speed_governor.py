@@ -420,7 +420,7 @@ class SpeedGovernor(ManagedNode):
         no command); with commands alone the applied scale is repeated, so an idle ramp stays
         where the input stop put it."""
         now = self._now()
-        if 0.0 <= now - self.last_scale_out < SCALE_PERIOD_S:
+        if 0.0 <= now - self.last_scale_out < 0.5 * SCALE_PERIOD_S:
             return  # a command just published it
         if self.limit_pub is None:
             self._publish_scale(self.limiter.scale)
