@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 from nav_msgs.msg import OccupancyGrid
-from rclpy.node import Node
 
 from ..core.errors import InputRejected
 from ..core.grid import WIRE_UNKNOWN, GridGeometry
-from .parameters import declare
 
 
 def grid_msg(wire: np.ndarray, geometry: GridGeometry, header) -> OccupancyGrid:
@@ -89,47 +87,3 @@ def grid_from_msg(msg: OccupancyGrid) -> tuple[np.ndarray, GridGeometry]:
             "must be -1 (unknown) or 0..100",
         )
     return wire.reshape(geometry.shape), geometry
-
-
-def geometry_parameters(node: Node) -> GridGeometry:
-    """The grid geometry parameters every grid-producing node shares (defaults: the paper's
-    grid)."""
-    from ..core.grid import PROXIMAL_GRID as d
-
-    size = declare(
-        node,
-        "grid.size",
-        d.size,
-        "cells per side of the square grid",
-        min_value=8,
-        max_value=4096,
-        read_only=True,
-    )
-    extent = declare(
-        node,
-        "grid.extent",
-        d.extent,
-        "side length of the grid [m]",
-        min_value=0.1,
-        max_value=100.0,
-        read_only=True,
-    )
-    origin_x = declare(
-        node,
-        "grid.origin_x",
-        d.origin_x,
-        "base_link x of the grid's near edge [m]",
-        min_value=-100.0,
-        max_value=100.0,
-        read_only=True,
-    )
-    origin_y = declare(
-        node,
-        "grid.origin_y",
-        d.origin_y,
-        "base_link y of the grid's right edge [m]",
-        min_value=-100.0,
-        max_value=100.0,
-        read_only=True,
-    )
-    return GridGeometry(size=size, resolution=extent / size, origin_x=origin_x, origin_y=origin_y)
