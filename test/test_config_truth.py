@@ -40,11 +40,6 @@ HARDWARE: dict[tuple[str, str], str] = {
 #: gone (shrink the list).
 NOT_YET: dict[tuple[str, str], str] = {
     ("sim/simbags.py", "truth_laser_fov_deg ="): "the sim bags' truth crop: the chain's crop",
-    ("cli/bag_eval.py", "model file proxmap_laser.pt"): "--model help text",
-    ("cli/demo.py", "model file proxmap.pt"): "--model help text",
-    ("cli/demo.py", "model file proxmap_laser.pt"): "--model help text",
-    ("cli/navigate.py", "model file proxmap.pt"): "--models-dir help text",
-    ("cli/train.py", "model file proxmap.pt"): "--copy-to help text",
 }
 KNOWN = {**HARDWARE, **NOT_YET}
 

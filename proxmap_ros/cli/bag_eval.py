@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
+from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES, profile
 from . import CliError
 
 HELP = "replay your laser bag through the nodes and score them against the motion ground truth"
@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         type=Path,
         default=[],
-        help="model files (default: the packaged models/proxmap_laser.pt); the first runs in the "
+        help=f"model files (default: the packaged models/{profile('scan').model_file}); the first "
+        "runs in the "
         "predictor node, all are scored",
     )
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag>_eval)")

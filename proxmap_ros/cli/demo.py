@@ -58,8 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model",
         type=Path,
-        help="predictor model (default: the packaged models/proxmap.pt "
-        "for depth, models/proxmap_laser.pt for scan)",
+        help="predictor model (default: the packaged model of the input, "
+        + ", ".join(f"models/{p.model_file} for {p.input}" for p in PROFILES.values())
+        + ")",
     )
     parser.add_argument(
         "--skip",

@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--models",
         type=Path,
         default=None,
-        help="folder holding the methods' model files (proxmap.pt, variants/wei.pt, ...); "
+        help="folder holding the methods' model files (as under the package's models/); "
         "default: the package's models/",
     )
     parser.add_argument(

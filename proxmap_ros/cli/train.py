@@ -109,7 +109,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--export",
         type=Path,
         default=None,
-        help="copy the best model file here when training ends (e.g. models/proxmap.pt)",
+        help="copy the best model file here when training ends (e.g. into models/)",
     )
     parser.add_argument(
         "--class-weights",
