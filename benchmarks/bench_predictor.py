@@ -10,7 +10,7 @@ Phases:
 2. a sweep of higher rates (``--sweep``, ``--sweep-duration`` each): the highest input rate with
    no skipped and no lost grid.
 
-Targets (issue 5, default model, 2 CPU cores): p50 <= 50 ms, p95 <= 80 ms at 10 Hz, zero skipped
+Targets (default model, 2 CPU cores): p50 <= 50 ms, p95 <= 80 ms at 10 Hz, zero skipped
 over 60 s, memory steady.
 
     .venv/bin/python benchmarks/bench_predictor.py [--duration 60] [--model models/proxmap.pt]
@@ -62,8 +62,10 @@ def console_script(name: str) -> str:
 
 
 class NodeProcess:
-    def __init__(self, name: str, params: dict, cores: set[int], log: Path):
-        args = [console_script(name), "--ros-args"]
+    def __init__(
+        self, name: str, params: dict, cores: set[int], log: Path, ros_args: tuple[str, ...] = ()
+    ):
+        args = [console_script(name), "--ros-args", *ros_args]
         for k, v in params.items():
             args += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
         self.name = name

@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
+from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES, profile
 from . import CliError
 
 HELP = "replay your laser bag through the nodes and score them against the motion ground truth"
@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         type=Path,
         default=[],
-        help="model files (default: the packaged models/proxmap_laser.pt); the first runs in the "
+        help=f"model files (default: the packaged models/{profile('scan').model_file}); the first "
+        "runs in the "
         "predictor node, all are scored",
     )
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag>_eval)")
@@ -114,8 +115,10 @@ def main(args: argparse.Namespace) -> int:
     from ..learning import metrics as M
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor, predict_batch
+    from ..learning.near_field import markdown_near_field
     from ..ros.grid_msgs import grid_from_msg
     from . import demo
+    from .demo_report import read_outputs
 
     if not 0.0 <= args.start_fraction < 1.0:
         raise CliError(f"--start-fraction must be in [0, 1), got {args.start_fraction}")
@@ -140,7 +143,7 @@ def main(args: argparse.Namespace) -> int:
     if rc != 0:
         raise CliError(f"the chain did not answer (see {out / 'demo' / 'summary.txt'})")
     chain = json.loads((out / "demo" / "summary.json").read_text())
-    grids, _ = demo._read_outputs(out / "demo" / "grids", demo._namespace(args.namespace))
+    grids, _ = read_outputs(out / "demo" / "grids", demo.parse_namespace(args.namespace))
     t_chain = time.monotonic() - t0
 
     # 2. the ground truth of the robot's motion
@@ -162,8 +165,8 @@ def main(args: argparse.Namespace) -> int:
     first = int(round(args.start_fraction * len(pairs.stamps_ns)))
     frames = [k for k in range(first, len(pairs.stamps_ns)) if pairs.usable[k]]
 
-    # 3. scores, in batches. One torch thread: small ops on 256 x 256 grids, where a second thread
-    # on a loaded 2-core machine made each call up to 5x slower
+    # 3. scores, in batches. One torch thread: on small ops (256 x 256 grids) a second thread
+    # mostly waits for the first, and on a loaded machine it slows every call
     import torch
 
     torch.set_num_threads(1)
@@ -262,6 +265,7 @@ def main(args: argparse.Namespace) -> int:
                 "paper": r["paper"],
                 "evaluation_cells": r["row"],
                 "occupied_by_distance": r["occupied_by_distance"],
+                "near_field": r["near_field"],
                 "confusion": r["confusion"],
                 "ms_per_grid": round(1e3 * seconds[n] / max(len(scored), 1), 2),
             }
@@ -296,12 +300,13 @@ def main(args: argparse.Namespace) -> int:
     report["seconds"]["total"] = round(time.monotonic() - t0, 1)  # with the sheet
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
     print(_summary_lines(report))
+    print(markdown_near_field({n: s["near_field"] for n, s in report["scores"].items()}))
     print(f"report:  {out / 'report.md'}")
     return 0
 
 
 def _machine() -> str:
-    from ..learning.training import _machine as machine
+    from ..learning.training import machine
 
     return machine() + " (bag-eval runs on the CPU)"
 
@@ -348,6 +353,7 @@ def _summary_lines(report) -> str:
 
 def _markdown(report) -> str:
     from ..learning import metrics as M
+    from ..learning.near_field import markdown_near_field
 
     t = report["truth"]
     scores = report["scores"]
@@ -391,6 +397,10 @@ def _markdown(report) -> str:
         "## Occupied F1 by distance from the robot (evaluation cells)",
         "",
         M.markdown_distance_table({n: s["occupied_by_distance"] for n, s in scores.items()}),
+        "",
+        "## Near field ahead of the robot (learning.near_field)",
+        "",
+        markdown_near_field({n: s["near_field"] for n, s in scores.items()}),
     ]
     c = report["chain"]
     parts += ["", "## The chain", "", "```", json.dumps(c, indent=1, default=float), "```"]

@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--models",
         type=Path,
         default=None,
-        help="folder holding the methods' model files (proxmap.pt, variants/wei.pt, ...); "
+        help="folder holding the methods' model files (as under the package's models/); "
         "default: the package's models/",
     )
     parser.add_argument(
@@ -115,8 +115,11 @@ def main(args: argparse.Namespace) -> int:
         from ..nav.episode import with_params
 
         params = with_params(params, models_dir=str(args.models.resolve()))
-        models = [METHODS[m].model for m in args.methods if m in METHODS]
-        missing = [f for f in models if f is not None and not (args.models / f).is_file()]
+        missing = [
+            model
+            for m in args.methods
+            if m in METHODS and (model := METHODS[m].model) and not (args.models / model).is_file()
+        ]
         if missing:
             raise CliError(f"--models '{args.models}' lacks {', '.join(missing)}")
     methods = list(dict.fromkeys(args.methods))

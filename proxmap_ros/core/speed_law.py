@@ -31,14 +31,44 @@ Pure numpy; the node only turns messages into these calls.
 
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .grid import OCCUPIED_MIN_P, SENSED_FREE_CONFIDENCE_MIN, GridGeometry
-from .transforms import se2_apply, se2_inverse_apply
+from .grid_memory import MEMORY_TIME_S as MEMORY_TIME_S
+from .grid_memory import GridMemory as GridMemory
+
+# GridMemory lives in core.grid_memory; the law's callers find it here too
+__all__ = [
+    "AGGREGATIONS",
+    "CONFIDENCE",
+    "MEMORY_TIME_S",
+    "NO_PATH",
+    "NO_TRANSFORM",
+    "OBSTACLE",
+    "OCCUPIED_CONFIDENCE",
+    "OK",
+    "SENSED_FREE_CONFIDENCE",
+    "STALE",
+    "Corridor",
+    "GridMemory",
+    "PlanIndex",
+    "Recall",
+    "RateLimits",
+    "ScaleLimiter",
+    "SpeedDecision",
+    "SpeedLawParams",
+    "corridor_cells",
+    "corridor_confidence",
+    "evaluate",
+    "fade",
+    "obstacle_scale",
+    "prune_path",
+]
 
 # Reasons, as they appear on /diagnostics. The node adds the ones about its inputs.
 OK = "ok"
@@ -57,10 +87,6 @@ OCCUPIED_CONFIDENCE = 1.0 - OCCUPIED_MIN_P
 SENSED_FREE_CONFIDENCE = SENSED_FREE_CONFIDENCE_MIN / 100.0
 
 AGGREGATIONS = ("min", "percentile")
-#: seconds of past grids the governor recalls unknown corridor cells from. Long enough for a
-#: 0.5 m high, 90 degree camera's 0.5 m blind floor at min_scale speed (0.5 m / (0.2 x 0.5 m/s)
-#: = 5 s): with 3 s the depth robot never left min_scale in closed loop (docs/navigation.md)
-MEMORY_TIME_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -140,6 +166,15 @@ class RateLimits:
             raise ValueError("scale rate limits must be positive")
 
 
+class Recall(Protocol):
+    """P(free) in [0, 1] of base_link points from recent grids, NaN where none knows them
+    (``GridMemory.recall`` bound to the robot's pose and the grid's stamp)."""
+
+    def __call__(
+        self, x: np.ndarray, y: np.ndarray, at_least: float | None = None
+    ) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class SpeedDecision:
     """What the law concluded, with the figures /diagnostics shows."""
@@ -164,7 +199,7 @@ class Corridor:
     path_length: float
 
 
-def prune_path(path_xy, lookahead: float) -> np.ndarray:
+def prune_path(path_xy: ArrayLike, lookahead: float) -> np.ndarray:
     """The path from the robot (base_link origin) forward, cut after ``lookahead`` metres.
 
     It starts at the point of the path nearest the robot (a projection onto a segment, so a pose
@@ -222,24 +257,25 @@ def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarra
         0.0,
     )
     feet = a + t[:, None] * ab
-    return np.einsum("ij,ij->i", feet, feet)
+    return np.asarray(np.einsum("ij,ij->i", feet, feet))
 
 
 class PlanIndex:
     """A plan of any length, cut down near the robot in time that hardly grows with its length.
 
     ``prune_path`` looks for the segment nearest the robot among all of them, at every velocity
-    command: 38 ms for a 100,000-pose plan here, at 20 Hz. The plan only changes when a new one
-    arrives, so this index is built once per plan (cumulative arc length, and a bounding box per
-    chunk of ``CHUNK`` segments). ``window`` then measures only the chunks whose box is no farther
-    than the nearest chunk's first vertex, finds the same nearest segment ``prune_path`` would
-    (the first of the nearest, in plan order), and returns the plan from there to one lookahead
-    beyond it: ``prune_path(window(p, L), L)`` equals ``prune_path(plan, L)`` for a robot at p.
+    command, in time that grows with the plan (benchmarks/bench_plan.py). The plan only changes
+    when a new one arrives, so this index is built once per plan (cumulative arc length, and a
+    bounding box per chunk of ``CHUNK`` segments). ``window`` then measures only the chunks whose
+    box is no farther than the nearest chunk's first vertex, finds the same nearest segment
+    ``prune_path`` would (the first of the nearest, in plan order), and returns the plan from there
+    to one lookahead beyond it: ``prune_path(window(p, L), L)`` equals ``prune_path(plan, L)`` for
+    a robot at p.
     """
 
     CHUNK = 256
 
-    def __init__(self, xy):
+    def __init__(self, xy: ArrayLike):
         self.xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         n = len(self.xy)
         self._small = n <= 2 * self.CHUNK
@@ -256,7 +292,7 @@ class PlanIndex:
     def __len__(self) -> int:
         return len(self.xy)
 
-    def window(self, robot_xy, lookahead: float) -> np.ndarray:
+    def window(self, robot_xy: ArrayLike, lookahead: float) -> np.ndarray:
         """The part of the plan ``prune_path`` uses for a robot at ``robot_xy`` (plan frame)."""
         if self._small:
             return self.xy
@@ -274,7 +310,7 @@ class PlanIndex:
         return self.xy[k : min(end, len(self.xy) - 1) + 1]
 
 
-def corridor_cells(path_xy, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
+def corridor_cells(path_xy: ArrayLike, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
     """Cells within robot_width / 2 of the pruned path, each with the arc length it is reached
     at."""
     poly = prune_path(path_xy, params.lookahead)
@@ -348,87 +384,22 @@ def obstacle_scale(distance: float, params: SpeedLawParams) -> float:
     )
 
 
-def fade(s, params: SpeedLawParams) -> np.ndarray:
+def fade(s: ArrayLike, params: SpeedLawParams) -> np.ndarray:
     """How much of a doubtful cell's shortfall is forgiven at arc length ``s`` (0 near, 1 at
     lookahead)."""
     span = params.lookahead - params.slowdown_distance
-    s = np.asarray(s, dtype=np.float64)
+    d = np.asarray(s, dtype=np.float64)
     if span <= 0:
-        return np.zeros_like(s)
-    return np.clip((s - params.slowdown_distance) / span, 0.0, 1.0)
-
-
-class GridMemory:
-    """Recent free-confidence grids, each with the odometry pose of the robot when it was made.
-
-    A forward sensor cannot see the floor just ahead of the robot (a 0.5 m high depth camera with a
-    90 degree field of view sees the floor from 0.5 m on), so every single grid is unknown there
-    and the law alone would hold the robot at ``min_scale`` for ever. But the robot saw that floor
-    a moment ago, while approaching it. ``recall`` looks a point up in the grids of the last
-    ``horizon_s`` seconds, newest first, moved into the current pose by odometry. Something that
-    has since stepped into the blind zone is in view above it (a leg, a box), so it shows as
-    occupied in the current grid, which always wins; only cells the current grid does not know
-    are recalled.
-    """
-
-    def __init__(self, horizon_s: float = MEMORY_TIME_S, spacing_s: float = 0.1):
-        self.horizon_ns = int(horizon_s * 1e9)
-        # Kept grids are at least spacing_s apart, and only those within the horizon are kept, so
-        # the memory spans its whole horizon at any grid rate (a fixed count of grids would span
-        # less than a second at the rates a lock-step replay or a fast camera reaches) and holds
-        # at most horizon / spacing + 1 grids.
-        self.spacing_ns = int(spacing_s * 1e9)
-        self._grids: collections.deque = collections.deque()
-
-    def __len__(self) -> int:
-        return len(self._grids)
-
-    def add(self, stamp_ns: int, pose, wire: np.ndarray, geometry: GridGeometry) -> None:
-        if self._grids and stamp_ns < self._grids[-1][0]:  # time went back (bag loop, sim reset)
-            self._grids.clear()
-        if self._grids and stamp_ns - self._grids[-1][0] < self.spacing_ns:
-            return
-        self._grids.append(
-            (int(stamp_ns), tuple(float(v) for v in pose), np.asarray(wire), geometry)
-        )
-        while stamp_ns - self._grids[0][0] > self.horizon_ns:
-            self._grids.popleft()
-
-    def recall(self, x, y, pose, stamp_ns: int, at_least: float | None = None) -> np.ndarray:
-        """P(free) in [0, 1] of base_link points (x, y) of a robot at odometry ``pose`` at
-        ``stamp_ns``, from the newest remembered grid that knows each; NaN where none does.
-        With ``at_least``, only values of at least that count as known (the newest grid that
-        sensed the cell free, say, rather than the newest that guessed it)."""
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        out = np.full(x.shape, np.nan)
-        if not len(self._grids) or x.size == 0:
-            return out
-        world = se2_apply(pose, np.stack([x, y], axis=-1))
-        for t, then, wire, geometry in reversed(self._grids):
-            if t > stamp_ns or stamp_ns - t > self.horizon_ns:
-                continue
-            todo = np.isnan(out)
-            if not todo.any():
-                break
-            local = se2_inverse_apply(then, world[todo])
-            i, j, inside = geometry.world_to_cell(local[:, 0], local[:, 1])
-            values = np.full(i.shape, -1, dtype=np.int16)
-            values[inside] = wire[i[inside], j[inside]]
-            known = values >= 0
-            if at_least is not None:
-                known &= values >= int(math.ceil(100.0 * at_least - 1e-9))
-            idx = np.flatnonzero(todo)[known]
-            out[idx] = np.minimum(values[known], 100) / 100.0
-        return out
+        return np.zeros_like(d)
+    return np.asarray(np.clip((d - params.slowdown_distance) / span, 0.0, 1.0))
 
 
 def evaluate(
     wire: np.ndarray,
     geometry: GridGeometry,
-    path_xy,
+    path_xy: ArrayLike,
     params: SpeedLawParams = SpeedLawParams(),
-    recall=None,
+    recall: Recall | None = None,
 ) -> SpeedDecision:
     """The target scale for a free-confidence grid (wire values) and a base_link path (N, 2).
 

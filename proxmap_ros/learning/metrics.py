@@ -106,7 +106,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     """Every unknown cell takes the class of the nearest known cell (exact Euclidean distance).
 
     Two passes, vectorised with torch: per column the nearest known row, then per row the best
-    column over all columns (O(H W^2), ~0.05 s for 256 x 256 on one core). A grid with no known
+    column over all columns (O(H W^2)). A grid with no known
     cell stays unknown. Ties go to the lower column, then the upper row.
     """
     classes = torch.as_tensor(np.asarray(input_classes), dtype=torch.int64)
@@ -130,7 +130,7 @@ def nearest_known_fill(input_classes) -> np.ndarray:
     dx2 = (cols.unsqueeze(1) - cols.unsqueeze(0)) ** 2  # (j, j')
     best = torch.empty((h, w), dtype=torch.int64)
     dy2 = dy**2
-    # 8 rows at a time: a (8, W, W) block stays in the CPU cache, 2-3x faster than 128 rows
+    # 8 rows at a time: a (8, W, W) block stays in the CPU cache, where many rows would not
     chunk = 8
     for r0 in range(0, h, chunk):
         d = dx2.unsqueeze(0) + dy2[r0 : r0 + chunk].unsqueeze(1)  # (rows, j, j')
@@ -337,14 +337,20 @@ class ProtocolAccumulator:
     ``add(input_classes, target_classes, predicted_classes)`` takes (N, H, W) or (H, W) class
     grids; ``result()`` gives ``"row"`` (protocol (b), ``evaluation_cell_protocol``), ``"paper"``
     (protocol (a), ``paper_protocol`` of the ``per_map_confusion`` sums) and
-    ``"occupied_by_distance"`` (``occupied_f1_by_distance``), plus the summed confusion counts per
-    cell set. One accumulator, so that ``proxmap evaluate`` and ``proxmap bag-eval`` score a method
+    ``"occupied_by_distance"`` (``occupied_f1_by_distance``), ``"near_field"`` (the regions ahead
+    of the robot, ``near_field.NearFieldAccumulator``), plus the summed confusion counts per cell
+    set. One accumulator, so that ``proxmap evaluate`` and ``proxmap bag-eval`` score a method
     identically; a handful of ``bincount`` calls per batch give the same counts as ``confusions``
     and ``band_confusions`` (the tests compare them), so that scoring a few methods on a thousand
     grids stays a matter of seconds on a loaded CPU.
     """
 
-    def __init__(self, geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS):
+    def __init__(
+        self, geometry: g.GridGeometry = g.PROXIMAL_GRID, bands=DISTANCE_BANDS, field=None
+    ):
+        from .near_field import NearField, NearFieldAccumulator  # it builds on this module
+
+        self.near_field = NearFieldAccumulator(geometry, field or NearField())
         masks = distance_masks(geometry, bands)
         self.band_names = list(masks)
         self._band = np.full(geometry.shape, -1, dtype=np.int64)
@@ -382,6 +388,7 @@ class ProtocolAccumulator:
             (band[in_band] * k2 + code[in_band]).ravel(), minlength=len(self.band_names) * k2
         ).reshape(len(self.band_names), k2)
         self.paper_sum += per_map_confusion(t, p).sum(axis=0)  # the paper's per-map normalisation
+        self.near_field.add(t, p)
         self.maps += len(t)
 
     def result(self) -> dict[str, Any]:
@@ -393,5 +400,6 @@ class ProtocolAccumulator:
             "row": evaluation_cell_protocol(self.cms),
             "paper": paper_protocol(self.paper_sum, self.maps),
             "occupied_by_distance": occupied_f1_by_distance(bands),
+            "near_field": self.near_field.result(),
             "confusion": {s: self.cms[s].tolist() for s in CELL_SETS},
         }
