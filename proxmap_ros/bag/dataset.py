@@ -2,8 +2,10 @@
 
 ``write_bag_dataset(bags, out)`` writes three datasets in the one dataset format
 (``data.shards``): ``out/train``, ``out/val`` and ``out/test``, each pair being a scan's input
-grid (the mapper's, at ``fov``) and its motion ground truth (``bag.motion_truth``). Only frames
-with usable ground truth become pairs.
+grid (the mapper's, at ``fov``) and its motion ground truth (``bag.motion_truth``), with a
+``seen`` mask of the cells some fused view could have seen (``bag.visibility``: what the truth
+leaves unknown there is undecided, elsewhere nobody could know it). Only frames with usable
+ground truth become pairs.
 
 Split, per bag, by time (the drive's order): the first ``train_fraction`` of the frames is for
 training, of which the last ``val_fraction`` is held out for validation (early stopping and
@@ -39,10 +41,20 @@ from ..data.shards import ShardWriter
 from .motion_truth import MotionTruthSettings
 from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, bag_pairs, preflight
 
-__all__ = ["SplitSettings", "split_by_time", "write_bag_dataset", "GENERATOR"]
+__all__ = [
+    "SplitSettings",
+    "split_by_time",
+    "write_bag_dataset",
+    "GENERATOR",
+    "UNSEEN_UNKNOWN_WEIGHT",
+]
 
 GENERATOR = "proxmap_ros.bag.dataset"
-VERSION = 1
+VERSION = 2
+#: ``proxmap train``'s default ``--unknown-target-weight`` on these pairs: the loss weight of the
+#: target-unknown cells no view could see (those a view saw are left out; ``LossSpec``), chosen
+#: on the Intel drive's validation split (docs/real_bags.md#fine-tuning)
+UNSEEN_UNKNOWN_WEIGHT = 0.3
 
 
 @dataclass(frozen=True)
@@ -149,7 +161,13 @@ def write_bag_dataset(
             return np.concatenate([pre["train"], pre["val"], pre["test"]])
 
         pairs = bag_pairs(
-            bag, topic=topic, fov=fov, settings=truth, progress=progress, truth_frames=needed
+            bag,
+            topic=topic,
+            fov=fov,
+            settings=truth,
+            progress=progress,
+            truth_frames=needed,
+            visibility=True,
         )
         parts = split_by_time(pairs.poses, pairs.usable, split)
         parts["thinned"], parts["excluded"] = pre["thinned"], pre["excluded"]
@@ -182,6 +200,9 @@ def write_bag_dataset(
         },
         "motion_truth": asdict(truth),
         "input_fov": fov,
+        # each pair's "seen" array: the cells some fused view could have seen (bag.visibility),
+        # 8 cells to a byte along each row; training tells "unknown" from "not decisive" with it
+        "seen_mask": "packbits(axis=-1)",
         "protocol": "laser",
         "geometry": asdict(g.PROXIMAL_GRID),
         "command": command,
@@ -191,6 +212,8 @@ def write_bag_dataset(
         manifest = {**summary, "split": name, "domain": "bags"}
         with ShardWriter(out / name, manifest, overwrite=overwrite) as writer:
             for k, (pairs, parts) in enumerate(per_bag):
+                seen = pairs.truth.seen
+                assert seen is not None  # asked for with visibility=True
                 for i in parts[name]:
                     writer.add(
                         pairs.inputs[i],
@@ -198,6 +221,7 @@ def write_bag_dataset(
                         room_id=np.int32(k),
                         pose=pairs.poses[i].astype(np.float32),
                         pose_index=np.int32(i),
+                        seen=seen[i],
                         stamp_ns=np.int64(pairs.stamps_ns[i]),
                         occupied_fraction=np.float32(
                             (g.counts_to_class(pairs.truth.targets[i]) == g.OCCUPIED).mean()

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike
 
 from ..core import grid as g
 from ..core.grid import PROXIMAL_GRID, GridGeometry, fuse_views
+from .visibility import pack, unpack
 
 __all__ = [
     "MotionTruthSettings",
@@ -83,6 +84,15 @@ class MotionTruth:
     views: list[list[int]]  # indices of the frames fused into each target
     usable: np.ndarray  # (N,) bool: pose known, at least one view, and min_new_fraction reached
     settings: MotionTruthSettings
+    # (N, H, W / 8) uint8 packed bits (bag.visibility.pack): the cells some fused view could have
+    # seen; None when the views' visibility was not given
+    seen: np.ndarray | None = None
+
+    def seen_mask(self, k: int) -> np.ndarray | None:
+        """(H, W) bool: the cells some view fused into frame ``k``'s target could have seen."""
+        if self.seen is None:
+            return None
+        return unpack(self.seen[k], self.targets.shape[-1])
 
     def summary(self, inputs: np.ndarray | None = None) -> dict:
         n = len(self.targets)
@@ -100,6 +110,13 @@ class MotionTruth:
             inp = g.counts_to_class(inputs[self.usable]) != g.UNKNOWN
             out["input_known_fraction"] = _stats(inp.mean(axis=(1, 2)))
             out["evaluation_fraction"] = _stats((tgt & ~inp).mean(axis=(1, 2)))
+        if self.seen is not None and self.usable.any():
+            # what the truth leaves unknown, split: no view could see it / a view saw it
+            frames = np.flatnonzero(self.usable)
+            width = self.targets.shape[-1]
+            unseen = [(~unpack(self.seen[k], width) & ~t).mean() for k, t in zip(frames, tgt)]
+            out["unknown_unseen_fraction"] = _stats(unseen)
+            out["unknown_seen_fraction"] = _stats((~tgt).mean(axis=(1, 2)) - np.asarray(unseen))
         return out
 
 
@@ -143,7 +160,12 @@ def resample_counts(
     counts_b: np.ndarray, b_in_a, geometry: GridGeometry = PROXIMAL_GRID
 ) -> np.ndarray:
     """Frame b's grid counts expressed on frame a's grid (``b_in_a``: pose of b in a), nearest
-    cell.
+    cell; cells of a that fall outside b's grid get 0."""
+    return _gather(counts_b, _resample_index(b_in_a, geometry), geometry)
+
+
+def _resample_index(b_in_a, geometry: GridGeometry) -> np.ndarray:
+    """(H, W) flat index into b's grid of each of a's cells (H * W: outside b's grid).
 
     The map from a's cells into b's grid is affine and separable: b's column index of a's cell
     (i, j) is u[j] + v[i] for two 256-vectors, so a frame costs two outer sums, a floor and a
@@ -153,17 +175,25 @@ def resample_counts(
     bx, by, byaw = b_in_a
     c, s = math.cos(byaw), math.sin(byaw)
     res, size = geometry.resolution, geometry.size
-    # a's cell centres in b's frame, in b's cell units: xb = c dx + s dy, yb = -s dx + c dy
-    col = np.floor(
-        ((c * (x - bx) - geometry.origin_x) / res)[None, :] + (s * (y - by) / res)[:, None]
-    )
-    row = np.floor(
-        ((-s * (x - bx)) / res)[None, :] + ((c * (y - by) - geometry.origin_y) / res)[:, None]
-    )
-    inside = (row >= 0) & (row < size) & (col >= 0) & (col < size)
-    flat = np.where(inside, row * size + col, size * size).astype(np.int64)
-    padded = np.zeros(size * size + 1, dtype=g.COUNT_DTYPE)
-    padded[:-1] = np.asarray(counts_b, dtype=g.COUNT_DTYPE).ravel()
+    # a's cell centres in b's frame, in b's cell units: xb = c dx + s dy, yb = -s dx + c dy;
+    # in place, in float64 (the flat index of a 256 x 256 grid is exact there)
+    col = np.add.outer(s * (y - by) / res, (c * (x - bx) - geometry.origin_x) / res)
+    np.floor(col, out=col)
+    row = np.add.outer((c * (y - by) - geometry.origin_y) / res, (-s * (x - bx)) / res)
+    np.floor(row, out=row)
+    outside = (col < 0) | (col >= size) | (row < 0) | (row >= size)
+    row *= size
+    row += col
+    row[outside] = size * size
+    return row.astype(np.int64)
+
+
+def _gather(grid_b: np.ndarray, flat: np.ndarray, geometry: GridGeometry) -> np.ndarray:
+    size = geometry.size
+    grid_b = np.asarray(grid_b)
+    dtype = g.COUNT_DTYPE if grid_b.dtype != bool else bool
+    padded = np.zeros(size * size + 1, dtype=dtype)
+    padded[:-1] = grid_b.astype(dtype, copy=False).ravel()
     return padded[flat]
 
 
@@ -224,6 +254,7 @@ def motion_truth(
     geometry: GridGeometry = PROXIMAL_GRID,
     progress=None,
     frames=None,
+    visibility: np.ndarray | None = None,
 ) -> MotionTruth:
     """Targets for every frame: fuse_views of its own ``view_counts`` and those of its views.
 
@@ -233,6 +264,8 @@ def motion_truth(
     (indices): fuse only these targets (the rest keep their own counts and are not usable), for
     callers that will use only some (a thinned training split, the scored part of a drive); every
     frame still serves as a view. ``progress(1)`` is called once per frame either way.
+    ``visibility`` (N, H, W / 8) packed bits (``bag.visibility``): each frame's own visibility;
+    given, ``seen`` is the union of the visibilities of the views fused into each target.
     """
     view_counts = np.asarray(view_counts)
     poses = np.asarray(poses, dtype=np.float64)
@@ -242,6 +275,7 @@ def motion_truth(
     targets = np.array(view_counts, dtype=g.COUNT_DTYPE, copy=True)
     views: list[list[int]] = []
     usable = np.zeros(n, dtype=bool)
+    seen = None if visibility is None else np.array(visibility, dtype=np.uint8, copy=True)
     cells = geometry.size * geometry.size
     path = path_length(poses, known)
     wanted = (
@@ -253,11 +287,14 @@ def motion_truth(
         chosen = select_views(poses, stamps, known, k, settings, path) if wanted[k] else []
         views.append(chosen)
         if chosen:
-            others = [
-                resample_counts(view_counts[j], relative_pose(poses[k], poses[j]), geometry)
-                for j in chosen
-            ]
+            index = [_resample_index(relative_pose(poses[k], poses[j]), geometry) for j in chosen]
+            others = [_gather(view_counts[j], f, geometry) for j, f in zip(chosen, index)]
             targets[k] = fuse_views(view_counts[k], *others)
+            if seen is not None and visibility is not None:
+                mask = unpack(visibility[k], geometry.size)
+                for j, f in zip(chosen, index):
+                    mask |= _gather(unpack(visibility[j], geometry.size), f, geometry)
+                seen[k] = pack(mask)
             base = inputs[k] if inputs is not None else view_counts[k]
             new = (g.counts_to_class(targets[k]) != g.UNKNOWN) & (
                 g.counts_to_class(base) == g.UNKNOWN
@@ -265,7 +302,7 @@ def motion_truth(
             usable[k] = new.sum() >= settings.min_new_fraction * cells
         if progress is not None:
             progress(1)
-    return MotionTruth(targets=targets, views=views, usable=usable, settings=settings)
+    return MotionTruth(targets=targets, views=views, usable=usable, settings=settings, seen=seen)
 
 
 def truth_coverage(truth: MotionTruth) -> float:

@@ -27,8 +27,18 @@ from ..core.tf_tree import MountResolver, flip_scan
 from .frames import Trajectory, poses, static_tree
 from .io import BagError, BagReader, typestore
 from .motion_truth import MotionTruth, MotionTruthSettings, motion_truth
+from .visibility import pack, scan_visibility
 
-__all__ = ["BagPairs", "bag_pairs", "bag_digest", "DEFAULT_FOV", "SCAN_TYPE"]
+__all__ = [
+    "BagPairs",
+    "BagScans",
+    "bag_pairs",
+    "bag_scans",
+    "fuse_truth",
+    "bag_digest",
+    "DEFAULT_FOV",
+    "SCAN_TYPE",
+]
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 #: the field of view the shipped laser model is trained on (the paper's robot), as ``proxmap demo``
@@ -130,26 +140,41 @@ def _coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str)
     )
 
 
-def bag_pairs(
+@dataclass
+class BagScans:
+    """Every usable scan of a laser bag as grids, with its pose: what the motion ground truth is
+    fused from (``fuse_truth``)."""
+
+    bag: Path
+    topic: str
+    stamps_ns: np.ndarray  # (N,) header stamps of the scans used
+    inputs: np.ndarray  # (N, H, W) int8, the mapper's grid
+    views: np.ndarray  # (N, H, W) int8, every beam
+    poses: np.ndarray  # (N, 3) odometry pose at each stamp (NaN where unknown)
+    known: np.ndarray  # (N,) bool, pose known
+    mount: str
+    trajectory_source: str
+    dropped: dict[str, int]  # scans refused by reason (as the mapper)
+    # (N, H, W / 8) packed bits (bag.visibility): what each scan could have seen, where asked for
+    visibility: np.ndarray | None = None
+
+
+def bag_scans(
     bag: str | Path,
     topic: str | None = None,
     fov: float | None = DEFAULT_FOV,
     laser: LaserModel = LaserModel(),
-    settings: MotionTruthSettings = MotionTruthSettings(),
     geometry: GridGeometry = PROXIMAL_GRID,
     base_frame: str = "base_link",
     progress=None,
     limit: int | None = None,
-    truth_frames=None,
-) -> BagPairs:
-    """Inputs, views, poses and motion ground truth of every scan of a laser bag (module doc).
+    visibility: bool = False,
+) -> BagScans:
+    """Inputs, views and poses of every scan of a laser bag (module doc); ``visibility``: also
+    each scan's visibility (``bag.visibility``). ``progress(1)`` is called per scan read.
 
-    ``truth_frames(poses, known)`` -> indices: fuse the ground truth of these scans only (the
-    others are not usable), e.g. the frames a thinned split will keep.
-
-    ``progress(n)`` is called per scan read and per target fused (2 N calls in all).
-    Raises ``BagError`` when the bag has no scans, no odometry/``/tf``, or odometry that covers
-    none of the scan stamps (naming both spans).
+    Raises ``BagError`` when the bag has no usable scans, no odometry/``/tf``, or odometry that
+    covers none of the scan stamps (naming both spans).
     """
     bag = Path(bag)
     with BagReader(bag) as reader:
@@ -171,7 +196,11 @@ def bag_pairs(
     resolver = MountResolver(base_frame, base_model, "laser", defaults)
     resolver.add(tree.transforms())
     store = typestore()
-    stamps, inputs, views, dropped = [], [], [], {}
+    stamps: list[int] = []
+    inputs: list[np.ndarray] = []
+    views: list[np.ndarray] = []
+    seen: list[np.ndarray] = []
+    dropped: dict[str, int] = {}
     mount_text = "none"
     with BagReader(bag) as reader:
         for m in reader.messages([topic]):
@@ -186,7 +215,7 @@ def bag_pairs(
             args = (ranges, a0, a1, msg.angle_increment, msg.range_min, msg.range_max)
             try:
                 view = scan_to_counts(*args, mount.model)
-                inp = scan_to_counts(*args, _with_fov(mount.model, fov))
+                inp = view if fov is None else scan_to_counts(*args, _with_fov(mount.model, fov))
             except InputRejected as err:
                 dropped[err.reason] = dropped.get(err.reason, 0) + 1
                 continue
@@ -194,8 +223,10 @@ def bag_pairs(
                 if progress is not None:
                     progress(1)
             stamps.append(stamp_ns(msg.header.stamp))
-            inputs.append(view if fov is None else inp)
+            inputs.append(inp)
             views.append(view)
+            if visibility:
+                seen.append(pack(scan_visibility(*args, mount.model) | (view != 0)))
     if not stamps:
         raise BagError(
             f"bag '{bag}': no usable scan on {topic}"
@@ -210,31 +241,86 @@ def bag_pairs(
     known = np.isfinite(p).all(axis=1)
     if not known.any():
         raise BagError(_coverage_error(bag, trajectory, st, topic))
-    ins, vs = np.stack(inputs).astype(COUNT_DTYPE), np.stack(views).astype(COUNT_DTYPE)
-    truth = motion_truth(
-        vs,
-        np.nan_to_num(p),
-        st,
-        known,
-        settings,
-        inputs=ins,
-        geometry=geometry,
-        progress=progress,
-        frames=None if truth_frames is None else truth_frames(p, known),
-    )
-    return BagPairs(
+    return BagScans(
         bag=bag,
         topic=topic,
         stamps_ns=st,
-        inputs=ins,
-        views=vs,
+        inputs=np.stack(inputs).astype(COUNT_DTYPE),
+        views=np.stack(views).astype(COUNT_DTYPE),
         poses=p,
         known=known,
-        truth=truth,
         mount=mount_text,
         trajectory_source=trajectory.source,
         dropped=dropped,
+        visibility=np.stack(seen) if visibility else None,
     )
+
+
+def fuse_truth(
+    scans: BagScans,
+    settings: MotionTruthSettings = MotionTruthSettings(),
+    frames=None,
+    geometry: GridGeometry = PROXIMAL_GRID,
+    progress=None,
+) -> BagPairs:
+    """The motion ground truth of ``scans`` (``motion_truth``; of the indices ``frames`` only,
+    when given: the others are not usable). ``progress(1)`` is called per frame."""
+    truth = motion_truth(
+        scans.views,
+        np.nan_to_num(scans.poses),
+        scans.stamps_ns,
+        scans.known,
+        settings,
+        inputs=scans.inputs,
+        geometry=geometry,
+        progress=progress,
+        frames=frames,
+        visibility=scans.visibility,
+    )
+    return BagPairs(
+        bag=scans.bag,
+        topic=scans.topic,
+        stamps_ns=scans.stamps_ns,
+        inputs=scans.inputs,
+        views=scans.views,
+        poses=scans.poses,
+        known=scans.known,
+        truth=truth,
+        mount=scans.mount,
+        trajectory_source=scans.trajectory_source,
+        dropped=scans.dropped,
+    )
+
+
+def bag_pairs(
+    bag: str | Path,
+    topic: str | None = None,
+    fov: float | None = DEFAULT_FOV,
+    laser: LaserModel = LaserModel(),
+    settings: MotionTruthSettings = MotionTruthSettings(),
+    geometry: GridGeometry = PROXIMAL_GRID,
+    base_frame: str = "base_link",
+    progress=None,
+    limit: int | None = None,
+    truth_frames=None,
+    visibility: bool = False,
+) -> BagPairs:
+    """Inputs, views, poses and motion ground truth of every scan of a laser bag (module doc):
+    ``bag_scans`` then ``fuse_truth``.
+
+    ``truth_frames(poses, known)`` -> indices: fuse the ground truth of these scans only (the
+    others are not usable), e.g. the frames a thinned split will keep. ``visibility``: also say
+    which cells of each target some fused view could have seen (``MotionTruth.seen``,
+    ``bag.visibility``), so that a loss can tell "nobody could see it" from "nothing decisive".
+
+    ``progress(n)`` is called per scan read and per target fused (2 N calls in all).
+    Raises ``BagError`` as ``bag_scans``.
+    """
+    scans = bag_scans(
+        bag, topic, fov, laser, geometry, base_frame, progress, limit, visibility=visibility
+    )
+    frames = None if truth_frames is None else truth_frames(scans.poses, scans.known)
+    return fuse_truth(scans, settings, frames, geometry, progress)
 
 
 def _with_fov(model: LaserModel, fov: float | None) -> LaserModel:

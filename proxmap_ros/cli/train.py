@@ -137,9 +137,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="W",
-        help="weight of cells the target does not know (0: left out of the loss). Default: 0 "
-        "on a proxmap bag-dataset (its motion ground truth leaves unknown what the drive "
-        "did not pass, not what cannot be seen), else 1 (classification variants)",
+        help="weight of cells the target does not know (0: left out of the loss); on a "
+        "proxmap bag-dataset, of those no view could see (those a view saw are left out). "
+        "Default: the bag dataset's (proxmap_ros.bag.dataset.UNSEEN_UNKNOWN_WEIGHT; 0 on "
+        "bag datasets without seen masks), else 1 (classification variants)",
     )
     parser.add_argument(
         "--no-calibrate",
@@ -154,15 +155,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def default_unknown_target_weight(data: Path, variant: str) -> float:
-    """0 for a classification variant on a ``proxmap bag-dataset`` (``LossSpec`` says why), else
-    1."""
-    from ..bag.dataset import GENERATOR
+    """For a classification variant on a ``proxmap bag-dataset``: ``UNSEEN_UNKNOWN_WEIGHT`` on
+    the cells no view could see where its pairs carry seen masks, else 0 (``LossSpec`` says
+    why); 1 elsewhere."""
+    from ..bag.dataset import GENERATOR, UNSEEN_UNKNOWN_WEIGHT
     from ..data.shards import read_manifest
     from ..learning.variants import CLASSIFICATION, get_variant
 
     if get_variant(variant).task != CLASSIFICATION:
         return 1.0
-    return 0.0 if read_manifest(data).get("generator") == GENERATOR else 1.0
+    manifest = read_manifest(data)
+    if manifest.get("generator") != GENERATOR:
+        return 1.0
+    return UNSEEN_UNKNOWN_WEIGHT if manifest.get("seen_mask") else 0.0
 
 
 def main(args: argparse.Namespace) -> int:
@@ -208,10 +213,9 @@ def main(args: argparse.Namespace) -> int:
         args.unknown_target_weight = default_unknown_target_weight(args.data, args.variant)
         if args.unknown_target_weight != 1.0:
             print(
-                f"{args.data} is motion ground truth from bags: cells it does not know are left "
-                "out of the "
-                f"loss (--unknown-target-weight {args.unknown_target_weight:g}; pass 1 to keep "
-                "them)"
+                f"{args.data} is motion ground truth from bags: cells it does not know weigh "
+                f"{args.unknown_target_weight:g} where no view could see them and 0 where one "
+                "did (--unknown-target-weight; older bag datasets: 0 everywhere)"
             )
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(

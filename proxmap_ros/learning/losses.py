@@ -40,6 +40,13 @@ class LossSpec:
       learning; a real robot's motion ground truth (``bag.motion_truth``) leaves unknown whatever
       the drive happened not to pass, much of each grid, and a model fine-tuned on it learns to
       leave that unknown too. Leaving those cells out teaches only what the truth knows.
+    - ``seen_unknown_weight``: where the pairs say which cells some view could have seen
+      (``bag.visibility``), the target-unknown cells a view saw weigh this much, and
+      ``unknown_target_weight`` holds only for those nobody could see. The two are different
+      things: behind a wall or the robot, "unknown" is the right answer and a model fine-tuned
+      without it forgets the class (the paper's all-cells protocol punishes that); where a view
+      saw the cell and the evidence cancelled, the truth does not say, and teaching "unknown"
+      there teaches the model to leave unknown what it should fill. ``None``: no distinction.
 
     The loss is the weighted mean ``sum(w l) / sum(w)``, as ``F.cross_entropy(weight=...)``.
     """
@@ -50,6 +57,7 @@ class LossSpec:
     power: float = 0.0
     class_frequencies: tuple[float, float, float] | None = None
     unknown_target_weight: float = 1.0
+    seen_unknown_weight: float | None = None
 
     @property
     def plain(self) -> bool:
@@ -58,6 +66,7 @@ class LossSpec:
             and self.focal_gamma == 0.0
             and self.inpaint_weight == 1.0
             and self.unknown_target_weight == 1.0
+            and self.seen_unknown_weight in (None, 1.0)
         )
 
     def to_config(self) -> dict[str, Any]:
@@ -70,6 +79,7 @@ class LossSpec:
             if self.class_frequencies is None
             else list(self.class_frequencies),
             "unknown_target_weight": self.unknown_target_weight,
+            "seen_unknown_weight": self.seen_unknown_weight,
         }
 
     @classmethod
@@ -77,6 +87,7 @@ class LossSpec:
         if not d:
             return cls()
         freq = d.get("class_frequencies")
+        seen = d.get("seen_unknown_weight")
         return cls(
             triple(d["class_weights"]),
             float(d.get("focal_gamma", 0.0)),
@@ -84,6 +95,7 @@ class LossSpec:
             float(d.get("class_weight_power", 0.0)),
             None if freq is None else triple(freq),
             float(d.get("unknown_target_weight", 1.0)),
+            None if seen is None else float(seen),
         )
 
 
@@ -132,6 +144,7 @@ def balanced_loss_spec(
     focal_gamma: float,
     inpaint_weight: float,
     unknown_target_weight: float,
+    seen_unknown_weight: float | None = None,
 ) -> LossSpec:
     """The ``LossSpec`` of these settings, with class weights from the training ``targets``."""
     freq = class_frequencies(targets)
@@ -142,6 +155,7 @@ def balanced_loss_spec(
         float(power),
         triple(round(f, 6) for f in freq),
         float(unknown_target_weight),
+        None if seen_unknown_weight is None else float(seen_unknown_weight),
     )
 
 
@@ -151,12 +165,21 @@ def weighted_classification_loss(
     unknown_in: torch.Tensor | None,
     spec: LossSpec,
     loss: str = "ce",
+    seen: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """``loss`` ("ce" or "l1", the pix2pix term) of 3-class logits, cells weighted by ``spec``."""
+    """``loss`` ("ce" or "l1", the pix2pix term) of 3-class logits, cells weighted by ``spec``;
+    ``seen`` (bool, like ``targets``): the cells some view could have seen."""
     w = torch.as_tensor(spec.class_weights, dtype=outputs.dtype, device=outputs.device)[targets]
     if spec.inpaint_weight != 1.0 and unknown_in is not None:
         w = w * (1.0 + (spec.inpaint_weight - 1.0) * unknown_in.to(outputs.dtype))
-    if spec.unknown_target_weight != 1.0:
+    if seen is not None and spec.seen_unknown_weight is not None:
+        factor = torch.where(
+            seen,
+            torch.as_tensor(spec.seen_unknown_weight, dtype=w.dtype, device=w.device),
+            torch.as_tensor(spec.unknown_target_weight, dtype=w.dtype, device=w.device),
+        )
+        w = torch.where(targets == g.UNKNOWN, w * factor, w)
+    elif spec.unknown_target_weight != 1.0:
         w = torch.where(targets == g.UNKNOWN, w * spec.unknown_target_weight, w)
     if loss == "ce":
         logp = F.log_softmax(outputs, dim=1)
@@ -196,16 +219,18 @@ def reconstruction_loss(
     task: str,
     weighting: LossSpec | None = None,
     unknown_in: torch.Tensor | None = None,
+    seen: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The discriminative loss (or pix2pix's L1 term) of raw outputs against encoded targets;
-    classification losses are weighted by ``weighting`` when it is not plain."""
+    classification losses are weighted by ``weighting`` when it is not plain (``seen``: the
+    cells some view could have seen, where the pairs say)."""
     if (
         weighting is not None
         and not weighting.plain
         and task == CLASSIFICATION
         and loss in ("ce", "l1")
     ):
-        return weighted_classification_loss(outputs, targets, unknown_in, weighting, loss)
+        return weighted_classification_loss(outputs, targets, unknown_in, weighting, loss, seen)
     if loss == "ce":
         return F.cross_entropy(outputs, targets)
     if loss == "bce":

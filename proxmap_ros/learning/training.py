@@ -39,7 +39,7 @@ from . import metrics as M
 from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from .distributed import all_sum, average_gradients, rank, setup_distributed, world_size
 from .losses import GANLoss, LossSpec, balanced_loss_spec, reconstruction_loss
-from .pairs import epoch_batches, load_pairs, make_batch
+from .pairs import epoch_batches, load_pair_set, make_batch
 from .train_log import write_log
 from .unet import PatchDiscriminator
 from .variants import (
@@ -103,9 +103,10 @@ def validate(
     batch: int,
     device: torch.device,
     weighting: LossSpec | None = None,
+    seen: torch.Tensor | None = None,
 ) -> dict[str, float]:
     """Validation loss (the discriminative / L1 term) and the table figures on this rank's
-    share."""
+    share (``seen``: the pairs' packed seen masks, ``pairs.PairSet``)."""
     model.eval()
     n = len(inputs)
     idx_all = np.arange(rank(), n, world_size())
@@ -113,11 +114,11 @@ def validate(
     cm_e = np.zeros((3, 3), np.int64)
     for k in range(0, len(idx_all), batch):
         idx = idx_all[k : k + batch]
-        x, y, raw = make_batch(inputs, targets, idx, spec.task, False, None, device)
+        x, y, raw, seen_b = make_batch(inputs, targets, idx, spec.task, False, None, device, seen)
         out = model(x)
         loss_sum += float(
             reconstruction_loss(
-                out, y, spec.loss if not spec.gan else "l1", spec.task, weighting, raw == 0
+                out, y, spec.loss if not spec.gan else "l1", spec.task, weighting, raw == 0, seen_b
             )
         ) * len(idx)
         cells += len(idx)
@@ -144,13 +145,17 @@ def machine() -> str:
     return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cpus".strip()
 
 
-def _weighting(settings: TrainSettings, spec: Variant, targets: torch.Tensor) -> LossSpec:
-    """The class balance ``settings`` ask for (classification only), told on the console."""
+def _weighting(
+    settings: TrainSettings, spec: Variant, targets: torch.Tensor, has_seen: bool
+) -> LossSpec:
+    """The class balance ``settings`` ask for (classification only), told on the console. With
+    seen masks (``has_seen``) the target-unknown cells a view saw leave the loss (``LossSpec``)."""
     if spec.task != CLASSIFICATION or not (
         settings.class_weight_power
         or settings.focal_gamma
         or settings.inpaint_weight != 1.0
         or settings.unknown_target_weight != 1.0
+        or has_seen
     ):
         return LossSpec()
     weighting = balanced_loss_spec(
@@ -159,6 +164,7 @@ def _weighting(settings: TrainSettings, spec: Variant, targets: torch.Tensor) ->
         settings.focal_gamma,
         settings.inpaint_weight,
         settings.unknown_target_weight,
+        0.0 if has_seen else None,
     )
     if rank() == 0:
         freq = weighting.class_frequencies or (0.0, 0.0, 0.0)
@@ -167,7 +173,8 @@ def _weighting(settings: TrainSettings, spec: Variant, targets: torch.Tensor) ->
             f"{', '.join(f'{100 * f:.2f}%' for f in freq)}; "
             f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
             f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}; "
-            f"target-unknown weight {weighting.unknown_target_weight:g}",
+            f"target-unknown weight {weighting.unknown_target_weight:g}"
+            + ("" if weighting.seen_unknown_weight is None else " (where no view saw; else 0)"),
             flush=True,
         )
     return weighting
@@ -229,11 +236,12 @@ class _Nets:
         y: torch.Tensor,
         weighting: LossSpec,
         unknown_in: torch.Tensor,
+        seen: torch.Tensor | None = None,
     ) -> float:
         """One optimiser step on a batch; the loss reported for it (pix2pix: the L1 term)."""
         out = net(x)
         if self.disc is None or self.gan_loss is None or self.opt_d is None:
-            loss = reconstruction_loss(out, y, spec.loss, spec.task, weighting, unknown_in)
+            loss = reconstruction_loss(out, y, spec.loss, spec.task, weighting, unknown_in, seen)
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             self.opt.step()
@@ -250,7 +258,7 @@ class _Nets:
         average_gradients(disc)  # the discriminator is not DDP-wrapped: it runs 3x a step
         self.opt_d.step()
         self.opt.zero_grad(set_to_none=True)
-        l1 = reconstruction_loss(out, y, "l1", spec.task, weighting, unknown_in)
+        l1 = reconstruction_loss(out, y, "l1", spec.task, weighting, unknown_in, seen)
         loss = gan_loss(disc(torch.cat([x, probs], 1)), True) + GAN_L1_WEIGHT * l1
         loss.backward()
         self.opt.step()
@@ -337,12 +345,16 @@ def train(
     if main_rank:
         out_dir.mkdir(parents=True, exist_ok=True)
 
-    tr_in, tr_tg, tr_summary = load_pairs(train_dir, settings.max_pairs)
-    va_in, va_tg, va_summary = load_pairs(val_dir, settings.val_pairs)
+    tr, va = (
+        load_pair_set(train_dir, settings.max_pairs),
+        load_pair_set(val_dir, settings.val_pairs),
+    )
+    tr_in, tr_tg, tr_summary = tr.inputs, tr.targets, tr.summary
+    va_in, va_tg, va_summary = va.inputs, va.targets, va.summary
     geometry = tr_summary.pop("geometry")
     if not va_summary.pop("geometry").matches(geometry):
         raise DatasetError(f"{val_dir} has another grid geometry than {train_dir}")
-    weighting = _weighting(settings, spec, tr_tg)
+    weighting = _weighting(settings, spec, tr_tg, tr.seen is not None)
 
     torch.manual_seed(settings.seed)
     training_info = {
@@ -400,8 +412,10 @@ def train(
             settings, len(batches) * len(batches[0]) * world, f"{spec.name} epoch {epoch}"
         )
         for idx in batches:
-            x, y, raw = make_batch(tr_in, tr_tg, idx, spec.task, settings.augment, rng, device)
-            loss_sum += nets.step(net, spec, x, y, weighting, raw == 0) * len(idx)
+            x, y, raw, seen_b = make_batch(
+                tr_in, tr_tg, idx, spec.task, settings.augment, rng, device, tr.seen
+            )
+            loss_sum += nets.step(net, spec, x, y, weighting, raw == 0, seen_b) * len(idx)
             seen += len(idx)
             if bar is not None:
                 bar.update(len(idx) * world)
@@ -421,7 +435,7 @@ def train(
         train_loss = float(
             all_sum([loss_sum, seen], device)[0] / max(all_sum([seen], device)[0], 1)
         )
-        val = validate(model, va_in, va_tg, spec, max(batch, 8), device, weighting)
+        val = validate(model, va_in, va_tg, spec, max(batch, 8), device, weighting, va.seen)
         nets.sched.step(val["val_loss"])
         dt = time.monotonic() - t0
         state["seconds"] = time.monotonic() - started
