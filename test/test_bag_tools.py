@@ -109,8 +109,10 @@ def test_bag_dataset_then_a_fine_tune_then_bag_eval_on_a_real_drive(tmp_path):
     assert set(report["scores"]) >= {
         "No prediction (input)",
         "Nearest known cell",
-        "proxmap_laser (predictor node)",
+        "proxmap_laser.pt",  # the predictor node's, by file name
+        "best.pt",
     }
+    assert report["scores"]["best.pt"]["role"] == "offline"
     # both protocols of proxmap evaluate, from the same functions
     for s in report["scores"].values():
         assert {"paper", "evaluation_cells", "occupied_by_distance"} <= set(s)

@@ -33,6 +33,7 @@ __all__ = [
     "header_stamp_ns",
     "normalise_topic",
     "typestore",
+    "write_tail",
 ]
 
 ROSBAG2_VERSION: Literal[8, 9] = 9  # what rosbag2 on Jazzy writes
@@ -306,3 +307,42 @@ class BagWriter:
 
     def write_message(self, message: BagMessage) -> None:
         self.write(message.topic, message.msgtype, message.timestamp_ns, message.data)
+
+
+def write_tail(
+    source: str | Path, out: str | Path, topic: str, from_stamp_ns: int
+) -> dict[str, int]:
+    """A new bag ``out``: bag ``source`` from the first ``topic`` message whose header stamp is
+    at least ``from_stamp_ns``, with everything logged after it and, of every other topic, the
+    messages logged before it that a late joiner would still hold (all of ``/tf_static``, the
+    last message of the others: a latched plan, the last pose). Messages stay bytes, as stored.
+
+    Replaying the tail costs what scoring it needs, not the whole drive, and a chain whose grids
+    depend on each message alone (the laser mapper, the predictor) answers it as it would have
+    answered the same messages of the whole bag. Returns the messages written per topic.
+    """
+    topic = normalise_topic(topic)
+    held: dict[str, BagMessage] = {}
+    statics: list[BagMessage] = []
+    started = False
+    with BagReader(source) as reader, BagWriter(out) as writer:
+        for m in reader.messages():
+            if not started:
+                if m.topic == topic and header_stamp_ns(m.data) >= from_stamp_ns:
+                    started = True
+                    for kept in sorted([*statics, *held.values()], key=lambda k: k.timestamp_ns):
+                        writer.write_message(kept)
+                elif m.topic == "/tf_static":
+                    statics.append(m)
+                    continue
+                else:
+                    if m.topic != topic:
+                        held[m.topic] = m
+                    continue
+            writer.write_message(m)
+        if not started:
+            raise BagError(
+                f"bag '{source}' has no {topic} message stamped at or after "
+                f"{from_stamp_ns / 1e9:.3f} s"
+            )
+        return dict(writer.counts)

@@ -1,16 +1,23 @@
 """``proxmap bag-eval BAG [--model M...]``: score the chain on your own laser bag against the
 ground truth of the robot's own motion.
 
-1. The bag goes through the real nodes, lock-step, exactly as ``proxmap demo`` runs them (mapper
-   with the mount from the bag's ``/tf_static``, predictor with the first model, the speed governor
-   when the bag has a plan and a velocity command); their outputs are recorded into ``OUT/demo``.
-2. The motion ground truth is built from the bag (``bag.selfsup``, ``bag.motion_truth``).
-3. Every recorded ``proxmap/observed`` grid with usable ground truth is scored: no prediction,
-   unknown -> free, nearest known cell, and each model (the first as the predictor node published
-   it; others run offline on the same observed grids, with the node's rule that sensed cells keep
-   their value), under both protocols of ``proxmap evaluate``
-   (``learning.metrics.ProtocolAccumulator``: the paper's per-map normalised all-cells confusion,
-   the evaluation cells with "left unknown", occupied F1 by distance).
+1. The scored part of the bag (``--start-fraction`` on, ``bag.io.write_tail``) goes through the
+   real nodes, lock-step, exactly as ``proxmap demo`` runs them (mapper with the mount from the
+   bag's ``/tf_static``, predictor with the first model, the speed governor when the bag has a
+   plan and a velocity command), in a process of its own; their outputs are recorded into
+   ``OUT/demo``. The laser mapper and the predictor make each grid from one message alone, so
+   the part answers as the whole drive would, and replaying only it costs what scoring it needs.
+2. Meanwhile the motion ground truth is built from the whole bag (``bag.selfsup``,
+   ``bag.motion_truth``), and the baselines (no prediction, unknown -> free, nearest known cell)
+   and the other models (offline, with the node's rule that sensed cells keep their value) are
+   scored on the offline mapper's grids, the mapper's own code; the recorded grids are compared
+   with them (``input_mismatches``).
+3. The first model is scored as the predictor node published it. Every method is scored on the
+   same frames (usable ground truth, answered by the chain), under both protocols of ``proxmap
+   evaluate`` (``learning.metrics.ProtocolAccumulator``: the paper's per-map normalised
+   all-cells confusion, the evaluation cells with "left unknown", occupied F1 by distance).
+
+Models are named by their file names (by their paths where two share one).
 
 Writes ``OUT/report.md``, ``OUT/report.json`` and ``OUT/sheet.png``.
 """
@@ -77,16 +84,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _demo_args(args, out: Path) -> argparse.Namespace:
-    from .demo import add_arguments as demo_arguments
-
-    parser = argparse.ArgumentParser()
-    demo_arguments(parser)
+def _demo_argv(args, bag: Path, out: Path) -> list[str]:
+    """``proxmap demo`` arguments that run the chain on ``bag`` as bag-eval scores it."""
     argv = [
+        "demo",
         "--input",
         "scan",
         "--bag",
-        str(args.bag),
+        str(bag),
         "--out",
         str(out),
         "--rate",
@@ -100,22 +105,22 @@ def _demo_args(args, out: Path) -> argparse.Namespace:
         argv += ["--input-topic", args.input_topic]
     if args.namespace:
         argv += ["--namespace", args.namespace]
-    return parser.parse_args(argv)
+    return argv
 
 
 def main(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..bag.io import BagReader
+    from ..bag.io import BagReader, write_tail
     from ..bag.motion_truth import MotionTruthSettings
-    from ..bag.selfsup import bag_pairs, preflight
+    from ..bag.selfsup import bag_scans, fuse_truth, preflight
     from ..core import grid as g
     from ..core.completion import completed_classes
-    from ..learning import metrics as M
     from ..learning.evaluation import BASELINES, write_sheet
     from ..learning.inference import GridPredictor, predict_batch
     from ..ros.grid_msgs import grid_from_msg
     from . import demo
+    from .bag_scoring import Chain, model_names, score
     from .demo_report import read_outputs
 
     if not 0.0 <= args.start_fraction < 1.0:
@@ -126,6 +131,7 @@ def main(args: argparse.Namespace) -> int:
         if not m.is_file():
             raise CliError(f"--model '{m}' does not exist")
     models = list(args.model) or [PROFILES["scan"].model_path()]
+    labels = model_names(models)
     out = args.out or Path("out") / f"{args.bag.name}_eval"
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -136,130 +142,122 @@ def main(args: argparse.Namespace) -> int:
     # no odometry, or odometry beside the scans: say so before the replay
     preflight(args.bag, topic)
 
-    # 1. the real nodes, lock-step, as the demo runs them
-    rc = demo.main(_demo_args(args, out / "demo"))
-    if rc != 0:
-        raise CliError(f"the chain did not answer (see {out / 'demo' / 'summary.txt'})")
-    chain = json.loads((out / "demo" / "summary.json").read_text())
-    grids, _ = read_outputs(out / "demo" / "grids", demo.parse_namespace(args.namespace))
-    t_chain = time.monotonic() - t0
-
-    # 2. the ground truth of the robot's motion
     from tqdm import tqdm
 
-    n_scans = topics[topic].count
-    with tqdm(total=2 * n_scans, desc="motion truth", unit="frame") as bar:
-        pairs = bag_pairs(
-            args.bag,
-            topic=topic,
-            fov=math.radians(args.fov) if args.fov > 0 else None,
-            settings=MotionTruthSettings(ahead_m=args.ahead),
-            progress=bar.update,
-            truth_frames=lambda p, known: np.arange(
-                int(round(args.start_fraction * len(p))), len(p)
-            ),
+    fov = math.radians(args.fov) if args.fov > 0 else None
+    with tqdm(total=topics[topic].count, desc="scans", unit="frame") as bar:
+        scans = bag_scans(args.bag, topic, fov, progress=bar.update)
+    first = int(round(args.start_fraction * len(scans.stamps_ns)))
+    # 1. the real nodes, lock-step, as the demo runs them, on the part that is scored only
+    chain_bag = args.bag
+    if first > 0:
+        import shutil
+
+        chain_bag = out / "scored_part"
+        shutil.rmtree(chain_bag, ignore_errors=True)
+        write_tail(args.bag, chain_bag, topic, int(scans.stamps_ns[first]))
+    chain = Chain(_demo_argv(args, chain_bag, out / "demo"), out / "chain.log")
+    print(f"chain: proxmap demo on {chain_bag} in the background (log {chain.log})")
+    try:
+        # 2. the ground truth of the robot's motion, meanwhile
+        t1 = time.monotonic()
+        with tqdm(total=len(scans.stamps_ns), desc="motion truth", unit="frame") as bar:
+            pairs = fuse_truth(
+                scans,
+                MotionTruthSettings(ahead_m=args.ahead),
+                np.arange(first, len(scans.stamps_ns)),
+                progress=bar.update,
+            )
+        t_truth = time.monotonic() - t1
+        frames = [k for k in range(first, len(pairs.stamps_ns)) if pairs.usable[k]]
+
+        # 3. scores, in batches. One torch thread: on small ops (256 x 256 grids) a second
+        # thread mostly waits for the first, and on a loaded machine it slows every call
+        import torch
+
+        torch.set_num_threads(1)
+        offline = {n: GridPredictor(p) for n, p in zip(labels[1:], models[1:])}
+
+        def run_offline(p):  # the node's rule: the model's classes, sensed cells keep theirs
+            def method(in_cls, counts, ks):
+                classes = predict_batch(p.model, torch.from_numpy(counts), p.task, p.rule)[0]
+                return completed_classes(counts, classes.numpy())
+
+            return method
+
+        methods = {n: (lambda f: lambda c, counts, ks: f(c))(f) for n, f in BASELINES.items()}
+        methods.update({n: run_offline(p) for n, p in offline.items()})
+        acc, seconds, sheet = score(pairs, frames, methods, args.frames, "score")
+        rc = chain.wait()
+    finally:
+        chain.stop()
+    if rc != 0:
+        tail = chain.log.read_text().strip().splitlines()[-5:]
+        raise CliError(
+            f"the chain did not answer (see {chain.log}): " + " / ".join(t.strip() for t in tail)
         )
-    t_truth = time.monotonic() - t0 - t_chain
-    first = int(round(args.start_fraction * len(pairs.stamps_ns)))
-    frames = [k for k in range(first, len(pairs.stamps_ns)) if pairs.usable[k]]
-
-    # 3. scores, in batches. One torch thread: on small ops (256 x 256 grids) a second thread
-    # mostly waits for the first, and on a loaded machine it slows every call
-    import torch
-
-    torch.set_num_threads(1)
+    print((out / "demo" / "summary.txt").read_text().rstrip())
+    chain_summary = json.loads((out / "demo" / "summary.json").read_text())
+    grids, _ = read_outputs(out / "demo" / "grids", demo.parse_namespace(args.namespace))
     observed = grids.get("/proxmap/observed", {})
     predicted = grids.get("/proxmap/predicted", {})
-    offline = [GridPredictor(p) for p in models[1:]]
-    node_name = f"{Path(models[0]).stem} (predictor node)"
-    names = list(BASELINES) + [node_name] + [f"{p.name} (offline)" for p in offline]
     scored = [
         k
         for k in frames
         if int(pairs.stamps_ns[k]) in observed and int(pairs.stamps_ns[k]) in predicted
     ]
-    missing = len(frames) - len(scored)
-    acc = {n: M.ProtocolAccumulator() for n in names}
-    seconds = {n: 0.0 for n in names}
-    mismatched = 0
-    sheet_keys = (
-        set(
-            np.linspace(0, len(scored) - 1, min(args.frames, len(scored)))
-            .round()
-            .astype(int)
-            .tolist()
+    if scored != frames:  # frames the chain did not answer are left out of every row
+        acc, seconds, sheet = score(pairs, scored, methods, args.frames, "score again")
+    mismatched = sum(
+        not np.array_equal(
+            g.decode_counts(grid_from_msg(observed[int(pairs.stamps_ns[k])])[0]), pairs.inputs[k]
         )
-        if scored
-        else set()
+        for k in scored
     )
-    sheet = {}
-    batch = 16
-    with tqdm(total=len(scored), desc="score", unit="frame") as bar:
-        for b0 in range(0, len(scored), batch):
-            ks = scored[b0 : b0 + batch]
-            counts = np.stack(
-                [g.decode_counts(grid_from_msg(observed[int(pairs.stamps_ns[k])])[0]) for k in ks]
-            )
-            mismatched += int(
-                sum(not np.array_equal(c, pairs.inputs[k]) for c, k in zip(counts, ks))
-            )
-            in_cls = g.counts_to_class(counts)
-            tg_cls = g.counts_to_class(pairs.truth.targets[ks])
-            preds = {}
-            for name in names:
-                t1 = time.perf_counter()
-                if name in BASELINES:
-                    preds[name] = BASELINES[name](in_cls)
-                elif name == node_name:  # what the node published (sensed cells already kept)
-                    preds[name] = np.stack(
-                        [
-                            g.prob_to_class(
-                                g.decode_prob(grid_from_msg(predicted[int(pairs.stamps_ns[k])])[0])
-                            )
-                            for k in ks
-                        ]
-                    )
-                else:  # the node's rule: the model's classes, sensed cells keep theirs
-                    p = offline[names.index(name) - len(BASELINES) - 1]
-                    classes = predict_batch(p.model, torch.from_numpy(counts), p.task, p.rule)[
-                        0
-                    ].numpy()
-                    preds[name] = completed_classes(counts, classes)
-                seconds[name] += time.perf_counter() - t1
-                acc[name].add(in_cls, tg_cls, preds[name])
-            for j, k in enumerate(ks):
-                if b0 + j in sheet_keys:
-                    sheet[k] = {
-                        "input": in_cls[j],
-                        "target": tg_cls[j],
-                        **{n: v[j] for n, v in preds.items()},
-                    }
-            bar.update(len(ks))
+
+    def node(in_cls, counts, ks):  # what the node published (sensed cells already kept)
+        return np.stack(
+            [
+                g.prob_to_class(
+                    g.decode_prob(grid_from_msg(predicted[int(pairs.stamps_ns[k])])[0])
+                )
+                for k in ks
+            ]
+        )
+
+    node_acc, node_seconds, node_sheet = score(
+        pairs, scored, {labels[0]: node}, args.frames, "score the node"
+    )
+    names = list(BASELINES) + labels
+    acc.update(node_acc)
+    seconds.update(node_seconds)
+    for k, v in node_sheet.items():
+        sheet.setdefault(k, {}).update(v)
+    roles = {labels[0]: "predictor node", **{n: "offline" for n in labels[1:]}}
     results = {n: acc[n].result() for n in names} if scored else {}
     report = {
         "bag": str(args.bag),
-        "models": [str(m) for m in models],
+        "models": [{"name": n, "path": str(m), "role": roles[n]} for n, m in zip(labels, models)],
         "frames_scored": len(scored),
         "frames_in_bag": int(len(pairs.stamps_ns)),
         "usable_truth": int(pairs.usable.sum()),
         "frames_with_truth_fused": int(len(pairs.stamps_ns) - first),
         "start_fraction": args.start_fraction,
-        "frames_without_output": missing,
-        "input_mismatches": mismatched,
+        "frames_without_output": len(frames) - len(scored),
+        "input_mismatches": int(mismatched),
         "truth": pairs.truth.summary(pairs.inputs),
         "mount": pairs.mount,
         "poses": pairs.trajectory_source,
         "protocols": {
             "paper": "all cells, per-map confusion normalised by its cell count, averaged over "
-            "maps "
-            "(learning.metrics.paper_protocol, as proxmap evaluate)",
+            "maps (learning.metrics.paper_protocol, as proxmap evaluate)",
             "evaluation_cells": "unknown in the input, known in the motion truth; unknown class "
-            "on the "
-            "input-unknown cells (learning.metrics.evaluation_cell_protocol)",
+            "on the input-unknown cells (learning.metrics.evaluation_cell_protocol)",
             "distance": "occupied F1 on evaluation cells by distance from the robot",
         },
         "scores": {
             n: {
+                "role": roles.get(n, "baseline"),
                 "paper": r["paper"],
                 "evaluation_cells": r["row"],
                 "occupied_by_distance": r["occupied_by_distance"],
@@ -269,7 +267,7 @@ def main(args: argparse.Namespace) -> int:
             for n, r in results.items()
         },
         "chain": {
-            k: chain.get(k)
+            k: chain_summary.get(k)
             for k in (
                 "latency_from_sensor",
                 "mapper_processing_ms",
@@ -283,7 +281,7 @@ def main(args: argparse.Namespace) -> int:
             )
         },
         "seconds": {
-            "chain": round(t_chain, 1),
+            "chain": round(chain.seconds, 1),
             "truth": round(t_truth, 1),
             "total": round(time.monotonic() - t0, 1),
         },
@@ -299,6 +297,12 @@ def main(args: argparse.Namespace) -> int:
     print(_summary_lines(report))
     print(f"report:  {out / 'report.md'}")
     return 0
+
+
+def _label(report, name: str) -> str:
+    """A method's row name: a model's file name with its role."""
+    role = report["scores"].get(name, {}).get("role", "baseline")
+    return name if role == "baseline" else f"{name} ({role})"
 
 
 def _machine() -> str:
@@ -321,10 +325,10 @@ def _summary_lines(report) -> str:
     for name, s in report["scores"].items():
         e, a = s["evaluation_cells"], s["paper"]
         lines.append(
-            f"  {name:38s} evaluation cells: F1 free {_pct(e['free']['f1'])}, occupied "
-            f"{_pct(e['occupied']['f1'])}, left unknown {_pct(e['left_unknown'])} | paper (all "
-            "cells): "
-            f"F1 free {_pct(a['free']['f1'])}, occupied {_pct(a['occupied']['f1'])}"
+            f"  {_label(report, name):38s} evaluation cells: F1 free {_pct(e['free']['f1'])}, "
+            f"occupied {_pct(e['occupied']['f1'])}, left unknown {_pct(e['left_unknown'])} | "
+            f"paper (all cells): F1 free {_pct(a['free']['f1'])}, "
+            f"occupied {_pct(a['occupied']['f1'])}"
         )
     c = report["chain"]
     lat = (c.get("latency_from_sensor") or {}).get("/proxmap/predicted") or {}
@@ -379,19 +383,30 @@ def _markdown(report) -> str:
         + f". Machine: {report['machine']}; "
         f"took {report['seconds']['total']:.0f} s.",
         "",
-        "Models are scored as the predictor publishes them: sensed cells keep their class.",
+        "Models (by file name) are scored as the predictor publishes them: sensed cells keep "
+        "their class. The chain ran on the scored part of the drive only, beside the motion "
+        "truth and the offline scoring"
+        + (
+            f" ({report['frames_without_output']} frames it did not answer are left out of "
+            "every row)"
+            if report["frames_without_output"]
+            else ""
+        )
+        + ".",
         "",
         "## (a) The paper's protocol: all cells, per-map normalised confusion averaged over maps",
         "",
-        M.markdown_paper_table({n: s["paper"] for n, s in scores.items()}),
+        M.markdown_paper_table({_label(report, n): s["paper"] for n, s in scores.items()}),
         "",
         "## (b) Evaluation cells (unknown in the input, known in the motion truth)",
         "",
-        M.markdown_table({n: s["evaluation_cells"] for n, s in scores.items()}),
+        M.markdown_table({_label(report, n): s["evaluation_cells"] for n, s in scores.items()}),
         "",
         "## Occupied F1 by distance from the robot (evaluation cells)",
         "",
-        M.markdown_distance_table({n: s["occupied_by_distance"] for n, s in scores.items()}),
+        M.markdown_distance_table(
+            {_label(report, n): s["occupied_by_distance"] for n, s in scores.items()}
+        ),
     ]
     c = report["chain"]
     parts += ["", "## The chain", "", "```", json.dumps(c, indent=1, default=float), "```"]
