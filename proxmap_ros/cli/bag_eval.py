@@ -120,8 +120,7 @@ def main(args: argparse.Namespace) -> int:
     from ..learning.inference import GridPredictor, predict_batch
     from ..ros.grid_msgs import grid_from_msg
     from . import demo
-    from .bag_scoring import Chain, model_names, score
-    from .demo_report import read_outputs
+    from .bag_scoring import Chain, model_names, recorded_grids, score
 
     if not 0.0 <= args.start_fraction < 1.0:
         raise CliError(f"--start-fraction must be in [0, 1), got {args.start_fraction}")
@@ -198,9 +197,12 @@ def main(args: argparse.Namespace) -> int:
         )
     print((out / "demo" / "summary.txt").read_text().rstrip())
     chain_summary = json.loads((out / "demo" / "summary.json").read_text())
-    grids, _ = read_outputs(out / "demo" / "grids", demo.parse_namespace(args.namespace))
-    observed = grids.get("/proxmap/observed", {})
-    predicted = grids.get("/proxmap/predicted", {})
+    grids = recorded_grids(
+        out / "demo" / "grids",
+        ["/proxmap/observed", "/proxmap/predicted"],
+        demo.parse_namespace(args.namespace),
+    )
+    observed, predicted = grids["/proxmap/observed"], grids["/proxmap/predicted"]
     scored = [
         k
         for k in frames

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["Chain", "model_names", "score"]
+__all__ = ["Chain", "model_names", "score", "recorded_grids"]
 
 
 class Chain:
@@ -103,3 +103,20 @@ def score(pairs, frames: list[int], methods: dict, n_sheet: int, desc: str):
                     }
             bar.update(len(ks))
     return acc, seconds, sheet
+
+
+def recorded_grids(bag: Path, topics: list[str], ns: str = "") -> dict[str, dict[int, object]]:
+    """The OccupancyGrid messages of ``topics`` (namespace ``ns`` removed) in a recorded bag, by
+    header stamp: only those, so that a free-confidence grid per frame is not decoded for
+    nothing."""
+    from ..bag.codec import deserialize
+    from ..bag.io import BagReader
+
+    grids: dict[str, dict[int, object]] = {t: {} for t in topics}
+    with BagReader(bag) as reader:
+        present = [ns + t for t in topics if ns + t in reader.topics]
+        for m in reader.messages(present):
+            msg = deserialize(m.data, m.msgtype)
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            grids[m.topic[len(ns) :]][stamp] = msg
+    return grids
