@@ -122,5 +122,6 @@ def test_bag_dataset_then_a_fine_tune_then_bag_eval_on_a_real_drive(tmp_path):
     assert report["scores"]["No prediction (input)"]["evaluation_cells"]["left_unknown"] == 1.0
     # the paper's, the evaluation cells', by distance, and the near field's two tables
     assert (tmp_path / "eval" / "report.md").read_text().count("| Nearest known cell |") == 5
-    assert "| proxmap_laser (predictor node) |" in out  # the near-field table on the terminal
+    # the near-field table on the terminal, the model by its file name and role
+    assert "| proxmap_laser.pt (predictor node) |" in out
     assert (tmp_path / "eval" / "sheet.png").stat().st_size > 1000

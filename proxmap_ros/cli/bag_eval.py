@@ -300,7 +300,11 @@ def main(args: argparse.Namespace) -> int:
     report["seconds"]["total"] = round(time.monotonic() - t0, 1)  # with the sheet
     (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
     print(_summary_lines(report))
-    print(markdown_near_field({n: s["near_field"] for n, s in report["scores"].items()}))
+    print(
+        markdown_near_field(
+            {_label(report, n): s["near_field"] for n, s in report["scores"].items()}
+        )
+    )
     print(f"report:  {out / 'report.md'}")
     return 0
 
