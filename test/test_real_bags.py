@@ -180,6 +180,21 @@ def test_unknown_frames_with_default_mounts_are_a_problem_and_known_ones_are_not
     assert custom.resolve("laser").problem is None and custom.resolve("laser").model.x == 0.2
 
 
+def test_a_live_node_waits_for_a_late_tf_static_before_it_warns():
+    """/tf_static can match after the scan topic: a mount that arrives in time is no problem."""
+    resolver = MountResolver("base_link", LaserModel(), "laser", parameters_are_defaults=True)
+    early = resolver.resolve_live("laser", now_s=10.0, patience_s=2.0)
+    assert early.problem is None and "waiting for /tf_static" in early.source
+    assert early.model == LaserModel()  # the grid uses the parameters meanwhile
+    resolver.add([StaticTransform("base_link", "laser", pose_matrix(0.4, 0.0, 0.2))])
+    arrived = resolver.resolve_live("laser", now_s=11.0, patience_s=2.0)
+    assert arrived.problem is None and arrived.model.x == pytest.approx(0.4)
+    # a frame that never gets a transform is a problem once the patience is spent
+    assert resolver.resolve_live("lidar", now_s=20.0, patience_s=2.0).problem is None
+    late = resolver.resolve_live("lidar", now_s=22.0, patience_s=2.0)
+    assert "no transform" in late.problem
+
+
 # --- the mapper node honours frame_id ---------------------------------------------------------
 
 

@@ -15,6 +15,7 @@ the 4x4 matrix that maps points given in ``child`` into ``parent``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Generic, Iterable, TypeVar
@@ -237,6 +238,13 @@ class Mount(Generic[ModelT]):
     source: str  # 'tf_static base_link -> laser' | 'parameters' | 'parameters (default; ...)'
     flipped: bool = False  # upside-down laser: use flip_scan on the readings
     problem: str | None = None  # one line for a throttled warning and /diagnostics
+    missing: bool = False  # no transform to the grid frame: /tf_static may still be on its way
+
+
+#: How long a live node keeps quiet about a frame with no transform. /tf_static is transient
+#: local, but its publisher can match a few hundred ms after the sensor topic does, so the first
+#: scans of a correct robot may come before their mount; tf2's static listener has the same gap.
+STATIC_TF_PATIENCE_S = 2.0
 
 
 class MountResolver(Generic[ModelT]):
@@ -260,6 +268,7 @@ class MountResolver(Generic[ModelT]):
         self.defaults = parameters_are_defaults
         self.tree = StaticTree()
         self._cache: dict[str, Mount[ModelT]] = {}
+        self._first_missing: dict[str, float] = {}  # frame -> when it was first asked for
 
     def add(self, transforms: Iterable[StaticTransform]) -> None:
         for t in transforms:
@@ -272,9 +281,27 @@ class MountResolver(Generic[ModelT]):
             mount = self._cache[frame_id] = self._resolve(_strip(frame_id))
         return mount
 
-    def _resolve(self, frame: str) -> Mount[ModelT]:
-        import dataclasses
+    def resolve_live(
+        self, frame_id: str, now_s: float, patience_s: float = STATIC_TF_PATIENCE_S
+    ) -> Mount[ModelT]:
+        """``resolve`` for a node whose ``/tf_static`` may still be arriving.
 
+        A frame with no transform keeps the parameters' mount (what the grid uses either way)
+        but carries no ``problem`` until ``patience_s`` has passed since the frame was first
+        asked for: a mount that arrives in that time is used without a warning having been
+        given. A bag already holds its whole tree, so the bag tools call ``resolve``.
+        """
+        mount = self.resolve(frame_id)
+        if not mount.missing:
+            return mount
+        first = self._first_missing.setdefault(frame_id, now_s)
+        if now_s - first >= patience_s:
+            return mount
+        return dataclasses.replace(
+            mount, source=f"{mount.source}, waiting for /tf_static", problem=None
+        )
+
+    def _resolve(self, frame: str) -> Mount[ModelT]:
         if frame == self.grid_frame:
             return Mount(self.model, "parameters")
         t = self.tree.lookup(self.grid_frame, frame) if frame else None
@@ -286,6 +313,7 @@ class MountResolver(Generic[ModelT]):
             return Mount(
                 self.model,
                 f"parameters (defaults; no transform {self.grid_frame} -> {frame or '?'})",
+                missing=True,
                 problem=f"{what} has no transform to '{self.grid_frame}' in /tf_static and the "
                 f"{params} parameters are the defaults: the grid assumes the default mount",
             )

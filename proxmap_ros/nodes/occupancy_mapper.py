@@ -12,8 +12,9 @@ Sensor mounts follow the message's ``frame_id``: the transform grid frame -> sen
 mount parameters. The live node subscribes to ``/tf_static`` where tf2_msgs is importable (a full
 ROS install); the bag tools read it from the bag file and hand it over (``add_static_transforms``).
 Only static transforms: a mapper that waits for dynamic tf is one more thing that silently stops.
-A frame with no transform while the mount parameters are the defaults is said once (throttled)
-and on ``/diagnostics`` (``mount``), never guessed silently. A depth mount that is wrong although
+A frame with no transform while the mount parameters are the defaults is said once (throttled,
+after ``core.tf_tree.STATIC_TF_PATIENCE_S`` in which /tf_static may still arrive) and on
+``/diagnostics`` (``mount``), never guessed silently. A depth mount that is wrong although
 known (a camera 1.35 m up read as the default 0.5 m, level) turns the floor into obstacles; the
 node watches the share of the lowest image rows that lands as obstacle (``core.depth.FloorCheck``)
 and warns, throttled and under ``floor_check`` on ``/diagnostics``, when most of it does.
@@ -347,7 +348,7 @@ class OccupancyMapperNode(ManagedNode):
         self.mounts.add(transforms)
 
     def _mount(self, frame_id: str):
-        mount = self.mounts.resolve(frame_id)
+        mount = self.mounts.resolve_live(frame_id, time.monotonic())
         self.mount_source = mount.source
         if mount.problem:
             self.diag.warn_throttled("mount", mount.problem)
