@@ -22,6 +22,7 @@ from proxmap_ros.learning import metrics as M  # noqa: E402
 from proxmap_ros.learning.checkpoint import read_checkpoint  # noqa: E402
 
 TARGET_LEFT_UNKNOWN = 0.15
+TARGET_PAPER_UNKNOWN_F1 = 0.70
 TARGET_SCANS = 6000
 TARGET_MINUTES = 20.0
 
@@ -56,9 +57,13 @@ def main(argv=None) -> int:
     )
     near = "Nearest known cell"
     row = {n: methods[n]["row"] for n in names}
+    paper = {n: methods[n]["paper"] for n in names}
 
     def f1(n, c):
         return row[n][c]["f1"]
+
+    def pf1(n, c):
+        return paper[n][c]["f1"]
 
     checks = [
         (
@@ -85,6 +90,19 @@ def main(argv=None) -> int:
             f"fine-tuned left unknown <= {pct(TARGET_LEFT_UNKNOWN)}",
             row[tuned]["left_unknown"] <= TARGET_LEFT_UNKNOWN,
             pct(row[tuned]["left_unknown"]),
+        ),
+        *[
+            (
+                f"fine-tuned {c} F1 > shipped, paper's all-cells protocol",
+                pf1(tuned, c) > pf1(shipped, c),
+                f"{pct(pf1(tuned, c))} vs {pct(pf1(shipped, c))}",
+            )
+            for c in ("occupied", "free")
+        ],
+        (
+            f"fine-tuned unknown F1 >= {pct(TARGET_PAPER_UNKNOWN_F1)}, paper's protocol",
+            pf1(tuned, "unknown") >= TARGET_PAPER_UNKNOWN_F1,
+            pct(pf1(tuned, "unknown")),
         ),
     ]
     scans = bag["scans"]
@@ -177,10 +195,9 @@ def main(argv=None) -> int:
         f"{tr.get('epochs_trained')} epochs "
         f"(the last one cut by the budget where it ran out; best {tr.get('best_epoch')}) in "
         f"{tr.get('seconds', 0) / 60:.1f} min of training, "
-        f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: cells the motion "
-        "truth does not "
-        "know are left out (`--unknown-target-weight 0`, the default on a bag dataset). Decision "
-        "rule chosen on "
+        f"{tr.get('threads')} torch threads. Loss: {json.dumps(tr.get('loss'))}: "
+        + _unknown_loss(tr.get("loss") or {})
+        + " Decision rule chosen on "
         f"the validation split ({dec.get('val_pairs')} pairs, objective: {dec.get('objective')}): "
         f"{dec.get('chosen')}"
         + (
@@ -229,16 +246,17 @@ def main(argv=None) -> int:
         M.markdown_distance_table({n: methods[n]["occupied_by_distance"] for n in names}),
         "",
         "Reading the tables. The evaluation cells of this drive are "
-        f"{pct(row['Unknown -> free']['accuracy'])} free, "
-        "so free F1 says little "
-        "(filling every unknown cell with free scores highest) and occupied F1 is the figure that "
-        "tells the "
-        "methods apart. The fine-tune never learns the unknown class (those cells are out of its "
-        "loss), so it "
-        "fills the cells the motion truth does not know too; the evaluation cells cannot see "
-        "that, the paper's "
-        "all-cells protocol does: there the fine-tuned model is below the shipped one on every "
-        "class.",
+        f"{pct(row['Unknown -> free']['accuracy'])} free, so free F1 says little there (filling "
+        "every unknown cell with free scores highest) and occupied F1 is the figure that tells "
+        "the methods apart. The evaluation cells cannot see a model that fills what nobody "
+        "could know; the paper's all-cells protocol does (its unknown F1): "
+        + "; ".join(
+            f"{n}: free / unknown / occupied F1 {pct(pf1(n, 'free'))} / "
+            f"{pct(pf1(n, 'unknown'))} / {pct(pf1(n, 'occupied'))}"
+            for n in names
+            if methods[n].get("model")
+        )
+        + ".",
         "",
         "## The chain on the bag: `proxmap bag-eval` (frames after 70% of the drive: "
         f"{be['frames_scored']})",
@@ -248,15 +266,16 @@ def main(argv=None) -> int:
         "split drops, so they differ from the table above.",
         "",
         "| Method | F1 free (eval.) | F1 occupied (eval.) | left unknown | F1 free (paper) | F1 "
-        "occupied (paper) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        "unknown (paper) | F1 occupied (paper) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for n, s in be["scores"].items():
         e, a = s["evaluation_cells"], s["paper"]
+        label = n if s.get("role", "baseline") == "baseline" else f"{n} ({s['role']})"
         lines.append(
-            f"| {n} | {pct(e['free']['f1'])} | {pct(e['occupied']['f1'])} | "
+            f"| {label} | {pct(e['free']['f1'])} | {pct(e['occupied']['f1'])} | "
             f"{pct(e['left_unknown'])} | "
-            f"{pct(a['free']['f1'])} | {pct(a['occupied']['f1'])} |"
+            f"{pct(a['free']['f1'])} | {pct(a['unknown']['f1'])} | {pct(a['occupied']['f1'])} |"
         )
     c = be["chain"]
     lat = (c.get("latency_from_sensor") or {}).get("/proxmap/predicted") or {}
@@ -267,9 +286,14 @@ def main(argv=None) -> int:
         f"the predictor {c.get('skipped_by_predictor')}; unanswered frames "
         f"{c.get('unanswered_frames')}; "
         f"speed scale {c.get('speed_scale') or 'none (the bag has no plan or velocity command)'}. "
-        f"bag-eval took {be['seconds']['total']:.0f} s (chain {be['seconds']['chain']:.0f} s, "
-        "motion truth "
-        f"{be['seconds']['truth']:.0f} s, the rest scoring and sheets).",
+        f"bag-eval took {be['seconds']['total']:.0f} s (the chain on the scored part "
+        f"{be['seconds']['chain']:.0f} s, in a process of its own beside the motion truth "
+        f"{be['seconds']['truth']:.0f} s and the scoring)"
+        + (
+            f"; load average {times['load_before_bag_eval']} (1, 5, 15 min) as it started."
+            if times.get("load_before_bag_eval")
+            else "."
+        ),
         "",
     ]
     args.out.write_text("\n".join(lines) + "\n")
@@ -277,6 +301,20 @@ def main(argv=None) -> int:
     for name, ok, value in checks:
         print(f"  {'met   ' if ok else 'MISSED'} {name}: {value}")
     return 0
+
+
+def _unknown_loss(loss: dict) -> str:
+    """What the fine-tune's loss does with the cells the motion truth does not know."""
+    w = loss.get("unknown_target_weight", 1.0)
+    if loss.get("seen_unknown_weight") is not None:
+        return (
+            f"cells no view could see are unknown with weight {w:g} "
+            f"(`--unknown-target-weight`), those a view saw and the truth left undecided are "
+            f"left out (weight {loss['seen_unknown_weight']:g}; `bag.visibility`)."
+        )
+    if w == 0:
+        return "cells the motion truth does not know are left out (`--unknown-target-weight 0`)."
+    return f"cells the motion truth does not know weigh {w:g}."
 
 
 if __name__ == "__main__":

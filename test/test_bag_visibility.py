@@ -144,3 +144,19 @@ def test_seen_masks_travel_with_the_pairs_and_mirror_with_them(tmp_path):
     for k in range(3):
         got = flipped.seen[k].numpy()
         assert np.array_equal(got, masks[k]) or np.array_equal(got, masks[k][::-1])
+
+
+def test_train_weighs_unseen_cells_by_default_on_pairs_with_seen_masks(tmp_path):
+    from proxmap_ros.bag.dataset import GENERATOR, UNSEEN_UNKNOWN_WEIGHT
+    from proxmap_ros.cli.train import default_unknown_target_weight
+    from proxmap_ros.data.shards import ShardWriter
+
+    for name, manifest in (
+        ("old", {"generator": GENERATOR}),
+        ("new", {"generator": GENERATOR, "seen_mask": "packbits(axis=-1)"}),
+    ):
+        with ShardWriter(tmp_path / name, manifest) as w:
+            w.add(np.zeros(GEO.shape, np.int8), np.zeros(GEO.shape, np.int8))
+    assert default_unknown_target_weight(tmp_path / "old", "proxmap") == 0.0
+    assert default_unknown_target_weight(tmp_path / "new", "proxmap") == UNSEEN_UNKNOWN_WEIGHT
+    assert default_unknown_target_weight(tmp_path / "new", "reg-mse") == 1.0

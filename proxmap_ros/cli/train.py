@@ -253,9 +253,19 @@ def main(args: argparse.Namespace) -> int:
     if best.exists() and not args.no_calibrate and args.variant in ("proxmap", "class-gan"):
         from ..learning.calibration import calibrate
 
+        from ..data.shards import read_manifest
+
         # a loss that ignores what the target does not know cannot learn "unknown": its rule is
-        # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well
-        objective = "free_occupied" if args.unknown_target_weight == 0 else "macro"
+        # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well.
+        # Pairs that say what no view could see teach "unknown" where nothing can be known: the
+        # rule is chosen on both protocols (the all-cells one sees a model that fills it)
+        objective = (
+            "free_occupied"
+            if args.unknown_target_weight == 0
+            else "both"
+            if read_manifest(args.data).get("seen_mask")
+            else "macro"
+        )
         decision = calibrate(
             best,
             args.val,

@@ -84,6 +84,7 @@ class TrainSettings:
     focal_gamma: float = 0.0  # 0: cross-entropy; > 0: focal loss (1 - p_t)^gamma
     inpaint_weight: float = 1.0  # weight of input-unknown cells relative to observed ones
     unknown_target_weight: float = 1.0  # weight of cells the target does not know (0: ignored)
+    seen_unknown_weight: float = 0.0  # of those a view saw, where the pairs say (LossSpec)
 
     init: str | None = None  # start from this model file's weights (fine-tuning); same network
 
@@ -149,7 +150,7 @@ def _weighting(
     settings: TrainSettings, spec: Variant, targets: torch.Tensor, has_seen: bool
 ) -> LossSpec:
     """The class balance ``settings`` ask for (classification only), told on the console. With
-    seen masks (``has_seen``) the target-unknown cells a view saw leave the loss (``LossSpec``)."""
+    seen masks (``has_seen``) the target-unknown cells a view saw weigh apart (``LossSpec``)."""
     if spec.task != CLASSIFICATION or not (
         settings.class_weight_power
         or settings.focal_gamma
@@ -164,8 +165,9 @@ def _weighting(
         settings.focal_gamma,
         settings.inpaint_weight,
         settings.unknown_target_weight,
-        0.0 if has_seen else None,
+        settings.seen_unknown_weight if has_seen else None,
     )
+    seen = weighting.seen_unknown_weight
     if rank() == 0:
         freq = weighting.class_frequencies or (0.0, 0.0, 0.0)
         print(
@@ -174,7 +176,7 @@ def _weighting(
             f"weights {', '.join(f'{w:.3g}' for w in weighting.class_weights)}; focal gamma "
             f"{weighting.focal_gamma:g}; inpaint weight {weighting.inpaint_weight:g}; "
             f"target-unknown weight {weighting.unknown_target_weight:g}"
-            + ("" if weighting.seen_unknown_weight is None else " (where no view saw; else 0)"),
+            + ("" if seen is None else f" where no view saw, {seen:g} where one did"),
             flush=True,
         )
     return weighting
