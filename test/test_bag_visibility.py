@@ -160,3 +160,20 @@ def test_train_weighs_unseen_cells_by_default_on_pairs_with_seen_masks(tmp_path)
     assert default_unknown_target_weight(tmp_path / "old", "proxmap") == 0.0
     assert default_unknown_target_weight(tmp_path / "new", "proxmap") == UNSEEN_UNKNOWN_WEIGHT
     assert default_unknown_target_weight(tmp_path / "new", "reg-mse") == 1.0
+
+
+def test_the_worse_protocol_objective_takes_the_smaller_mean():
+    from proxmap_ros.learning.calibration import _objective
+
+    scores = {
+        "free_f1": 0.9,
+        "occupied_f1": 0.3,
+        "unknown_f1": 0.9,
+        "paper_free_f1": 0.8,
+        "paper_unknown_f1": 0.9,
+        "paper_occupied_f1": 0.1,
+    }
+    assert _objective(scores, "worse_protocol") == pytest.approx(0.6)
+    assert _objective(scores, "both") == pytest.approx(3.9 / 6)
+    scores["paper_occupied_f1"] = 0.5
+    assert _objective(scores, "worse_protocol") == pytest.approx(0.7)

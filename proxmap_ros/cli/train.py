@@ -258,11 +258,12 @@ def main(args: argparse.Namespace) -> int:
         # a loss that ignores what the target does not know cannot learn "unknown": its rule is
         # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well.
         # Pairs that say what no view could see teach "unknown" where nothing can be known: the
-        # rule is chosen on both protocols (the all-cells one sees a model that fills it)
+        # rule is chosen on both protocols (the all-cells one sees a model that fills it), by the
+        # worse of the two, so that neither is bought with the other
         objective = (
             "free_occupied"
             if args.unknown_target_weight == 0
-            else "both"
+            else "worse_protocol"
             if read_manifest(args.data).get("seen_mask")
             else "macro"
         )

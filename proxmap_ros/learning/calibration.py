@@ -16,9 +16,11 @@ space). The unknown term keeps the rule from filling every cell: maximising free
 alone drives t_free to its floor (a filled cell is never wrong on the evaluation cells, whose
 target is known by definition), which would paint free space where the three views saw nothing
 and wreck the paper's all-cells protocol. ``objective="free_occupied"`` gives that two-term
-variant. A grid of thresholds is searched exactly on joint histograms of (P(free), P(occ)) per
-target class, so the search costs no extra forward passes. The argmax itself stays a
-candidate: a rule is only stored when it is better by the objective.
+variant; ``"both"`` the mean of both protocols' six F1, ``"worse_protocol"`` the smaller of the
+two protocols' means (a fine-tune judged on both should not buy one with the other). A grid of
+thresholds is searched exactly on joint histograms of (P(free), P(occ)) per target class, so the
+search costs no extra forward passes. The argmax itself stays a candidate: a rule is only stored
+when it is better by the objective.
 
 The reliability diagram (``reliability``, ``plot_reliability``) bins each class's predicted
 probability on the inpainting cells (unknown in the input, whatever the target) and plots the
@@ -200,11 +202,13 @@ def _scores(
     return out
 
 
+_EVALUATION_F1 = ("free_f1", "occupied_f1", "unknown_f1")
+_PAPER_F1 = ("paper_free_f1", "paper_unknown_f1", "paper_occupied_f1")
 OBJECTIVES = {
     "macro": (
         "mean(free F1, occupied F1 on validation evaluation cells, unknown F1 on inpainting "
         "cells)",
-        ("free_f1", "occupied_f1", "unknown_f1"),
+        _EVALUATION_F1,
     ),
     "free_occupied": (
         "mean(free F1, occupied F1) on validation evaluation cells",
@@ -212,23 +216,24 @@ OBJECTIVES = {
     ),
     "both": (
         "mean of the six F1 of both protocols on validation: free, occupied (evaluation cells) "
-        "and unknown "
-        "(inpainting cells) F1, and free, unknown, occupied F1 over all cells of the completed "
-        "grid",
-        (
-            "free_f1",
-            "occupied_f1",
-            "unknown_f1",
-            "paper_free_f1",
-            "paper_unknown_f1",
-            "paper_occupied_f1",
-        ),
+        "and unknown (inpainting cells) F1, and free, unknown, occupied F1 over all cells of the "
+        "completed grid",
+        _EVALUATION_F1 + _PAPER_F1,
+    ),
+    "worse_protocol": (
+        "the smaller of the two protocols' mean F1 on validation (the three of each, as 'both')",
+        _EVALUATION_F1 + _PAPER_F1,
     ),
 }
 
 
 def _objective(scores: dict[str, float], objective: str) -> float:
-    keys = OBJECTIVES[objective][1]
+    if objective == "worse_protocol":  # neither protocol is bought with the other
+        return min(_mean(scores, _EVALUATION_F1), _mean(scores, _PAPER_F1))
+    return _mean(scores, OBJECTIVES[objective][1])
+
+
+def _mean(scores: dict[str, float], keys) -> float:
     vals = [scores.get(k, float("nan")) for k in keys]
     # a class absent from both target and prediction has no F1 (NaN): it is left out of the mean
     return float(np.nanmean(vals)) if not all(np.isnan(vals)) else float("-inf")
