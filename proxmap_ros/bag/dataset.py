@@ -54,7 +54,7 @@ VERSION = 2
 #: ``proxmap train``'s default ``--unknown-target-weight`` on these pairs: the loss weight of the
 #: target-unknown cells no view could see (those a view saw are left out; ``LossSpec``), chosen
 #: on the Intel drive's validation split (docs/real_bags.md#fine-tuning)
-UNSEEN_UNKNOWN_WEIGHT = 0.3
+UNSEEN_UNKNOWN_WEIGHT = 1.0
 
 
 @dataclass(frozen=True)

@@ -210,12 +210,20 @@ def main(args: argparse.Namespace) -> int:
                 f"--{flag} {getattr(args, flag)} is not a dataset directory (no manifest.json)"
             )
     if args.unknown_target_weight is None:
+        from ..data.shards import read_manifest
+
         args.unknown_target_weight = default_unknown_target_weight(args.data, args.variant)
-        if args.unknown_target_weight != 1.0:
+        if read_manifest(args.data).get("seen_mask"):
             print(
                 f"{args.data} is motion ground truth from bags: cells it does not know weigh "
-                f"{args.unknown_target_weight:g} where no view could see them and 0 where one "
-                "did (--unknown-target-weight; older bag datasets: 0 everywhere)"
+                f"{args.unknown_target_weight:g} where no view could see them, 0 where one did "
+                "(--unknown-target-weight)"
+            )
+        elif args.unknown_target_weight != 1.0:
+            print(
+                f"{args.data} is motion ground truth from bags (without seen masks: written "
+                "before them): cells it does not know are left out of the loss "
+                f"(--unknown-target-weight {args.unknown_target_weight:g}; pass 1 to keep them)"
             )
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(
