@@ -296,8 +296,24 @@ def main(argv=None) -> int:
         ),
         "",
     ]
-    args.out.write_text("\n".join(lines) + "\n")
+    write_below_marker(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")
+
+
+#: The comment that ends the hand-written part of docs/real_bags.md; what follows it is ours.
+MARKER = "<!-- Everything below is the output of scripts/real_bags_page.py"
+
+
+def write_below_marker(out: Path, generated: str) -> None:
+    """Replace what follows the marker comment (the workflow above it stays); a file without the
+    marker is written whole."""
+    text = out.read_text() if out.exists() else ""
+    start = text.find(MARKER)
+    end = text.find("-->", start) if start >= 0 else -1
+    if end < 0:
+        out.write_text(generated)
+        return
+    out.write_text(text[: end + len("-->")] + "\n\n" + generated)
     for name, ok, value in checks:
         print(f"  {'met   ' if ok else 'MISSED'} {name}: {value}")
     return 0
