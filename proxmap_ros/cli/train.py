@@ -210,12 +210,20 @@ def main(args: argparse.Namespace) -> int:
                 f"--{flag} {getattr(args, flag)} is not a dataset directory (no manifest.json)"
             )
     if args.unknown_target_weight is None:
+        from ..data.shards import read_manifest
+
         args.unknown_target_weight = default_unknown_target_weight(args.data, args.variant)
-        if args.unknown_target_weight != 1.0:
+        if read_manifest(args.data).get("seen_mask"):
             print(
                 f"{args.data} is motion ground truth from bags: cells it does not know weigh "
-                f"{args.unknown_target_weight:g} where no view could see them and 0 where one "
-                "did (--unknown-target-weight; older bag datasets: 0 everywhere)"
+                f"{args.unknown_target_weight:g} where no view could see them, 0 where one did "
+                "(--unknown-target-weight)"
+            )
+        elif args.unknown_target_weight != 1.0:
+            print(
+                f"{args.data} is motion ground truth from bags (without seen masks: written "
+                "before them): cells it does not know are left out of the loss "
+                f"(--unknown-target-weight {args.unknown_target_weight:g}; pass 1 to keep them)"
             )
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(
@@ -253,9 +261,20 @@ def main(args: argparse.Namespace) -> int:
     if best.exists() and not args.no_calibrate and args.variant in ("proxmap", "class-gan"):
         from ..learning.calibration import calibrate
 
+        from ..data.shards import read_manifest
+
         # a loss that ignores what the target does not know cannot learn "unknown": its rule is
-        # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well
-        objective = "free_occupied" if args.unknown_target_weight == 0 else "macro"
+        # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well.
+        # Pairs that say what no view could see teach "unknown" where nothing can be known: the
+        # rule is chosen on both protocols (the all-cells one sees a model that fills it), by the
+        # worse of the two, so that neither is bought with the other
+        objective = (
+            "free_occupied"
+            if args.unknown_target_weight == 0
+            else "worse_protocol"
+            if read_manifest(args.data).get("seen_mask")
+            else "macro"
+        )
         decision = calibrate(
             best,
             args.val,
