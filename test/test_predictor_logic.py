@@ -229,3 +229,37 @@ def test_the_mailbox_wakes_its_waiter_with_a_grid_and_lets_it_go_on_stop():
     box.wake()
     thread.join(timeout=5.0)
     assert not thread.is_alive(), "wake() lets a stopped waiter return"
+
+
+def test_the_hybrid_fills_only_what_the_model_leaves_unknown_and_trusts_it_less():
+    """A strip the model abstains on takes the nearest known class; sensed and model cells stay."""
+    counts = np.zeros((8, 8), dtype=np.int8)
+    counts[:, 6:] = -3  # sensed free floor on the right
+    counts[0, 7] = 4  # a sensed obstacle
+    classes = np.full((8, 8), UNKNOWN)
+    classes[:, 3:6] = FREE  # the model fills the middle as free ...
+    classes[4, 3] = OCCUPIED  # ... with one obstacle
+    p_free = np.where(classes == FREE, 0.95, 0.1).astype(np.float32)
+    p_occ = np.where(classes == OCCUPIED, 0.8, 0.05).astype(np.float32)
+    hybrid = ConfidenceMapping(fill_abstentions=True, fill_free_confidence=70)
+
+    _, plain = complete_counts(counts, classes, p_free, p_occ)
+    wire, free = complete_counts(counts, classes, p_free, p_occ, hybrid)
+    assert np.all(plain[:, :3] == WIRE_UNKNOWN)  # without the hybrid the strip stays unknown
+    # with it: the model's free cells are copied at the fill's confidence, below a sure model cell
+    assert free[0, 0] == 70 and free[0, 2] == 70
+    assert free[0, 4] == PREDICTED_FREE_CONFIDENCE_MAX  # the model's own cell, as before
+    assert free[4, 2] == WIRE_UNKNOWN  # next to the model's obstacle: filled occupied, slows
+    assert wire[4, 2] >= OCCUPIED_WIRE_MIN
+    np.testing.assert_array_equal(free[:, 6:], plain[:, 6:])  # sensed cells win, unchanged
+    np.testing.assert_array_equal(free[:, 3:6], plain[:, 3:6])  # the model's cells unchanged
+    with pytest.raises(ValueError, match="observed counts"):
+        model_wire(classes, p_free, p_occ, hybrid)
+    with pytest.raises(ValueError, match="fill_free_confidence"):
+        ConfidenceMapping(fill_free_confidence=40)
+    # never above a predicted cell, whatever the two parameters say
+    assert (
+        ConfidenceMapping(predicted_free_max=60, sensed_free_min=70).filled_free_confidence == 60
+    )
+    # the cost map says the same doubt: 100 - 70 = 30 (a model's sure free cell is lower)
+    assert wire[0, 0] == 30 and wire[0, 4] < 30

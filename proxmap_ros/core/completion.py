@@ -12,6 +12,9 @@ navigation simulation all classify, complete and trust cells identically:
    ``proxmap/free_confidence``; ``complete`` lays the sensed cells over them: sensed cells win.
 3. ``ConfidenceMapping`` says how sure each cell is to be free, and guarantees what the contract
    promises: a sensed free cell is never less trusted than a predicted one.
+4. With ``fill_abstentions`` (the hybrid), a cell the model leaves unknown takes the class of the
+   nearest known cell (``core.fill``), at the fixed, lower ``fill_free_confidence``: the fill has
+   no probability, so it never carries the speed a confident model cell does.
 
 Pure numpy: no torch, no rclpy.
 """
@@ -25,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import grid as g
+from .fill import nearest_known_fill
 from .params import ParamTable, from_field
 
 __all__ = [
@@ -32,6 +36,7 @@ __all__ = [
     "ConfidenceMapping",
     "CONFIDENCE_PARAMETERS",
     "model_wire",
+    "fill_abstentions",
     "complete",
     "complete_counts",
     "GridResampler",
@@ -147,12 +152,22 @@ class ConfidenceMapping:
       drives slower than one without prediction (docs/navigation.md). With True, P(free) held
       <= 48: the obstacle test fires on predicted obstacles as well (the cost map,
       ``proxmap/predicted``, shows them either way);
-    - predicted unknown: -1, so the governor slows for it (unknown) rather than stopping for it.
+    - predicted unknown: -1, so the governor slows for it (unknown) rather than stopping for it;
+      with ``fill_abstentions``, the nearest known cell's class instead (sensed or predicted), a
+      free one at ``fill_free_confidence`` (held <= ``predicted_free_max``).
+
+    The bound on unsensed cells (issue 16): the speed law scales by ``c / full_speed_confidence``
+    per corridor cell within ``slowdown_distance``, so an unsensed cell inside the stop distance
+    allows at most ``predicted_free_max / 100 / full_speed_confidence`` of full speed where the
+    model is sure (P(free) >= 0.89: 0.99), ``P(free) / 0.9`` where it is less sure, and
+    ``filled_free_confidence / 90`` where only the fill speaks.
     """
 
     sensed_free_min: int = g.SENSED_FREE_CONFIDENCE_MIN
     predicted_free_max: int = g.PREDICTED_FREE_CONFIDENCE_MAX
     predicted_obstacles_stop: bool = False
+    fill_abstentions: bool = False
+    fill_free_confidence: int = 80
 
     def __post_init__(self) -> None:
         low = 100 - g.FREE_WIRE_MAX
@@ -164,6 +179,15 @@ class ConfidenceMapping:
                 f"sensed_free_min={self.sensed_free_min}]: a predicted free cell may not be "
                 "trusted more than a sensed one"
             )
+        if not low <= self.fill_free_confidence <= 100:
+            raise ValueError(
+                f"fill_free_confidence {self.fill_free_confidence} must be in [{low}, 100]"
+            )
+
+    @property
+    def filled_free_confidence(self) -> int:
+        """What a filled free cell carries: never more than a predicted free cell."""
+        return min(self.fill_free_confidence, self.predicted_free_max)
 
     def sensed(self, observed_wire: ArrayLike) -> np.ndarray:
         """Free confidence of sensed cells (int16; -1 where the wire says unknown)."""
@@ -208,9 +232,61 @@ CONFIDENCE_PARAMETERS = ParamTable(
             "robot",
             read_only=True,
         ),
+        from_field(
+            ConfidenceMapping,
+            "fill_abstentions",
+            "confidence.fill_abstentions",
+            "where the model leaves a cell unknown, give it the class of the nearest known cell "
+            "(sensed or predicted): the hybrid completion, chosen in closed loop "
+            "(docs/navigation.md)",
+            read_only=True,
+        ),
+        from_field(
+            ConfidenceMapping,
+            "fill_free_confidence",
+            "confidence.fill_free_confidence",
+            "free confidence of a cell the fill calls free (held <= "
+            "confidence.predicted_free_max): the fill has no probability, so it never gives the "
+            "speed of a sure model cell",
+            min_value=52,
+            max_value=100,
+            read_only=True,
+        ),
     ),
     ConfidenceMapping,
 )
+
+
+def fill_abstentions(
+    observed_counts: ArrayLike,
+    classes: ArrayLike,
+    p_free: ArrayLike,
+    p_occupied: ArrayLike,
+    mapping: ConfidenceMapping,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(classes, P(free), P(occupied)) with the cells the model abstains on filled.
+
+    An unsensed cell the model calls unknown takes the class of the nearest cell that is sensed
+    or predicted; a filled free cell gets P(free) = ``filled_free_confidence`` / 100 (and the rest
+    as P(occupied), so its cost-map value says the same doubt), a filled
+    occupied one P(occupied) = 1 (an obstacle on the cost map; the governor slows for it as for any
+    predicted obstacle). The other cells are returned as they came.
+    """
+    classes = np.asarray(classes)
+    p_free = np.asarray(p_free, dtype=np.float32)
+    p_occupied = np.asarray(p_occupied, dtype=np.float32)
+    observed_counts = np.asarray(observed_counts)
+    abstained = (observed_counts == 0) & (classes == g.UNKNOWN)
+    if not abstained.any():
+        return classes, p_free, p_occupied
+    filled = nearest_known_fill(completed_classes(observed_counts, classes))
+    new_classes = np.where(abstained, filled, classes)
+    free = abstained & (filled == g.FREE)
+    occupied = abstained & (filled == g.OCCUPIED)
+    sure = mapping.filled_free_confidence / 100.0  # its wire on proxmap/predicted: 100 - that
+    p_free = np.where(free, sure, np.where(occupied, 0.0, p_free)).astype(np.float32)
+    p_occupied = np.where(occupied, 1.0, np.where(free, 1.0 - sure, p_occupied))
+    return new_classes, p_free, p_occupied.astype(np.float32)
 
 
 def model_wire(
@@ -218,13 +294,21 @@ def model_wire(
     p_free: ArrayLike,
     p_occupied: ArrayLike,
     mapping: ConfidenceMapping = ConfidenceMapping(),
+    observed_counts: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The model's own grid values: (predicted wire values, free confidence 0..100), both int8.
 
     Predicted wire: -1 where the model says unknown, else ``round(100 q)`` with
     ``q = P(occ) / (P(occ) + P(free))`` (its belief over the two known classes), clamped into its
     class's band so every decoding agrees with the class (free <= 48, occupied >= 52).
+    ``observed_counts`` (same grid) is needed by the hybrid (``mapping.fill_abstentions``).
     """
+    if mapping.fill_abstentions:
+        if observed_counts is None:
+            raise ValueError("fill_abstentions needs the observed counts of the same grid")
+        classes, p_free, p_occupied = fill_abstentions(
+            observed_counts, classes, p_free, p_occupied, mapping
+        )
     classes = np.asarray(classes)
     p_free = np.asarray(p_free, dtype=np.float32)
     p_occupied = np.asarray(p_occupied, dtype=np.float32)
@@ -278,7 +362,7 @@ def complete_counts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(predicted wire, free confidence wire) for observed counts and a model's output on the
     same grid: exactly what the predictor node publishes."""
-    wire, confidence = model_wire(classes, p_free, p_occupied, mapping)
+    wire, confidence = model_wire(classes, p_free, p_occupied, mapping, observed_counts)
     return complete(g.encode_counts(observed_counts), wire, confidence, mapping)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from ..core import grid as g
+from ..core.fill import nearest_known_fill  # noqa: F401  (its home is core.fill)
 
 CELL_SETS = ("evaluation", "inpainting", "all")
 
@@ -100,44 +101,6 @@ def fill_unknown_free(input_classes: np.ndarray) -> np.ndarray:
     out = np.array(input_classes, copy=True)
     out[out == g.UNKNOWN] = g.FREE
     return out
-
-
-def nearest_known_fill(input_classes) -> np.ndarray:
-    """Every unknown cell takes the class of the nearest known cell (exact Euclidean distance).
-
-    Two passes, vectorised with torch: per column the nearest known row, then per row the best
-    column over all columns (O(H W^2)). A grid with no known
-    cell stays unknown. Ties go to the lower column, then the upper row.
-    """
-    classes = torch.as_tensor(np.asarray(input_classes), dtype=torch.int64)
-    if classes.ndim == 3:
-        return np.stack([nearest_known_fill(c) for c in classes.numpy()])
-    known = classes != g.UNKNOWN
-    if not known.any() or known.all():
-        return classes.numpy().copy()
-    h, w = classes.shape
-    rows = torch.arange(h).unsqueeze(1).expand(h, w)
-    big = 10 * (h + w)
-    # nearest known row at or above / at or below each cell, per column
-    above = torch.where(known, rows, torch.full_like(rows, -big)).cummax(dim=0).values
-    below_src = torch.where(known, rows, torch.full_like(rows, 2 * big)).flip(0)
-    below = below_src.cummin(dim=0).values.flip(0)
-    take_above = (rows - above) <= (below - rows)
-    nearest_row = torch.where(take_above, above, below)  # (h, w), may be out of range if none
-    dy = (rows - nearest_row).abs().to(torch.float32)
-    dy[(nearest_row < 0) | (nearest_row >= h)] = float("inf")
-    cols = torch.arange(w, dtype=torch.float32)
-    dx2 = (cols.unsqueeze(1) - cols.unsqueeze(0)) ** 2  # (j, j')
-    best = torch.empty((h, w), dtype=torch.int64)
-    dy2 = dy**2
-    # 8 rows at a time: a (8, W, W) block stays in the CPU cache, where many rows would not
-    chunk = 8
-    for r0 in range(0, h, chunk):
-        d = dx2.unsqueeze(0) + dy2[r0 : r0 + chunk].unsqueeze(1)  # (rows, j, j')
-        best[r0 : r0 + chunk] = d.min(dim=2).indices
-    src_row = torch.gather(nearest_row.clamp(0, h - 1), 1, best)
-    filled = classes[src_row, best]
-    return torch.where(known, classes, filled).numpy()
 
 
 # --- formatting --------------------------------------------------------------------------------

@@ -13,6 +13,8 @@ set-ups of ``sim.collect.CollectionParams``; 3-Cameras and Wei et al. call ``sim
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -185,7 +187,7 @@ def complete(
         if m.fill == "none":
             classes = g.counts_to_class(observed)
         elif m.fill == "nearest":
-            from ..learning.metrics import nearest_known_fill
+            from ..core.fill import nearest_known_fill
 
             classes = nearest_known_fill(g.counts_to_class(observed))
         else:
@@ -193,6 +195,8 @@ def complete(
                 raise ValueError("the oracle needs the world's truth raster and the pose")
             classes = truth.local(pose)
         p_free, p_occ = one_hot_probabilities(classes)
+        # the hybrid fills a model's abstentions; the other methods are what their names say
+        mapping = dataclasses.replace(mapping, fill_abstentions=False)
     return complete_counts(observed, classes, p_free, p_occ, mapping)
 
 

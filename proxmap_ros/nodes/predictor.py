@@ -467,7 +467,7 @@ class PredictorNode(ManagedNode):
         prediction = self.predictor.predict(counts)
         self.inference.add(time.perf_counter() - started)
         wire, confidence = model_wire(
-            prediction.classes, prediction.p_free, prediction.p_occupied, self.mapping
+            prediction.classes, prediction.p_free, prediction.p_occupied, self.mapping, counts
         )
         if resampler is not None:
             wire, confidence = resampler.to_source(wire), resampler.to_source(confidence)
