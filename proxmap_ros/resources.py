@@ -43,3 +43,36 @@ def model_path(name: str) -> Path:
 
 def bag_path(name: str) -> Path:
     return share_dir() / "bags" / name
+
+
+def source_commit() -> str:
+    """The git commit the package runs from ('+ local changes' when tracked files differ), or
+    'not a git checkout' for an install: tables name what made them."""
+    import subprocess
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(_SOURCE_ROOT), *args],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short=12", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return "not a git checkout"
+    return commit + (" + local changes" if dirty else "")
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes (model files are named by content in every table)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -277,6 +277,48 @@ def _draw_low_obstacles(ax, episode: Episode) -> None:
         ax.add_patch(Circle((cx, cy), r, facecolor="tab:orange", edgecolor="none"))
 
 
+def non_default_settings(params: NavParams) -> dict[str, Any]:
+    """Every navigation parameter that differs from ``NavParams()``, dotted (``law.min_scale``)."""
+
+    def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+        return out
+
+    ours, default = flat(params.to_dict()), flat(NavParams().to_dict())
+    return {k: v for k, v in ours.items() if default.get(k) != v}
+
+
+def provenance(methods: list[str], params: NavParams) -> dict[str, Any]:
+    """What made a table: the commit, each model file by sha256, the non-default settings."""
+    from ..resources import file_sha256, source_commit
+    from .methods import model_file
+
+    models = {}
+    for name in methods:
+        m = METHODS[name]
+        if m.model:
+            path = model_file(m.model, params.models_dir)
+            models[m.model] = file_sha256(path) if path.is_file() else "missing"
+    return {
+        "commit": source_commit(),
+        "models_sha256": models,
+        "non_default_settings": non_default_settings(params),
+    }
+
+
+def provenance_markdown(made_with: dict[str, Any]) -> str:
+    models = ", ".join(f"`{k}` {v[:16]}" for k, v in made_with["models_sha256"].items())
+    settings = ", ".join(
+        f"`{k}={v}`" for k, v in made_with["non_default_settings"].items() if k != "models_dir"
+    )
+    return (
+        f"\nMade with commit {made_with['commit']}; model files (sha256, first 16 hex digits): "
+        f"{models or 'none'}; non-default settings: {settings or 'none'}.\n"
+    )
+
+
 def run_experiment(
     methods: list[str],
     setting: str,
@@ -308,6 +350,8 @@ def run_experiment(
     )
     if command:
         md += f"\nCommand: `{command}`\n"
+    made_with = provenance(methods, params)
+    md += provenance_markdown(made_with)
     (out / "results.md").write_text(md)
     episodes_json = [asdict(e) for e in episodes]
     rows = [{k: v for k, v in r.items() if k != "trajectory"} for r in results]
@@ -321,6 +365,7 @@ def run_experiment(
         "workers": workers,
         "wall_s": wall,
         "params": params.to_dict(),
+        "made_with": made_with,
         "table": table,
         "episodes": episodes_json,
         "results": rows,
