@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from proxmap_ros.cli.main import main as proxmap
 from proxmap_ros.nav.episode import (
     Episode,
     NavParams,
@@ -126,10 +125,25 @@ def test_an_episode_without_obstacles_is_the_old_episode():
     )
 
 
-def test_the_low_setting_runs_offline_only(tmp_path, capsys):
-    args = ["navigate", "--setting", "living-low", "--episodes", "1", "--ros"]
-    assert proxmap(args + ["--out", str(tmp_path)]) == 2
-    assert "offline only" in capsys.readouterr().err
+def test_the_real_nodes_get_the_episodes_own_low_obstacles(tmp_path):
+    """--ros hands sim_robot a world file of the episode's room: its digest is the offline
+    runner's, so the low obstacles are there to be seen and hit."""
+    import json
+
+    from proxmap_ros.nav.methods import method
+    from proxmap_ros.nodes.ros_runner import episode_world_file, node_parameters
+    from proxmap_ros.sim.world_file import world_from_description
+
+    ep = make_episodes("living-low", 1, seed=1)[0]
+    assert len(ep.obstacles)
+    path = episode_world_file(ep, NavParams(), tmp_path)
+    world = world_from_description(json.loads(open(path).read()))
+    offline = episode_room(ep.domain, ep.room, ep.obstacles, NavParams()).world
+    assert world.digest() == offline.digest()
+    plain = episode_room(ep.domain, ep.room, LowObstacles(), NavParams()).world
+    assert world.digest() != plain.digest()
+    params = node_parameters(method("proxmap"), ep, NavParams(), path)
+    assert params["sim_robot"]["world_file"] == path
 
 
 def test_the_blind_family_hides_flat_things_in_the_strip_after_the_first_turn():

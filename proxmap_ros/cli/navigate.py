@@ -129,12 +129,6 @@ def main(args: argparse.Namespace) -> int:
         else None
     )
     if args.ros:
-        from ..nav.low_obstacles import LOW_SETTINGS
-
-        if args.setting in LOW_SETTINGS:
-            # the sim_robot node builds its room from (domain, room) or a world file; the
-            # episode's own obstacles do not reach it yet
-            raise CliError(f"--ros does not drive the {args.setting} episodes (offline only)")
         return _ros(args, methods, params, command)
     run_experiment(
         methods,

@@ -9,9 +9,12 @@ robot's time is simulated. The SCT uses the episode's l_i from the offline refer
 
 from __future__ import annotations
 
+import json
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from ..nav.episode import Episode, NavParams
 from ..nav.methods import method as method_of
@@ -86,6 +89,18 @@ def node_parameters(
     }
 
 
+def episode_world_file(ep: Episode, params: NavParams, folder: Path) -> str:
+    """The episode's world (its room and its own low obstacles) as a world JSON in ``folder``,
+    for the sim_robot node's ``world_file``: the offline runner's room, primitive for primitive."""
+    from ..nav.low_obstacles import episode_room
+    from ..sim.world_file import world_description
+
+    world = episode_room(ep.domain, ep.room, ep.obstacles, params).world
+    path = folder / f"episode_{ep.index:03d}_world.json"
+    path.write_text(json.dumps(world_description(world)))
+    return str(path)
+
+
 def run_ros_episode(
     method_name: str,
     ep: Episode,
@@ -111,6 +126,11 @@ def run_ros_episode(
         raise ValueError(
             f"--ros runs {', '.join(ROS_METHODS)} (the chain needs a model), not {method_name!r}"
         )
+    scratch = None
+    if world_file is None and len(ep.obstacles):
+        # the episode's own low obstacles reach the sim robot as a world file of its room
+        scratch = tempfile.TemporaryDirectory(prefix="proxmap_episode_")
+        world_file = episode_world_file(ep, params, Path(scratch.name))
     p = node_parameters(m, ep, params, world_file)
     for node, values in (overrides or {}).items():
         p.setdefault(node, {}).update(values)
@@ -142,6 +162,8 @@ def run_ros_episode(
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=context)
+        if scratch is not None:
+            scratch.cleanup()
     wall = time.monotonic() - started
     success = bool(s["success"])
     t = float(s["time"])
