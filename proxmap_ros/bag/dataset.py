@@ -16,6 +16,15 @@ patches may still overlap at the edges: ``exclusion_m`` trades test size for ind
 the manifest records how many frames it removed). Nothing here looks at the test part to choose
 anything.
 
+Or a whole bag goes into one split (``whole``, per bag: ``"train"``, ``"val"`` or ``"test"``):
+leave-buildings-out. A time split keeps the building of its test frames in training, and a model
+that has learnt a building's corridors scores better there than on a building it never saw,
+which is what a user's robot meets; a building held out whole measures that. A whole test bag
+keeps every usable frame (no training pose of its own to exclude); a whole training or
+validation bag is thinned by motion as the time split's parts are. Bags not named keep the time
+split, so one dataset can hold a drive split by time (the Intel drive, whose test part the docs
+score) and buildings kept whole.
+
 Training and validation frames are thinned by motion: a frame is kept when the robot has moved
 ``spacing_m`` or turned ``turn`` since the last kept one. At 10 Hz and 0.4 m/s consecutive scans
 are 4 cm apart and nearly the same grid; without thinning a 10-minute drive would be 4000 pairs
@@ -23,7 +32,9 @@ that cost an hour of CPU training per epoch and teach what 1000 would. The test 
 frame.
 
 The manifest names each bag by the sha256 of its files, with the frame counts, the ground-truth
-settings and the split rule, so a dataset can be traced back to the drive it came from.
+settings, the split rule and how the bag was split (``assignment``: ``"time"`` or the split it
+went into whole), and lists under ``split_bags`` which bags gave pairs to which split, so a
+dataset, and a model trained on it, can be traced back to the drives and buildings it came from.
 """
 
 from __future__ import annotations
@@ -32,7 +43,7 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -42,15 +53,22 @@ from .motion_truth import MotionTruthSettings
 from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, bag_pairs, preflight
 
 __all__ = [
+    "SPLITS",
     "SplitSettings",
     "split_by_time",
+    "split_whole",
     "write_bag_dataset",
     "GENERATOR",
     "UNSEEN_UNKNOWN_WEIGHT",
 ]
 
 GENERATOR = "proxmap_ros.bag.dataset"
-VERSION = 2
+#: 3: bags may go into one split whole (``assignment``, ``split_bags``); 2: seen masks
+VERSION = 3
+#: the splits a bag dataset writes, and the ones a bag can go into whole
+SPLITS = ("train", "val", "test")
+#: ``assignment`` of a bag split by time
+TIME_SPLIT = "time"
 #: ``proxmap train``'s default ``--unknown-target-weight`` on these pairs: the loss weight of the
 #: target-unknown cells no view could see (those a view saw are left out; ``LossSpec``), chosen
 #: on the Intel drive's validation split (docs/real_bags.md#fine-tuning)
@@ -110,6 +128,24 @@ def split_by_time(
     }
 
 
+def split_whole(
+    poses: np.ndarray, usable: np.ndarray, split: SplitSettings, part: str
+) -> dict[str, np.ndarray]:
+    """Frame indices as ``split_by_time`` gives them, with the whole bag in ``part`` (module
+    doc): thinned by motion into train or val, every usable frame into test."""
+    if part not in SPLITS:
+        raise ValueError(f"a bag goes whole into one of {', '.join(SPLITS)}, not {part!r}")
+    frames = np.flatnonzero(usable).astype(np.int64)
+    empty = np.zeros(0, np.int64)
+    parts = {name: empty for name in (*SPLITS, "excluded", "thinned")}
+    if part == "test":
+        parts["test"] = frames
+    else:
+        parts[part] = thin_by_motion(poses, frames, split.spacing_m, split.turn)
+        parts["thinned"] = np.setdiff1d(frames, parts[part])
+    return parts
+
+
 def thin_by_motion(
     poses: np.ndarray, frames: np.ndarray, spacing_m: float, turn: float
 ) -> np.ndarray:
@@ -142,22 +178,36 @@ def write_bag_dataset(
     overwrite: bool = False,
     progress=None,
     command: str | None = None,
+    whole: Sequence[str | None] | None = None,
 ) -> dict:
     """Pairs from ``bags`` into ``out/{train,val,test}``; returns the summary written to each
-    manifest."""
+    manifest. ``whole[k]``: the split bag ``k`` goes into whole, or None for the time split
+    (module doc); None: every bag split by time."""
     out = Path(out)
     t0 = time.monotonic()
+    assignment = list(whole) if whole is not None else [None] * len(bags)
+    if len(assignment) != len(bags):
+        raise ValueError(f"{len(assignment)} whole-bag splits for {len(bags)} bags")
+    for part in assignment:
+        if part is not None and part not in SPLITS:
+            raise ValueError(f"a bag goes whole into one of {', '.join(SPLITS)}, not {part!r}")
     for bag in bags:  # a bad bag is named before the good ones before it are processed
         preflight(bag, topic)
     per_bag: list[tuple[BagPairs, dict[str, np.ndarray]]] = []
-    records = []
+    records: list[dict[str, Any]] = []
     for k, bag in enumerate(bags):
         # the split on known poses first: only the frames it keeps get a ground truth fused (a
         # 10 Hz drive thinned to 0.2 m keeps a fraction of its training frames)
         pre: dict[str, np.ndarray] = {}
+        part = assignment[k]
+
+        def split_of(poses, known, part=part):
+            if part is None:
+                return split_by_time(poses, known, split)
+            return split_whole(poses, known, split, part)
 
         def needed(poses, known):
-            pre.update(split_by_time(poses, known, split))
+            pre.update(split_of(poses, known))
             return np.concatenate([pre["train"], pre["val"], pre["test"]])
 
         pairs = bag_pairs(
@@ -169,7 +219,7 @@ def write_bag_dataset(
             truth_frames=needed,
             visibility=True,
         )
-        parts = split_by_time(pairs.poses, pairs.usable, split)
+        parts = split_of(pairs.poses, pairs.usable)
         parts["thinned"], parts["excluded"] = pre["thinned"], pre["excluded"]
         per_bag.append((pairs, parts))
         records.append(
@@ -177,6 +227,7 @@ def write_bag_dataset(
                 "path": str(bag),
                 "sha256": bag_digest(bag),
                 "index": k,
+                "assignment": TIME_SPLIT if part is None else part,
                 "topic": pairs.topic,
                 "scans": int(len(pairs.stamps_ns)),
                 "usable": int(pairs.usable.sum()),
@@ -196,7 +247,14 @@ def write_bag_dataset(
             "how": "per bag by time: first train_fraction of the frames "
             "(its last val_fraction = val), the rest = test, minus test frames within "
             "exclusion_m of any train/val pose; train/val frames thinned to spacing_m of "
-            "travel or turn (rad) of heading apart",
+            "travel or turn (rad) of heading apart. A bag whose assignment is a split went "
+            "into it whole (test: every usable frame; train/val: thinned as above)",
+        },
+        # which bags (sha256) gave pairs to which split: the buildings a model trained on this
+        # has seen, and those it was validated and tested on
+        "split_bags": {
+            name: [r["sha256"] for r, (_, parts) in zip(records, per_bag) if len(parts[name])]
+            for name in SPLITS
         },
         "motion_truth": asdict(truth),
         "input_fov": fov,
@@ -208,7 +266,7 @@ def write_bag_dataset(
         "command": command,
         "seconds": None,
     }
-    for name in ("train", "val", "test"):
+    for name in SPLITS:
         manifest = {**summary, "split": name, "domain": "bags"}
         with ShardWriter(out / name, manifest, overwrite=overwrite) as writer:
             for k, (pairs, parts) in enumerate(per_bag):

@@ -14,7 +14,8 @@ from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
 from . import CliError
 
 HELP = (
-    "training pairs (input scan grid, motion ground truth) from your own laser bags, split by time"
+    "training pairs (input scan grid, motion ground truth) from your own laser bags, split by "
+    "time or by whole bags"
 )
 
 EPILOG = f"""\
@@ -22,6 +23,13 @@ writes DIR/train, DIR/val and DIR/test in the dataset format (data.shards), then
   proxmap train --init models/{PROFILES["scan"].model_file} --data DIR --out runs/mine
 (--data DIR takes DIR/train and DIR/val) and score with proxmap evaluate --data DIR/test or proxmap
 bag-eval.
+
+leave buildings out: --whole SPLIT=NAME,... puts the named bags (by directory name or path) into
+one split whole, the others are split by time; --whole SPLIT alone puts every bag there, e.g.
+  proxmap bag-dataset intel aces fhw orebro --whole train=aces --whole val=fhw \
+      --whole test=orebro --out DIR      # intel split by time
+  proxmap bag-dataset orebro --whole test --out DIR
+The manifests list which bags (sha256) went into which split (split_bags).
 """
 
 
@@ -95,7 +103,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="M",
         help="ground truth: frames within M m and 45 degrees of the pose (default 0.45)",
     )
+    parser.add_argument(
+        "--whole",
+        action="append",
+        default=[],
+        metavar="SPLIT[=BAG,...]",
+        help="put whole bags into one split (train, val or test): the named bags (directory "
+        "name or path as given), or every bag when none is named; repeatable; the rest are "
+        "split by time",
+    )
     parser.add_argument("--force", action="store_true", help="replace a dataset already in --out")
+
+
+def whole_assignment(specs: list[str], bags: list[Path]) -> list[str | None]:
+    """Per bag, the split it goes into whole (``--whole``), or None for the time split; a
+    CliError names a bad split, a name matching no bag and a bag given two splits."""
+    from ..bag.dataset import SPLITS
+
+    out: list[str | None] = [None] * len(bags)
+    for spec in specs:
+        part, _, names = spec.partition("=")
+        part = part.strip()
+        if part not in SPLITS:
+            raise CliError(
+                f"--whole {spec!r}: the split must be one of {', '.join(SPLITS)}, not {part!r}"
+            )
+        wanted = [n.strip() for n in names.split(",") if n.strip()] if names else None
+        if wanted is None:
+            chosen = list(range(len(bags)))
+        else:
+            chosen = []
+            for name in wanted:
+                hits = [
+                    k
+                    for k, bag in enumerate(bags)
+                    if name in (str(bag), bag.name, str(bag).rstrip("/"))
+                ]
+                if not hits:
+                    raise CliError(
+                        f"--whole {spec!r}: no bag named {name!r} (bags: "
+                        f"{', '.join(b.name for b in bags)})"
+                    )
+                chosen += hits
+        for k in chosen:
+            if out[k] is not None and out[k] != part:
+                raise CliError(f"--whole: bag {bags[k]} is put into both {out[k]} and {part}")
+            out[k] = part
+    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -123,6 +177,7 @@ def main(args: argparse.Namespace) -> int:
         raise CliError(str(err)) from err
     if not 0 <= args.fov <= 360:
         raise CliError(f"--fov must be in [0, 360] degrees, got {args.fov}")
+    whole = whole_assignment(args.whole, list(args.bags))
     total = 0
     for bag in args.bags:
         with BagReader(bag) as reader:
@@ -140,12 +195,14 @@ def main(args: argparse.Namespace) -> int:
             overwrite=args.force,
             progress=bar.update,
             command=" ".join(shlex.quote(a) for a in ["proxmap", *sys.argv[1:]]),
+            whole=whole,
         )
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     for rec in summary["bags"]:
         t = rec["truth"]
+        how = "split by time" if rec["assignment"] == "time" else f"whole into {rec['assignment']}"
         print(
-            f"{rec['path']} (sha256 {rec['sha256'][:12]}): {rec['scans']} scans on "
+            f"{rec['path']} (sha256 {rec['sha256'][:12]}, {how}): {rec['scans']} scans on "
             f"{rec['topic']}, "
             f"{rec['usable']} with usable ground truth; mount {rec['mount']}; poses from "
             f"{rec['poses']}"

@@ -2,6 +2,10 @@
 
 Runs on CPU (``--threads``), on CUDA when present, and under ``torchrun --nproc_per_node N
 -m proxmap_ros.cli.main train ...`` as DistributedDataParallel (gloo on CPU, NCCL on GPUs).
+
+Several ``--data`` directories train on a mix: the simulator's pairs and real drives' motion
+truth, each drawn with its ``--mix`` share (``learning.pairs.load_mix``); the model file records
+every source, its share and, for real drives, each bag by sha256 with the split it went into.
 """
 
 from __future__ import annotations
@@ -25,12 +29,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="proxmap",
         help="model variant (default: proxmap = 3-class UNet with cross-entropy)",
     )
-    parser.add_argument("--data", required=True, type=Path, help="training dataset directory")
+    parser.add_argument(
+        "--data",
+        required=True,
+        type=Path,
+        nargs="+",
+        help="training dataset directories (a proxmap bag-dataset folder: its train/); several "
+        "are a mix, drawn by --mix",
+    )
+    parser.add_argument(
+        "--mix",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="W",
+        help="with several --data: each one's mix weight, the share of every epoch's draws it "
+        "gives (normalised to sum 1; default: in proportion to their pairs)",
+    )
     parser.add_argument(
         "--val",
         type=Path,
-        help="validation dataset directory (default DATA/val when --data is "
-        "a proxmap bag-dataset folder holding train/ and val/)",
+        nargs="+",
+        help="validation dataset directories, pooled (default: the val/ of every "
+        "proxmap bag-dataset folder in --data)",
     )
     parser.add_argument(
         "--init",
@@ -154,34 +175,60 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def default_unknown_target_weight(data: Path, variant: str) -> float:
-    """For a classification variant on a ``proxmap bag-dataset``: ``UNSEEN_UNKNOWN_WEIGHT`` on
-    the cells no view could see where its pairs carry seen masks, else 0 (``LossSpec`` says
-    why); 1 elsewhere."""
+def default_unknown_target_weight(data: Path | list[Path], variant: str) -> float:
+    """For a classification variant on ``proxmap bag-dataset`` pairs: ``UNSEEN_UNKNOWN_WEIGHT``
+    on the cells no view could see where its pairs carry seen masks, else 0 (``LossSpec`` says
+    why); 1 elsewhere. On a mix with the simulator's pairs, whose unknown cells are all unseen
+    (``learning.pairs``), ``UNSEEN_UNKNOWN_WEIGHT``: a bag set without masks counts as seen
+    everywhere there, so its unknown cells still leave the loss."""
     from ..bag.dataset import GENERATOR, UNSEEN_UNKNOWN_WEIGHT
     from ..data.shards import read_manifest
     from ..learning.variants import CLASSIFICATION, get_variant
 
     if get_variant(variant).task != CLASSIFICATION:
         return 1.0
-    manifest = read_manifest(data)
-    if manifest.get("generator") != GENERATOR:
+    manifests = [read_manifest(d) for d in ([data] if isinstance(data, Path) else data)]
+    bags = [m for m in manifests if m.get("generator") == GENERATOR]
+    if not bags:
         return 1.0
-    return UNSEEN_UNKNOWN_WEIGHT if manifest.get("seen_mask") else 0.0
+    if len(bags) == len(manifests) and not any(m.get("seen_mask") for m in bags):
+        return 0.0
+    return UNSEEN_UNKNOWN_WEIGHT
+
+
+def _expand(args: argparse.Namespace) -> None:
+    """``--data`` bag-dataset folders -> their train/ (and their val/ as ``--val`` when none is
+    given); checks the mix weights."""
+    data, val = [], []
+    for d in args.data:
+        if (d / "train" / "manifest.json").is_file():
+            data.append(d / "train")
+            if (d / "val" / "manifest.json").is_file():
+                val.append(d / "val")
+        else:
+            data.append(d)
+    if args.val is None:
+        if not val or len(val) != len(args.data):
+            plain = [str(d) for d in args.data if not (d / "val" / "manifest.json").is_file()]
+            raise CliError(
+                f"--val is needed: {', '.join(plain)} is not a bag-dataset folder with train/ "
+                "and val/"
+            )
+        args.val = val
+    args.data = data
+    if args.mix is not None:
+        if len(args.mix) != len(args.data):
+            raise CliError(
+                f"--mix gives {len(args.mix)} weights for {len(args.data)} --data directories"
+            )
+        if any(not (w >= 0) for w in args.mix) or not sum(args.mix) > 0:
+            raise CliError(f"--mix weights must be >= 0 with a positive sum, got {args.mix}")
 
 
 def main(args: argparse.Namespace) -> int:
     from ..learning.training import TrainSettings, train
 
-    if args.val is None:
-        if (args.data / "train" / "manifest.json").is_file() and (
-            args.data / "val" / "manifest.json"
-        ).is_file():
-            args.data, args.val = args.data / "train", args.data / "val"
-        else:
-            raise CliError(
-                f"--val is needed: {args.data} is not a bag-dataset folder with train/ and val/"
-            )
+    _expand(args)
     if args.init is not None:
         from ..learning.checkpoint import read_checkpoint
 
@@ -205,26 +252,27 @@ def main(args: argparse.Namespace) -> int:
             f"--unknown-target-weight must be at least 0, got {args.unknown_target_weight}"
         )
     for flag in ("data", "val"):
-        if not (getattr(args, flag) / "manifest.json").is_file():
-            raise CliError(
-                f"--{flag} {getattr(args, flag)} is not a dataset directory (no manifest.json)"
-            )
+        for d in getattr(args, flag):
+            if not (d / "manifest.json").is_file():
+                raise CliError(f"--{flag} {d} is not a dataset directory (no manifest.json)")
     if args.unknown_target_weight is None:
         from ..data.shards import read_manifest
 
         args.unknown_target_weight = default_unknown_target_weight(args.data, args.variant)
-        if read_manifest(args.data).get("seen_mask"):
-            print(
-                f"{args.data} is motion ground truth from bags: cells it does not know weigh "
-                f"{args.unknown_target_weight:g} where no view could see them, 0 where one did "
-                "(--unknown-target-weight)"
-            )
-        elif args.unknown_target_weight != 1.0:
-            print(
-                f"{args.data} is motion ground truth from bags (without seen masks: written "
-                "before them): cells it does not know are left out of the loss "
-                f"(--unknown-target-weight {args.unknown_target_weight:g}; pass 1 to keep them)"
-            )
+        for d in args.data:
+            if read_manifest(d).get("seen_mask"):
+                print(
+                    f"{d} is motion ground truth from bags: cells it does not know weigh "
+                    f"{args.unknown_target_weight:g} where no view could see them, 0 where one "
+                    "did (--unknown-target-weight)"
+                )
+            elif args.unknown_target_weight == 0:
+                print(
+                    f"{d} is motion ground truth from bags (without seen masks: written "
+                    "before them): cells it does not know are left out of the loss "
+                    f"(--unknown-target-weight {args.unknown_target_weight:g}; pass 1 to keep "
+                    "them)"
+                )
     if (args.out / "last.pt").exists() and not args.resume:
         raise CliError(
             f"{args.out} already holds a training run: pass --resume to continue it "
@@ -253,6 +301,7 @@ def main(args: argparse.Namespace) -> int:
         focal_gamma=args.focal,
         inpaint_weight=args.inpaint_weight,
         unknown_target_weight=args.unknown_target_weight,
+        mix=None if args.mix is None else tuple(args.mix),
     )
     result = train(settings, args.data, args.val, args.out, resume=args.resume)
     if int(os.environ.get("RANK", "0")) != 0:
@@ -260,8 +309,6 @@ def main(args: argparse.Namespace) -> int:
     best = Path(result["best_path"])
     if best.exists() and not args.no_calibrate and args.variant in ("proxmap", "class-gan"):
         from ..learning.calibration import calibrate
-
-        from ..data.shards import read_manifest
 
         # a loss that ignores what the target does not know cannot learn "unknown": its rule is
         # chosen on the known cells alone (free and occupied F1), not on the unknown F1 as well.
@@ -272,7 +319,7 @@ def main(args: argparse.Namespace) -> int:
             "free_occupied"
             if args.unknown_target_weight == 0
             else "worse_protocol"
-            if read_manifest(args.data).get("seen_mask")
+            if result["seen_masks"]
             else "macro"
         )
         decision = calibrate(
@@ -284,7 +331,7 @@ def main(args: argparse.Namespace) -> int:
         )
         v = decision["validation"]
         print(
-            f"decision rule on {args.val}: {decision['chosen']} "
+            f"decision rule on {' + '.join(map(str, args.val))}: {decision['chosen']} "
             + (
                 f"(occupied if P(occ) >= {decision['occupied_min_p']:.2f}, free if P(free) >= "
                 f"{decision['free_min_p']:.2f}) "

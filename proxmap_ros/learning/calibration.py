@@ -386,15 +386,20 @@ def calibrate(
     machine_note: str | None = None,
     objective: str = "macro",
 ) -> dict[str, Any]:
-    """Choose the decision rule of a classification checkpoint on ``val_dir`` and write the
-    checkpoint (with ``config["decision"]``) to ``out_path`` (default: in place). Regression
-    models keep the paper's thresholds; their reliability diagram is still drawn."""
+    """Choose the decision rule of a classification checkpoint on ``val_dir`` (one dataset
+    directory, or several: pooled) and write the checkpoint (with ``config["decision"]``) to
+    ``out_path`` (default: in place). Regression models keep the paper's thresholds; their
+    reliability diagram is still drawn."""
     model_path = Path(model_path)
     payload = read_checkpoint(model_path)
     model, config = load_checkpoint(model_path)
     model = fuse_batchnorm(model.eval())
-    data = load_dataset(val_dir)
-    inputs, targets = data["inputs"], data["targets"]
+    val_dirs = [val_dir] if isinstance(val_dir, (str, Path)) else list(val_dir)
+    sets = [load_dataset(d) for d in val_dirs]
+    inputs = np.concatenate([d["inputs"] for d in sets])
+    targets = np.concatenate([d["targets"] for d in sets])
+    val_label = " + ".join(str(Path(d).parent.name + "/" + Path(d).name) for d in val_dirs)
+    val_dir = " + ".join(str(d) for d in val_dirs)
     if limit is not None:
         inputs, targets = inputs[:limit], targets[:limit]
     task = config["task"]
@@ -429,7 +434,7 @@ def calibrate(
         plot_reliability(
             png,
             rel,
-            f"{config.get('name')}: reliability on {Path(val_dir).name} "
+            f"{config.get('name')}: reliability on {val_label} "
             f"({len(inputs)} pairs, input-unknown cells)",
             rule,
         )

@@ -8,7 +8,7 @@ checkpoint config, so evaluation and model cards can say what a model was traine
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import torch
@@ -124,6 +124,20 @@ def class_frequencies(targets: ArrayLike | torch.Tensor) -> tuple[float, float, 
     return triple(out)
 
 
+def mixed_class_frequencies(
+    targets: torch.Tensor, sizes: Sequence[int], shares: Sequence[float]
+) -> tuple[float, float, float]:
+    """The class mix a model trained on a mix of sources sees: each source's frequencies
+    (``targets`` holds the sources' pairs one block after the other) weighted by its sampling
+    share, not by its size, so the class weights balance what the batches really hold."""
+    mixed = np.zeros(g.NUM_CLASSES)
+    start = 0
+    for size, share in zip(sizes, shares):
+        mixed += share * np.asarray(class_frequencies(targets[start : start + size]))
+        start += size
+    return triple(mixed / max(float(sum(shares)), 1e-12))
+
+
 def class_weights(frequencies: ArrayLike, power: float) -> tuple[float, float, float]:
     """``(1 / f_c) ** power`` normalised to free = 1 (see ``LossSpec``); a class that never
     occurs gets the largest weight of the others rather than infinity."""
@@ -145,9 +159,11 @@ def balanced_loss_spec(
     inpaint_weight: float,
     unknown_target_weight: float,
     seen_unknown_weight: float | None = None,
+    frequencies: tuple[float, float, float] | None = None,
 ) -> LossSpec:
-    """The ``LossSpec`` of these settings, with class weights from the training ``targets``."""
-    freq = class_frequencies(targets)
+    """The ``LossSpec`` of these settings, with class weights from the training ``targets``
+    (or from ``frequencies``: a mix's, ``mixed_class_frequencies``)."""
+    freq = class_frequencies(targets) if frequencies is None else frequencies
     return LossSpec(
         class_weights(freq, power),
         float(focal_gamma),

@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -38,8 +38,14 @@ from ..data.shards import DatasetError
 from . import metrics as M
 from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from .distributed import all_sum, average_gradients, rank, setup_distributed, world_size
-from .losses import GANLoss, LossSpec, balanced_loss_spec, reconstruction_loss
-from .pairs import epoch_batches, load_pair_set, make_batch
+from .losses import (
+    GANLoss,
+    LossSpec,
+    balanced_loss_spec,
+    mixed_class_frequencies,
+    reconstruction_loss,
+)
+from .pairs import PairSet, epoch_batches, load_mix, make_batch
 from .train_log import write_log
 from .unet import PatchDiscriminator
 from .variants import (
@@ -87,6 +93,9 @@ class TrainSettings:
     seen_unknown_weight: float = 0.0  # of those a view saw, where the pairs say (LossSpec)
 
     init: str | None = None  # start from this model file's weights (fine-tuning); same network
+    # several training sets: their mix weights (sampling shares once normalised; pairs.load_mix),
+    # None: every pair as often as any other
+    mix: tuple[float, ...] | None = None
 
 
 def _device(settings: TrainSettings) -> torch.device:
@@ -146,11 +155,11 @@ def machine() -> str:
     return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cpus".strip()
 
 
-def _weighting(
-    settings: TrainSettings, spec: Variant, targets: torch.Tensor, has_seen: bool
-) -> LossSpec:
+def _weighting(settings: TrainSettings, spec: Variant, pairs: PairSet) -> LossSpec:
     """The class balance ``settings`` ask for (classification only), told on the console. With
-    seen masks (``has_seen``) the target-unknown cells a view saw weigh apart (``LossSpec``)."""
+    seen masks the target-unknown cells a view saw weigh apart (``LossSpec``); on a mix, the
+    class frequencies are those of the mix as sampled."""
+    has_seen = pairs.seen is not None
     if spec.task != CLASSIFICATION or not (
         settings.class_weight_power
         or settings.focal_gamma
@@ -160,12 +169,15 @@ def _weighting(
     ):
         return LossSpec()
     weighting = balanced_loss_spec(
-        targets,
+        pairs.targets,
         settings.class_weight_power,
         settings.focal_gamma,
         settings.inpaint_weight,
         settings.unknown_target_weight,
         settings.seen_unknown_weight if has_seen else None,
+        None
+        if len(pairs.sizes) == 1
+        else mixed_class_frequencies(pairs.targets, pairs.sizes, pairs.shares),
     )
     seen = weighting.seen_unknown_weight
     if rank() == 0:
@@ -285,6 +297,12 @@ def _start_from(
                 f"{last_path} was trained as {saved['variant']} {saved['network']}, "
                 f"not {spec.name} {config['network']}: use another --out"
             )
+        mixes = [c.get("training", {}).get("mix", {}).get("shares") for c in (saved, config)]
+        if mixes[0] != mixes[1]:
+            raise CheckpointError(
+                f"{last_path} was trained on the mix {mixes[0]}, not {mixes[1]}: resume with "
+                "the same datasets and weights, or use another --out"
+            )
         nets.model.load_state_dict(payload["state_dict"])
         nets.load_resume_state(payload["extra"])
         state: dict[str, Any] = json.loads(payload["extra"]["state_json"])
@@ -322,15 +340,21 @@ def _progress(settings: TrainSettings, total: int, desc: str) -> Any:
     )
 
 
+def _dirs(d: str | Path | Sequence[str | Path]) -> list[str | Path]:
+    return [d] if isinstance(d, (str, Path)) else list(d)
+
+
 def train(
     settings: TrainSettings,
-    train_dir: str | Path,
-    val_dir: str | Path,
+    train_dir: str | Path | Sequence[str | Path],
+    val_dir: str | Path | Sequence[str | Path],
     out_dir: str | Path,
     resume: bool = False,
     on_epoch: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Train ``settings.variant``; see the module doc for what lands in ``out_dir``."""
+    """Train ``settings.variant``; see the module doc for what lands in ``out_dir``. Several
+    training directories are a mix (``settings.mix``, ``pairs.load_mix``); several validation
+    directories are pooled."""
     spec = get_variant(settings.variant)
     batch = settings.batch or spec.batch
     lr = settings.lr or (2e-4 if spec.gan else 1e-3)
@@ -347,22 +371,52 @@ def train(
     if main_rank:
         out_dir.mkdir(parents=True, exist_ok=True)
 
-    tr, va = (
-        load_pair_set(train_dir, settings.max_pairs),
-        load_pair_set(val_dir, settings.val_pairs),
-    )
+    train_dirs, val_dirs = _dirs(train_dir), _dirs(val_dir)
+    if settings.mix is not None and len(settings.mix) != len(train_dirs):
+        raise DatasetError(
+            f"{len(settings.mix)} mix weights for {len(train_dirs)} training datasets"
+        )
+    try:
+        tr = load_mix(train_dirs, settings.mix, settings.max_pairs)
+        va = load_mix(val_dirs, None, settings.val_pairs)
+    except ValueError as err:
+        raise DatasetError(str(err)) from err
     tr_in, tr_tg, tr_summary = tr.inputs, tr.targets, tr.summary
     va_in, va_tg, va_summary = va.inputs, va.targets, va.summary
     geometry = tr_summary.pop("geometry")
     if not va_summary.pop("geometry").matches(geometry):
         raise DatasetError(f"{val_dir} has another grid geometry than {train_dir}")
-    weighting = _weighting(settings, spec, tr_tg, tr.seen is not None)
+    if len(val_dirs) == 1:
+        va_summary.pop("sources", None)  # one validation set: its summary says it all
+    if len(train_dirs) == 1:
+        tr_summary.pop("sources", None)
+    weighting = _weighting(settings, spec, tr)
+    mix_info = None
+    if len(train_dirs) > 1:
+        mix_info = {
+            "weights": None if settings.mix is None else [float(w) for w in settings.mix],
+            "shares": list(tr.shares),
+            "how": "each epoch draws sum(pairs) pairs, shares[k] of them from source k (each "
+            "source reshuffled pass after pass), shuffled together (learning.pairs.mix_order); "
+            "target-unknown cells: a simulator pair's count as unseen, a bag pair's as its seen "
+            "mask says",
+        }
+        if rank() == 0:
+            print(
+                "training mix: "
+                + ", ".join(
+                    f"{s['path']} ({s['kind']}, {s['pairs']} pairs) {100 * s['share']:.0f}%"
+                    for s in tr.source_summaries
+                ),
+                flush=True,
+            )
 
     torch.manual_seed(settings.seed)
     training_info = {
         "loss": weighting.to_config(),
         "variant": spec.name,
         "data": tr_summary,
+        **({} if mix_info is None else {"mix": mix_info}),
         "val": va_summary,
         "batch": batch,
         "lr": lr,
@@ -406,7 +460,9 @@ def train(
     stop_reason = "epochs"
     for epoch in range(state["epoch"] + 1, settings.epochs + 1):
         net.train()
-        batches = epoch_batches(len(tr_in), batch, epoch, settings.seed, my_rank, world)
+        batches = epoch_batches(
+            len(tr_in), batch, epoch, settings.seed, my_rank, world, tr.sizes, tr.shares
+        )
         rng = np.random.default_rng([settings.seed, epoch, my_rank, 1])
         t0 = time.monotonic()
         loss_sum, seen = 0.0, 0
@@ -497,4 +553,7 @@ def train(
         "best_path": str(best_path),
         "last_path": str(last_path),
         "seconds": state["seconds"],
+        # the pairs said what no view could see (bag seen masks, or a mix of bags and the
+        # simulator): the calibration objective then weighs both protocols
+        "seen_masks": tr.seen is not None,
     }
