@@ -40,6 +40,7 @@ def training_summary(config: dict[str, Any]) -> list[str]:
         ),
         f"- training data: `{data.get('path')}` ({data.get('pairs')} pairs), validation "
         f"`{t.get('val', {}).get('path')}` ({t.get('val', {}).get('pairs')} pairs)",
+        *mix_lines(t),
         f"- budget: {t.get('epochs_trained')} epochs, {t.get('seconds', 0) / 60:.1f} min wall "
         "time on "
         f"{t.get('device')} ({t.get('threads')} threads, {t.get('machine')}), batch "
@@ -107,6 +108,42 @@ def training_summary(config: dict[str, Any]) -> list[str]:
                 f"{pct(a.get('occupied_f1'))}, "
                 f"{pct(a.get('unknown_f1'))}, {pct(a.get('left_unknown'))})"
             )
+    return lines
+
+
+def mix_lines(training: dict[str, Any]) -> list[str]:
+    """The card's account of a mix (``proxmap train --mix``): each training source with its
+    sampling share, and every real drive that went in, by content hash and split, so a reader
+    can tell which buildings the model has seen and which it was validated on."""
+    lines = []
+    for key, what in (("data", "training"), ("val", "validation")):
+        sources = (training.get(key) or {}).get("sources") or []
+        for s in sources:
+            share = f", {100 * s['share']:.0f}% of the draws" if key == "data" else ""
+            fov = s.get("input_fov")
+            detail = (
+                f"real drives, input field of view "
+                f"{'every beam' if fov is None else format(round(fov * 57.29578), 'g') + ' deg'}"
+                if s.get("kind") == "bags"
+                else f"simulator ({s.get('domain')} {s.get('sensor')}, laser drawn per pair: "
+                f"{bool(s.get('laser_randomize'))}, path views {s.get('path_views')})"
+            )
+            lines.append(
+                f"- {what} source `{s.get('path')}`: {s.get('pairs')} pairs{share}; {detail}; "
+                f"generator version {s.get('version')}"
+            )
+            for b in s.get("bags") or []:
+                if b.get("pairs") == 0:
+                    continue
+                how = "split by time" if b.get("assignment") == "time" else "whole"
+                lines.append(
+                    f"  - `{b.get('path')}` sha256 `{b.get('sha256')}` ({how}"
+                    + (f", {b['pairs']} pairs" if b.get("pairs") is not None else "")
+                    + ")"
+                )
+    mix = training.get("mix")
+    if mix:
+        lines.append(f"- mix: {mix.get('how')}")
     return lines
 
 
