@@ -49,11 +49,12 @@ if [[ $WHAT == train || $WHAT == all ]]; then
   # on the full validation set at the end
   train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --epochs 5 --val-pairs 200 \
       --class-weights 1.0 && cp runs/proxmap/best.pt models/proxmap.pt
+  # the laser model on simulator pairs alone (models/proxmap_laser_sim.pt); bash scripts/mix_train.sh
+  # fine-tunes it on real drives into the shipped models/proxmap_laser.pt
   train proxmap_laser proxmap $V/living_laser_train $V/living_laser_val --threads 1 --epochs 4 --val-pairs 200 \
-      --class-weights 1.0 && cp runs/proxmap_laser/best.pt models/proxmap_laser.pt
-  for n in proxmap proxmap_laser; do  # the curves and reliability diagram of the run that made the file
-    cp runs/$n/loss.png models/${n}_curves.png && cp runs/$n/reliability.png models/${n}_reliability.png
-  done
+      --class-weights 1.0 && cp runs/proxmap_laser/best.pt models/proxmap_laser_sim.pt
+  # the curves and reliability diagram of the run that made the file (the laser model's: mix_train.sh)
+  cp runs/proxmap/loss.png models/proxmap_curves.png && cp runs/proxmap/reliability.png models/proxmap_reliability.png
   # Table I variants (session 2, version 1 data, plain losses, 4 epochs each; not retrained since)
   mkdir -p models/variants
   for v in proxmap reg-mse reg-bce class-gan reg-gan; do

@@ -9,7 +9,9 @@
 #   score  proxmap evaluate on each held-out building at 90 and 180 degrees (every beam)
 #
 #   bash scripts/mix_train.sh data|select|train|score     (from the repository root)
-#   SIM_SHARES="0.5 0.2" SELECT_MIN=8 FINAL_MIN=35 bash scripts/mix_train.sh select
+#   SIM_SHARES="0.5 0.2 0.0" SELECT_MIN=8 bash scripts/mix_train.sh select
+#   CHOSEN=0.0 FINAL_MIN=30 bash scripts/mix_train.sh train    # resumes the chosen selection run
+#   NEW=runs/mix_sim0.0/best.pt bash scripts/mix_train.sh score
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/proxmap ] || bash scripts/setup_env.sh
@@ -19,10 +21,13 @@ R=${RADISH:-../shared/data/radish}
 I=${INTEL:-../shared/data/intel_lab/intel}
 WHAT=${1:-all}
 SIM=data/pv/living_laser_train_q
-SIM_SHARES=${SIM_SHARES:-0.5 0.2}   # candidate simulator shares; the rest is split 90 / every beam
+SIM_SHARES=${SIM_SHARES:-0.5 0.2 0.0}   # candidate simulator shares; the rest is split 90 / every beam
 SELECT_MIN=${SELECT_MIN:-8}
-FINAL_MIN=${FINAL_MIN:-35}
-MODEL=models/proxmap_laser.pt
+FINAL_MIN=${FINAL_MIN:-30}
+# the simulator-only laser model the fine-tune starts from (models/proxmap_laser.pt before it
+# was replaced by this script's result; models/reproduce.sh trains it)
+INIT=${INIT:-models/proxmap_laser_sim.pt}
+[ -f "$INIT" ] || INIT=models/proxmap_laser.pt
 TRAIN_BUILDINGS=acapulco,belgioioso,orebro
 VAL_BUILDINGS=aces,fhw
 TEST_BUILDINGS="edmonton freiburg-101"
@@ -49,7 +54,7 @@ fi
 run() {  # name sim-share minutes
   local name=$1 sim=$2 minutes=$3 real
   real=$(python3 -c "print(round((1 - $sim) / 2, 4))")
-  $P train --init $MODEL --data $SIM data/real90 data/real0 --mix "$sim" "$real" "$real" \
+  $P train --init "$INIT" --data $SIM data/real90 data/real0 --mix "$sim" "$real" "$real" \
       --val data/val90/val data/val0/val --out runs/$name --lr 1e-3 \
       --class-weights 0.5 --threads 1 --time-budget "$minutes" --strict-budget --quiet \
       --name proxmap_laser $( [ -f runs/$name/last.pt ] && echo --resume )
@@ -62,6 +67,13 @@ fi
 if [[ $WHAT == train || $WHAT == all ]]; then
   CHOSEN=${CHOSEN:?set CHOSEN to the simulator share chosen on validation}
   run "mix_sim$CHOSEN" "$CHOSEN" "$FINAL_MIN"
+  # shipped only where it beats the simulator-only model on the validation buildings (the note)
+  if [ -n "${SHIP:-}" ]; then
+    [ -f models/proxmap_laser_sim.pt ] || cp models/proxmap_laser.pt models/proxmap_laser_sim.pt
+    cp runs/mix_sim$CHOSEN/best.pt models/proxmap_laser.pt
+    cp runs/mix_sim$CHOSEN/loss.png models/proxmap_laser_curves.png
+    cp runs/mix_sim$CHOSEN/reliability.png models/proxmap_laser_reliability.png
+  fi
 fi
 
 if [[ $WHAT == score || $WHAT == all ]]; then
@@ -69,7 +81,7 @@ if [[ $WHAT == score || $WHAT == all ]]; then
   for fov in 90 0; do
     for b in aces_fhw $TEST_BUILDINGS intel; do
       d=data/b$fov/$b/test; [ $b = aces_fhw ] && d=data/val$fov/val
-      $P evaluate --data $d --models $MODEL "$NEW" --out runs/score/${b}_$fov --threads 1 \
+      $P evaluate --data $d --models "$INIT" "$NEW" --out runs/score/${b}_$fov --threads 1 \
           --examples 0 --quiet
     done
   done
