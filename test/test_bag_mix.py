@@ -209,6 +209,10 @@ def test_train_on_a_mix_draws_both_sources_and_records_the_mix_in_the_model_file
         {"path": "radish/aces", "sha256": "ab" * 32, "assignment": "train", "pairs": None}
     ]
     assert training["data"]["pairs"] == 24 and training["data"]["seen_mask"]
+    from proxmap_ros.learning.cards import mix_lines
+
+    card = "\n".join(mix_lines(training))  # what the model card says went in
+    assert f"`radish/aces` sha256 `{'ab' * 32}` (whole)" in card and "75% of the draws" in card
     # the class weights balance the mix as drawn (1 : 3), not the pairs as stored (1 : 1)
     from proxmap_ros.data.shards import load_dataset
 
