@@ -1,19 +1,33 @@
 #!/usr/bin/env bash
-# Table III (docs/navigation.md): the three navigation settings, methods on the same episodes.
-# On the shared 2-core development CPU (load 8-12) with 2 workers this took about 35 min for the
-# living test rooms, 12 min each for the other two, and 25 min for the two slow methods on the
-# first 50 living episodes (Wei et al. renders a tilted camera by general ray casting, the
-# nearest-known fill costs 0.1 s a grid). Resumable; rerun after new models land.
-#   bash scripts/nav_tables.sh [OUT]   (default runs/nav)
+# Table III (docs/navigation.md) for every setting, each method on the same episodes, with the
+# shipped models and defaults; each results.md names its commit, model sha256 and non-default
+# settings. Resumable (a finished table is kept): delete runs/nav/<table> to redo one.
+#   bash scripts/nav_tables.sh [OUT] [core|slow|all]      (default runs/nav core)
+# core: every setting with the methods that decide the product (about 10-12 min a setting on
+# 2 cores); slow: the paper's other learned variants and Wei et al. (Reg-UNet stalls, so its
+# episodes run to S_max; Wei renders tilted cameras by general ray casting), living only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/nav}
+WHAT=${2:-core}
 PROXMAP=${PROXMAP:-.venv/bin/proxmap}
-MAIN="baseline reg-mse class-gan proxmap three-cameras oracle baseline-laser proxmap-laser"
-FEW="baseline proxmap three-cameras"
-nav() { nice -n 10 "$PROXMAP" navigate --models models --workers 2 "$@"; }
-[ -f "$OUT/living/results.json" ] || nav --setting living --episodes 100 --methods $MAIN --out "$OUT/living"
-[ -f "$OUT/cluttered/results.json" ] || nav --setting cluttered --episodes 100 --methods $FEW --out "$OUT/cluttered"
-[ -f "$OUT/apartment/results.json" ] || nav --setting apartment --episodes 100 --methods $FEW --out "$OUT/apartment"
-[ -f "$OUT/living_slow/results.json" ] || nav --setting living --episodes 50 --methods baseline wei nearest --out "$OUT/living_slow"
-[ -f "$OUT/ros/ros.json" ] || nice -n 10 "$PROXMAP" navigate --ros --setting living --episodes 3 --methods proxmap proxmap-laser --models models --out "$OUT/ros"
+CORE="baseline proxmap nearest three-cameras oracle baseline-laser proxmap-laser"
+LOW="baseline proxmap nearest oracle"
+SLOW="baseline wei reg-mse class-gan"
+nav() { nice -n 10 "$PROXMAP" navigate --models models --workers 2 --quiet "$@"; }
+table() {  # name setting seed methods...
+  local name=$1 setting=$2 seed=$3; shift 3
+  [ -f "$OUT/$name/results.json" ] || nav --setting "$setting" --seed "$seed" --episodes 100 \
+      --methods "$@" --out "$OUT/$name"
+}
+if [[ $WHAT == core || $WHAT == all ]]; then
+  table living living 0 $CORE
+  table living_seed1 living 1 $CORE
+  table cluttered cluttered 0 $CORE
+  table apartment apartment 0 $CORE
+  table living_low living-low 0 $LOW
+  table living_low_blind living-low-blind 0 $LOW
+fi
+if [[ $WHAT == slow || $WHAT == all ]]; then
+  table living_slow living 0 $SLOW
+fi

@@ -263,3 +263,16 @@ def test_the_hybrid_fills_only_what_the_model_leaves_unknown_and_trusts_it_less(
     )
     # the cost map says the same doubt: 100 - 70 = 30 (a model's sure free cell is lower)
     assert wire[0, 0] == 30 and wire[0, 4] < 30
+
+
+def test_the_known_classes_basis_reads_free_against_obstacle_only():
+    """P(unknown) is where the truth stays silent; on that basis it does not lower the speed."""
+    classes = np.array([[FREE, FREE]])
+    p_free = np.array([[0.6, 0.6]], dtype=np.float32)
+    p_occ = np.array([[0.01, 0.3]], dtype=np.float32)
+    _, plain = model_wire(classes, p_free, p_occ)
+    _, known = model_wire(classes, p_free, p_occ, ConfidenceMapping(free_basis="known_classes"))
+    assert plain.tolist() == [[60, 60]]
+    assert known.tolist() == [[PREDICTED_FREE_CONFIDENCE_MAX, 67]]  # 0.6 / 0.61 held; 0.6 / 0.9
+    with pytest.raises(ValueError, match="free_basis"):
+        ConfidenceMapping(free_basis="odds")

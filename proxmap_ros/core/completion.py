@@ -45,6 +45,12 @@ __all__ = [
 ARGMAX = "argmax"
 THRESHOLDS = "thresholds"
 
+#: What a predicted free cell's confidence is read from: the model's P(free), or its belief
+#: between the two known classes, P(free) / (P(free) + P(occupied)). The targets leave unknown
+#: what no view saw, so P(unknown) is the chance the truth is silent there, not the chance of an
+#: obstacle; the second basis asks only "free or obstacle?", which is what the speed needs.
+FREE_BASES = ("p_free", "known_classes")
+
 
 @dataclass(frozen=True)
 class DecisionRule:
@@ -141,7 +147,8 @@ class ConfidenceMapping:
 
     - sensed free (count c < 0): ``sensed_free_min`` for one free point, rising linearly to 100 at
       ``COUNT_MIN`` points: evidence the robot saw itself;
-    - predicted free: the model's P(free) in percent, held in [52, ``predicted_free_max``]: the
+    - predicted free: the model's P(free) in percent (``free_basis``: or its share of the two
+      known classes), held in [52, ``predicted_free_max``]: the
       free band below, and never above the least sensed free cell (the contract: a sensed free
       cell is never less trusted than a predicted one);
     - sensed occupied: ``100 - value`` (<= 48), so the governor's obstacle test stops for it;
@@ -168,6 +175,7 @@ class ConfidenceMapping:
     predicted_obstacles_stop: bool = False
     fill_abstentions: bool = False
     fill_free_confidence: int = 80
+    free_basis: str = "p_free"
 
     def __post_init__(self) -> None:
         low = 100 - g.FREE_WIRE_MAX
@@ -178,6 +186,10 @@ class ConfidenceMapping:
                 f"predicted_free_max {self.predicted_free_max} must be in [{low}, "
                 f"sensed_free_min={self.sensed_free_min}]: a predicted free cell may not be "
                 "trusted more than a sensed one"
+            )
+        if self.free_basis not in FREE_BASES:
+            raise ValueError(
+                f"free_basis {self.free_basis!r} is not one of {', '.join(FREE_BASES)}"
             )
         if not low <= self.fill_free_confidence <= 100:
             raise ValueError(
@@ -230,6 +242,15 @@ CONFIDENCE_PARAMETERS = ParamTable(
             "publish predicted obstacles as obstacles on free_confidence (the governor stops for "
             "them); false: as unknown (it slows, min_scale), so only sensed obstacles stop the "
             "robot",
+            read_only=True,
+        ),
+        from_field(
+            ConfidenceMapping,
+            "free_basis",
+            "confidence.free_basis",
+            "what a predicted free cell's confidence is read from: p_free (the model's P(free)) "
+            "or known_classes (P(free) / (P(free) + P(occupied)): free against obstacle only)",
+            choices=FREE_BASES,
             read_only=True,
         ),
         from_field(
@@ -318,7 +339,8 @@ def model_wire(
     wire = np.where(classes == g.FREE, np.minimum(wire, g.FREE_WIRE_MAX), wire)
     wire = np.where(classes == g.OCCUPIED, np.maximum(wire, g.OCCUPIED_WIRE_MIN), wire)
     wire = np.where(classes == g.UNKNOWN, g.WIRE_UNKNOWN, wire).astype(np.int8)
-    confidence = np.rint(100.0 * np.clip(p_free, 0.0, 1.0)).astype(np.int16)
+    belief = p_free if mapping.free_basis == "p_free" else 1.0 - q
+    confidence = np.rint(100.0 * np.clip(belief, 0.0, 1.0)).astype(np.int16)
     confidence = np.where(
         classes == g.FREE,
         np.clip(confidence, 100 - g.FREE_WIRE_MAX, mapping.predicted_free_max),
