@@ -298,6 +298,9 @@ def main(argv=None) -> int:
     ]
     write_below_marker(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")
+    for name, ok, value in checks:
+        print(f"  {'met   ' if ok else 'MISSED'} {name}: {value}")
+    return 0
 
 
 #: The comment that ends the hand-written part of docs/real_bags.md; what follows it is ours.
@@ -314,9 +317,6 @@ def write_below_marker(out: Path, generated: str) -> None:
         out.write_text(generated)
         return
     out.write_text(text[: end + len("-->")] + "\n\n" + generated)
-    for name, ok, value in checks:
-        print(f"  {'met   ' if ok else 'MISSED'} {name}: {value}")
-    return 0
 
 
 def _unknown_loss(loss: dict) -> str:
