@@ -8,6 +8,10 @@ close to this pose (when it turned on the spot, or passed again). For each frame
 fuses the counts of
 
 - the frames taken after it within ``ahead_m`` metres of driving (the floor it was about to see),
+- the frames taken before it within ``behind_m`` metres of driving (0 by default, the laser's: a
+  laser sees around itself; a forward depth camera 0.5 m up misses the floor of its first half
+  metre, which the frames from behind saw, also those taken with the heading the robot had
+  before it turned on the spot: issue 16's path views, ``sim.collect``),
 - and the *lateral* views: other frames, within ``window_s`` seconds, whose pose lies within
   ``lateral_m`` of this one and whose heading differs by at most ``lateral_yaw`` (the paper's
   side cameras are 0.3 m and 30 degrees away; the defaults admit those),
@@ -53,7 +57,8 @@ __all__ = [
 @dataclass(frozen=True)
 class MotionTruthSettings:
     ahead_m: float = 2.0  # later frames within this much driving count as views
-    ahead_spacing_m: float = 0.2  # at least this much driving between two ahead views
+    ahead_spacing_m: float = 0.2  # at least this much driving between two ahead (behind) views
+    behind_m: float = 0.0  # earlier frames within this much driving count as views (module doc)
     lateral_m: float = 0.45  # other frames this close to the pose ...
     lateral_yaw: float = math.radians(45.0)  # ... and heading count as lateral views
     window_s: float = 30.0  # lateral views only from this close in time
@@ -65,6 +70,7 @@ class MotionTruthSettings:
         for name in (
             "ahead_m",
             "ahead_spacing_m",
+            "behind_m",
             "lateral_m",
             "lateral_yaw",
             "window_s",
@@ -227,6 +233,14 @@ def select_views(
         if path[j] - path[k] > settings.ahead_m + 1e-9:
             break
         if known[j] and path[j] - last >= settings.ahead_spacing_m - 1e-9:
+            chosen.append(j)
+            last = path[j]
+    # behind: earlier frames up to behind_m of driving, spaced the same way, nearest first
+    last = path[k]
+    for j in range(k - 1, -1, -1) if settings.behind_m > 0 else ():
+        if path[k] - path[j] > settings.behind_m + 1e-9:
+            break
+        if known[j] and last - path[j] >= settings.ahead_spacing_m - 1e-9:
             chosen.append(j)
             last = path[j]
     # lateral: close in pose and in time, nearest in time first (vectorised: at 10 Hz the

@@ -80,7 +80,7 @@ def bag_digest(bag: str | Path) -> str:
     return h.hexdigest()
 
 
-def _scan_topic(topics: dict, topic: str | None, path) -> str:
+def scan_topic(topics: dict, topic: str | None, path) -> str:
     scans = sorted(t for t, i in topics.items() if i.msgtype == SCAN_TYPE)
     if topic:
         from .io import normalise_topic
@@ -116,7 +116,7 @@ def preflight(
     bag = Path(bag)
     with BagReader(bag) as reader:
         topics = reader.topics
-        topic = _scan_topic(topics, topic, bag)
+        topic = scan_topic(topics, topic, bag)
         trajectory = poses(bag, base_frame=base_frame)
         stamps = np.array(
             [header_stamp_ns(m.data) for m in reader.messages([topic])], dtype=np.int64
@@ -124,11 +124,11 @@ def preflight(
     if not len(stamps):
         raise BagError(f"bag '{bag}': {topic} has no messages")
     if not any(trajectory.at(int(s)) is not None for s in stamps):
-        raise BagError(_coverage_error(bag, trajectory, stamps, topic))
+        raise BagError(coverage_error(bag, trajectory, stamps, topic))
     return topic, trajectory
 
 
-def _coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str) -> str:
+def coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str) -> str:
     span = (
         f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
         if len(trajectory)
@@ -180,7 +180,7 @@ def bag_scans(
     bag = Path(bag)
     with BagReader(bag) as reader:
         topics = reader.topics
-    topic = _scan_topic(topics, topic, bag)
+    topic = scan_topic(topics, topic, bag)
     trajectory: Trajectory = poses(bag, base_frame=base_frame)
     tree = static_tree(bag)
     base_model = LaserModel(
@@ -241,7 +241,7 @@ def bag_scans(
             p[k] = pose
     known = np.isfinite(p).all(axis=1)
     if not known.any():
-        raise BagError(_coverage_error(bag, trajectory, st, topic))
+        raise BagError(coverage_error(bag, trajectory, st, topic))
     return BagScans(
         bag=bag,
         topic=topic,

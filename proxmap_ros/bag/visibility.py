@@ -16,18 +16,38 @@ readings (plus half a cell diagonal, so the cell holding a return is seen). The 
 not the shorter: at an object's edge part of the wedge is seen to the far wall, and only cells
 that no beam of the wedge reached are surely unseen. Cells with any evidence in the scan's
 counts are seen too (the caller ORs them in), which covers the beams themselves.
+
+A depth camera's view (``depth_visibility``) follows the same idea with pixels for beams: a cell
+is seen when the floor point of its centre lies in the camera's frustum (between the image's
+pixel centres, its depth value within the range limits) and at least one pixel of the 2 x 2
+block around its image point (``core.depth.floor_blocks``, the floor fill's blocks) read a depth
+no nearer than that point, less a slack for the range noise of real sensors (``_DEPTH_SLACK_*``):
+the ray reached the floor there, so anything standing on the cell would have been seen. A block
+whose readings are all nearer has an object in front (behind the first return); a block with no
+reading at all (beyond the range, a dark surface, an edge) says nothing. The strip of floor below
+the image (about the first half metre in front of a camera 0.5 m up) is not seen.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from ..core.depth import DepthCameraModel, floor_blocks
 from ..core.laser import LaserModel
 
-__all__ = ["scan_visibility", "pack", "unpack"]
+__all__ = ["scan_visibility", "depth_visibility", "pack", "unpack"]
+
+# a block's reading counts as reaching a floor point this much nearer than it [m, m per m]: the
+# range noise of a RealSense or OAK-D grows with the distance (1-2% at a few metres); too little
+# slack calls the floor behind every noisy reading unseen, too much calls cells just behind an
+# object seen (the safe side: those cells are only left out of the loss)
+_DEPTH_SLACK_M = 0.005  # beside the floor fill's own 5 mm
+_DEPTH_SLACK_PER_M = 0.02
 
 
 @functools.lru_cache(maxsize=16)
@@ -83,6 +103,47 @@ def scan_visibility(
     reach[(length[:-1] < 0) & (length[1:] < 0)] = -1.0  # no usable beam on either side
     cells, wedge, dist = _polar(a0, inc, int(r.size), model)
     seen[cells[dist <= reach[wedge]]] = True
+    return seen.reshape(geo.shape)
+
+
+@functools.lru_cache(maxsize=8)
+def _depth_blocks(
+    fx: float, fy: float, cx: float, cy: float, height: int, width: int, model: DepthCameraModel
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cells, corners, reach): the cells whose floor point the image frames, the flat pixel
+    indices of their blocks (4, F) and the depth a reading must reach; once per geometry."""
+    full = dataclasses.replace(model, floor_fill=True)
+    cells, corners, fill_depth, _ = floor_blocks(fx, fy, cx, cy, height, width, full)
+    # fill_depth is the floor point's depth less the floor fill's own slack (5 mm)
+    reach = (fill_depth * (1.0 - _DEPTH_SLACK_PER_M) - _DEPTH_SLACK_M).astype(np.float32)
+    out = (cells, corners, reach)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+def depth_visibility(
+    depth_m: ArrayLike,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    model: DepthCameraModel = DepthCameraModel(),
+) -> np.ndarray:
+    """(size, size) bool: the cells this depth image could have seen (module doc), with the
+    mount, range limits and grid of ``core.depth.depth_to_counts``; ``depth_m`` in metres, NaN
+    where invalid, already accepted by ``depth_to_counts``."""
+    depth = np.asarray(depth_m, dtype=np.float32)
+    height, width = depth.shape
+    cells, corners, reach = _depth_blocks(
+        float(fx), float(fy), float(cx), float(cy), int(height), int(width), model
+    )
+    geo = model.geometry
+    seen = np.zeros(geo.size * geo.size, dtype=bool)
+    if cells.size:
+        readings = depth.ravel()[corners]  # (4, F); NaN compares false
+        valid = readings <= np.float32(model.max_range)
+        seen[cells[((readings >= reach) & valid).any(axis=0)]] = True
     return seen.reshape(geo.shape)
 
 

@@ -83,6 +83,7 @@ __all__ = [
     "decode_depth_image",
     "depth_to_counts",
     "depth_to_points",
+    "floor_blocks",
     "lower_image_obstacle_share",
 ]
 
@@ -277,7 +278,7 @@ def _pixel_rays(
     floor_lo, floor_hi = _depth_interval(
         np.full(n, model.z), rays[2], -model.floor_tolerance, model.floor_tolerance
     )
-    fill_cells, fill_corners, fill_depth, fill_weights = _floor_blocks(
+    fill_cells, fill_corners, fill_depth, fill_weights = floor_blocks(
         fx, fy, cx, cy, height, width, model
     )
     # floor band and range limits folded into one open interval per corner
@@ -309,7 +310,7 @@ def _pixel_rays(
     )
 
 
-def _floor_blocks(
+def floor_blocks(
     fx: float, fy: float, cx: float, cy: float, height: int, width: int, model: DepthCameraModel
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For floor fill: each grid cell whose centre, on the floor, the image frames, its block's
