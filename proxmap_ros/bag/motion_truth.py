@@ -17,8 +17,12 @@ fuses the counts of
   side cameras are 0.3 m and 30 degrees away; the defaults admit those),
 
 each resampled into this frame's ``base_link`` grid through the poses (odometry or ``/tf``), with
-this frame's own full-sensor counts. The input stays the single frame as the mapper makes it
-(with its field of view); only the target gets the other views.
+this frame's own full-sensor counts. ``view_range_m`` (no limit by default, the laser's) keeps of
+every view, the frame's own included, only the evidence within that distance of its
+``base_link`` origin: a stereo camera's range error grows with the square of the distance (about
+5 cm at 4 m, three times that at 6 m), and the drive sees the far wall again from nearer. The
+input stays the single frame as the mapper makes it (with its field of view); only the target
+gets the other views.
 
 Resampling maps each cell centre of the target grid into the other frame and takes the count of
 the cell it lands in (nearest cell, no holes); cells that fall outside the other grid get nothing
@@ -63,6 +67,8 @@ class MotionTruthSettings:
     lateral_yaw: float = math.radians(45.0)  # ... and heading count as lateral views
     window_s: float = 30.0  # lateral views only from this close in time
     max_views: int = 12  # nearest first (in path distance, then in time)
+    # each view's evidence counts only this close to its base_link origin [m] (module doc)
+    view_range_m: float = math.inf
     # usable: the truth knows at least this share of the grid beyond the input
     min_new_fraction: float = 0.01
 
@@ -79,6 +85,8 @@ class MotionTruthSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        if not self.view_range_m > 0:
+            raise ValueError(f"view_range_m must be > 0, got {self.view_range_m}")
         if self.max_views < 0:
             raise ValueError(f"max_views must be >= 0, got {self.max_views}")
 
@@ -203,6 +211,22 @@ def _gather(grid_b: np.ndarray, flat: np.ndarray, geometry: GridGeometry) -> np.
     return padded[flat]
 
 
+@functools.lru_cache(maxsize=8)
+def _far_cells(geometry: GridGeometry, view_range_m: float) -> np.ndarray | None:
+    """(H, W) bool: the cells beyond ``view_range_m`` of the grid's origin (None: no limit)."""
+    if not math.isfinite(view_range_m):
+        return None
+    x, y = _axes(geometry)
+    far = np.hypot(x[None, :], y[:, None]) > view_range_m
+    far.setflags(write=False)
+    return far
+
+
+def _near(counts: np.ndarray, far: np.ndarray | None) -> np.ndarray:
+    """``counts`` with the cells of ``far`` cleared (``view_range_m``)."""
+    return counts if far is None else np.where(far, np.zeros((), counts.dtype), counts)
+
+
 def path_length(poses: np.ndarray, known: np.ndarray) -> np.ndarray:
     """Distance driven up to each frame (steps into or out of an unknown pose count 0)."""
     step = np.zeros(len(poses))
@@ -292,6 +316,7 @@ def motion_truth(
     seen = None if visibility is None else np.array(visibility, dtype=np.uint8, copy=True)
     cells = geometry.size * geometry.size
     path = path_length(poses, known)
+    far = _far_cells(geometry, settings.view_range_m)
     wanted = (
         np.ones(n, bool)
         if frames is None
@@ -302,8 +327,10 @@ def motion_truth(
         views.append(chosen)
         if chosen:
             index = [_resample_index(relative_pose(poses[k], poses[j]), geometry) for j in chosen]
-            others = [_gather(view_counts[j], f, geometry) for j, f in zip(chosen, index)]
-            targets[k] = fuse_views(view_counts[k], *others)
+            others = [
+                _gather(_near(view_counts[j], far), f, geometry) for j, f in zip(chosen, index)
+            ]
+            targets[k] = fuse_views(_near(view_counts[k], far), *others)
             if seen is not None and visibility is not None:
                 mask = unpack(visibility[k], geometry.size)
                 for j, f in zip(chosen, index):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..sim.depth_sensor import DEPTH_SENSORS
 from . import CliError
 
 HELP = "make the bundled simulator bags (bags/sim_living_scan, bags/sim_living_depth)"
@@ -37,6 +38,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     make.add_argument(
         "--duration", type=float, default=None, help="seconds of robot motion (default 10)"
     )
+    make.add_argument(
+        "--depth-sensor",
+        choices=DEPTH_SENSORS,
+        default="ideal",
+        help="ideal: the renderer's exact depth (the bundled bags); realistic: a RealSense / "
+        "OAK-D class camera (range noise growing with distance, disparity quantisation, no "
+        "reading beyond 0.3-6 m, at depth edges and on dark surfaces: sim/depth_sensor.py)",
+    )
+    make.add_argument(
+        "--name",
+        default=None,
+        help="bag name prefix (default sim_living; sim_living_real with --depth-sensor realistic, "
+        "so that the bundled bags are not replaced)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -46,9 +61,12 @@ def main(args: argparse.Namespace) -> int:
 
     from ..sim.simbags import SimBagSettings, frame_count, make_sim_bags
 
-    settings = (
-        SimBagSettings() if args.duration is None else SimBagSettings(duration_s=args.duration)
-    )
+    values: dict = {"depth_sensor": args.depth_sensor}
+    if args.duration is not None:
+        values["duration_s"] = args.duration
+    if args.name or args.depth_sensor != "ideal":
+        values["name"] = args.name or f"{SimBagSettings().name}_real"
+    settings = SimBagSettings(**values)
     if not settings.duration_s > 0:
         raise CliError(f"--duration must be positive, got {settings.duration_s}")
     directory = args.out or _default_directory()

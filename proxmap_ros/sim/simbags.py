@@ -39,6 +39,7 @@ from ..core.laser import LaserModel, scan_to_counts
 from ..core.stamps import set_stamp, split_ns
 from ..core.transforms import quaternion_from_yaw
 from .collect import CollectionParams
+from .depth_sensor import DEPTH_SENSORS, StereoDepth, dark_surfaces, surface_ids
 from .drive import PathDrive, plan_path
 from .freespace import free_space_map
 from .render import CameraSpec, LaserSpec, Renderer
@@ -75,6 +76,22 @@ class SimBagSettings:
     laser_range_max: float = 20.0
     truth_laser_fov_deg: float = 90.0  # the laser dataset's field of view
     name: str = "sim_living"
+    # "ideal": the renderer's exact depth (the bundled bags); "realistic": a RealSense / OAK-D
+    # class camera (``sim.depth_sensor.StereoDepth``: noise, quantisation, missing pixels)
+    depth_sensor: str = "ideal"
+
+    def __post_init__(self) -> None:
+        if self.depth_sensor not in DEPTH_SENSORS:
+            choices = ", ".join(DEPTH_SENSORS)
+            raise ValueError(f"depth_sensor must be one of {choices}, got {self.depth_sensor!r}")
+
+    def description(self) -> dict:
+        """The settings as the world file records them; ``depth_sensor`` only where it is not
+        the ideal camera, so that the bundled bags' world file stays the same bytes."""
+        d = asdict(self)
+        if self.depth_sensor == "ideal":
+            del d["depth_sensor"]
+        return d
 
 
 # --- messages ---------------------------------------------------------------------------------
@@ -284,6 +301,8 @@ def make_sim_bags(
         st.laser_fov_deg, st.laser_beams, 0.05, st.laser_range_max, params.laser_height
     )
     truth_fov = math.radians(st.truth_laser_fov_deg)
+    stereo = StereoDepth() if st.depth_sensor == "realistic" else None
+    dark = dark_surfaces(world, stereo.dark_share, st.seed) if stereo is not None else None
     left, right = params.side_poses()
     views = ((0.0, 0.0, 0.0), left, right)
 
@@ -303,6 +322,7 @@ def make_sim_bags(
         for k in ("stamp_ns", "pose", "depth_input", "depth_target", "laser_input", "laser_target")
     }
     mounts = sensor_mounts(params.camera_z, params.laser_height)
+    frame = -1
     with BagWriter(paths["depth"]) as depth_bag, BagWriter(paths["scan"]) as scan_bag:
         for bag, kind in ((depth_bag, "depth"), (scan_bag, "scan")):
             bag.write(
@@ -329,8 +349,14 @@ def make_sim_bags(
                 scan_bag.write("/plan", "nav_msgs/msg/Path", t_ns, data)
                 continue
             depth_views, laser_views = [], []
+            frame += 1
             for k, (vx, vy, vyaw) in enumerate(views):
-                depth = renderer.depth_image(pose, (vx, vy, params.camera_z, 0.0, 0.0, vyaw), cam)
+                mount = (vx, vy, params.camera_z, 0.0, 0.0, vyaw)
+                depth = renderer.depth_image(pose, mount, cam)
+                if stereo is not None and dark is not None:
+                    ids = surface_ids(world, pose, mount, cam, depth)
+                    rng = np.random.default_rng([st.seed, st.room, frame, k])
+                    depth = stereo.apply(depth, ids, dark, rng)
                 mm = depth_to_mm(depth, params.max_range)
                 if k == 0:
                     depth_bag.write(
@@ -396,10 +422,11 @@ def make_sim_bags(
     np.savez_compressed(paths["truth"], **arrays)
     description = {
         "world": world_description(world, st.world_version),
-        "settings": asdict(st),
+        "settings": st.description(),
         "sensors": {
             "camera": asdict(cam),
             "camera_z": params.camera_z,
+            **({"depth_sensor": asdict(stereo)} if stereo is not None else {}),
             "camera_frame": CAMERA_FRAME,
             "laser": asdict(laser),
             "laser_frame": LASER_FRAME,
