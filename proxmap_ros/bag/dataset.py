@@ -1,8 +1,10 @@
-"""Training pairs from a user's own laser bags, split by time with no overlap in space. No rclpy.
+"""Training pairs from a user's own laser or depth bags, split by time with no overlap in space.
+No rclpy.
 
 ``write_bag_dataset(bags, out)`` writes three datasets in the one dataset format
-(``data.shards``): ``out/train``, ``out/val`` and ``out/test``, each pair being a scan's input
-grid (the mapper's, at ``fov``) and its motion ground truth (``bag.motion_truth``), with a
+(``data.shards``): ``out/train``, ``out/val`` and ``out/test``, each pair being a frame's input
+grid (the mapper's: a scan at ``fov``, or a depth image; ``bag.sensor_frames`` tells which the
+bags hold, and all must hold the same) and its motion ground truth (``bag.motion_truth``), with a
 ``seen`` mask of the cells some fused view could have seen (``bag.visibility``: what the truth
 leaves unknown there is undecided, elsewhere nobody could know it). Only frames with usable
 ground truth become pairs.
@@ -32,14 +34,16 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from ..core import grid as g
 from ..data.shards import ShardWriter
+from .errors import BagError
 from .motion_truth import MotionTruthSettings
-from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, bag_pairs, preflight
+from .selfsup import DEFAULT_FOV, BagPairs, bag_digest, fuse_truth
+from .sensor_frames import bag_frames, preflight_frames, truth_settings
 
 __all__ = [
     "SplitSettings",
@@ -138,17 +142,28 @@ def write_bag_dataset(
     topic: str | None = None,
     fov: float | None = DEFAULT_FOV,
     split: SplitSettings = SplitSettings(),
-    truth: MotionTruthSettings = MotionTruthSettings(),
+    truth: MotionTruthSettings | None = None,
     overwrite: bool = False,
     progress=None,
     command: str | None = None,
+    sensor: str | None = None,
+    mount: Mapping[str, float] | None = None,
 ) -> dict:
     """Pairs from ``bags`` into ``out/{train,val,test}``; returns the summary written to each
-    manifest."""
+    manifest. ``sensor`` ('scan' or 'depth'; default: what the bags hold), ``truth`` (default:
+    ``sensor_frames.truth_settings`` of the sensor), ``mount`` a depth camera's mount that
+    replaces ``/tf_static`` (``bag.depth_frames``)."""
     out = Path(out)
     t0 = time.monotonic()
+    sensors = []
     for bag in bags:  # a bad bag is named before the good ones before it are processed
-        preflight(bag, topic)
+        sensors.append(preflight_frames(bag, sensor, topic)[0])
+    if len(set(sensors)) > 1:
+        mixed = ", ".join(f"{b} ({s})" for b, s in zip(bags, sensors))
+        raise BagError(f"the bags hold different inputs ({mixed}): make one dataset per input")
+    sensor = sensors[0] if sensors else (sensor or "scan")
+    if truth is None:
+        truth = truth_settings(sensor)
     per_bag: list[tuple[BagPairs, dict[str, np.ndarray]]] = []
     records = []
     for k, bag in enumerate(bags):
@@ -160,15 +175,10 @@ def write_bag_dataset(
             pre.update(split_by_time(poses, known, split))
             return np.concatenate([pre["train"], pre["val"], pre["test"]])
 
-        pairs = bag_pairs(
-            bag,
-            topic=topic,
-            fov=fov,
-            settings=truth,
-            progress=progress,
-            truth_frames=needed,
-            visibility=True,
+        _, frames = bag_frames(
+            bag, sensor, topic, fov=fov, mount=mount, progress=progress, visibility=True
         )
+        pairs = fuse_truth(frames, truth, needed(frames.poses, frames.known), progress=progress)
         parts = split_by_time(pairs.poses, pairs.usable, split)
         parts["thinned"], parts["excluded"] = pre["thinned"], pre["excluded"]
         per_bag.append((pairs, parts))
@@ -199,11 +209,13 @@ def write_bag_dataset(
             "travel or turn (rad) of heading apart",
         },
         "motion_truth": asdict(truth),
-        "input_fov": fov,
+        "input": sensor,
+        "input_fov": fov if sensor == "scan" else None,
+        "camera_mount": dict(mount) if mount else None,
         # each pair's "seen" array: the cells some fused view could have seen (bag.visibility),
         # 8 cells to a byte along each row; training tells "unknown" from "not decisive" with it
         "seen_mask": "packbits(axis=-1)",
-        "protocol": "laser",
+        "protocol": "laser" if sensor == "scan" else "depth",
         "geometry": asdict(g.PROXIMAL_GRID),
         "command": command,
         "seconds": None,

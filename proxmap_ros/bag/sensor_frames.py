@@ -17,6 +17,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..inputs import PROFILES
 from .depth_frames import IMAGE_TYPE, INFO_TYPE, bag_depth_frames, depth_topics
 from .frames import Trajectory, poses
 from .io import BagError, BagReader, header_stamp_ns
@@ -32,7 +33,7 @@ __all__ = [
     "truth_settings",
 ]
 
-SENSORS = ("scan", "depth")
+SENSORS = tuple(PROFILES)  # the chain's inputs: "scan", "depth"
 
 #: the motion truth of a depth drive: a camera 0.5 m up sees no floor in its first half metre,
 #: which the frames from up to a metre behind saw (also those from before a turn on the spot:

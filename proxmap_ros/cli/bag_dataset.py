@@ -1,5 +1,5 @@
-"""``proxmap bag-dataset BAG... --out DIR``: self-supervised training pairs from your own laser
-bags."""
+"""``proxmap bag-dataset BAG... --out DIR``: self-supervised training pairs from your own laser or
+depth bags (which one, from the bags' topics: ``bag.sensor_frames``)."""
 
 from __future__ import annotations
 
@@ -14,14 +14,15 @@ from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
 from . import CliError
 
 HELP = (
-    "training pairs (input scan grid, motion ground truth) from your own laser bags, split by time"
+    "training pairs (input grid, motion ground truth) from your own laser or depth bags, split by "
+    "time"
 )
 
 EPILOG = f"""\
 writes DIR/train, DIR/val and DIR/test in the dataset format (data.shards), then fine-tune with
   proxmap train --init models/{PROFILES["scan"].model_file} --data DIR --out runs/mine
-(--data DIR takes DIR/train and DIR/val) and score with proxmap evaluate --data DIR/test or proxmap
-bag-eval.
+(a depth bag: --init models/{PROFILES["depth"].model_file}; --data DIR takes DIR/train and DIR/val)
+and score with proxmap evaluate --data DIR/test or proxmap bag-eval.
 """
 
 
@@ -32,20 +33,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "bags",
         nargs="+",
         type=Path,
-        help="rosbag2 directories with a LaserScan topic and odometry or /tf",
+        help="rosbag2 directories with odometry or /tf and a LaserScan topic, or a depth Image "
+        "(16UC1 or 32FC1) with its CameraInfo",
     )
     parser.add_argument(
         "--out", type=Path, required=True, help="output folder (train/, val/, test/)"
     )
     parser.add_argument(
-        "--topic", help="LaserScan topic (default /scan, else the bag's first LaserScan topic)"
+        "--input",
+        choices=tuple(PROFILES),
+        help="the bags' sensor (default: scan where a bag has a LaserScan topic, else depth)",
+    )
+    parser.add_argument(
+        "--topic",
+        help="LaserScan topic (default /scan) or depth Image topic (default /depth/image_raw); "
+        "else the bag's first of the type",
+    )
+    parser.add_argument(
+        "--camera-mount",
+        type=Path,
+        metavar="FILE",
+        help="depth bags: the camera height, pitch and roll of 'proxmap calibrate-depth BAG "
+        "--json FILE', used instead of the bag's /tf_static",
     )
     parser.add_argument(
         "--fov",
         type=float,
         default=LASER_TRAINING_FOV_DEG,
-        help="input field of view in degrees, as the mapper's laser.fov (default: the chain's "
-        "crop, proxmap_ros/inputs.py; 0 = every beam)",
+        help="laser input field of view in degrees, as the mapper's laser.fov (default: the "
+        "chain's crop, proxmap_ros/inputs.py; 0 = every beam)",
     )
     parser.add_argument(
         "--train-fraction",
@@ -86,7 +102,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=2.0,
         metavar="M",
-        help="ground truth: frames up to M m ahead (default 2)",
+        help="ground truth: frames up to M m ahead (default 2; depth bags also take the frames "
+        "up to 1 m behind)",
     )
     parser.add_argument(
         "--lateral",
@@ -103,7 +120,8 @@ def main(args: argparse.Namespace) -> int:
 
     from ..bag.dataset import SplitSettings, write_bag_dataset
     from ..bag.io import BagReader
-    from ..bag.motion_truth import MotionTruthSettings
+    from ..bag.sensor_frames import preflight_frames, truth_settings
+    from .calibrate_depth import read_camera_mount
 
     if (
         any((args.out / s / "manifest.json").exists() for s in ("train", "val", "test"))
@@ -118,18 +136,27 @@ def main(args: argparse.Namespace) -> int:
             args.spacing,
             math.radians(args.turn),
         )
-        truth = MotionTruthSettings(ahead_m=args.ahead, lateral_m=args.lateral)
     except ValueError as err:
         raise CliError(str(err)) from err
     if not 0 <= args.fov <= 360:
         raise CliError(f"--fov must be in [0, 360] degrees, got {args.fov}")
+    mount = read_camera_mount(args.camera_mount) if args.camera_mount else None
     total = 0
-    for bag in args.bags:
+    sensors = set()
+    for bag in args.bags:  # every bag checked before any work (BagError: one line)
+        sensor, topic, _ = preflight_frames(bag, args.input, args.topic)
+        sensors.add(sensor)
         with BagReader(bag) as reader:
-            total += sum(
-                i.count for i in reader.topics.values() if i.msgtype == "sensor_msgs/msg/LaserScan"
-            )
-    with tqdm(total=2 * total, desc="bag-dataset", unit="frame") as bar:
+            total += reader.topics[topic].count
+    sensor = sensors.pop() if len(sensors) == 1 else None  # mixed: write_bag_dataset says so
+    if mount and sensor != "depth":
+        raise CliError("--camera-mount applies to depth bags only")
+    try:
+        truth = truth_settings(sensor or "scan", ahead_m=args.ahead, lateral_m=args.lateral)
+    except ValueError as err:
+        raise CliError(str(err)) from err
+    unit = "scan" if sensor == "scan" else "frame"
+    with tqdm(total=2 * total, desc="bag-dataset", unit=unit) as bar:
         summary = write_bag_dataset(
             args.bags,
             args.out,
@@ -139,13 +166,15 @@ def main(args: argparse.Namespace) -> int:
             truth=truth,
             overwrite=args.force,
             progress=bar.update,
+            sensor=sensor,
+            mount=mount,
             command=" ".join(shlex.quote(a) for a in ["proxmap", *sys.argv[1:]]),
         )
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     for rec in summary["bags"]:
         t = rec["truth"]
         print(
-            f"{rec['path']} (sha256 {rec['sha256'][:12]}): {rec['scans']} scans on "
+            f"{rec['path']} (sha256 {rec['sha256'][:12]}): {rec['scans']} {unit}s on "
             f"{rec['topic']}, "
             f"{rec['usable']} with usable ground truth; mount {rec['mount']}; poses from "
             f"{rec['poses']}"

@@ -1,17 +1,21 @@
-"""``proxmap bag-eval BAG [--model M...]``: score the chain on your own laser bag against the
-ground truth of the robot's own motion.
+"""``proxmap bag-eval BAG [--model M...]``: score the chain on your own laser or depth bag against
+the ground truth of the robot's own motion (which sensor, from the bag's topics:
+``bag.sensor_frames``; ``--input`` insists on one).
 
 1. The scored part of the bag (``--start-fraction`` on, ``bag.io.write_tail``) goes through the
    real nodes, lock-step, exactly as ``proxmap demo`` runs them (mapper with the mount from the
    bag's ``/tf_static``, predictor with the first model, the speed governor when the bag has a
    plan and a velocity command), in a process of its own; their outputs are recorded into
-   ``OUT/demo``. The laser mapper and the predictor make each grid from one message alone, so
-   the part answers as the whole drive would, and replaying only it costs what scoring it needs.
+   ``OUT/demo``. The mapper (laser or depth) and the predictor make each grid from one message
+   alone, so the part answers as the whole drive would, and replaying only it costs what scoring
+   it needs. A depth camera's mount may come from ``proxmap calibrate-depth --json``
+   (``--camera-mount``): the chain's mapper then gets it as ``camera.*`` parameters with
+   ``use_tf_static`` off, and the offline mapper the same.
 2. Meanwhile the motion ground truth is built from the whole bag (``bag.selfsup``,
-   ``bag.motion_truth``), and the baselines (no prediction, unknown -> free, nearest known cell)
-   and the other models (offline, with the node's rule that sensed cells keep their value) are
-   scored on the offline mapper's grids, the mapper's own code; the recorded grids are compared
-   with them (``input_mismatches``).
+   ``bag.depth_frames``, ``bag.motion_truth``), and the baselines (no prediction, unknown ->
+   free, nearest known cell) and the other models (offline, with the node's rule that sensed
+   cells keep their value) are scored on the offline mapper's grids, the mapper's own code; the
+   recorded grids are compared with them (``input_mismatches``).
 3. The first model is scored as the predictor node published it. Every method is scored on the
    same frames (usable ground truth, answered by the chain), under both protocols of ``proxmap
    evaluate`` (``learning.metrics.ProtocolAccumulator``: the paper's per-map normalised
@@ -35,31 +39,52 @@ from pathlib import Path
 from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES, profile
 from . import CliError
 
-HELP = "replay your laser bag through the nodes and score them against the motion ground truth"
+HELP = (
+    "replay your laser or depth bag through the nodes and score them against the motion ground "
+    "truth"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "bag", type=Path, help="rosbag2 directory with a LaserScan topic and odometry or /tf"
+        "bag",
+        type=Path,
+        help="rosbag2 directory with odometry or /tf and a LaserScan topic, or a depth Image "
+        "(16UC1 or 32FC1) with its CameraInfo",
+    )
+    parser.add_argument(
+        "--input",
+        choices=tuple(PROFILES),
+        help="the bag's sensor (default: scan where the bag has a LaserScan topic, else depth)",
+    )
+    parser.add_argument(
+        "--camera-mount",
+        type=Path,
+        metavar="FILE",
+        help="depth bags: the camera height, pitch and roll of 'proxmap calibrate-depth BAG "
+        "--json FILE', used instead of the bag's /tf_static",
     )
     parser.add_argument(
         "--model",
         nargs="+",
         type=Path,
         default=[],
-        help=f"model files (default: the packaged models/{profile('scan').model_file}); the first "
-        "runs in the "
-        "predictor node, all are scored",
+        help=f"model files (default: the packaged models/{profile('scan').model_file}, for a "
+        f"depth bag models/{profile('depth').model_file}); the first runs in the predictor node, "
+        "all are scored",
     )
     parser.add_argument("--out", type=Path, help="output folder (default out/<bag>_eval)")
     parser.add_argument(
-        "--input-topic", metavar="TOPIC", help="the bag's LaserScan topic (default /scan)"
+        "--input-topic",
+        metavar="TOPIC",
+        help="the bag's LaserScan topic (default /scan) or depth Image topic (default "
+        "/depth/image_raw)",
     )
     parser.add_argument(
         "--fov",
         type=float,
         default=LASER_TRAINING_FOV_DEG,
-        help="mapper field of view in degrees (laser.fov; default "
+        help="laser mapper field of view in degrees (laser.fov; default "
         f"{LASER_TRAINING_FOV_DEG:g}, the shipped model's: proxmap_ros/inputs.py)",
     )
     parser.add_argument(
@@ -75,7 +100,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=2.0,
         metavar="M",
-        help="ground truth: frames up to M m ahead",
+        help="ground truth: frames up to M m ahead (depth bags also take the frames up to 1 m "
+        "behind)",
     )
     parser.add_argument(
         "--frames", type=int, default=4, help="frames drawn in sheet.png (default 4)"
@@ -85,21 +111,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _demo_argv(args, bag: Path, out: Path) -> list[str]:
+def _demo_argv(args, bag: Path, out: Path, sensor: str = "scan", mount=None) -> list[str]:
     """``proxmap demo`` arguments that run the chain on ``bag`` as bag-eval scores it."""
-    argv = [
-        "demo",
-        "--input",
-        "scan",
-        "--bag",
-        str(bag),
-        "--out",
-        str(out),
-        "--rate",
-        "0",
-        "--param",
-        f"occupancy_mapper:laser.fov:={math.radians(args.fov) if args.fov > 0 else 0.0}",
-    ]
+    if sensor == "scan":
+        params = [f"occupancy_mapper:laser.fov:={math.radians(args.fov) if args.fov > 0 else 0.0}"]
+    else:  # a calibrate-depth mount replaces /tf_static, offline and in the chain alike
+        params = [f"occupancy_mapper:camera.{k}:={v!r}" for k, v in (mount or {}).items()]
+        params += ["occupancy_mapper:use_tf_static:=false"] if mount else []
+    argv = ["demo", "--input", sensor, "--bag", str(bag), "--out", str(out), "--rate", "0"]
+    argv += ["--param", *params] if params else []
     if args.model:
         argv += ["--model", str(args.model[0])]
     if args.input_topic:
@@ -113,8 +133,8 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..bag.io import BagReader, write_tail
-    from ..bag.motion_truth import MotionTruthSettings
-    from ..bag.selfsup import bag_scans, fuse_truth, preflight
+    from ..bag.selfsup import fuse_truth
+    from ..bag.sensor_frames import bag_frames, preflight_frames, truth_settings
     from ..core import grid as g
     from ..core.completion import completed_classes
     from ..learning.evaluation import BASELINES, write_sheet
@@ -123,6 +143,7 @@ def main(args: argparse.Namespace) -> int:
     from ..ros.grid_msgs import grid_from_msg
     from . import demo
     from .bag_scoring import Chain, model_names, recorded_grids, score
+    from .calibrate_depth import read_camera_mount
 
     if not 0.0 <= args.start_fraction < 1.0:
         raise CliError(f"--start-fraction must be in [0, 1), got {args.start_fraction}")
@@ -131,23 +152,26 @@ def main(args: argparse.Namespace) -> int:
     for m in args.model:
         if not m.is_file():
             raise CliError(f"--model '{m}' does not exist")
-    models = list(args.model) or [PROFILES["scan"].model_path()]
+    mount = read_camera_mount(args.camera_mount) if args.camera_mount else None
+    t0 = time.monotonic()
+    # no sensor input, no odometry, or odometry beside the frames: say so before the replay
+    sensor, topic, _ = preflight_frames(args.bag, args.input, args.input_topic)
+    if mount and sensor != "depth":
+        raise CliError("--camera-mount applies to depth bags only")
+    models = list(args.model) or [PROFILES[sensor].model_path()]
     labels = model_names(models)
     out = args.out or Path("out") / f"{args.bag.name}_eval"
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.monotonic()
     with BagReader(args.bag) as reader:
         topics = reader.topics
-    sensor = demo.input_topics(topics, "scan", args.input_topic)
-    topic = next(iter(sensor))
-    # no odometry, or odometry beside the scans: say so before the replay
-    preflight(args.bag, topic)
+    # the chain's topics, by the demo's rule (it replays the bag)
+    demo.input_topics(topics, sensor, args.input_topic)
 
     from tqdm import tqdm
 
     fov = math.radians(args.fov) if args.fov > 0 else None
-    with tqdm(total=topics[topic].count, desc="scans", unit="frame") as bar:
-        scans = bag_scans(args.bag, topic, fov, progress=bar.update)
+    with tqdm(total=topics[topic].count, desc=f"{sensor} frames", unit="frame") as bar:
+        _, scans = bag_frames(args.bag, sensor, topic, fov=fov, mount=mount, progress=bar.update)
     first = int(round(args.start_fraction * len(scans.stamps_ns)))
     # 1. the real nodes, lock-step, as the demo runs them, on the part that is scored only
     chain_bag = args.bag
@@ -157,7 +181,7 @@ def main(args: argparse.Namespace) -> int:
         chain_bag = out / "scored_part"
         shutil.rmtree(chain_bag, ignore_errors=True)
         write_tail(args.bag, chain_bag, topic, int(scans.stamps_ns[first]))
-    chain = Chain(_demo_argv(args, chain_bag, out / "demo"), out / "chain.log")
+    chain = Chain(_demo_argv(args, chain_bag, out / "demo", sensor, mount), out / "chain.log")
     print(f"chain: proxmap demo on {chain_bag} in the background (log {chain.log})")
     try:
         # 2. the ground truth of the robot's motion, meanwhile
@@ -165,7 +189,7 @@ def main(args: argparse.Namespace) -> int:
         with tqdm(total=len(scans.stamps_ns), desc="motion truth", unit="frame") as bar:
             pairs = fuse_truth(
                 scans,
-                MotionTruthSettings(ahead_m=args.ahead),
+                truth_settings(sensor, ahead_m=args.ahead),
                 np.arange(first, len(scans.stamps_ns)),
                 progress=bar.update,
             )
@@ -241,6 +265,8 @@ def main(args: argparse.Namespace) -> int:
     results = {n: acc[n].result() for n in names} if scored else {}
     report = {
         "bag": str(args.bag),
+        "input": sensor,
+        "camera_mount": mount,
         "models": [{"name": n, "path": str(m), "role": roles[n]} for n, m in zip(labels, models)],
         "frames_scored": len(scored),
         "frames_in_bag": int(len(pairs.stamps_ns)),

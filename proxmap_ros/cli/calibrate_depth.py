@@ -161,6 +161,24 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
+def read_camera_mount(path: Path) -> dict[str, float]:
+    """The camera mount (``z``, ``pitch``, ``roll``) of a ``--json`` result of this command, for
+    the bag tools' ``--camera-mount``; one ``CliError`` line for a file that is not one."""
+    try:
+        r = json.loads(Path(path).read_text())
+        mount = {"z": float(r["height"]), "pitch": float(r["pitch"]), "roll": float(r["roll"])}
+    except FileNotFoundError as err:
+        raise CliError(f"--camera-mount '{path}' does not exist") from err
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise CliError(
+            f"--camera-mount '{path}' is not a 'proxmap calibrate-depth --json' result with a "
+            f"floor fit (height, pitch, roll): {type(err).__name__}: {err}"
+        ) from err
+    if not all(math.isfinite(v) for v in mount.values()):
+        raise CliError(f"--camera-mount '{path}': the fit is not finite ({mount})")
+    return mount
+
+
 def format_result(r: dict[str, Any]) -> str:
     deg = math.degrees
     w, h = r["image_size"]
