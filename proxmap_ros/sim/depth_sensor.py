@@ -24,6 +24,7 @@ bag is the same bytes on every run.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,20 +146,32 @@ def surface_ids(
     p = points[todo]
     if not len(p):
         return ids
+    # each primitive tests only the points within its bounding circle's x-span (points sorted
+    # by x): a room's walls and furniture each cover a small part of the image
+    order = np.argsort(p[:, 0], kind="stable")
+    px_sorted = p[order, 0]
     tol = _SURFACE_TOLERANCE
-    b, c = world.boxes, world.cylinders
-    on = []
-    if len(b):
-        dx, dy = p[:, None, 0] - b[:, 0], p[:, None, 1] - b[:, 1]
-        cos, sin = np.cos(b[:, 2]), np.sin(b[:, 2])
-        lx, ly = np.abs(cos * dx + sin * dy), np.abs(-sin * dx + cos * dy)
-        inside = (lx <= b[:, 3] + tol) & (ly <= b[:, 4] + tol)
-        on.append(inside & (p[:, None, 2] >= b[:, 5] - tol) & (p[:, None, 2] <= b[:, 6] + tol))
-    if len(c):
-        r = np.hypot(p[:, None, 0] - c[:, 0], p[:, None, 1] - c[:, 1])
-        inside = r <= c[:, 2] + tol
-        on.append(inside & (p[:, None, 2] >= c[:, 3] - tol) & (p[:, None, 2] <= c[:, 4] + tol))
-    matrix = np.concatenate(on, axis=1)
-    found = matrix.any(axis=1)
-    ids[todo] = np.where(found, matrix.argmax(axis=1), _NONE)
+    found = np.full(len(p), _NONE, dtype=np.int64)
+    prims = [(k, b[0], b[1], math.hypot(b[3], b[4])) for k, b in enumerate(world.boxes)]
+    prims += [(len(world.boxes) + k, c[0], c[1], c[2]) for k, c in enumerate(world.cylinders)]
+    for k, cx0, cy0, radius in prims:
+        lo, hi = np.searchsorted(px_sorted, [cx0 - radius - tol, cx0 + radius + tol])
+        if hi <= lo:
+            continue
+        idx = order[lo:hi]
+        idx = idx[found[idx] == _NONE]  # the first primitive a point lies on keeps it
+        q = p[idx]
+        if k < len(world.boxes):
+            _, _, yaw, hx, hy, z0, z1 = world.boxes[k]
+            dx, dy = q[:, 0] - cx0, q[:, 1] - cy0
+            cos, sin = math.cos(yaw), math.sin(yaw)
+            on = (np.abs(cos * dx + sin * dy) <= hx + tol) & (
+                np.abs(cos * dy - sin * dx) <= hy + tol
+            )
+        else:
+            _, _, _, z0, z1 = world.cylinders[k - len(world.boxes)]
+            on = np.hypot(q[:, 0] - cx0, q[:, 1] - cy0) <= radius + tol
+        on &= (q[:, 2] >= z0 - tol) & (q[:, 2] <= z1 + tol)
+        found[idx[on]] = k
+    ids[todo] = found
     return ids
