@@ -54,7 +54,13 @@ def test_bags_the_tools_cannot_use_are_one_error_naming_what_is_missing_and_what
         ]
     else:
         bag = _variant(SCAN_BAG, tmp_path / "b", keep={"/odom", "/plan"})
-        want = ["has no sensor_msgs/msg/LaserScan topic", "/odom (", "/plan ("]
+        # neither of the mapper's inputs (a depth bag would do: test_depth_bags)
+        want = [
+            "has neither a sensor_msgs/msg/LaserScan topic nor a sensor_msgs/msg/Image with a "
+            "sensor_msgs/msg/CameraInfo topic",
+            "/odom (",
+            "/plan (",
+        ]
     for verb in (
         ["bag-dataset", bag, "--out", tmp_path / "ds"],
         ["bag-eval", bag, "--out", tmp_path / "ev"],

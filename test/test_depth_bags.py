@@ -22,7 +22,6 @@ from bag_world import (
 from conftest import REPO
 from test_real_bags import _proxmap
 
-from proxmap_ros.bag.io import BagWriter
 from proxmap_ros.bag.motion_truth import MotionTruthSettings, motion_truth, select_views
 from proxmap_ros.bag.selfsup import fuse_truth
 from proxmap_ros.bag.sensor_frames import bag_frames, truth_settings
@@ -295,28 +294,34 @@ def test_bag_eval_scores_a_depth_bag_with_the_depth_model(realistic_bag, tmp_pat
     assert report["truth"]["settings"]["view_range_m"] == 4.0
 
 
-def test_a_bag_with_neither_input_is_one_error_line(tmp_path):
-    from proxmap_ros.bag.codec import serialize
-    from proxmap_ros.sim.simbags import odometry_msg
+def test_a_depth_bag_the_tools_cannot_use_is_one_error_line(tmp_path, capsys):
+    """(A bag with neither input: ``test_bag_errors``.)"""
+    from bag_world import SCAN_BAG
 
-    with BagWriter(tmp_path / "odom_only") as w:
-        for k in range(3):
-            msg = serialize(odometry_msg(k * 10**8, (0.1 * k, 0.0, 0.0), (1.0, 0.0)))
-            w.write("/odom", "nav_msgs/msg/Odometry", k * 10**8, msg)
-    for verb in ("bag-dataset", "bag-eval"):
-        args = [verb, tmp_path / "odom_only", "--out", tmp_path / verb]
-        rc, out, err = _proxmap(*args)
+    from proxmap_ros.cli.main import main
+
+    mount = tmp_path / "mount.json"
+    mount.write_text(json.dumps({"height": 0.5, "pitch": 0.0, "roll": 0.0}))
+    cases = [
+        (
+            ["bag-dataset", SCAN_BAG, "--input", "depth"],
+            "has no sensor_msgs/msg/Image and a "
+            "sensor_msgs/msg/CameraInfo topic (it has /cmd_vel_nav",
+        ),
+        (["bag-dataset", DEPTH_BAG, "--input", "scan"], "has no sensor_msgs/msg/LaserScan topic"),
+        (["bag-eval", SCAN_BAG, "--camera-mount", mount], "applies to depth bags only"),
+        (
+            ["bag-eval", DEPTH_BAG, "--camera-mount", WORLD_FILE],
+            "is not a 'proxmap calibrate-depth --json' result with a floor fit",
+        ),
+        (["bag-dataset", DEPTH_BAG, "--camera-mount", tmp_path / "none.json"], "does not exist"),
+    ]
+    for argv, want in cases:
+        rc = main([str(a) for a in [*argv, "--out", tmp_path / "out"]])
+        err = capsys.readouterr().err
         lines = err.strip().splitlines()
-        assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
-        assert "neither a sensor_msgs/msg/LaserScan topic nor a sensor_msgs/msg/Image" in lines[0]
-        assert "/odom (nav_msgs/msg/Odometry)" in lines[0]
-    rc, out, err = _proxmap(
-        "bag-dataset", tmp_path / "odom_only", "--out", tmp_path / "d", "--input", "depth"
-    )
-    assert rc == 2 and "has no sensor_msgs/msg/Image and a sensor_msgs/msg/CameraInfo topic" in err
-    assert len(err.strip().splitlines()) == 1
-    rc, out, err = _proxmap(
-        "bag-eval", DEPTH_BAG, "--camera-mount", WORLD_FILE, "--out", tmp_path / "e"
-    )
-    assert rc == 2 and "is not a 'proxmap calibrate-depth --json' result" in err
-    assert len(err.strip().splitlines()) == 1
+        assert rc == 2 and "Traceback" not in err and want in lines[-1], (argv, err[-1500:])
+        assert lines[-1].startswith(f"proxmap {argv[0]}: error: ")
+        assert (
+            not (tmp_path / "out" / "train").exists() and not (tmp_path / "out" / "demo").exists()
+        )
