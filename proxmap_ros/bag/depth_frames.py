@@ -128,7 +128,8 @@ def bag_depth_frames(
         bad = sorted(set(mount) - set(MOUNT_KEYS))
         if bad:
             raise BagError(f"camera mount keys {bad} are not among {', '.join(MOUNT_KEYS)}")
-        camera = dataclasses.replace(camera, **{k: float(v) for k, v in mount.items()})
+        values: dict[str, Any] = {k: float(v) for k, v in mount.items()}
+        camera = dataclasses.replace(camera, **values)
     defaults = not mount and all(
         getattr(camera, k) == getattr(DepthCameraModel(), k) for k in MOUNT_KEYS
     )

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -69,7 +69,7 @@ def detect_sensor(topics: dict, path, wanted: str | None = None) -> str:
     )
 
 
-def truth_settings(sensor: str, **values: float) -> MotionTruthSettings:
+def truth_settings(sensor: str, **values: Any) -> MotionTruthSettings:
     """The motion truth settings for ``sensor`` with the given fields replaced (``ahead_m``,
     ``lateral_m``, ...): the laser's defaults, or ``DEPTH_TRUTH`` for a camera."""
     base = DEPTH_TRUTH if sensor == "depth" else MotionTruthSettings()

@@ -142,10 +142,10 @@ def main(args: argparse.Namespace) -> int:
         raise CliError(f"--fov must be in [0, 360] degrees, got {args.fov}")
     mount = read_camera_mount(args.camera_mount) if args.camera_mount else None
     total = 0
-    sensors = set()
+    sensors: set[str] = set()
     for bag in args.bags:  # every bag checked before any work (BagError: one line)
-        sensor, topic, _ = preflight_frames(bag, args.input, args.topic)
-        sensors.add(sensor)
+        found, topic, _ = preflight_frames(bag, args.input, args.topic)
+        sensors.add(found)
         with BagReader(bag) as reader:
             total += reader.topics[topic].count
     sensor = sensors.pop() if len(sensors) == 1 else None  # mixed: write_bag_dataset says so
