@@ -144,39 +144,43 @@ def test_a_depth_truth_takes_the_last_metre_behind_also_from_before_a_turn():
     assert after == [27, 25, 23, 21, 19] and all(poses[j, 2] == 0.0 for j in after)
 
 
-def test_view_range_keeps_only_the_near_evidence_of_every_view():
+def test_view_range_keeps_the_near_evidence_of_the_other_views_and_the_frame_whole():
     views = np.zeros((2, *GEO.shape), np.int8)
-    views[:, cell(1.0, 0.0)[0], cell(1.0, 0.0)[1]] = 3
-    views[:, cell(4.5, 0.0)[0], cell(4.5, 0.0)[1]] = 3
+    views[0][cell(4.5, 0.0)] = 3  # the frame's own far reading: the input has it, the truth too
+    views[1][cell(1.0, 0.0)] = 3  # the next view, 0.3 m on: near ...
+    views[1][cell(4.4, 0.0)] = 3  # ... and far (4.7 m from the frame)
     poses = np.zeros((2, 3))
     poses[1, 0] = 0.3
-    settings = MotionTruthSettings(view_range_m=4.0, min_new_fraction=0.0)
-    truth = motion_truth(views, poses, [0, 10**8], np.ones(2, bool), settings)
-    assert truth.targets[0][cell(1.0, 0.0)] == 3 and truth.targets[0][cell(4.5, 0.0)] == 0
-    unlimited = motion_truth(views, poses, [0, 10**8], np.ones(2, bool), MotionTruthSettings())
-    assert unlimited.targets[0][cell(4.5, 0.0)] == 3
+    stamps, known = [0, 10**8], np.ones(2, bool)
+    settings = MotionTruthSettings(view_range_m=3.0, min_new_fraction=0.0)
+    target = motion_truth(views, poses, stamps, known, settings).targets[0]
+    assert target[cell(1.3, 0.0)] == 3 and target[cell(4.5, 0.0)] == 3
+    assert target[cell(4.7, 0.0)] == 0
+    unlimited = motion_truth(views, poses, stamps, known, MotionTruthSettings()).targets[0]
+    assert unlimited[cell(4.7, 0.0)] == 3
 
 
 # --- the motion truth of a depth drive against the true world -----------------------------------
 
 
 def agreement(pairs, world, every: int = 3) -> dict[str, list[int]]:
-    """Of the cells the truth claims (every ``every``-th usable frame): occupied within 2 cells
+    """Of the cells the truth claims (every ``every``-th usable frame), and of those it adds to
+    the input: occupied within 2 cells
     of a footprint the camera sees as an obstacle, free outside every footprint that stands on
     the floor (shrunk by a cell: the cells a footprint's edge crosses); the depth band of
     ``test_occupancy_mapper_node``."""
     obstacles = selected(world, in_band(*DEPTH_BAND))
     solid = shrunk(selected(world, in_band(DEPTH_BAND[0], DEPTH_BAND[0])), RES)
-    out = {"occupied": [0, 0], "free": [0, 0]}
+    out = {k: [0, 0] for k in ("occupied", "free", "added occupied", "added free")}
     for k in np.flatnonzero(pairs.usable)[::every]:
         c = g.counts_to_class(pairs.truth.targets[k])
-        occ, free = c == g.OCCUPIED, c == g.FREE
-        out["occupied"][0] += int(
-            (footprint_distance(obstacles, pairs.poses[k])[occ] <= 2 * RES).sum()
-        )
-        out["occupied"][1] += int(occ.sum())
-        out["free"][0] += int((footprint_distance(solid, pairs.poses[k])[free] > 0).sum())
-        out["free"][1] += int(free.sum())
+        added = g.counts_to_class(pairs.inputs[k]) == g.UNKNOWN
+        on = footprint_distance(obstacles, pairs.poses[k]) <= 2 * RES
+        off = footprint_distance(solid, pairs.poses[k]) > 0
+        for name, cells, right in (("occupied", c == g.OCCUPIED, on), ("free", c == g.FREE, off)):
+            for key, mask in ((name, cells), (f"added {name}", cells & added)):
+                out[key][0] += int((mask & right).sum())
+                out[key][1] += int(mask.sum())
     return out
 
 
@@ -193,8 +197,9 @@ def test_the_bundled_depth_drive_truth_agrees_with_the_true_world():
     assert pairs.usable.mean() >= 0.9
     a = agreement(pairs, world_from_description(description()))
     # measured: 100% of the occupied and 100% of the free cells (docs/real_bags.md#depth-bags)
-    assert a["occupied"][1] > 5000 and a["free"][1] > 100_000
+    assert a["added occupied"][1] > 5000 and a["added free"][1] > 100_000
     assert _share(a, "occupied", "free") >= 0.99 and _share(a, "occupied") >= 0.99, a
+    assert _share(a, "added occupied") >= 0.99 and _share(a, "added free") >= 0.99, a
     # the views from behind know the first half metre the camera itself never sees
     xs, ys = GEO.cell_centers()
     strip = (xs > 0.0) & (xs < 0.45) & (np.abs(ys) < 0.3)
@@ -212,12 +217,14 @@ def test_a_realistic_depth_drive_truth_agrees_with_the_true_world(realistic_bag)
     pairs = fuse_truth(frames, truth_settings("depth"))
     assert sensor == "depth" and pairs.usable.mean() >= 0.8
     a = agreement(pairs, world, every=2)
-    # measured: 99.7% of the occupied and 99.99% of the free cells (docs/real_bags.md)
-    assert a["occupied"][1] > 2000 and a["free"][1] > 50_000
-    assert _share(a, "occupied", "free") >= 0.99 and _share(a, "occupied") >= 0.98, a
-    # without the 4 m view range the far noise would claim obstacles off the true surfaces
+    # measured on this 3 s drive: 99.9% of all the cells it claims; of the obstacles it adds to
+    # the input 99.8% lie on a true surface (docs/real_bags.md#depth-bags: the 10 s drive)
+    assert a["added occupied"][1] > 1000 and a["free"][1] > 50_000
+    assert _share(a, "occupied", "free") >= 0.99, a
+    assert _share(a, "added occupied") >= 0.98 and _share(a, "added free") >= 0.99, a
+    # without the 3 m view range the far noise of the other views adds obstacles off the surfaces
     loose = fuse_truth(frames, truth_settings("depth", view_range_m=math.inf))
-    assert _share(agreement(loose, world, every=2), "occupied") < _share(a, "occupied")
+    assert _share(agreement(loose, world, every=2), "added occupied") < _share(a, "added occupied")
 
 
 # --- the README's commands on a depth bag -------------------------------------------------------
@@ -291,7 +298,7 @@ def test_bag_eval_scores_a_depth_bag_with_the_depth_model(realistic_bag, tmp_pat
     assert report["frames_scored"] >= 20
     assert set(report["scores"]) >= {"Nearest known cell", "proxmap.pt"}
     assert report["scores"]["proxmap.pt"]["role"] == "predictor node"
-    assert report["truth"]["settings"]["view_range_m"] == 4.0
+    assert report["truth"]["settings"]["view_range_m"] == 3.0
 
 
 def test_a_depth_bag_the_tools_cannot_use_is_one_error_line(tmp_path, capsys):

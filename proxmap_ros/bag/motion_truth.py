@@ -18,9 +18,11 @@ fuses the counts of
 
 each resampled into this frame's ``base_link`` grid through the poses (odometry or ``/tf``), with
 this frame's own full-sensor counts. ``view_range_m`` (no limit by default, the laser's) keeps of
-every view, the frame's own included, only the evidence within that distance of its
-``base_link`` origin: a stereo camera's range error grows with the square of the distance (about
-5 cm at 4 m, three times that at 6 m), and the drive sees the far wall again from nearer. The
+every other view only the evidence within that distance of its ``base_link`` origin: a stereo
+camera's range error grows with the square of the distance (about 5 cm at 4 m, three times that
+at 6 m), a dozen views of the same far wall would each add their own scatter, and the drive sees
+that wall again from nearer. The frame's own counts stay whole (the target knows at least what
+the input knows, as the paper's target holds Cam_Center whole). The
 input stays the single frame as the mapper makes it (with its field of view); only the target
 gets the other views.
 
@@ -330,7 +332,7 @@ def motion_truth(
             others = [
                 _gather(_near(view_counts[j], far), f, geometry) for j, f in zip(chosen, index)
             ]
-            targets[k] = fuse_views(_near(view_counts[k], far), *others)
+            targets[k] = fuse_views(view_counts[k], *others)
             if seen is not None and visibility is not None:
                 mask = unpack(visibility[k], geometry.size)
                 for j, f in zip(chosen, index):

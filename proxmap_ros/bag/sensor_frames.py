@@ -38,9 +38,11 @@ SENSORS = tuple(PROFILES)  # the chain's inputs: "scan", "depth"
 #: the motion truth of a depth drive: a camera 0.5 m up sees no floor in its first half metre,
 #: which the frames from up to a metre behind saw (also those from before a turn on the spot:
 #: issue 16's path views); 16 views, as 10 ahead and 5 behind at 0.2 m leave room for lateral ones;
-#: each view's evidence up to 4 m: on the realistic simulator camera (``sim.depth_sensor``) the
-#: obstacles it claims beyond lie off the true surfaces (docs/real_bags.md#depth-bags)
-DEPTH_TRUTH = MotionTruthSettings(behind_m=1.0, max_views=16, view_range_m=4.0)
+#: the other views' evidence up to 3 m (what costmaps trust a RealSense to): on the realistic
+#: simulator camera (``sim.depth_sensor``) 98.7% of the obstacles the truth adds to the input lie
+#: within 4 cm of a true surface, against 95.0% with 4 m and 92.4% with no limit
+#: (docs/real_bags.md#depth-bags)
+DEPTH_TRUTH = MotionTruthSettings(behind_m=1.0, max_views=16, view_range_m=3.0)
 
 
 def _listing(topics: dict) -> str:
