@@ -217,8 +217,8 @@ def test_a_realistic_depth_drive_truth_agrees_with_the_true_world(realistic_bag)
     pairs = fuse_truth(frames, truth_settings("depth"))
     assert sensor == "depth" and pairs.usable.mean() >= 0.8
     a = agreement(pairs, world, every=2)
-    # measured on this 3 s drive: 99.9% of all the cells it claims; of the obstacles it adds to
-    # the input 99.8% lie on a true surface (docs/real_bags.md#depth-bags: the 10 s drive)
+    # measured on this 3 s drive: 99.96% of all the cells it claims; of the obstacles it adds to
+    # the input 99.97% lie on a true surface (docs/real_bags.md#depth-bags: the 10 s drive)
     assert a["added occupied"][1] > 1000 and a["free"][1] > 50_000
     assert _share(a, "occupied", "free") >= 0.99, a
     assert _share(a, "added occupied") >= 0.98 and _share(a, "added free") >= 0.99, a
