@@ -214,7 +214,7 @@ def bag_depth_frames(
             p[k] = pose
     known = np.isfinite(p).all(axis=1)
     if not known.any():
-        raise BagError(coverage_error(bag, trajectory, st, image_t))
+        raise BagError(coverage_error(bag, trajectory, st, image_t, "image"))
     grids = np.stack(counts).astype(COUNT_DTYPE)
     return BagScans(
         bag=bag,

@@ -101,34 +101,10 @@ def scan_topic(topics: dict, topic: str | None, path) -> str:
     return "/scan" if "/scan" in scans else scans[0]
 
 
-def preflight(
-    bag: str | Path, topic: str | None = None, base_frame: str = "base_link"
-) -> tuple[str, Trajectory]:
-    """The scan topic and the trajectory of ``bag``, checked before any work is spent on it.
-
-    Reads only the header stamps of the scans (no decoding), so tools that replay the bag first
-    (``proxmap bag-eval``) fail in a second, not after the chain. Raises ``BagError`` naming what
-    is missing and what the bag has: no LaserScan topic, no odometry or ``/tf``, or poses that
-    cover none of the scan stamps (both spans named).
-    """
-    from .io import header_stamp_ns
-
-    bag = Path(bag)
-    with BagReader(bag) as reader:
-        topics = reader.topics
-        topic = scan_topic(topics, topic, bag)
-        trajectory = poses(bag, base_frame=base_frame)
-        stamps = np.array(
-            [header_stamp_ns(m.data) for m in reader.messages([topic])], dtype=np.int64
-        )
-    if not len(stamps):
-        raise BagError(f"bag '{bag}': {topic} has no messages")
-    if not any(trajectory.at(int(s)) is not None for s in stamps):
-        raise BagError(coverage_error(bag, trajectory, stamps, topic))
-    return topic, trajectory
-
-
-def coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str) -> str:
+def coverage_error(
+    bag, trajectory: Trajectory, stamps: np.ndarray, topic: str, what: str = "scan"
+) -> str:
+    """The one line for poses that cover none of the ``what`` (scan, image) stamps."""
     span = (
         f"{trajectory.stamps_ns[0] / 1e9:.3f}-{trajectory.stamps_ns[-1] / 1e9:.3f} s"
         if len(trajectory)
@@ -136,8 +112,8 @@ def coverage_error(bag, trajectory: Trajectory, stamps: np.ndarray, topic: str) 
     )
     return (
         f"bag '{bag}': the {trajectory.source} poses ({span}) cover none of the "
-        f"{len(stamps)} scan stamps on {topic} ({stamps.min() / 1e9:.3f}-{stamps.max() / 1e9:.3f} "
-        "s)"
+        f"{len(stamps)} {what} stamps on {topic} "
+        f"({stamps.min() / 1e9:.3f}-{stamps.max() / 1e9:.3f} s)"
     )
 
 

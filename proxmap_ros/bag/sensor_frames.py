@@ -34,6 +34,7 @@ __all__ = [
 ]
 
 SENSORS = tuple(PROFILES)  # the chain's inputs: "scan", "depth"
+_NOUN = {"scan": "scan", "depth": "image"}  # what one frame of each is, in messages
 
 #: the motion truth of a depth drive: a camera 0.5 m up sees no floor in its first half metre,
 #: which the frames from up to a metre behind saw (also those from before a turn on the spot:
@@ -105,7 +106,7 @@ def preflight_frames(
     if not len(stamps):
         raise BagError(f"bag '{bag}': {topic} has no messages")
     if not any(trajectory.at(int(s)) is not None for s in stamps):
-        raise BagError(coverage_error(bag, trajectory, stamps, topic))
+        raise BagError(coverage_error(bag, trajectory, stamps, topic, _NOUN[sensor]))
     return sensor, topic, trajectory
 
 
