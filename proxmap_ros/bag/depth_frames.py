@@ -59,8 +59,9 @@ def depth_topics(
     topics: dict, path, image: str | None = None, info: str | None = None
 ) -> tuple[str, str]:
     """(image topic, CameraInfo topic) of a depth bag: the named ones, else ``/depth/image_raw``
-    and the CameraInfo beside the image topic, else the bag's first of each type (the rule of
-    ``proxmap demo``). Raises ``BagError`` naming what the bag has."""
+    and ``/depth/camera_info``, else the CameraInfo beside the image topic, else the bag's first
+    of each type: the rule of ``proxmap demo`` (``cli.demo.input_topics``), so that bag-eval's
+    offline mapper reads what its chain replays. Raises ``BagError`` naming what the bag has."""
 
     def pick(named, default, msgtype, what, near=None):
         if named:
@@ -70,12 +71,12 @@ def depth_topics(
                     f"bag '{path}' has no {msgtype} {what} '{t}' (it has {_listing(topics)})"
                 )
             return t
+        if default in topics and topics[default].msgtype == msgtype:
+            return default
         if near is not None:
             beside = near.rsplit("/", 1)[0] + "/camera_info"
             if beside in topics and topics[beside].msgtype == msgtype:
                 return beside
-        if default in topics and topics[default].msgtype == msgtype:
-            return default
         found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
         if not found:
             raise BagError(f"bag '{path}' has no {msgtype} topic (it has {_listing(topics)})")
