@@ -2,16 +2,18 @@
 # Table III (docs/navigation.md) for every setting, each method on the same episodes, with the
 # shipped models and defaults; each results.md names its commit, model sha256 and non-default
 # settings. Resumable (a finished table is kept): delete runs/nav/<table> to redo one.
-#   bash scripts/nav_tables.sh [OUT] [core|slow|all]      (default runs/nav core)
-# core: every setting with the methods that decide the product (about 10-12 min a setting on
-# 2 cores); slow: the paper's other learned variants and Wei et al. (Reg-UNet stalls, so its
-# episodes run to S_max; Wei renders tilted cameras by general ray casting), living only.
+#   bash scripts/nav_tables.sh [OUT] [core|laser|slow|all]      (default runs/nav core)
+# core: every setting with the depth methods that decide the product (about 6-10 min a setting
+# on 2 cores); laser: the laser pair beside the depth Baseline, every setting; slow: the paper's
+# other learned variants and Wei et al. (Reg-UNet stalls, so its episodes run to S_max; Wei
+# renders tilted cameras by general ray casting), living only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/nav}
 WHAT=${2:-core}
 PROXMAP=${PROXMAP:-.venv/bin/proxmap}
-CORE="baseline proxmap nearest three-cameras oracle baseline-laser proxmap-laser"
+CORE="baseline proxmap nearest three-cameras oracle"
+LASER="baseline baseline-laser proxmap-laser"
 LOW="baseline proxmap nearest oracle"
 SLOW="baseline wei reg-mse class-gan"
 nav() { nice -n 10 "$PROXMAP" navigate --models models --workers 2 --quiet "$@"; }
@@ -27,6 +29,12 @@ if [[ $WHAT == core || $WHAT == all ]]; then
   table apartment apartment 0 $CORE
   table living_low living-low 0 $LOW
   table living_low_blind living-low-blind 0 $LOW
+fi
+if [[ $WHAT == laser || $WHAT == all ]]; then
+  table living_laser living 0 $LASER
+  table living_seed1_laser living 1 $LASER
+  table cluttered_laser cluttered 0 $LASER
+  table apartment_laser apartment 0 $LASER
 fi
 if [[ $WHAT == slow || $WHAT == all ]]; then
   table living_slow living 0 $SLOW
