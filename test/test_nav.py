@@ -354,9 +354,9 @@ def test_keep_turn_target_breaks_the_turn_back_and_forth_livelock():
     from proxmap_ros.nav.episode import with_params
 
     ep = make_episodes("living", 15)[14]
-    stuck = run_episode("baseline", ep, NavParams(), keep_trajectory=False)
-    assert not stuck.success and stuck.rotations > 90
-    fixed = run_episode(
-        "baseline", ep, with_params(NavParams(), keep_turn_target=True), keep_trajectory=False
+    stuck = run_episode(
+        "baseline", ep, with_params(NavParams(), keep_turn_target=False), keep_trajectory=False
     )
+    assert not stuck.success and stuck.rotations > 90
+    fixed = run_episode("baseline", ep, NavParams(), keep_trajectory=False)  # on by default
     assert fixed.success and fixed.rotations < 20

@@ -48,12 +48,13 @@ class NavParams:
     mapping: ConfidenceMapping = field(default_factory=ConfidenceMapping)
     models_dir: str = ""  # where the methods' model files are; "" = the package's models/
     # After a turn, drive to the waypoint the robot turned to while the straight way there is
-    # still clear, rather than re-choosing it from the new view. Off by default, as in the tables
-    # of docs/navigation.md: Eq. 1 applied over time can flip a cell seen occupied from one
-    # heading and free from the other between occupied and unknown (max |c| x sign of a zero
-    # sum), and with it the path, so that the robot turns back and forth; this option breaks
-    # that livelock (docs/navigation.md has the measurements).
-    keep_turn_target: bool = False
+    # still clear, rather than re-choosing it from the new view. Eq. 1 applied over time can flip
+    # a cell seen occupied from one heading and free from the other between occupied and unknown
+    # (max |c| x sign of a zero sum), and with it the path, so that the robot turns back and
+    # forth until S_max; this breaks that livelock. On since the tables of 2026-12-20 (living
+    # training rooms, 40 episodes: no failure left, SCT unchanged within 0.011 for every method;
+    # docs/navigation.md).
+    keep_turn_target: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
