@@ -74,9 +74,13 @@ def paired_gain(
 _STATE: dict[str, Any] = {}
 
 
-def _init(params: NavParams, episodes: list[Episode], keep: set[int]) -> None:
+def _init(params: NavParams, episodes: list[Episode], keep: set[int], pooled: bool) -> None:
     import torch
 
+    if pooled:  # stop signals are the parent's; Pool's closing SIGTERM ends us quietly
+        from ..shutdown import worker_init
+
+        worker_init()
     torch.set_num_threads(1)
     _STATE.update(params=params, episodes=episodes, keep=keep)
 
@@ -110,14 +114,16 @@ def run_tasks(
     results = []
     try:
         if workers <= 1:
-            _init(params, episodes, keep)
+            _init(params, episodes, keep, pooled=False)
             for t in tasks:
                 results.append(_work(t))
                 if bar:
                     bar.update()
         else:
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(workers, initializer=_init, initargs=(params, episodes, keep)) as pool:
+            with ctx.Pool(
+                workers, initializer=_init, initargs=(params, episodes, keep, True)
+            ) as pool:
                 for r in pool.imap(_work, tasks, chunksize=1):
                     results.append(r)
                     if bar:
