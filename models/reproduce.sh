@@ -19,6 +19,10 @@ if [[ $WHAT == data || $WHAT == all ]]; then
     n=$(basename "$m")
     [ -f "$V/$n/manifest.json" ] || $PX dataset generate --from-manifest "$m" --out "$V/$n"
   done
+  for m in models/datasets/pv/*/; do  # path-view targets (issue 16): the shipped depth model's data
+    n=$(basename "$m")
+    [ -f "data/pv/$n/manifest.json" ] || $PX dataset generate --from-manifest "$m" --out "data/pv/$n"
+  done
   for n in q_living_depth_train q_living_depth_val; do
     [ -f "$F/$n/manifest.json" ] || $PX dataset generate --from-manifest "models/datasets/fill/$n" --out "$F/$n"
   done
@@ -47,13 +51,17 @@ if [[ $WHAT == train || $WHAT == all ]]; then
   # on one thread (the shipped runs: depth 3 epochs in a 45-minute budget, resumed for two more
   # (--time-budget 75 --resume); laser 4 epochs in 47.5 min); train calibrates the decision rule
   # on the full validation set at the end
+  # the three-view depth model (5 epochs), then the shipped one: fine-tuned from it for 3 epochs on
+  # the path-view targets (data/pv), which hold the blind strip a turn leaves (docs/navigation.md)
   train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --epochs 5 --val-pairs 200 \
-      --class-weights 1.0 && cp runs/proxmap/best.pt models/proxmap.pt
+      --class-weights 1.0
+  train pv_depth proxmap data/pv/living_depth_train data/pv/living_depth_val --threads 1 --epochs 3 \
+      --val-pairs 200 --class-weights 1.0 --init runs/proxmap/best.pt && cp runs/pv_depth/best.pt models/proxmap.pt
   train proxmap_laser proxmap $V/living_laser_train $V/living_laser_val --threads 1 --epochs 4 --val-pairs 200 \
       --class-weights 1.0 && cp runs/proxmap_laser/best.pt models/proxmap_laser.pt
-  for n in proxmap proxmap_laser; do  # the curves and reliability diagram of the run that made the file
-    cp runs/$n/loss.png models/${n}_curves.png && cp runs/$n/reliability.png models/${n}_reliability.png
-  done
+  cp runs/pv_depth/loss.png models/proxmap_curves.png && cp runs/pv_depth/reliability.png models/proxmap_reliability.png
+  cp runs/proxmap_laser/loss.png models/proxmap_laser_curves.png
+  cp runs/proxmap_laser/reliability.png models/proxmap_laser_reliability.png
   # Table I variants (session 2, version 1 data, plain losses, 4 epochs each; not retrained since)
   mkdir -p models/variants
   for v in proxmap reg-mse reg-bce class-gan reg-gan; do

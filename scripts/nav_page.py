@@ -1,0 +1,112 @@
+"""Write the Table III block of docs/navigation.md from the runs of scripts/nav_tables.sh.
+
+Each finished table under RUNS (``results.md`` + ``results.json`` + episode pictures) is copied
+to docs/nav/<name>/, and the block between the two markers of docs/navigation.md is replaced by
+every table with the learned model against the nearest-known fill (paired, the same episodes),
+the share of the Baseline-to-Oracle gap each method closes, and what made the table (commit,
+model sha256, non-default settings, command, machine). Nothing outside the markers is touched.
+
+    python scripts/nav_page.py [RUNS]        (default runs/nav)
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from proxmap_ros.nav.experiment import paired_gain  # noqa: E402
+
+BEGIN = "<!-- nav_tables: begin (scripts/nav_page.py writes this block) -->"
+END = "<!-- nav_tables: end -->"
+
+#: The tables in the order the page shows them: folder, heading.
+TABLES = (
+    ("living", "(a) Living test rooms (20-29), episode family 0"),
+    ("living_seed1", "(b) Living test rooms, a second episode family (seed 1)"),
+    ("cluttered", "(c) The cluttered room"),
+    ("apartment", "(d) Apartment flats (never trained on; sensor noise)"),
+    ("living_low", "(e) Living test rooms with low obstacles the camera saw (living-low)"),
+    ("living_low_blind", "(f) Low obstacles the camera cannot see (living-low-blind)"),
+    ("living_laser", "(g) The 90 degree laser, living family 0"),
+    ("living_seed1_laser", "(h) The 90 degree laser, living family 1"),
+    ("cluttered_laser", "(i) The 90 degree laser, cluttered room"),
+    ("apartment_laser", "(j) The 90 degree laser, apartment"),
+    ("living_slow", "(k) The paper's other variants and Wei et al., living family 0"),
+)
+
+
+def per_episode(doc: dict, method: str) -> np.ndarray:
+    rows = sorted((r for r in doc["results"] if r["method"] == method), key=lambda r: r["episode"])
+    return np.array([r["sct"] for r in rows])
+
+
+def comparison(doc: dict) -> list[str]:
+    """ProxMaP against the nearest fill, and each method's share of the Oracle's gain."""
+    lines = []
+    methods = doc["methods"]
+    table = doc["table"]
+    if "baseline" in methods and "oracle" in methods:
+        base, oracle = table["baseline"]["sct"], table["oracle"]["sct"]
+        shares = [
+            f"{table[m]['label']} {100 * (table[m]['sct'] - base) / (oracle - base):.0f}%"
+            for m in methods
+            if m not in ("baseline", "oracle") and oracle > base
+        ]
+        lines.append("Share of the Baseline-to-Oracle gap closed: " + ", ".join(shares) + ".")
+    for model, fill in (("proxmap", "nearest"), ("proxmap-laser", "baseline-laser")):
+        if model in methods and fill in methods:
+            g, lo, hi = paired_gain(per_episode(doc, model), per_episode(doc, fill))
+            lines.append(
+                f"{table[model]['label']} over {table[fill]['label']}, paired: "
+                f"**{100 * g:+.1f}% [{100 * lo:+.1f}, {100 * hi:+.1f}]**."
+            )
+    return lines
+
+
+def block(runs: Path, docs_nav: Path) -> str:
+    out = [BEGIN, ""]
+    for name, heading in TABLES:
+        src = runs / name
+        if not (src / "results.json").is_file():
+            continue
+        dst = docs_nav / name
+        if dst.exists():
+            shutil.rmtree(dst)
+        dst.mkdir(parents=True)
+        for f in src.iterdir():
+            if f.suffix in (".md", ".json", ".png"):
+                shutil.copy2(f, dst / f.name)
+        doc = json.loads((src / "results.json").read_text())
+        md = (src / "results.md").read_text().splitlines()
+        table_lines = [line for line in md if line.startswith("|")]
+        notes = [line for line in md if line.startswith(("Wall time", "Command", "Made with"))]
+        out += [f"### {heading}", "", *table_lines, "", *comparison(doc), ""]
+        out += [f"{n}" for n in notes] + ["", f"Per-episode JSON: [docs/nav/{name}](nav/{name})."]
+        out.append("")
+    out.append(END)
+    return "\n".join(out)
+
+
+def main() -> int:
+    runs = Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "runs" / "nav"
+    page = REPO / "docs" / "navigation.md"
+    text = page.read_text()
+    if BEGIN not in text or END not in text:
+        print(f"nav_page: {page} has no '{BEGIN}' ... '{END}' block", file=sys.stderr)
+        return 2
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    page.write_text(head + block(runs, REPO / "docs" / "nav") + tail)
+    print(f"wrote the Table III block of {page}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
