@@ -340,6 +340,7 @@ def run_experiment(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
+    made_with = provenance(methods, params)  # before the run: what the code was when it started
     episodes = make_episodes(setting, n, seed, params)
     keep = set(range(min(figures, n)))
     results = run_tasks(methods, episodes, params, workers, progress, keep)
@@ -356,7 +357,6 @@ def run_experiment(
     )
     if command:
         md += f"\nCommand: `{command}`\n"
-    made_with = provenance(methods, params)
     md += provenance_markdown(made_with)
     (out / "results.md").write_text(md)
     episodes_json = [asdict(e) for e in episodes]
