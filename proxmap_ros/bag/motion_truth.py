@@ -8,13 +8,23 @@ close to this pose (when it turned on the spot, or passed again). For each frame
 fuses the counts of
 
 - the frames taken after it within ``ahead_m`` metres of driving (the floor it was about to see),
+- the frames taken before it within ``behind_m`` metres of driving (0 by default, the laser's: a
+  laser sees around itself; a forward depth camera 0.5 m up misses the floor of its first half
+  metre, which the frames from behind saw, also those taken with the heading the robot had
+  before it turned on the spot: issue 16's path views, ``sim.collect``),
 - and the *lateral* views: other frames, within ``window_s`` seconds, whose pose lies within
   ``lateral_m`` of this one and whose heading differs by at most ``lateral_yaw`` (the paper's
   side cameras are 0.3 m and 30 degrees away; the defaults admit those),
 
 each resampled into this frame's ``base_link`` grid through the poses (odometry or ``/tf``), with
-this frame's own full-sensor counts. The input stays the single frame as the mapper makes it
-(with its field of view); only the target gets the other views.
+this frame's own full-sensor counts. ``view_range_m`` (no limit by default, the laser's) keeps of
+every other view only the evidence within that distance of its ``base_link`` origin: a stereo
+camera's range error grows with the square of the distance (about 5 cm at 4 m, three times that
+at 6 m), a dozen views of the same far wall would each add their own scatter, and the drive sees
+that wall again from nearer. The frame's own counts stay whole (the target knows at least what
+the input knows, as the paper's target holds Cam_Center whole). The
+input stays the single frame as the mapper makes it (with its field of view); only the target
+gets the other views.
 
 Resampling maps each cell centre of the target grid into the other frame and takes the count of
 the cell it lands in (nearest cell, no holes); cells that fall outside the other grid get nothing
@@ -53,11 +63,14 @@ __all__ = [
 @dataclass(frozen=True)
 class MotionTruthSettings:
     ahead_m: float = 2.0  # later frames within this much driving count as views
-    ahead_spacing_m: float = 0.2  # at least this much driving between two ahead views
+    ahead_spacing_m: float = 0.2  # at least this much driving between two ahead (behind) views
+    behind_m: float = 0.0  # earlier frames within this much driving count as views (module doc)
     lateral_m: float = 0.45  # other frames this close to the pose ...
     lateral_yaw: float = math.radians(45.0)  # ... and heading count as lateral views
     window_s: float = 30.0  # lateral views only from this close in time
     max_views: int = 12  # nearest first (in path distance, then in time)
+    # each view's evidence counts only this close to its base_link origin [m] (module doc)
+    view_range_m: float = math.inf
     # usable: the truth knows at least this share of the grid beyond the input
     min_new_fraction: float = 0.01
 
@@ -65,6 +78,7 @@ class MotionTruthSettings:
         for name in (
             "ahead_m",
             "ahead_spacing_m",
+            "behind_m",
             "lateral_m",
             "lateral_yaw",
             "window_s",
@@ -73,6 +87,8 @@ class MotionTruthSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        if not self.view_range_m > 0:
+            raise ValueError(f"view_range_m must be > 0, got {self.view_range_m}")
         if self.max_views < 0:
             raise ValueError(f"max_views must be >= 0, got {self.max_views}")
 
@@ -197,6 +213,22 @@ def _gather(grid_b: np.ndarray, flat: np.ndarray, geometry: GridGeometry) -> np.
     return padded[flat]
 
 
+@functools.lru_cache(maxsize=8)
+def _far_cells(geometry: GridGeometry, view_range_m: float) -> np.ndarray | None:
+    """(H, W) bool: the cells beyond ``view_range_m`` of the grid's origin (None: no limit)."""
+    if not math.isfinite(view_range_m):
+        return None
+    x, y = _axes(geometry)
+    far = np.hypot(x[None, :], y[:, None]) > view_range_m
+    far.setflags(write=False)
+    return far
+
+
+def _near(counts: np.ndarray, far: np.ndarray | None) -> np.ndarray:
+    """``counts`` with the cells of ``far`` cleared (``view_range_m``)."""
+    return counts if far is None else np.where(far, np.zeros((), counts.dtype), counts)
+
+
 def path_length(poses: np.ndarray, known: np.ndarray) -> np.ndarray:
     """Distance driven up to each frame (steps into or out of an unknown pose count 0)."""
     step = np.zeros(len(poses))
@@ -227,6 +259,14 @@ def select_views(
         if path[j] - path[k] > settings.ahead_m + 1e-9:
             break
         if known[j] and path[j] - last >= settings.ahead_spacing_m - 1e-9:
+            chosen.append(j)
+            last = path[j]
+    # behind: earlier frames up to behind_m of driving, spaced the same way, nearest first
+    last = path[k]
+    for j in range(k - 1, -1, -1) if settings.behind_m > 0 else ():
+        if path[k] - path[j] > settings.behind_m + 1e-9:
+            break
+        if known[j] and last - path[j] >= settings.ahead_spacing_m - 1e-9:
             chosen.append(j)
             last = path[j]
     # lateral: close in pose and in time, nearest in time first (vectorised: at 10 Hz the
@@ -278,6 +318,7 @@ def motion_truth(
     seen = None if visibility is None else np.array(visibility, dtype=np.uint8, copy=True)
     cells = geometry.size * geometry.size
     path = path_length(poses, known)
+    far = _far_cells(geometry, settings.view_range_m)
     wanted = (
         np.ones(n, bool)
         if frames is None
@@ -288,7 +329,9 @@ def motion_truth(
         views.append(chosen)
         if chosen:
             index = [_resample_index(relative_pose(poses[k], poses[j]), geometry) for j in chosen]
-            others = [_gather(view_counts[j], f, geometry) for j, f in zip(chosen, index)]
+            others = [
+                _gather(_near(view_counts[j], far), f, geometry) for j, f in zip(chosen, index)
+            ]
             targets[k] = fuse_views(view_counts[k], *others)
             if seen is not None and visibility is not None:
                 mask = unpack(visibility[k], geometry.size)

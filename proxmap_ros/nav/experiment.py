@@ -74,9 +74,13 @@ def paired_gain(
 _STATE: dict[str, Any] = {}
 
 
-def _init(params: NavParams, episodes: list[Episode], keep: set[int]) -> None:
+def _init(params: NavParams, episodes: list[Episode], keep: set[int], pooled: bool) -> None:
     import torch
 
+    if pooled:  # stop signals are the parent's; Pool's closing SIGTERM ends us quietly
+        from ..shutdown import worker_init
+
+        worker_init()
     torch.set_num_threads(1)
     _STATE.update(params=params, episodes=episodes, keep=keep)
 
@@ -110,14 +114,16 @@ def run_tasks(
     results = []
     try:
         if workers <= 1:
-            _init(params, episodes, keep)
+            _init(params, episodes, keep, pooled=False)
             for t in tasks:
                 results.append(_work(t))
                 if bar:
                     bar.update()
         else:
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(workers, initializer=_init, initargs=(params, episodes, keep)) as pool:
+            with ctx.Pool(
+                workers, initializer=_init, initargs=(params, episodes, keep, True)
+            ) as pool:
                 for r in pool.imap(_work, tasks, chunksize=1):
                     results.append(r)
                     if bar:
@@ -334,6 +340,7 @@ def run_experiment(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
+    made_with = provenance(methods, params)  # before the run: what the code was when it started
     episodes = make_episodes(setting, n, seed, params)
     keep = set(range(min(figures, n)))
     results = run_tasks(methods, episodes, params, workers, progress, keep)
@@ -350,7 +357,6 @@ def run_experiment(
     )
     if command:
         md += f"\nCommand: `{command}`\n"
-    made_with = provenance(methods, params)
     md += provenance_markdown(made_with)
     (out / "results.md").write_text(md)
     episodes_json = [asdict(e) for e in episodes]
