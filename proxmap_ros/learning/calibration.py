@@ -7,20 +7,14 @@ say occupied if P(occ) >= t_occ, else free if P(free) >= t_free, else unknown. T
 *chooses* (t_occ, t_free), on validation rooms, never on test rooms, and stores them in the
 checkpoint config under ``"decision"``; everything that loads the model then applies them.
 
-Objective (``choose_thresholds``): maximise the mean of the three F1 scores of the
-evaluation-cell table, free and occupied F1 on the validation **evaluation cells** (unknown in
-the input, known in the target; ``metrics``) and unknown F1 on the **inpainting cells** (unknown
-in the input), subject to the free F1 not dropping more than ``free_f1_tolerance`` below the
-argmax rule's (the speed governor trusts free cells, so obstacles are not bought with free
-space). The unknown term keeps the rule from filling every cell: maximising free and occupied F1
-alone drives t_free to its floor (a filled cell is never wrong on the evaluation cells, whose
-target is known by definition), which would paint free space where the three views saw nothing
-and wreck the paper's all-cells protocol. ``objective="free_occupied"`` gives that two-term
-variant; ``"both"`` the mean of both protocols' six F1, ``"worse_protocol"`` the smaller of the
-two protocols' means (a fine-tune judged on both should not buy one with the other). A grid of
-thresholds is searched exactly on joint histograms of (P(free), P(occ)) per target class, so the
-search costs no extra forward passes. The argmax itself stays a candidate: a rule is only stored
-when it is better by the objective.
+Objective (``choose_thresholds``, ``OBJECTIVES``): by default the mean of free and occupied F1 on
+the validation **evaluation cells** (unknown in the input, known in the target; ``metrics``) and
+unknown F1 on the **inpainting cells**, with free F1 at most ``free_f1_tolerance`` below the
+argmax rule's (the governor trusts free cells). The unknown term keeps the rule from painting
+free space where no view saw anything, which maximising free and occupied F1 alone would do
+(``"free_occupied"``); ``"both"`` and ``"worse_protocol"`` also weigh the paper's all-cells F1.
+Thresholds are searched exactly on joint histograms of (P(free), P(occ)) per target class (no
+extra forward passes); the argmax stays a candidate, and a rule is stored only when it is better.
 
 The reliability diagram (``reliability``, ``plot_reliability``) bins each class's predicted
 probability on the inpainting cells (unknown in the input, whatever the target) and plots the

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,9 +32,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..core import grid as g
 from ..data.shards import DatasetError
-from . import metrics as M
 from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from .distributed import all_sum, average_gradients, rank, setup_distributed, world_size
 from .losses import (
@@ -47,13 +44,13 @@ from .losses import (
 )
 from .pairs import PairSet, epoch_batches, load_mix, make_batch
 from .train_log import write_log
+from .validation import device_for, machine, validate  # noqa: F401  (homed in learning.validation)
 from .unet import PatchDiscriminator
 from .variants import (
     CLASSIFICATION,
     GAN_L1_WEIGHT,
     Variant,
     build_model,
-    decode_outputs,
     get_variant,
     output_probs,
 )
@@ -96,63 +93,6 @@ class TrainSettings:
     # several training sets: their mix weights (sampling shares once normalised; pairs.load_mix),
     # None: every pair as often as any other
     mix: tuple[float, ...] | None = None
-
-
-def _device(settings: TrainSettings) -> torch.device:
-    if settings.device:
-        return torch.device(settings.device)
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-
-
-@torch.inference_mode()
-def validate(
-    model: nn.Module,
-    inputs: torch.Tensor,
-    targets: torch.Tensor,
-    spec: Variant,
-    batch: int,
-    device: torch.device,
-    weighting: LossSpec | None = None,
-    seen: torch.Tensor | None = None,
-) -> dict[str, float]:
-    """Validation loss (the discriminative / L1 term) and the table figures on this rank's
-    share (``seen``: the pairs' packed seen masks, ``pairs.PairSet``)."""
-    model.eval()
-    n = len(inputs)
-    idx_all = np.arange(rank(), n, world_size())
-    loss_sum, cells = 0.0, 0.0
-    cm_e = np.zeros((3, 3), np.int64)
-    for k in range(0, len(idx_all), batch):
-        idx = idx_all[k : k + batch]
-        x, y, raw, seen_b = make_batch(inputs, targets, idx, spec.task, False, None, device, seen)
-        out = model(x)
-        loss_sum += float(
-            reconstruction_loss(
-                out, y, spec.loss if not spec.gan else "l1", spec.task, weighting, raw == 0, seen_b
-            )
-        ) * len(idx)
-        cells += len(idx)
-        pred, _, _ = decode_outputs(out, spec.task)
-        in_cls = torch.as_tensor(M.count_classes_np(raw.cpu().numpy()))
-        tg_cls = torch.as_tensor(M.count_classes_np(targets[idx].numpy()))
-        mask = M.cell_masks(in_cls, tg_cls)["evaluation"]
-        cm_e += M.confusion(tg_cls, pred.cpu(), mask)
-    tot = all_sum([loss_sum, cells, *cm_e.ravel().tolist()], device)
-    cm = tot[2:].reshape(3, 3)
-    occupied, free = M.class_scores(cm, g.OCCUPIED), M.class_scores(cm, g.FREE)
-    model.train()
-    return {
-        "val_loss": float(tot[0] / max(tot[1], 1)),
-        "val_occupied_f1": occupied["f1"],
-        "val_occupied_precision": occupied["precision"],
-        "val_free_f1": free["f1"],
-        "val_accuracy": float(np.trace(cm) / cm.sum()) if cm.sum() else float("nan"),
-    }
-
-
-def machine() -> str:
-    """The machine a run trained on, for the model's config (timings mean little without it)."""
-    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cpus".strip()
 
 
 def _weighting(settings: TrainSettings, spec: Variant, pairs: PairSet) -> LossSpec:
@@ -358,7 +298,7 @@ def train(
     spec = get_variant(settings.variant)
     batch = settings.batch or spec.batch
     lr = settings.lr or (2e-4 if spec.gan else 1e-3)
-    device = _device(settings)
+    device = device_for(settings.device)
     if settings.threads:
         torch.set_num_threads(settings.threads)
     distributed = setup_distributed(device.type)
