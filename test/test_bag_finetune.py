@@ -73,14 +73,16 @@ def test_train_leaves_truth_unknown_cells_out_by_itself_on_a_bag_dataset(tmp_pat
 
 def test_a_strict_time_budget_cuts_the_epoch_and_keeps_what_it_trained(tmp_path, monkeypatch):
     import proxmap_ros.learning.training as T
+    import proxmap_ros.learning.validation as V
 
     tr = write_rooms(tmp_path / "train", 64, seed=1)
     va = write_rooms(tmp_path / "val", 8, seed=2)
     batches = []
     make_batch = T.make_batch
-    monkeypatch.setattr(
-        T, "make_batch", lambda *a, **k: (batches.append(1), make_batch(*a, **k))[1]
-    )
+    for module in (T, V):  # training's batches and validation's
+        monkeypatch.setattr(
+            module, "make_batch", lambda *a, **k: (batches.append(1), make_batch(*a, **k))[1]
+        )
     for strict in (False, True):
         batches.clear()
         settings = TrainSettings(
