@@ -29,7 +29,7 @@ from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver
 from .frames import Trajectory, poses, static_tree
 from .io import BagError, BagReader, normalise_topic, typestore
-from .selfsup import BagScans, coverage_error
+from .selfsup import BagScans, poses_at
 from .visibility import depth_visibility, pack
 
 __all__ = [
@@ -208,14 +208,7 @@ def bag_depth_frames(
             + (f" (refused: {dropped})" if dropped else "")
         )
     st = np.asarray(stamps, dtype=np.int64)
-    p = np.full((len(st), 3), np.nan)
-    for k, s in enumerate(st):
-        pose = trajectory.at(int(s))
-        if pose is not None:
-            p[k] = pose
-    known = np.isfinite(p).all(axis=1)
-    if not known.any():
-        raise BagError(coverage_error(bag, trajectory, st, image_t, "image"))
+    p, known = poses_at(bag, trajectory, st, image_t, "image")
     grids = np.stack(counts).astype(COUNT_DTYPE)
     return BagScans(
         bag=bag,

@@ -101,6 +101,22 @@ def scan_topic(topics: dict, topic: str | None, path) -> str:
     return "/scan" if "/scan" in scans else scans[0]
 
 
+def poses_at(
+    bag, trajectory: Trajectory, stamps: np.ndarray, topic: str, what: str = "scan"
+) -> tuple[np.ndarray, np.ndarray]:
+    """(poses (N, 3), NaN where unknown; known (N,) bool) at the stamps; BagError with
+    ``coverage_error``'s line when the trajectory covers none of them."""
+    p = np.full((len(stamps), 3), np.nan)
+    for k, s in enumerate(stamps):
+        pose = trajectory.at(int(s))
+        if pose is not None:
+            p[k] = pose
+    known = np.isfinite(p).all(axis=1)
+    if not known.any():
+        raise BagError(coverage_error(bag, trajectory, stamps, topic, what))
+    return p, known
+
+
 def coverage_error(
     bag, trajectory: Trajectory, stamps: np.ndarray, topic: str, what: str = "scan"
 ) -> str:
@@ -210,14 +226,7 @@ def bag_scans(
             + (f" (refused: {dropped})" if dropped else "")
         )
     st = np.asarray(stamps, dtype=np.int64)
-    p = np.full((len(st), 3), np.nan)
-    for k, s in enumerate(st):
-        pose = trajectory.at(int(s))
-        if pose is not None:
-            p[k] = pose
-    known = np.isfinite(p).all(axis=1)
-    if not known.any():
-        raise BagError(coverage_error(bag, trajectory, st, topic))
+    p, known = poses_at(bag, trajectory, st, topic)
     return BagScans(
         bag=bag,
         topic=topic,
