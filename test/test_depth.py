@@ -462,3 +462,23 @@ def test_camera_info_with_an_absurd_focal_length_is_refused(f):
         79.5,
         79.5,
     )
+
+
+def test_the_message_decoder_refuses_what_the_node_refuses_and_reads_what_it_reads():
+    """``decode_depth_message`` is the one decoder of the node, the bag reader and
+    calibrate-depth: a CameraInfo for another image size is refused, a matching one is read."""
+    from types import SimpleNamespace
+
+    from proxmap_ros.core.depth_image import decode_depth_message
+
+    mm = np.full((4, 6), 1500, dtype="<u2")
+    image = SimpleNamespace(
+        data=mm.tobytes(), encoding="16UC1", height=4, width=6, step=12, is_bigendian=False
+    )
+    k = [300.0, 0.0, 3.0, 0.0, 300.0, 2.0, 0.0, 0.0, 1.0]
+    depth, intrinsics = decode_depth_message(image, SimpleNamespace(k=k, width=6, height=4))
+    assert intrinsics == (300.0, 300.0, 3.0, 2.0)
+    assert np.allclose(depth, 1.5)
+    with pytest.raises(InputRejected) as err:
+        decode_depth_message(image, SimpleNamespace(k=k, width=8, height=4))
+    assert err.value.reason == "size_mismatch"

@@ -3,10 +3,11 @@ fused from. No rclpy.
 
 The laser's counterpart is ``selfsup.bag_scans``; both return a ``BagScans``, so the motion truth,
 the pairs and the scoring take either. Every image becomes counts with ``core.depth``'s
-``depth_to_counts`` exactly as the occupancy_mapper makes them: the image decoded by
-``decode_depth_image`` (16UC1 millimetres or 32FC1 metres), the intrinsics of the CameraInfo the
-mapper would match (the nearest in stamp within ``camera_info_tolerance_s``, else the newest read
-so far; an image before any CameraInfo waits for the first, as in the node), and the camera mount
+``depth_to_counts`` exactly as the occupancy_mapper makes them: the image and its intrinsics
+decoded by ``core.depth_image.decode_depth_message`` (16UC1 millimetres or 32FC1 metres), with
+the CameraInfo the mapper would match (the nearest in stamp within ``camera_info_tolerance_s``,
+else the newest read so far; an image before any CameraInfo waits for the first, as in the
+node), and the camera mount
 from the bag's ``/tf_static`` through the mapper's ``MountResolver``, or from the ``camera.*``
 values that ``proxmap calibrate-depth`` printed (``mount``), which then replace ``/tf_static`` as
 ``use_tf_static:=false`` does in the node. The input and the view of a depth frame are the same
@@ -22,7 +23,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..core.depth import DepthCameraModel, check_camera_info, decode_depth_image, depth_to_counts
+from ..core.depth import DepthCameraModel, depth_to_counts
+from ..core.depth_image import decode_depth_message
 from ..core.errors import InputRejected
 from ..core.grid import COUNT_DTYPE
 from ..core.stamps import stamp_ns
@@ -157,17 +159,7 @@ def bag_depth_frames(
         if not mount:
             mount_text = m.source + (f" ({m.problem})" if m.problem else "")
         try:
-            fx, fy, cx, cy = check_camera_info(
-                info.k, info.width, info.height, img.width, img.height
-            )
-            depth = decode_depth_image(
-                bytes(img.data),
-                img.encoding,
-                img.height,
-                img.width,
-                img.step,
-                bool(img.is_bigendian),
-            )
+            depth, (fx, fy, cx, cy) = decode_depth_message(img, info)
             view = depth_to_counts(depth, fx, fy, cx, cy, m.model)
         except InputRejected as err:
             refuse(err.reason)

@@ -70,7 +70,7 @@ def calibrate_bag(
 
     from ..bag.frames import static_tree
     from ..bag.io import BagReader, typestore
-    from ..core.depth import check_camera_info, decode_depth_image
+    from ..core.depth_image import decode_depth_message
     from ..core.errors import InputRejected
     from ..core.floor_plane import FloorFit, combine_fits, fit_floor, optical_points
     from ..core.tf_tree import camera_mount
@@ -105,17 +105,7 @@ def calibrate_bag(
             img = store.deserialize_cdr(m.data, m.msgtype)
             frame_id, size = img.header.frame_id, (int(img.width), int(img.height))
             try:
-                fx, fy, cx, cy = check_camera_info(
-                    info.k, info.width, info.height, img.width, img.height
-                )
-                depth = decode_depth_image(
-                    bytes(img.data),
-                    img.encoding,
-                    img.height,
-                    img.width,
-                    img.step,
-                    bool(img.is_bigendian),
-                )
+                depth, (fx, fy, cx, cy) = decode_depth_message(img, info)
             except InputRejected as err:
                 refused[err.reason] = refused.get(err.reason, 0) + 1
                 continue

@@ -21,6 +21,7 @@ __all__ = [
     "check_image_size",
     "check_intrinsics",
     "decode_depth_image",
+    "decode_depth_message",
 ]
 
 ENCODINGS = ("16UC1", "32FC1")
@@ -140,3 +141,14 @@ def check_image_size(width: int, height: int, max_pixels: int | None) -> None:
             f"image is {width}x{height} = {int(width) * int(height)} pixels, "
             f"more than the {max_pixels} allowed (depth.max_pixels)",
         )
+
+
+def decode_depth_message(image: Any, info: Any) -> tuple[np.ndarray, Intrinsics]:
+    """(depth in metres, (fx, fy, cx, cy)) of a sensor_msgs/Image and the CameraInfo that serves
+    it: any objects with those messages' fields (rclpy's, or rosbags' decoded ones), so that the
+    node, the bag reader and calibrate-depth refuse the same inputs for the same reasons."""
+    intrinsics = check_camera_info(info.k, info.width, info.height, image.width, image.height)
+    depth = decode_depth_image(
+        image.data, image.encoding, image.height, image.width, image.step, image.is_bigendian
+    )
+    return depth, intrinsics

@@ -42,8 +42,7 @@ from std_msgs.msg import Header
 from ..core.cache import GeometryCache
 from ..core.depth import DEPTH_PARAMETERS, DepthCameraModel, depth_to_counts
 from ..core.depth import lower_image_obstacle_share
-from ..core.depth_image import check_camera_info, check_image_size, check_intrinsics
-from ..core.depth_image import decode_depth_image
+from ..core.depth_image import check_image_size, check_intrinsics, decode_depth_message
 from ..core.errors import InputRejected
 from ..core.floor_check import FloorCheck
 from ..core.grid import encode_counts
@@ -439,12 +438,7 @@ class OccupancyMapperNode(ManagedNode):
         def counts():
             check_image_size(msg.width, msg.height, self.max_pixels)
             info = self.camera_infos.match(msg.header.stamp)
-            fx, fy, cx, cy = check_camera_info(
-                info.k, info.width, info.height, msg.width, msg.height
-            )
-            depth = decode_depth_image(
-                msg.data, msg.encoding, msg.height, msg.width, msg.step, bool(msg.is_bigendian)
-            )
+            depth, (fx, fy, cx, cy) = decode_depth_message(msg, info)
             model = self._mount(msg.header.frame_id).model
             counts = depth_to_counts(depth, fx, fy, cx, cy, model, cache=self.tables)
             problem = self.floor_check.add(
