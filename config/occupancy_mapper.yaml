@@ -31,8 +31,8 @@ occupancy_mapper:
       y: 0.0
       yaw: 0.0
       # fov: rad, centred on the laser's +x; 0 = all beams. Left out on purpose: the launch file
-      # sets it from the input's model (proxmap_ros/inputs.py: 1.5708, the 90 degrees the laser
-      # model was trained on); set it here only for a model trained on another field of view.
+      # sets it from the input's table (proxmap_ros/inputs.py: 0, every beam, chosen on the
+      # validation buildings); set it here to crop, e.g. 1.5708 for the paper's 90 degrees.
       mode: polygon            # polygon (visibility polygon) | beams
       polygon_max_gap: 0.2     # m
       inf_clears: true         # REP-117 +inf clears up to range_max

@@ -4,7 +4,7 @@
 
 ``input`` picks the occupancy_mapper's sensor and, from the same table (proxmap_ros/inputs.py,
 which ``proxmap demo`` and ``python -m proxmap_ros.nodes.composition`` read too), the model
-trained on that kind of map and the laser field of view it was trained with. Each node then reads
+trained on that kind of map and the chain's laser field of view (every beam). Each node then reads
 config/<node>.yaml from the package's share directory when that file exists, and the launch
 arguments override what they name (``model:=/path/to/model.pt``). The nodes are lifecycle
 nodes: by default (``managed:=true``) they start unconfigured and this file configures them, then

@@ -27,8 +27,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "proxmap_ros"
 TRUTH = PACKAGE / "inputs.py"
 MODEL_FILES = sorted({p.model_file for p in PROFILES.values()})
 
-#: Fields of view that are not the chain's: the simulator's laser hardware, which the chain's crop
-#: (inputs.LASER_TRAINING_FOV_DEG) is chosen to match but does not set.
+#: Fields of view that are not the chain's (inputs.LASER_FOV_DEG): the simulator's laser hardware.
 HARDWARE: dict[tuple[str, str], str] = {
     ("sim/render.py", "fov_deg ="): "LaserSpec's default: a simulated laser's own field of view",
     ("sim/collect.py", "laser_fov_deg ="): "the simulated Hokuyo of the Table III laser robots",
@@ -38,9 +37,7 @@ HARDWARE: dict[tuple[str, str], str] = {
 #: Code of other branches that still names a model file or the chain's field of view, to be read
 #: from inputs.py there. The test fails for anything listed nowhere, and for an entry that has
 #: gone (shrink the list).
-NOT_YET: dict[tuple[str, str], str] = {
-    ("sim/simbags.py", "truth_laser_fov_deg ="): "the sim bags' truth crop: the chain's crop",
-}
+NOT_YET: dict[tuple[str, str], str] = {}
 KNOWN = {**HARDWARE, **NOT_YET}
 
 

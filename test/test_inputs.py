@@ -3,7 +3,8 @@ composition.
 
 Issue 10, item 13: ``ros2 launch ... input:=scan`` and ``composition --input scan`` kept the depth
 model and every laser beam while ``proxmap demo --input scan`` used the laser model cropped to the
-90 degrees it was trained on. All three now read ``proxmap_ros.inputs.PROFILES``.
+90 degrees. All three now read ``proxmap_ros.inputs.PROFILES`` (whose laser field of view is
+every beam since issue 17, item 4; the paper's 90 degrees is an option).
 """
 
 from __future__ import annotations
@@ -16,7 +17,15 @@ import pytest
 import yaml
 from conftest import REPO
 
-from proxmap_ros.inputs import PROFILES, profile
+from proxmap_ros.core.laser import LASER_PARAMETERS
+from proxmap_ros.inputs import (
+    LASER_FOV_DEG,
+    PAPER_LASER_FOV_DEG,
+    PROFILES,
+    laser_fov_model,
+    laser_fov_parameter,
+    profile,
+)
 from proxmap_ros.launch_plan import ARGUMENTS, chain_nodes, flag
 
 
@@ -25,10 +34,30 @@ def test_the_table_pairs_each_input_with_its_own_packaged_model():
     assert profile("depth").model_path().name == "proxmap.pt"
     for p in PROFILES.values():
         assert p.model_path().is_file(), p.model_path()
-    # exactly the simulator's crop
-    assert profile("scan").mapper_parameters["laser.fov"] == math.pi / 2
+    # every beam, said to the mapper as its own "every beam"
+    assert LASER_FOV_DEG == 0.0
+    assert profile("scan").mapper_parameters["laser.fov"] == 0.0
     with pytest.raises(ValueError, match="one of depth, scan"):
         profile("sonar")
+
+
+@pytest.mark.parametrize(
+    "degrees, parameter, model",
+    [
+        (LASER_FOV_DEG, 0.0, None),
+        (PAPER_LASER_FOV_DEG, math.pi / 2, math.pi / 2),
+        (360.0, 2 * math.pi, 2 * math.pi),
+    ],
+)
+def test_a_field_of_view_in_degrees_means_one_thing_to_the_node_and_to_the_model(
+    degrees, parameter, model
+):
+    """The CLIs' degrees (0 = every beam), the node's laser.fov (0.0) and LaserModel.fov (None)."""
+    assert laser_fov_parameter(degrees) == pytest.approx(parameter)
+    assert LASER_PARAMETERS.settings({"laser.fov": laser_fov_parameter(degrees)}).fov == (
+        None if model is None else pytest.approx(model)
+    )
+    assert laser_fov_model(degrees) == (None if model is None else pytest.approx(model))
 
 
 def test_launch_plan_for_scan_loads_the_laser_model_and_its_field_of_view():
@@ -36,7 +65,7 @@ def test_launch_plan_for_scan_loads_the_laser_model_and_its_field_of_view():
     assert list(nodes) == ["occupancy_mapper", "predictor", "speed_governor"]
     mapper = nodes["occupancy_mapper"].parameters
     # implied by the input first, then the package's config file, then the launch arguments
-    assert mapper[0]["laser.fov"] == math.pi / 2
+    assert mapper[0]["laser.fov"] == 0.0
     assert mapper[1].endswith("config/occupancy_mapper.yaml")
     assert mapper[-1]["input"] == "scan"
     predictor = nodes["predictor"].parameters
@@ -113,7 +142,8 @@ def test_composition_scan_defaults_yield_to_the_command_line(tmp_path):
     stages = [s for s in CHAIN if s.name in ("occupancy_mapper", "predictor")]
     defaults = profile("scan").chain_defaults()
     for cli, fov in (
-        ([], math.pi / 2),
+        ([], None),  # every beam: laser.fov 0.0
+        (["--ros-args", "-p", "occupancy_mapper:laser.fov:=1.5707963267948966"], math.pi / 2),
         (["--ros-args", "-p", "occupancy_mapper:laser.fov:=3.0"], 3.0),
     ):
         ctx = rclpy.Context()
@@ -129,9 +159,10 @@ def test_composition_scan_defaults_yield_to_the_command_line(tmp_path):
             nodes = {stage.name: node for stage, node in built}
             try:
                 assert nodes["occupancy_mapper"].get_parameter("laser.fov").value == pytest.approx(
-                    fov
+                    fov or 0.0
                 )
-                assert nodes["occupancy_mapper"].laser.fov == pytest.approx(fov)
+                laser_fov = nodes["occupancy_mapper"].laser.fov
+                assert laser_fov is None if fov is None else laser_fov == pytest.approx(fov)
                 assert nodes["predictor"].get_parameter("model").value.endswith("proxmap_laser.pt")
             finally:
                 for node in nodes.values():

@@ -18,6 +18,10 @@ from proxmap_ros.bag.motion_truth import (
 )
 from proxmap_ros.bag.selfsup import bag_pairs
 from proxmap_ros.core import grid as g
+from proxmap_ros.inputs import PAPER_LASER_FOV_DEG
+
+#: LaserModel.fov of the paper's crop (the chain's default is every beam)
+PAPER_FOV = math.radians(PAPER_LASER_FOV_DEG)
 
 
 def test_resampling_moves_evidence_by_the_relative_pose():
@@ -57,7 +61,8 @@ def test_views_are_the_next_metres_of_the_drive_and_close_poses_nearby_in_time()
 
 
 def test_on_the_simulator_drive_the_motion_truth_agrees_with_the_true_map():
-    pairs = bag_pairs(SCAN_BAG)
+    # input at the paper's 90 degree crop (of the bag's 270): the truth has the most to add there
+    pairs = bag_pairs(SCAN_BAG, fov=PAPER_FOV)
     assert pairs.usable.mean() >= 0.9
     h = laser_height()
     walls = selected(world(), in_band(h, h))
@@ -84,7 +89,7 @@ def test_on_the_simulator_drive_the_motion_truth_agrees_with_the_true_map():
 
 @needs_intel
 def test_on_the_intel_drive_most_frames_get_a_truth_that_knows_more_than_the_input(tmp_path):
-    pairs = bag_pairs(intel_slice(tmp_path / "intel", 120))
+    pairs = bag_pairs(intel_slice(tmp_path / "intel", 120), fov=PAPER_FOV)  # of 180 degrees
     assert (
         pairs.mount == "tf_static base_link -> laser"
         and pairs.trajectory_source == "odometry /odom"

@@ -6,14 +6,13 @@ into counts with ``core.laser`` exactly as the occupancy_mapper does (the mount 
 ``/tf_static`` through the static tree, the same ``MountResolver``), takes each scan's pose from
 the bag's odometry (or ``/tf``) and fuses the motion ground truth (``motion_truth``). Two counts
 per scan: the *input* with the mapper's field of view (what the predictor sees live: by default
-the chain's crop, ``inputs.LASER_TRAINING_FOV_DEG``), and the *view* with every beam (what the
-scan contributes to other frames' targets and its own: the robot did see it).
+the chain's, ``inputs.LASER_FOV_DEG``: every beam, so the two are one grid), and the *view* with
+every beam (what the scan contributes to other frames' targets and its own: the robot did see it).
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +23,7 @@ from ..core.grid import COUNT_DTYPE, PROXIMAL_GRID, GridGeometry
 from ..core.laser import LaserModel, scan_to_counts
 from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver, flip_scan
-from ..inputs import LASER_TRAINING_FOV_DEG
+from ..inputs import LASER_FOV_DEG, laser_fov_model
 from .frames import Trajectory, poses, static_tree
 from .io import BagError, BagReader, typestore
 from .motion_truth import MotionTruth, MotionTruthSettings, motion_truth
@@ -42,8 +41,9 @@ __all__ = [
 ]
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
-#: the field of view the chain crops scans to (``inputs.py``), as ``proxmap demo`` does
-DEFAULT_FOV = math.radians(LASER_TRAINING_FOV_DEG)
+#: the chain's laser field of view (``inputs.LASER_FOV_DEG``), as ``proxmap demo`` maps: None =
+#: every beam (``LaserModel.fov``)
+DEFAULT_FOV = laser_fov_model(LASER_FOV_DEG)
 
 
 @dataclass

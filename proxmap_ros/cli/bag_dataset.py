@@ -10,7 +10,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES
+from ..inputs import LASER_FOV_DEG, PAPER_LASER_FOV_DEG, PROFILES, laser_fov_model
 from . import CliError
 
 HELP = (
@@ -66,9 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fov",
         type=float,
-        default=LASER_TRAINING_FOV_DEG,
+        default=LASER_FOV_DEG,
         help="laser input field of view in degrees, as the mapper's laser.fov (default: the "
-        "chain's crop, proxmap_ros/inputs.py; 0 = every beam)",
+        f"chain's, {LASER_FOV_DEG:g} = every beam, proxmap_ros/inputs.py; "
+        f"{PAPER_LASER_FOV_DEG:g} = the paper's crop)",
     )
     parser.add_argument(
         "--train-fraction",
@@ -215,7 +216,7 @@ def main(args: argparse.Namespace) -> int:
             args.bags,
             args.out,
             topic=args.topic,
-            fov=math.radians(args.fov) if args.fov > 0 else None,
+            fov=laser_fov_model(args.fov),
             split=split,
             truth=truth,
             overwrite=args.force,

@@ -36,7 +36,14 @@ import sys
 import time
 from pathlib import Path
 
-from ..inputs import LASER_TRAINING_FOV_DEG, PROFILES, profile
+from ..inputs import (
+    LASER_FOV_DEG,
+    PAPER_LASER_FOV_DEG,
+    PROFILES,
+    laser_fov_model,
+    laser_fov_parameter,
+    profile,
+)
 from . import CliError
 
 HELP = (
@@ -83,9 +90,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fov",
         type=float,
-        default=LASER_TRAINING_FOV_DEG,
-        help="laser mapper field of view in degrees (laser.fov; default "
-        f"{LASER_TRAINING_FOV_DEG:g}, the shipped model's: proxmap_ros/inputs.py)",
+        default=LASER_FOV_DEG,
+        help="laser mapper field of view in degrees, as the mapper's laser.fov (default: the "
+        f"chain's, {LASER_FOV_DEG:g} = every beam, proxmap_ros/inputs.py; "
+        f"{PAPER_LASER_FOV_DEG:g} = the paper's crop)",
     )
     parser.add_argument(
         "--start-fraction",
@@ -114,7 +122,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _demo_argv(args, bag: Path, out: Path, sensor: str = "scan", mount=None) -> list[str]:
     """``proxmap demo`` arguments that run the chain on ``bag`` as bag-eval scores it."""
     if sensor == "scan":
-        params = [f"occupancy_mapper:laser.fov:={math.radians(args.fov) if args.fov > 0 else 0.0}"]
+        params = [f"occupancy_mapper:laser.fov:={laser_fov_parameter(args.fov)}"]
     else:  # a calibrate-depth mount replaces /tf_static, offline and in the chain alike
         params = [f"occupancy_mapper:camera.{k}:={v!r}" for k, v in (mount or {}).items()]
         params += ["occupancy_mapper:use_tf_static:=false"] if mount else []
@@ -169,7 +177,7 @@ def main(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    fov = math.radians(args.fov) if args.fov > 0 else None
+    fov = laser_fov_model(args.fov)
     with tqdm(total=topics[topic].count, desc=f"{sensor} frames", unit="frame") as bar:
         _, scans = bag_frames(args.bag, sensor, topic, fov=fov, mount=mount, progress=bar.update)
     first = int(round(args.start_fraction * len(scans.stamps_ns)))
@@ -266,6 +274,8 @@ def main(args: argparse.Namespace) -> int:
     report = {
         "bag": str(args.bag),
         "input": sensor,
+        # the laser input's field of view in degrees, as --fov (0 = every beam); None for depth
+        "laser_fov_deg": args.fov if sensor == "scan" else None,
         "camera_mount": mount,
         "models": [{"name": n, "path": str(m), "role": roles[n]} for n, m in zip(labels, models)],
         "frames_scored": len(scored),
@@ -347,6 +357,14 @@ def _machine() -> str:
     return machine() + " (bag-eval runs on the CPU)"
 
 
+def _fov_text(degrees) -> str:
+    """'Laser input: ...' for report.md (nothing for a depth bag)."""
+    if degrees is None:
+        return ""
+    width = "every beam" if degrees <= 0 else f"{degrees:g} degrees"
+    return f"Laser input: {width} (--fov {degrees:g}). "
+
+
 def _pct(x) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
 
@@ -400,7 +418,8 @@ def _markdown(report) -> str:
         report["command"],
         "```",
         "",
-        f"Mount: {report['mount']}; poses: {report['poses']}. {report['usable_truth']} of the "
+        _fov_text(report.get("laser_fov_deg"))
+        + f"Mount: {report['mount']}; poses: {report['poses']}. {report['usable_truth']} of the "
         f"{report['frames_with_truth_fused']} frames fused (of {report['frames_in_bag']}) have "
         "usable motion "
         "ground truth (it knows "

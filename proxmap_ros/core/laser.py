@@ -130,8 +130,8 @@ LASER_PARAMETERS = ParamTable(
             "fov",
             "laser.fov",
             "use only beams within this field of view, centred on the laser's +x [rad]; 0 = "
-            "every beam. The chain launchers set the field of view the laser model was trained "
-            "with (proxmap_ros/inputs.py)",
+            "every beam. The chain launchers set the chain's (proxmap_ros/inputs.py: every "
+            "beam; 1.5708 = the paper's 90 degree crop)",
             none_value=0.0,
             min_value=0.0,
             max_value=2 * math.pi,

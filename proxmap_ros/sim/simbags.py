@@ -10,8 +10,9 @@
   ``laser``), the same odometry, command and plan topics, and ``/tf_static`` (base_link -> laser);
 - ``<name>_truth.npz``: per sensor frame the stamp, the robot's pose in ``odom``, the input
   counts the occupancy_mapper should produce (depth defaults; laser with ``laser.fov`` = 90
-  degrees, as the laser dataset) and the paper's fused three-view targets for the same pose
-  (the evaluation ground truth), plus the world's true free-space map;
+  degrees, the paper's crop, as the laser dataset: the chain's default keeps all 270) and the
+  paper's fused three-view targets for the same pose (the evaluation ground truth), plus the
+  world's true free-space map;
 - ``<name>_world.json``: the world (oriented obstacle footprints in ``odom``) and the settings.
 
 ``odom`` is the world frame. Sensor mounting matches the occupancy_mapper's defaults, so the
@@ -38,6 +39,7 @@ from ..core.grid import fuse_views
 from ..core.laser import LaserModel, scan_to_counts
 from ..core.stamps import set_stamp, split_ns
 from ..core.transforms import quaternion_from_yaw
+from ..inputs import PAPER_LASER_FOV_DEG
 from .collect import CollectionParams
 from .depth_sensor import DEPTH_SENSORS, StereoDepth, dark_surfaces, surface_ids
 from .drive import PathDrive, plan_path
@@ -74,7 +76,8 @@ class SimBagSettings:
     laser_fov_deg: float = 270.0
     laser_beams: int = 1081
     laser_range_max: float = 20.0
-    truth_laser_fov_deg: float = 90.0  # the laser dataset's field of view
+    # the truth's crop: the paper's 90 degrees, as the laser dataset (the bundled bags' truth)
+    truth_laser_fov_deg: float = PAPER_LASER_FOV_DEG
     name: str = "sim_living"
     # "ideal": the renderer's exact depth (the bundled bags); "realistic": a RealSense / OAK-D
     # class camera (``sim.depth_sensor.StereoDepth``: noise, quantisation, missing pixels)
