@@ -18,8 +18,8 @@ from proxmap_ros.sim.world import world_from_primitives
 pytestmark = pytest.mark.skipif(not model_path("proxmap.pt").is_file(), reason="no packaged model")
 
 
-def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
-    # a 4 m x 2.4 m room with a box to pass on the way
+def _box_room(folder):
+    """A 4 m x 2.4 m room with a box to pass on the way, and its world file in ``folder``."""
     walls = [
         (2.0, -0.1, 0.0, 2.2, 0.1, 0.0, 2.5),
         (2.0, 2.5, 0.0, 2.2, 0.1, 0.0, 2.5),
@@ -29,8 +29,13 @@ def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
     world = world_from_primitives(
         boxes=walls + [(2.0, 1.7, 0.0, 0.25, 0.25, 0.0, 0.6)], floor_rects=[(0.0, 0.0, 4.0, 2.4)]
     )
-    path = tmp_path / "world.json"
+    path = folder / "world.json"
     path.write_text(json.dumps(world_description(world)))
+    return world, path
+
+
+def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
+    world, path = _box_room(tmp_path)
     params = NavParams()
     room = room_nav_of(world, params)
     start, goal, yaw = (0.7, 0.9), (3.1, 0.9), 0.0
@@ -53,6 +58,52 @@ def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
     assert offline.success and not offline.collision
     assert ros.timeouts == 0  # lock-step never had to give up waiting for the chain
     assert abs(ros.sct - offline.sct) < 0.35
+
+
+def test_navigate_ros_maps_the_sim_robots_scans_as_the_offline_runner(tmp_path, context):
+    """proxmap-laser through the real nodes: the sim robot's laser is the offline runner's (the
+    paper's 90 degrees), and the mapper, with the parameters node_parameters gives it, makes of
+    the scan it publishes the offline runner's observed counts (nav.methods.sense), cell for
+    cell, whatever the chain's own laser field of view (inputs.LASER_FOV_DEG)."""
+    import dataclasses
+    import math
+
+    import numpy as np
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import LaserScan
+
+    from proxmap_ros.core.laser import LaserModel, scan_to_counts
+    from proxmap_ros.nav.methods import method, sense
+    from proxmap_ros.nodes.occupancy_mapper import parameters
+    from proxmap_ros.nodes.ros_runner import node_parameters
+    from proxmap_ros.nodes.sim_robot import SimRobotNode
+    from proxmap_ros.sim.render import NO_NOISE
+    from proxmap_ros.sim.simbags import scan_msg
+
+    world, path = _box_room(tmp_path)
+    params = NavParams()
+    room = room_nav_of(world, params)
+    ep = Episode(0, "custom", "custom", 0, (0.7, 0.9), 0.0, (3.1, 0.9), 1, 1.0, 1.0)
+    p = node_parameters(method("proxmap-laser"), ep, params, str(path))
+    robot = SimRobotNode(context=context, parameter_overrides=p["sim_robot"], nav_params=params)
+    try:
+        laser = robot.laser
+    finally:
+        robot.destroy_node()
+    assert laser == room.collect.laser() and laser.fov_deg == 90.0
+    table = parameters("scan")
+    chain = table.settings({**table.defaults(), **p["occupancy_mapper"]}, LaserModel())
+    narrower = dataclasses.replace(chain, fov=math.radians(60.0))
+    for pose in ((0.7, 0.9, 0.0), (2.0, 0.6, 1.2), (3.2, 1.5, -2.5)):
+        ranges = room.renderer.laser_scan(pose, (0.0, 0.0, 0.0), laser, NO_NOISE)
+        # as the mapper receives it: through the wire format (its float32 angles)
+        msg = deserialize_message(serialize_message(scan_msg(0, ranges, laser, 10)), LaserScan)
+        received = (msg.ranges, msg.angle_min, msg.angle_max, msg.angle_increment)
+        limits = (msg.range_min, msg.range_max)
+        offline = sense(room.renderer, pose, "laser", room.collect, NO_NOISE, None)
+        np.testing.assert_array_equal(scan_to_counts(*received, *limits, chain), offline)
+        # what the comparison would see of a chain that cropped the sim robot's laser
+        assert not np.array_equal(scan_to_counts(*received, *limits, narrower), offline)
 
 
 @pytest.mark.parametrize(

@@ -42,7 +42,11 @@ def node_parameters(
     m, ep: Episode, params: NavParams, world_file: str | None = None
 ) -> dict[str, dict]:
     """Each node's parameters for one episode: the input's chain defaults (``inputs.py``), and
-    every navigation setting a node has a parameter for, forwarded through the nodes' tables."""
+    every navigation setting a node has a parameter for, forwarded through the nodes' tables.
+
+    The laser chain keeps every beam (``inputs.LASER_FOV_DEG``), as the offline runner maps the
+    sim robot's 90 degree scans (``CollectionParams.laser_model``: no crop), so both runners see
+    the same grid (``test_nav_ros``)."""
     from ..core.completion import CONFIDENCE_PARAMETERS
     from ..core.governor import GOVERNOR_PARAMETERS, GovernorSettings
     from ..inputs import profile

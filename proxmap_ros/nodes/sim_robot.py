@@ -43,7 +43,6 @@ from ..ros.grid_msgs import grid_from_msg
 from ..ros.parameters import as_parameters, declare
 from ..ros.run import run_node
 from ..sim.lockstep import LockStep, LockStepSettings
-from ..sim.render import CameraSpec, LaserSpec
 from ..sim.simbags import (
     BASE_FRAME,
     camera_info_msg,
@@ -114,8 +113,10 @@ class SimRobotNode(Node):
         self.navigator = Navigator(room, goal, nav)
         self.p = p
         self.input = p["input"]
-        self.camera = CameraSpec()
-        self.laser = LaserSpec()
+        # the offline runner's sensors (nav.methods.sense reads room.collect), so that --ros maps
+        # what it maps: the paper's 90 degree laser, the 160x160 90 degree camera
+        self.camera = room.collect.camera()
+        self.laser = room.collect.laser()
         self.noise = room.collect.sensor_noise(room.world)
         self.msg_type = CMD_VEL_TYPES[p["cmd_vel_type"]]
 
