@@ -27,6 +27,11 @@ TARGET_SCANS = 6000
 TARGET_MINUTES = 20.0
 
 
+def fov_name(fov) -> str:
+    """The laser input of a bag-dataset summary's ``input_fov`` (rad; None = every beam)."""
+    return "every-beam" if fov is None else f"{math.degrees(fov):.0f}-degree"
+
+
 def pct(x) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
 
@@ -161,7 +166,16 @@ def main(argv=None) -> int:
         f"{bag['topic']} "
         f"(180 degrees, one every ~0.7 m of driving); mount {bag['mount']}; poses from "
         f"{bag['poses']}. "
-        f"Shipped model: `{times['shipped_model']}` (sha256 `{times['shipped_sha256'][:16]}...`).",
+        f"Shipped model: `{times['shipped_model']}` (sha256 `{times['shipped_sha256'][:16]}...`). "
+        f"Laser input: {fov_name(ds.get('input_fov')).replace('-', ' ')} in bag-dataset, "
+        + (
+            "(not recorded)"
+            if "laser_fov_deg" not in be
+            else "every beam"
+            if not be["laser_fov_deg"]
+            else f"{be['laser_fov_deg']:g} degrees"
+        )
+        + " in bag-eval (`--fov`; the default is the chain's, `proxmap_ros/inputs.py`).",
         "",
         "## Targets",
         "",
@@ -179,7 +193,8 @@ def main(argv=None) -> int:
         "",
         f"The truth knows {pct(bag['truth']['truth_known_fraction'].get('mean'))} of each grid on "
         "average, the "
-        f"90-degree input {pct(bag['truth'].get('input_known_fraction', {}).get('mean'))}; "
+        f"{fov_name(ds.get('input_fov'))} input "
+        f"{pct(bag['truth'].get('input_known_fraction', {}).get('mean'))}; "
         f"{bag['truth']['views_per_frame'].get('mean', 0):.1f} views fused per frame. Pairs: "
         "train "
         f"{bag['pairs']['train']}, validation {bag['pairs']['val']}, test {bag['pairs']['test']} "
