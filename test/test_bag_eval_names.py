@@ -14,6 +14,7 @@ from test_real_bags import _proxmap, intel_slice, needs_intel
 
 from proxmap_ros.bag.io import BagError, BagReader, header_stamp_ns, write_tail
 from proxmap_ros.cli.bag_scoring import model_names
+from proxmap_ros.inputs import LASER_FOV_DEG
 
 
 def test_models_are_named_by_file_name_and_by_path_where_two_share_one():
@@ -88,6 +89,10 @@ def test_bag_eval_names_two_model_files_by_name_and_scores_the_tail(tmp_path):
     with BagReader(tmp_path / "eval" / "scored_part") as reader:
         assert 19 <= reader.topics["/scan"].count <= 21
     assert report["frames_without_output"] == 0 and report["input_mismatches"] == 0
+    # the chain's default field of view, said; the node (laser.fov 0.0) and the offline mapper
+    # (LaserModel.fov None) kept the same beams: no input mismatches above
+    assert report["laser_fov_deg"] == LASER_FOV_DEG == 0.0
+    assert "Laser input: every beam (--fov 0)." in md
     assert report["frames_scored"] >= 15
     # the node and the offline run of the same weights publish the same grids
     for protocol in ("paper", "evaluation_cells"):
