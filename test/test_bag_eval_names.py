@@ -100,3 +100,5 @@ def test_bag_eval_names_two_model_files_by_name_and_scores_the_tail(tmp_path):
             a, b = scores["alpha.pt"][protocol][c]["f1"], scores["beta.pt"][protocol][c]["f1"]
             assert a == pytest.approx(b, abs=2e-3), (protocol, c)
     assert np.isfinite(report["seconds"]["chain"]) and report["seconds"]["chain"] > 0
+    # the Intel drive carries no plan: the governor held zero, which is no figure of the chain
+    assert report["chain"]["speed_scale"] is None and "speed scale" not in md

@@ -79,6 +79,8 @@ def test_demo_runs_the_whole_chain_on_the_depth_bag(tmp_path, untrained_model):
     }
     assert delivery["topics"]["/cmd_vel"]["published"] == summary["outputs"]["/cmd_vel"] > 0
     assert delivery["missing_total"] == 0
+    # the bundled drive carries its plan: the governor's scale is a figure of the chain
+    assert summary["speed_scale"]["n"] > 0 and 0.0 <= summary["speed_scale"]["max"] <= 1.0
     latency = summary["latency_from_sensor"]["/proxmap/predicted"]
     assert latency["n"] == frames and 0 < latency["p50_ms"] <= latency["p95_ms"]
     # the recorded bag: one observed and one predicted grid per image, stamps preserved

@@ -21,6 +21,7 @@ HELP = (
     "replay a bundled sample bag through the whole chain; write grids, a PNG sheet and a summary"
 )
 
+PATH_TYPE = "nav_msgs/msg/Path"
 OUTPUT_FILES = ("grids", "sheet.png", "summary.txt", "summary.json")
 # which bag, model, sensor topic and mapper settings go with --input: proxmap_ros/inputs.py, the
 # table that the launch file and the composition read too
@@ -334,6 +335,10 @@ def main(args: argparse.Namespace) -> int:
         rclpy.try_shutdown()
 
     grids, scales = report.read_outputs(out / "grids", ns)
+    if not any(info.msgtype == PATH_TYPE for info in topics.values()):
+        # with no plan the governor holds zero (it fails towards zero), a figure of the bag's
+        # contents, not of the chain: reported as no scale, as before it published on a timer
+        scales = []
     frames_in = result.published.get(ns + SENSOR_TOPIC[args.input], 0)
     print(f"mount:   {mount}")
     summary = report.summarise(
