@@ -7,6 +7,9 @@ Calls the same ``core.speed_law`` functions the runner does (wrapped, not copied
 
     nice -n 10 .venv/bin/python scripts/nav_diagnose.py --episodes 18 --methods baseline proxmap
     three-cameras oracle
+
+``--episode K`` (with ``--setting``/``--seed``) prints one episode's moves instead: the law's
+target per move and its reason, per method, to see where one method loses time to another.
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=18)
     parser.add_argument("--setting", default="living-train")
+    parser.add_argument("--seed", type=int, default=0, help="episode family (default 0)")
+    parser.add_argument("--episode", type=int, help="print this one episode's moves")
     parser.add_argument(
         "--methods", nargs="+", default=["baseline", "proxmap", "three-cameras", "oracle"]
     )
@@ -50,11 +55,19 @@ def main() -> int:
             & (c > params.occupied_confidence)
             & near
         )
-        rows.append((d.target, still.sum(), (still & (x < 0.5)).sum(), low.sum()))
+        rows.append((d.target, still.sum(), (still & (x < 0.5)).sum(), low.sum(), d.reason))
         return d
 
     E.speed_law.evaluate = recording
-    episodes = E.make_episodes(args.setting, args.episodes)
+    if args.episode is not None:
+        episode = E.make_episodes(args.setting, args.episode + 1, args.seed)[args.episode]
+        for m in args.methods:
+            rows.clear()
+            r = E.run_episode(m, episode)
+            moves = " ".join(f"{target:.2f}{reason[0].lower()}" for target, *_, reason in rows)
+            print(f"{m}: SCT {r.sct:.3f}, {r.time:.1f} s; target per move, reason: {moves}")
+        return 0
+    episodes = E.make_episodes(args.setting, args.episodes, args.seed)
     print(
         "| method | moves | mean target | moves with unknown near cells | ... all in the blind "
         "strip | "
@@ -64,7 +77,7 @@ def main() -> int:
     for m in args.methods:
         rows.clear()
         results = [E.run_episode(m, e) for e in episodes]
-        a = np.array(rows, dtype=np.float64)
+        a = np.array([row[:4] for row in rows], dtype=np.float64)
         unknown, blind, low = a[:, 1] > 0, (a[:, 1] > 0) & (a[:, 1] == a[:, 2]), a[:, 3] > 0
         print(
             f"| {m} | {len(a)} | {a[:, 0].mean():.2f} | {unknown.mean():.0%} | {blind.mean():.0%} "
