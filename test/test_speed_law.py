@@ -264,12 +264,38 @@ def test_grid_memory_spans_its_horizon_at_any_grid_rate():
     grid per spacing and drops only what is older than its horizon."""
     memory = law.GridMemory(horizon_s=3.0, spacing_s=0.1)
     seen = np.full(G.shape, 90, dtype=np.int8)
+
+    def pose(k):  # driving along x at 0.1 m/s (min_scale speed)
+        return (0.001 * k, 0.0, 0.0)
+
     for k in range(500):  # 5 s of grids at 100 Hz
-        memory.add(k * 10_000_000, (0.0, 0.0, 0.0), seen if k < 250 else grid(-1), G)
+        memory.add(k * 10_000_000, pose(k), seen if k < 250 else grid(-1), G)
     assert 30 <= len(memory) <= 31
     # 2.4 s after the last known grid (at 2.49 s) it is still recalled; the unknown newer ones add
     # nothing
-    assert memory.recall([1.0], [0.0], (0.0, 0.0, 0.0), 4_990_000_000)[0] == pytest.approx(0.9)
+    assert memory.recall([1.0], [0.0], pose(499), 4_990_000_000)[0] == pytest.approx(0.9)
+
+
+def test_grid_memory_ages_only_while_the_robot_moves_or_turns():
+    """Standing still the robot learns nothing of its blind strip, so it forgets nothing: an
+    obstacle it stopped for stays recalled however long it waits (it used to be forgotten after
+    the horizon, and the robot crept into it at min_scale), and is forgotten once the robot has
+    moved or turned for the horizon. Odometry jitter below the still thresholds is standing."""
+    memory = law.GridMemory(horizon_s=3.0)
+    xs, _ = G.cell_centers()
+    obstacle = np.where(np.abs(xs - 1.0) < 0.05, 30, -1).astype(np.int8)  # 1 m ahead
+    blind = grid(-1)
+    memory.add(0, (0.0, 0.0, 0.0), obstacle, G)
+    # it drives 0.7 m in 2 s and stops 0.3 m short of it, which is now in its blind strip
+    memory.add(2_000_000_000, (0.7, 0.0, 0.0), blind, G)
+    for k in range(3, 60):  # 57 s of waiting, with 1 mm of odometry jitter
+        jitter = 0.001 * (k % 2)
+        memory.add(k * 1_000_000_000, (0.7 + jitter, 0.0, 0.0), blind, G)
+        got = memory.recall([0.3], [0.0], (0.7, 0.0, 0.0), k * 1_000_000_000)
+        assert got[0] == pytest.approx(0.3), k
+    # turning on the spot counts as motion: after 2 s more of turning (4 s in all) it is gone
+    memory.add(61_000_000_000, (0.7, 0.0, 1.0), blind, G)
+    assert np.isnan(memory.recall([0.3], [0.0], (0.7, 0.0, 0.0), 61_000_000_000)).all()
 
 
 # --- long plans ---------------------------------------------------------------
