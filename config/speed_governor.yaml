@@ -27,7 +27,7 @@ speed_governor:
     plan_timeout: 5.0          # s
     odom_timeout: 0.5          # s
     cmd_vel_timeout: 0.5       # s
-    memory_time: 10.0          # s; recall unknown corridor cells from recent grids via odometry; 0 = off
+    memory_time: 10.0          # s of motion; recall unknown corridor cells from recent grids; 0 = off
     qos:
       cmd_vel_in: {reliability: reliable, depth: 5, durability: volatile}
       plan: {reliability: reliable, depth: 1, durability: volatile}

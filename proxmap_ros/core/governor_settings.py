@@ -217,8 +217,9 @@ GOVERNOR_PARAMETERS = ParamTable(
             "memory_time",
             "memory_time",
             "unknown corridor cells take the newest known value from the grids of the last "
-            "memory_time seconds, moved by odometry (the floor just ahead of a forward camera is "
-            "seen only while the robot approaches it) [s]; 0 = off",
+            "memory_time seconds of the robot's motion (standing still ages nothing), moved by "
+            "odometry (the floor just ahead of a forward camera is seen only while the robot "
+            "approaches it) [s]; 0 = off",
             min_value=0.0,
             max_value=60.0,
         ),
