@@ -5,6 +5,8 @@ to docs/nav/<name>/, and the block between the two markers of docs/navigation.md
 every table with the learned model against the nearest-known fill (paired, the same episodes),
 the share of the Baseline-to-Oracle gap each method closes, and what made the table (commit,
 model sha256, non-default settings, command, machine). Nothing outside the markers is touched.
+It also writes models/eval/table3.md, the one-row-per-setting summary docs/results.md shows
+(``python -m proxmap_ros.learning.cards results``, run by models/cards.sh).
 
     python scripts/nav_page.py [RUNS]        (default runs/nav)
 """
@@ -94,6 +96,64 @@ def block(runs: Path, docs_nav: Path) -> str:
     return "\n".join(out)
 
 
+#: the summary's columns: method, heading
+SUMMARY_METHODS = (
+    ("baseline", "Baseline"),
+    ("proxmap", "ProxMaP"),
+    ("nearest", "Nearest known cell"),
+    ("three-cameras", "3-Cameras"),
+    ("oracle", "Oracle"),
+)
+
+
+def summary(runs: Path) -> str:
+    """models/eval/table3.md: SCT per setting (gain over the Baseline), ProxMaP over the nearest
+    fill (paired), collisions, and the commit each table names."""
+    head = " | ".join(label for _, label in SUMMARY_METHODS)
+    out = [
+        "## Table III (measured): closed-loop navigation, SCT",
+        "",
+        "Point-goal episodes with each method in the loop (`proxmap navigate`; protocol, the "
+        "defaults the training rooms chose, every table with its pictures and the analysis: "
+        "[navigation.md](navigation.md)), 100 episodes per setting, the same episodes for every "
+        "method, today's shipped models and defaults; gain = relative SCT gain over Baseline. "
+        "Written by `python scripts/nav_page.py` from `bash scripts/nav_tables.sh runs/nav all`.",
+        "",
+        f"| setting | {head} | ProxMaP over nearest, paired [95% CI] | collisions | made with |",
+        "| --- |" + " ---: |" * (len(SUMMARY_METHODS) + 2) + " --- |",
+    ]
+    for name, heading in TABLES:
+        path = runs / name / "results.json"
+        if not path.is_file():
+            continue
+        doc = json.loads(path.read_text())
+        if "proxmap" not in doc["methods"]:
+            continue
+        table, base = doc["table"], doc["table"]["baseline"]["sct"]
+        cells = []
+        for m, _ in SUMMARY_METHODS:
+            if m not in table:
+                cells.append("-")
+                continue
+            sct = table[m]["sct"]
+            cells.append(f"{sct:.3f}" if m == "baseline" else f"{sct:.3f} ({sct / base - 1:+.1%})")
+        if "nearest" in doc["methods"]:
+            g, lo, hi = paired_gain(per_episode(doc, "proxmap"), per_episode(doc, "nearest"))
+            cells.append(f"{100 * g:+.1f}% [{100 * lo:+.1f}, {100 * hi:+.1f}]")
+        else:
+            cells.append("-")
+        labels = dict(SUMMARY_METHODS)
+        hits = [
+            f"{labels.get(m, m)} {table[m]['collisions']}"
+            for m in doc["methods"]
+            if table[m]["collisions"]
+        ] or ["0"]
+        made = doc.get("made_with", {}).get("commit", "?")
+        made = str(made)[:7] + (" + local changes" if "local" in str(made) else "")
+        out.append(f"| {heading[4:]} | " + " | ".join(cells) + f" | {', '.join(hits)} | {made} |")
+    return "\n".join(out) + "\n"
+
+
 def main() -> int:
     runs = Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "runs" / "nav"
     page = REPO / "docs" / "navigation.md"
@@ -105,6 +165,9 @@ def main() -> int:
     _, tail = rest.split(END, 1)
     page.write_text(head + block(runs, REPO / "docs" / "nav") + tail)
     print(f"wrote the Table III block of {page}")
+    table3 = REPO / "models" / "eval" / "table3.md"
+    table3.write_text(summary(runs))
+    print(f"wrote {table3}")
     return 0
 
 
