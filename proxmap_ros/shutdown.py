@@ -24,6 +24,7 @@ This module imports no rclpy.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import signal
 from typing import Callable, Iterator
@@ -103,7 +104,13 @@ def worker_init() -> None:
     task-queue lock (an idle worker waits holding it) deadlocks ``Pool.terminate`` for good. A
     parent killed outright still ends them: their task pipe closes. (systemd's default KillMode
     signals every process of the unit, not a group; there the deadlock remains possible.)
+
+    A forked worker also freezes what it inherited (``gc.freeze``): its collector then never
+    runs the finalizers of the parent's objects (rclpy's and torch's among them), which only make
+    sense in the parent; one such collection crashed a dataset worker with a segfault after the
+    same process had run rclpy nodes.
     """
+    gc.freeze()
     os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)

@@ -335,3 +335,23 @@ def test_proxmap_verbs_end_cleanly_on_sigint_and_sigterm(tmp_path):
     )
     # no half-made dataset
     assert not (tmp_path / "d1").exists() and not (tmp_path / "d2").exists()
+
+
+def _frozen_in_worker(_):
+    import gc
+
+    return gc.get_freeze_count()
+
+
+def test_pool_workers_freeze_what_they_inherit():
+    """A forked worker's collector must not run the finalizers of the parent's objects (a
+    segfault once, in a dataset worker after rclpy nodes ran in the same process):
+    ``worker_init`` freezes them, so the child's collections never see them."""
+    import multiprocessing
+
+    from proxmap_ros.shutdown import worker_init
+
+    inherited = [object() for _ in range(10)]  # noqa: F841 - something for the child to inherit
+    with multiprocessing.get_context("fork").Pool(1, initializer=worker_init) as pool:
+        frozen = pool.map(_frozen_in_worker, [0])[0]
+    assert frozen > 1000  # every object of the parent's heap, not a handful
