@@ -49,6 +49,21 @@ def per_episode(doc: dict, method: str) -> np.ndarray:
     return np.array([r["sct"] for r in rows])
 
 
+def paired(doc: dict, model: str, fill: str) -> str:
+    """``model``'s paired SCT gain over ``fill`` on the same episodes, with its 95% interval."""
+    g, lo, hi = paired_gain(per_episode(doc, model), per_episode(doc, fill))
+    return f"{100 * g:+.1f}% [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+
+
+def finished(runs: Path) -> list[tuple[str, str, dict]]:
+    """(folder, heading, results.json) of each finished table under ``runs``, in page order."""
+    return [
+        (name, heading, json.loads((runs / name / "results.json").read_text()))
+        for name, heading in TABLES
+        if (runs / name / "results.json").is_file()
+    ]
+
+
 def comparison(doc: dict) -> list[str]:
     """ProxMaP against the nearest fill, and each method's share of the Oracle's gain."""
     lines = []
@@ -64,20 +79,17 @@ def comparison(doc: dict) -> list[str]:
         lines.append("Share of the Baseline-to-Oracle gap closed: " + ", ".join(shares) + ".")
     for model, fill in (("proxmap", "nearest"), ("proxmap-laser", "baseline-laser")):
         if model in methods and fill in methods:
-            g, lo, hi = paired_gain(per_episode(doc, model), per_episode(doc, fill))
             lines.append(
                 f"{table[model]['label']} over {table[fill]['label']}, paired: "
-                f"**{100 * g:+.1f}% [{100 * lo:+.1f}, {100 * hi:+.1f}]**."
+                f"**{paired(doc, model, fill)}**."
             )
     return lines
 
 
-def block(runs: Path, docs_nav: Path) -> str:
+def block(runs: Path, tables: list[tuple[str, str, dict]], docs_nav: Path) -> str:
     out = [BEGIN, ""]
-    for name, heading in TABLES:
+    for name, heading, doc in tables:
         src = runs / name
-        if not (src / "results.json").is_file():
-            continue
         dst = docs_nav / name
         if dst.exists():
             shutil.rmtree(dst)
@@ -85,7 +97,6 @@ def block(runs: Path, docs_nav: Path) -> str:
         for f in src.iterdir():
             if f.suffix in (".md", ".json", ".png"):
                 shutil.copy2(f, dst / f.name)
-        doc = json.loads((src / "results.json").read_text())
         md = (src / "results.md").read_text().splitlines()
         table_lines = [line for line in md if line.startswith("|")]
         notes = [line for line in md if line.startswith(("Wall time", "Command", "Made with"))]
@@ -106,7 +117,7 @@ SUMMARY_METHODS = (
 )
 
 
-def summary(runs: Path) -> str:
+def summary(tables: list[tuple[str, str, dict]]) -> str:
     """models/eval/table3.md: SCT per setting (gain over the Baseline), ProxMaP over the nearest
     fill (paired), collisions, and the commit each table names."""
     head = " | ".join(label for _, label in SUMMARY_METHODS)
@@ -122,11 +133,8 @@ def summary(runs: Path) -> str:
         f"| setting | {head} | ProxMaP over nearest, paired [95% CI] | collisions | made with |",
         "| --- |" + " ---: |" * (len(SUMMARY_METHODS) + 2) + " --- |",
     ]
-    for name, heading in TABLES:
-        path = runs / name / "results.json"
-        if not path.is_file():
-            continue
-        doc = json.loads(path.read_text())
+    labels = dict(SUMMARY_METHODS)
+    for _, heading, doc in tables:
         if "proxmap" not in doc["methods"]:
             continue
         table, base = doc["table"], doc["table"]["baseline"]["sct"]
@@ -137,12 +145,7 @@ def summary(runs: Path) -> str:
                 continue
             sct = table[m]["sct"]
             cells.append(f"{sct:.3f}" if m == "baseline" else f"{sct:.3f} ({sct / base - 1:+.1%})")
-        if "nearest" in doc["methods"]:
-            g, lo, hi = paired_gain(per_episode(doc, "proxmap"), per_episode(doc, "nearest"))
-            cells.append(f"{100 * g:+.1f}% [{100 * lo:+.1f}, {100 * hi:+.1f}]")
-        else:
-            cells.append("-")
-        labels = dict(SUMMARY_METHODS)
+        cells.append(paired(doc, "proxmap", "nearest") if "nearest" in doc["methods"] else "-")
         hits = [
             f"{labels.get(m, m)} {table[m]['collisions']}"
             for m in doc["methods"]
@@ -163,10 +166,11 @@ def main() -> int:
         return 2
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    page.write_text(head + block(runs, REPO / "docs" / "nav") + tail)
+    tables = finished(runs)
+    page.write_text(head + block(runs, tables, REPO / "docs" / "nav") + tail)
     print(f"wrote the Table III block of {page}")
     table3 = REPO / "models" / "eval" / "table3.md"
-    table3.write_text(summary(runs))
+    table3.write_text(summary(tables))
     print(f"wrote {table3}")
     return 0
 
