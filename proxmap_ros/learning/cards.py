@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -121,9 +122,9 @@ def mix_lines(training: dict[str, Any]) -> list[str]:
         for s in sources:
             share = f", {100 * s['share']:.0f}% of the draws" if key == "data" else ""
             fov = s.get("input_fov")
+            width = "every beam" if fov is None else f"{round(math.degrees(fov))} deg"
             detail = (
-                f"real drives, input field of view "
-                f"{'every beam' if fov is None else format(round(fov * 57.29578), 'g') + ' deg'}"
+                f"real drives, input field of view {width}"
                 if s.get("kind") == "bags"
                 else f"simulator ({s.get('domain')} {s.get('sensor')}, laser drawn per pair: "
                 f"{bool(s.get('laser_randomize'))}, path views {s.get('path_views')})"

@@ -17,7 +17,7 @@ unknown cells are the drive's gaps, which the loss leaves out, as it did on thos
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Sequence
 
@@ -53,7 +53,6 @@ class PairSet:
     # with sampling share ``shares[k]``; one source: the whole set, share 1
     sizes: tuple[int, ...] = ()
     shares: tuple[float, ...] = (1.0,)
-    source_summaries: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.sizes:
@@ -174,7 +173,6 @@ def load_mix(
         summary,
         sizes,
         shares,
-        summaries,
     )
 
 
@@ -251,10 +249,9 @@ def epoch_batches(
 ) -> list[np.ndarray]:
     """This rank's shuffled batches of one epoch; every rank gets the same number of batches.
     With ``sizes`` and ``shares`` (a mix of sources, ``mix_order``) the epoch draws by share."""
-    if sizes is not None and shares is not None and len(sizes) > 1:
-        order = mix_order(sizes, shares, epoch, seed)
-    else:
-        order = np.random.default_rng([seed, epoch]).permutation(n)
+    if sizes is None or shares is None:
+        sizes, shares = (n,), (1.0,)
+    order = mix_order(sizes, shares, epoch, seed)
     per_rank = n // world
     mine = order[rank * per_rank : (rank + 1) * per_rank]
     return [mine[k : k + batch] for k in range(0, len(mine) - batch + 1, batch)] or [mine]

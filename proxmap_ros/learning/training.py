@@ -346,7 +346,7 @@ def train(
                 "training mix: "
                 + ", ".join(
                     f"{s['path']} ({s['kind']}, {s['pairs']} pairs) {100 * s['share']:.0f}%"
-                    for s in tr.source_summaries
+                    for s in tr_summary["sources"]
                 ),
                 flush=True,
             )
