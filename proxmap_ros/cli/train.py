@@ -182,12 +182,12 @@ def default_unknown_target_weight(data: Path | list[Path], variant: str) -> floa
     (``learning.pairs``), ``UNSEEN_UNKNOWN_WEIGHT``: a bag set without masks counts as seen
     everywhere there, so its unknown cells still leave the loss."""
     from ..bag.dataset import GENERATOR, UNSEEN_UNKNOWN_WEIGHT
-    from ..data.shards import read_manifest
+    from ..data.shards import dataset_dirs, read_manifest
     from ..learning.variants import CLASSIFICATION, get_variant
 
     if get_variant(variant).task != CLASSIFICATION:
         return 1.0
-    manifests = [read_manifest(d) for d in ([data] if isinstance(data, Path) else data)]
+    manifests = [read_manifest(d) for d in dataset_dirs(data)]
     bags = [m for m in manifests if m.get("generator") == GENERATOR]
     if not bags:
         return 1.0

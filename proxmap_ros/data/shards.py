@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -97,6 +97,11 @@ class ShardWriter:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.close()
+
+
+def dataset_dirs(directories: str | Path | Sequence[str | Path]) -> list[str | Path]:
+    """One dataset directory or several, as a list (training mixes them, validation pools them)."""
+    return [directories] if isinstance(directories, (str, Path)) else list(directories)
 
 
 def read_manifest(directory) -> dict[str, Any]:

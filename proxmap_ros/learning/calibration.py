@@ -36,7 +36,7 @@ import torch
 
 from ..core import grid as g
 from ..core.completion import DecisionRule
-from ..data.shards import load_dataset
+from ..data.shards import dataset_dirs, load_dataset
 from .checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from .inference import predict_batch
 from .unet import fuse_batchnorm
@@ -388,7 +388,7 @@ def calibrate(
     payload = read_checkpoint(model_path)
     model, config = load_checkpoint(model_path)
     model = fuse_batchnorm(model.eval())
-    val_dirs = [val_dir] if isinstance(val_dir, (str, Path)) else list(val_dir)
+    val_dirs = dataset_dirs(val_dir)
     sets = [load_dataset(d) for d in val_dirs]
     inputs = np.concatenate([d["inputs"] for d in sets])
     targets = np.concatenate([d["targets"] for d in sets])

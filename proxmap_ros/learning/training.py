@@ -32,7 +32,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..data.shards import DatasetError
+from ..data.shards import DatasetError, dataset_dirs
 from .checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from .distributed import all_sum, average_gradients, rank, setup_distributed, world_size
 from .losses import (
@@ -280,10 +280,6 @@ def _progress(settings: TrainSettings, total: int, desc: str) -> Any:
     )
 
 
-def _dirs(d: str | Path | Sequence[str | Path]) -> list[str | Path]:
-    return [d] if isinstance(d, (str, Path)) else list(d)
-
-
 def train(
     settings: TrainSettings,
     train_dir: str | Path | Sequence[str | Path],
@@ -311,7 +307,7 @@ def train(
     if main_rank:
         out_dir.mkdir(parents=True, exist_ok=True)
 
-    train_dirs, val_dirs = _dirs(train_dir), _dirs(val_dir)
+    train_dirs, val_dirs = dataset_dirs(train_dir), dataset_dirs(val_dir)
     if settings.mix is not None and len(settings.mix) != len(train_dirs):
         raise DatasetError(
             f"{len(settings.mix)} mix weights for {len(train_dirs)} training datasets"
