@@ -132,13 +132,17 @@ def split_by_time(
     }
 
 
+def _check_whole(part: str) -> None:
+    if part not in SPLITS:
+        raise ValueError(f"a bag goes whole into one of {', '.join(SPLITS)}, not {part!r}")
+
+
 def split_whole(
     poses: np.ndarray, usable: np.ndarray, split: SplitSettings, part: str
 ) -> dict[str, np.ndarray]:
     """Frame indices as ``split_by_time`` gives them, with the whole bag in ``part`` (module
     doc): thinned by motion into train or val, every usable frame into test."""
-    if part not in SPLITS:
-        raise ValueError(f"a bag goes whole into one of {', '.join(SPLITS)}, not {part!r}")
+    _check_whole(part)
     frames = np.flatnonzero(usable).astype(np.int64)
     empty = np.zeros(0, np.int64)
     parts = {name: empty for name in (*SPLITS, "excluded", "thinned")}
@@ -197,8 +201,8 @@ def write_bag_dataset(
     if len(assignment) != len(bags):
         raise ValueError(f"{len(assignment)} whole-bag splits for {len(bags)} bags")
     for part in assignment:
-        if part is not None and part not in SPLITS:
-            raise ValueError(f"a bag goes whole into one of {', '.join(SPLITS)}, not {part!r}")
+        if part is not None:
+            _check_whole(part)  # before any bag is read
     sensors = []
     for bag in bags:  # a bad bag is named before the good ones before it are processed
         sensors.append(preflight_frames(bag, sensor, topic)[0])
