@@ -308,11 +308,7 @@ def train(
         out_dir.mkdir(parents=True, exist_ok=True)
 
     train_dirs, val_dirs = dataset_dirs(train_dir), dataset_dirs(val_dir)
-    if settings.mix is not None and len(settings.mix) != len(train_dirs):
-        raise DatasetError(
-            f"{len(settings.mix)} mix weights for {len(train_dirs)} training datasets"
-        )
-    try:
+    try:  # load_mix refuses mix weights that do not fit the datasets (pairs.mix_shares)
         tr = load_mix(train_dirs, settings.mix, settings.max_pairs)
         va = load_mix(val_dirs, None, settings.val_pairs)
     except ValueError as err:
