@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import REPO
 from learning_data import write_rooms
+from test_real_bags import scan_slice
 
 from proxmap_ros.bag.dataset import GENERATOR, SplitSettings, split_whole
 from proxmap_ros.bag.visibility import pack
@@ -16,21 +17,6 @@ from proxmap_ros.data.shards import ShardWriter, read_manifest
 from proxmap_ros.learning.pairs import load_mix, mix_order, mix_shares
 
 SIM_SCAN_BAG = REPO / "bags" / "sim_living_scan"
-
-
-def _slice(bag: Path, out: Path, scans: int) -> Path:
-    """The first ``scans`` scans of ``bag`` with everything logged before them, as a bag."""
-    from proxmap_ros.bag.io import BagReader, BagWriter
-
-    with BagReader(bag) as reader, BagWriter(out) as writer:
-        seen = 0
-        for m in reader.messages():
-            if m.topic == "/scan":
-                seen += 1
-                if seen > scans:
-                    break
-            writer.write_message(m)
-    return out
 
 
 def test_a_whole_bag_goes_into_one_split_test_keeps_every_frame_train_is_thinned():
@@ -72,8 +58,8 @@ def test_bag_dataset_keeps_a_whole_bag_in_one_split_and_lists_bags_by_hash(tmp_p
     from proxmap_ros.bag.dataset import write_bag_dataset
     from proxmap_ros.bag.selfsup import bag_digest
 
-    building_a = _slice(SIM_SCAN_BAG, tmp_path / "a", 14)  # split by time
-    building_b = _slice(SIM_SCAN_BAG, tmp_path / "b", 10)  # held out whole
+    building_a = scan_slice(SIM_SCAN_BAG, tmp_path / "a", 14)  # split by time
+    building_b = scan_slice(SIM_SCAN_BAG, tmp_path / "b", 10)  # held out whole
     summary = write_bag_dataset(
         [building_a, building_b],
         tmp_path / "ds",

@@ -32,10 +32,10 @@ needs_intel = pytest.mark.skipif(
 )
 
 
-def intel_slice(out, scans: int):
-    """The first ``scans`` scans of the Intel bag with everything logged before them (/tf_static
-    included), as a bag of its own: the real bag's topics and types, a few seconds to replay."""
-    with BagReader(INTEL) as bag, BagWriter(out) as w:
+def scan_slice(source, out, scans: int):
+    """The first ``scans`` scans of bag ``source`` with everything logged before them
+    (/tf_static included), as a bag of its own: its topics and types, a few seconds to replay."""
+    with BagReader(source) as bag, BagWriter(out) as w:
         seen = 0
         for m in bag.messages():
             if m.topic == "/scan":
@@ -44,6 +44,11 @@ def intel_slice(out, scans: int):
                     break
             w.write_message(m)
     return out
+
+
+def intel_slice(out, scans: int):
+    """The first ``scans`` scans of the Intel bag (``scan_slice``)."""
+    return scan_slice(INTEL, out, scans)
 
 
 def _proxmap(*args, timeout=240):
