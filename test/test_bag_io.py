@@ -26,7 +26,9 @@ from proxmap_ros.bag.io import (
     BagWriter,
     has_header,
     header_stamp_ns,
+    TopicInfo,
     normalise_topic,
+    pick_topic,
     typestore,
 )
 from proxmap_ros.bag.replay import parse_remaps
@@ -165,6 +167,37 @@ def test_topic_names_and_remaps_are_normalised():
         message_class("LaserScan")
     with pytest.raises(BagError, match="not installed"):
         message_class("no_such_pkg/msg/Thing")
+
+
+def test_every_bag_tool_picks_its_sensor_topic_by_one_rule():
+    image, info, scan = (
+        "sensor_msgs/msg/Image",
+        "sensor_msgs/msg/CameraInfo",
+        "sensor_msgs/msg/LaserScan",
+    )
+    topics = {
+        t: TopicInfo(t, m, 1)
+        for t, m in [
+            ("/b/image_raw", image),
+            ("/cam/image_raw", image),
+            ("/a/camera_info", info),
+            ("/cam/camera_info", info),
+            ("/front", scan),
+        ]
+    }
+    # no default present: the first of the type; a CameraInfo beside the image wins over the
+    # first; a named topic is taken as named, normalised
+    assert pick_topic(topics, image, "bag", default="/depth/image_raw") == "/b/image_raw"
+    assert pick_topic(topics, info, "bag", beside="/cam/image_raw") == "/cam/camera_info"
+    assert pick_topic(topics, info, "bag", beside="/b/image_raw") == "/a/camera_info"
+    assert pick_topic(topics, image, "bag", named="cam/image_raw") == "/cam/image_raw"
+    assert pick_topic(topics, scan, "bag", default="/front") == "/front"
+    with pytest.raises(BagError, match=r"bag 'x' has no sensor_msgs/msg/Image topic '/front'"):
+        pick_topic(topics, image, "bag 'x'", named="/front")  # there, of another type
+    with pytest.raises(
+        BagError, match=r"no sensor_msgs/msg/Odometry topic \(it has /a/camera_info \(CameraInfo\)"
+    ):
+        pick_topic(topics, "sensor_msgs/msg/Odometry", "bag", why="; needed for poses")
 
 
 # --- the bundled simulator bags ------------------------------------------------------------------

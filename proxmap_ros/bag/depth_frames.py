@@ -30,7 +30,7 @@ from ..core.grid import COUNT_DTYPE
 from ..core.stamps import stamp_ns
 from ..core.tf_tree import MountResolver
 from .frames import Trajectory, poses, static_tree
-from .io import BagError, BagReader, normalise_topic, typestore
+from .io import BagError, BagReader, pick_topic, typestore
 from .selfsup import BagScans, poses_at
 from .visibility import depth_visibility, pack
 
@@ -53,39 +53,15 @@ _INFOS_KEPT = 20
 MOUNT_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-def _listing(topics: dict) -> str:
-    return ", ".join(f"{t} ({i.msgtype})" for t, i in sorted(topics.items())) or "no topics"
-
-
 def depth_topics(
     topics: dict, path, image: str | None = None, info: str | None = None
 ) -> tuple[str, str]:
-    """(image topic, CameraInfo topic) of a depth bag: the named ones, else ``/depth/image_raw``
-    and ``/depth/camera_info``, else the CameraInfo beside the image topic, else the bag's first
-    of each type: the rule of ``proxmap demo`` (``cli.demo.input_topics``), so that bag-eval's
-    offline mapper reads what its chain replays. Raises ``BagError`` naming what the bag has."""
-
-    def pick(named, default, msgtype, what, near=None):
-        if named:
-            t = normalise_topic(named)
-            if t not in topics or topics[t].msgtype != msgtype:
-                raise BagError(
-                    f"bag '{path}' has no {msgtype} {what} '{t}' (it has {_listing(topics)})"
-                )
-            return t
-        if default in topics and topics[default].msgtype == msgtype:
-            return default
-        if near is not None:
-            beside = near.rsplit("/", 1)[0] + "/camera_info"
-            if beside in topics and topics[beside].msgtype == msgtype:
-                return beside
-        found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
-        if not found:
-            raise BagError(f"bag '{path}' has no {msgtype} topic (it has {_listing(topics)})")
-        return found[0]
-
-    image_t = pick(image, "/depth/image_raw", IMAGE_TYPE, "topic")
-    return image_t, pick(info, "/depth/camera_info", INFO_TYPE, "topic", near=image_t)
+    """(image topic, CameraInfo topic) of a depth bag by ``io.pick_topic``'s rule (the named
+    ones, else ``/depth/image_raw`` and ``/depth/camera_info``, else the CameraInfo beside the
+    image topic, else the bag's first of each type), the rule ``proxmap demo`` replays with."""
+    where = f"bag '{path}'"
+    image_t = pick_topic(topics, IMAGE_TYPE, where, image, "/depth/image_raw")
+    return image_t, pick_topic(topics, INFO_TYPE, where, info, "/depth/camera_info", image_t)
 
 
 class _InfoMatcher:

@@ -32,6 +32,8 @@ __all__ = [
     "has_header",
     "header_stamp_ns",
     "normalise_topic",
+    "pick_topic",
+    "topic_listing",
     "typestore",
     "write_tail",
 ]
@@ -70,6 +72,46 @@ def normalise_topic(name: str) -> str:
     """Bags store absolute names; users type ``scan`` or ``/scan`` interchangeably."""
     name = name.strip()
     return name if name.startswith("/") else "/" + name
+
+
+def topic_listing(topics: dict) -> str:
+    """'/scan (LaserScan), ...': a bag's ``topics`` (name -> info with ``msgtype``) for errors."""
+    listed = (f"{t} ({i.msgtype.rsplit('/', 1)[-1]})" for t, i in sorted(topics.items()))
+    return ", ".join(listed) or "no topics"
+
+
+def pick_topic(
+    topics: dict,
+    msgtype: str,
+    where: str,
+    named: str | None = None,
+    default: str | None = None,
+    beside: str | None = None,
+    why: str = "",
+) -> str:
+    """The topic of type ``msgtype`` a tool reads from a bag with ``topics``: ``named`` if given
+    (it must be there, of that type), else ``default``, else the CameraInfo beside the image
+    topic ``beside`` (``/cam/image_raw`` -> ``/cam/camera_info``), else the first topic of that
+    type in name order. Every tool that reads a sensor from a bag (demo, bag-eval, bag-dataset,
+    calibrate-depth) picks with this one rule, so that they read the same topics. Raises
+    ``BagError`` naming ``where`` (the bag) and what it has; ``why`` ends the no-topic line."""
+    if named:
+        topic = normalise_topic(named)
+        if topic not in topics or topics[topic].msgtype != msgtype:
+            raise BagError(
+                f"{where} has no {msgtype} topic '{topic}' (it has {topic_listing(topics)})"
+            )
+        return topic
+    candidates = [default] if default else []
+    if beside:
+        candidates.append(beside.rsplit("/", 1)[0] + "/camera_info")
+    for topic in candidates:
+        if topic in topics and topics[topic].msgtype == msgtype:
+            return topic
+    found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
+    if not found:
+        raise BagError(f"{where} has no {msgtype} topic (it has {topic_listing(topics)}){why}")
+    return found[0]
 
 
 def has_header(msgtype: str) -> bool:

@@ -81,24 +81,12 @@ def bag_digest(bag: str | Path) -> str:
 
 
 def scan_topic(topics: dict, topic: str | None, path) -> str:
-    scans = sorted(t for t, i in topics.items() if i.msgtype == SCAN_TYPE)
-    if topic:
-        from .io import normalise_topic
+    """The bag's LaserScan topic by ``io.pick_topic``'s rule (the named one, else ``/scan``, else
+    the first)."""
+    from .io import pick_topic
 
-        topic = normalise_topic(topic)
-        if topic not in topics or topics[topic].msgtype != SCAN_TYPE:
-            raise BagError(
-                f"bag '{path}' has no {SCAN_TYPE} topic '{topic}' (it has "
-                f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))})"
-            )
-        return topic
-    if not scans:
-        raise BagError(
-            f"bag '{path}' has no {SCAN_TYPE} topic (it has "
-            f"{', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items()))}); "
-            "motion ground truth is built from laser scans"
-        )
-    return "/scan" if "/scan" in scans else scans[0]
+    why = "; motion ground truth is built from laser scans"
+    return pick_topic(topics, SCAN_TYPE, f"bag '{path}'", topic, "/scan", why=why)
 
 
 def poses_at(

@@ -20,7 +20,7 @@ import numpy as np
 from ..inputs import PROFILES
 from .depth_frames import IMAGE_TYPE, INFO_TYPE, bag_depth_frames, depth_topics
 from .frames import Trajectory, poses
-from .io import BagError, BagReader, header_stamp_ns
+from .io import BagError, BagReader, header_stamp_ns, topic_listing
 from .motion_truth import MotionTruthSettings
 from .selfsup import DEFAULT_FOV, SCAN_TYPE, BagScans, bag_scans, coverage_error, scan_topic
 
@@ -46,10 +46,6 @@ _NOUN = {"scan": "scan", "depth": "image"}  # what one frame of each is, in mess
 DEPTH_TRUTH = MotionTruthSettings(behind_m=1.0, max_views=16, view_range_m=3.0)
 
 
-def _listing(topics: dict) -> str:
-    return ", ".join(f"{t} ({i.msgtype})" for t, i in sorted(topics.items())) or "no topics"
-
-
 def detect_sensor(topics: dict, path, wanted: str | None = None) -> str:
     """'scan' or 'depth' for a bag with ``topics`` (module doc); ``wanted`` insists on one.
     Raises ``BagError`` (one line, naming what the bag has) when the input is not there."""
@@ -60,7 +56,7 @@ def detect_sensor(topics: dict, path, wanted: str | None = None) -> str:
             raise BagError(f"input must be one of {', '.join(SENSORS)}, got {wanted!r}")
         if not has[wanted]:
             need = SCAN_TYPE if wanted == "scan" else f"{IMAGE_TYPE} and a {INFO_TYPE}"
-            raise BagError(f"bag '{path}' has no {need} topic (it has {_listing(topics)})")
+            raise BagError(f"bag '{path}' has no {need} topic (it has {topic_listing(topics)})")
         return wanted
     if has["scan"]:
         return "scan"
@@ -68,7 +64,8 @@ def detect_sensor(topics: dict, path, wanted: str | None = None) -> str:
         return "depth"
     raise BagError(
         f"bag '{path}' has neither a {SCAN_TYPE} topic nor a {IMAGE_TYPE} with a {INFO_TYPE} "
-        f"topic (it has {_listing(topics)}); the motion ground truth is built from one of them"
+        f"topic (it has {topic_listing(topics)}); the motion ground truth is built from one of "
+        "them"
     )
 
 

@@ -157,46 +157,22 @@ def _parameters(args) -> dict[str, dict]:
 def input_topics(
     topics: dict, kind: str, sensor: str | None = None, info: str | None = None
 ) -> dict[str, str]:
-    """Bag topic -> mapper topic for the sensor (and CameraInfo): the named ones, else the usual
-    names, else the bag's first topic of the right type. Raises CliError naming what the bag
-    has."""
-    from ..bag.io import normalise_topic
+    """Bag topic -> mapper topic for the sensor (and CameraInfo), picked by ``bag.io.pick_topic``
+    (the named ones, else the usual names, else the bag's first topic of the right type), as the
+    offline bag readers pick them. Raises CliError naming what the bag has."""
+    from ..bag.io import BagError, pick_topic
 
-    def pick(named, default, msgtype, what, near=None):
-        if named:
-            t = normalise_topic(named)
-            if t not in topics:
-                raise CliError(f"{what} '{t}' is not in the bag (it has {_listing(topics)})")
-            if topics[t].msgtype != msgtype:
-                raise CliError(f"{what} '{t}' is a {topics[t].msgtype}, not a {msgtype}")
-            return t
-        if default in topics and topics[default].msgtype == msgtype:
-            return default
-        if near and near.rsplit("/", 1)[0] + "/camera_info" in topics:
-            return near.rsplit("/", 1)[0] + "/camera_info"
-        found = sorted(t for t, i in topics.items() if i.msgtype == msgtype)
-        if not found:
-            raise CliError(
-                f"the bag has no {msgtype} topic for --input {kind} (it has {_listing(topics)})"
+    try:
+        sensor_t = pick_topic(topics, SENSOR_TYPE[kind], "the bag", sensor, SENSOR_TOPIC[kind])
+        out = {sensor_t: SENSOR_TOPIC[kind]}
+        if kind == "depth":
+            camera_info = pick_topic(
+                topics, CAMERA_INFO_TYPE, "the bag", info, CAMERA_INFO_TOPIC, sensor_t
             )
-        return found[0]
-
-    out = {
-        pick(sensor, SENSOR_TOPIC[kind], SENSOR_TYPE[kind], "--input-topic"): SENSOR_TOPIC[kind]
-    }
-    if kind == "depth":
-        image = next(iter(out))
-        out[pick(info, CAMERA_INFO_TOPIC, CAMERA_INFO_TYPE, "--camera-info-topic", near=image)] = (
-            CAMERA_INFO_TOPIC
-        )
+            out[camera_info] = CAMERA_INFO_TOPIC
+    except BagError as err:
+        raise CliError(f"--input {kind}: {err}") from None
     return out
-
-
-def _listing(topics: dict) -> str:
-    return (
-        ", ".join(f"{t} ({i.msgtype.rsplit('/', 1)[-1]})" for t, i in sorted(topics.items()))
-        or "no topics"
-    )
 
 
 def tf2_msgs_installed() -> bool:
