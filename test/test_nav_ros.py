@@ -1,6 +1,7 @@
-"""One short closed-loop episode through the real nodes: sim_robot -> occupancy_mapper ->
-predictor -> speed_governor -> sim_robot, in one process (nodes.ros_runner), lock-stepped on the
-sim robot's /clock. The offline runner drives the same episode; both must reach the goal."""
+"""Closed-loop episodes through the real nodes: a robot -> occupancy_mapper -> predictor ->
+speed_governor -> the robot, in one process (nodes.ros_runner), on the robot's /clock. The paper
+robot (the offline runner's loop asking the nodes) must match the offline runner; the continuous
+sim robot (10 Hz, steering while it drives) must reach the goal as it does."""
 
 from __future__ import annotations
 
@@ -49,6 +50,7 @@ def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
         wall_timeout=25.0,
         domain_id=int(os.environ["PROXMAP_TEST_DOMAIN"]),
         world_file=str(path),
+        motion="continuous",
     )
     assert ros.state == "success", ros
     assert not ros.collision and ros.min_gap > 0.0
@@ -58,6 +60,33 @@ def test_short_closed_loop_episode_through_the_real_nodes(tmp_path):
     assert offline.success and not offline.collision
     assert ros.timeouts == 0  # lock-step never had to give up waiting for the chain
     assert abs(ros.sct - offline.sct) < 0.35
+
+
+@pytest.mark.parametrize("method", ["proxmap", "proxmap-laser"])
+def test_the_paper_robot_through_the_nodes_drives_as_the_offline_runner(tmp_path, method):
+    """Every grid from the mapper and predictor nodes and every move's speed from the governor
+    node: the episode's time, length and outcome are the offline runner's (its functions are
+    the nodes' functions), to float rounding."""
+    world, path = _box_room(tmp_path)
+    params = NavParams()
+    room = room_nav_of(world, params)
+    start, goal, yaw = (0.7, 0.9), (3.1, 0.9), 0.0
+    ok, t_ref, length, _ = reference_run(room, start, yaw, goal, params)
+    ep = Episode(0, "custom", "custom", 0, start, yaw, goal, 1, t_ref, length)
+    ros = run_ros_episode(
+        method,
+        ep,
+        params,
+        wall_timeout=60.0,
+        domain_id=int(os.environ["PROXMAP_TEST_DOMAIN"]),
+        world_file=str(path),
+    )
+    offline = run_episode(method, ep, params, room=room)
+    assert ros.state == "success" and offline.success, (ros, offline)
+    assert ros.time > t_ref  # the governor slowed the robot somewhere: its answers mattered
+    assert ros.time == pytest.approx(offline.time, abs=1e-6)
+    assert ros.distance == pytest.approx(offline.length, abs=1e-9)
+    assert ros.sct == pytest.approx(offline.sct, abs=1e-6)
 
 
 def test_navigate_ros_maps_the_sim_robots_scans_as_the_offline_runner(tmp_path, context):

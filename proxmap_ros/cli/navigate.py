@@ -60,9 +60,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ros",
         action="store_true",
-        help="drive the episodes through the real nodes (sim_robot, occupancy_mapper, predictor, "
-        "speed_governor in one process) and compare with the offline runner on the same episodes; "
-        "methods proxmap and proxmap-laser; keep --episodes small (about 20-60 s each)",
+        help="drive the episodes through the real nodes (occupancy_mapper, predictor, "
+        "speed_governor and a robot in one process) and compare with the offline runner on the "
+        "same episodes; methods proxmap and proxmap-laser",
+    )
+    parser.add_argument(
+        "--ros-motion",
+        choices=("paper", "continuous"),
+        default="paper",
+        help="with --ros: 'paper' drives the offline runner's robot (20 cm moves, turns on the "
+        "spot; about 2-3 s an episode), so the SCT must match; 'continuous' a sim robot that "
+        "senses at 10 Hz and steers while it drives (20-60 s an episode), another robot whose "
+        "times differ (default: paper)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -173,7 +182,7 @@ def _ros(args, methods, params, command) -> int:
         )
     for ep in episodes:
         for m in methods:
-            ros = run_ros_episode(m, ep, params, domain_id=domain)
+            ros = run_ros_episode(m, ep, params, domain_id=domain, motion=args.ros_motion)
             off = run_episode(m, ep, params, keep_trajectory=False)
             rows.append(
                 {
@@ -194,7 +203,7 @@ def _ros(args, methods, params, command) -> int:
         bar.close()
     lines = [
         f"### Closed loop through the real nodes vs the offline runner: setting {args.setting}, "
-        f"{len(episodes)} episodes",
+        f"{len(episodes)} episodes, {args.ros_motion} motion",
         "",
         "| method | episode | room | l_i (s) | ROS: time (s), SCT, state | offline: time (s), "
         "SCT | SCT difference |",
@@ -212,8 +221,12 @@ def _ros(args, methods, params, command) -> int:
         sel = [r for r in rows if r["method"] == m]
         ros_sct = sum(r["ros"]["sct"] for r in sel) / len(sel)
         off_sct = sum(r["offline"]["sct"] for r in sel) / len(sel)
+        diffs = [abs(r["ros"]["sct"] - r["offline"]["sct"]) for r in sel]
+        hits = [sum(bool(r[k]["collision"]) for r in sel) for k in ("ros", "offline")]
         lines.append(
-            f"\n{m}: SCT through the nodes {ros_sct:.3f}, offline {off_sct:.3f} "
+            f"\n{m}: SCT through the nodes {ros_sct:.3f}, offline {off_sct:.3f}; per episode mean "
+            f"absolute difference {sum(diffs) / len(diffs):.4f}, largest {max(diffs):.4f}; "
+            f"collisions {hits[0]} through the nodes, {hits[1]} offline "
             f"(wall {sum(r['ros']['wall_s'] for r in sel):.0f} s on {machine()})"
         )
     if command:

@@ -32,6 +32,11 @@ class OdometryHistory:
     def __len__(self) -> int:
         return len(self._stamps)
 
+    @property
+    def latest_stamp_ns(self) -> int | None:
+        """The stamp of the newest pose, None before the first."""
+        return self._stamps[-1] if self._stamps else None
+
     def pose_at(self, stamp_ns: int) -> Pose:
         """Pose interpolated at ``stamp_ns``; the nearest end outside the recorded span."""
         stamps = np.fromiter(self._stamps, dtype=np.int64)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -106,6 +107,64 @@ class Result:
     collision_speed: float = 0.0  # m/s at the contact (0 without a collision)
 
 
+# --- the chain ----------------------------------------------------------------------------------
+
+
+class Chain(Protocol):
+    """What the three nodes do for the robot at each step: sense and complete the grid (the
+    occupancy_mapper and the predictor), and say how fast the plan may be driven (the speed
+    governor's law and memory). ``OfflineChain`` calls their functions in this process;
+    ``nodes.paper_robot`` sends the same steps through the real nodes."""
+
+    def perceive(
+        self, pose, stamp_ns: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(observed counts, predicted wire) of the frame sensed at ``pose`` at ``stamp_ns``."""
+        ...
+
+    def speed_target(self, pose, stamp_ns: int, plan: np.ndarray) -> tuple[float, bool]:
+        """(target scale, stop at once) for the world polyline ``plan`` from ``pose``, on the
+        frame last perceived."""
+        ...
+
+
+class OfflineChain:
+    """The nodes' functions in process: ``methods.sense`` (the mapper's), ``methods.complete``
+    (the predictor's ``complete_counts``) and ``core.speed_law.evaluate`` with the governor's
+    ``GridMemory`` recall."""
+
+    def __init__(self, m: M.Method, room: RoomNav, params: NavParams):
+        self.m, self.room, self.params = m, room, params
+        self.noise = room.collect.sensor_noise(room.world)
+        self.truth = room.truth() if m.fill == "oracle" else None
+        self.grid_memory = speed_law.GridMemory(horizon_s=params.memory_time)
+        self.confidence: np.ndarray | None = None
+
+    def perceive(
+        self, pose, stamp_ns: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        room, m, params = self.room, self.m, self.params
+        observed = M.sense(room.renderer, pose, m.sensor, room.collect, self.noise, rng)
+        predicted_wire, self.confidence = M.complete(
+            m, observed, params.mapping, pose, self.truth, params.models_dir
+        )
+        self.grid_memory.add(stamp_ns, pose, self.confidence, PROXIMAL_GRID)
+        return observed, predicted_wire
+
+    def speed_target(self, pose, stamp_ns: int, plan: np.ndarray) -> tuple[float, bool]:
+        assert self.confidence is not None  # perceive ran first
+        memory = self.grid_memory
+
+        def recall(x: np.ndarray, y: np.ndarray, at_least: float | None = None) -> np.ndarray:
+            return memory.recall(x, y, pose, stamp_ns, at_least=at_least)
+
+        local_plan = se2_inverse_apply(pose, plan)
+        decision = speed_law.evaluate(
+            self.confidence, PROXIMAL_GRID, local_plan, self.params.law, recall
+        )
+        return decision.target, speed_law.stops_at_once(decision)
+
+
 # --- the loop -----------------------------------------------------------------------------------
 
 
@@ -115,16 +174,17 @@ def run_episode(
     params: NavParams = NavParams(),
     keep_trajectory: bool = True,
     room: RoomNav | None = None,
+    chain: Chain | None = None,
 ) -> Result:
-    """Drive one episode with one method; deterministic in (method, episode, params)."""
+    """Drive one episode with one method; deterministic in (method, episode, params). ``chain``
+    (default ``OfflineChain``) senses, completes and governs: the paper robot of
+    ``nodes.paper_robot`` passes one that asks the real nodes."""
     m = M.method(method_name)
     room = episode_room(ep.domain, ep.room, ep.obstacles, params) if room is None else room
     frame = room.frame
+    chain = OfflineChain(m, room, params) if chain is None else chain
     memory_map = MemoryMap(frame)
-    grid_memory = speed_law.GridMemory(horizon_s=params.memory_time)
     limiter = speed_law.ScaleLimiter(params.rates, 0.0)
-    noise = room.collect.sensor_noise(room.world)
-    truth = room.truth() if m.fill == "oracle" else None
     motion = Motion(ep.start, ep.yaw, params)
     goal = np.array(ep.goal)
     goal_cell = frame.cell_index(*ep.goal)
@@ -139,17 +199,13 @@ def run_episode(
     while not motion.reached(goal) and motion.steps < params.s_max:
         rng = np.random.default_rng([ep.seed, motion.steps])
         pose = motion.pose
-        observed = M.sense(room.renderer, pose, m.sensor, room.collect, noise, rng)
-        predicted_wire, confidence = M.complete(
-            m, observed, params.mapping, pose, truth, params.models_dir
-        )
+        stamp = int(round(motion.time * 1e9))
+        observed, predicted_wire = chain.perceive(pose, stamp, rng)
         memory_map.update(
             pose,
             observed,
             M.predicted_counts(observed, predicted_wire) if m.fill != "none" else None,
         )
-        stamp = int(round(motion.time * 1e9))
-        grid_memory.add(stamp, pose, confidence, PROXIMAL_GRID)
         cost_map = memory_map.cost_map(params.weights, params.robot_radius)
         path = path_to(cost_map, motion.pose, goal_cell)
         if path is None:
@@ -174,14 +230,8 @@ def run_episode(
             trajectory.append((motion.x, motion.y, motion.yaw, 0.0))
             continue
         plan = plan_world(frame, path, wp_index, (motion.x, motion.y), target)
-        local_plan = se2_inverse_apply(pose, plan)
-
-        def recall(x: np.ndarray, y: np.ndarray, at_least: float | None = None) -> np.ndarray:
-            return grid_memory.recall(x, y, pose, stamp, at_least=at_least)
-
-        decision = speed_law.evaluate(confidence, PROXIMAL_GRID, local_plan, params.law, recall)
-        immediate = speed_law.stops_at_once(decision)
-        if decision.target <= 0.0:
+        speed, immediate = chain.speed_target(pose, stamp, plan)
+        if speed <= 0.0:
             limiter.step(0.0, params.stall_time, True)
             motion.time += params.stall_time
             motion.steps += 1
@@ -192,10 +242,10 @@ def run_episode(
         collision_at = first_contact(points, gap)
         if collision_at is not None:
             reach = math.dist(points[0], collision_at)
-            collision_speed = speed_at(reach, limiter, decision.target, immediate, params)
+            collision_speed = speed_at(reach, limiter, speed, immediate, params)
             motion.steps += 1
             break
-        dt = motion.move(length, limiter, decision.target, immediate)
+        dt = motion.move(length, limiter, speed, immediate)
         clearances.extend(gap[1:].tolist())
         trajectory.append((motion.x, motion.y, motion.yaw, length / dt if dt > 0 else 0.0))
     success = collision_at is None and motion.reached(goal)

@@ -77,6 +77,27 @@ def method(name: str) -> Method:
     return METHODS[name]
 
 
+def render(
+    renderer: Renderer,
+    pose,
+    sensor: str,
+    params: CollectionParams,
+    noise: SensorNoise,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """What the robot's one forward sensor returns at ``pose``: the depth image [m] of the
+    camera, or the laser's ranges [m] (``sensor`` depth or laser), as a driver would publish
+    them to the occupancy_mapper."""
+    local = renderer.culled_to(grid_corners_world(pose))
+    if sensor == "depth":
+        return local.depth_image(
+            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), params.camera(), noise, rng
+        )
+    if sensor == "laser":
+        return local.laser_scan(pose, (0.0, 0.0, 0.0), params.laser(), noise, rng)
+    raise ValueError(f"render draws the depth camera or the laser, not {sensor!r}")
+
+
 def sense(
     renderer: Renderer,
     pose,
@@ -96,16 +117,10 @@ def sense(
             renderer, pose, CollectionParams(**{**params.to_dict(), "sensor": "wei"}), noise, rng
         )
         return inp
-    local = renderer.culled_to(grid_corners_world(pose))
+    reading = render(renderer, pose, sensor, params, noise, rng)
     if sensor == "depth":
-        camera = params.camera()
-        depth = local.depth_image(
-            pose, (0.0, 0.0, params.camera_z, 0.0, 0.0, 0.0), camera, noise, rng
-        )
-        return depth_to_counts(depth, *camera.intrinsics(), params.depth_model())
-    laser = params.laser()
-    ranges = local.laser_scan(pose, (0.0, 0.0, 0.0), laser, noise, rng)
-    return scan_to_counts(ranges, *laser.as_received(), params.laser_model())
+        return depth_to_counts(reading, *params.camera().intrinsics(), params.depth_model())
+    return scan_to_counts(reading, *params.laser().as_received(), params.laser_model())
 
 
 @dataclass

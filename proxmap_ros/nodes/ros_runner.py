@@ -1,4 +1,13 @@
-"""Episodes through the real nodes: sim_robot -> occupancy_mapper -> predictor -> speed_governor.
+"""Episodes through the real nodes: a robot -> occupancy_mapper -> predictor -> speed_governor.
+
+Two robots (``MOTIONS``):
+
+- ``paper`` (default): the offline runner's own loop and robot (``nodes.paper_robot``: 20 cm
+  moves, turns on the spot), asking the nodes for every grid and every move's speed; it checks
+  that the nodes compute what the Table III runs measure;
+- ``continuous``: ``nodes.sim_robot``, a robot as a real one runs: 10 Hz sensing, replanning every
+  0.5 s, steering while it drives, acceleration limits. It checks the chain on a moving robot; its
+  times are not the offline runner's (another robot), only its outcomes compare.
 
 All four nodes run in one process, each on its own executor thread (``PerNodeExecutors``, as
 ``proxmap demo`` and ``nodes/composition.py`` run the chain), in a private rclpy context so that
@@ -20,6 +29,7 @@ from ..nav.episode import Episode, NavParams
 from ..nav.methods import method as method_of
 
 ROS_METHODS = ("proxmap", "proxmap-laser")
+MOTIONS = ("paper", "continuous")
 
 
 @dataclass
@@ -39,10 +49,11 @@ class RosResult:
 
 
 def node_parameters(
-    m, ep: Episode, params: NavParams, world_file: str | None = None
+    m, ep: Episode, params: NavParams, world_file: str | None = None, motion: str = "continuous"
 ) -> dict[str, dict]:
     """Each node's parameters for one episode: the input's chain defaults (``inputs.py``), and
     every navigation setting a node has a parameter for, forwarded through the nodes' tables.
+    The paper robot's governor answers one command per move (``paper_governor_settings``).
 
     The laser chain keeps every beam (``inputs.LASER_FOV_DEG``), as the offline runner maps the
     sim robot's 90 degree scans (``CollectionParams.laser_model``: no crop), so both runners see
@@ -65,6 +76,12 @@ def node_parameters(
         # because the plan behind a turning robot lies in unknown cells (docs/navigation.md)
         scale_angular=False,
     )
+    governor_node: dict = {"use_sim_time": True}
+    if motion == "paper":
+        from .paper_robot import paper_governor_settings
+
+        governor = paper_governor_settings(governor)
+        governor_node["cmd_vel_type"] = "twist_stamped"
     return {
         "occupancy_mapper": chain["occupancy_mapper"],
         "predictor": {
@@ -73,7 +90,7 @@ def node_parameters(
             "device": "cpu",
             "threads": 1,
         },
-        "speed_governor": {"use_sim_time": True, **GOVERNOR_PARAMETERS.values_of(governor)},
+        "speed_governor": {**governor_node, **GOVERNOR_PARAMETERS.values_of(governor)},
         "sim_robot": {
             "domain": ep.domain,
             "room": ep.room,
@@ -113,8 +130,10 @@ def run_ros_episode(
     domain_id: int | None = None,
     world_file: str | None = None,
     overrides: dict[str, dict] | None = None,
+    motion: str = "paper",
 ) -> RosResult:
-    """Drive one episode through the real nodes; blocks until the sim robot is done."""
+    """Drive one episode through the real nodes with the ``motion`` robot (module doc); blocks
+    until the robot is done."""
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
@@ -130,6 +149,10 @@ def run_ros_episode(
         raise ValueError(
             f"--ros runs {', '.join(ROS_METHODS)} (the chain needs a model), not {method_name!r}"
         )
+    if motion not in MOTIONS:
+        raise ValueError(f"motion must be one of {', '.join(MOTIONS)}, not {motion!r}")
+    if motion == "paper":
+        return _run_paper_episode(m, ep, params, wall_timeout, domain_id, world_file, overrides)
     scratch = None
     if world_file is None and len(ep.obstacles):
         # the episode's own low obstacles reach the sim robot as a world file of its room
@@ -185,4 +208,107 @@ def run_ros_episode(
         str(s["state"] if robot.done else "wall_timeout"),
         float(s["min_gap"]),
         int(s["timeouts"]),
+    )
+
+
+def _run_paper_episode(
+    m,
+    ep: Episode,
+    params: NavParams,
+    wall_timeout: float,
+    domain_id: int | None,
+    world_file: str | None,
+    overrides: dict[str, dict] | None,
+) -> RosResult:
+    """``run_ros_episode`` with the paper robot: the offline loop, with a chain of the nodes, in
+    the episode's room (or the world of ``world_file``)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from ..nav.episode import run_episode
+    from ..nav.low_obstacles import episode_room
+    from ..ros.executors import PerNodeExecutors
+    from .occupancy_mapper import OccupancyMapperNode
+    from .paper_robot import ChainTimeout, PaperRobot, governor_inputs_at
+    from .predictor import PredictorNode
+    from .speed_governor import SpeedGovernor
+
+    if world_file:
+        from ..nav.rooms import room_nav_of
+        from ..sim.world_file import world_from_description
+
+        room = room_nav_of(
+            world_from_description(json.loads(Path(world_file).read_text())), params
+        )
+    else:
+        room = episode_room(ep.domain, ep.room, ep.obstacles, params)
+    p = node_parameters(m, ep, params, motion="paper")
+    for node, values in (overrides or {}).items():
+        p.setdefault(node, {}).update(values)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(
+        context=context
+    )
+    nodes: list[Node] = []
+    started = time.monotonic()
+    state, result = "success", None
+    try:
+        mapper = OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"])
+        predictor = PredictorNode(context=context, parameter_overrides=p["predictor"])
+        governor = SpeedGovernor(context=context, parameter_overrides=p["speed_governor"])
+        robot = PaperRobot(
+            room,
+            "laser" if m.sensor == "laser" else "depth",
+            params,
+            context=context,
+            governor_has=governor_inputs_at(governor),
+            wait_timeout=min(wall_timeout, 30.0),
+        )
+        nodes += [mapper, predictor, governor, robot]
+        executors = PerNodeExecutors(nodes, context=context)
+        thread = threading.Thread(target=executors.spin, daemon=True, name="nav-ros-spin")
+        thread.start()
+        try:
+            robot.prime()
+            result = run_episode(m.name, ep, params, keep_trajectory=False, room=room, chain=robot)
+            if not result.success:
+                state = "collision" if result.collision else "failure"
+        except ChainTimeout:
+            state = "wall_timeout"
+        executors.shutdown()
+        thread.join(timeout=10.0)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+    wall = time.monotonic() - started
+    if result is None:
+        return RosResult(
+            m.name,
+            ep.index,
+            False,
+            False,
+            0.0,
+            0.0,
+            0.0,
+            ep.reference_time,
+            wall,
+            state,
+            float("nan"),
+            1,
+        )
+    return RosResult(
+        m.name,
+        ep.index,
+        result.success,
+        result.collision,
+        result.time,
+        result.length,
+        result.sct,
+        ep.reference_time,
+        wall,
+        state,
+        result.min_clearance,
+        0,
     )

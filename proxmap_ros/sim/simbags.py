@@ -204,6 +204,22 @@ def image_msg(t_ns: int, depth_mm: np.ndarray) -> Image:
     return msg
 
 
+def image_msg_metres(t_ns: int, depth_m: np.ndarray) -> Image:
+    """sensor_msgs/Image, 32FC1, of a depth image in metres (NaN or inf = no return, REP-118):
+    the renderer's depth to float32, with none of ``image_msg``'s millimetre rounding."""
+    from sensor_msgs.msg import Image
+
+    pixels = np.asarray(depth_m, dtype="<f4")
+    msg = Image()
+    set_header(msg.header, t_ns, CAMERA_FRAME)
+    msg.height, msg.width = pixels.shape
+    msg.encoding = "32FC1"
+    msg.is_bigendian = 0
+    msg.step = pixels.shape[1] * 4
+    msg.data = pixels.tobytes()
+    return msg
+
+
 def _tf_static(t_ns: int, mounts: Iterable[tuple[str, str, np.ndarray]]) -> bytes:
     """CDR bytes of a tf2_msgs/TFMessage of ``(parent, child, 4x4 child -> parent)`` mounts,
     through rosbags' typestore (tf2_msgs has no pip wheel, so rclpy cannot make one here)."""
