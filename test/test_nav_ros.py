@@ -165,3 +165,20 @@ def test_sim_robot_refuses_bad_parameters_in_one_line(args, says):
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and says in lines[0], proc.stderr
+
+
+def test_navigate_ros_reports_the_paper_robots_agreement_with_its_provenance(tmp_path):
+    from test_real_bags import _proxmap
+
+    out = tmp_path / "ros"
+    rc, _, err = _proxmap(
+        "navigate", "--ros", "--setting", "living", "--episodes", "1", "--methods", "proxmap",
+        "--quiet", "--out", out,
+    )  # fmt: skip
+    assert rc == 0, err
+    text = (out / "ros.md").read_text()
+    assert "paper motion" in text and "mean absolute difference 0.0000" in text, text
+    assert "Made with commit" in text and "`proxmap.pt`" in text
+    (row,) = json.loads((out / "ros.json").read_text())["rows"]
+    assert row["ros"]["state"] == "success"
+    assert row["ros"]["sct"] == pytest.approx(row["offline"]["sct"], abs=1e-6)

@@ -161,7 +161,7 @@ def _ros(args, methods, params, command) -> int:
     import os
 
     from ..nav.episode import make_episodes, run_episode
-    from ..nav.experiment import machine
+    from ..nav.experiment import machine, provenance, provenance_markdown
     from ..nodes.ros_runner import ROS_METHODS, run_ros_episode
 
     bad = [m for m in methods if m not in ROS_METHODS]
@@ -170,6 +170,7 @@ def _ros(args, methods, params, command) -> int:
             f"--ros drives {', '.join(ROS_METHODS)} through the chain; not {', '.join(bad)}"
         )
     args.out.mkdir(parents=True, exist_ok=True)
+    made_with = provenance(methods, params)  # before the run: what the code was when it started
     episodes = make_episodes(args.setting, args.episodes, args.seed, params)
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     rows = []
@@ -231,11 +232,14 @@ def _ros(args, methods, params, command) -> int:
         )
     if command:
         lines.append(f"\nCommand: `{command}`")
+    lines.append(provenance_markdown(made_with).rstrip("\n"))
     text = "\n".join(lines) + "\n"
     (args.out / "ros.md").write_text(text)
     (args.out / "ros.json").write_text(
         json.dumps(
-            {"command": command, "machine": machine(), "rows": rows}, indent=1, default=float
+            {"command": command, "machine": machine(), "made_with": made_with, "rows": rows},
+            indent=1,
+            default=float,
         )
     )
     print(text, end="")
