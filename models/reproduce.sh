@@ -51,11 +51,13 @@ if [[ $WHAT == train || $WHAT == all ]]; then
   # on one thread (the shipped runs: depth 3 epochs in a 45-minute budget, resumed for two more
   # (--time-budget 75 --resume); laser 4 epochs in 47.5 min); train calibrates the decision rule
   # on the full validation set at the end
-  # the three-view depth model (5 epochs), then the shipped one: fine-tuned from it for 3 epochs on
-  # the path-view targets (data/pv), which hold the blind strip a turn leaves (docs/navigation.md)
+  # the three-view depth model (5 epochs), then the shipped one: fine-tuned from it for 6 epochs on
+  # the path-view targets (data/pv), which hold the blind strip a turn leaves (docs/navigation.md);
+  # the shipped run did 3 epochs (35.5 min) and was resumed to 6 (epoch 6: validation loss 0.413
+  # against 0.428 at 3; living-train closed loop 0.825 against 0.819, docs/nav/choice/lt200_6ep)
   train proxmap proxmap $V/living_depth_train $V/living_depth_val --threads 1 --epochs 5 --val-pairs 200 \
       --class-weights 1.0
-  train pv_depth proxmap data/pv/living_depth_train data/pv/living_depth_val --threads 1 --epochs 3 \
+  train pv_depth proxmap data/pv/living_depth_train data/pv/living_depth_val --threads 1 --epochs 6 \
       --val-pairs 200 --class-weights 1.0 --init runs/proxmap/best.pt && cp runs/pv_depth/best.pt models/proxmap.pt
   # the laser model on simulator pairs alone (models/proxmap_laser_sim.pt); bash scripts/mix_train.sh
   # fine-tunes it on real drives into the shipped models/proxmap_laser.pt (with its curves)
