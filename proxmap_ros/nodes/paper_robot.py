@@ -43,7 +43,6 @@ from ..core import grid as g
 from ..core import speed_law
 from ..core.governor import GovernorSettings
 from ..core.stamps import set_stamp, stamp_ns
-from ..core.tf_tree import quaternion_from_matrix
 from ..nav import methods as M
 from ..nav.params import NavParams
 from ..nav.rooms import RoomNav
@@ -51,11 +50,11 @@ from ..ros.grid_msgs import grid_from_msg
 from ..sim.simbags import (
     BASE_FRAME,
     camera_info_msg,
-    image_msg_metres,
+    image_msg,
+    mount_msg,
     odometry_msg,
     path_msg,
     scan_msg,
-    sensor_mounts,
     set_header,
 )
 
@@ -175,22 +174,17 @@ class PaperRobot(Node):
             from tf2_msgs.msg import TFMessage
         except ImportError:
             return
-        from geometry_msgs.msg import TransformStamped
-
         latched = QoSProfile(
             depth=1,
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
         self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", latched)
-        mounts = sensor_mounts(self.room.collect.camera_z, self.room.collect.laser().height)
-        parent, child, matrix = mounts["scan" if self.sensor == "laser" else "depth"]
-        t = TransformStamped()
-        t.header.frame_id, t.child_frame_id = parent, child
-        tr, q = t.transform.translation, t.transform.rotation
-        tr.x, tr.y, tr.z = (float(v) for v in matrix[:3, 3])
-        q.x, q.y, q.z, q.w = quaternion_from_matrix(matrix[:3, :3])
-        self.tf_static_pub.publish(TFMessage(transforms=[t]))
+        collect = self.room.collect
+        mount = mount_msg(
+            collect.camera_z, collect.laser().height, "scan" if self.sensor == "laser" else "depth"
+        )
+        self.tf_static_pub.publish(TFMessage(transforms=[mount]))
 
     def _tick_clock(self, t_ns: int) -> None:
         clock = Clock()
@@ -230,7 +224,7 @@ class PaperRobot(Node):
             self.scan_pub.publish(scan_msg(t, reading, collect.laser(), SCAN_RATE_HZ))
         else:
             self.info_pub.publish(camera_info_msg(t, collect.camera()))
-            self.image_pub.publish(image_msg_metres(t, reading))
+            self.image_pub.publish(image_msg(t, np.asarray(reading, np.float32)))
         self._wait(
             lambda: t in self.observed and t in self.predicted and t in self.confidence,
             f"the grids of the frame at {t} ns",

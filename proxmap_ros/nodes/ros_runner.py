@@ -18,12 +18,14 @@ robot's time is simulated. The SCT uses the episode's l_i from the offline refer
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable, Iterator
 
 from ..nav.episode import Episode, NavParams
 from ..nav.methods import method as method_of
@@ -122,6 +124,58 @@ def episode_world_file(ep: Episode, params: NavParams, folder: Path) -> str:
     return str(path)
 
 
+def with_overrides(p: dict[str, dict], overrides: dict[str, dict] | None) -> dict[str, dict]:
+    """Node parameters with ``overrides`` (node -> name -> value) laid over them."""
+    for node, values in (overrides or {}).items():
+        p.setdefault(node, {}).update(values)
+    return p
+
+
+def chain_nodes(context, p: dict[str, dict]) -> list:
+    """The three shipped nodes in ``context`` with their parameters from ``p``: mapper,
+    predictor, governor (last)."""
+    from .occupancy_mapper import OccupancyMapperNode
+    from .predictor import PredictorNode
+    from .speed_governor import SpeedGovernor
+
+    return [
+        OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"]),
+        PredictorNode(context=context, parameter_overrides=p["predictor"]),
+        SpeedGovernor(context=context, parameter_overrides=p["speed_governor"]),
+    ]
+
+
+@contextlib.contextmanager
+def running(domain_id: int | None, build: Callable[[Any], list]) -> Iterator[tuple[list, Any]]:
+    """A private rclpy context (so that episodes do not hear each other) holding the nodes
+    ``build(context)`` makes, each spinning on its own thread; yields (nodes, spin thread) and
+    on exit stops them and destroys them and the context."""
+    import rclpy
+    from rclpy.context import Context
+
+    from ..ros.executors import PerNodeExecutors
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(
+        context=context
+    )
+    nodes: list = []
+    try:
+        nodes.extend(build(context))
+        executors = PerNodeExecutors(nodes, context=context)
+        thread = threading.Thread(target=executors.spin, daemon=True, name="nav-ros-spin")
+        thread.start()
+        try:
+            yield nodes, thread
+        finally:
+            executors.shutdown()
+            thread.join(timeout=10.0)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
 def run_ros_episode(
     method_name: str,
     ep: Episode,
@@ -134,15 +188,7 @@ def run_ros_episode(
 ) -> RosResult:
     """Drive one episode through the real nodes with the ``motion`` robot (module doc); blocks
     until the robot is done."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.node import Node
-
-    from ..ros.executors import PerNodeExecutors
-    from .occupancy_mapper import OccupancyMapperNode
-    from .predictor import PredictorNode
     from .sim_robot import SimRobotNode
-    from .speed_governor import SpeedGovernor
 
     m = method_of(method_name)
     if m.name not in ROS_METHODS:
@@ -158,37 +204,24 @@ def run_ros_episode(
         # the episode's own low obstacles reach the sim robot as a world file of its room
         scratch = tempfile.TemporaryDirectory(prefix="proxmap_episode_")
         world_file = episode_world_file(ep, params, Path(scratch.name))
-    p = node_parameters(m, ep, params, world_file)
-    for node, values in (overrides or {}).items():
-        p.setdefault(node, {}).update(values)
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(
-        context=context
-    )
-    nodes: list[Node] = []
+    p = with_overrides(node_parameters(m, ep, params, world_file), overrides)
     started = time.monotonic()
-    try:
+
+    def build(context) -> list:
         robot = SimRobotNode(
             context=context, parameter_overrides=p["sim_robot"], nav_params=params
         )
-        nodes.append(robot)
-        nodes.append(
-            OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"])
-        )
-        nodes.append(PredictorNode(context=context, parameter_overrides=p["predictor"]))
-        nodes.append(SpeedGovernor(context=context, parameter_overrides=p["speed_governor"]))
-        executors = PerNodeExecutors(nodes, context=context)
-        thread = threading.Thread(target=executors.spin, daemon=True, name="nav-ros-spin")
-        thread.start()
-        while not robot.done and time.monotonic() - started < wall_timeout and thread.is_alive():
-            time.sleep(0.05)
-        executors.shutdown()
-        thread.join(timeout=10.0)
+        return [robot, *chain_nodes(context, p)]
+
+    try:
+        with running(domain_id, build) as (nodes, thread):
+            robot = nodes[0]
+            while (
+                not robot.done and time.monotonic() - started < wall_timeout and thread.is_alive()
+            ):
+                time.sleep(0.05)
         s = dict(robot.status)
     finally:
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown(context=context)
         if scratch is not None:
             scratch.cleanup()
     wall = time.monotonic() - started
@@ -222,17 +255,9 @@ def _run_paper_episode(
 ) -> RosResult:
     """``run_ros_episode`` with the paper robot: the offline loop, with a chain of the nodes, in
     the episode's room (or the world of ``world_file``)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.node import Node
-
     from ..nav.episode import run_episode
     from ..nav.low_obstacles import episode_room
-    from ..ros.executors import PerNodeExecutors
-    from .occupancy_mapper import OccupancyMapperNode
     from .paper_robot import ChainTimeout, PaperRobot, governor_inputs_at
-    from .predictor import PredictorNode
-    from .speed_governor import SpeedGovernor
 
     if world_file:
         from ..nav.rooms import room_nav_of
@@ -243,32 +268,24 @@ def _run_paper_episode(
         )
     else:
         room = episode_room(ep.domain, ep.room, ep.obstacles, params)
-    p = node_parameters(m, ep, params, motion="paper")
-    for node, values in (overrides or {}).items():
-        p.setdefault(node, {}).update(values)
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id) if domain_id is not None else rclpy.init(
-        context=context
-    )
-    nodes: list[Node] = []
+    p = with_overrides(node_parameters(m, ep, params, motion="paper"), overrides)
     started = time.monotonic()
     state, result = "success", None
-    try:
-        mapper = OccupancyMapperNode(context=context, parameter_overrides=p["occupancy_mapper"])
-        predictor = PredictorNode(context=context, parameter_overrides=p["predictor"])
-        governor = SpeedGovernor(context=context, parameter_overrides=p["speed_governor"])
+
+    def build(context) -> list:
+        chain = chain_nodes(context, p)
         robot = PaperRobot(
             room,
             "laser" if m.sensor == "laser" else "depth",
             params,
             context=context,
-            governor_has=governor_inputs_at(governor),
+            governor_has=governor_inputs_at(chain[-1]),
             wait_timeout=min(wall_timeout, 30.0),
         )
-        nodes += [mapper, predictor, governor, robot]
-        executors = PerNodeExecutors(nodes, context=context)
-        thread = threading.Thread(target=executors.spin, daemon=True, name="nav-ros-spin")
-        thread.start()
+        return [*chain, robot]
+
+    with running(domain_id, build) as (nodes, _):
+        robot = nodes[-1]
         try:
             robot.prime()
             result = run_episode(m.name, ep, params, keep_trajectory=False, room=room, chain=robot)
@@ -276,12 +293,6 @@ def _run_paper_episode(
                 state = "collision" if result.collision else "failure"
         except ChainTimeout:
             state = "wall_timeout"
-        executors.shutdown()
-        thread.join(timeout=10.0)
-    finally:
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown(context=context)
     wall = time.monotonic() - started
     if result is None:
         return RosResult(

@@ -23,7 +23,7 @@ import time
 from typing import Any, Iterable
 
 import numpy as np
-from geometry_msgs.msg import TransformStamped, TwistStamped
+from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -33,7 +33,6 @@ from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
 
 from ..core.stamps import set_stamp, stamp_ns
-from ..core.tf_tree import quaternion_from_matrix
 from ..nav.closed_loop import BaseLimits, Navigator, UnicycleBase, collision
 from ..nav.params import NavParams
 from ..nav.rooms import room_nav, room_nav_of
@@ -48,11 +47,12 @@ from ..sim.simbags import (
     camera_info_msg,
     depth_to_mm,
     image_msg,
+    mount_msg,
     odometry_msg,
     path_msg,
     scan_msg,
-    sensor_mounts,
     set_header,
+    transform_msg,
 )
 from ..sim.world_file import world_from_description
 
@@ -259,23 +259,12 @@ class SimRobotNode(Node):
         self.tf_type = TFMessage
         self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
         self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", latched)
-        mounts = sensor_mounts(self.room.collect.camera_z, self.laser.height)
-        parent, child, matrix = mounts["scan" if self.input == "scan" else "depth"]
-        x, y, z = (float(v) for v in matrix[:3, 3])
-        qx, qy, qz, qw = quaternion_from_matrix(matrix[:3, :3])
-        self.tf_static_pub.publish(
-            TFMessage(transforms=[self._transform(0, parent, child, (x, y, z), (qx, qy, qz, qw))])
+        mount = mount_msg(
+            self.room.collect.camera_z,
+            self.laser.height,
+            "scan" if self.input == "scan" else "depth",
         )
-
-    @staticmethod
-    def _transform(t_ns: int, parent: str, child: str, xyz, quaternion) -> TransformStamped:
-        t = TransformStamped()
-        set_stamp(t.header.stamp, t_ns)
-        t.header.frame_id, t.child_frame_id = parent, child
-        tr, q = t.transform.translation, t.transform.rotation
-        tr.x, tr.y, tr.z = xyz
-        q.x, q.y, q.z, q.w = quaternion
-        return t
+        self.tf_static_pub.publish(TFMessage(transforms=[mount]))
 
     def _publish_clock_and_odom(self) -> None:
         t_ns = self.loop.t_ns
@@ -286,7 +275,7 @@ class SimRobotNode(Node):
         self.odom_pub.publish(odometry_msg(t_ns, self.base.pose, (self.base.v, self.base.w)))
         if self.tf_pub is not None:
             half = 0.5 * yaw
-            odom = self._transform(
+            odom = transform_msg(
                 t_ns, "odom", "base_link", (x, y, 0.0), (0.0, 0.0, math.sin(half), math.cos(half))
             )
             self.tf_pub.publish(self.tf_type(transforms=[odom]))

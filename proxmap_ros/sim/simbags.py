@@ -49,7 +49,7 @@ from .world import make_world
 from .world_file import world_description
 
 if TYPE_CHECKING:
-    from geometry_msgs.msg import Twist
+    from geometry_msgs.msg import TransformStamped, Twist
     from nav_msgs.msg import Odometry
     from nav_msgs.msg import Path as PathMsg
     from sensor_msgs.msg import CameraInfo, Image, LaserScan
@@ -190,34 +190,46 @@ def camera_info_msg(t_ns: int, spec: CameraSpec) -> CameraInfo:
     return msg
 
 
-def image_msg(t_ns: int, depth_mm: np.ndarray) -> Image:
-    """sensor_msgs/Image, 16UC1, of a depth image in millimetres (``depth_to_mm``)."""
+def image_msg(t_ns: int, depth: np.ndarray) -> Image:
+    """sensor_msgs/Image of a depth image: 16UC1 of uint16 millimetres (``depth_to_mm``, as a
+    TurtleBot's camera driver sends it), or 32FC1 of float metres (NaN or inf = no return,
+    REP-118; the renderer's depth to float32, without the millimetre rounding)."""
     from sensor_msgs.msg import Image
 
-    msg = Image()
-    set_header(msg.header, t_ns, CAMERA_FRAME)
-    msg.height, msg.width = depth_mm.shape
-    msg.encoding = "16UC1"
-    msg.is_bigendian = 0
-    msg.step = depth_mm.shape[1] * 2
-    msg.data = depth_mm.astype("<u2").tobytes()
-    return msg
-
-
-def image_msg_metres(t_ns: int, depth_m: np.ndarray) -> Image:
-    """sensor_msgs/Image, 32FC1, of a depth image in metres (NaN or inf = no return, REP-118):
-    the renderer's depth to float32, with none of ``image_msg``'s millimetre rounding."""
-    from sensor_msgs.msg import Image
-
-    pixels = np.asarray(depth_m, dtype="<f4")
+    depth = np.asarray(depth)
+    millimetres = depth.dtype == np.uint16
+    pixels = depth.astype("<u2" if millimetres else "<f4")
     msg = Image()
     set_header(msg.header, t_ns, CAMERA_FRAME)
     msg.height, msg.width = pixels.shape
-    msg.encoding = "32FC1"
+    msg.encoding = "16UC1" if millimetres else "32FC1"
     msg.is_bigendian = 0
-    msg.step = pixels.shape[1] * 4
+    msg.step = pixels.shape[1] * pixels.itemsize
     msg.data = pixels.tobytes()
     return msg
+
+
+def transform_msg(t_ns: int, parent: str, child: str, xyz, quaternion) -> TransformStamped:
+    """geometry_msgs/TransformStamped of ``child`` in ``parent``: translation ``xyz``, rotation
+    ``quaternion`` (x, y, z, w)."""
+    from geometry_msgs.msg import TransformStamped
+
+    t = TransformStamped()
+    set_header(t.header, t_ns, parent)
+    t.child_frame_id = child
+    tr, q = t.transform.translation, t.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in xyz)
+    q.x, q.y, q.z, q.w = (float(v) for v in quaternion)
+    return t
+
+
+def mount_msg(camera_z: float, laser_z: float, sensor: str) -> TransformStamped:
+    """The static transform of the sensor's mount (``sensor_mounts``; sensor depth or scan), as
+    robot_state_publisher sends it on /tf_static."""
+    from ..core.tf_tree import quaternion_from_matrix
+
+    parent, child, matrix = sensor_mounts(camera_z, laser_z)[sensor]
+    return transform_msg(0, parent, child, matrix[:3, 3], quaternion_from_matrix(matrix[:3, :3]))
 
 
 def _tf_static(t_ns: int, mounts: Iterable[tuple[str, str, np.ndarray]]) -> bytes:
