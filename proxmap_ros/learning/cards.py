@@ -18,6 +18,7 @@ from typing import Any
 
 from .checkpoint import read_checkpoint
 from .metrics import markdown_distance_table, markdown_paper_table, markdown_table, pct
+from .near_field import markdown_near_field
 from .results_page import class_mix, loss_sweep, results_page
 
 
@@ -197,6 +198,10 @@ def model_card(
                 markdown_distance_table({m: v["occupied_by_distance"] for m, v in mine.items()}),
                 "",
             ]
+        near = {m: v["near_field"] for m, v in mine.items() if v.get("near_field")}
+        if near:
+            parts += ["(c) The near field ahead of the robot (the navigation figures):", ""]
+            parts += [markdown_near_field(near), ""]
     parts += [
         "(b): free / occupied figures and accuracy are on the evaluation cells (unknown in the "
         "input, "
