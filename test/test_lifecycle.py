@@ -130,7 +130,7 @@ def test_predictor_loads_its_model_on_configure_and_publishes_only_when_active(c
         grids = ros_node.create_publisher(OccupancyGrid, "proxmap/observed", RELIABLE)
         manager = Lifecycle(ros_node, "predictor")
         assert manager.transition(Transition.TRANSITION_CONFIGURE)
-        assert predictor.predictor.name == "proxmap"  # the model, loaded by configure
+        assert predictor.predictor.path == profile("depth").model_path()  # loaded by configure
         assert wait_for_subscribers(ros_node, grids)
         grid = grid_msg(
             np.full(PROXIMAL_GRID.shape, -1, np.int8), PROXIMAL_GRID, Header(frame_id="base_link")
