@@ -182,3 +182,26 @@ def test_navigate_ros_reports_the_paper_robots_agreement_with_its_provenance(tmp
     (row,) = json.loads((out / "ros.json").read_text())["rows"]
     assert row["ros"]["state"] == "success"
     assert row["ros"]["sct"] == pytest.approx(row["offline"]["sct"], abs=1e-6)
+
+
+def test_the_paper_robot_gives_up_in_one_line_when_the_nodes_do_not_answer(tmp_path, context):
+    """No chain in the graph: the first frame waits ``wait_timeout`` and ends the episode with
+    ChainTimeout (ros_runner reports it as state wall_timeout), never hangs."""
+    import time
+
+    import numpy as np
+
+    from proxmap_ros.nodes.paper_robot import ChainTimeout, PaperRobot
+
+    world, _ = _box_room(tmp_path)
+    params = NavParams()
+    robot = PaperRobot(
+        room_nav_of(world, params), "depth", params, context=context, wait_timeout=0.3
+    )
+    try:
+        started = time.monotonic()
+        with pytest.raises(ChainTimeout, match="did not answer in 0.3 s: the grids of the frame"):
+            robot.perceive((0.7, 0.9, 0.0), 0, np.random.default_rng(0))
+        assert time.monotonic() - started < 5.0
+    finally:
+        robot.destroy_node()
