@@ -174,10 +174,6 @@ def spinning(executor: Executor | PerNodeExecutors) -> Iterator[None]:
         raise errors[0]
 
 
-#: /tf_static messages kept for late subscribers (tf2's static listener keeps 100)
-STATIC_TF_DEPTH = 100
-
-
 class BagReplayer:
     """Publishes a bag through ``node`` and records the answers; ``run()`` blocks until settled.
 
@@ -290,21 +286,14 @@ class BagReplayer:
     def _create_publishers(self) -> None:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+        from ..ros.qos import STATIC_TF_QOS
+
         # reliable + volatile matches every subscriber QoS (best-effort subscribers accept it too)
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
             depth=self.options.publish_depth,
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.VOLATILE,
-        )
-        # /tf_static as tf2's static broadcaster offers it: transient local, so a node that
-        # subscribes late (tf2's listener, the mapper) still gets the mounts; it matches volatile
-        # subscribers too
-        latched = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=STATIC_TF_DEPTH,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
         for topic in self.play:
             live = self.live(topic)
@@ -313,7 +302,7 @@ class BagReplayer:
             self._publishers[live] = self.node.create_publisher(
                 message_class(self.bag_topics[topic].msgtype),
                 live,
-                latched if normalise_topic(topic) == "/tf_static" else qos,
+                STATIC_TF_QOS if normalise_topic(topic) == "/tf_static" else qos,
             )
         if self.options.clock:
             from rosgraph_msgs.msg import Clock

@@ -327,18 +327,13 @@ class OccupancyMapperNode(ManagedNode):
                 "not subscribed (tf2_msgs not installed: mount parameters, or bag tools' "
                 "/tf_static)"
             )
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from ..ros.qos import STATIC_TF_QOS
 
-        qos = QoSProfile(
-            depth=100,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )  # tf2's static QoS
         self.sub_tf_static = self.create_subscription(
             TFMessage,
             "/tf_static",
             lambda msg: self.add_static_transforms(transforms_from_msg(msg)),
-            qos,
+            STATIC_TF_QOS,
         )
         return "subscribed"
 

@@ -35,7 +35,6 @@ import numpy as np
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 
@@ -47,6 +46,7 @@ from ..nav import methods as M
 from ..nav.params import NavParams
 from ..nav.rooms import RoomNav
 from ..ros.grid_msgs import grid_from_msg
+from ..ros.qos import STATIC_TF_QOS
 from ..sim.simbags import (
     BASE_FRAME,
     camera_info_msg,
@@ -114,7 +114,6 @@ class PaperRobot(Node):
         self.predicted: dict[int, np.ndarray] = {}
         self.confidence: set[int] = set()
         self.answers: dict[int, float] = {}
-        self.waits = 0
 
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
@@ -161,7 +160,6 @@ class PaperRobot(Node):
                     raise ChainTimeout(
                         f"the nodes did not answer in {self.wait_timeout} s: {what}"
                     )
-                self.waits += 1
                 # the governor's state changes on its own thread, without notifying: poll too
                 self.changed.wait(timeout=min(left, 0.002))
 
@@ -174,12 +172,7 @@ class PaperRobot(Node):
             from tf2_msgs.msg import TFMessage
         except ImportError:
             return
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", latched)
+        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", STATIC_TF_QOS)
         collect = self.room.collect
         mount = mount_msg(
             collect.camera_z, collect.laser().height, "scan" if self.sensor == "laser" else "depth"
@@ -242,7 +235,7 @@ class PaperRobot(Node):
         target = max(0.0, self._command(t)) / self.params.max_speed
         # a zero answer is a stop; every stop the law makes is for a sensed obstacle (or stale
         # input) and skips the ramp, as speed_law.stops_at_once says offline
-        return (target, True) if target <= 0.0 else (target, False)
+        return target, target <= 0.0
 
 
 def governor_inputs_at(governor_node) -> GovernorHas:

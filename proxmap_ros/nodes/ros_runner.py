@@ -261,11 +261,9 @@ def _run_paper_episode(
 
     if world_file:
         from ..nav.rooms import room_nav_of
-        from ..sim.world_file import world_from_description
+        from ..sim.world_file import read_world_file
 
-        room = room_nav_of(
-            world_from_description(json.loads(Path(world_file).read_text())), params
-        )
+        room = room_nav_of(read_world_file(world_file), params)
     else:
         room = episode_room(ep.domain, ep.room, ep.obstacles, params)
     p = with_overrides(node_parameters(m, ep, params, motion="paper"), overrides)

@@ -27,7 +27,6 @@ from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, LaserScan
 from std_msgs.msg import String
@@ -40,6 +39,7 @@ from ..ros.cmd_vel import CMD_VEL_TYPES
 from ..ros.errors import StartupError
 from ..ros.grid_msgs import grid_from_msg
 from ..ros.parameters import as_parameters, declare
+from ..ros.qos import STATIC_TF_QOS
 from ..ros.run import run_node
 from ..sim.lockstep import LockStep, LockStepSettings
 from ..sim.simbags import (
@@ -54,7 +54,7 @@ from ..sim.simbags import (
     set_header,
     transform_msg,
 )
-from ..sim.world_file import world_from_description
+from ..sim.world_file import read_world_file
 
 
 class SimRobotNode(Node):
@@ -81,8 +81,7 @@ class SimRobotNode(Node):
         self.params = nav_params or NavParams()
         try:
             if p["world_file"]:
-                with open(p["world_file"]) as f:
-                    room = room_nav_of(world_from_description(json.load(f)), self.params)
+                room = room_nav_of(read_world_file(p["world_file"]), self.params)
             else:
                 room = room_nav(p["domain"], p["room"], self.params)
         except (OSError, ValueError, KeyError) as err:
@@ -251,14 +250,9 @@ class SimRobotNode(Node):
             from tf2_msgs.msg import TFMessage
         except ImportError:
             return
-        latched = QoSProfile(
-            depth=100,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
         self.tf_type = TFMessage
         self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
-        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", latched)
+        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", STATIC_TF_QOS)
         mount = mount_msg(
             self.room.collect.camera_z,
             self.laser.height,

@@ -22,6 +22,17 @@ _DURABILITY = {
 }
 
 
+#: /tf_static as tf2's static broadcaster offers it and its listener takes it: transient local, so
+#: a node that subscribes late (tf2's listener, the mapper) still gets the mounts, reliable, and
+#: 100 kept as tf2's static listener keeps (it matches volatile subscribers too)
+STATIC_TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
 def qos_profile(values: Mapping[str, Any], endpoint: str) -> QoSProfile:
     """The QoS of ``endpoint`` from the declared values of its ``qos.<endpoint>.*`` rows."""
     prefix = f"qos.{endpoint}."

@@ -3,6 +3,7 @@ simulator's bags (``<name>_world.json``) and read back by the sim_robot node and
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -41,6 +42,14 @@ def world_description(world: World, world_version: int = 1) -> dict[str, Any]:
         "boxes": boxes,
         "cylinders": cyls,
     }
+
+
+def read_world_file(path) -> World:
+    """The world of a world JSON file (``world_description``'s format). Raises OSError for a
+    file that cannot be read, ValueError (json's errors among them) or KeyError for one that is
+    not a world."""
+    with open(path) as f:
+        return world_from_description(json.load(f))
 
 
 def world_from_description(description: dict[str, Any]) -> World:
