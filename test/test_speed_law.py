@@ -203,6 +203,8 @@ def test_acceleration_limit():
         dict(min_scale=1.5),
         dict(occupied_confidence=0.95),
         dict(obstacle_min_cells=0),
+        dict(sensed_only_distance=-0.1),
+        dict(sensed_only_distance=2.5),
     ],
 )
 def test_bad_parameter_combinations_are_refused(kwargs):
@@ -236,6 +238,33 @@ def test_unknown_cells_under_the_robot_itself_are_not_doubt():
     )
     d = law.evaluate(np.where(beside, -1, wire).astype(np.int8), G, straight(), P)
     assert d.target == pytest.approx(P.min_scale) and d.reason == law.CONFIDENCE
+
+
+def test_sensed_only_distance_lets_only_sensed_cells_carry_speed_near_the_robot():
+    """Within sensed_only_distance a predicted free cell counts as unknown (min_scale), however
+    sure the model is; a sensed one, or one remembered sensed, still gives full speed; beyond
+    the distance the prediction counts as before."""
+    strict = law.SpeedLawParams(sensed_only_distance=0.5)
+    xs, ys = G.cell_centers()
+    strip = (xs > P.robot_width / 2 + 0.05) & (xs < 0.45) & (np.abs(ys) < 0.3)
+    guessed = np.where(strip, 89, 100).astype(np.int8)  # the model's surest free, in the strip
+    off = law.evaluate(guessed, G, straight(), P)
+    assert off.target == pytest.approx(89 / 90, abs=1e-6)
+    on = law.evaluate(guessed, G, straight(), strict)
+    assert on.target == pytest.approx(P.min_scale) and on.reason == law.CONFIDENCE
+    # the same guess farther out than the distance is bounded by the ordinary rule only
+    far = np.where((xs > 0.7) & (xs < 0.9) & (np.abs(ys) < 0.3), 89, 100).astype(np.int8)
+    assert law.evaluate(far, G, straight(), strict).target == pytest.approx(89 / 90, abs=1e-6)
+    # sensed free cells in the strip (90 and up) are untouched
+    sensed = np.where(strip, 90, 100).astype(np.int8)
+    assert law.evaluate(sensed, G, straight(), strict).target == 1.0
+    # a guess over a cell the memory holds sensed free: the memory wins first
+    recall = lambda x, y, at_least=None: np.ones(len(x))  # noqa: E731
+    assert law.evaluate(guessed, G, straight(), strict, recall=recall).target == 1.0
+    # a sensed obstacle within the stop distance still stops the robot
+    stop = put(guessed.copy(), P.stop_distance - G.resolution / 2, 0.0, 0)
+    d = law.evaluate(stop, G, straight(), strict)
+    assert d.target == 0.0 and d.reason == law.OBSTACLE
 
 
 def test_grid_memory_recalls_points_through_odometry_newest_first_within_its_horizon():

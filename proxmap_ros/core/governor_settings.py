@@ -146,6 +146,14 @@ GOVERNOR_PARAMETERS = ParamTable(
             max_value=1.0,
         ),
         _row(
+            "law.sensed_only_distance",
+            "sensed_only_distance",
+            "within this arc length only cells sensed free (now or in the memory) carry speed; a "
+            "predicted free cell counts as unknown; 0 = off [m]",
+            min_value=0.0,
+            max_value=50.0,
+        ),
+        _row(
             "law.obstacle_min_cells",
             "obstacle_min_cells",
             "occupied corridor cells needed before they count as an obstacle",

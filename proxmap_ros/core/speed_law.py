@@ -12,7 +12,9 @@ for the commanded velocity, computed from the predictor's free-confidence grid (
    Unknown cells under the robot's own footprint (a disc of diameter ``robot_width`` at the
    origin) are not doubtful either: the robot stands there, and a forward sensor cannot see them.
    Other unknown cells may be recalled from the grids of the last moments (``GridMemory``): the
-   blind zone just ahead of a forward camera was in view while the robot approached it.
+   blind zone just ahead of a forward camera was in view while the robot approached it. Within
+   ``sensed_only_distance`` (off by default) a cell only predicted free counts as unknown: there
+   only what the sensor saw, now or in the memory, carries speed.
 2. Confidence. Per cell ``q = clip(c / full_speed_confidence, 0, 1)``, with unknown cells taking
    ``unknown_confidence``. Beyond ``slowdown_distance`` a cell's shortfall fades out linearly,
    reaching nothing at ``lookahead``: ``q' = q + (1 - q) * fade(s)``, so a doubtful cell slows the
@@ -111,6 +113,13 @@ class SpeedLawParams:
     # cells with P(free) ~ 0.6, and without this the laser chain drove slower with prediction
     # than without, docs/navigation.md). 0 = off; SENSED_FREE_CONFIDENCE = the sensed-free band.
     sensed_memory_confidence: float = SENSED_FREE_CONFIDENCE
+    # Arc length [m] within which a cell carries speed only if it was sensed free (now, or in the
+    # memory: c >= SENSED_FREE_CONFIDENCE, the mapping's default sensed band); a predicted or
+    # filled free cell there counts as unknown. 0 = off (the default: predictions inside the
+    # stop distance are bounded by c / full_speed_confidence instead). The strict bound for a
+    # floor that may hold things no forward camera sees after a turn (a cable in the blind strip:
+    # docs/navigation.md, "Low obstacles"); it gives back most of the Baseline's slowness there.
+    sensed_only_distance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.aggregation not in AGGREGATIONS:
@@ -151,6 +160,11 @@ class SpeedLawParams:
             )
         if self.sample_step < 0.0:
             raise ValueError("sample_step must be >= 0")
+        if not 0.0 <= self.sensed_only_distance <= self.lookahead:
+            raise ValueError(
+                f"sensed_only_distance {self.sensed_only_distance} must be in [0, lookahead="
+                f"{self.lookahead}]"
+            )
 
 
 @dataclass(frozen=True)
@@ -424,6 +438,13 @@ def evaluate(
         if guessed.any():
             seen = recall(x[guessed], y[guessed], at_least=params.sensed_memory_confidence)
             c[guessed] = np.where(np.isnan(seen), c[guessed], np.maximum(c[guessed], seen))
+    if params.sensed_only_distance > 0.0:
+        guessed_near = (
+            (corridor.s < params.sensed_only_distance)
+            & (c > params.occupied_confidence + 1e-9)
+            & (c < SENSED_FREE_CONFIDENCE - 1e-9)
+        )
+        c[guessed_near] = np.nan  # NaN compares False: unknown cells stay as they are
     known = ~np.isnan(c)
     # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them
     # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt
