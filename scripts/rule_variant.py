@@ -50,9 +50,8 @@ def main(argv=None) -> int:
     except (CheckpointError, ValueError, OSError) as err:
         print(f"rule_variant: error: {err}", file=sys.stderr)
         return 2
-    print(
-        f"{args.out}: occupied if P(occ) >= {args.occupied:.2f}, free if P(free) >= {args.free:.2f}"
-    )
+    rule_text = f"occupied if P(occ) >= {args.occupied:.2f}, free if P(free) >= {args.free:.2f}"
+    print(f"{args.out}: {rule_text}")
     return 0
 
 
