@@ -2,11 +2,13 @@
 # Table III (docs/navigation.md) for every setting, each method on the same episodes, with the
 # shipped models and defaults; each results.md names its commit, model sha256 and non-default
 # settings. Resumable (a finished table is kept): delete runs/nav/<table> to redo one.
-#   bash scripts/nav_tables.sh [OUT] [core|laser|slow|all]      (default runs/nav core)
+#   bash scripts/nav_tables.sh [OUT] [core|laser|slow|guard|all]      (default runs/nav core)
 # core: every setting with the depth methods that decide the product (about 6-10 min a setting
 # on 2 cores); laser: the laser pair beside the depth Baseline, every setting; slow: the paper's
 # other learned variants and Wei et al. (Reg-UNet stalls, so its episodes run to S_max; Wei
-# renders tilted cameras by general ray casting), living only.
+# renders tilted cameras by general ray casting), living only; guard: the strict strip bound
+# (law.sensed_only_distance, off by default) on the episodes of (a), (e), (f) and the training
+# rooms, paired against those tables in docs/navigation.md ("The strict bound").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/nav}
@@ -35,6 +37,19 @@ if [[ $WHAT == laser || $WHAT == all ]]; then
   table living_seed1_laser living 1 $LASER
   table cluttered_laser cluttered 0 $LASER
   table apartment_laser apartment 0 $LASER
+fi
+if [[ $WHAT == guard || $WHAT == all ]]; then
+  guard() {  # name setting seed episodes distance methods...
+    local name=$1 setting=$2 seed=$3 episodes=$4 distance=$5; shift 5
+    [ -f "$OUT/guard/$name/results.json" ] || nav --setting "$setting" --seed "$seed" \
+        --episodes "$episodes" --set law.sensed_only_distance="$distance" --figures 0 \
+        --methods "$@" --out "$OUT/guard/$name"
+  }
+  guard blind_05 living-low-blind 0 100 0.5 proxmap nearest oracle
+  guard blind_03 living-low-blind 0 100 0.3 proxmap nearest
+  guard low_05 living-low 0 100 0.5 proxmap nearest
+  guard living_05 living 0 100 0.5 proxmap nearest
+  guard lt200_05 living-train 1 200 0.5 proxmap nearest
 fi
 if [[ $WHAT == slow || $WHAT == all ]]; then
   table living_slow living 0 $SLOW
