@@ -16,7 +16,8 @@ speed_governor:
     stop_dist: 0.3             # m
     slowdown_dist: 1.0         # m
     occupied_confidence: 0.495
-    sensed_only_distance: 0.0  # m; within it only sensed (or remembered sensed) free cells carry speed; 0 = off
+    sensed_only_distance: 0.0  # m; within it only sensed (or remembered sensed) free cells carry full speed; 0 = off
+    sensed_only_scale: 0.0     # the most a predicted free cell allows within sensed_only_distance (0: min_scale)
     obstacle_min_cells: 1
     sensed_memory_confidence: 0.9  # a cell only predicted free takes a remembered sensed-free value; 0 = off
     max_scale_increase_rate: 0.5   # 1/s

@@ -39,17 +39,22 @@ if [[ $WHAT == laser || $WHAT == all ]]; then
   table apartment_laser apartment 0 $LASER
 fi
 if [[ $WHAT == guard || $WHAT == all ]]; then
-  guard() {  # name setting seed episodes distance methods...
-    local name=$1 setting=$2 seed=$3 episodes=$4 distance=$5; shift 5
+  guard() {  # name setting seed episodes distance scale methods...
+    local name=$1 setting=$2 seed=$3 episodes=$4 distance=$5 scale=$6; shift 6
+    local cap=(); [ "$scale" = 0 ] || cap=(--set law.sensed_only_scale="$scale")
     [ -f "$OUT/guard/$name/results.json" ] || nav --setting "$setting" --seed "$seed" \
-        --episodes "$episodes" --set law.sensed_only_distance="$distance" --figures 0 \
-        --methods "$@" --out "$OUT/guard/$name"
+        --episodes "$episodes" --set law.sensed_only_distance="$distance" "${cap[@]}" \
+        --figures 0 --methods "$@" --out "$OUT/guard/$name"
   }
-  guard blind_05 living-low-blind 0 100 0.5 proxmap nearest oracle
-  guard blind_03 living-low-blind 0 100 0.3 proxmap nearest
-  guard low_05 living-low 0 100 0.5 proxmap nearest
-  guard living_05 living 0 100 0.5 proxmap nearest
-  guard lt200_05 living-train 1 200 0.5 proxmap nearest
+  guard blind_05 living-low-blind 0 100 0.5 0 proxmap nearest oracle
+  guard blind_03 living-low-blind 0 100 0.3 0 proxmap nearest
+  guard low_05 living-low 0 100 0.5 0 proxmap nearest
+  guard living_05 living 0 100 0.5 0 proxmap nearest
+  guard lt200_05 living-train 1 200 0.5 0 proxmap nearest
+  # the partial cap: a predicted strip cell allows at most half speed
+  guard blind_05_half living-low-blind 0 100 0.5 0.5 proxmap nearest
+  guard living_05_half living 0 100 0.5 0.5 proxmap nearest
+  guard lt200_05_half living-train 1 200 0.5 0.5 proxmap
 fi
 if [[ $WHAT == slow || $WHAT == all ]]; then
   table living_slow living 0 $SLOW

@@ -205,6 +205,7 @@ def test_acceleration_limit():
         dict(obstacle_min_cells=0),
         dict(sensed_only_distance=-0.1),
         dict(sensed_only_distance=2.5),
+        dict(sensed_only_scale=1.5),
     ],
 )
 def test_bad_parameter_combinations_are_refused(kwargs):
@@ -265,6 +266,11 @@ def test_sensed_only_distance_lets_only_sensed_cells_carry_speed_near_the_robot(
     stop = put(guessed.copy(), P.stop_distance - G.resolution / 2, 0.0, 0)
     d = law.evaluate(stop, G, straight(), strict)
     assert d.target == 0.0 and d.reason == law.OBSTACLE
+    # a partial cap: the guess gives at most sensed_only_scale, a weaker guess less than that
+    capped = law.SpeedLawParams(sensed_only_distance=0.5, sensed_only_scale=0.7)
+    assert law.evaluate(guessed, G, straight(), capped).target == pytest.approx(0.7)
+    weak = np.where(strip, 54, 100).astype(np.int8)  # P(free) 0.54: 0.6 of full speed
+    assert law.evaluate(weak, G, straight(), capped).target == pytest.approx(0.6, abs=1e-6)
 
 
 def test_grid_memory_recalls_points_through_odometry_newest_first_within_its_horizon():

@@ -148,10 +148,18 @@ GOVERNOR_PARAMETERS = ParamTable(
         _row(
             "law.sensed_only_distance",
             "sensed_only_distance",
-            "within this arc length only cells sensed free (now or in the memory) carry speed; a "
-            "predicted free cell counts as unknown; 0 = off [m]",
+            "within this arc length only cells sensed free (now or in the memory) carry full "
+            "speed; a predicted free cell allows at most sensed_only_scale; 0 = off [m]",
             min_value=0.0,
             max_value=50.0,
+        ),
+        _row(
+            "law.sensed_only_scale",
+            "sensed_only_scale",
+            "the most a cell only predicted free allows within sensed_only_distance (0: "
+            "min_scale, as an unknown cell)",
+            min_value=0.0,
+            max_value=1.0,
         ),
         _row(
             "law.obstacle_min_cells",

@@ -13,8 +13,9 @@ for the commanded velocity, computed from the predictor's free-confidence grid (
    origin) are not doubtful either: the robot stands there, and a forward sensor cannot see them.
    Other unknown cells may be recalled from the grids of the last moments (``GridMemory``): the
    blind zone just ahead of a forward camera was in view while the robot approached it. Within
-   ``sensed_only_distance`` (off by default) a cell only predicted free counts as unknown: there
-   only what the sensor saw, now or in the memory, carries speed.
+   ``sensed_only_distance`` (off by default) a cell only predicted free gives at most
+   ``sensed_only_scale`` (0: nothing, so ``min_scale``): there only what the sensor saw, now or
+   in the memory, carries full speed.
 2. Confidence. Per cell ``q = clip(c / full_speed_confidence, 0, 1)``, with unknown cells taking
    ``unknown_confidence``. Beyond ``slowdown_distance`` a cell's shortfall fades out linearly,
    reaching nothing at ``lookahead``: ``q' = q + (1 - q) * fade(s)``, so a doubtful cell slows the
@@ -43,8 +44,10 @@ from numpy.typing import ArrayLike
 from .grid import OCCUPIED_MIN_P, SENSED_FREE_CONFIDENCE_MIN, GridGeometry
 from .grid_memory import MEMORY_TIME_S as MEMORY_TIME_S
 from .grid_memory import GridMemory as GridMemory
+from .plan_index import PlanIndex as PlanIndex
 
-# GridMemory lives in core.grid_memory; the law's callers find it here too
+# GridMemory lives in core.grid_memory and PlanIndex in core.plan_index; the law's callers find
+# them here too
 __all__ = [
     "AGGREGATIONS",
     "CONFIDENCE",
@@ -115,11 +118,13 @@ class SpeedLawParams:
     sensed_memory_confidence: float = SENSED_FREE_CONFIDENCE
     # Arc length [m] within which a cell carries speed only if it was sensed free (now, or in the
     # memory: c >= SENSED_FREE_CONFIDENCE, the mapping's default sensed band); a predicted or
-    # filled free cell there counts as unknown. 0 = off (the default: predictions inside the
-    # stop distance are bounded by c / full_speed_confidence instead). The strict bound for a
-    # floor that may hold things no forward camera sees after a turn (a cable in the blind strip:
-    # docs/navigation.md, "Low obstacles"); it gives back most of the Baseline's slowness there.
+    # filled free cell there gives at most sensed_only_scale. 0 = off (the default: predictions
+    # inside the stop distance are bounded by c / full_speed_confidence instead). The strict bound
+    # for a floor that may hold things no forward camera sees after a turn (a cable in the blind
+    # strip: docs/navigation.md, "Low obstacles"); at scale 0 it gives back most of the
+    # Baseline's slowness there, and its impact speed.
     sensed_only_distance: float = 0.0
+    sensed_only_scale: float = 0.0
 
     def __post_init__(self) -> None:
         if self.aggregation not in AGGREGATIONS:
@@ -165,6 +170,8 @@ class SpeedLawParams:
                 f"sensed_only_distance {self.sensed_only_distance} must be in [0, lookahead="
                 f"{self.lookahead}]"
             )
+        if not 0.0 <= self.sensed_only_scale <= 1.0:
+            raise ValueError(f"sensed_only_scale {self.sensed_only_scale} is outside [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -257,71 +264,6 @@ def prune_path(path_xy: ArrayLike, lookahead: float) -> np.ndarray:
             cut = poly[n - 1] + t * (poly[n] - poly[n - 1])
             poly = np.vstack([poly[:n], cut[None, :]])
     return poly
-
-
-def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Squared distance from point ``p`` to each segment a[k]-b[k], as ``prune_path`` measures
-    it."""
-    a, b = a - p, b - p
-    ab = b - a
-    den = np.einsum("ij,ij->i", ab, ab)
-    t = np.where(
-        den > 0,
-        np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0),
-        0.0,
-    )
-    feet = a + t[:, None] * ab
-    return np.asarray(np.einsum("ij,ij->i", feet, feet))
-
-
-class PlanIndex:
-    """A plan of any length, cut down near the robot in time that hardly grows with its length.
-
-    ``prune_path`` looks for the segment nearest the robot among all of them, at every velocity
-    command, in time that grows with the plan (benchmarks/bench_plan.py). The plan only changes
-    when a new one arrives, so this index is built once per plan (cumulative arc length, and a
-    bounding box per chunk of ``CHUNK`` segments). ``window`` then measures only the chunks whose
-    box is no farther than the nearest chunk's first vertex, finds the same nearest segment
-    ``prune_path`` would (the first of the nearest, in plan order), and returns the plan from there
-    to one lookahead beyond it: ``prune_path(window(p, L), L)`` equals ``prune_path(plan, L)`` for
-    a robot at p.
-    """
-
-    CHUNK = 256
-
-    def __init__(self, xy: ArrayLike):
-        self.xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        n = len(self.xy)
-        self._small = n <= 2 * self.CHUNK
-        if self._small:
-            return
-        seg = np.hypot(*np.diff(self.xy, axis=0).T)
-        self.cum = np.concatenate([[0.0], np.cumsum(seg)])
-        self.starts = np.arange(0, n - 1, self.CHUNK)  # first segment of each chunk
-        ends = np.minimum(self.starts + self.CHUNK, n - 1)  # last vertex of each chunk
-        heads = self.xy[:-1]
-        self.lo = np.minimum(np.minimum.reduceat(heads, self.starts, axis=0), self.xy[ends])
-        self.hi = np.maximum(np.maximum.reduceat(heads, self.starts, axis=0), self.xy[ends])
-
-    def __len__(self) -> int:
-        return len(self.xy)
-
-    def window(self, robot_xy: ArrayLike, lookahead: float) -> np.ndarray:
-        """The part of the plan ``prune_path`` uses for a robot at ``robot_xy`` (plan frame)."""
-        if self._small:
-            return self.xy
-        p = np.asarray(robot_xy, dtype=np.float64).reshape(2)
-        gap = np.maximum(np.maximum(self.lo - p, p - self.hi), 0.0)
-        lower = np.einsum("ij,ij->i", gap, gap)
-        first = self.xy[self.starts] - p
-        upper = np.einsum("ij,ij->i", first, first).min()
-        n_seg = len(self.xy) - 1
-        chunks = np.flatnonzero(lower <= upper)
-        segs = (self.starts[chunks][:, None] + np.arange(self.CHUNK)[None, :]).ravel()
-        segs = segs[segs < n_seg]
-        k = int(segs[np.argmin(_segment_distances(self.xy[segs], self.xy[segs + 1], p))])
-        end = int(np.searchsorted(self.cum, self.cum[k + 1] + lookahead, side="left"))
-        return self.xy[k : min(end, len(self.xy) - 1) + 1]
 
 
 def corridor_cells(path_xy: ArrayLike, geometry: GridGeometry, params: SpeedLawParams) -> Corridor:
@@ -438,13 +380,12 @@ def evaluate(
         if guessed.any():
             seen = recall(x[guessed], y[guessed], at_least=params.sensed_memory_confidence)
             c[guessed] = np.where(np.isnan(seen), c[guessed], np.maximum(c[guessed], seen))
-    if params.sensed_only_distance > 0.0:
-        guessed_near = (
-            (corridor.s < params.sensed_only_distance)
-            & (c > params.occupied_confidence + 1e-9)
-            & (c < SENSED_FREE_CONFIDENCE - 1e-9)
-        )
-        c[guessed_near] = np.nan  # NaN compares False: unknown cells stay as they are
+    # NaN compares False: unknown cells are not guesses here
+    guessed_near = (
+        (corridor.s < params.sensed_only_distance)
+        & (c > params.occupied_confidence + 1e-9)
+        & (c < SENSED_FREE_CONFIDENCE - 1e-9)
+    )
     known = ~np.isnan(c)
     # the cells the robot stands on hold nothing but the robot: a forward sensor never sees them
     # (a 90 degree laser misses everything beside its own front), so unknown there is not doubt
@@ -455,6 +396,10 @@ def evaluate(
     )
     q = q / params.full_speed_confidence
     q = np.clip(q, 0.0, 1.0)
+    # under the robot a guess is no more doubt than an unknown cell is (above)
+    q[guessed_near & footprint] = 1.0
+    capped = guessed_near & ~footprint
+    q[capped] = np.minimum(q[capped], params.sensed_only_scale)
     q_eff = q + (1.0 - q) * fade(corridor.s, params)
     if params.aggregation == "min":
         confidence = float(q_eff.min())
