@@ -167,7 +167,9 @@ class ConfidenceMapping:
     per corridor cell within ``slowdown_distance``, so an unsensed cell inside the stop distance
     allows at most ``predicted_free_max / 100 / full_speed_confidence`` of full speed where the
     model is sure (P(free) >= 0.89: 0.99), ``P(free) / 0.9`` where it is less sure, and
-    ``filled_free_confidence / 90`` where only the fill speaks.
+    ``filled_free_confidence / 90`` where only the fill speaks. The governor can bound them
+    further: within ``sensed_only_distance`` such a cell allows at most ``sensed_only_scale``
+    (``core.speed_law``).
     """
 
     sensed_free_min: int = g.SENSED_FREE_CONFIDENCE_MIN
