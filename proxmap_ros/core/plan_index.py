@@ -10,13 +10,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["PlanIndex"]
+__all__ = ["PlanIndex", "segment_feet"]
 
 
-def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Squared distance from point ``p`` to each segment a[k]-b[k], as ``prune_path`` measures
-    it."""
-    a, b = a - p, b - p
+def segment_feet(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The point of each segment a[k]-b[k] nearest the origin (the robot, in base_link)."""
     ab = b - a
     den = np.einsum("ij,ij->i", ab, ab)
     t = np.where(
@@ -24,7 +22,13 @@ def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarra
         np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0),
         0.0,
     )
-    feet = a + t[:, None] * ab
+    return np.asarray(a + t[:, None] * ab)
+
+
+def _segment_distances(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Squared distance from point ``p`` to each segment a[k]-b[k], as ``prune_path`` measures
+    it."""
+    feet = segment_feet(a - p, b - p)
     return np.asarray(np.einsum("ij,ij->i", feet, feet))
 
 

@@ -45,6 +45,7 @@ from .grid import OCCUPIED_MIN_P, SENSED_FREE_CONFIDENCE_MIN, GridGeometry
 from .grid_memory import MEMORY_TIME_S as MEMORY_TIME_S
 from .grid_memory import GridMemory as GridMemory
 from .plan_index import PlanIndex as PlanIndex
+from .plan_index import segment_feet
 
 # GridMemory lives in core.grid_memory and PlanIndex in core.plan_index; the law's callers find
 # them here too
@@ -235,15 +236,7 @@ def prune_path(path_xy: ArrayLike, lookahead: float) -> np.ndarray:
         feet, k = p, 0
         start = p[0]
     else:
-        a, b = p[:-1], p[1:]
-        ab = b - a
-        den = np.einsum("ij,ij->i", ab, ab)
-        t = np.where(
-            den > 0,
-            np.clip(np.einsum("ij,ij->i", -a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0),
-            0.0,
-        )
-        feet = a + t[:, None] * ab
+        feet = segment_feet(p[:-1], p[1:])
         k = int(np.argmin(np.einsum("ij,ij->i", feet, feet)))
         start = feet[k]
     rest = p[k + 1 :] if len(p) > 1 else p[:0]
