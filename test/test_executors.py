@@ -104,3 +104,28 @@ def test_deployed_nodes_survive_a_raising_callback_and_count_it(context):
         assert echo.diag.dropped["callback_error"] == 2
     echo.destroy_node()
     pinger.destroy_node()
+
+
+def test_executors_built_after_a_stop_signal_shut_the_context_leave_no_error_behind(context):
+    """A signal between building the nodes and their executors: the build fails, and nothing
+    prints "Exception ignored" when the half-built executor is collected (rclpy 7.1's __del__
+    read an attribute its failed __init__ never set)."""
+    import gc
+    import sys
+
+    import pytest
+    import rclpy
+
+    node = Node("built_before_the_signal", context=context)
+    rclpy.try_shutdown(context=context)
+    unraisable: list = []
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = unraisable.append
+    try:
+        with pytest.raises(Exception):
+            PerNodeExecutors([node], context=context)
+        gc.collect()
+    finally:
+        sys.unraisablehook = previous_hook
+    assert unraisable == []
+    node.destroy_node()

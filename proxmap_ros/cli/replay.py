@@ -165,15 +165,16 @@ def main(args: argparse.Namespace) -> int:
     options = options_from_args(args)
     ros_init()
     try:
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
+
+        from ..ros.executors import StopSafeExecutor
 
         node = Node("proxmap_replay")
         try:
             replayer = BagReplayer(node, args.bag, args.out, options)
             if replayer.left_out_line():
                 print(replayer.left_out_line())
-            executor = SingleThreadedExecutor()
+            executor = StopSafeExecutor()
             executor.add_node(node)
             with spinning(executor), tqdm(total=replayer.total, desc="replay", unit="msg") as bar:
                 result = replayer.run(bar.update)

@@ -11,6 +11,20 @@ from rclpy.node import Node
 from .diagnostics import report_callback_error
 
 
+class StopSafeExecutor(SingleThreadedExecutor):
+    """rclpy's SingleThreadedExecutor, safe to build while a stop signal ends the process.
+
+    A SIGINT or SIGTERM between building the nodes and building their executors shuts the
+    context down first (``shutdown.handling`` asks rclpy to). rclpy 7.1's ``Executor.__init__``
+    then fails on that context before it sets ``_sigint_gc``, and its ``__del__`` reads the
+    missing attribute: "Exception ignored ... AttributeError" on stderr after an otherwise clean
+    stop (seen once in clean-clone CI, ``test_signals``). The class default makes that
+    ``__del__`` a no-op; the error from ``__init__`` still reaches the caller.
+    """
+
+    _sigint_gc = None  # type: ignore[assignment]  # rclpy types it as always set
+
+
 class PerNodeExecutors:
     """Spins each node on its own SingleThreadedExecutor, each in its own thread.
 
@@ -43,7 +57,7 @@ class PerNodeExecutors:
             self.add_node(node)
 
     def add_node(self, node: Node) -> None:
-        executor = SingleThreadedExecutor(context=self._context)
+        executor = StopSafeExecutor(context=self._context)
         executor.add_node(node)
         self._executors.append(executor)
 
