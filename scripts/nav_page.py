@@ -41,6 +41,7 @@ TABLES = (
     ("cluttered_laser", "(i) The 90 degree laser, cluttered room"),
     ("apartment_laser", "(j) The 90 degree laser, apartment"),
     ("living_slow", "(k) The paper's other variants and Wei et al., living family 0"),
+    ("living_seed2", "(l) Living test rooms, a third episode family (seed 2), 200 episodes"),
 )
 
 

@@ -19,9 +19,10 @@ LASER="baseline baseline-laser proxmap-laser"
 LOW="baseline proxmap nearest oracle"
 SLOW="baseline wei reg-mse class-gan"
 nav() { nice -n 10 "$PROXMAP" navigate --models models --workers 2 --quiet "$@"; }
-table() {  # name setting seed methods...
+table() {  # name setting seed methods...   (EPISODES=N table ... for another count than 100)
   local name=$1 setting=$2 seed=$3; shift 3
-  [ -f "$OUT/$name/results.json" ] || nav --setting "$setting" --seed "$seed" --episodes 100 \
+  [ -f "$OUT/$name/results.json" ] || nav --setting "$setting" --seed "$seed" \
+      --episodes "${EPISODES:-100}" \
       --methods "$@" --out "$OUT/$name"
 }
 if [[ $WHAT == core || $WHAT == all ]]; then
@@ -31,6 +32,9 @@ if [[ $WHAT == core || $WHAT == all ]]; then
   table apartment apartment 0 $CORE
   table living_low living-low 0 $LOW
   table living_low_blind living-low-blind 0 $LOW
+  # a third living family, twice as many episodes: ProxMaP against the nearest fill, the margin
+  # (a) and (b) cannot resolve
+  EPISODES=200 table living_seed2 living 2 $LOW
 fi
 if [[ $WHAT == laser || $WHAT == all ]]; then
   table living_laser living 0 $LASER
