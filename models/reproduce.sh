@@ -86,6 +86,17 @@ if [[ $WHAT == evaluate || $WHAT == all ]]; then
   ev --data $V/apartment_depth_test --stride 4 --models "${variants[@]}" --out $R/t2_fixed --examples 0
   ev --data $V/apartment_depth_test --stride 4 --models models/proxmap.pt --no-baselines --argmax --out $R/t2_proxmap
   merge $R/t2_fixed $R/t2_proxmap --out $E/table2_apartment_depth
+  # the same test poses with path-view targets (data/pv/*_test), beside the three-view model the
+  # shipped one was fine-tuned from
+  mkdir -p runs && git show f8dee19:models/proxmap.pt > runs/proxmap_3view.pt
+  ev --data data/pv/living_depth_test --models models/proxmap.pt runs/proxmap_3view.pt --no-baselines --argmax \
+      --out $R/t1pv_proxmap
+  ev --data data/pv/living_depth_test --models "${variants[@]}" --out $R/t1pv_fixed --examples 0
+  merge $R/t1pv_fixed $R/t1pv_proxmap --out $E/table1_living_depth_pv
+  ev --data data/pv/apartment_depth_test --stride 4 --models models/proxmap.pt runs/proxmap_3view.pt --no-baselines \
+      --argmax --out $R/t2pv_proxmap
+  ev --data data/pv/apartment_depth_test --stride 4 --models "${variants[@]}" --out $R/t2pv_fixed --examples 0
+  merge $R/t2pv_fixed $R/t2pv_proxmap --out $E/table2_apartment_depth_pv
   for fov in 90 180 360; do
     ev --data $V/living_laser_test_$fov --out $R/l${fov}_fills --examples 0
     ev --data $V/living_laser_test_$fov --models models/proxmap_laser.pt --no-baselines --argmax --out $R/l${fov}_model

@@ -87,6 +87,31 @@ def comparison(doc: dict) -> list[str]:
     return lines
 
 
+#: the living test rooms' episode families: pooled into one paired comparison (more episodes
+#: than any one family, so it resolves the small margin between ProxMaP and the nearest fill)
+LIVING_FAMILIES = ("living", "living_seed1", "living_seed2")
+
+
+def pooled_living(tables: list[tuple[str, str, dict]]) -> str | None:
+    """ProxMaP over the nearest fill and each one's share of the Oracle's gain, on every episode
+    of the living families together (None unless at least two of them are finished)."""
+    docs = [doc for name, _, doc in tables if name in LIVING_FAMILIES]
+    methods = ("baseline", "proxmap", "nearest", "oracle")
+    docs = [d for d in docs if all(m in d["methods"] for m in methods)]
+    if len(docs) < 2:
+        return None
+    sct = {m: np.concatenate([per_episode(d, m) for d in docs]) for m in methods}
+    g, lo, hi = paired_gain(sct["proxmap"], sct["nearest"])
+    base, oracle = sct["baseline"].mean(), sct["oracle"].mean()
+    share = {m: (sct[m].mean() - base) / (oracle - base) for m in ("proxmap", "nearest")}
+    return (
+        f"**The living families pooled** ({len(docs)} families, {sct['proxmap'].size} episodes): "
+        f"ProxMaP over Nearest known cell, paired: **{100 * g:+.1f}% [{100 * lo:+.1f}, "
+        f"{100 * hi:+.1f}]**; share of the Baseline-to-Oracle gap closed: ProxMaP "
+        f"{100 * share['proxmap']:.0f}%, Nearest known cell {100 * share['nearest']:.0f}%."
+    )
+
+
 def block(runs: Path, tables: list[tuple[str, str, dict]], docs_nav: Path) -> str:
     out = [BEGIN, ""]
     for name, heading, doc in tables:
@@ -104,6 +129,9 @@ def block(runs: Path, tables: list[tuple[str, str, dict]], docs_nav: Path) -> st
         out += [f"### {heading}", "", *table_lines, "", *comparison(doc), ""]
         out += [f"{n}" for n in notes] + ["", f"Per-episode JSON: [docs/nav/{name}](nav/{name})."]
         out.append("")
+    living = pooled_living(tables)
+    if living:
+        out += [living, ""]
     out.append(END)
     return "\n".join(out)
 
@@ -127,8 +155,9 @@ def summary(tables: list[tuple[str, str, dict]]) -> str:
         "",
         "Point-goal episodes with each method in the loop (`proxmap navigate`; protocol, the "
         "defaults the training rooms chose, every table with its pictures and the analysis: "
-        "[navigation.md](navigation.md)), 100 episodes per setting, the same episodes for every "
-        "method, today's shipped models and defaults; gain = relative SCT gain over Baseline. "
+        "[navigation.md](navigation.md)), 100 episodes per setting unless its name says "
+        "otherwise, the same episodes for every method, today's shipped models and defaults; "
+        "gain = relative SCT gain over Baseline. "
         "Written by `python scripts/nav_page.py` from `bash scripts/nav_tables.sh runs/nav all`.",
         "",
         f"| setting | {head} | ProxMaP over nearest, paired [95% CI] | collisions | made with |",
@@ -155,6 +184,9 @@ def summary(tables: list[tuple[str, str, dict]]) -> str:
         made = doc.get("made_with", {}).get("commit", "?")
         made = str(made)[:7] + (" + local changes" if "local" in str(made) else "")
         out.append(f"| {heading[4:]} | " + " | ".join(cells) + f" | {', '.join(hits)} | {made} |")
+    living = pooled_living(tables)
+    if living:
+        out += ["", living]
     return "\n".join(out) + "\n"
 
 

@@ -168,6 +168,28 @@ def results_page(
         "table2_apartment_depth",
         PAPER_TABLE_II,
     )
+    path_view_note = (
+        "The same test poses as above (`models/datasets/pv/*_test`: the version 2 test manifests "
+        "with the path views), with targets that also fuse views from the robot's own way (1 and "
+        "0.5 m behind, turned by 0, +-45 and +-90 degrees, 1 and 2 m ahead), so the strip beside "
+        "and ahead of the robot that a turn leaves unseen has truth: what the shipped depth model "
+        "was fine-tuned on. ProxMaP [proxmap_3view] is the three-view model it was fine-tuned "
+        "from (`git show f8dee19:models/proxmap.pt`)."
+    )
+    parts += _eval_section(
+        E,
+        "Table I on path-view targets: living test rooms, depth camera",
+        "table1_living_depth_pv",
+        None,
+        path_view_note,
+    )
+    parts += _eval_section(
+        E,
+        "Table II on path-view targets: apartment test flats, depth camera",
+        "table2_apartment_depth_pv",
+        None,
+        path_view_note,
+    )
     for fov in (90, 180, 360):
         parts += _eval_section(
             E,
@@ -319,9 +341,8 @@ def _eval_section(
         out += ["```", r["command"], "```", ""]
     methods = {m: v for m, v in r["methods"].items() if not m.endswith("(forced free/occupied)")}
     out += [
-        "(a) The paper's protocol (all cells, per-map normalised, averaged over maps); the "
-        "paper's "
-        "own rows in italics:",
+        "(a) The paper's protocol (all cells, per-map normalised, averaged over maps)"
+        + ("; the paper's own rows in italics:" if paper else ":"),
         "",
         markdown_paper_table({m: v["paper"] for m, v in methods.items()}, paper),
         "",
