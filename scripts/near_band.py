@@ -7,7 +7,9 @@ ahead of base_link, what each target kind knows there (the share of its known ce
 occupied), how many of the three-view targets' occupied evaluation cells the path-view targets
 call something else (label change), and per model the occupied / free F1 on the evaluation cells
 (unknown in the input, known in the target) of each target kind, and what it calls the
-three-view targets' occupied cells.
+three-view targets' occupied cells; then, within the stop distance on the path-view truth,
+how confident each model is in the free cells it calls there, right and wrong (the speed law
+gives a predicted free cell a speed in proportion to P(free), docs/speed_governor.md).
 
     python scripts/near_band.py THREE_VIEW_SET PATH_VIEW_SET MODEL.pt [MODEL.pt ...]
         e.g. data/v2/living_depth_val data/pv/living_depth_val models/proxmap.pt runs/3view.pt
@@ -28,6 +30,7 @@ from proxmap_ros.core.grid import FREE, OCCUPIED, UNKNOWN, counts_to_class  # no
 from proxmap_ros.data.shards import DatasetError, iter_shards, read_manifest  # noqa: E402
 from proxmap_ros.learning.checkpoint import CheckpointError  # noqa: E402
 from proxmap_ros.learning.inference import GridPredictor  # noqa: E402
+from proxmap_ros.learning.near_field import NearField  # noqa: E402
 
 #: bands of x ahead of base_link (m)
 BANDS = ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 5.0))
@@ -67,10 +70,11 @@ def main(argv=None) -> int:
         "three-view": counts_to_class(three["targets"]),
         "path-view": counts_to_class(path["targets"]),
     }
-    calls = {  # named by file, not by the run name stored inside
-        p.path.name: np.stack([p.predict(grid).classes for grid in three["inputs"]])
-        for p in predictors
-    }
+    calls, p_free = {}, {}
+    for predictor in predictors:  # named by file, not by the run name stored inside
+        predictions = [predictor.predict(grid) for grid in three["inputs"]]
+        calls[predictor.path.name] = np.stack([q.classes for q in predictions])
+        p_free[predictor.path.name] = np.stack([q.p_free for q in predictions])
     resolution = predictors[0].geometry.resolution
     origin_x = predictors[0].geometry.origin_x
     print(f"{len(observed)} pairs; x ahead of base_link; evaluation cells: unknown in the input")
@@ -103,6 +107,24 @@ def main(argv=None) -> int:
                 f"  {name}: {'; '.join(scores)}; calls three-view occupied cells occupied "
                 f"{share[OCCUPIED]:.1%}, free {share[FREE]:.1%}, unknown {share[UNKNOWN]:.1%}"
             )
+    stop_zone = NearField()
+    stop = stop_zone.masks(predictors[0].geometry)[stop_zone.stop_region][None]
+    truth = targets["path-view"]
+    print(f"\nwithin the stop distance ({stop_zone.stop_region}), path-view truth:")
+    for name, called in calls.items():
+        false_free = stop & (truth == OCCUPIED) & (called == FREE)
+        true_free = stop & (truth == FREE) & (called == FREE)
+        if not false_free.any() or not true_free.any():
+            print(f"  {name}: no free call on an occupied cell there")
+            continue
+        q_false = np.percentile(p_free[name][false_free], [50, 90])
+        q_true = np.percentile(p_free[name][true_free], [10, 50])
+        print(
+            f"  {name}: {false_free.sum()} of {np.sum(stop & (truth == OCCUPIED))} occupied cells "
+            f"called free, P(free) median {q_false[0]:.2f}, 90th percentile {q_false[1]:.2f}; "
+            f"truly free cells called free: P(free) 10th percentile {q_true[0]:.2f}, "
+            f"median {q_true[1]:.2f}"
+        )
     return 0
 
 
