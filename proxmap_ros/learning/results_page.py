@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ..inputs import profile
 from .checkpoint import read_checkpoint
 from .metrics import markdown_distance_table, markdown_paper_table, markdown_table, pct
 
@@ -174,7 +175,7 @@ def results_page(
         "0.5 m behind, turned by 0, +-45 and +-90 degrees, 1 and 2 m ahead), so the strip beside "
         "and ahead of the robot that a turn leaves unseen has truth: what the shipped depth model "
         "was fine-tuned on. ProxMaP [proxmap_3view] is the three-view model it was fine-tuned "
-        "from (`git show f8dee19:models/proxmap.pt`)."
+        f"from (`git show f8dee19:models/{profile('depth').model_file}`)."
     )
     parts += _eval_section(
         E,
