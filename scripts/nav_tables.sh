@@ -26,15 +26,15 @@ table() {  # name setting seed methods...   (EPISODES=N table ... for another co
       --methods "$@" --out "$OUT/$name"
 }
 if [[ $WHAT == core || $WHAT == all ]]; then
-  table living living 0 $CORE
-  table living_seed1 living 1 $CORE
+  # the living families at 200 episodes: the margin between ProxMaP and the nearest fill is about
+  # a percent, which 100 episodes do not resolve (their first 100 are the 100-episode tables')
+  EPISODES=200 table living living 0 $CORE
+  EPISODES=200 table living_seed1 living 1 $CORE
   table cluttered cluttered 0 $CORE
   table apartment apartment 0 $CORE
   table living_low living-low 0 $LOW
   table living_low_blind living-low-blind 0 $LOW
-  # a third living family, twice as many episodes: ProxMaP against the nearest fill, the margin
-  # (a) and (b) cannot resolve
-  EPISODES=200 table living_seed2 living 2 $LOW
+  EPISODES=200 table living_seed2 living 2 $LOW  # a third living family
 fi
 if [[ $WHAT == laser || $WHAT == all ]]; then
   table living_laser living 0 $LASER
