@@ -41,7 +41,7 @@ TABLES = (
     ("cluttered_laser", "(i) The 90 degree laser, cluttered room"),
     ("apartment_laser", "(j) The 90 degree laser, apartment"),
     ("living_slow", "(k) The paper's other variants and Wei et al., living family 0"),
-    ("living_seed2", "(l) Living test rooms, a third episode family (seed 2), 200 episodes"),
+    ("living_seed2", "(l) Living test rooms, a third episode family (seed 2)"),
 )
 
 
@@ -155,8 +155,8 @@ def summary(tables: list[tuple[str, str, dict]]) -> str:
         "",
         "Point-goal episodes with each method in the loop (`proxmap navigate`; protocol, the "
         "defaults the training rooms chose, every table with its pictures and the analysis: "
-        "[navigation.md](navigation.md)), 100 episodes per setting unless its name says "
-        "otherwise, the same episodes for every method, today's shipped models and defaults; "
+        "[navigation.md](navigation.md)), 100 episodes per setting and 200 per living family, "
+        "the same episodes for every method, today's shipped models and defaults; "
         "gain = relative SCT gain over Baseline. "
         "Written by `python scripts/nav_page.py` from `bash scripts/nav_tables.sh runs/nav all`.",
         "",
