@@ -221,10 +221,11 @@ def test_episodes_and_their_outcome_are_deterministic_by_seed():
     assert r1.success and not r1.collision and 0 < r1.sct <= 1
 
 
-def test_training_setting_uses_training_rooms_only():
-    from proxmap_ros.sim.world import LIVING_TRAIN_ROOMS
+def test_the_choice_settings_use_training_and_validation_rooms_only():
+    from proxmap_ros.sim.world import LIVING_TRAIN_ROOMS, LIVING_VAL_ROOMS
 
     assert {e.room for e in make_episodes("living-train", 4)} <= set(LIVING_TRAIN_ROOMS)
+    assert {e.room for e in make_episodes("living-val", 6)} == set(LIVING_VAL_ROOMS)
 
 
 def test_cluttered_room_is_new_and_leaves_the_living_rooms_alone():

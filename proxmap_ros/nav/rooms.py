@@ -18,12 +18,15 @@ from .planner import CostWeights, MapFrame
 
 #: setting -> (domain, split) of its rooms; "cluttered" is the one larger room of world.py;
 #: "living-low" and "living-low-blind" are the living test rooms with low obstacles along each
-#: episode's way (``nav.low_obstacles``)
+#: episode's way (``nav.low_obstacles``); "living-train" and "living-val" are for choosing
+#: defaults: the model's validation rooms show how it does in rooms it was not fitted to, where
+#: the training rooms, on which it nearly matches the Oracle, cannot tell candidates apart
 SETTINGS = {
     "living": ("living", "test"),
     "living-low": ("living", "test"),
     "living-low-blind": ("living", "test"),
     "living-train": ("living", "train"),
+    "living-val": ("living", "val"),
     "cluttered": ("cluttered", "test"),
     "apartment": ("apartment", "test"),
 }
