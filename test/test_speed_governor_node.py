@@ -535,7 +535,12 @@ def test_very_long_plans_do_not_stall_cmd_vel_and_too_long_ones_are_refused(star
         (p.pose.position.x, p.pose.position.y)
         for p in deserialize_message(long_plan_bytes(4), Path).poses
     ] == [(0.05 * k, 0.0) for k in range(4)]
-    start_node("speed_governor", params={**FAST, "max_plan_poses": 150_000})
+    # Input timeouts of 2 s, not FAST's 0.4-0.6 s: a pause of this test process itself (seen in
+    # clean-clone CI: 0.41 s without a cmd_vel, in the suite's last minutes) made the governor send
+    # its one zero for a silent cmd_vel_in, rightly. A stalled governor still shows here: it
+    # loses commands beyond its queue of 5 (the answered count below).
+    patient = {"cmd_vel_timeout": 2.0, "grid_timeout": 2.0, "odom_timeout": 2.0}
+    start_node("speed_governor", params={**FAST, **patient, "max_plan_poses": 150_000})
     rig = Rig(ros_node)
     rig.wait_ready()
     rig.wire = block_ahead(0.7)  # an obstacle 0.7 m ahead: the plan must be read to slow for it
