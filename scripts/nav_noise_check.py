@@ -3,7 +3,7 @@ without it (only the apartment's sensors are noisy; ``CollectionParams.noise``).
 
 Written for the apartment's episodes that fail for every method, the Oracle included
 (docs/navigation.md, "What is not done"): an episode that still fails without noise fails for
-another reason, such as the planner's 0.2 m cells against the reference's finer map.
+another reason, in what the camera's map or the planner make of the room.
 
     python scripts/nav_noise_check.py --setting apartment --episodes 12 42 48 66 78
 """
