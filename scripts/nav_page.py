@@ -112,7 +112,9 @@ def pooled_living(tables: list[tuple[str, str, dict]]) -> str | None:
     )
 
 
-def block(runs: Path, tables: list[tuple[str, str, dict]], docs_nav: Path) -> str:
+def block(
+    runs: Path, tables: list[tuple[str, str, dict]], docs_nav: Path, living: str | None
+) -> str:
     out = [BEGIN, ""]
     for name, heading, doc in tables:
         src = runs / name
@@ -129,7 +131,6 @@ def block(runs: Path, tables: list[tuple[str, str, dict]], docs_nav: Path) -> st
         out += [f"### {heading}", "", *table_lines, "", *comparison(doc), ""]
         out += [f"{n}" for n in notes] + ["", f"Per-episode JSON: [docs/nav/{name}](nav/{name})."]
         out.append("")
-    living = pooled_living(tables)
     if living:
         out += [living, ""]
     out.append(END)
@@ -146,7 +147,7 @@ SUMMARY_METHODS = (
 )
 
 
-def summary(tables: list[tuple[str, str, dict]]) -> str:
+def summary(tables: list[tuple[str, str, dict]], living: str | None) -> str:
     """models/eval/table3.md: SCT per setting (gain over the Baseline), ProxMaP over the nearest
     fill (paired), collisions, and the commit each table names."""
     head = " | ".join(label for _, label in SUMMARY_METHODS)
@@ -184,7 +185,6 @@ def summary(tables: list[tuple[str, str, dict]]) -> str:
         made = doc.get("made_with", {}).get("commit", "?")
         made = str(made)[:7] + (" + local changes" if "local" in str(made) else "")
         out.append(f"| {heading[4:]} | " + " | ".join(cells) + f" | {', '.join(hits)} | {made} |")
-    living = pooled_living(tables)
     if living:
         out += ["", living]
     return "\n".join(out) + "\n"
@@ -200,10 +200,11 @@ def main() -> int:
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     tables = finished(runs)
-    page.write_text(head + block(runs, tables, REPO / "docs" / "nav") + tail)
+    living = pooled_living(tables)  # one bootstrap for the page and the summary
+    page.write_text(head + block(runs, tables, REPO / "docs" / "nav", living) + tail)
     print(f"wrote the Table III block of {page}")
     table3 = REPO / "models" / "eval" / "table3.md"
-    table3.write_text(summary(tables))
+    table3.write_text(summary(tables, living))
     print(f"wrote {table3}")
     return 0
 

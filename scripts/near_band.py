@@ -27,26 +27,19 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from proxmap_ros.core.grid import FREE, OCCUPIED, UNKNOWN, counts_to_class  # noqa: E402
-from proxmap_ros.data.shards import DatasetError, iter_shards, read_manifest  # noqa: E402
+from proxmap_ros.data.shards import DatasetError, load_dataset  # noqa: E402
 from proxmap_ros.learning.checkpoint import CheckpointError  # noqa: E402
 from proxmap_ros.learning.inference import GridPredictor  # noqa: E402
+from proxmap_ros.learning.metrics import class_scores, confusion  # noqa: E402
 from proxmap_ros.learning.near_field import NearField  # noqa: E402
 
 #: bands of x ahead of base_link (m)
 BANDS = ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 5.0))
 
 
-def load(directory: str) -> dict[str, np.ndarray]:
-    read_manifest(Path(directory))
-    shards = list(iter_shards(Path(directory)))
-    return {k: np.concatenate([s[k] for s in shards]) for k in ("inputs", "targets", "pose")}
-
-
 def f1(truth: np.ndarray, called: np.ndarray, cls: int, cells: np.ndarray) -> float:
-    tp = np.sum(cells & (truth == cls) & (called == cls))
-    wrong = np.sum(cells & (truth != cls) & (called == cls))
-    missed = np.sum(cells & (truth == cls) & (called != cls))
-    return float(2 * tp / max(1, 2 * tp + wrong + missed))
+    """The tables' F1 of one class (``learning.metrics``) on the cells of ``cells``."""
+    return class_scores(confusion(truth, called, cells), cls)["f1"]
 
 
 def main(argv=None) -> int:
@@ -56,7 +49,7 @@ def main(argv=None) -> int:
     parser.add_argument("models", nargs="+", help="model files")
     args = parser.parse_args(argv)
     try:
-        three, path = load(args.three_view), load(args.path_view)
+        three, path = load_dataset(args.three_view), load_dataset(args.path_view)
         if three["pose"].shape != path["pose"].shape or not np.allclose(
             three["pose"], path["pose"]
         ):

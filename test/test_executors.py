@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import gc
 import os
+import sys
 import threading
 import time
 
+import pytest
+import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Header
 
@@ -110,12 +114,6 @@ def test_executors_built_after_a_stop_signal_shut_the_context_leave_no_error_beh
     """A signal between building the nodes and their executors: the build fails, and nothing
     prints "Exception ignored" when the half-built executor is collected (rclpy 7.1's __del__
     read an attribute its failed __init__ never set)."""
-    import gc
-    import sys
-
-    import pytest
-    import rclpy
-
     node = Node("built_before_the_signal", context=context)
     rclpy.try_shutdown(context=context)
     unraisable: list = []
